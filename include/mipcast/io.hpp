@@ -1,0 +1,66 @@
+#pragma once
+// Reading volumes (DICOM series, NIfTI, NRRD, MetaImage, raw, built-in phantom) into the canonical LPS
+// frame, and writing images (PNG, NumPy .npy, NRRD) atomically.
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mipcast/image.hpp"
+#include "mipcast/volume.hpp"
+
+namespace mipcast {
+
+struct LoadOptions {
+  std::optional<std::array<int64_t, 3>> raw_dims;  // --raw-dims X,Y,Z
+  std::string raw_type;                            // --raw-type u16be, i16le, f32le, ...
+  std::optional<std::array<double, 3>> spacing;    // --spacing: required for raw, overrides others
+  std::string series_uid;                          // --series UID for a DICOM directory
+};
+
+struct LoadInfo {
+  std::string format;       // "DICOM", "NIfTI", "NRRD", "MetaImage", "raw", "phantom"
+  std::string stored_type;  // component type in the file (after the file's own rescale)
+  std::array<int64_t, 3> dims_as_read{0, 0, 0};
+  std::array<double, 3> spacing_as_read{0, 0, 0};
+  std::array<std::array<double, 3>, 3> direction{};  // columns: file index axes in LPS
+  std::array<int, 3> axis_to_canonical{0, 1, 2};     // file axis a becomes canonical axis axis_to_canonical[a]
+  std::array<bool, 3> flipped{false, false, false};  // file axis a runs toward R, A or I and was flipped
+  double obliquity_deg = 0.0;                         // residual angle after snapping to the nearest axes
+  bool has_orientation = true;
+  std::string series_uid;
+  int series_count = 0;
+  int slice_count = 0;
+  std::vector<std::string> warnings;
+};
+
+struct Loaded {
+  Volume volume;
+  LoadInfo info;
+};
+
+/// Reads `inputs` (one path or phantom name, or several per-slice raw files) into the canonical frame.
+/// Throws Error with a one-line message naming the file and the problem.
+Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt);
+
+// ---- conversion shared by the readers ----
+/// Converts a native buffer in file index order into a canonical 16-bit volume (see README, Volumes).
+template <class T>
+void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
+                       LoadInfo& info, Volume& out);
+/// Fills axis_to_canonical, flipped and obliquity_deg from info.direction.
+void snap_orientation(LoadInfo& info);
+
+// ---- output ----
+/// 8-bit display image: physical value window [center - width/2, center + width/2] to 0..255.
+std::vector<uint8_t> window_image(const Image& img, double center, double width);
+/// Default window: the image's physical value range.
+void default_window(const Image& img, double& center, double& width);
+
+void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray);
+void write_npy(const std::string& path, const Image& img);
+void write_nrrd(const std::string& path, const Image& img);
+/// Writes `path` through a temporary file in the same directory, renamed on success.
+void write_file_atomic(const std::string& path, const std::string& bytes);
+
+}  // namespace mipcast

@@ -1,0 +1,61 @@
+#pragma once
+// A 3-D scalar volume in mipcast's canonical frame: index axes i, j, k increase toward the patient's
+// Left, Posterior and Superior (DICOM LPS). Voxels are 16-bit; signed volumes are stored with a bias
+// of 32768 so that every engine works on one unsigned, order-preserving representation.
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mipcast {
+
+enum class ValueType { U16, I16 };
+
+/// How a 16-bit value maps to the physical quantity the file defines: physical = value * slope + intercept.
+/// `exact` is true when the stored values are the file's values (after its own rescale) without mapping.
+struct ValueMap {
+  double slope = 1.0;
+  double intercept = 0.0;
+  bool exact = true;
+  double physical(int32_t value) const { return value * slope + intercept; }
+};
+
+struct Volume {
+  std::array<int64_t, 3> dims{0, 0, 0};        // nx, ny, nz (each >= 2)
+  std::array<double, 3> spacing{1.0, 1.0, 1.0};  // mm
+  ValueType type = ValueType::U16;
+  ValueMap map;
+  std::vector<uint16_t> raw;  // x fastest; raw = value + bias()
+  uint16_t min_raw = 0;       // smallest and largest raw voxel (see update_range)
+  uint16_t max_raw = 0;
+
+  int32_t bias() const { return type == ValueType::I16 ? 32768 : 0; }
+  int32_t value(uint16_t r) const { return int32_t(r) - bias(); }
+  uint16_t to_raw(int32_t v) const { return uint16_t(v + bias()); }
+  size_t voxel_count() const { return size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]); }
+  size_t index(int64_t i, int64_t j, int64_t k) const {
+    return size_t((k * dims[1] + j) * dims[0] + i);
+  }
+  uint16_t at(int64_t i, int64_t j, int64_t k) const { return raw[index(i, j, k)]; }
+  /// Allocates raw storage for dims (checked against overflow and the memory limit).
+  void allocate(const std::string& name);
+  void update_range();
+};
+
+/// Checks dims (each >= 2, product and bytes without overflow, bytes <= limit); throws Error naming `name`.
+void check_dims(const std::string& name, const std::array<int64_t, 3>& dims, size_t bytes_per_voxel);
+/// The memory limit for one volume in bytes (default: the machine's available memory).
+size_t memory_limit();
+void set_memory_limit(size_t bytes);
+
+/// Built-in synthetic CT angiography phantom: air, a soft-tissue body with noise, a bone-like shell and a
+/// branching tree of contrasted vessels of several radii; values in Hounsfield units (int16). Deterministic.
+Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing = {1, 1, 1});
+
+/// Parses "phantom:N" or "phantom:NXxNYxNZ"; returns false if `spec` is not a phantom name.
+bool parse_phantom_spec(const std::string& spec, std::array<int64_t, 3>& dims);
+
+const char* type_name(ValueType t);
+
+}  // namespace mipcast

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs every build, test and benchmark dependency of mipcast from Debian packages.
+# Idempotent: does nothing when all packages are present.
+set -euo pipefail
+PKGS=(
+  cmake g++ make clang-format
+  libinsighttoolkit5-dev   # ITK IO: DICOM (GDCM), NIfTI, NRRD, MetaImage
+  libhwy-dev               # Google Highway: SIMD with run-time dispatch
+  libtbb-dev               # oneTBB: threads
+  libcli11-dev             # CLI11: command line
+  libpng-dev zlib1g-dev    # PNG output, gzip
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#PKGS[@]} packages present"
+  exit 0
+fi
+echo "install-deps: installing ${missing[*]}"
+SUDO=""
+[ "$(id -u)" -eq 0 ] || SUDO="sudo"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"

@@ -1,0 +1,266 @@
+#include "commands.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <regex>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+#include "mipcast/reference.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast::cli {
+
+namespace {
+
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::string cur;
+  std::istringstream in(s);
+  while (std::getline(in, cur, sep)) out.push_back(cur);
+  if (!s.empty() && s.back() == sep) out.push_back("");
+  return out;
+}
+
+double parse_number(const std::string& opt, const std::string& s) {
+  size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(s, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt + ": '" + s + "' is not a number");
+  return v;
+}
+
+int64_t parse_integer(const std::string& opt, const std::string& s) {
+  static const std::regex re(R"(\d{1,9})");
+  if (!std::regex_match(s, re)) throw Error(opt + ": '" + s + "' is not a positive integer");
+  return std::stoll(s);
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Loaded load(const InputOptions& in) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Loaded l = load_volume(in.inputs, in.to_load_options());
+  for (const auto& w : l.info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+  std::cerr << "loaded " << in.inputs.front() << " (" << l.volume.dims[0] << "x" << l.volume.dims[1] << "x"
+            << l.volume.dims[2] << ") in " << std::fixed << std::setprecision(2) << seconds_since(t0) << " s\n";
+  return l;
+}
+
+ViewParams view_params(const RenderOptions& r) {
+  ViewParams p;
+  p.azimuth = r.azimuth;
+  p.elevation = r.elevation;
+  p.zoom = r.zoom;
+  p.pixel_size = r.pixel_size;
+  if (!r.size.empty()) parse_size(r.size, p.width, p.height);
+  return p;
+}
+
+void check_output_dir(const std::string& path) {
+  fs::path dir = fs::path(path).parent_path();
+  if (dir.empty()) dir = ".";
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
+}
+
+void write_display(const std::string& path, const Image& img, const std::string& window) {
+  double c, w;
+  if (window.empty()) default_window(img, c, w);
+  else parse_window(window, c, w);
+  write_png(path, img.width, img.height, window_image(img, c, w));
+}
+
+void write_values(const std::string& path, const Image& img) {
+  const std::string ext = fs::path(path).extension().string();
+  if (ext == ".npy") write_npy(path, img);
+  else if (ext == ".nrrd") write_nrrd(path, img);
+  else throw Error(path + ": --values needs a .npy or .nrrd file name");
+}
+
+struct Timing {
+  double min = 1e300, max = 0, sum = 0;
+  int n = 0;
+  void add(double s) {
+    min = std::min(min, s);
+    max = std::max(max, s);
+    sum += s;
+    ++n;
+  }
+};
+
+int rotate(const Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
+  if (frames < 1 || frames > 100000) throw Error("--frames: must be in 1..100000");
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
+  ViewParams p = view_params(r);
+  std::string window = r.window;
+  double wc = 0, ww = 0;
+  if (!window.empty()) parse_window(window, wc, ww);
+  Timing t;
+  const bool tty = isatty(STDERR_FILENO);
+  for (int i = 0; i < frames; ++i) {
+    p.azimuth = 360.0 * i / frames;
+    const ViewSetup view = make_view(vol.dims, vol.spacing, p);
+    const auto t0 = std::chrono::steady_clock::now();
+    const Image img = render_reference(vol, view);
+    t.add(seconds_since(t0));
+    // One window for the whole movie, from the first frame unless given.
+    if (window.empty()) default_window(img, wc, ww);
+    window = "set";
+    std::ostringstream name;
+    name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
+    write_png((fs::path(dir) / name.str()).string(), img.width, img.height, window_image(img, wc, ww));
+    if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
+  }
+  if (tty) std::cerr << "\n";
+  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir << "; render time per frame: min "
+            << t.min * 1e3 << " ms, avg " << t.sum / t.n * 1e3 << " ms, max " << t.max * 1e3 << " ms ("
+            << t.n / t.sum << " frames/s)\n";
+  return 0;
+}
+
+}  // namespace
+
+LoadOptions InputOptions::to_load_options() const {
+  LoadOptions o;
+  if (!raw_dims.empty()) o.raw_dims = parse_int3("--raw-dims", raw_dims);
+  o.raw_type = raw_type;
+  if (!spacing.empty()) o.spacing = parse_double3("--spacing", spacing);
+  o.series_uid = series;
+  return o;
+}
+
+std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s) {
+  const auto parts = split(s, ',');
+  if (parts.size() != 3) throw Error(opt + ": expected three integers X,Y,Z, got '" + s + "'");
+  return {parse_integer(opt, parts[0]), parse_integer(opt, parts[1]), parse_integer(opt, parts[2])};
+}
+
+std::array<double, 3> parse_double3(const std::string& opt, const std::string& s) {
+  const auto parts = split(s, ',');
+  if (parts.size() != 3) throw Error(opt + ": expected three numbers X,Y,Z, got '" + s + "'");
+  std::array<double, 3> v;
+  for (int a = 0; a < 3; ++a) {
+    v[a] = parse_number(opt, parts[a]);
+    if (!(v[a] > 0)) throw Error(opt + ": values must be > 0, got '" + s + "'");
+  }
+  return v;
+}
+
+void parse_size(const std::string& s, int& w, int& h) {
+  static const std::regex re(R"((\d{1,6})(?:x(\d{1,6}))?)");
+  std::smatch m;
+  if (!std::regex_match(s, m, re)) throw Error("--size: expected WxH, got '" + s + "'");
+  w = std::stoi(m[1]);
+  h = m[2].matched ? std::stoi(m[2]) : w;
+  if (w < 1 || h < 1 || w > 16384 || h > 16384) throw Error("--size: width and height must be in 1..16384");
+}
+
+void parse_window(const std::string& s, double& center, double& width) {
+  const auto parts = split(s, ',');
+  if (parts.size() != 2) throw Error("--window: expected CENTER,WIDTH, got '" + s + "'");
+  center = parse_number("--window", parts[0]);
+  width = parse_number("--window", parts[1]);
+  if (!(width > 0)) throw Error("--window: width must be > 0");
+}
+
+int cmd_info(const InputOptions& in) {
+  const Loaded l = load(in);
+  const Volume& v = l.volume;
+  const LoadInfo& i = l.info;
+  static const char* axis_names[3][2] = {{"L", "R"}, {"P", "A"}, {"S", "I"}};
+  std::cout << std::setprecision(6);
+  std::cout << "input:       " << in.inputs.front() << (in.inputs.size() > 1 ? " (and more slice files)" : "") << "\n";
+  std::cout << "format:      " << i.format << "\n";
+  if (!i.series_uid.empty())
+    std::cout << "series:      " << i.series_uid << " (" << i.slice_count << " slices; " << i.series_count
+              << " series in directory)\n";
+  std::cout << "stored type: " << i.stored_type << "\n";
+  std::cout << "as read:     dims " << i.dims_as_read[0] << "x" << i.dims_as_read[1] << "x" << i.dims_as_read[2]
+            << ", spacing " << i.spacing_as_read[0] << " / " << i.spacing_as_read[1] << " / " << i.spacing_as_read[2]
+            << " mm\n";
+  if (i.has_orientation) {
+    std::cout << "direction:   (LPS, columns = file axes)\n";
+    for (int r = 0; r < 3; ++r)
+      std::cout << "             " << std::setw(10) << i.direction[r][0] << " " << std::setw(10) << i.direction[r][1]
+                << " " << std::setw(10) << i.direction[r][2] << "\n";
+    std::cout << "canonical:   ";
+    for (int a = 0; a < 3; ++a) {
+      const int c = i.axis_to_canonical[a];
+      std::cout << "file axis " << a << " -> " << "ijk"[c] << " (toward " << axis_names[c][0] << ")"
+                << (i.flipped[a] ? " flipped" : "") << (a < 2 ? "; " : "\n");
+    }
+    std::cout << "obliquity:   " << i.obliquity_deg << " deg\n";
+  } else {
+    std::cout << "orientation: none in the file; axes taken as they are\n";
+  }
+  std::cout << "volume:      dims " << v.dims[0] << "x" << v.dims[1] << "x" << v.dims[2] << ", spacing " << v.spacing[0]
+            << " / " << v.spacing[1] << " / " << v.spacing[2] << " mm, " << type_name(v.type) << "\n";
+  std::cout << "values:      " << v.map.physical(v.value(v.min_raw)) << " .. " << v.map.physical(v.value(v.max_raw))
+            << (v.map.exact ? " (exact)" : " (mapped linearly to 16 bits)") << "\n";
+  if (!v.map.exact) std::cout << "mapping:     physical = value * " << v.map.slope << " + " << v.map.intercept << "\n";
+  std::cout << "warnings:    " << i.warnings.size() << "\n";
+  for (const auto& w : i.warnings) std::cout << "  - " << w << "\n";
+  return 0;
+}
+
+int cmd_render(const InputOptions& in, const RenderOptions& r) {
+  if (r.output.empty()) throw Error("render: -o OUT.png is required");
+  check_output_dir(r.output);
+  if (!r.values.empty()) {
+    check_output_dir(r.values);
+    const std::string ext = fs::path(r.values).extension().string();
+    if (ext != ".npy" && ext != ".nrrd") throw Error(r.values + ": --values needs a .npy or .nrrd file name");
+  }
+  ViewParams p = view_params(r);
+  double wc, ww;
+  if (!r.window.empty()) parse_window(r.window, wc, ww);
+  const Loaded l = load(in);
+  const ViewSetup view = make_view(l.volume.dims, l.volume.spacing, p);
+  const auto t0 = std::chrono::steady_clock::now();
+  const Image img = render_reference(l.volume, view);
+  std::cerr << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
+            << seconds_since(t0) * 1e3 << " ms\n";
+  write_display(r.output, img, r.window);
+  if (!r.values.empty()) write_values(r.values, img);
+  return 0;
+}
+
+int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
+  ViewParams p = view_params(r);
+  (void)p;
+  if (!r.window.empty()) {
+    double c, w;
+    parse_window(r.window, c, w);
+  }
+  const Loaded l = load(in);
+  return rotate(l.volume, r, frames, dir);
+}
+
+int cmd_demo(const std::string& dir, int frames) {
+  InputOptions in;
+  in.inputs = {"phantom:256"};
+  RenderOptions r;
+  r.elevation = 20;
+  std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
+  const Loaded l = load(in);
+  return rotate(l.volume, r, frames, dir);
+}
+
+}  // namespace mipcast::cli

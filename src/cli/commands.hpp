@@ -1,0 +1,38 @@
+#pragma once
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mipcast/geometry.hpp"
+#include "mipcast/io.hpp"
+
+namespace mipcast::cli {
+
+/// Options shared by the commands that read a volume.
+struct InputOptions {
+  std::vector<std::string> inputs;
+  std::string raw_dims, raw_type, spacing, series;
+  LoadOptions to_load_options() const;
+};
+
+struct RenderOptions {
+  double azimuth = 0, elevation = 0, zoom = 1, pixel_size = 0;
+  std::string size, window, output, values;
+  std::string engine = "parallel";
+  int block = 0, threads = 0;
+  std::string simd;
+};
+
+int cmd_info(const InputOptions& in);
+int cmd_render(const InputOptions& in, const RenderOptions& r);
+int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);
+int cmd_demo(const std::string& dir, int frames);
+
+// Option parsing helpers (throw Error naming the option).
+std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);
+std::array<double, 3> parse_double3(const std::string& opt, const std::string& s);
+void parse_size(const std::string& s, int& w, int& h);
+void parse_window(const std::string& s, double& center, double& width);
+
+}  // namespace mipcast::cli

@@ -1,0 +1,140 @@
+// Conversion of native buffers into canonical 16-bit volumes, and orientation snapping.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <type_traits>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+
+namespace mipcast {
+
+void snap_orientation(LoadInfo& info) {
+  const auto& d = info.direction;  // d[row][col]: component `row` (L, P, S) of file axis `col`
+  std::array<int, 3> best{0, 1, 2};
+  double best_score = -1;
+  std::array<int, 3> perm{0, 1, 2};
+  do {
+    double score = 0;
+    for (int a = 0; a < 3; ++a) score += std::abs(d[perm[a]][a]);
+    if (score > best_score + 1e-12) {
+      best_score = score;
+      best = perm;
+    }
+  } while (std::next_permutation(perm.begin(), perm.end()));
+  info.axis_to_canonical = best;
+  info.obliquity_deg = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double comp = d[best[a]][a];
+    info.flipped[a] = comp < 0;
+    const double norm = std::sqrt(d[0][a] * d[0][a] + d[1][a] * d[1][a] + d[2][a] * d[2][a]);
+    const double c = norm > 0 ? std::min(1.0, std::abs(comp) / norm) : 1.0;
+    info.obliquity_deg = std::max(info.obliquity_deg, std::acos(c) * 180.0 / M_PI);
+  }
+  if (info.obliquity_deg > 0.01) {
+    std::ostringstream w;
+    w.precision(3);
+    w << "oblique orientation: snapped to the nearest axes, residual " << info.obliquity_deg
+      << " deg (no resampling)";
+    info.warnings.push_back(w.str());
+  }
+}
+
+template <class T>
+void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
+                       LoadInfo& info, Volume& out) {
+  const size_t n = size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]);
+  // Pass 1: range, and whether every value is an integer.
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  bool integral = true;
+  size_t nonfinite = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double v = double(src[i]);
+    if constexpr (std::is_floating_point_v<T>) {
+      if (!std::isfinite(v)) {
+        ++nonfinite;
+        continue;
+      }
+      if (integral && v != std::floor(v)) integral = false;
+    }
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  if (nonfinite == n) throw Error("volume: no finite voxel value");
+  if (nonfinite) info.warnings.push_back(std::to_string(nonfinite) + " non-finite voxels set to the minimum");
+
+  // Canonical geometry.
+  std::array<int64_t, 3> cdims;
+  for (int a = 0; a < 3; ++a) {
+    cdims[info.axis_to_canonical[a]] = dims[a];
+    out.spacing[info.axis_to_canonical[a]] = spacing[a];
+  }
+  out.dims = cdims;
+  out.allocate("volume");
+  ValueMap map;
+  if (integral && lo >= 0 && hi <= 65535) {
+    out.type = ValueType::U16;
+  } else if (integral && lo >= -32768 && hi <= 32767) {
+    out.type = ValueType::I16;
+  } else {
+    out.type = ValueType::U16;
+    map.exact = false;
+    map.intercept = lo;
+    map.slope = hi > lo ? (hi - lo) / 65535.0 : 1.0;
+    std::ostringstream w;
+    w << "values " << lo << ".." << hi << " do not fit 16 bits exactly: mapped linearly, step " << map.slope;
+    info.warnings.push_back(w.str());
+  }
+  out.map = map;
+  const int32_t bias = out.bias();
+
+  const int64_t cs[3] = {1, cdims[0], cdims[0] * cdims[1]};
+  int64_t step[3], base = 0;
+  for (int a = 0; a < 3; ++a) {
+    const int64_t s = cs[info.axis_to_canonical[a]];
+    if (info.flipped[a]) {
+      base += (dims[a] - 1) * s;
+      step[a] = -s;
+    } else {
+      step[a] = s;
+    }
+  }
+  uint16_t* dst = out.raw.data();
+  size_t i = 0;
+  for (int64_t z = 0; z < dims[2]; ++z)
+    for (int64_t y = 0; y < dims[1]; ++y) {
+      int64_t o = base + z * step[2] + y * step[1];
+      for (int64_t x = 0; x < dims[0]; ++x, ++i, o += step[0]) {
+        const double v = double(src[i]);
+        uint16_t r;
+        if (!map.exact) {
+          const double t = std::isfinite(v) ? (v - lo) / map.slope : 0.0;
+          r = uint16_t(std::clamp(std::lround(t), 0L, 65535L));
+        } else if constexpr (std::is_floating_point_v<T>) {
+          r = uint16_t(int32_t(std::isfinite(v) ? v : lo) + bias);
+        } else {
+          r = uint16_t(int32_t(src[i]) + bias);
+        }
+        dst[o] = r;
+      }
+    }
+  out.update_range();
+}
+
+#define MIPCAST_CONVERT(T)                                                                                     \
+  template void convert_to_volume<T>(const T*, const std::array<int64_t, 3>&, const std::array<double, 3>&, \
+                                     LoadInfo&, Volume&);
+MIPCAST_CONVERT(uint8_t)
+MIPCAST_CONVERT(int8_t)
+MIPCAST_CONVERT(uint16_t)
+MIPCAST_CONVERT(int16_t)
+MIPCAST_CONVERT(uint32_t)
+MIPCAST_CONVERT(int32_t)
+MIPCAST_CONVERT(uint64_t)
+MIPCAST_CONVERT(int64_t)
+MIPCAST_CONVERT(float)
+MIPCAST_CONVERT(double)
+#undef MIPCAST_CONVERT
+
+}  // namespace mipcast

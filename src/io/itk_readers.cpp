@@ -1,0 +1,327 @@
+// DICOM series, NIfTI, NRRD and MetaImage through ITK's image IO modules.
+#include <itkGDCMImageIO.h>
+#include <itkGDCMSeriesFileNames.h>
+#include <itkMetaImageIO.h>
+#include <itkNiftiImageIO.h>
+#include <itkNrrdImageIO.h>
+#include <itkObject.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <numeric>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "readers.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast {
+
+namespace {
+
+using IOComponent = itk::IOComponentEnum;
+
+/// ITK's multi-line exception text reduced to one line.
+std::string one_line(const itk::ExceptionObject& e) {
+  std::string s = e.GetDescription();
+  for (char& c : s)
+    if (c == '\n' || c == '\r') c = ' ';
+  while (!s.empty() && s.back() == ' ') s.pop_back();
+  return s;
+}
+
+size_t component_bytes(IOComponent c) {
+  switch (c) {
+    case IOComponent::UCHAR:
+    case IOComponent::CHAR: return 1;
+    case IOComponent::USHORT:
+    case IOComponent::SHORT: return 2;
+    case IOComponent::UINT:
+    case IOComponent::INT:
+    case IOComponent::FLOAT: return 4;
+    case IOComponent::ULONG:
+    case IOComponent::LONG:
+    case IOComponent::ULONGLONG:
+    case IOComponent::LONGLONG:
+    case IOComponent::DOUBLE: return 8;
+    default: return 0;
+  }
+}
+
+/// Calls f(T{}) with the C++ type of an ITK component type.
+template <class F>
+void with_component_type(IOComponent c, const std::string& path, F&& f) {
+  switch (c) {
+    case IOComponent::UCHAR: return f(uint8_t{});
+    case IOComponent::CHAR: return f(int8_t{});
+    case IOComponent::USHORT: return f(uint16_t{});
+    case IOComponent::SHORT: return f(int16_t{});
+    case IOComponent::UINT: return f(uint32_t{});
+    case IOComponent::INT: return f(int32_t{});
+    case IOComponent::ULONG:
+    case IOComponent::ULONGLONG: return f(uint64_t{});
+    case IOComponent::LONG:
+    case IOComponent::LONGLONG: return f(int64_t{});
+    case IOComponent::FLOAT: return f(float{});
+    case IOComponent::DOUBLE: return f(double{});
+    default: throw Error(path + ": unsupported voxel type");
+  }
+}
+
+/// Some ITK IO modules (MetaIO) report a short read on std::cerr instead of failing: capture what they print
+/// while reading and turn any message into an error.
+class CerrCapture {
+ public:
+  CerrCapture() : old_(std::cerr.rdbuf(buf_.rdbuf())) {}
+  ~CerrCapture() { std::cerr.rdbuf(old_); }
+  std::string first_line() const {
+    std::string s = buf_.str();
+    const size_t start = s.find_first_not_of(" \n\t");
+    if (start == std::string::npos) return "";
+    s = s.substr(start);
+    return s.substr(0, s.find('\n'));
+  }
+
+ private:
+  std::ostringstream buf_;
+  std::streambuf* old_;
+};
+
+void quiet_itk() {
+  static const bool once = [] {
+    itk::Object::GlobalWarningDisplayOff();
+    return true;
+  }();
+  (void)once;
+}
+
+}  // namespace
+
+Loaded read_itk_file(const std::string& path, const std::string& format) {
+  quiet_itk();
+  itk::ImageIOBase::Pointer io;
+  if (format == "NIfTI") io = itk::NiftiImageIO::New();
+  else if (format == "NRRD") io = itk::NrrdImageIO::New();
+  else if (format.rfind("DICOM", 0) == 0) io = itk::GDCMImageIO::New();
+  else io = itk::MetaImageIO::New();
+  Loaded out;
+  LoadInfo& info = out.info;
+  info.format = format;
+  try {
+    if (!io->CanReadFile(path.c_str())) throw Error(path + ": not a readable " + format + " file");
+    io->SetFileName(path);
+    io->ReadImageInformation();
+    const unsigned nd = io->GetNumberOfDimensions();
+    if (io->GetNumberOfComponents() != 1)
+      throw Error(path + ": " + std::to_string(io->GetNumberOfComponents()) +
+                  " components per voxel; only scalar volumes are supported");
+    std::array<int64_t, 3> dims{1, 1, 1};
+    for (unsigned a = 0; a < std::min(nd, 3u); ++a) dims[a] = int64_t(io->GetDimensions(a));
+    for (unsigned a = 3; a < nd; ++a)
+      if (io->GetDimensions(a) != 1)
+        throw Error(path + ": " + std::to_string(nd) + "-D image; only 3-D volumes are supported");
+    const IOComponent ct = io->GetComponentType();
+    const size_t bytes = component_bytes(ct);
+    if (!bytes) throw Error(path + ": unsupported voxel type " + io->GetComponentTypeAsString(ct));
+    check_dims(path, dims, bytes);
+    info.dims_as_read = dims;
+    info.stored_type = io->GetComponentTypeAsString(ct);
+    info.slice_count = int(dims[2]);
+    std::array<double, 3> spacing{1, 1, 1};
+    for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
+      spacing[a] = io->GetSpacing(a);
+      if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) {
+        info.warnings.push_back("spacing along axis " + std::to_string(a) + " is " + std::to_string(spacing[a]) +
+                                ": using 1 mm");
+        spacing[a] = 1.0;
+      }
+    }
+    info.spacing_as_read = spacing;
+    info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+    for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
+      const auto dir = io->GetDirection(a);
+      for (unsigned r = 0; r < std::min<size_t>(dir.size(), 3); ++r) info.direction[r][a] = dir[r];
+    }
+    snap_orientation(info);
+    const size_t voxels = size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]);
+    with_component_type(ct, path, [&](auto tag) {
+      using T = decltype(tag);
+      std::vector<T> buf(voxels);
+      itk::ImageIORegion region(nd);
+      for (unsigned a = 0; a < nd; ++a) region.SetSize(a, io->GetDimensions(a));
+      io->SetIORegion(region);
+      CerrCapture capture;
+      io->Read(buf.data());
+      const std::string msg = capture.first_line();
+      if (!msg.empty()) throw Error(path + ": cannot read " + format + " data: " + msg);
+      convert_to_volume(buf.data(), dims, spacing, info, out.volume);
+    });
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot read " + format + ": " + one_line(e));
+  } catch (const std::bad_alloc&) {
+    throw Error(path + ": out of memory while reading");
+  }
+  return out;
+}
+
+Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
+  quiet_itk();
+  Loaded out;
+  LoadInfo& info = out.info;
+  info.format = "DICOM";
+  try {
+    auto names = itk::GDCMSeriesFileNames::New();
+    names->SetUseSeriesDetails(false);
+    names->SetDirectory(dir);
+    const auto uids = names->GetSeriesUIDs();
+    if (uids.empty()) throw Error(dir + ": no DICOM series found in directory");
+    info.series_count = int(uids.size());
+    std::string uid;
+    if (!opt.series_uid.empty()) {
+      if (std::find(uids.begin(), uids.end(), opt.series_uid) == uids.end())
+        throw Error(dir + ": no series with UID " + opt.series_uid);
+      uid = opt.series_uid;
+    } else {
+      size_t best = 0;
+      for (const auto& u : uids) {
+        const size_t n = names->GetFileNames(u).size();
+        if (n > best) {
+          best = n;
+          uid = u;
+        }
+      }
+      if (uids.size() > 1)
+        info.warnings.push_back(std::to_string(uids.size()) + " series in the directory: chose " + uid + " (" +
+                                std::to_string(best) + " slices, the most); use --series UID for another");
+    }
+    info.series_uid = uid;
+    const std::vector<std::string> files = names->GetFileNames(uid);
+
+    // Header of every slice: position, orientation, size.
+    struct Slice {
+      std::string file;
+      std::array<double, 3> ipp;
+      double d;
+    };
+    std::vector<Slice> slices;
+    auto io = itk::GDCMImageIO::New();
+    std::array<double, 3> row{}, col{};
+    int64_t nx = 0, ny = 0;
+    double sx = 0, sy = 0;
+    IOComponent ct = IOComponent::UNKNOWNCOMPONENTTYPE;
+    for (const auto& f : files) {
+      io->SetFileName(f);
+      try {
+        io->ReadImageInformation();
+      } catch (const itk::ExceptionObject& e) {
+        throw Error(f + ": cannot read DICOM header: " + one_line(e));
+      }
+      if (io->GetNumberOfComponents() != 1) throw Error(f + ": colour DICOM is not supported");
+      const int64_t fx = int64_t(io->GetDimensions(0)), fy = int64_t(io->GetDimensions(1));
+      const int64_t frames = io->GetNumberOfDimensions() > 2 ? int64_t(io->GetDimensions(2)) : 1;
+      if (frames > 1 && files.size() > 1)
+        throw Error(f + ": multi-frame file inside a series of several files is not supported");
+      if (slices.empty()) {
+        nx = fx;
+        ny = fy;
+        sx = io->GetSpacing(0);
+        sy = io->GetSpacing(1);
+        ct = io->GetComponentType();
+        const auto r = io->GetDirection(0), c = io->GetDirection(1);
+        row = {r[0], r[1], r[2]};
+        col = {c[0], c[1], c[2]};
+      } else if (fx != nx || fy != ny) {
+        throw Error(f + ": slice size " + std::to_string(fx) + "x" + std::to_string(fy) + " differs from " +
+                    std::to_string(nx) + "x" + std::to_string(ny));
+      } else if (io->GetComponentType() != ct) {
+        throw Error(f + ": pixel type differs from the other slices of the series");
+      }
+      slices.push_back({f, {io->GetOrigin(0), io->GetOrigin(1), io->GetOrigin(2)}, 0.0});
+      if (frames > 1) {
+        // A single multi-frame file: ITK gives the volume directly.
+        return read_itk_file(f, "DICOM-multiframe");
+      }
+    }
+    const std::array<double, 3> normal{row[1] * col[2] - row[2] * col[1], row[2] * col[0] - row[0] * col[2],
+                                       row[0] * col[1] - row[1] * col[0]};
+    for (auto& s : slices) s.d = s.ipp[0] * normal[0] + s.ipp[1] * normal[1] + s.ipp[2] * normal[2];
+    std::stable_sort(slices.begin(), slices.end(), [](const Slice& a, const Slice& b) { return a.d < b.d; });
+    const int64_t nz = int64_t(slices.size());
+    if (nz < 2) throw Error(dir + ": series " + uid + " has only one slice; a volume needs at least 2");
+
+    // Slice spacing from the positions; uneven gaps and gantry tilt are reported.
+    double sz = (slices.back().d - slices.front().d) / double(nz - 1);
+    double gmin = 1e300, gmax = -1e300;
+    for (int64_t i = 1; i < nz; ++i) {
+      const double g = slices[i].d - slices[i - 1].d;
+      gmin = std::min(gmin, g);
+      gmax = std::max(gmax, g);
+    }
+    if (!(sz > 1e-6)) throw Error(dir + ": all slices of series " + uid + " lie at the same position");
+    if (gmin < 1e-4 * sz) {
+      info.warnings.push_back("duplicate slice positions in the series: slices stacked at the mean spacing");
+    }
+    if (gmax - gmin > 0.01 * sz + 1e-3) {
+      std::ostringstream w;
+      w << "uneven slice gaps (" << gmin << ".." << gmax << " mm): slices rendered at equal steps of the mean "
+        << sz << " mm";
+      info.warnings.push_back(w.str());
+    }
+    std::array<double, 3> delta;
+    for (int a = 0; a < 3; ++a) delta[a] = slices.back().ipp[a] - slices.front().ipp[a];
+    const double along = slices.back().d - slices.front().d;
+    double lateral2 = 0;
+    for (int a = 0; a < 3; ++a) lateral2 += std::pow(delta[a] - along * normal[a], 2);
+    const double tilt = std::atan2(std::sqrt(lateral2), along) * 180.0 / M_PI;
+    if (tilt > 0.1) {
+      std::ostringstream w;
+      w << "gantry tilt of " << tilt << " deg: slices rendered stacked along the slice normal (no shear correction)";
+      info.warnings.push_back(w.str());
+    }
+
+    const std::array<int64_t, 3> dims{nx, ny, nz};
+    const std::array<double, 3> spacing{sx, sy, sz};
+    check_dims(dir, dims, 4);
+    info.dims_as_read = dims;
+    info.spacing_as_read = spacing;
+    info.slice_count = int(nz);
+    info.stored_type = io->GetComponentTypeAsString(ct);
+    for (int r = 0; r < 3; ++r) {
+      info.direction[r][0] = row[r];
+      info.direction[r][1] = col[r];
+      info.direction[r][2] = normal[r];
+    }
+    snap_orientation(info);
+    with_component_type(ct, dir, [&](auto tag) {
+      using T = decltype(tag);
+      const size_t per = size_t(nx) * size_t(ny);
+      std::vector<T> buf(per * size_t(nz));
+      for (int64_t z = 0; z < nz; ++z) {
+        io->SetFileName(slices[z].file);
+        try {
+          io->ReadImageInformation();
+          if (io->GetComponentType() != ct)
+            throw Error(slices[z].file + ": pixel type differs from the other slices of the series");
+          itk::ImageIORegion region(io->GetNumberOfDimensions());
+          for (unsigned a = 0; a < io->GetNumberOfDimensions(); ++a) region.SetSize(a, io->GetDimensions(a));
+          io->SetIORegion(region);
+          io->Read(buf.data() + per * size_t(z));
+        } catch (const itk::ExceptionObject& e) {
+          throw Error(slices[z].file + ": cannot read DICOM pixel data: " + one_line(e));
+        }
+      }
+      convert_to_volume(buf.data(), dims, spacing, info, out.volume);
+    });
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(dir + ": cannot read DICOM series: " + one_line(e));
+  } catch (const std::bad_alloc&) {
+    throw Error(dir + ": out of memory while reading");
+  }
+  return out;
+}
+
+}  // namespace mipcast

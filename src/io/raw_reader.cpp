@@ -1,0 +1,166 @@
+// Headerless raw volumes: one file or a set of per-slice files, with dims, type and spacing given.
+#include <algorithm>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "readers.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast {
+
+namespace {
+
+struct RawType {
+  int bytes = 0;
+  bool big_endian = false;
+  char kind = 'u';  // u, i, f
+};
+
+RawType parse_raw_type(const std::string& s) {
+  static const std::regex re(R"((u8|i8|u16|i16|u32|i32|f32|f64)(le|be)?)");
+  std::smatch m;
+  if (!std::regex_match(s, m, re))
+    throw Error("--raw-type: unknown type '" + s + "' (expected u8, i8, u16le, u16be, i16le, i16be, u32.., i32.., f32.., f64..)");
+  RawType t;
+  const std::string base = m[1];
+  t.kind = base[0];
+  t.bytes = std::stoi(base.substr(1)) / 8;
+  if (t.bytes > 1 && !m[2].matched)
+    throw Error("--raw-type: '" + s + "' needs an endianness suffix (le or be)");
+  t.big_endian = m[2] == "be";
+  return t;
+}
+
+// Natural order: runs of digits compare as numbers ("CThead.2" < "CThead.10").
+bool natural_less(const std::string& a, const std::string& b) {
+  size_t i = 0, j = 0;
+  while (i < a.size() && j < b.size()) {
+    if (std::isdigit((unsigned char)a[i]) && std::isdigit((unsigned char)b[j])) {
+      size_t i2 = i, j2 = j;
+      while (i2 < a.size() && std::isdigit((unsigned char)a[i2])) ++i2;
+      while (j2 < b.size() && std::isdigit((unsigned char)b[j2])) ++j2;
+      std::string na = a.substr(i, i2 - i), nb = b.substr(j, j2 - j);
+      na.erase(0, std::min(na.find_first_not_of('0'), na.size()));
+      nb.erase(0, std::min(nb.find_first_not_of('0'), nb.size()));
+      if (na.size() != nb.size()) return na.size() < nb.size();
+      if (na != nb) return na < nb;
+      i = i2;
+      j = j2;
+    } else {
+      if (a[i] != b[j]) return a[i] < b[j];
+      ++i;
+      ++j;
+    }
+  }
+  return a.size() - i < b.size() - j;
+}
+
+template <class T>
+void decode(const std::vector<char>& bytes, bool big, std::vector<T>& out) {
+  out.resize(bytes.size() / sizeof(T));
+  std::memcpy(out.data(), bytes.data(), out.size() * sizeof(T));
+  if (big && sizeof(T) > 1) {
+    for (T& v : out) {
+      unsigned char* p = reinterpret_cast<unsigned char*>(&v);
+      std::reverse(p, p + sizeof(T));
+    }
+  }
+}
+
+void read_exact(const std::string& path, char* dst, size_t bytes) {
+  std::error_code ec;
+  const auto size = fs::file_size(path, ec);
+  if (ec) throw Error(path + ": cannot read: " + ec.message());
+  if (size != bytes)
+    throw Error(path + ": size " + std::to_string(size) + " bytes does not match the " + std::to_string(bytes) +
+                " bytes that --raw-dims and --raw-type need");
+  std::ifstream in(path, std::ios::binary);
+  if (!in || !in.read(dst, std::streamsize(bytes))) throw Error(path + ": cannot read");
+}
+
+}  // namespace
+
+std::vector<std::string> natural_sorted_files(const std::string& dir) {
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.empty() || name[0] == '.') continue;
+    if (e.is_regular_file()) files.push_back(e.path().string());
+  }
+  if (ec) throw Error(dir + ": cannot list directory: " + ec.message());
+  std::sort(files.begin(), files.end(), natural_less);
+  return files;
+}
+
+Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) {
+  const std::string& name = inputs.front();
+  if (!opt.raw_dims) throw Error(name + ": raw input needs --raw-dims X,Y,Z");
+  if (opt.raw_type.empty()) throw Error(name + ": raw input needs --raw-type (e.g. u16be)");
+  if (!opt.spacing) throw Error(name + ": raw input needs --spacing SX,SY,SZ");
+  const RawType t = parse_raw_type(opt.raw_type);
+  const auto dims = *opt.raw_dims;
+  check_dims(name, dims, size_t(t.bytes));
+
+  std::vector<std::string> files;
+  if (inputs.size() > 1) {
+    files = inputs;
+  } else if (fs::is_directory(name)) {
+    files = natural_sorted_files(name);
+    if (files.empty()) throw Error(name + ": directory holds no files");
+  } else {
+    files = {name};
+  }
+  const size_t slice = size_t(dims[0]) * size_t(dims[1]) * size_t(t.bytes);
+  const size_t total = slice * size_t(dims[2]);
+  std::vector<char> bytes(total);
+  if (files.size() == 1) {
+    read_exact(files[0], bytes.data(), total);
+  } else {
+    if (files.size() != size_t(dims[2]))
+      throw Error(name + ": " + std::to_string(files.size()) + " slice files but --raw-dims gives " +
+                  std::to_string(dims[2]) + " slices");
+    for (size_t z = 0; z < files.size(); ++z) read_exact(files[z], bytes.data() + z * slice, slice);
+  }
+
+  Loaded out;
+  LoadInfo& info = out.info;
+  info.format = "raw";
+  info.has_orientation = false;
+  info.slice_count = int(files.size());
+  info.dims_as_read = dims;
+  info.spacing_as_read = *opt.spacing;
+  info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  info.stored_type = opt.raw_type;
+  snap_orientation(info);
+  auto run = [&](auto tag) {
+    using T = decltype(tag);
+    std::vector<T> v;
+    decode(bytes, t.big_endian, v);
+    std::vector<char>().swap(bytes);
+    convert_to_volume(v.data(), dims, *opt.spacing, info, out.volume);
+  };
+  switch (t.kind) {
+    case 'u':
+      if (t.bytes == 1) run(uint8_t{});
+      else if (t.bytes == 2) run(uint16_t{});
+      else run(uint32_t{});
+      break;
+    case 'i':
+      if (t.bytes == 1) run(int8_t{});
+      else if (t.bytes == 2) run(int16_t{});
+      else run(int32_t{});
+      break;
+    default:
+      if (t.bytes == 4) run(float{});
+      else run(double{});
+  }
+  return out;
+}
+
+}  // namespace mipcast

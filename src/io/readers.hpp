@@ -1,0 +1,16 @@
+#pragma once
+// Internal: the individual readers behind load_volume.
+#include <string>
+#include <vector>
+
+#include "mipcast/io.hpp"
+
+namespace mipcast {
+
+Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt);
+Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt);
+/// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
+Loaded read_itk_file(const std::string& path, const std::string& format);
+std::vector<std::string> natural_sorted_files(const std::string& dir);
+
+}  // namespace mipcast

@@ -1,0 +1,144 @@
+// Image outputs, each written atomically: a temporary file in the target directory, renamed on success.
+#include <fcntl.h>
+#include <png.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast {
+
+void write_file_atomic(const std::string& path, const std::string& bytes) {
+  const fs::path target(path);
+  fs::path dir = target.parent_path();
+  if (dir.empty()) dir = ".";
+  std::string tmpl = (dir / ("." + target.filename().string() + ".tmp.XXXXXX")).string();
+  std::vector<char> name(tmpl.begin(), tmpl.end());
+  name.push_back('\0');
+  const int fd = mkstemp(name.data());
+  if (fd < 0) throw Error(path + ": cannot create output file: " + std::strerror(errno));
+  const std::string tmp(name.data());
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int err = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      throw Error(path + ": write failed: " + std::strerror(err));
+    }
+    done += size_t(n);
+  }
+  fchmod(fd, 0644);
+  if (::fsync(fd) != 0 && errno != EINVAL) {
+    const int err = errno;
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    throw Error(path + ": write failed: " + std::strerror(err));
+  }
+  if (::close(fd) != 0 || std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw Error(path + ": cannot write output file: " + std::strerror(err));
+  }
+}
+
+void default_window(const Image& img, double& center, double& width) {
+  auto [lo, hi] = std::minmax_element(img.raw.begin(), img.raw.end());
+  const double a = img.map.physical(int32_t(*lo) - img.bias()), b = img.map.physical(int32_t(*hi) - img.bias());
+  center = (a + b) / 2;
+  width = std::max(b - a, 1e-9);
+}
+
+std::vector<uint8_t> window_image(const Image& img, double center, double width) {
+  std::vector<uint8_t> out(img.raw.size());
+  const double lo = center - width / 2;
+  for (size_t i = 0; i < img.raw.size(); ++i) {
+    const double v = img.map.physical(int32_t(img.raw[i]) - img.bias());
+    const double t = (v - lo) / width * 255.0;
+    out[i] = uint8_t(std::clamp(std::lround(t), 0L, 255L));
+  }
+  return out;
+}
+
+namespace {
+void png_append(png_structp png, png_bytep data, png_size_t n) {
+  auto* s = static_cast<std::string*>(png_get_io_ptr(png));
+  s->append(reinterpret_cast<const char*>(data), n);
+}
+void png_flush_noop(png_structp) {}
+}  // namespace
+
+void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray) {
+  std::string bytes;
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png ? png_create_info_struct(png) : nullptr;
+  if (!png || !info) {
+    png_destroy_write_struct(&png, &info);
+    throw Error(path + ": cannot initialise PNG writer");
+  }
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    throw Error(path + ": PNG encoding failed");
+  }
+  png_set_write_fn(png, &bytes, png_append, png_flush_noop);
+  png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(png, info);
+  for (int r = 0; r < height; ++r)
+    png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * size_t(width)));
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+  write_file_atomic(path, bytes);
+}
+
+namespace {
+std::string pixel_values_le(const Image& img) {
+  std::string data(img.raw.size() * 2, '\0');
+  for (size_t i = 0; i < img.raw.size(); ++i) {
+    const uint16_t v = uint16_t(int32_t(img.raw[i]) - img.bias());  // two's complement for int16
+    data[2 * i] = char(v & 0xff);
+    data[2 * i + 1] = char(v >> 8);
+  }
+  return data;
+}
+}  // namespace
+
+void write_npy(const std::string& path, const Image& img) {
+  std::ostringstream h;
+  h << "{'descr': '" << (img.type == ValueType::I16 ? "<i2" : "<u2") << "', 'fortran_order': False, 'shape': ("
+    << img.height << ", " << img.width << "), }";
+  std::string header = h.str();
+  const size_t total = 10 + header.size() + 1;
+  header.append((64 - total % 64) % 64, ' ');
+  header.push_back('\n');
+  std::string out("\x93NUMPY\x01\x00", 8);
+  out.push_back(char(header.size() & 0xff));
+  out.push_back(char(header.size() >> 8));
+  out += header;
+  out += pixel_values_le(img);
+  write_file_atomic(path, out);
+}
+
+void write_nrrd(const std::string& path, const Image& img) {
+  std::ostringstream h;
+  h << "NRRD0004\n# mipcast projection\ntype: " << (img.type == ValueType::I16 ? "short" : "ushort")
+    << "\ndimension: 2\nsizes: " << img.width << " " << img.height << "\nendian: little\nencoding: raw\n";
+  if (!img.map.exact) h << "# physical = value * " << img.map.slope << " + " << img.map.intercept << "\n";
+  h << "\n";
+  write_file_atomic(path, h.str() + pixel_values_le(img));
+}
+
+}  // namespace mipcast

@@ -1,0 +1,81 @@
+#include "mipcast/volume.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+
+namespace mipcast {
+
+namespace {
+std::atomic<size_t> g_memory_limit{0};
+
+size_t available_memory() {
+  std::ifstream in("/proc/meminfo");
+  std::string key;
+  size_t kb = 0;
+  std::string unit;
+  while (in >> key >> kb >> unit) {
+    if (key == "MemAvailable:") return kb * 1024;
+  }
+  long pages = sysconf(_SC_AVPHYS_PAGES);
+  long page = sysconf(_SC_PAGESIZE);
+  if (pages > 0 && page > 0) return size_t(pages) * size_t(page);
+  return size_t(8) << 30;
+}
+}  // namespace
+
+size_t memory_limit() {
+  size_t v = g_memory_limit.load();
+  return v ? v : available_memory();
+}
+
+void set_memory_limit(size_t bytes) { g_memory_limit.store(bytes); }
+
+const char* type_name(ValueType t) { return t == ValueType::I16 ? "int16" : "uint16"; }
+
+void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t bytes_per_voxel) {
+  std::ostringstream dims;
+  dims << d[0] << "x" << d[1] << "x" << d[2];
+  for (int a = 0; a < 3; ++a) {
+    if (d[a] < 2)
+      throw Error(name + ": dims " + dims.str() + " invalid: every axis needs at least 2 voxels");
+  }
+  // Overflow-safe product: each axis <= 2^20 and <= 8 bytes a voxel keep the total below 2^64.
+  constexpr int64_t kMaxAxis = int64_t(1) << 20;
+  for (int a = 0; a < 3; ++a) {
+    if (d[a] > kMaxAxis)
+      throw Error(name + ": dims " + dims.str() + " absurd: an axis exceeds " + std::to_string(kMaxAxis) +
+                  " voxels");
+  }
+  const uint64_t bytes = uint64_t(d[0]) * d[1] * d[2] * bytes_per_voxel;
+  const size_t limit = memory_limit();
+  if (bytes > limit) {
+    std::ostringstream msg;
+    msg << name << ": dims " << dims.str() << " need " << bytes << " bytes, more than the memory limit of "
+        << limit << " bytes";
+    throw Error(msg.str());
+  }
+}
+
+void Volume::allocate(const std::string& name) {
+  check_dims(name, dims, sizeof(uint16_t));
+  raw.assign(voxel_count(), 0);
+}
+
+void Volume::update_range() {
+  if (raw.empty()) {
+    min_raw = max_raw = 0;
+    return;
+  }
+  auto [lo, hi] = std::minmax_element(raw.begin(), raw.end());
+  min_raw = *lo;
+  max_raw = *hi;
+}
+
+}  // namespace mipcast

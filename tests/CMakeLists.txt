@@ -1,0 +1,18 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_executable(mipcast_tests
+  test_geometry.cpp
+  test_reference.cpp
+  test_readers.cpp
+  test_datasets.cpp
+  test_cli.cpp
+)
+target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
+target_include_directories(mipcast_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})
+target_link_libraries(mipcast_tests PRIVATE mipcast_io ${ITK_LIBRARIES} GTest::gtest_main)
+target_compile_definitions(mipcast_tests PRIVATE
+  MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
+  MIPCAST_EXE="$<TARGET_FILE:mipcast>")
+add_dependencies(mipcast_tests mipcast)
+gtest_discover_tests(mipcast_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -1,0 +1,165 @@
+// The mipcast command end to end: success paths and bad input (one-line error, non-zero exit, no output file).
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct RunResult {
+  int status;
+  std::string out, err;
+};
+
+RunResult run(const std::string& args, const fs::path& dir) {
+  const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
+  const std::string cmd = std::string(MIPCAST_EXE) + " " + args + " >" + out + " 2>" + err + " </dev/null";
+  const int rc = std::system(cmd.c_str());
+  auto slurp = [](const std::string& p) {
+    std::ifstream in(p);
+    return std::string((std::istreambuf_iterator<char>(in)), {});
+  };
+  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : 128, slurp(out), slurp(err)};
+}
+
+// Counts stderr lines that are not progress or load messages.
+int error_lines(const std::string& err) {
+  std::istringstream in(err);
+  std::string line;
+  int n = 0;
+  while (std::getline(in, line))
+    if (line.rfind("mipcast: error:", 0) == 0) ++n;
+  return n;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override { dir = mipcast::test::temp_dir(::testing::UnitTest::GetInstance()->current_test_info()->name()); }
+  // Expects failure with one error line mentioning `needle`, and no file at `out`.
+  void expect_failure(const std::string& args, const std::string& needle) {
+    const fs::path out = dir / "out.png";
+    const RunResult r = run(args + " -o " + out.string(), dir);
+    EXPECT_NE(r.status, 0) << args;
+    EXPECT_EQ(error_lines(r.err), 1) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(needle), std::string::npos) << args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(out)) << args;
+    for (const auto& e : fs::directory_iterator(dir))
+      EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "temporary file left: " << e.path();
+  }
+  fs::path dir;
+};
+
+void write_bytes(const fs::path& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
+
+}  // namespace
+
+TEST_F(Cli, RenderWritesPngAndValues) {
+  const RunResult r = run("render phantom:32x24x20 --azimuth 30 --elevation 10 --size 40x30 -o " + (dir / "a.png").string() +
+                        " --values " + (dir / "a.npy").string(),
+                    dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  std::ifstream png(dir / "a.png", std::ios::binary);
+  char sig[8];
+  png.read(sig, 8);
+  EXPECT_EQ(std::string(sig + 1, 3), "PNG");
+  EXPECT_EQ(fs::file_size(dir / "a.npy"), 128u + 40 * 30 * 2);
+}
+
+TEST_F(Cli, InfoDescribesVolume) {
+  const RunResult r = run("info phantom:20x22x24", dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("dims 20x22x24"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("int16"), std::string::npos);
+}
+
+TEST_F(Cli, RotateWritesFramesAndTiming) {
+  const RunResult r = run("rotate phantom:24 --frames 4 --size 24x24 -o " + (dir / "movie").string(), dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (int i = 0; i < 4; ++i) EXPECT_TRUE(fs::exists(dir / "movie" / ("frame_000" + std::to_string(i) + ".png")));
+  EXPECT_NE(r.out.find("min"), std::string::npos);
+  EXPECT_NE(r.out.find("avg"), std::string::npos);
+}
+
+TEST_F(Cli, MissingFile) { expect_failure("render " + (dir / "nope.nii").string(), "no such file"); }
+
+TEST_F(Cli, EmptyDirectory) {
+  fs::create_directories(dir / "empty");
+  expect_failure("render " + (dir / "empty").string(), "empty");
+}
+
+TEST_F(Cli, DirectoryWithoutDicom) {
+  fs::create_directories(dir / "junk");
+  write_bytes(dir / "junk" / "a.txt", "hello");
+  write_bytes(dir / "junk" / "b.bin", std::string(1000, '\1'));
+  expect_failure("render " + (dir / "junk").string(), "no DICOM series");
+}
+
+TEST_F(Cli, TruncatedRaw) {
+  write_bytes(dir / "v.raw", std::string(100, '\0'));
+  expect_failure("render " + (dir / "v.raw").string() + " --raw-dims 10,10,10 --raw-type u8 --spacing 1,1,1",
+                 "does not match");
+}
+
+TEST_F(Cli, TruncatedMetaImage) {
+  write_bytes(dir / "t.mha",
+              "ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_SHORT\nElementDataFile = LOCAL\n" +
+                  std::string(50, '\0'));
+  expect_failure("render " + (dir / "t.mha").string(), "t.mha");
+}
+
+TEST_F(Cli, DetachedHeaderDimsDisagreeWithData) {
+  write_bytes(dir / "d.raw", std::string(2 * 4 * 4 * 4, '\0'));
+  write_bytes(dir / "d.nhdr",
+              "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 40\nendian: little\nencoding: raw\ndata file: d.raw\n");
+  expect_failure("render " + (dir / "d.nhdr").string(), "d.nhdr");
+}
+
+TEST_F(Cli, TruncatedGzipNifti) {
+  // A valid header followed by a cut-off gzip stream.
+  write_bytes(dir / "x.nii.gz", std::string("\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03", 10) + std::string(20, 'x'));
+  expect_failure("render " + (dir / "x.nii.gz").string(), "x.nii.gz");
+}
+
+TEST_F(Cli, ZeroAndAbsurdDims) {
+  write_bytes(dir / "v.raw", std::string(16, '\0'));
+  expect_failure("render " + (dir / "v.raw").string() + " --raw-dims 0,4,4 --raw-type u8 --spacing 1,1,1",
+                 "at least 2 voxels");
+  expect_failure("render " + (dir / "v.raw").string() +
+                     " --raw-dims 999999999,999999999,999999999 --raw-type u16le --spacing 1,1,1",
+                 "absurd");
+  expect_failure("render phantom:100000x100000x100000", "memory limit");
+  write_bytes(dir / "big.mha",
+              "ObjectType = Image\nNDims = 3\nDimSize = 1000000 1000000 1000000\nElementType = MET_SHORT\n"
+              "ElementDataFile = LOCAL\n");
+  expect_failure("render " + (dir / "big.mha").string(), "big.mha");
+}
+
+TEST_F(Cli, UnknownRawType) {
+  write_bytes(dir / "v.raw", std::string(64, '\0'));
+  expect_failure("render " + (dir / "v.raw").string() + " --raw-dims 4,4,4 --raw-type q12 --spacing 1,1,1",
+                 "unknown type");
+}
+
+TEST_F(Cli, BadOptionValues) {
+  expect_failure("render phantom:16 --azimuth abc", "azimuth");
+  expect_failure("render phantom:16 --size 0x10", "--size");
+  expect_failure("render phantom:16 --size 12xx", "--size");
+  expect_failure("render phantom:16 --zoom -1", "--zoom");
+  expect_failure("render phantom:16 --window 10", "--window");
+  expect_failure("render phantom:16 --window 10,0", "--window");
+  expect_failure("render phantom:16 --spacing 1,0,1", "--spacing");
+  expect_failure("render phantom:16 --values " + (dir / "v.txt").string(), "--values");
+  expect_failure("render phantom:16 --no-such-option", "no-such-option");
+}
+
+TEST_F(Cli, OutputDirectoryMissing) {
+  const RunResult r = run("render phantom:16 -o " + (dir / "missing" / "a.png").string(), dir);
+  EXPECT_NE(r.status, 0);
+  EXPECT_EQ(error_lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "missing"));
+}

@@ -1,0 +1,348 @@
+// Every reader on small files the test writes itself.
+#include <gtest/gtest.h>
+#include <itkGDCMImageIO.h>
+#include <itkImage.h>
+#include <itkImageFileWriter.h>
+#include <itkMetaDataObject.h>
+#include <itkMetaImageIO.h>
+#include <itkNiftiImageIO.h>
+#include <itkNrrdImageIO.h>
+
+#include <cstring>
+#include <fstream>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "test_util.hpp"
+
+using namespace mipcast;
+namespace fs = std::filesystem;
+
+namespace {
+
+using Image3 = itk::Image<int16_t, 3>;
+
+// Voxel value at file index (x, y, z).
+int16_t pattern(int x, int y, int z) { return int16_t(x + 10 * y + 100 * z - 300); }
+
+Image3::Pointer make_itk(int nx, int ny, int nz, std::array<double, 3> spacing) {
+  auto img = Image3::New();
+  Image3::RegionType region;
+  region.SetSize({{unsigned(nx), unsigned(ny), unsigned(nz)}});
+  img->SetRegions(region);
+  img->Allocate();
+  img->SetSpacing(spacing.data());
+  for (int z = 0; z < nz; ++z)
+    for (int y = 0; y < ny; ++y)
+      for (int x = 0; x < nx; ++x) img->SetPixel({{x, y, z}}, pattern(x, y, z));
+  return img;
+}
+
+template <class I>
+void set_io_for(typename itk::ImageFileWriter<I>::Pointer w, const std::string& path) {
+  if (path.find(".nii") != std::string::npos) w->SetImageIO(itk::NiftiImageIO::New());
+  else if (path.find(".nrrd") != std::string::npos || path.find(".nhdr") != std::string::npos)
+    w->SetImageIO(itk::NrrdImageIO::New());
+  else w->SetImageIO(itk::MetaImageIO::New());
+}
+
+void write_itk(Image3::Pointer img, const std::string& path, bool compress) {
+  auto w = itk::ImageFileWriter<Image3>::New();
+  set_io_for<Image3>(w, path);
+  w->SetInput(img);
+  w->SetFileName(path);
+  w->SetUseCompression(compress);
+  w->Update();
+}
+
+Loaded load1(const std::string& path, const LoadOptions& o = {}) { return load_volume({path}, o); }
+
+}  // namespace
+
+TEST(Readers, MetaImageNrrdAndNiftiViaItk) {
+  const auto dir = test::temp_dir("itk");
+  auto img = make_itk(6, 5, 4, {0.5, 0.75, 2.0});
+  const std::string files[] = {"a.mha", "b.mhd", "c.nrrd", "d.nhdr", "e.nii", "f.nii.gz"};
+  for (int i = 0; i < 6; ++i) {
+    const std::string path = (dir / files[i]).string();
+    write_itk(img, path, i % 2 == 0);
+    const Loaded l = load1(path);
+    SCOPED_TRACE(path);
+    EXPECT_EQ(l.volume.dims, (std::array<int64_t, 3>{6, 5, 4}));
+    EXPECT_NEAR(l.volume.spacing[0], 0.5, 1e-6);
+    EXPECT_NEAR(l.volume.spacing[1], 0.75, 1e-6);
+    EXPECT_NEAR(l.volume.spacing[2], 2.0, 1e-6);
+    EXPECT_EQ(l.volume.type, ValueType::I16);
+    EXPECT_TRUE(l.volume.map.exact);
+    EXPECT_EQ(l.volume.value(l.volume.at(3, 2, 1)), pattern(3, 2, 1));
+    EXPECT_EQ(l.volume.value(l.volume.min_raw), pattern(0, 0, 0));
+    EXPECT_EQ(l.volume.value(l.volume.max_raw), pattern(5, 4, 3));
+  }
+}
+
+TEST(Readers, FlippedAndPermutedAxesAreCanonicalised) {
+  const auto dir = test::temp_dir("orient");
+  auto img = make_itk(6, 5, 4, {0.5, 0.75, 2.0});
+  // File axis 0 runs toward Anterior (-y), axis 1 toward Superior (+z), axis 2 toward Right (-x).
+  Image3::DirectionType d;
+  d.Fill(0);
+  d[1][0] = -1;
+  d[2][1] = 1;
+  d[0][2] = -1;
+  img->SetDirection(d);
+  const std::string path = (dir / "o.mha").string();
+  write_itk(img, path, false);
+  const Loaded l = load1(path);
+  EXPECT_EQ(l.info.axis_to_canonical, (std::array<int, 3>{1, 2, 0}));
+  EXPECT_EQ(l.info.flipped, (std::array<bool, 3>{true, false, true}));
+  EXPECT_EQ(l.volume.dims, (std::array<int64_t, 3>{4, 6, 5}));
+  EXPECT_NEAR(l.volume.spacing[0], 2.0, 1e-6);
+  EXPECT_NEAR(l.volume.spacing[1], 0.5, 1e-6);
+  EXPECT_NEAR(l.volume.spacing[2], 0.75, 1e-6);
+  // Canonical (i, j, k) = file (x = 5 - j, y = k, z = 3 - i).
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 6; ++j)
+      for (int k = 0; k < 5; ++k) ASSERT_EQ(l.volume.value(l.volume.at(i, j, k)), pattern(5 - j, k, 3 - i));
+  EXPECT_NEAR(l.info.obliquity_deg, 0, 1e-9);
+}
+
+TEST(Readers, ObliqueDirectionIsSnappedAndReported) {
+  const auto dir = test::temp_dir("oblique");
+  auto img = make_itk(6, 5, 4, {1, 1, 1});
+  const double a = 10 * M_PI / 180;
+  Image3::DirectionType d;
+  d.SetIdentity();
+  d[0][0] = std::cos(a);
+  d[1][0] = std::sin(a);
+  d[0][1] = -std::sin(a);
+  d[1][1] = std::cos(a);
+  img->SetDirection(d);
+  const std::string path = (dir / "o.nrrd").string();
+  write_itk(img, path, false);
+  const Loaded l = load1(path);
+  EXPECT_NEAR(l.info.obliquity_deg, 10, 1e-3);
+  EXPECT_EQ(l.info.axis_to_canonical, (std::array<int, 3>{0, 1, 2}));
+  ASSERT_FALSE(l.info.warnings.empty());
+}
+
+TEST(Readers, NiftiScaleSlopeAndIntercept) {
+  const auto dir = test::temp_dir("nifti");
+  // A hand-made NIfTI-1 header: int16 data, scl_slope 2, scl_inter -100, sform = diag(-1, -1, 1.5) (RAS).
+  char hdr[352] = {};
+  auto put32 = [&](int off, int32_t v) { std::memcpy(hdr + off, &v, 4); };
+  auto put16 = [&](int off, int16_t v) { std::memcpy(hdr + off, &v, 2); };
+  auto putf = [&](int off, float v) { std::memcpy(hdr + off, &v, 4); };
+  put32(0, 348);
+  const int16_t dim[8] = {3, 4, 3, 2, 1, 1, 1, 1};
+  for (int i = 0; i < 8; ++i) put16(40 + 2 * i, dim[i]);
+  put16(70, 4);   // DT_INT16
+  put16(72, 16);  // bitpix
+  const float pixdim[8] = {1, 1, 1, 1.5, 1, 1, 1, 1};
+  for (int i = 0; i < 8; ++i) putf(76 + 4 * i, pixdim[i]);
+  putf(108, 352);  // vox_offset
+  putf(112, 2.0f);
+  putf(116, -100.0f);
+  put16(254, 1);  // sform_code
+  putf(280, -1);
+  putf(296 + 4, -1);
+  putf(312 + 8, 1.5f);
+  std::memcpy(hdr + 344, "n+1", 4);
+  std::string data(hdr, 352);
+  for (int i = 0; i < 24; ++i) {
+    const int16_t v = int16_t(i * 3);
+    data.append(reinterpret_cast<const char*>(&v), 2);
+  }
+  const std::string path = (dir / "s.nii").string();
+  std::ofstream(path, std::ios::binary) << data;
+  const Loaded l = load1(path);
+  EXPECT_EQ(l.volume.dims, (std::array<int64_t, 3>{4, 3, 2}));
+  EXPECT_NEAR(l.volume.spacing[2], 1.5, 1e-6);
+  // RAS diag(-1, -1, 1.5) is LPS identity: no flips. Physical value = stored * 2 - 100.
+  EXPECT_EQ(l.info.flipped, (std::array<bool, 3>{false, false, false}));
+  EXPECT_DOUBLE_EQ(l.volume.map.physical(l.volume.value(l.volume.at(1, 2, 1))), (1 + 4 * 2 + 12) * 3 * 2 - 100);
+  EXPECT_TRUE(l.volume.map.exact);
+}
+
+TEST(Readers, FloatValuesAreMappedLinearly) {
+  const auto dir = test::temp_dir("float");
+  auto img = itk::Image<float, 3>::New();
+  itk::Image<float, 3>::RegionType region;
+  region.SetSize({{4, 4, 4}});
+  img->SetRegions(region);
+  img->Allocate();
+  for (int z = 0; z < 4; ++z)
+    for (int y = 0; y < 4; ++y)
+      for (int x = 0; x < 4; ++x) img->SetPixel({{x, y, z}}, 0.25f * float(x + 4 * y + 16 * z) - 3.0f);
+  auto w = itk::ImageFileWriter<itk::Image<float, 3>>::New();
+  w->SetInput(img);
+  const std::string path = (dir / "f.mha").string();
+  set_io_for<itk::Image<float, 3>>(w, path);
+  w->SetFileName(path);
+  w->Update();
+  const Loaded l = load1(path);
+  EXPECT_FALSE(l.volume.map.exact);
+  EXPECT_NEAR(l.volume.map.physical(l.volume.value(l.volume.min_raw)), -3.0, 1e-9);
+  EXPECT_NEAR(l.volume.map.physical(l.volume.value(l.volume.max_raw)), 12.75, 1e-9);
+  EXPECT_NEAR(l.volume.map.physical(l.volume.value(l.volume.at(1, 2, 3))), 0.25 * (1 + 8 + 48) - 3.0, 16.0 / 65535);
+}
+
+namespace {
+
+// Writes a DICOM series of `nz` axial slices with file names in reverse order of position. (The rescale of
+// real data is covered by the LIDC CT in test_datasets.)
+void write_dicom_series(const fs::path& dir, int nz, double dz, const std::string& uid, double tilt_dy = 0) {
+  using Image2 = itk::Image<int16_t, 2>;
+  for (int z = 0; z < nz; ++z) {
+    auto img = Image2::New();
+    Image2::RegionType region;
+    region.SetSize({{5, 4}});
+    img->SetRegions(region);
+    img->Allocate();
+    for (int y = 0; y < 4; ++y)
+      for (int x = 0; x < 5; ++x) img->SetPixel({{x, y}}, pattern(x, y, z));
+    const double sp[2] = {0.5, 0.5};
+    img->SetSpacing(sp);
+    auto io = itk::GDCMImageIO::New();
+    itk::MetaDataDictionary dict;
+    std::ostringstream ipp;
+    ipp << "-10\\" << (-20 + z * tilt_dy) << "\\" << (30 + z * dz);
+    itk::EncapsulateMetaData<std::string>(dict, "0020|0032", ipp.str());
+    itk::EncapsulateMetaData<std::string>(dict, "0020|0037", "1\\0\\0\\0\\1\\0");
+    itk::EncapsulateMetaData<std::string>(dict, "0028|0030", "0.5\\0.5");
+    itk::EncapsulateMetaData<std::string>(dict, "0020|000e", uid);
+    itk::EncapsulateMetaData<std::string>(dict, "0008|0060", "CT");
+    itk::EncapsulateMetaData<std::string>(dict, "0020|0013", std::to_string(z + 1));
+    img->SetMetaDataDictionary(dict);
+    io->KeepOriginalUIDOn();
+    auto w = itk::ImageFileWriter<Image2>::New();
+    w->SetInput(img);
+    w->SetImageIO(io);
+    // File names in reverse order of position: sorting must use ImagePositionPatient.
+    w->SetFileName((dir / ("img" + uid.substr(uid.size() - 1) + "_" + std::to_string(nz - z) + ".dcm")).string());
+    w->Update();
+  }
+}
+
+}  // namespace
+
+TEST(Readers, DicomSeriesSortedByPosition) {
+  const auto dir = test::temp_dir("dicom");
+  write_dicom_series(dir, 6, 2.5, "1.2.826.0.1.3680043.9.9999.1");
+  std::ofstream(dir / "notes.xml") << "<not dicom/>";
+  const Loaded l = load1(dir.string());
+  EXPECT_EQ(l.info.format, "DICOM");
+  EXPECT_EQ(l.volume.dims, (std::array<int64_t, 3>{5, 4, 6}));
+  EXPECT_NEAR(l.volume.spacing[2], 2.5, 1e-6);
+  EXPECT_NEAR(l.volume.spacing[0], 0.5, 1e-6);
+  for (int z = 0; z < 6; ++z) ASSERT_EQ(l.volume.value(l.volume.at(2, 3, z)), pattern(2, 3, z)) << z;
+  EXPECT_TRUE(l.info.warnings.empty());
+}
+
+TEST(Readers, DicomSeveralSeriesPicksLargestOrGiven) {
+  const auto dir = test::temp_dir("dicom2");
+  write_dicom_series(dir, 4, 1.0, "1.2.826.0.1.3680043.9.9999.2");
+  write_dicom_series(dir, 7, 1.0, "1.2.826.0.1.3680043.9.9999.3");
+  Loaded l = load1(dir.string());
+  EXPECT_EQ(l.volume.dims[2], 7);
+  EXPECT_EQ(l.info.series_count, 2);
+  ASSERT_FALSE(l.info.warnings.empty());
+  LoadOptions o;
+  o.series_uid = "1.2.826.0.1.3680043.9.9999.2";
+  l = load1(dir.string(), o);
+  EXPECT_EQ(l.volume.dims[2], 4);
+  o.series_uid = "1.2.3";
+  EXPECT_THROW(load1(dir.string(), o), Error);
+}
+
+TEST(Readers, DicomGantryTiltIsReported) {
+  const auto dir = test::temp_dir("dicom3");
+  write_dicom_series(dir, 5, 2.0, "1.2.826.0.1.3680043.9.9999.4", 0.5);
+  const Loaded l = load1(dir.string());
+  bool tilt = false;
+  for (const auto& w : l.info.warnings) tilt |= w.find("gantry tilt") != std::string::npos;
+  EXPECT_TRUE(tilt);
+}
+
+TEST(Readers, RawSingleFileAndSlices) {
+  const auto dir = test::temp_dir("raw");
+  // Big-endian uint16, 4x3x5.
+  std::string all;
+  fs::create_directories(dir / "slices");
+  for (int z = 0; z < 5; ++z) {
+    std::string slice;
+    for (int y = 0; y < 3; ++y)
+      for (int x = 0; x < 4; ++x) {
+        const uint16_t v = uint16_t(1000 + x + 4 * y + 12 * z);
+        slice.push_back(char(v >> 8));
+        slice.push_back(char(v & 0xff));
+      }
+    all += slice;
+    // Names whose plain lexical order is wrong: s.1 s.2 ... s.10 would sort s.10 first.
+    std::ofstream(dir / "slices" / ("s." + std::to_string(z * 5 + 1)), std::ios::binary) << slice;
+  }
+  std::ofstream(dir / "v.raw", std::ios::binary) << all;
+  LoadOptions o;
+  o.raw_dims = std::array<int64_t, 3>{4, 3, 5};
+  o.raw_type = "u16be";
+  o.spacing = std::array<double, 3>{1, 1, 2};
+  for (const fs::path& p : {dir / "v.raw", dir / "slices"}) {
+    const Loaded l = load1(p.string(), o);
+    EXPECT_EQ(l.volume.type, ValueType::U16);
+    EXPECT_EQ(l.volume.spacing[2], 2.0);
+    for (int z = 0; z < 5; ++z) ASSERT_EQ(l.volume.value(l.volume.at(3, 2, z)), 1000 + 3 + 8 + 12 * z) << p;
+  }
+  o.raw_type = "i16le";
+  const Loaded l = load1((dir / "v.raw").string(), o);
+  EXPECT_EQ(l.volume.type, ValueType::I16);
+  o.raw_type = "u17";
+  EXPECT_THROW(load1((dir / "v.raw").string(), o), Error);
+  o.raw_type = "u16";
+  EXPECT_THROW(load1((dir / "v.raw").string(), o), Error);
+  o.raw_type = "u8";
+  EXPECT_THROW(load1((dir / "v.raw").string(), o), Error);  // size mismatch
+}
+
+TEST(Readers, PhantomIsDeterministic) {
+  const Loaded a = load1("phantom:40x30x20"), b = load1("phantom:40x30x20");
+  EXPECT_EQ(a.volume.raw, b.volume.raw);
+  EXPECT_EQ(a.volume.dims, (std::array<int64_t, 3>{40, 30, 20}));
+  EXPECT_EQ(a.volume.type, ValueType::I16);
+  // Air, soft tissue, bone and contrast are all present.
+  EXPECT_LT(a.volume.value(a.volume.min_raw), -900);
+  EXPECT_GT(a.volume.value(a.volume.max_raw), 500);
+  EXPECT_THROW(load1("phantom:abc"), Error);
+  EXPECT_THROW(load1("phantom:1x5x5"), Error);
+}
+
+TEST(Writers, NpyAndNrrdHoldExactValues) {
+  const auto dir = test::temp_dir("writers");
+  Image img;
+  img.width = 3;
+  img.height = 2;
+  img.type = ValueType::I16;
+  img.raw = {0, 1, 32768, 32769, 65535, 100};
+  write_npy((dir / "a.npy").string(), img);
+  std::ifstream in(dir / "a.npy", std::ios::binary);
+  std::string s((std::istreambuf_iterator<char>(in)), {});
+  ASSERT_EQ(s.substr(0, 6), "\x93NUMPY");
+  const size_t hlen = uint8_t(s[8]) | (uint8_t(s[9]) << 8);
+  EXPECT_EQ((10 + hlen) % 64, 0u);
+  EXPECT_NE(s.find("'descr': '<i2'"), std::string::npos);
+  EXPECT_NE(s.find("'shape': (2, 3)"), std::string::npos);
+  const std::string data = s.substr(10 + hlen);
+  ASSERT_EQ(data.size(), 12u);
+  int16_t v[6];
+  std::memcpy(v, data.data(), 12);
+  EXPECT_EQ(v[0], -32768);
+  EXPECT_EQ(v[2], 0);
+  EXPECT_EQ(v[4], 32767);
+  write_nrrd((dir / "a.nrrd").string(), img);
+  std::ifstream nin(dir / "a.nrrd", std::ios::binary);
+  std::string n((std::istreambuf_iterator<char>(nin)), {});
+  EXPECT_NE(n.find("type: short\n"), std::string::npos);
+  EXPECT_NE(n.find("sizes: 3 2\n"), std::string::npos);
+  ASSERT_GE(n.size(), 12u);
+  EXPECT_EQ(n.substr(n.size() - 12), data);
+  // A 2-D image is not a volume: refused with a clear error.
+  EXPECT_THROW(load1((dir / "a.nrrd").string()), Error);
+}
