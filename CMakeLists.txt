@@ -26,8 +26,11 @@ add_library(mipcast_core
   src/volume/phantom.cpp
   src/render/geometry.cpp
   src/render/reference.cpp
+  src/render/engine.cpp
+  src/render/kernel.cpp
+  src/render/simd.cpp
 )
-target_include_directories(mipcast_core PUBLIC include)
+target_include_directories(mipcast_core PUBLIC include PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_core PUBLIC TBB::tbb hwy::hwy)
 
 add_library(mipcast_io

@@ -7,6 +7,7 @@ add_executable(mipcast_tests
   test_readers.cpp
   test_datasets.cpp
   test_cli.cpp
+  test_engine.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 target_include_directories(mipcast_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})

@@ -39,7 +39,9 @@ int error_lines(const std::string& err) {
 
 class Cli : public ::testing::Test {
  protected:
-  void SetUp() override { dir = mipcast::test::temp_dir(::testing::UnitTest::GetInstance()->current_test_info()->name()); }
+  void SetUp() override {
+    dir = mipcast::test::temp_dir(::testing::UnitTest::GetInstance()->current_test_info()->name());
+  }
   // Expects failure with one error line mentioning `needle`, and no file at `out`.
   void expect_failure(const std::string& args, const std::string& needle) {
     const fs::path out = dir / "out.png";
@@ -59,9 +61,9 @@ void write_bytes(const fs::path& p, const std::string& s) { std::ofstream(p, std
 }  // namespace
 
 TEST_F(Cli, RenderWritesPngAndValues) {
-  const RunResult r = run("render phantom:32x24x20 --azimuth 30 --elevation 10 --size 40x30 -o " + (dir / "a.png").string() +
-                        " --values " + (dir / "a.npy").string(),
-                    dir);
+  const RunResult r = run("render phantom:32x24x20 --azimuth 30 --elevation 10 --size 40x30 -o " +
+                              (dir / "a.png").string() + " --values " + (dir / "a.npy").string(),
+                          dir);
   ASSERT_EQ(r.status, 0) << r.err;
   std::ifstream png(dir / "a.png", std::ios::binary);
   char sig[8];

@@ -20,18 +20,56 @@ struct Expect {
   double obliquity_min, obliquity_max;
 };
 
+void PrintTo(const Expect& e, std::ostream* os) { *os << e.name; }
+
 std::vector<Expect> expectations() {
   LoadOptions raw;
   raw.raw_dims = std::array<int64_t, 3>{256, 256, 113};
   raw.raw_type = "u16be";
   raw.spacing = std::array<double, 3>{1, 1, 2};
   return {
-      {"lidc", {"lidc-idri-0001-ct-contrast/dicom"}, {}, {512, 512, 133}, {0.703125, 0.703125, 2.5}, -2048, 3071, true, 0, 0.01},
+      {"lidc",
+       {"lidc-idri-0001-ct-contrast/dicom"},
+       {},
+       {512, 512, 133},
+       {0.703125, 0.703125, 2.5},
+       -2048,
+       3071,
+       true,
+       0,
+       0.01},
       {"vs-seg", {"vs-seg-mr-t1/dicom"}, {}, {512, 512, 120}, {0.41, 0.41, 1.5}, 0, 1826, true, 0, 0.01},
       {"cthead", {"stanford-cthead/slices"}, raw, {256, 256, 113}, {1, 1, 2}, 0, 3272, true, 0, 0},
-      {"chris-mra", {"chris-mra-tof-8bit/chris_MRA.nii.gz"}, {}, {304, 364, 127}, {0.521, 0.521, 0.65}, 0, 254, true, 1, 10},
-      {"topcow-mra", {"topcow-cow-crops/example_input_dummy_mra.mha"}, {}, {140, 123, 34}, {0.297, 0.297, 0.6}, 13, 1149, false, 0.5, 10},
-      {"topcow-cta", {"topcow-cow-crops/example_input_dummy_cta.mha"}, {}, {94, 81, 32}, {0.439, 0.439, 0.7}, -1024, 1073, false, 0, 0.01},
+      {"chris-mra",
+       {"chris-mra-tof-8bit/chris_MRA.nii.gz"},
+       {},
+       {304, 364, 127},
+       {0.521, 0.521, 0.65},
+       0,
+       254,
+       true,
+       1,
+       10},
+      {"topcow-mra",
+       {"topcow-cow-crops/example_input_dummy_mra.mha"},
+       {},
+       {140, 123, 34},
+       {0.297, 0.297, 0.6},
+       13,
+       1149,
+       false,
+       0.5,
+       10},
+      {"topcow-cta",
+       {"topcow-cow-crops/example_input_dummy_cta.mha"},
+       {},
+       {94, 81, 32},
+       {0.439, 0.439, 0.7},
+       -1024,
+       1073,
+       false,
+       0,
+       0.01},
   };
 }
 
@@ -57,13 +95,12 @@ TEST_P(Dataset, MatchesManifest) {
   EXPECT_LE(l.info.obliquity_deg, e.obliquity_max);
 }
 
-INSTANTIATE_TEST_SUITE_P(Shared, Dataset, ::testing::ValuesIn(expectations()),
-                         [](const auto& info) {
-                           std::string n = info.param.name;
-                           for (char& c : n)
-                             if (c == '-') c = '_';
-                           return n;
-                         });
+INSTANTIATE_TEST_SUITE_P(Shared, Dataset, ::testing::ValuesIn(expectations()), [](const auto& info) {
+  std::string n = info.param.name;
+  for (char& c : n)
+    if (c == '-') c = '_';
+  return n;
+});
 
 TEST(DatasetOrientation, NiftiRasIsFlippedToLps) {
   const std::string root = test::datasets_dir();

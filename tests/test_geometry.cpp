@@ -120,12 +120,11 @@ TEST(Reference, AxisAlignedViewsEqualPlainMax) {
     bool flip_cols, flip_rows;
   };
   const Case cases[] = {
-      {0, 0, 1, 0, 2, false, true},      // coronal: columns along +x, rows down along -z
-      {90, 0, 0, 1, 2, false, true},     // sagittal from the patient's right... columns along +y
-      {180, 0, 1, 0, 2, true, true},     // from posterior: mirrored
-      {270, 0, 0, 1, 2, true, true},
-      {0, 90, 2, 0, 1, false, true},     // from above: rows down along -y
-      {0, -90, 2, 0, 1, false, false},   // axial from the feet: anterior (-y) up
+      {0, 0, 1, 0, 2, false, true},   // coronal: columns along +x, rows down along -z
+      {90, 0, 0, 1, 2, false, true},  // sagittal from the patient's right... columns along +y
+      {180, 0, 1, 0, 2, true, true},  // from posterior: mirrored
+      {270, 0, 0, 1, 2, true, true},   {0, 90, 2, 0, 1, false, true},  // from above: rows down along -y
+      {0, -90, 2, 0, 1, false, false},                                 // axial from the feet: anterior (-y) up
   };
   for (const Case& c : cases) {
     p.azimuth = c.t;
@@ -155,12 +154,15 @@ TEST(Reference, OppositeViewsAreMirrorImages) {
     int differ = 0;
     for (int r = 0; r < a.height; ++r)
       for (int c = 0; c < a.width; ++c) {
-        const int d = std::abs(int(a.raw[size_t(r) * a.width + c]) - int(b.raw[size_t(r) * b.width + (b.width - 1 - c)]));
+        const int d =
+            std::abs(int(a.raw[size_t(r) * a.width + c]) - int(b.raw[size_t(r) * b.width + (b.width - 1 - c)]));
         EXPECT_LE(d, 1) << t << " " << c << "," << r;
         differ += d != 0;
       }
     // Axis-aligned opposite views sample identical points; oblique ones may differ by rounding of 1 unit.
-    if (std::fmod(t, 90.0) == 0) EXPECT_EQ(differ, 0) << t;
-    else EXPECT_LT(differ, a.width * a.height / 50) << t;
+    if (std::fmod(t, 90.0) == 0)
+      EXPECT_EQ(differ, 0) << t;
+    else
+      EXPECT_LT(differ, a.width * a.height / 50) << t;
   }
 }

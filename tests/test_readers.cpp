@@ -40,10 +40,12 @@ Image3::Pointer make_itk(int nx, int ny, int nz, std::array<double, 3> spacing) 
 
 template <class I>
 void set_io_for(typename itk::ImageFileWriter<I>::Pointer w, const std::string& path) {
-  if (path.find(".nii") != std::string::npos) w->SetImageIO(itk::NiftiImageIO::New());
+  if (path.find(".nii") != std::string::npos)
+    w->SetImageIO(itk::NiftiImageIO::New());
   else if (path.find(".nrrd") != std::string::npos || path.find(".nhdr") != std::string::npos)
     w->SetImageIO(itk::NrrdImageIO::New());
-  else w->SetImageIO(itk::MetaImageIO::New());
+  else
+    w->SetImageIO(itk::MetaImageIO::New());
 }
 
 void write_itk(Image3::Pointer img, const std::string& path, bool compress) {

@@ -68,7 +68,8 @@ TEST(Sampling, BilinearWithinOneUnitOfExact) {
     const double wu = std::ldexp(double(pu), -kFracBits), wv = std::ldexp(double(pv), -kFracBits);
     const double exact = (1 - wv) * ((1 - wu) * v[0] + wu * v[1]) + wv * ((1 - wu) * v[2] + wu * v[3]);
     const uint16_t got = bilinear(v[0], v[1], v[2], v[3], weight_of(pu), weight_of(pv));
-    ASSERT_LE(std::abs(got - exact), 1.0) << v[0] << " " << v[1] << " " << v[2] << " " << v[3] << " " << wu << " " << wv;
+    ASSERT_LE(std::abs(got - exact), 1.0)
+        << v[0] << " " << v[1] << " " << v[2] << " " << v[3] << " " << wu << " " << wv;
   }
   EXPECT_EQ(bilinear(65535, 65535, 65535, 65535, 0.999999f, 0.999999f), 65535);
   EXPECT_EQ(bilinear(0, 65535, 0, 65535, 0.0f, 0.5f), 0);

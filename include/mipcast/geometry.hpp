@@ -40,9 +40,9 @@ struct ViewSetup {
   int width = 0, height = 0;
   double pixel = 0.0;  // mm
   Camera cam;
-  int m = 0;        // principal axis
+  int m = 0;          // principal axis
   int q[2] = {0, 0};  // in-plane axes, q[0] < q[1]
-  int64_t n_m = 0;  // number of planes along m
+  int64_t n_m = 0;    // number of planes along m
   int64_t E[2], Ec[2], Er[2], D[2];
   int64_t lim[2];  // (n_q - 1) << kFracBits
 

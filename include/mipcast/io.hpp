@@ -26,7 +26,7 @@ struct LoadInfo {
   std::array<std::array<double, 3>, 3> direction{};  // columns: file index axes in LPS
   std::array<int, 3> axis_to_canonical{0, 1, 2};     // file axis a becomes canonical axis axis_to_canonical[a]
   std::array<bool, 3> flipped{false, false, false};  // file axis a runs toward R, A or I and was flipped
-  double obliquity_deg = 0.0;                         // residual angle after snapping to the nearest axes
+  double obliquity_deg = 0.0;                        // residual angle after snapping to the nearest axes
   bool has_orientation = true;
   std::string series_uid;
   int series_count = 0;

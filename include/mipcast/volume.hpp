@@ -22,7 +22,7 @@ struct ValueMap {
 };
 
 struct Volume {
-  std::array<int64_t, 3> dims{0, 0, 0};        // nx, ny, nz (each >= 2)
+  std::array<int64_t, 3> dims{0, 0, 0};          // nx, ny, nz (each >= 2)
   std::array<double, 3> spacing{1.0, 1.0, 1.0};  // mm
   ValueType type = ValueType::U16;
   ValueMap map;
@@ -34,9 +34,7 @@ struct Volume {
   int32_t value(uint16_t r) const { return int32_t(r) - bias(); }
   uint16_t to_raw(int32_t v) const { return uint16_t(v + bias()); }
   size_t voxel_count() const { return size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]); }
-  size_t index(int64_t i, int64_t j, int64_t k) const {
-    return size_t((k * dims[1] + j) * dims[0] + i);
-  }
+  size_t index(int64_t i, int64_t j, int64_t k) const { return size_t((k * dims[1] + j) * dims[0] + i); }
   uint16_t at(int64_t i, int64_t j, int64_t k) const { return raw[index(i, j, k)]; }
   /// Allocates raw storage for dims (checked against overflow and the memory limit).
   void allocate(const std::string& name);

@@ -9,9 +9,11 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <memory>
 #include <regex>
 #include <sstream>
 
+#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 
@@ -52,6 +54,29 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+EngineOptions engine_options(const RenderOptions& r) {
+  EngineOptions o;
+  o.level = parse_level(r.engine);
+  o.block = r.block ? r.block : kDefaultBlock;
+  o.threads = r.threads;
+  if (o.block < 4 || o.block > 255) throw Error("--block: block size must be in 4..255");
+  if (o.threads < 0 || o.threads > 1024) throw Error("--threads: must be in 0..1024");
+  if (!r.simd.empty()) force_simd_target(r.simd);
+  return o;
+}
+
+/// Builds the engine and, for the block-based levels, releases the plain copy of the volume.
+std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
+  auto e = std::make_unique<Engine>(vol, o);
+  if (o.level != EngineLevel::Simple) {
+    std::cerr << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
+              << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
+              << " thread(s), SIMD " << simd_target() << "\n";
+    std::vector<uint16_t>().swap(vol.raw);
+  }
+  return e;
+}
+
 Loaded load(const InputOptions& in) {
   const auto t0 = std::chrono::steady_clock::now();
   Loaded l = load_volume(in.inputs, in.to_load_options());
@@ -80,16 +105,21 @@ void check_output_dir(const std::string& path) {
 
 void write_display(const std::string& path, const Image& img, const std::string& window) {
   double c, w;
-  if (window.empty()) default_window(img, c, w);
-  else parse_window(window, c, w);
+  if (window.empty())
+    default_window(img, c, w);
+  else
+    parse_window(window, c, w);
   write_png(path, img.width, img.height, window_image(img, c, w));
 }
 
 void write_values(const std::string& path, const Image& img) {
   const std::string ext = fs::path(path).extension().string();
-  if (ext == ".npy") write_npy(path, img);
-  else if (ext == ".nrrd") write_nrrd(path, img);
-  else throw Error(path + ": --values needs a .npy or .nrrd file name");
+  if (ext == ".npy")
+    write_npy(path, img);
+  else if (ext == ".nrrd")
+    write_nrrd(path, img);
+  else
+    throw Error(path + ": --values needs a .npy or .nrrd file name");
 }
 
 struct Timing {
@@ -103,12 +133,13 @@ struct Timing {
   }
 };
 
-int rotate(const Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
+int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
   if (frames < 1 || frames > 100000) throw Error("--frames: must be in 1..100000");
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
   ViewParams p = view_params(r);
+  const auto engine = make_engine(vol, engine_options(r));
   std::string window = r.window;
   double wc = 0, ww = 0;
   if (!window.empty()) parse_window(window, wc, ww);
@@ -118,7 +149,7 @@ int rotate(const Volume& vol, const RenderOptions& r, int frames, const std::str
     p.azimuth = 360.0 * i / frames;
     const ViewSetup view = make_view(vol.dims, vol.spacing, p);
     const auto t0 = std::chrono::steady_clock::now();
-    const Image img = render_reference(vol, view);
+    const Image img = engine->render(view);
     t.add(seconds_since(t0));
     // One window for the whole movie, from the first frame unless given.
     if (window.empty()) default_window(img, wc, ww);
@@ -129,9 +160,9 @@ int rotate(const Volume& vol, const RenderOptions& r, int frames, const std::str
     if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
   }
   if (tty) std::cerr << "\n";
-  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir << "; render time per frame: min "
-            << t.min * 1e3 << " ms, avg " << t.sum / t.n * 1e3 << " ms, max " << t.max * 1e3 << " ms ("
-            << t.n / t.sum << " frames/s)\n";
+  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir
+            << "; render time per frame: min " << t.min * 1e3 << " ms, avg " << t.sum / t.n * 1e3 << " ms, max "
+            << t.max * 1e3 << " ms (" << t.n / t.sum << " frames/s)\n";
   return 0;
 }
 
@@ -203,8 +234,9 @@ int cmd_info(const InputOptions& in) {
     std::cout << "canonical:   ";
     for (int a = 0; a < 3; ++a) {
       const int c = i.axis_to_canonical[a];
-      std::cout << "file axis " << a << " -> " << "ijk"[c] << " (toward " << axis_names[c][0] << ")"
-                << (i.flipped[a] ? " flipped" : "") << (a < 2 ? "; " : "\n");
+      std::cout << "file axis " << a << " -> "
+                << "ijk"[c] << " (toward " << axis_names[c][0] << ")" << (i.flipped[a] ? " flipped" : "")
+                << (a < 2 ? "; " : "\n");
     }
     std::cout << "obliquity:   " << i.obliquity_deg << " deg\n";
   } else {
@@ -215,6 +247,9 @@ int cmd_info(const InputOptions& in) {
   std::cout << "values:      " << v.map.physical(v.value(v.min_raw)) << " .. " << v.map.physical(v.value(v.max_raw))
             << (v.map.exact ? " (exact)" : " (mapped linearly to 16 bits)") << "\n";
   if (!v.map.exact) std::cout << "mapping:     physical = value * " << v.map.slope << " + " << v.map.intercept << "\n";
+  std::cout << "SIMD:        " << simd_target() << " (supported:";
+  for (const auto& t : supported_simd_targets()) std::cout << " " << t;
+  std::cout << ")\n";
   std::cout << "warnings:    " << i.warnings.size() << "\n";
   for (const auto& w : i.warnings) std::cout << "  - " << w << "\n";
   return 0;
@@ -231,10 +266,12 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   ViewParams p = view_params(r);
   double wc, ww;
   if (!r.window.empty()) parse_window(r.window, wc, ww);
-  const Loaded l = load(in);
+  const EngineOptions eo = engine_options(r);
+  Loaded l = load(in);
   const ViewSetup view = make_view(l.volume.dims, l.volume.spacing, p);
+  const auto engine = make_engine(l.volume, eo);
   const auto t0 = std::chrono::steady_clock::now();
-  const Image img = render_reference(l.volume, view);
+  const Image img = engine->render(view);
   std::cerr << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
             << seconds_since(t0) * 1e3 << " ms\n";
   write_display(r.output, img, r.window);
@@ -243,23 +280,23 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
 }
 
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
-  ViewParams p = view_params(r);
-  (void)p;
+  view_params(r);
+  engine_options(r);
   if (!r.window.empty()) {
     double c, w;
     parse_window(r.window, c, w);
   }
-  const Loaded l = load(in);
+  Loaded l = load(in);
   return rotate(l.volume, r, frames, dir);
 }
 
-int cmd_demo(const std::string& dir, int frames) {
+int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   InputOptions in;
   in.inputs = {"phantom:256"};
-  RenderOptions r;
+  RenderOptions r = engine;
   r.elevation = 20;
   std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
-  const Loaded l = load(in);
+  Loaded l = load(in);
   return rotate(l.volume, r, frames, dir);
 }
 

@@ -27,7 +27,7 @@ struct RenderOptions {
 int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);
-int cmd_demo(const std::string& dir, int frames);
+int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
 // Option parsing helpers (throw Error naming the option).
 std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);

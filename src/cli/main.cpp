@@ -17,9 +17,17 @@ void add_input(CLI::App* app, InputOptions& in) {
                   "phantom:N / phantom:NXxNYxNZ")
       ->required();
   app->add_option("--raw-dims", in.raw_dims, "Raw input dims X,Y,Z");
-  app->add_option("--raw-type", in.raw_type, "Raw voxel type: u8, i8, u16le, u16be, i16le, i16be, u32le, ..., f32le, f64be");
+  app->add_option("--raw-type", in.raw_type,
+                  "Raw voxel type: u8, i8, u16le, u16be, i16le, i16be, u32le, ..., f32le, f64be");
   app->add_option("--spacing", in.spacing, "Voxel spacing SX,SY,SZ in mm (required for raw, overrides files)");
   app->add_option("--series", in.series, "DICOM SeriesInstanceUID to read from a directory of several series");
+}
+
+void add_engine(CLI::App* app, RenderOptions& r) {
+  app->add_option("--engine", r.engine, "Engine level: simple, blocked, superscalar, skipping, parallel (default)");
+  app->add_option("--block", r.block, "Block edge in voxels (default 32)");
+  app->add_option("--threads", r.threads, "Worker threads for the parallel level (default: all cores)");
+  app->add_option("--simd", r.simd, "Force a SIMD target, e.g. AVX3, AVX2, SSE4 (default: the best available)");
 }
 
 void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
@@ -29,6 +37,7 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   auto* zoom = app->add_option("--zoom", r.zoom, "Zoom factor (1: the volume's diagonal fills the image)");
   app->add_option("--pixel-size", r.pixel_size, "Pixel size in mm (instead of --zoom)")->excludes(zoom);
   app->add_option("--window", r.window, "Display window CENTER,WIDTH in physical units (default: the image's range)");
+  add_engine(app, r);
 }
 
 }  // namespace
@@ -62,6 +71,7 @@ int main(int argc, char** argv) {
   std::string demo_dir = "out";
   demo->add_option("-o,--output", demo_dir, "Output directory (default ./out)");
   demo->add_option("--frames", frames, "Number of frames (default 36)");
+  add_engine(demo, r);
 
   try {
     app.parse(argc, argv);
@@ -79,7 +89,7 @@ int main(int argc, char** argv) {
     if (*info) return cmd_info(in);
     if (*render) return cmd_render(in, r);
     if (*rotate) return cmd_rotate(in, r, frames, dir);
-    if (*demo) return cmd_demo(demo_dir, frames);
+    if (*demo) return cmd_demo(demo_dir, frames, r);
   } catch (const Error& e) {
     std::cerr << "mipcast: error: " << e.what() << "\n";
     return 1;

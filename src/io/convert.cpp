@@ -35,8 +35,7 @@ void snap_orientation(LoadInfo& info) {
   if (info.obliquity_deg > 0.01) {
     std::ostringstream w;
     w.precision(3);
-    w << "oblique orientation: snapped to the nearest axes, residual " << info.obliquity_deg
-      << " deg (no resampling)";
+    w << "oblique orientation: snapped to the nearest axes, residual " << info.obliquity_deg << " deg (no resampling)";
     info.warnings.push_back(w.str());
   }
 }
@@ -122,9 +121,9 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
   out.update_range();
 }
 
-#define MIPCAST_CONVERT(T)                                                                                     \
-  template void convert_to_volume<T>(const T*, const std::array<int64_t, 3>&, const std::array<double, 3>&, \
-                                     LoadInfo&, Volume&);
+#define MIPCAST_CONVERT(T)                                                                                             \
+  template void convert_to_volume<T>(const T*, const std::array<int64_t, 3>&, const std::array<double, 3>&, LoadInfo&, \
+                                     Volume&);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

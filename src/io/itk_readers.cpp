@@ -37,18 +37,23 @@ std::string one_line(const itk::ExceptionObject& e) {
 size_t component_bytes(IOComponent c) {
   switch (c) {
     case IOComponent::UCHAR:
-    case IOComponent::CHAR: return 1;
+    case IOComponent::CHAR:
+      return 1;
     case IOComponent::USHORT:
-    case IOComponent::SHORT: return 2;
+    case IOComponent::SHORT:
+      return 2;
     case IOComponent::UINT:
     case IOComponent::INT:
-    case IOComponent::FLOAT: return 4;
+    case IOComponent::FLOAT:
+      return 4;
     case IOComponent::ULONG:
     case IOComponent::LONG:
     case IOComponent::ULONGLONG:
     case IOComponent::LONGLONG:
-    case IOComponent::DOUBLE: return 8;
-    default: return 0;
+    case IOComponent::DOUBLE:
+      return 8;
+    default:
+      return 0;
   }
 }
 
@@ -56,19 +61,30 @@ size_t component_bytes(IOComponent c) {
 template <class F>
 void with_component_type(IOComponent c, const std::string& path, F&& f) {
   switch (c) {
-    case IOComponent::UCHAR: return f(uint8_t{});
-    case IOComponent::CHAR: return f(int8_t{});
-    case IOComponent::USHORT: return f(uint16_t{});
-    case IOComponent::SHORT: return f(int16_t{});
-    case IOComponent::UINT: return f(uint32_t{});
-    case IOComponent::INT: return f(int32_t{});
+    case IOComponent::UCHAR:
+      return f(uint8_t{});
+    case IOComponent::CHAR:
+      return f(int8_t{});
+    case IOComponent::USHORT:
+      return f(uint16_t{});
+    case IOComponent::SHORT:
+      return f(int16_t{});
+    case IOComponent::UINT:
+      return f(uint32_t{});
+    case IOComponent::INT:
+      return f(int32_t{});
     case IOComponent::ULONG:
-    case IOComponent::ULONGLONG: return f(uint64_t{});
+    case IOComponent::ULONGLONG:
+      return f(uint64_t{});
     case IOComponent::LONG:
-    case IOComponent::LONGLONG: return f(int64_t{});
-    case IOComponent::FLOAT: return f(float{});
-    case IOComponent::DOUBLE: return f(double{});
-    default: throw Error(path + ": unsupported voxel type");
+    case IOComponent::LONGLONG:
+      return f(int64_t{});
+    case IOComponent::FLOAT:
+      return f(float{});
+    case IOComponent::DOUBLE:
+      return f(double{});
+    default:
+      throw Error(path + ": unsupported voxel type");
   }
 }
 
@@ -104,10 +120,14 @@ void quiet_itk() {
 Loaded read_itk_file(const std::string& path, const std::string& format) {
   quiet_itk();
   itk::ImageIOBase::Pointer io;
-  if (format == "NIfTI") io = itk::NiftiImageIO::New();
-  else if (format == "NRRD") io = itk::NrrdImageIO::New();
-  else if (format.rfind("DICOM", 0) == 0) io = itk::GDCMImageIO::New();
-  else io = itk::MetaImageIO::New();
+  if (format == "NIfTI")
+    io = itk::NiftiImageIO::New();
+  else if (format == "NRRD")
+    io = itk::NrrdImageIO::New();
+  else if (format.rfind("DICOM", 0) == 0)
+    io = itk::GDCMImageIO::New();
+  else
+    io = itk::MetaImageIO::New();
   Loaded out;
   LoadInfo& info = out.info;
   info.format = format;
@@ -267,8 +287,8 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     }
     if (gmax - gmin > 0.01 * sz + 1e-3) {
       std::ostringstream w;
-      w << "uneven slice gaps (" << gmin << ".." << gmax << " mm): slices rendered at equal steps of the mean "
-        << sz << " mm";
+      w << "uneven slice gaps (" << gmin << ".." << gmax << " mm): slices rendered at equal steps of the mean " << sz
+        << " mm";
       info.warnings.push_back(w.str());
     }
     std::array<double, 3> delta;

@@ -71,8 +71,9 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
     } else {
       std::ifstream f(in, std::ios::binary);
       if (!f) throw Error(in + ": cannot open file");
-      throw Error(in + ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
-                       "with --raw-dims/--raw-type/--spacing)");
+      throw Error(in +
+                  ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
+                  "with --raw-dims/--raw-type/--spacing)");
     }
     if (opt.spacing && out.info.format != "raw") {
       for (int a = 0; a < 3; ++a) out.volume.spacing[out.info.axis_to_canonical[a]] = (*opt.spacing)[a];

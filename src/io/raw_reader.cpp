@@ -25,13 +25,13 @@ RawType parse_raw_type(const std::string& s) {
   static const std::regex re(R"((u8|i8|u16|i16|u32|i32|f32|f64)(le|be)?)");
   std::smatch m;
   if (!std::regex_match(s, m, re))
-    throw Error("--raw-type: unknown type '" + s + "' (expected u8, i8, u16le, u16be, i16le, i16be, u32.., i32.., f32.., f64..)");
+    throw Error("--raw-type: unknown type '" + s +
+                "' (expected u8, i8, u16le, u16be, i16le, i16be, u32.., i32.., f32.., f64..)");
   RawType t;
   const std::string base = m[1];
   t.kind = base[0];
   t.bytes = std::stoi(base.substr(1)) / 8;
-  if (t.bytes > 1 && !m[2].matched)
-    throw Error("--raw-type: '" + s + "' needs an endianness suffix (le or be)");
+  if (t.bytes > 1 && !m[2].matched) throw Error("--raw-type: '" + s + "' needs an endianness suffix (le or be)");
   t.big_endian = m[2] == "be";
   return t;
 }
@@ -147,18 +147,26 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
   };
   switch (t.kind) {
     case 'u':
-      if (t.bytes == 1) run(uint8_t{});
-      else if (t.bytes == 2) run(uint16_t{});
-      else run(uint32_t{});
+      if (t.bytes == 1)
+        run(uint8_t{});
+      else if (t.bytes == 2)
+        run(uint16_t{});
+      else
+        run(uint32_t{});
       break;
     case 'i':
-      if (t.bytes == 1) run(int8_t{});
-      else if (t.bytes == 2) run(int16_t{});
-      else run(int32_t{});
+      if (t.bytes == 1)
+        run(int8_t{});
+      else if (t.bytes == 2)
+        run(int16_t{});
+      else
+        run(int32_t{});
       break;
     default:
-      if (t.bytes == 4) run(float{});
-      else run(double{});
+      if (t.bytes == 4)
+        run(float{});
+      else
+        run(double{});
   }
   return out;
 }

@@ -97,8 +97,7 @@ void write_png(const std::string& path, int width, int height, const std::vector
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_write_info(png, info);
-  for (int r = 0; r < height; ++r)
-    png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * size_t(width)));
+  for (int r = 0; r < height; ++r) png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * size_t(width)));
   png_write_end(png, nullptr);
   png_destroy_write_struct(&png, &info);
   write_file_atomic(path, bytes);

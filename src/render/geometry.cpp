@@ -11,10 +11,26 @@ namespace mipcast {
 void sincos_deg(double deg, double& s, double& c) {
   double a = std::fmod(deg, 360.0);
   if (a < 0) a += 360.0;
-  if (a == 0.0) { s = 0; c = 1; return; }
-  if (a == 90.0) { s = 1; c = 0; return; }
-  if (a == 180.0) { s = 0; c = -1; return; }
-  if (a == 270.0) { s = -1; c = 0; return; }
+  if (a == 0.0) {
+    s = 0;
+    c = 1;
+    return;
+  }
+  if (a == 90.0) {
+    s = 1;
+    c = 0;
+    return;
+  }
+  if (a == 180.0) {
+    s = 0;
+    c = -1;
+    return;
+  }
+  if (a == 270.0) {
+    s = -1;
+    c = 0;
+    return;
+  }
   const double rad = a * (M_PI / 180.0);
   s = std::sin(rad);
   c = std::cos(rad);

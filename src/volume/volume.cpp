@@ -43,22 +43,20 @@ void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t
   std::ostringstream dims;
   dims << d[0] << "x" << d[1] << "x" << d[2];
   for (int a = 0; a < 3; ++a) {
-    if (d[a] < 2)
-      throw Error(name + ": dims " + dims.str() + " invalid: every axis needs at least 2 voxels");
+    if (d[a] < 2) throw Error(name + ": dims " + dims.str() + " invalid: every axis needs at least 2 voxels");
   }
   // Overflow-safe product: each axis <= 2^20 and <= 8 bytes a voxel keep the total below 2^64.
   constexpr int64_t kMaxAxis = int64_t(1) << 20;
   for (int a = 0; a < 3; ++a) {
     if (d[a] > kMaxAxis)
-      throw Error(name + ": dims " + dims.str() + " absurd: an axis exceeds " + std::to_string(kMaxAxis) +
-                  " voxels");
+      throw Error(name + ": dims " + dims.str() + " absurd: an axis exceeds " + std::to_string(kMaxAxis) + " voxels");
   }
   const uint64_t bytes = uint64_t(d[0]) * d[1] * d[2] * bytes_per_voxel;
   const size_t limit = memory_limit();
   if (bytes > limit) {
     std::ostringstream msg;
-    msg << name << ": dims " << dims.str() << " need " << bytes << " bytes, more than the memory limit of "
-        << limit << " bytes";
+    msg << name << ": dims " << dims.str() << " need " << bytes << " bytes, more than the memory limit of " << limit
+        << " bytes";
     throw Error(msg.str());
   }
 }

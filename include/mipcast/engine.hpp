@@ -1,0 +1,78 @@
+#pragma once
+// The fast MIP engine: block-based ray casting over a bricked copy of the volume. Each level adds one
+// optimisation to the one before (docs/performance.md); every level gives the reference image bit for bit.
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mipcast/geometry.hpp"
+#include "mipcast/image.hpp"
+#include "mipcast/volume.hpp"
+
+namespace mipcast {
+
+enum class EngineLevel {
+  Simple,       // image-order ray casting over the plain volume (the reference renderer)
+  Blocked,      // cache-sized blocks with one voxel of overlap; rays cast block by block
+  Superscalar,  // + branch-free SIMD inner loop (Highway, dispatched at run time)
+  Skipping,     // + blocks in decreasing order of max; rays and blocks that cannot raise a pixel are skipped
+  Parallel,     // + worker threads taking blocks from a queue into private images, max-composed
+};
+
+const char* level_name(EngineLevel l);
+EngineLevel parse_level(const std::string& s);  // throws Error
+
+inline constexpr int kDefaultBlock = 32;
+
+struct EngineOptions {
+  EngineLevel level = EngineLevel::Parallel;
+  int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
+  int threads = 0;            // Parallel: 0 = all cores
+};
+
+/// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's max.
+struct BrickedVolume {
+  int B = 0;
+  std::array<int64_t, 3> dims{}, nblocks{};
+  std::array<double, 3> spacing{};
+  size_t block_elems = 0;  // (B+1)^3
+  std::vector<uint16_t> data;
+  std::vector<uint16_t> block_max;
+  uint16_t min_raw = 0;
+
+  static BrickedVolume build(const Volume& v, int B);
+  size_t block_index(int64_t bx, int64_t by, int64_t bz) const {
+    return size_t((bz * nblocks[1] + by) * nblocks[0] + bx);
+  }
+};
+
+/// Renders views of one volume. Construction bricks the volume (once); render() is const and may be called
+/// from several threads at once. The Simple level renders from `vol`, which must then outlive the engine.
+class Engine {
+ public:
+  Engine(const Volume& vol, const EngineOptions& opt);
+  ~Engine();
+  Image render(const ViewSetup& view) const;
+  const EngineOptions& options() const { return opt_; }
+  double bricking_seconds() const { return brick_seconds_; }
+  int threads() const;
+
+ private:
+  EngineOptions opt_;
+  const Volume* plain_ = nullptr;
+  ValueType type_;
+  ValueMap map_;
+  BrickedVolume bricks_;
+  double brick_seconds_ = 0;
+};
+
+/// The SIMD target the kernels run on ("AVX3", "AVX2", "SSE4", ...).
+std::string simd_target();
+/// Names of the SIMD targets this machine supports, best first.
+std::vector<std::string> supported_simd_targets();
+/// Restricts run-time dispatch to the named target (for tests and benchmarks); "" restores the default.
+void force_simd_target(const std::string& name);  // throws Error
+
+}  // namespace mipcast

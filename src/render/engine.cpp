@@ -1,0 +1,264 @@
+// Block traversal and scheduling of the fast engine. The geometry comes from ViewSetup (geometry.cpp),
+// the sampling from sampling.hpp (scalar) and kernel.cpp (SIMD); this file only decides which samples
+// each block takes, in which order blocks run, and on which thread.
+#include "mipcast/engine.hpp"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/info.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+
+#include "mipcast/error.hpp"
+#include "mipcast/reference.hpp"
+#include "mipcast/sampling.hpp"
+#include "src/render/segment.hpp"
+
+namespace mipcast {
+
+const char* level_name(EngineLevel l) {
+  switch (l) {
+    case EngineLevel::Simple:
+      return "simple";
+    case EngineLevel::Blocked:
+      return "blocked";
+    case EngineLevel::Superscalar:
+      return "superscalar";
+    case EngineLevel::Skipping:
+      return "skipping";
+    case EngineLevel::Parallel:
+      return "parallel";
+  }
+  return "?";
+}
+
+EngineLevel parse_level(const std::string& s) {
+  for (EngineLevel l : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
+                        EngineLevel::Parallel})
+    if (s == level_name(l)) return l;
+  throw Error("--engine: unknown level '" + s + "' (simple, blocked, superscalar, skipping, parallel)");
+}
+
+uint16_t cast_scalar(const Segment& s) {
+  uint16_t best = 0;
+  for (int32_t j = 0; j < s.count; ++j) {
+    const int64_t pu = s.p0[0] + j * s.d[0], pv = s.p0[1] + j * s.d[1];
+    const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
+    const uint16_t* p = s.block + iu * s.su + iv * s.sv + int64_t(s.k0 + j) * s.sm;
+    best = std::max(best, bilinear(p[0], p[s.su], p[s.sv], p[s.su + s.sv], weight_of(pu), weight_of(pv)));
+  }
+  return best;
+}
+
+BrickedVolume BrickedVolume::build(const Volume& v, int B) {
+  if (B < 4 || B > 255) throw Error("--block: block size must be in 4..255");
+  BrickedVolume bv;
+  bv.B = B;
+  bv.dims = v.dims;
+  bv.min_raw = v.min_raw;
+  bv.spacing = v.spacing;
+  for (int a = 0; a < 3; ++a) bv.nblocks[a] = std::max<int64_t>(1, (v.dims[a] - 2) / B + 1);  // ceil((n-1)/B)
+  const int64_t E = B + 1;
+  bv.block_elems = size_t(E * E * E);
+  const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
+  // Padding after the last block: a neighbour read with weight 0 may reach one row or plane past a block.
+  const size_t pad = size_t(2 * E * E + 64);
+  const size_t bytes = (nb * bv.block_elems + pad) * sizeof(uint16_t);
+  if (bytes > memory_limit())
+    throw Error("bricked volume: needs " + std::to_string(bytes) + " bytes, more than the memory limit of " +
+                std::to_string(memory_limit()) + " bytes");
+  bv.data.assign(nb * bv.block_elems + pad, 0);
+  bv.block_max.assign(nb, 0);
+  tbb::parallel_for(size_t(0), nb, [&](size_t b) {
+    const int64_t bx = int64_t(b) % bv.nblocks[0], by = (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                  bz = int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]);
+    const int64_t o[3] = {bx * B, by * B, bz * B};
+    const int64_t e[3] = {std::min(E, v.dims[0] - o[0]), std::min(E, v.dims[1] - o[1]), std::min(E, v.dims[2] - o[2])};
+    uint16_t* dst = bv.data.data() + b * bv.block_elems;
+    uint16_t mx = 0;
+    for (int64_t z = 0; z < e[2]; ++z)
+      for (int64_t y = 0; y < e[1]; ++y) {
+        const uint16_t* src = &v.raw[v.index(o[0], o[1] + y, o[2] + z)];
+        uint16_t* d = dst + (z * E + y) * E;
+        std::copy(src, src + e[0], d);
+        mx = std::max(mx, *std::max_element(src, src + e[0]));
+      }
+    bv.block_max[b] = mx;
+  });
+  return bv;
+}
+
+Engine::Engine(const Volume& vol, const EngineOptions& opt) : opt_(opt), type_(vol.type), map_(vol.map) {
+  if (opt_.threads < 0 || opt_.threads > 1024) throw Error("--threads: must be in 0..1024");
+  if (opt_.level == EngineLevel::Simple) {
+    plain_ = &vol;
+    return;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  bricks_ = BrickedVolume::build(vol, opt_.block);
+  brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Engine::~Engine() = default;
+
+int Engine::threads() const {
+  if (opt_.level != EngineLevel::Parallel) return 1;
+  return opt_.threads > 0 ? opt_.threads : tbb::info::default_concurrency();
+}
+
+namespace {
+
+int64_t clamp_i64(double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); }
+
+// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly: a floating-point estimate widened by
+// one on each side, then shrunk with integer checks (the valid k form one interval).
+void clip_range(int64_t base, int64_t d, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) {
+  if (ka > kb) return;
+  if (d == 0) {
+    if (base < lo || base > hi) kb = ka - 1;
+    return;
+  }
+  double t1 = double(lo - base) / double(d), t2 = double(hi - base) / double(d);
+  if (d < 0) std::swap(t1, t2);
+  ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
+  kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
+  auto ok = [&](int64_t k) {
+    const int64_t p = base + k * d;
+    return p >= lo && p <= hi;
+  };
+  while (ka <= kb && !ok(ka)) ++ka;
+  while (kb >= ka && !ok(kb)) --kb;
+}
+
+struct Traversal {
+  const BrickedVolume& bv;
+  const ViewSetup& view;
+  bool skip;
+  bool simd;
+  Vec3 C;
+  Vec3 spacing;
+
+  // Casts every ray of the image through block b into img.
+  void cast_block(size_t b, Image& img) const {
+    const int B = bv.B;
+    const uint16_t bmax = bv.block_max[b];
+    if (skip && bmax <= bv.min_raw) return;
+    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+    int64_t o[3], top[3];
+    for (int a = 0; a < 3; ++a) {
+      o[a] = bi[a] * B;
+      // The last block along an axis also owns the volume's last voxel plane.
+      top[a] = bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : o[a] + B;
+    }
+    const int m = view.m;
+    const int64_t k_lo = o[m], k_hi = bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : o[m] + B - 1;
+    int64_t lo[2], hi[2];
+    for (int s = 0; s < 2; ++s) {
+      const int q = view.q[s];
+      lo[s] = o[q] << kFracBits;
+      hi[s] = bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((o[q] + B) << kFracBits) - 1;
+    }
+    // Footprint: the block's corners projected onto the image, widened by a pixel.
+    double cmin = 1e300, cmax = -1e300, rmin = 1e300, rmax = -1e300;
+    for (int corner = 0; corner < 8; ++corner) {
+      double A = 0, Bu = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double X = double((corner >> a) & 1 ? top[a] : o[a]) * spacing[a] - C[a];
+        A += X * view.cam.r[a];
+        Bu += X * view.cam.u[a];
+      }
+      const double c = A / view.pixel + view.width / 2.0 - 0.5, r = view.height / 2.0 - 0.5 - Bu / view.pixel;
+      cmin = std::min(cmin, c);
+      cmax = std::max(cmax, c);
+      rmin = std::min(rmin, r);
+      rmax = std::max(rmax, r);
+    }
+    const int c0 = int(std::max(0.0, std::floor(cmin) - 1)), c1 = int(std::min(view.width - 1.0, std::ceil(cmax) + 1));
+    const int r0 = int(std::max(0.0, std::floor(rmin) - 1)), r1 = int(std::min(view.height - 1.0, std::ceil(rmax) + 1));
+    if (c0 > c1 || r0 > r1) return;
+    if (skip) {  // a block that cannot raise any pixel of its footprint is skipped outright
+      uint16_t fmin = 65535;
+      for (int r = r0; r <= r1; ++r)
+        for (int c = c0; c <= c1; ++c) fmin = std::min(fmin, img.raw[size_t(r) * img.width + c]);
+      if (bmax <= fmin) return;
+    }
+    const int64_t E = B + 1;
+    const int32_t stride[3] = {1, int32_t(E), int32_t(E * E)};
+    Segment seg;
+    seg.block = bv.data.data() + b * bv.block_elems;
+    seg.su = stride[view.q[0]];
+    seg.sv = stride[view.q[1]];
+    seg.sm = stride[m];
+    seg.d[0] = view.D[0];
+    seg.d[1] = view.D[1];
+    for (int r = r0; r <= r1; ++r) {
+      uint16_t* row = img.raw.data() + size_t(r) * img.width;
+      for (int c = c0; c <= c1; ++c) {
+        if (skip && bmax <= row[c]) continue;
+        int64_t ka = k_lo, kb = k_hi;
+        int64_t base[2];
+        for (int s = 0; s < 2; ++s) {
+          base[s] = view.E[s] + c * view.Ec[s] + r * view.Er[s];
+          clip_range(base[s], view.D[s], lo[s], hi[s], ka, kb);
+        }
+        if (ka > kb) continue;
+        for (int s = 0; s < 2; ++s) seg.p0[s] = base[s] + ka * view.D[s] - lo[s];
+        seg.k0 = int32_t(ka - k_lo);
+        seg.count = int32_t(kb - ka + 1);
+        const uint16_t v = simd ? cast_simd(seg) : cast_scalar(seg);
+        row[c] = std::max(row[c], v);
+      }
+    }
+  }
+};
+
+}  // namespace
+
+Image Engine::render(const ViewSetup& view) const {
+  if (opt_.level == EngineLevel::Simple) return render_reference(*plain_, view);
+  Image img;
+  img.width = view.width;
+  img.height = view.height;
+  img.type = type_;
+  img.map = map_;
+  img.raw.assign(size_t(view.width) * view.height, bricks_.min_raw);
+  Traversal t{bricks_, view, opt_.level >= EngineLevel::Skipping, opt_.level >= EngineLevel::Superscalar, {}, {}};
+  for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
+    t.spacing[a] = bricks_.spacing[a];
+    t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
+  }
+  const size_t nb = bricks_.block_max.size();
+  std::vector<size_t> order(nb);
+  std::iota(order.begin(), order.end(), size_t(0));
+  if (t.skip)
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return bricks_.block_max[a] > bricks_.block_max[b]; });
+  if (opt_.level != EngineLevel::Parallel) {
+    for (size_t b : order) t.cast_block(b, img);
+    return img;
+  }
+  const int nthreads = threads();
+  tbb::enumerable_thread_specific<Image> partial([&] { return img; });
+  std::atomic<size_t> next{0};
+  tbb::task_arena arena(nthreads);
+  arena.execute([&] {
+    tbb::parallel_for(
+        0, nthreads,
+        [&](int) {
+          Image& mine = partial.local();
+          for (size_t i = next.fetch_add(1); i < nb; i = next.fetch_add(1)) t.cast_block(order[i], mine);
+        },
+        tbb::simple_partitioner());
+  });
+  for (const Image& p : partial)
+    for (size_t i = 0; i < img.raw.size(); ++i) img.raw[i] = std::max(img.raw[i], p.raw[i]);
+  return img;
+}
+
+}  // namespace mipcast

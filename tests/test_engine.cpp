@@ -1,0 +1,169 @@
+// Every engine level, block size, SIMD target and thread count against the reference renderer, bit for bit.
+#include <gtest/gtest.h>
+
+#include <random>
+#include <thread>
+
+#include "mipcast/engine.hpp"
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "mipcast/reference.hpp"
+#include "test_util.hpp"
+
+using namespace mipcast;
+
+namespace {
+
+struct Shape {
+  std::array<int64_t, 3> dims;
+  std::array<double, 3> spacing;
+};
+
+std::vector<ViewParams> random_views(int n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0);
+  std::uniform_int_distribution<int> size(7, 70), special(0, 5);
+  std::vector<ViewParams> views;
+  for (int i = 0; i < n; ++i) {
+    ViewParams p;
+    p.azimuth = az(rng);
+    p.elevation = el(rng);
+    // Some views exactly axis-aligned or at elevation +-90.
+    switch (special(rng)) {
+      case 0:
+        p.azimuth = 90.0 * (i % 4);
+        p.elevation = 0;
+        break;
+      case 1:
+        p.elevation = (i % 2) ? 90 : -90;
+        break;
+      default:
+        break;
+    }
+    p.zoom = zoom(rng);
+    p.width = size(rng);
+    p.height = size(rng);
+    views.push_back(p);
+  }
+  return views;
+}
+
+void expect_same(const Image& a, const Image& b, const std::string& what) {
+  ASSERT_EQ(a.width, b.width);
+  ASSERT_EQ(a.height, b.height);
+  size_t diff = 0, first = 0;
+  for (size_t i = 0; i < a.raw.size(); ++i)
+    if (a.raw[i] != b.raw[i] && diff++ == 0) first = i;
+  ASSERT_EQ(diff, 0u) << what << ": " << diff << " pixels differ, first at (" << first % a.width << ", "
+                      << first / a.width << "): " << a.raw[first] << " vs " << b.raw[first];
+}
+
+const EngineLevel kLevels[] = {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
+                               EngineLevel::Parallel};
+
+}  // namespace
+
+TEST(Engine, EveryLevelMatchesReferenceOnRandomViews) {
+  const Shape shapes[] = {
+      {{37, 29, 23}, {0.9, 1.1, 1.6}},  // odd dims, anisotropic
+      {{20, 33, 9}, {0.5, 0.5, 2.5}},   // thick slices
+      {{5, 4, 3}, {1, 1, 1}},           // smaller than one block
+  };
+  int views = 0;
+  for (const Shape& sh : shapes) {
+    const Volume v = make_phantom(sh.dims, sh.spacing);
+    for (int B : {4, 7, 16, 32}) {
+      std::vector<std::unique_ptr<Engine>> engines;
+      for (EngineLevel l : kLevels) engines.push_back(std::make_unique<Engine>(v, EngineOptions{l, B, 2}));
+      for (const ViewParams& p : random_views(B == 16 ? 70 : 12, uint32_t(B * 1000 + sh.dims[0]))) {
+        const ViewSetup view = make_view(v.dims, v.spacing, p);
+        const Image ref = render_reference(v, view);
+        for (const auto& e : engines) {
+          std::ostringstream what;
+          what << level_name(e->options().level) << " B=" << B << " dims " << sh.dims[0] << "x" << sh.dims[1] << "x"
+               << sh.dims[2] << " az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom << " size "
+               << p.width << "x" << p.height;
+          expect_same(e->render(view), ref, what.str());
+        }
+        ++views;
+      }
+    }
+  }
+  EXPECT_GE(views, 200);
+}
+
+TEST(Engine, EverySimdTargetMatchesReference) {
+  const Volume v = make_phantom({41, 35, 30}, {0.8, 0.8, 1.2});
+  for (const std::string& target : supported_simd_targets()) {
+    force_simd_target(target);
+    ASSERT_EQ(simd_target(), target);
+    Engine e(v, {EngineLevel::Superscalar, 16, 1});
+    for (const ViewParams& p : random_views(25, 99)) {
+      const ViewSetup view = make_view(v.dims, v.spacing, p);
+      expect_same(e.render(view), render_reference(v, view), target);
+    }
+  }
+  force_simd_target("");
+  EXPECT_THROW(force_simd_target("NO_SUCH_TARGET"), Error);
+}
+
+TEST(Engine, ThreadCountsAndConcurrentRendersGiveTheSameImage) {
+  const Volume v = make_phantom({48, 40, 44});
+  Engine one(v, {EngineLevel::Parallel, 12, 1}), many(v, {EngineLevel::Parallel, 12, 4});
+  const auto views = random_views(16, 5);
+  std::vector<Image> ref;
+  for (const auto& p : views) ref.push_back(render_reference(v, make_view(v.dims, v.spacing, p)));
+  for (size_t i = 0; i < views.size(); ++i) {
+    const ViewSetup view = make_view(v.dims, v.spacing, views[i]);
+    expect_same(one.render(view), ref[i], "1 thread");
+    expect_same(many.render(view), ref[i], "4 threads");
+  }
+  // Several threads rendering the same engine at once.
+  std::vector<std::thread> pool;
+  std::vector<int> ok(4, 1);
+  for (int t = 0; t < 4; ++t)
+    pool.emplace_back([&, t] {
+      for (size_t i = t; i < views.size(); i += 2) {
+        const Image img = many.render(make_view(v.dims, v.spacing, views[i]));
+        if (img.raw != ref[i].raw) ok[t] = 0;
+      }
+    });
+  for (auto& th : pool) th.join();
+  for (int t = 0; t < 4; ++t) EXPECT_EQ(ok[t], 1) << t;
+}
+
+TEST(Engine, BricksHoldBlockMaxima) {
+  const Volume v = make_phantom({30, 20, 10});
+  const BrickedVolume b = BrickedVolume::build(v, 8);
+  EXPECT_EQ(b.nblocks, (std::array<int64_t, 3>{4, 3, 2}));
+  for (int64_t bz = 0; bz < 2; ++bz)
+    for (int64_t by = 0; by < 3; ++by)
+      for (int64_t bx = 0; bx < 4; ++bx) {
+        uint16_t mx = 0;
+        for (int64_t k = bz * 8; k <= std::min<int64_t>(bz * 8 + 8, 9); ++k)
+          for (int64_t j = by * 8; j <= std::min<int64_t>(by * 8 + 8, 19); ++j)
+            for (int64_t i = bx * 8; i <= std::min<int64_t>(bx * 8 + 8, 29); ++i) mx = std::max(mx, v.at(i, j, k));
+        EXPECT_EQ(b.block_max[b.block_index(bx, by, bz)], mx);
+      }
+  EXPECT_THROW(BrickedVolume::build(v, 2), Error);
+  EXPECT_THROW(BrickedVolume::build(v, 300), Error);
+}
+
+TEST(Engine, RealDatasetMatchesReference) {
+  const std::string root = test::datasets_dir();
+  if (root.empty()) GTEST_SKIP() << "no ../shared/datasets";
+  const Loaded l = load_volume({root + "/topcow-cow-crops/example_input_dummy_mra.mha"}, {});
+  const Loaded ct = load_volume({root + "/lidc-idri-0001-ct-contrast/dicom"}, {});
+  for (const Volume* v : {&l.volume, &ct.volume}) {
+    Engine e(*v, {EngineLevel::Parallel, kDefaultBlock, 2});
+    Engine s(*v, {EngineLevel::Superscalar, 24, 1});
+    int n = 0;
+    for (ViewParams p : random_views(v == &ct.volume ? 6 : 30, 3)) {
+      if (v == &ct.volume) p.width = p.height = 96;
+      const ViewSetup view = make_view(v->dims, v->spacing, p);
+      const Image ref = render_reference(*v, view);
+      expect_same(e.render(view), ref, "parallel view " + std::to_string(n));
+      expect_same(s.render(view), ref, "superscalar view " + std::to_string(n++));
+    }
+  }
+}
