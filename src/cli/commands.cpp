@@ -13,6 +13,11 @@
 #include <regex>
 #include <sstream>
 
+#include <tbb/blocked_range.h>
+#include <tbb/info.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
@@ -298,6 +303,132 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
   Loaded l = load(in);
   return rotate(l.volume, r, frames, dir);
+}
+
+}  // namespace mipcast::cli
+
+namespace mipcast::cli {
+
+namespace {
+
+struct LevelResult {
+  std::string name;
+  Timing t;
+};
+
+Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& base, int frames) {
+  Timing t;
+  ViewParams p = base;
+  for (int i = 0; i < frames; ++i) {
+    p.azimuth = 360.0 * i / frames;
+    const ViewSetup view = make_view(vol.dims, vol.spacing, p);
+    const auto t0 = std::chrono::steady_clock::now();
+    const Image img = e.render(view);
+    t.add(seconds_since(t0));
+  }
+  return t;
+}
+
+/// The physical floor: one streaming pass over the volume's memory (a plain max along z), all threads.
+double streaming_pass_ms(const Volume& v, int threads, int repeats) {
+  const size_t plane = size_t(v.dims[0]) * size_t(v.dims[1]);
+  std::vector<uint16_t> out(plane);
+  double best = 1e300;
+  tbb::task_arena arena(threads);
+  for (int rep = 0; rep < repeats; ++rep) {
+    const auto t0 = std::chrono::steady_clock::now();
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, plane, 4096), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t i = r.begin(); i < r.end(); ++i) out[i] = v.raw[i];
+        for (int64_t k = 1; k < v.dims[2]; ++k) {
+          const uint16_t* src = v.raw.data() + size_t(k) * plane;
+          for (size_t i = r.begin(); i < r.end(); ++i) out[i] = std::max(out[i], src[i]);
+        }
+      });
+    });
+    best = std::min(best, seconds_since(t0) * 1e3);
+  }
+  return best;
+}
+
+}  // namespace
+
+int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
+              const std::string& block_sizes, const std::string& csv) {
+  if (frames < 1 || frames > 10000) throw Error("--frames: must be in 1..10000");
+  const ViewParams p = view_params(r);
+  const EngineOptions base = engine_options(r);
+  std::vector<int> sizes;
+  if (!block_sizes.empty()) {
+    for (const auto& s : split(block_sizes, ',')) {
+      const int64_t b = parse_integer("--block-sizes", s);
+      if (b < 4 || b > 255) throw Error("--block-sizes: each size must be in 4..255");
+      sizes.push_back(int(b));
+    }
+  }
+  const Loaded l = load(in);
+  const Volume& vol = l.volume;
+  const ViewSetup first = make_view(vol.dims, vol.spacing, p);
+  const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();
+  std::cout << "mipcast bench: " << in.inputs.front() << " " << vol.dims[0] << "x" << vol.dims[1] << "x" << vol.dims[2]
+            << " at " << first.width << "x" << first.height << ", " << frames << " frames of a rotation about z (elevation "
+            << p.elevation << "), SIMD " << simd_target() << ", block " << base.block << ", " << threads
+            << " thread(s) for parallel\n";
+  std::ostringstream js;
+  js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
+     << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
+     << ", \"simd\": \"" << simd_target() << "\", \"threads\": " << threads;
+  std::cout << std::fixed << std::setprecision(2);
+  if (sizes.empty()) {
+    std::vector<LevelResult> res;
+    std::cout << "level         min ms    avg ms    max ms   speedup   total   (bricking ms)\n";
+    for (EngineLevel lvl : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
+                            EngineLevel::Parallel}) {
+      EngineOptions o = base;
+      o.level = lvl;
+      const Engine e(vol, o);
+      const Timing t = time_rotation(e, vol, p, frames);
+      const double avg = t.sum / t.n;
+      const double prev = res.empty() ? avg : res.back().t.sum / res.back().t.n;
+      const double simple = res.empty() ? avg : res.front().t.sum / res.front().t.n;
+      std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min * 1e3
+                << std::setw(10) << avg * 1e3 << std::setw(10) << t.max * 1e3 << std::setw(9) << prev / avg << "x"
+                << std::setw(7) << simple / avg << "x" << std::setw(10) << e.bricking_seconds() * 1e3 << "\n";
+      res.push_back({level_name(lvl), t});
+    }
+    const double floor_ms = streaming_pass_ms(vol, threads, 5), floor1 = streaming_pass_ms(vol, 1, 5);
+    const double par = res.back().t.sum / res.back().t.n * 1e3;
+    std::cout << "streaming pass over the volume (max along z): " << floor_ms << " ms with " << threads << " thread(s), "
+              << floor1 << " ms with 1; parallel avg = " << par / floor_ms << "x the floor\n";
+    js << ", \"levels\": [";
+    for (size_t i = 0; i < res.size(); ++i)
+      js << (i ? ", " : "") << "{\"level\": \"" << res[i].name << "\", \"min_ms\": " << res[i].t.min * 1e3
+         << ", \"avg_ms\": " << res[i].t.sum / res[i].t.n * 1e3 << ", \"max_ms\": " << res[i].t.max * 1e3 << "}";
+    js << "], \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1 << "}\n";
+  } else {
+    std::ostringstream c;
+    c << "block,min_ms,avg_ms,max_ms,bricking_ms\n";
+    std::cout << "block   min ms    avg ms    max ms   (bricking ms)\n";
+    js << ", \"level\": \"" << level_name(base.level) << "\", \"blocks\": [";
+    for (size_t i = 0; i < sizes.size(); ++i) {
+      EngineOptions o = base;
+      o.block = sizes[i];
+      const Engine e(vol, o);
+      const Timing t = time_rotation(e, vol, p, frames);
+      std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min * 1e3 << std::setw(10) << t.sum / t.n * 1e3
+                << std::setw(10) << t.max * 1e3 << std::setw(12) << e.bricking_seconds() * 1e3 << "\n";
+      c << sizes[i] << "," << t.min * 1e3 << "," << t.sum / t.n * 1e3 << "," << t.max * 1e3 << ","
+        << e.bricking_seconds() * 1e3 << "\n";
+      js << (i ? ", " : "") << "{\"block\": " << sizes[i] << ", \"min_ms\": " << t.min * 1e3
+         << ", \"avg_ms\": " << t.sum / t.n * 1e3 << ", \"max_ms\": " << t.max * 1e3 << "}";
+    }
+    js << "]}\n";
+    const std::string out = csv.empty() ? "block-sizes.csv" : csv;
+    write_file_atomic(out, c.str());
+    std::cout << "wrote " << out << "\n";
+  }
+  if (!json.empty()) write_file_atomic(json, js.str());
+  return 0;
 }
 
 }  // namespace mipcast::cli

@@ -27,6 +27,8 @@ struct RenderOptions {
 int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);
+int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
+              const std::string& block_sizes, const std::string& csv);
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
 // Option parsing helpers (throw Error naming the option).

@@ -67,6 +67,15 @@ int main(int argc, char** argv) {
   rotate->add_option("--frames", frames, "Number of frames (default 36)");
   rotate->add_option("-o,--output", dir, "Output directory")->required();
 
+  std::string json, block_sizes, csv;
+  auto* bench = app.add_subcommand("bench", "Time a rotation with every engine level, or a block-size sweep");
+  add_input(bench, in);
+  add_view(bench, r, false);
+  bench->add_option("--frames", frames, "Frames of the rotation (default 36)");
+  bench->add_option("--json", json, "Also write the results as JSON");
+  bench->add_option("--block-sizes", block_sizes, "Sweep block sizes, e.g. 16,24,32,48,64 (writes CSV)");
+  bench->add_option("--csv", csv, "CSV file of the block-size sweep (default block-sizes.csv)");
+
   auto* demo = app.add_subcommand("demo", "Rotate the built-in phantom into ./out and print the timing");
   std::string demo_dir = "out";
   demo->add_option("-o,--output", demo_dir, "Output directory (default ./out)");
@@ -89,6 +98,7 @@ int main(int argc, char** argv) {
     if (*info) return cmd_info(in);
     if (*render) return cmd_render(in, r);
     if (*rotate) return cmd_rotate(in, r, frames, dir);
+    if (*bench) return cmd_bench(in, r, frames, json, block_sizes, csv);
     if (*demo) return cmd_demo(demo_dir, frames, r);
   } catch (const Error& e) {
     std::cerr << "mipcast: error: " << e.what() << "\n";

@@ -23,7 +23,10 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   const fs::path target(path);
   fs::path dir = target.parent_path();
   if (dir.empty()) dir = ".";
-  std::string tmpl = (dir / ("." + target.filename().string() + ".tmp.XXXXXX")).string();
+  std::string tmpl = dir.string();
+  tmpl += "/.";
+  tmpl += target.filename().string();
+  tmpl += ".tmp.XXXXXX";
   std::vector<char> name(tmpl.begin(), tmpl.end());
   name.push_back('\0');
   const int fd = mkstemp(name.data());
