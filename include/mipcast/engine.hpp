@@ -24,7 +24,7 @@ enum class EngineLevel {
 const char* level_name(EngineLevel l);
 EngineLevel parse_level(const std::string& s);  // throws Error
 
-inline constexpr int kDefaultBlock = 32;
+inline constexpr int kDefaultBlock = 48;  // measured: docs/performance.md
 
 struct EngineOptions {
   EngineLevel level = EngineLevel::Parallel;

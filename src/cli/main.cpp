@@ -25,7 +25,7 @@ void add_input(CLI::App* app, InputOptions& in) {
 
 void add_engine(CLI::App* app, RenderOptions& r) {
   app->add_option("--engine", r.engine, "Engine level: simple, blocked, superscalar, skipping, parallel (default)");
-  app->add_option("--block", r.block, "Block edge in voxels (default 32)");
+  app->add_option("--block", r.block, "Block edge in voxels (default 48)");
   app->add_option("--threads", r.threads, "Worker threads for the parallel level (default: all cores)");
   app->add_option("--simd", r.simd, "Force a SIMD target, e.g. AVX3, AVX2, SSE4 (default: the best available)");
 }
