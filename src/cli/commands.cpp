@@ -1,5 +1,9 @@
 #include "commands.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/info.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -12,11 +16,6 @@
 #include <memory>
 #include <regex>
 #include <sstream>
-
-#include <tbb/blocked_range.h>
-#include <tbb/info.h>
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
@@ -371,9 +370,9 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();
   std::cout << "mipcast bench: " << in.inputs.front() << " " << vol.dims[0] << "x" << vol.dims[1] << "x" << vol.dims[2]
-            << " at " << first.width << "x" << first.height << ", " << frames << " frames of a rotation about z (elevation "
-            << p.elevation << "), SIMD " << simd_target() << ", block " << base.block << ", " << threads
-            << " thread(s) for parallel\n";
+            << " at " << first.width << "x" << first.height << ", " << frames
+            << " frames of a rotation about z (elevation " << p.elevation << "), SIMD " << simd_target() << ", block "
+            << base.block << ", " << threads << " thread(s) for parallel\n";
   std::ostringstream js;
   js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
      << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
@@ -398,8 +397,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
     }
     const double floor_ms = streaming_pass_ms(vol, threads, 5), floor1 = streaming_pass_ms(vol, 1, 5);
     const double par = res.back().t.sum / res.back().t.n * 1e3;
-    std::cout << "streaming pass over the volume (max along z): " << floor_ms << " ms with " << threads << " thread(s), "
-              << floor1 << " ms with 1; parallel avg = " << par / floor_ms << "x the floor\n";
+    std::cout << "streaming pass over the volume (max along z): " << floor_ms << " ms with " << threads
+              << " thread(s), " << floor1 << " ms with 1; parallel avg = " << par / floor_ms << "x the floor\n";
     js << ", \"levels\": [";
     for (size_t i = 0; i < res.size(); ++i)
       js << (i ? ", " : "") << "{\"level\": \"" << res[i].name << "\", \"min_ms\": " << res[i].t.min * 1e3

@@ -107,6 +107,14 @@ class CerrCapture {
   std::streambuf* old_;
 };
 
+/// Reads the whole image of `io` (header already read) into dst.
+void read_whole(itk::ImageIOBase* io, void* dst) {
+  itk::ImageIORegion region(io->GetNumberOfDimensions());
+  for (unsigned a = 0; a < io->GetNumberOfDimensions(); ++a) region.SetSize(a, io->GetDimensions(a));
+  io->SetIORegion(region);
+  io->Read(dst);
+}
+
 void quiet_itk() {
   static const bool once = [] {
     itk::Object::GlobalWarningDisplayOff();
@@ -171,11 +179,8 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
     with_component_type(ct, path, [&](auto tag) {
       using T = decltype(tag);
       std::vector<T> buf(voxels);
-      itk::ImageIORegion region(nd);
-      for (unsigned a = 0; a < nd; ++a) region.SetSize(a, io->GetDimensions(a));
-      io->SetIORegion(region);
       CerrCapture capture;
-      io->Read(buf.data());
+      read_whole(io, buf.data());
       const std::string msg = capture.first_line();
       if (!msg.empty()) throw Error(path + ": cannot read " + format + " data: " + msg);
       convert_to_volume(buf.data(), dims, spacing, info, out.volume);
@@ -326,10 +331,7 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
           io->ReadImageInformation();
           if (io->GetComponentType() != ct)
             throw Error(slices[z].file + ": pixel type differs from the other slices of the series");
-          itk::ImageIORegion region(io->GetNumberOfDimensions());
-          for (unsigned a = 0; a < io->GetNumberOfDimensions(); ++a) region.SetSize(a, io->GetDimensions(a));
-          io->SetIORegion(region);
-          io->Read(buf.data() + per * size_t(z));
+          read_whole(io, buf.data() + per * size_t(z));
         } catch (const itk::ExceptionObject& e) {
           throw Error(slices[z].file + ": cannot read DICOM pixel data: " + one_line(e));
         }
