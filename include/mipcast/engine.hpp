@@ -65,6 +65,7 @@ class Engine {
   ValueType type_;
   ValueMap map_;
   BrickedVolume bricks_;
+  std::vector<size_t> order_;  // blocks in the order they are cast
   double brick_seconds_ = 0;
 };
 

@@ -116,14 +116,17 @@ void write_display(const std::string& path, const Image& img, const std::string&
   write_png(path, img.width, img.height, window_image(img, c, w));
 }
 
-void write_values(const std::string& path, const Image& img) {
+void check_values_name(const std::string& path) {
   const std::string ext = fs::path(path).extension().string();
-  if (ext == ".npy")
+  if (ext != ".npy" && ext != ".nrrd") throw Error(path + ": --values needs a .npy or .nrrd file name");
+}
+
+void write_values(const std::string& path, const Image& img) {
+  check_values_name(path);
+  if (fs::path(path).extension() == ".npy")
     write_npy(path, img);
-  else if (ext == ".nrrd")
-    write_nrrd(path, img);
   else
-    throw Error(path + ": --values needs a .npy or .nrrd file name");
+    write_nrrd(path, img);
 }
 
 struct Timing {
@@ -264,8 +267,7 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   check_output_dir(r.output);
   if (!r.values.empty()) {
     check_output_dir(r.values);
-    const std::string ext = fs::path(r.values).extension().string();
-    if (ext != ".npy" && ext != ".nrrd") throw Error(r.values + ": --values needs a .npy or .nrrd file name");
+    check_values_name(r.values);
   }
   ViewParams p = view_params(r);
   double wc, ww;

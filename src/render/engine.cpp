@@ -101,6 +101,12 @@ Engine::Engine(const Volume& vol, const EngineOptions& opt) : opt_(opt), type_(v
   }
   const auto t0 = std::chrono::steady_clock::now();
   bricks_ = BrickedVolume::build(vol, opt_.block);
+  // Block order does not depend on the view: decreasing max where skipping, storage order otherwise.
+  order_.resize(bricks_.block_max.size());
+  std::iota(order_.begin(), order_.end(), size_t(0));
+  if (opt_.level >= EngineLevel::Skipping)
+    std::stable_sort(order_.begin(), order_.end(),
+                     [&](size_t a, size_t b) { return bricks_.block_max[a] > bricks_.block_max[b]; });
   brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -233,12 +239,8 @@ Image Engine::render(const ViewSetup& view) const {
     t.spacing[a] = bricks_.spacing[a];
     t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
   }
-  const size_t nb = bricks_.block_max.size();
-  std::vector<size_t> order(nb);
-  std::iota(order.begin(), order.end(), size_t(0));
-  if (t.skip)
-    std::stable_sort(order.begin(), order.end(),
-                     [&](size_t a, size_t b) { return bricks_.block_max[a] > bricks_.block_max[b]; });
+  const size_t nb = order_.size();
+  const std::vector<size_t>& order = order_;
   if (opt_.level != EngineLevel::Parallel) {
     for (size_t b : order) t.cast_block(b, img);
     return img;
