@@ -11,6 +11,7 @@ endif()
 
 option(MIPCAST_BUILD_TESTS "Build the tests" ON)
 option(MIPCAST_BUILD_BENCH "Build the benchmarks" ON)
+option(MIPCAST_BUILD_FUZZERS "Build the libFuzzer targets (clang; see the fuzz preset)" OFF)
 
 # Bit-exact results across engines and SIMD targets: no contraction into fused multiply-add.
 add_compile_options(-Wall -Wextra -Wpedantic -ffp-contract=off)
@@ -19,6 +20,15 @@ find_package(ITK 5 REQUIRED COMPONENTS ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta 
 find_package(TBB REQUIRED)
 find_package(hwy REQUIRED)
 find_package(PNG REQUIRED)
+find_package(GDCM REQUIRED)  # ITK's DICOM IO is built on it; used directly to silence its warnings
+# Targets that include ITK headers call this (clang needs cmake/clang-itk/itk_clang_prelude.h).
+function(mipcast_use_itk target scope)
+  target_include_directories(${target} SYSTEM ${scope} ${ITK_INCLUDE_DIRS})
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    target_compile_options(${target} ${scope} -include ${CMAKE_SOURCE_DIR}/cmake/clang-itk/itk_clang_prelude.h
+                                               -Wno-builtin-macro-redefined)
+  endif()
+endfunction()
 find_package(CLI11 CONFIG QUIET)
 
 add_library(mipcast_core
@@ -36,17 +46,25 @@ target_link_libraries(mipcast_core PUBLIC TBB::tbb hwy::hwy)
 add_library(mipcast_io
   src/io/convert.cpp
   src/io/load.cpp
+  src/io/isolate.cpp
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/writers.cpp
 )
-target_include_directories(mipcast_io SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} PNG::PNG)
+mipcast_use_itk(mipcast_io PRIVATE)
+target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG)
 
-add_executable(mipcast src/cli/main.cpp src/cli/commands.cpp)
-target_link_libraries(mipcast PRIVATE mipcast_io)
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp)
+target_link_libraries(mipcast_cli PUBLIC mipcast_io)
 if(TARGET CLI11::CLI11)
-  target_link_libraries(mipcast PRIVATE CLI11::CLI11)
+  target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)
+endif()
+add_executable(mipcast src/cli/main.cpp)
+target_link_libraries(mipcast PRIVATE mipcast_cli)
+
+if(MIPCAST_BUILD_TESTS OR MIPCAST_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()
 
 if(MIPCAST_BUILD_TESTS)

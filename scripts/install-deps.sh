@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
-# Installs every build, test and benchmark dependency of mipcast from Debian packages.
+# Installs every build, test, fuzzing and benchmark dependency of mipcast from Debian packages.
+#   scripts/install-deps.sh          build, tests, sanitizers, fuzzers
+#   scripts/install-deps.sh --extras also the optional tools: VTK comparison (python3-vtk9, xvfb), plots
 # Idempotent: does nothing when all packages are present.
 set -euo pipefail
 PKGS=(
   cmake g++ make clang-format
-  libinsighttoolkit5-dev   # ITK IO: DICOM (GDCM), NIfTI, NRRD, MetaImage
-  libhwy-dev               # Google Highway: SIMD with run-time dispatch
-  libtbb-dev               # oneTBB: threads
-  libcli11-dev             # CLI11: command line
-  libpng-dev zlib1g-dev    # PNG output, gzip
+  libinsighttoolkit5-dev libgdcm-dev  # ITK IO: DICOM (GDCM), NIfTI, NRRD, MetaImage
+  libhwy-dev                          # Google Highway: SIMD with run-time dispatch
+  libtbb-dev                          # oneTBB: threads
+  libcli11-dev                        # CLI11: command line
+  libpng-dev zlib1g-dev               # PNG output, gzip
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang libclang-rt-14-dev libfuzzer-14-dev  # libFuzzer targets with ASan/UBSan
 )
+if [ "${1:-}" = "--extras" ]; then
+  PKGS+=(python3-vtk9 xvfb python3-matplotlib python3-numpy)
+fi
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -8,12 +8,14 @@ add_executable(mipcast_tests
   test_datasets.cpp
   test_cli.cpp
   test_engine.cpp
+  test_fuzz_inputs.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
-target_include_directories(mipcast_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})
-target_link_libraries(mipcast_tests PRIVATE mipcast_io ${ITK_LIBRARIES} GTest::gtest_main)
+mipcast_use_itk(mipcast_tests PRIVATE)
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
-  MIPCAST_EXE="$<TARGET_FILE:mipcast>")
+  MIPCAST_EXE="$<TARGET_FILE:mipcast>"
+  MIPCAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(mipcast_tests mipcast)
 gtest_discover_tests(mipcast_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

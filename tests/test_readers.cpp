@@ -11,8 +11,10 @@
 #include <cstring>
 #include <fstream>
 
+#include "io/isolate.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "sample_files.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -20,42 +22,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-using Image3 = itk::Image<int16_t, 3>;
-
-// Voxel value at file index (x, y, z).
-int16_t pattern(int x, int y, int z) { return int16_t(x + 10 * y + 100 * z - 300); }
-
-Image3::Pointer make_itk(int nx, int ny, int nz, std::array<double, 3> spacing) {
-  auto img = Image3::New();
-  Image3::RegionType region;
-  region.SetSize({{unsigned(nx), unsigned(ny), unsigned(nz)}});
-  img->SetRegions(region);
-  img->Allocate();
-  img->SetSpacing(spacing.data());
-  for (int z = 0; z < nz; ++z)
-    for (int y = 0; y < ny; ++y)
-      for (int x = 0; x < nx; ++x) img->SetPixel({{x, y, z}}, pattern(x, y, z));
-  return img;
-}
-
-template <class I>
-void set_io_for(typename itk::ImageFileWriter<I>::Pointer w, const std::string& path) {
-  if (path.find(".nii") != std::string::npos)
-    w->SetImageIO(itk::NiftiImageIO::New());
-  else if (path.find(".nrrd") != std::string::npos || path.find(".nhdr") != std::string::npos)
-    w->SetImageIO(itk::NrrdImageIO::New());
-  else
-    w->SetImageIO(itk::MetaImageIO::New());
-}
-
-void write_itk(Image3::Pointer img, const std::string& path, bool compress) {
-  auto w = itk::ImageFileWriter<Image3>::New();
-  set_io_for<Image3>(w, path);
-  w->SetInput(img);
-  w->SetFileName(path);
-  w->SetUseCompression(compress);
-  w->Update();
-}
+using test::Image3;
+using test::make_itk;
+using test::pattern;
+using test::write_dicom_series;
+using test::write_itk;
 
 Loaded load1(const std::string& path, const LoadOptions& o = {}) { return load_volume({path}, o); }
 
@@ -178,7 +149,7 @@ TEST(Readers, FloatValuesAreMappedLinearly) {
   auto w = itk::ImageFileWriter<itk::Image<float, 3>>::New();
   w->SetInput(img);
   const std::string path = (dir / "f.mha").string();
-  set_io_for<itk::Image<float, 3>>(w, path);
+  w->SetImageIO(itk::MetaImageIO::New());
   w->SetFileName(path);
   w->Update();
   const Loaded l = load1(path);
@@ -187,45 +158,6 @@ TEST(Readers, FloatValuesAreMappedLinearly) {
   EXPECT_NEAR(l.volume.map.physical(l.volume.value(l.volume.max_raw)), 12.75, 1e-9);
   EXPECT_NEAR(l.volume.map.physical(l.volume.value(l.volume.at(1, 2, 3))), 0.25 * (1 + 8 + 48) - 3.0, 16.0 / 65535);
 }
-
-namespace {
-
-// Writes a DICOM series of `nz` axial slices with file names in reverse order of position. (The rescale of
-// real data is covered by the LIDC CT in test_datasets.)
-void write_dicom_series(const fs::path& dir, int nz, double dz, const std::string& uid, double tilt_dy = 0) {
-  using Image2 = itk::Image<int16_t, 2>;
-  for (int z = 0; z < nz; ++z) {
-    auto img = Image2::New();
-    Image2::RegionType region;
-    region.SetSize({{5, 4}});
-    img->SetRegions(region);
-    img->Allocate();
-    for (int y = 0; y < 4; ++y)
-      for (int x = 0; x < 5; ++x) img->SetPixel({{x, y}}, pattern(x, y, z));
-    const double sp[2] = {0.5, 0.5};
-    img->SetSpacing(sp);
-    auto io = itk::GDCMImageIO::New();
-    itk::MetaDataDictionary dict;
-    std::ostringstream ipp;
-    ipp << "-10\\" << (-20 + z * tilt_dy) << "\\" << (30 + z * dz);
-    itk::EncapsulateMetaData<std::string>(dict, "0020|0032", ipp.str());
-    itk::EncapsulateMetaData<std::string>(dict, "0020|0037", "1\\0\\0\\0\\1\\0");
-    itk::EncapsulateMetaData<std::string>(dict, "0028|0030", "0.5\\0.5");
-    itk::EncapsulateMetaData<std::string>(dict, "0020|000e", uid);
-    itk::EncapsulateMetaData<std::string>(dict, "0008|0060", "CT");
-    itk::EncapsulateMetaData<std::string>(dict, "0020|0013", std::to_string(z + 1));
-    img->SetMetaDataDictionary(dict);
-    io->KeepOriginalUIDOn();
-    auto w = itk::ImageFileWriter<Image2>::New();
-    w->SetInput(img);
-    w->SetImageIO(io);
-    // File names in reverse order of position: sorting must use ImagePositionPatient.
-    w->SetFileName((dir / ("img" + uid.substr(uid.size() - 1) + "_" + std::to_string(nz - z) + ".dcm")).string());
-    w->Update();
-  }
-}
-
-}  // namespace
 
 TEST(Readers, DicomSeriesSortedByPosition) {
   const auto dir = test::temp_dir("dicom");
@@ -347,4 +279,21 @@ TEST(Writers, NpyAndNrrdHoldExactValues) {
   EXPECT_EQ(n.substr(n.size() - 12), data);
   // A 2-D image is not a volume: refused with a clear error.
   EXPECT_THROW(load1((dir / "a.nrrd").string()), Error);
+}
+
+TEST(Readers, IsolatedReaderTurnsACrashIntoAnError) {
+  const Loaded direct = load1("phantom:9x7x5");
+  const Loaded back = run_isolated("p", "test", [&] { return direct; });
+  EXPECT_EQ(back.volume.raw, direct.volume.raw);
+  EXPECT_EQ(back.volume.dims, direct.volume.dims);
+  EXPECT_EQ(back.info.format, direct.info.format);
+  try {
+    run_isolated("bad.dcm", "DICOM", []() -> Loaded { std::abort(); });
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.dcm: malformed file: the DICOM parser stopped with signal 6"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW(run_isolated("f", "test", []() -> Loaded { throw Error("f: refused"); }), Error);
 }

@@ -50,6 +50,8 @@ struct ViewSetup {
 };
 
 /// Resolves defaults (image size, pixel size) and builds the fixed-point view; throws Error on bad values.
+/// Throws Error naming the option when a view parameter is out of range.
+void check_view_params(const ViewParams& p);
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, const ViewParams& p);
 
 }  // namespace mipcast

@@ -43,6 +43,10 @@ struct Loaded {
 /// Throws Error with a one-line message naming the file and the problem.
 Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt);
 
+/// DICOM is parsed in a child process (on by default), so that a parser abort on a hostile file becomes an
+/// Error. The fuzzers switch it off to see the parser's coverage.
+void set_reader_isolation(bool on);
+
 // ---- conversion shared by the readers ----
 /// Converts a native buffer in file index order into a canonical 16-bit volume (see README, Volumes).
 template <class T>

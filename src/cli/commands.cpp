@@ -54,6 +54,21 @@ int64_t parse_integer(const std::string& opt, const std::string& s) {
   return std::stoll(s);
 }
 
+std::vector<int> parse_block_sizes(const std::string& list) {
+  std::vector<int> sizes;
+  if (list.empty()) return sizes;
+  for (const auto& s : split(list, ',')) {
+    const int64_t b = parse_integer("--block-sizes", s);
+    if (b < 4 || b > 255) throw Error("--block-sizes: each size must be in 4..255");
+    sizes.push_back(int(b));
+  }
+  return sizes;
+}
+
+void check_frames(int frames, int max) {
+  if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
+}
+
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -141,7 +156,6 @@ struct Timing {
 };
 
 int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
-  if (frames < 1 || frames > 100000) throw Error("--frames: must be in 1..100000");
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
@@ -218,6 +232,41 @@ void parse_window(const std::string& s, double& center, double& width) {
   if (!(width > 0)) throw Error("--window: width must be > 0");
 }
 
+void check_options(const Invocation& inv) {
+  const RenderOptions& r = inv.r;
+  if (inv.command != "demo") inv.in.to_load_options();
+  if (inv.command == "info") return;
+  engine_options(r);
+  if (inv.command == "demo") {
+    check_frames(inv.frames, 100000);
+    return;
+  }
+  check_view_params(view_params(r));
+  if (!r.window.empty()) {
+    double c, w;
+    parse_window(r.window, c, w);
+  }
+  if (inv.command == "render") {
+    if (r.output.empty()) throw Error("render: -o OUT.png is required");
+    if (!r.values.empty()) check_values_name(r.values);
+  } else if (inv.command == "rotate") {
+    check_frames(inv.frames, 100000);
+  } else if (inv.command == "bench") {
+    check_frames(inv.frames, 10000);
+    parse_block_sizes(inv.block_sizes);
+  }
+}
+
+int run_command(Invocation& inv) {
+  check_options(inv);
+  if (inv.command == "info") return cmd_info(inv.in);
+  if (inv.command == "render") return cmd_render(inv.in, inv.r);
+  if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir);
+  if (inv.command == "bench") return cmd_bench(inv.in, inv.r, inv.frames, inv.json, inv.block_sizes, inv.csv);
+  if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
+  throw Error("unknown command '" + inv.command + "'");
+}
+
 int cmd_info(const InputOptions& in) {
   const Loaded l = load(in);
   const Volume& v = l.volume;
@@ -263,15 +312,9 @@ int cmd_info(const InputOptions& in) {
 }
 
 int cmd_render(const InputOptions& in, const RenderOptions& r) {
-  if (r.output.empty()) throw Error("render: -o OUT.png is required");
   check_output_dir(r.output);
-  if (!r.values.empty()) {
-    check_output_dir(r.values);
-    check_values_name(r.values);
-  }
+  if (!r.values.empty()) check_output_dir(r.values);
   ViewParams p = view_params(r);
-  double wc, ww;
-  if (!r.window.empty()) parse_window(r.window, wc, ww);
   const EngineOptions eo = engine_options(r);
   Loaded l = load(in);
   const ViewSetup view = make_view(l.volume.dims, l.volume.spacing, p);
@@ -286,12 +329,6 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
 }
 
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
-  view_params(r);
-  engine_options(r);
-  if (!r.window.empty()) {
-    double c, w;
-    parse_window(r.window, c, w);
-  }
   Loaded l = load(in);
   return rotate(l.volume, r, frames, dir);
 }
@@ -356,17 +393,9 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
 
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
               const std::string& block_sizes, const std::string& csv) {
-  if (frames < 1 || frames > 10000) throw Error("--frames: must be in 1..10000");
   const ViewParams p = view_params(r);
   const EngineOptions base = engine_options(r);
-  std::vector<int> sizes;
-  if (!block_sizes.empty()) {
-    for (const auto& s : split(block_sizes, ',')) {
-      const int64_t b = parse_integer("--block-sizes", s);
-      if (b < 4 || b > 255) throw Error("--block-sizes: each size must be in 4..255");
-      sizes.push_back(int(b));
-    }
-  }
+  const std::vector<int> sizes = parse_block_sizes(block_sizes);
   const Loaded l = load(in);
   const Volume& vol = l.volume;
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);

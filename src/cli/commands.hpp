@@ -24,6 +24,21 @@ struct RenderOptions {
   std::string simd;
 };
 
+/// One parsed command line.
+struct Invocation {
+  std::string command;  // info, render, rotate, bench, demo
+  InputOptions in;
+  RenderOptions r;
+  int frames = 36;
+  std::string dir;  // rotate, demo: output directory
+  std::string json, block_sizes, csv;
+};
+
+/// Checks every option value of `inv` without touching any file; throws Error naming the option.
+void check_options(const Invocation& inv);
+/// check_options, then runs the command. Returns the exit code; throws Error.
+int run_command(Invocation& inv);
+
 int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);

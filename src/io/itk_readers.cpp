@@ -1,4 +1,5 @@
 // DICOM series, NIfTI, NRRD and MetaImage through ITK's image IO modules.
+#include <gdcmTrace.h>
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
 #include <itkMetaImageIO.h>
@@ -118,6 +119,7 @@ void read_whole(itk::ImageIOBase* io, void* dst) {
 void quiet_itk() {
   static const bool once = [] {
     itk::Object::GlobalWarningDisplayOff();
+    gdcm::Trace::WarningOff();  // GDCM's own notes on odd files go to stderr otherwise
     return true;
   }();
   (void)once;

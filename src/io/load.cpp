@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "isolate.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
@@ -59,7 +60,7 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
     } else if (fs::is_directory(in)) {
       std::error_code ec;
       if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
-      out = read_dicom_dir(in, opt);
+      out = run_isolated(in, "DICOM", [&] { return read_dicom_dir(in, opt); });
     } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
       out = read_itk_file(in, "NIfTI");
     } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
@@ -67,7 +68,7 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
     } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
       out = read_itk_file(in, "MetaImage");
     } else if (ends_with(in, ".dcm")) {
-      out = read_itk_file(in, "DICOM");
+      out = run_isolated(in, "DICOM", [&] { return read_itk_file(in, "DICOM"); });
     } else {
       std::ifstream f(in, std::ios::binary);
       if (!f) throw Error(in + ": cannot open file");

@@ -51,7 +51,7 @@ namespace {
 int64_t to_fixed(double v) { return std::llround(std::ldexp(v, kFracBits)); }
 }  // namespace
 
-ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
+void check_view_params(const ViewParams& p) {
   if (!std::isfinite(p.azimuth) || !std::isfinite(p.elevation))
     throw Error("view: azimuth and elevation must be finite numbers");
   if (!(p.zoom > 0) || !std::isfinite(p.zoom) || p.zoom > 1e4 || p.zoom < 1e-4)
@@ -59,6 +59,10 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
   if (p.pixel_size < 0 || !std::isfinite(p.pixel_size)) throw Error("--pixel-size: must be > 0");
   if (p.width < 0 || p.height < 0 || p.width > 16384 || p.height > 16384)
     throw Error("--size: width and height must be in 1..16384");
+}
+
+ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
+  check_view_params(p);
   ViewSetup v;
   const int64_t largest = std::max({dims[0], dims[1], dims[2]});
   v.width = p.width ? p.width : int(largest);

@@ -1,0 +1,49 @@
+#pragma once
+// Fuzz inputs: how one byte string becomes the files (and options) of one input path of mipcast. Shared by the
+// libFuzzer targets (fuzz/fuzz_target.cpp), the seed writer and the crash-regression test.
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "mipcast/io.hpp"
+
+namespace mipcast::fuzz {
+
+enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Cli };
+
+const char* kind_name(Kind k);
+std::vector<Kind> all_kinds();
+Kind parse_kind(const std::string& name);  // throws Error
+
+/// Separates the files of a multi-file input (detached headers, DICOM series).
+inline constexpr char kPartMarker[] = "\n--mipcast-part--\n";
+
+/// Joins parts with kPartMarker (for seeds).
+std::string join_parts(const std::vector<std::string>& parts);
+/// Joins command-line arguments with NUL bytes (for seeds).
+std::string join_args(const std::vector<std::string>& args);
+
+/// Layout of the bytes per kind:
+///   Dicom: one file, in.dcm.   DicomSeries: parts, one .dcm file each (at most 16), in one directory.
+///   Nifti: byte 0 bit 0 picks in.nii or in.nii.gz; the rest is the file.
+///   Nrrd: byte 0 bit 0 picks attached (in.nrrd = rest) or detached (parts: in.nhdr, in.raw, in.raw.gz).
+///   MetaImage: byte 0 bit 0 picks in.mha (rest) or detached (parts: in.mhd, in.raw, in.zraw).
+///   Raw: bytes 0-5 dims as 3 little-endian uint16, byte 6 the type (index into raw_type_names), byte 7 flags
+///        (bit 0: the data parts are slice files in a directory; bit 1: no --spacing); the rest is the data.
+struct Case {
+  std::vector<std::string> inputs;
+  LoadOptions options;
+};
+/// Writes the files of `data` into `dir` (created, emptied first).
+Case unpack(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);
+const std::vector<std::string>& raw_type_names();
+
+/// Loads the case; on success renders a small view with the reference and every engine level and traps
+/// unless all images are equal. mipcast::Error is the expected outcome for bad input and is swallowed;
+/// anything else (another exception, a crash, a sanitizer report) is a finding.
+void run_load(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);
+/// Parses NUL-separated arguments with the mipcast command line and checks the option values (no IO).
+void run_cli(const uint8_t* data, size_t size);
+
+}  // namespace mipcast::fuzz

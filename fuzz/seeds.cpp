@@ -1,0 +1,97 @@
+#include "fuzz/seeds.hpp"
+
+#include <fstream>
+#include <map>
+
+#include "fuzz/fuzz_input.hpp"
+#include "tests/sample_files.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast::fuzz {
+
+namespace {
+
+using test::slurp;
+
+std::string byte(char c) { return std::string(1, c); }
+
+}  // namespace
+
+int write_seeds(const fs::path& out) {
+  const fs::path tmp = out / "_files";
+  fs::remove_all(tmp);
+  fs::create_directories(tmp);
+  std::map<Kind, std::vector<std::string>> seeds;
+
+  const auto img = test::make_itk(6, 5, 4, {0.5, 0.75, 2.0});
+  for (bool gz : {false, true}) {
+    const std::string sub = gz ? "gz" : "plain";
+    fs::create_directories(tmp / sub);
+    const fs::path d = tmp / sub;
+    test::write_itk(img, (d / (gz ? "in.nii.gz" : "in.nii")).string(), gz);
+    test::write_itk(img, (d / "in.nrrd").string(), gz);
+    test::write_itk(img, (d / "in.nhdr").string(), gz);
+    test::write_itk(img, (d / "in.mha").string(), gz);
+    test::write_itk(img, (d / "in.mhd").string(), gz);
+    seeds[Kind::Nifti].push_back(byte(gz ? 1 : 0) + slurp(d / (gz ? "in.nii.gz" : "in.nii")));
+    seeds[Kind::Nrrd].push_back(byte(0) + slurp(d / "in.nrrd"));
+    seeds[Kind::Nrrd].push_back(
+        byte(1) + join_parts({slurp(d / "in.nhdr"), gz ? "" : slurp(d / "in.raw"), gz ? slurp(d / "in.raw.gz") : ""}));
+    seeds[Kind::MetaImage].push_back(byte(0) + slurp(d / "in.mha"));
+    seeds[Kind::MetaImage].push_back(
+        byte(1) + join_parts({slurp(d / "in.mhd"), gz ? "" : slurp(d / "in.raw"), gz ? slurp(d / "in.zraw") : ""}));
+  }
+
+  const fs::path dcm = tmp / "dicom";
+  fs::create_directories(dcm);
+  test::write_dicom_series(dcm, 3, 2.5, "1.2.826.0.1.3680043.9.9999.7");
+  std::vector<std::string> slices;
+  for (const auto& e : fs::directory_iterator(dcm)) slices.push_back(slurp(e.path()));
+  std::sort(slices.begin(), slices.end());
+  seeds[Kind::Dicom].push_back(slices.front());  // one slice: parsed whole, then refused as 2D
+  seeds[Kind::DicomSeries].push_back(join_parts(slices));
+
+  // Raw: 4x3x5 big-endian uint16 in one file, and as 5 slice files.
+  std::string header = {4, 0, 3, 0, 5, 0, 3, 0};
+  std::vector<std::string> raw_slices;
+  std::string all;
+  for (int z = 0; z < 5; ++z) {
+    std::string s;
+    for (int i = 0; i < 12; ++i) {
+      const uint16_t v = uint16_t(1000 + i + 12 * z);
+      s.push_back(char(v >> 8));
+      s.push_back(char(v & 0xff));
+    }
+    raw_slices.push_back(s);
+    all += s;
+  }
+  seeds[Kind::Raw].push_back(header + all);
+  header[7] = 1;
+  seeds[Kind::Raw].push_back(header + join_parts(raw_slices));
+
+  for (const auto& args : std::vector<std::vector<std::string>>{
+           {"info", "phantom:16"},
+           {"render", "phantom:32x20x10", "--azimuth", "30", "--elevation", "-90", "--size", "64x48", "-o", "a.png",
+            "--values", "a.npy", "--window", "400,1200", "--engine", "skipping", "--block", "16"},
+           {"rotate", "in.raw", "--raw-dims", "4,3,5", "--raw-type", "u16be", "--spacing", "1,1,2", "--frames", "8",
+            "-o", "out", "--zoom", "1.5", "--threads", "2", "--simd", "SSE4"},
+           {"bench", "phantom:64", "--frames", "4", "--block-sizes", "16,32", "--csv", "b.csv", "--json", "b.json"},
+           {"demo", "--frames", "3", "-o", "d"},
+           {"render", "dir", "--series", "1.2.3", "--pixel-size", "0.5", "-o", "x.png"}})
+    seeds[Kind::Cli].push_back(join_args(args));
+
+  int n = 0;
+  for (const auto& [kind, list] : seeds) {
+    const fs::path dir = out / kind_name(kind);
+    fs::create_directories(dir);
+    for (size_t i = 0; i < list.size(); ++i, ++n) {
+      std::ofstream f(dir / ("seed_" + std::to_string(i)), std::ios::binary | std::ios::trunc);
+      f.write(list[i].data(), std::streamsize(list[i].size()));
+    }
+  }
+  fs::remove_all(tmp);
+  return n;
+}
+
+}  // namespace mipcast::fuzz

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# Runs mipcast's libFuzzer targets (ASan + UBSan, clang) for a given time each.
+#   scripts/fuzz.sh [-t SECONDS_PER_TARGET] [-j PARALLEL_TARGETS] [TARGET...]
+# Targets: dicom dicom_series nifti nrrd metaimage raw cli (default: all). Each target starts from the seeds
+# (written by mipcast_fuzz_seeds), its committed regressions (fuzz/regressions/TARGET) and its working corpus
+# (build/fuzz/corpus/TARGET, kept between runs). Crashing inputs land in build/fuzz/findings/TARGET/.
+# Prints one line per target (seconds, executions, corpus size, findings) and writes build/fuzz/report.tsv.
+# Exits non-zero when any target found a crash, leak, timeout or out-of-memory.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs=60
+par=1
+while getopts "t:j:" o; do
+  case $o in
+    t) secs=$OPTARG ;;
+    j) par=$OPTARG ;;
+    *) echo "usage: $0 [-t SECONDS] [-j PARALLEL] [TARGET...]" >&2; exit 2 ;;
+  esac
+done
+shift $((OPTIND - 1))
+targets=("$@")
+[ ${#targets[@]} -gt 0 ] || targets=(dicom dicom_series nifti nrrd metaimage raw cli)
+
+[ -f build/fuzz/CMakeCache.txt ] || cmake --preset fuzz >/dev/null
+cmake --build --preset fuzz >/dev/null
+out=build/fuzz
+rm -rf "$out/seeds"
+"$out/fuzz/mipcast_fuzz_seeds" "$out/seeds" >/dev/null 2>&1
+export MIPCAST_FUZZ_TMP=${MIPCAST_FUZZ_TMP:-/dev/shm}
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1}
+export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$PWD/fuzz/lsan.supp}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+
+run_one() {
+  local t=$1
+  mkdir -p "$out/corpus/$t" "$out/findings/$t" "$out/logs"
+  local extra=()
+  [ -d "fuzz/regressions/$t" ] && extra+=("fuzz/regressions/$t")
+  local rc=0
+  # Fork mode: a finding is saved and fuzzing goes on, so one run reports all it finds.
+  "$out/fuzz/fuzz_$t" -fork=1 -ignore_crashes=1 -ignore_ooms=1 -ignore_timeouts=1 \
+    -max_total_time="$secs" -timeout=20 -rss_limit_mb=2560 -malloc_limit_mb=1024 \
+    -close_fd_mask=1 -print_final_stats=1 -artifact_prefix="$out/findings/$t/" \
+    "$out/corpus/$t" "$out/seeds/$t" "${extra[@]}" >"$out/logs/$t.log" 2>&1 || rc=$?
+  local execs corpus found
+  execs=$(grep -oE '^#[0-9]+:' "$out/logs/$t.log" | tail -1 | tr -dc 0-9)
+  corpus=$(find "$out/corpus/$t" -type f | wc -l)
+  found=$(find "$out/findings/$t" -type f | wc -l)
+  [ "$found" -eq 0 ] || rc=1
+  printf '%s\t%s\t%s\t%s\t%s\t%s\n' "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$rc" >"$out/logs/$t.tsv"
+  printf 'fuzz %-13s %6ss %10s execs  corpus %5s  findings %s%s\n' "$t" "$secs" "${execs:-0}" "$corpus" "$found" \
+    "$([ "$rc" -ne 0 ] && echo "  (exit $rc, see $out/logs/$t.log)")"
+}
+
+pids=()
+for t in "${targets[@]}"; do
+  [ -x "$out/fuzz/fuzz_$t" ] || { echo "fuzz: unknown target '$t'" >&2; exit 2; }
+  run_one "$t" &
+  pids+=($!)
+  if [ ${#pids[@]} -ge "$par" ]; then wait "${pids[0]}"; pids=("${pids[@]:1}"); fi
+done
+wait
+printf 'target\tseconds\texecutions\tcorpus\tfindings\texit\n' >"$out/report.tsv"
+status=0
+for t in "${targets[@]}"; do
+  cat "$out/logs/$t.tsv" >>"$out/report.tsv"
+  [ "$(cut -f6 "$out/logs/$t.tsv")" = 0 ] || status=1
+done
+exit $status

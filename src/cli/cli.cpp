@@ -1,0 +1,111 @@
+#include "cli.hpp"
+
+#include <CLI/CLI.hpp>
+#include <exception>
+#include <iostream>
+
+#include "mipcast/error.hpp"
+
+namespace mipcast::cli {
+
+namespace {
+
+void add_input(CLI::App* app, InputOptions& in) {
+  app->add_option("input", in.inputs,
+                  "Volume: DICOM directory, .nii/.nii.gz, .nrrd/.nhdr, .mha/.mhd, raw file(s) or directory, or "
+                  "phantom:N / phantom:NXxNYxNZ")
+      ->required();
+  app->add_option("--raw-dims", in.raw_dims, "Raw input dims X,Y,Z");
+  app->add_option("--raw-type", in.raw_type,
+                  "Raw voxel type: u8, i8, u16le, u16be, i16le, i16be, u32le, ..., f32le, f64be");
+  app->add_option("--spacing", in.spacing, "Voxel spacing SX,SY,SZ in mm (required for raw, overrides files)");
+  app->add_option("--series", in.series, "DICOM SeriesInstanceUID to read from a directory of several series");
+}
+
+void add_engine(CLI::App* app, RenderOptions& r) {
+  app->add_option("--engine", r.engine, "Engine level: simple, blocked, superscalar, skipping, parallel (default)");
+  app->add_option("--block", r.block, "Block edge in voxels (default 48)");
+  app->add_option("--threads", r.threads, "Worker threads for the parallel level (default: all cores)");
+  app->add_option("--simd", r.simd, "Force a SIMD target, e.g. AVX3, AVX2, SSE4 (default: the best available)");
+}
+
+void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
+  if (with_azimuth) app->add_option("--azimuth", r.azimuth, "Azimuth in degrees (rotation about z)");
+  app->add_option("--elevation", r.elevation, "Elevation in degrees (-90: axial view from the feet)");
+  app->add_option("--size", r.size, "Image size WxH (default: the largest volume dimension, square)");
+  auto* zoom = app->add_option("--zoom", r.zoom, "Zoom factor (1: the volume's diagonal fills the image)");
+  app->add_option("--pixel-size", r.pixel_size, "Pixel size in mm (instead of --zoom)")->excludes(zoom);
+  app->add_option("--window", r.window, "Display window CENTER,WIDTH in physical units (default: the image's range)");
+  add_engine(app, r);
+}
+
+}  // namespace
+
+int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
+  CLI::App app{"mipcast: fast, exact maximum intensity projections of CT and MR volumes on the CPU"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "mipcast 0.1.0");
+
+  auto* info = app.add_subcommand("info", "Describe a volume: dims, spacing, type, values, orientation, warnings");
+  add_input(info, inv.in);
+
+  auto* render = app.add_subcommand("render", "Render one MIP view to PNG (and exact values to .npy or .nrrd)");
+  add_input(render, inv.in);
+  add_view(render, inv.r, true);
+  render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
+  render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
+
+  auto* rotate = app.add_subcommand("rotate", "Render a full turn about the z axis as numbered PNGs");
+  add_input(rotate, inv.in);
+  add_view(rotate, inv.r, false);
+  rotate->add_option("--frames", inv.frames, "Number of frames (default 36)");
+  rotate->add_option("-o,--output", inv.dir, "Output directory")->required();
+
+  auto* bench = app.add_subcommand("bench", "Time a rotation with every engine level, or a block-size sweep");
+  add_input(bench, inv.in);
+  add_view(bench, inv.r, false);
+  bench->add_option("--frames", inv.frames, "Frames of the rotation (default 36)");
+  bench->add_option("--json", inv.json, "Also write the results as JSON");
+  bench->add_option("--block-sizes", inv.block_sizes, "Sweep block sizes, e.g. 16,24,32,48,64 (writes CSV)");
+  bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");
+
+  auto* demo = app.add_subcommand("demo", "Rotate the built-in phantom into ./out and print the timing");
+  demo->add_option("-o,--output", inv.dir, "Output directory (default ./out)");
+  demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
+  add_engine(demo, inv.r);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
+    return 2;
+  }
+  for (auto* sub : {info, render, rotate, bench, demo})
+    if (*sub) inv.command = sub->get_name();
+  if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
+  return -1;
+}
+
+int run_cli(int argc, const char* const* argv) {
+  Invocation inv;
+  const int rc = parse_command_line(argc, argv, inv);
+  if (rc >= 0) return rc;
+  try {
+    return run_command(inv);
+  } catch (const Error& e) {
+    std::cerr << "mipcast: error: " << e.what() << "\n";
+  } catch (const std::bad_alloc&) {
+    std::cerr << "mipcast: error: out of memory\n";
+  } catch (const std::exception& e) {
+    std::cerr << "mipcast: error: " << e.what() << "\n";
+  }
+  return 1;
+}
+
+}  // namespace mipcast::cli

@@ -1,0 +1,16 @@
+#pragma once
+// Internal: runs a reader in a child process, so that a parser library that aborts, crashes or runs out of
+// memory on a hostile file (GDCM asserts on some malformed DICOM) costs one error message, not the process.
+#include <functional>
+#include <string>
+
+#include "mipcast/io.hpp"
+
+namespace mipcast {
+
+/// Runs `read` in a forked child and returns its result, sent back through a pipe. An Error thrown by `read`
+/// is rethrown here; a child that dies becomes Error("<path>: <what> parser failed ..."). With isolation
+/// switched off (set_reader_isolation(false), as the fuzzers do to see coverage) `read` runs in-process.
+Loaded run_isolated(const std::string& path, const std::string& what, const std::function<Loaded()>& read);
+
+}  // namespace mipcast
