@@ -47,6 +47,7 @@ add_library(mipcast_io
   src/io/convert.cpp
   src/io/load.cpp
   src/io/isolate.cpp
+  src/io/dicom_check.cpp
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/writers.cpp
@@ -62,6 +63,13 @@ if(TARGET CLI11::CLI11)
 endif()
 add_executable(mipcast src/cli/main.cpp)
 target_link_libraries(mipcast PRIVATE mipcast_cli)
+
+if(MIPCAST_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_executable(mipcast_kernel_bench bench/kernels.cpp)
+  target_include_directories(mipcast_kernel_bench PRIVATE ${CMAKE_SOURCE_DIR})
+  target_link_libraries(mipcast_kernel_bench PRIVATE mipcast_core benchmark::benchmark)
+endif()
 
 if(MIPCAST_BUILD_TESTS OR MIPCAST_BUILD_FUZZERS)
   add_subdirectory(fuzz)

@@ -87,6 +87,29 @@ TEST_F(Cli, RotateWritesFramesAndTiming) {
   EXPECT_NE(r.out.find("avg"), std::string::npos);
 }
 
+TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
+  const fs::path js = dir / "b.json";
+  const RunResult r = run("bench phantom:40x36x30 --frames 3 --size 32x32 --json " + js.string(), dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* level : {"simple", "blocked", "superscalar", "skipping", "parallel"})
+    EXPECT_NE(r.out.find(level), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("streaming pass"), std::string::npos) << r.out;
+  std::ifstream in(js);
+  const std::string j((std::istreambuf_iterator<char>(in)), {});
+  EXPECT_NE(j.find("\"median_ms\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"bricking_ms\""), std::string::npos) << j;
+  const RunResult s = run("bench phantom:40x36x30 --frames 2 --size 32x32 --engine skipping --block-sizes 8,16 --csv " +
+                              (dir / "b.csv").string(),
+                          dir);
+  ASSERT_EQ(s.status, 0) << s.err;
+  std::ifstream c(dir / "b.csv");
+  std::string header, row;
+  std::getline(c, header);
+  EXPECT_EQ(header, "block,min_ms,median_ms,avg_ms,max_ms,bricking_ms");
+  std::getline(c, row);
+  EXPECT_EQ(row.rfind("8,", 0), 0u) << row;
+}
+
 TEST_F(Cli, MissingFile) { expect_failure("render " + (dir / "nope.nii").string(), "no such file"); }
 
 TEST_F(Cli, EmptyDirectory) {

@@ -22,7 +22,7 @@ struct Shape {
 std::vector<ViewParams> random_views(int n, uint32_t seed) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0);
-  std::uniform_int_distribution<int> size(7, 70), special(0, 5);
+  std::uniform_int_distribution<int> size(7, 90), special(0, 5);
   std::vector<ViewParams> views;
   for (int i = 0; i < n; ++i) {
     ViewParams p;
@@ -36,6 +36,9 @@ std::vector<ViewParams> random_views(int n, uint32_t seed) {
         break;
       case 1:
         p.elevation = (i % 2) ? 90 : -90;
+        break;
+      case 2:  // a frame of a rotation about z: the engine's column path
+        p.elevation = 0;
         break;
       default:
         break;

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "mipcast/geometry.hpp"
@@ -32,20 +33,53 @@ struct EngineOptions {
   int threads = 0;            // Parallel: 0 = all cores
 };
 
+/// Zero-filled memory straight from the operating system: a page costs nothing until it is written.
+class ZeroBuffer {
+ public:
+  ZeroBuffer() = default;
+  explicit ZeroBuffer(size_t elems);  // throws Error when the system refuses
+  ZeroBuffer(ZeroBuffer&& o) noexcept { swap(o); }
+  ZeroBuffer& operator=(ZeroBuffer&& o) noexcept {
+    swap(o);
+    return *this;
+  }
+  ZeroBuffer(const ZeroBuffer&) = delete;
+  ZeroBuffer& operator=(const ZeroBuffer&) = delete;
+  ~ZeroBuffer();
+  uint16_t* data() { return p_; }
+  const uint16_t* data() const { return p_; }
+  size_t size() const { return n_; }
+
+ private:
+  void swap(ZeroBuffer& o) noexcept {
+    std::swap(p_, o.p_);
+    std::swap(n_, o.n_);
+  }
+  uint16_t* p_ = nullptr;
+  size_t n_ = 0;
+};
+
 /// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's max.
+/// Inside a block z is the fastest axis, then y, then x (z lines are contiguous: see docs/performance.md).
 struct BrickedVolume {
   int B = 0;
   std::array<int64_t, 3> dims{}, nblocks{};
   std::array<double, 3> spacing{};
   size_t block_elems = 0;  // (B+1)^3
-  std::vector<uint16_t> data;
+  ZeroBuffer data;         // the blocks; the parts of edge blocks outside the volume stay zero (and unwritten)
   std::vector<uint16_t> block_max;
   uint16_t min_raw = 0;
 
   static BrickedVolume build(const Volume& v, int B);
+  /// The same, giving the volume's memory back while bricking (the peak stays near the size of the blocks);
+  /// `v.raw` is empty afterwards.
+  static BrickedVolume build_consuming(Volume& v, int B);
   size_t block_index(int64_t bx, int64_t by, int64_t bz) const {
     return size_t((bz * nblocks[1] + by) * nblocks[0] + bx);
   }
+
+ private:
+  static BrickedVolume build_impl(Volume& v, int B, bool consume);
 };
 
 /// Renders views of one volume. Construction bricks the volume (once); render() is const and may be called
@@ -53,6 +87,9 @@ struct BrickedVolume {
 class Engine {
  public:
   Engine(const Volume& vol, const EngineOptions& opt);
+  /// For the block-based levels: bricks `vol` while giving its memory back (vol.raw is empty afterwards).
+  /// The Simple level keeps using `vol`, which must then outlive the engine.
+  static std::unique_ptr<Engine> consuming(Volume& vol, const EngineOptions& opt);
   ~Engine();
   Image render(const ViewSetup& view) const;
   const EngineOptions& options() const { return opt_; }
@@ -67,7 +104,11 @@ class Engine {
   BrickedVolume bricks_;
   std::vector<size_t> order_;  // blocks in the order they are cast
   double brick_seconds_ = 0;
+  Engine(const Volume& vol, const EngineOptions& opt, bool consume);
 };
+
+/// out[i] = max(out[i], src[i]) for i < n, with the dispatched SIMD target.
+void max_into(const uint16_t* src, uint16_t* out, size_t n);
 
 /// The SIMD target the kernels run on ("AVX3", "AVX2", "SSE4", ...).
 std::string simd_target();

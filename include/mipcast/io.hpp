@@ -64,6 +64,8 @@ void default_window(const Image& img, double& center, double& width);
 void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray);
 void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);
+/// The volume in the canonical frame as a raw little-endian NRRD (for other tools).
+void write_nrrd_volume(const std::string& path, const Volume& v);
 /// Writes `path` through a temporary file in the same directory, renamed on success.
 void write_file_atomic(const std::string& path, const std::string& bytes);
 

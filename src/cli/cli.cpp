@@ -69,6 +69,10 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   bench->add_option("--block-sizes", inv.block_sizes, "Sweep block sizes, e.g. 16,24,32,48,64 (writes CSV)");
   bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");
 
+  auto* exp = app.add_subcommand("export", "Write the volume, as mipcast reads it (canonical LPS, 16-bit), to NRRD");
+  add_input(exp, inv.in);
+  exp->add_option("-o,--output", inv.r.output, "Output .nrrd")->required();
+
   auto* demo = app.add_subcommand("demo", "Rotate the built-in phantom into ./out and print the timing");
   demo->add_option("-o,--output", inv.dir, "Output directory (default ./out)");
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
@@ -86,7 +90,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
     return 2;
   }
-  for (auto* sub : {info, render, rotate, bench, demo})
+  for (auto* sub : {info, render, rotate, bench, exp, demo})
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;

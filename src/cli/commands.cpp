@@ -14,6 +14,7 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <numeric>
 #include <regex>
 #include <sstream>
 
@@ -84,15 +85,13 @@ EngineOptions engine_options(const RenderOptions& r) {
   return o;
 }
 
-/// Builds the engine and, for the block-based levels, releases the plain copy of the volume.
+/// Builds the engine; the block-based levels take over the volume's memory (vol.raw is empty afterwards).
 std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
-  auto e = std::make_unique<Engine>(vol, o);
-  if (o.level != EngineLevel::Simple) {
+  auto e = Engine::consuming(vol, o);
+  if (o.level != EngineLevel::Simple)
     std::cerr << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
               << " thread(s), SIMD " << simd_target() << "\n";
-    std::vector<uint16_t>().swap(vol.raw);
-  }
   return e;
 }
 
@@ -144,16 +143,26 @@ void write_values(const std::string& path, const Image& img) {
     write_nrrd(path, img);
 }
 
+/// Per-frame times in seconds.
 struct Timing {
-  double min = 1e300, max = 0, sum = 0;
-  int n = 0;
-  void add(double s) {
-    min = std::min(min, s);
-    max = std::max(max, s);
-    sum += s;
-    ++n;
+  std::vector<double> t;
+  void add(double s) { t.push_back(s); }
+  double min() const { return *std::min_element(t.begin(), t.end()); }
+  double max() const { return *std::max_element(t.begin(), t.end()); }
+  double avg() const { return std::accumulate(t.begin(), t.end(), 0.0) / double(t.size()); }
+  double median() const {
+    std::vector<double> s = t;
+    std::sort(s.begin(), s.end());
+    const size_t n = s.size();
+    return n % 2 ? s[n / 2] : (s[n / 2 - 1] + s[n / 2]) / 2;
   }
 };
+
+double median_of(std::vector<double> v) {
+  Timing t;
+  t.t = std::move(v);
+  return t.median();
+}
 
 int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
   std::error_code ec;
@@ -182,8 +191,8 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
   }
   if (tty) std::cerr << "\n";
   std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir
-            << "; render time per frame: min " << t.min * 1e3 << " ms, avg " << t.sum / t.n * 1e3 << " ms, max "
-            << t.max * 1e3 << " ms (" << t.n / t.sum << " frames/s)\n";
+            << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
+            << t.avg() * 1e3 << " ms, max " << t.max() * 1e3 << " ms (" << 1 / t.avg() << " frames/s)\n";
   return 0;
 }
 
@@ -236,6 +245,10 @@ void check_options(const Invocation& inv) {
   const RenderOptions& r = inv.r;
   if (inv.command != "demo") inv.in.to_load_options();
   if (inv.command == "info") return;
+  if (inv.command == "export") {
+    if (fs::path(r.output).extension() != ".nrrd") throw Error(r.output + ": export writes .nrrd files");
+    return;
+  }
   engine_options(r);
   if (inv.command == "demo") {
     check_frames(inv.frames, 100000);
@@ -264,6 +277,13 @@ int run_command(Invocation& inv) {
   if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir);
   if (inv.command == "bench") return cmd_bench(inv.in, inv.r, inv.frames, inv.json, inv.block_sizes, inv.csv);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
+  if (inv.command == "export") {
+    check_output_dir(inv.r.output);
+    const Loaded l = load(inv.in);
+    write_nrrd_volume(inv.r.output, l.volume);
+    std::cout << "wrote " << inv.r.output << "\n";
+    return 0;
+  }
   throw Error("unknown command '" + inv.command + "'");
 }
 
@@ -377,11 +397,9 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
     const auto t0 = std::chrono::steady_clock::now();
     arena.execute([&] {
       tbb::parallel_for(tbb::blocked_range<size_t>(0, plane, 4096), [&](const tbb::blocked_range<size_t>& r) {
-        for (size_t i = r.begin(); i < r.end(); ++i) out[i] = v.raw[i];
-        for (int64_t k = 1; k < v.dims[2]; ++k) {
-          const uint16_t* src = v.raw.data() + size_t(k) * plane;
-          for (size_t i = r.begin(); i < r.end(); ++i) out[i] = std::max(out[i], src[i]);
-        }
+        std::copy(v.raw.begin() + r.begin(), v.raw.begin() + r.end(), out.begin() + r.begin());
+        for (int64_t k = 1; k < v.dims[2]; ++k)
+          max_into(v.raw.data() + size_t(k) * plane + r.begin(), out.data() + r.begin(), r.size());
       });
     });
     best = std::min(best, seconds_since(t0) * 1e3);
@@ -396,7 +414,9 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
   const ViewParams p = view_params(r);
   const EngineOptions base = engine_options(r);
   const std::vector<int> sizes = parse_block_sizes(block_sizes);
+  const auto t_load = std::chrono::steady_clock::now();
   const Loaded l = load(in);
+  const double load_s = seconds_since(t_load);
   const Volume& vol = l.volume;
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();
@@ -404,53 +424,85 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
             << " at " << first.width << "x" << first.height << ", " << frames
             << " frames of a rotation about z (elevation " << p.elevation << "), SIMD " << simd_target() << ", block "
             << base.block << ", " << threads << " thread(s) for parallel\n";
+  std::cout << std::fixed << std::setprecision(2) << "load " << load_s * 1e3 << " ms (" << vol.voxel_count() * 2 / 1e6
+            << " MB of 16-bit voxels); times below are per frame, render only\n";
   std::ostringstream js;
+  js << std::fixed << std::setprecision(3);
   js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
      << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
-     << ", \"simd\": \"" << simd_target() << "\", \"threads\": " << threads;
-  std::cout << std::fixed << std::setprecision(2);
+     << ", \"simd\": \"" << simd_target() << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
+  auto timing_json = [](const Timing& t) {
+    std::ostringstream o;
+    o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3
+      << ", \"median_ms\": " << t.median() * 1e3 << ", \"avg_ms\": " << t.avg() * 1e3
+      << ", \"max_ms\": " << t.max() * 1e3;
+    return o.str();
+  };
   if (sizes.empty()) {
     std::vector<LevelResult> res;
-    std::cout << "level         min ms    avg ms    max ms   speedup   total   (bricking ms)\n";
+    std::cout << "level         min ms  median ms    avg ms    max ms   speedup   total   bricking ms\n";
+    js << ", \"levels\": [";
     for (EngineLevel lvl : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
                             EngineLevel::Parallel}) {
       EngineOptions o = base;
       o.level = lvl;
       const Engine e(vol, o);
       const Timing t = time_rotation(e, vol, p, frames);
-      const double avg = t.sum / t.n;
-      const double prev = res.empty() ? avg : res.back().t.sum / res.back().t.n;
-      const double simple = res.empty() ? avg : res.front().t.sum / res.front().t.n;
-      std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min * 1e3
-                << std::setw(10) << avg * 1e3 << std::setw(10) << t.max * 1e3 << std::setw(9) << prev / avg << "x"
-                << std::setw(7) << simple / avg << "x" << std::setw(10) << e.bricking_seconds() * 1e3 << "\n";
+      const double prev = res.empty() ? t.avg() : res.back().t.avg();
+      const double simple = res.empty() ? t.avg() : res.front().t.avg();
+      std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min() * 1e3
+                << std::setw(11) << t.median() * 1e3 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3
+                << std::setw(9) << prev / t.avg() << "x" << std::setw(7) << simple / t.avg() << "x" << std::setw(14)
+                << e.bricking_seconds() * 1e3 << "\n";
+      js << (res.empty() ? "" : ", ") << "{\"level\": \"" << level_name(lvl) << "\", " << timing_json(t)
+         << ", \"bricking_ms\": " << e.bricking_seconds() * 1e3 << "}";
       res.push_back({level_name(lvl), t});
     }
+    js << "]";
     const double floor_ms = streaming_pass_ms(vol, threads, 5), floor1 = streaming_pass_ms(vol, 1, 5);
-    const double par = res.back().t.sum / res.back().t.n * 1e3;
-    std::cout << "streaming pass over the volume (max along z): " << floor_ms << " ms with " << threads
-              << " thread(s), " << floor1 << " ms with 1; parallel avg = " << par / floor_ms << "x the floor\n";
-    js << ", \"levels\": [";
-    for (size_t i = 0; i < res.size(); ++i)
-      js << (i ? ", " : "") << "{\"level\": \"" << res[i].name << "\", \"min_ms\": " << res[i].t.min * 1e3
-         << ", \"avg_ms\": " << res[i].t.sum / res[i].t.n * 1e3 << ", \"max_ms\": " << res[i].t.max * 1e3 << "}";
-    js << "], \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1 << "}\n";
+    const double par = res.back().t.avg() * 1e3;
+    std::cout << "streaming pass over the volume (max along z, SIMD " << simd_target() << "): " << floor_ms
+              << " ms with " << threads << " thread(s), " << floor1 << " ms with 1; parallel avg = " << par / floor_ms
+              << "x the floor, skipping avg = " << res[3].t.avg() * 1e3 / floor1 << "x the 1-thread floor\n";
+    js << ", \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1;
+    if (threads > 1) {
+      // Thread scaling, repeated (the machine's second core comes and goes): rotation average at 1 thread and
+      // at N threads, alternating, on one engine each.
+      EngineOptions o1 = base, on = base;
+      o1.level = on.level = EngineLevel::Parallel;
+      o1.threads = 1;
+      on.threads = threads;
+      const Engine e1(vol, o1), en(vol, on);
+      std::vector<double> ratios;
+      std::cout << "thread scaling (rotation avg at 1 / " << threads << " threads):";
+      for (int rep = 0; rep < 5; ++rep) {
+        const double a = time_rotation(e1, vol, p, frames).avg(), b = time_rotation(en, vol, p, frames).avg();
+        ratios.push_back(a / b);
+        std::cout << " " << a * 1e3 << "/" << b * 1e3 << " ms = " << a / b << "x;";
+      }
+      std::cout << " median " << median_of(ratios) << "x\n";
+      js << ", \"thread_speedups\": [";
+      for (size_t i = 0; i < ratios.size(); ++i) js << (i ? ", " : "") << ratios[i];
+      js << "], \"thread_speedup_median\": " << median_of(ratios);
+    }
+    js << "}\n";
   } else {
     std::ostringstream c;
-    c << "block,min_ms,avg_ms,max_ms,bricking_ms\n";
-    std::cout << "block   min ms    avg ms    max ms   (bricking ms)\n";
+    c << std::fixed << std::setprecision(3) << "block,min_ms,median_ms,avg_ms,max_ms,bricking_ms\n";
+    std::cout << "block   min ms  median ms    avg ms    max ms   bricking ms\n";
     js << ", \"level\": \"" << level_name(base.level) << "\", \"blocks\": [";
     for (size_t i = 0; i < sizes.size(); ++i) {
       EngineOptions o = base;
       o.block = sizes[i];
       const Engine e(vol, o);
       const Timing t = time_rotation(e, vol, p, frames);
-      std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min * 1e3 << std::setw(10) << t.sum / t.n * 1e3
-                << std::setw(10) << t.max * 1e3 << std::setw(12) << e.bricking_seconds() * 1e3 << "\n";
-      c << sizes[i] << "," << t.min * 1e3 << "," << t.sum / t.n * 1e3 << "," << t.max * 1e3 << ","
-        << e.bricking_seconds() * 1e3 << "\n";
-      js << (i ? ", " : "") << "{\"block\": " << sizes[i] << ", \"min_ms\": " << t.min * 1e3
-         << ", \"avg_ms\": " << t.sum / t.n * 1e3 << ", \"max_ms\": " << t.max * 1e3 << "}";
+      std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min() * 1e3 << std::setw(11) << t.median() * 1e3
+                << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3 << std::setw(14)
+                << e.bricking_seconds() * 1e3 << "\n";
+      c << sizes[i] << "," << t.min() * 1e3 << "," << t.median() * 1e3 << "," << t.avg() * 1e3 << "," << t.max() * 1e3
+        << "," << e.bricking_seconds() * 1e3 << "\n";
+      js << (i ? ", " : "") << "{\"block\": " << sizes[i] << ", " << timing_json(t)
+         << ", \"bricking_ms\": " << e.bricking_seconds() * 1e3 << "}";
     }
     js << "]}\n";
     const std::string out = csv.empty() ? "block-sizes.csv" : csv;

@@ -78,19 +78,27 @@ void fields(A& a, L& l) {
   a.pod(i.slice_count);
 }
 
-std::string encode(const Loaded& l) {  // after the status byte 'V'
+// The message: a status byte ('V' volume, 'E' error text), a 64-bit length and that many bytes (the encoded
+// fields, or the text); after a 'V' message the voxels follow as they are, straight into the parent's volume.
+std::string message(char status, const std::string& body) {
   Out o;
-  o.s = "V";
+  o.s.push_back(status);
+  o.pod(uint64_t(body.size()));
+  o.s += body;
+  return o.s;
+}
+
+std::string encode(const Loaded& l) {
+  Out o;
   fields(o, l);
   o.pod(uint64_t(l.info.warnings.size()));
   for (const auto& w : l.info.warnings) o.str(w);
   o.pod(uint64_t(l.volume.raw.size()));
-  o.s.append(reinterpret_cast<const char*>(l.volume.raw.data()), l.volume.raw.size() * sizeof(uint16_t));
   return o.s;
 }
 
-Loaded decode(const std::string& s, size_t start) {
-  In in{s, start};
+Loaded decode(const std::string& s) {
+  In in{s};
   Loaded l;
   fields(in, l);
   uint64_t nw = 0, n = 0;
@@ -100,16 +108,24 @@ Loaded decode(const std::string& s, size_t start) {
   for (auto& w : l.info.warnings) in.str(w);
   in.pod(n);
   if (n != l.volume.voxel_count()) throw Error("reader child: inconsistent volume");
-  in.need(n * sizeof(uint16_t));
-  l.volume.raw.resize(n);
-  std::memcpy(l.volume.raw.data(), s.data() + in.at, n * sizeof(uint16_t));
   return l;
 }
 
-bool write_all(int fd, const std::string& s) {
+bool write_all(int fd, const char* p, size_t size) {
   size_t done = 0;
-  while (done < s.size()) {
-    const ssize_t n = ::write(fd, s.data() + done, s.size() - done);
+  while (done < size) {
+    const ssize_t n = ::write(fd, p + done, size - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    done += size_t(n);
+  }
+  return true;
+}
+
+bool read_all(int fd, char* p, size_t size) {
+  size_t done = 0;
+  while (done < size) {
+    const ssize_t n = ::read(fd, p + done, size - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) return false;
     done += size_t(n);
@@ -131,29 +147,46 @@ Loaded run_isolated(const std::string& path, const std::string& what, const std:
     ::close(fds[1]);
     throw Error(path + ": cannot start the reader: " + std::strerror(errno));
   }
-  if (pid == 0) {  // child: one status byte ('V' volume or 'E' error message), then the payload
+  if (pid == 0) {  // child
     ::close(fds[0]);
     ::signal(SIGPIPE, SIG_IGN);
     std::string msg;
+    Loaded l;
     try {
-      msg = encode(read());
+      l = read();
+      msg = message('V', encode(l));
     } catch (const Error& e) {
-      msg = std::string("E").append(e.what());
+      msg = message('E', e.what());
     } catch (const std::bad_alloc&) {
-      msg = std::string("E").append(path).append(": out of memory while reading");
+      msg = message('E', path + ": out of memory while reading");
     } catch (const std::exception& e) {
-      msg = std::string("E").append(path).append(": ").append(e.what());
+      msg = message('E', path + ": " + e.what());
     }
-    ::_exit(write_all(fds[1], msg) ? 0 : 3);
+    bool ok = write_all(fds[1], msg.data(), msg.size());
+    if (ok && msg[0] == 'V')
+      ok = write_all(fds[1], reinterpret_cast<const char*>(l.volume.raw.data()), l.volume.raw.size() * 2);
+    ::_exit(ok ? 0 : 3);
   }
   ::close(fds[1]);
-  std::string msg;
-  char buf[1 << 16];
-  for (;;) {
-    const ssize_t n = ::read(fds[0], buf, sizeof buf);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    msg.append(buf, size_t(n));
+  // Read the whole answer before looking at how the child ended (it exits once all is written).
+  char head[9];
+  std::string body;
+  Loaded l;
+  bool complete = read_all(fds[0], head, sizeof head);
+  uint64_t len = 0;
+  if (complete) {
+    std::memcpy(&len, head + 1, sizeof len);
+    complete = len < (uint64_t(1) << 24) && (body.resize(len), read_all(fds[0], body.data(), len));
+  }
+  std::string decode_error;
+  if (complete && head[0] == 'V') {
+    try {
+      l = decode(body);
+      l.volume.allocate(path);
+      complete = read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2);
+    } catch (const Error& e) {
+      decode_error = e.what();
+    }
   }
   ::close(fds[0]);
   int status = 0;
@@ -162,10 +195,11 @@ Loaded run_isolated(const std::string& path, const std::string& what, const std:
   if (WIFSIGNALED(status))
     throw Error(path + ": malformed file: the " + what + " parser stopped with signal " +
                 std::to_string(WTERMSIG(status)) + " (" + strsignal(WTERMSIG(status)) + ")");
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0 || msg.empty())
+  if (!decode_error.empty()) throw Error(path + ": " + decode_error);
+  if (!complete || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
     throw Error(path + ": malformed file: the " + what + " parser failed");
-  if (msg[0] == 'E') throw Error(msg.substr(1));
-  return decode(msg, 1);
+  if (head[0] == 'E') throw Error(body);
+  return l;
 }
 
 }  // namespace mipcast

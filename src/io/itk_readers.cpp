@@ -134,9 +134,10 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
     io = itk::NiftiImageIO::New();
   else if (format == "NRRD")
     io = itk::NrrdImageIO::New();
-  else if (format.rfind("DICOM", 0) == 0)
+  else if (format.rfind("DICOM", 0) == 0) {
+    check_dicom_file(path);
     io = itk::GDCMImageIO::New();
-  else
+  } else
     io = itk::MetaImageIO::New();
   Loaded out;
   LoadInfo& info = out.info;
@@ -203,6 +204,11 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
   try {
     auto names = itk::GDCMSeriesFileNames::New();
     names->SetUseSeriesDetails(false);
+    {
+      std::error_code ec;
+      for (const auto& e : fs::directory_iterator(dir, ec))
+        if (e.is_regular_file(ec)) check_dicom_file(e.path().string());
+    }
     names->SetDirectory(dir);
     const auto uids = names->GetSeriesUIDs();
     if (uids.empty()) throw Error(dir + ": no DICOM series found in directory");

@@ -12,5 +12,8 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt);
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
 Loaded read_itk_file(const std::string& path, const std::string& format);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
+/// Checks every data element length of a DICOM Part 10 file against its size (other files are left alone);
+/// throws Error naming the file, the element and the byte offset.
+void check_dicom_file(const std::string& path);
 
 }  // namespace mipcast

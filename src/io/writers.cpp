@@ -107,15 +107,16 @@ void write_png(const std::string& path, int width, int height, const std::vector
 }
 
 namespace {
-std::string pixel_values_le(const Image& img) {
-  std::string data(img.raw.size() * 2, '\0');
-  for (size_t i = 0; i < img.raw.size(); ++i) {
-    const uint16_t v = uint16_t(int32_t(img.raw[i]) - img.bias());  // two's complement for int16
+std::string values_le(const std::vector<uint16_t>& raw, int32_t bias) {
+  std::string data(raw.size() * 2, '\0');
+  for (size_t i = 0; i < raw.size(); ++i) {
+    const uint16_t v = uint16_t(int32_t(raw[i]) - bias);  // two's complement for int16
     data[2 * i] = char(v & 0xff);
     data[2 * i + 1] = char(v >> 8);
   }
   return data;
 }
+std::string pixel_values_le(const Image& img) { return values_le(img.raw, img.bias()); }
 }  // namespace
 
 void write_npy(const std::string& path, const Image& img) {
@@ -141,6 +142,17 @@ void write_nrrd(const std::string& path, const Image& img) {
   if (!img.map.exact) h << "# physical = value * " << img.map.slope << " + " << img.map.intercept << "\n";
   h << "\n";
   write_file_atomic(path, h.str() + pixel_values_le(img));
+}
+
+void write_nrrd_volume(const std::string& path, const Volume& v) {
+  std::ostringstream h;
+  h.precision(17);
+  h << "NRRD0004\n# mipcast volume: axes toward L, P, S\ntype: " << (v.type == ValueType::I16 ? "short" : "ushort")
+    << "\ndimension: 3\nsizes: " << v.dims[0] << " " << v.dims[1] << " " << v.dims[2] << "\nspacings: " << v.spacing[0]
+    << " " << v.spacing[1] << " " << v.spacing[2] << "\nendian: little\nencoding: raw\n";
+  if (!v.map.exact) h << "# physical = value * " << v.map.slope << " + " << v.map.intercept << "\n";
+  h << "\n";
+  write_file_atomic(path, h.str() + values_le(v.raw, v.bias()));
 }
 
 }  // namespace mipcast

@@ -3,10 +3,12 @@
 // each block takes, in which order blocks run, and on which thread.
 #include "mipcast/engine.hpp"
 
+#include <sys/mman.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/info.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -55,7 +57,51 @@ uint16_t cast_scalar(const Segment& s) {
   return best;
 }
 
-BrickedVolume BrickedVolume::build(const Volume& v, int B) {
+ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
+  if (elems == 0) return;
+  void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  if (p == MAP_FAILED) throw Error("bricked volume: cannot map " + std::to_string(elems * 2) + " bytes");
+  p_ = static_cast<uint16_t*>(p);
+}
+
+ZeroBuffer::~ZeroBuffer() {
+  if (p_) munmap(p_, n_ * sizeof(uint16_t));
+}
+
+namespace {
+
+// Releases the physical pages wholly inside [begin, end) (their contents become zero); the buffer itself
+// stays allocated and is freed as usual.
+void release_pages(const uint16_t* begin, const uint16_t* end) {
+  const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
+  const uintptr_t a = (uintptr_t(begin) + page - 1) / page * page, b = uintptr_t(end) / page * page;
+  if (b > a) madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
+}
+
+}  // namespace
+
+void cast_column_scalar(const ColumnJob& j) {
+  for (int32_t r = 0; r < j.rows; ++r) {
+    uint16_t best = j.pixels[r];
+    if (best >= j.skip_max) continue;
+    int64_t pu = j.pu;
+    for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+      const uint16_t* p = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + j.iv[r];
+      best = std::max(best, bilinear(p[0], p[j.su], p[1], p[j.su + 1], weight_of(pu), j.wv[r]));
+    }
+    j.pixels[r] = best;
+  }
+}
+
+BrickedVolume BrickedVolume::build(const Volume& v, int B) { return build_impl(const_cast<Volume&>(v), B, false); }
+
+BrickedVolume BrickedVolume::build_consuming(Volume& v, int B) {
+  BrickedVolume bv = build_impl(v, B, true);
+  std::vector<uint16_t>().swap(v.raw);
+  return bv;
+}
+
+BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume) {
   if (B < 4 || B > 255) throw Error("--block: block size must be in 4..255");
   BrickedVolume bv;
   bv.B = B;
@@ -66,41 +112,63 @@ BrickedVolume BrickedVolume::build(const Volume& v, int B) {
   const int64_t E = B + 1;
   bv.block_elems = size_t(E * E * E);
   const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
-  // Padding after the last block: a neighbour read with weight 0 may reach one row or plane past a block.
-  const size_t pad = size_t(2 * E * E + 64);
+  // Padding after the last block: a neighbour read with weight 0 may reach one row or plane past a block,
+  // and the column kernel loads whole vectors of a z line.
+  const size_t pad = size_t(2 * E * E + 256);
   const size_t bytes = (nb * bv.block_elems + pad) * sizeof(uint16_t);
   if (bytes > memory_limit())
     throw Error("bricked volume: needs " + std::to_string(bytes) + " bytes, more than the memory limit of " +
                 std::to_string(memory_limit()) + " bytes");
-  bv.data.assign(nb * bv.block_elems + pad, 0);
+  bv.data = ZeroBuffer(nb * bv.block_elems + pad);
   bv.block_max.assign(nb, 0);
-  tbb::parallel_for(size_t(0), nb, [&](size_t b) {
-    const int64_t bx = int64_t(b) % bv.nblocks[0], by = (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                  bz = int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]);
-    const int64_t o[3] = {bx * B, by * B, bz * B};
-    const int64_t e[3] = {std::min(E, v.dims[0] - o[0]), std::min(E, v.dims[1] - o[1]), std::min(E, v.dims[2] - o[2])};
-    uint16_t* dst = bv.data.data() + b * bv.block_elems;
-    uint16_t mx = 0;
-    for (int64_t z = 0; z < e[2]; ++z)
-      for (int64_t y = 0; y < e[1]; ++y) {
-        const uint16_t* src = &v.raw[v.index(o[0], o[1] + y, o[2] + z)];
-        uint16_t* d = dst + (z * E + y) * E;
-        std::copy(src, src + e[0], d);
-        mx = std::max(mx, *std::max_element(src, src + e[0]));
-      }
-    bv.block_max[b] = mx;
-  });
+  const size_t plane = size_t(v.dims[0] * v.dims[1]);
+  // Band by band (z slab, then y): a consumed volume gives back each band's rows once no later band reads
+  // them, so the blocks and the rest of the volume never add up to much more than one volume.
+  for (int64_t bz = 0; bz < bv.nblocks[2]; ++bz)
+    for (int64_t by = 0; by < bv.nblocks[1]; ++by) {
+      tbb::parallel_for(int64_t(0), bv.nblocks[0], [&](int64_t bx) {
+        const size_t b = bv.block_index(bx, by, bz);
+        const int64_t o[3] = {bx * B, by * B, bz * B};
+        const int64_t e[3] = {std::min(E, v.dims[0] - o[0]), std::min(E, v.dims[1] - o[1]),
+                              std::min(E, v.dims[2] - o[2])};
+        uint16_t* dst = bv.data.data() + b * bv.block_elems;  // z fastest, then y, then x
+        uint16_t mx = 0;
+        for (int64_t z = 0; z < e[2]; ++z)
+          for (int64_t y = 0; y < e[1]; ++y) {
+            const uint16_t* src = &v.raw[v.index(o[0], o[1] + y, o[2] + z)];
+            uint16_t* d = dst + y * E + z;
+            for (int64_t x = 0; x < e[0]; ++x) {
+              d[x * E * E] = src[x];
+              mx = std::max(mx, src[x]);
+            }
+          }
+        bv.block_max[b] = mx;
+      });
+      if (!consume) continue;
+      const int64_t z_end = bz + 1 < bv.nblocks[2] ? (bz + 1) * B : v.dims[2];
+      const int64_t y0 = by * B, y_end = by + 1 < bv.nblocks[1] ? (by + 1) * B : v.dims[1];
+      for (int64_t z = bz * B; z < z_end; ++z)
+        release_pages(v.raw.data() + size_t(z) * plane + size_t(y0 * v.dims[0]),
+                      v.raw.data() + size_t(z) * plane + size_t(y_end * v.dims[0]));
+    }
   return bv;
 }
 
-Engine::Engine(const Volume& vol, const EngineOptions& opt) : opt_(opt), type_(vol.type), map_(vol.map) {
+Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(vol, opt, false) {}
+
+std::unique_ptr<Engine> Engine::consuming(Volume& vol, const EngineOptions& opt) {
+  return std::unique_ptr<Engine>(new Engine(vol, opt, true));
+}
+
+Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume) : opt_(opt), type_(vol.type), map_(vol.map) {
   if (opt_.threads < 0 || opt_.threads > 1024) throw Error("--threads: must be in 0..1024");
   if (opt_.level == EngineLevel::Simple) {
     plain_ = &vol;
     return;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  bricks_ = BrickedVolume::build(vol, opt_.block);
+  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), opt_.block)
+                    : BrickedVolume::build(vol, opt_.block);
   // Block order does not depend on the view: decreasing max where skipping, storage order otherwise.
   order_.resize(bricks_.block_max.size());
   std::iota(order_.begin(), order_.end(), size_t(0));
@@ -141,16 +209,85 @@ void clip_range(int64_t base, int64_t d, int64_t lo, int64_t hi, int64_t& ka, in
   while (kb >= ka && !ok(kb)) --kb;
 }
 
+// Brings the next block into cache a little at a time while the current block is cast: the kernels visit a
+// block's cache lines out of the order the hardware prefetcher can follow.
+class Prefetcher {
+ public:
+  void start(const uint16_t* block, size_t elems) {
+    p_ = reinterpret_cast<const char*>(block);
+    end_ = p_ + elems * sizeof(uint16_t);
+  }
+  size_t remaining() const { return size_t(end_ - p_) / 64; }
+  void step(size_t lines) {
+    for (; lines > 0 && p_ < end_; --lines, p_ += 64) __builtin_prefetch(p_, 0, 2);
+  }
+  void finish() { step(remaining()); }
+
+ private:
+  const char* p_ = nullptr;
+  const char* end_ = nullptr;
+};
+
 struct Traversal {
   const BrickedVolume& bv;
   const ViewSetup& view;
   bool skip;
   bool simd;
+  bool column;  // image columns run along z with fixed u: ColumnJob path
   Vec3 C;
   Vec3 spacing;
 
-  // Casts every ray of the image through block b into img.
-  void cast_block(size_t b, Image& img) const {
+  // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u
+  // range of planes.
+  void cast_columns(const uint16_t* block, const int32_t* stride, const int64_t* lo, const int64_t* hi, int64_t k_lo,
+                    int64_t k_hi, int c0, int c1, int r0, int r1, uint16_t skip_max, Image& img, Prefetcher& pf) const {
+    int ra = r1 + 1, rb = r0 - 1;
+    for (int r = r0; r <= r1; ++r) {
+      const int64_t pv = view.E[1] + r * view.Er[1];
+      if (pv >= lo[1] && pv <= hi[1]) ra = std::min(ra, r), rb = std::max(rb, r);
+    }
+    if (ra > rb) return;
+    const int rows = rb - ra + 1;
+    std::vector<int32_t> iv(static_cast<size_t>(rows));
+    std::vector<float> wv(static_cast<size_t>(rows));
+    std::vector<uint16_t> px(static_cast<size_t>(rows));
+    for (int r = ra; r <= rb; ++r) {
+      const int64_t pv = view.E[1] + r * view.Er[1] - lo[1];
+      iv[size_t(r - ra)] = int32_t(pv >> kFracBits);
+      wv[size_t(r - ra)] = weight_of(pv);
+    }
+    ColumnJob job;
+    job.block = block;
+    job.su = stride[view.q[0]];
+    job.sm = stride[view.m];
+    job.du = view.D[0];
+    job.rows = rows;
+    job.iv = iv.data();
+    job.wv = wv.data();
+    job.pixels = px.data();
+    job.skip_max = skip_max;
+    const size_t lines_per_column = pf.remaining() / size_t(c1 - c0 + 1) + 1;
+    for (int c = c0; c <= c1; ++c) {
+      pf.step(lines_per_column);
+      int64_t ka = k_lo, kb = k_hi;
+      const int64_t base = view.E[0] + c * view.Ec[0];
+      clip_range(base, view.D[0], lo[0], hi[0], ka, kb);
+      if (ka > kb) continue;
+      uint16_t low = 65535;
+      for (int r = ra; r <= rb; ++r) low = std::min(low, px[size_t(r - ra)] = img.raw[size_t(r) * img.width + c]);
+      if (low >= skip_max) continue;
+      job.pu = base + ka * view.D[0] - lo[0];
+      job.k0 = int32_t(ka - k_lo);
+      job.count = int32_t(kb - ka + 1);
+      simd ? cast_column_simd(job) : cast_column_scalar(job);
+      for (int r = ra; r <= rb; ++r) img.raw[size_t(r) * img.width + c] = px[size_t(r - ra)];
+    }
+  }
+
+  const uint16_t* block(size_t b) const { return bv.data.data() + b * bv.block_elems; }
+
+  // Casts every ray of the image through block b into img, prefetching with pf as it goes.
+  void cast_block(size_t b, Image& img, Prefetcher& pf) const {
     const int B = bv.B;
     const uint16_t bmax = bv.block_max[b];
     if (skip && bmax <= bv.min_raw) return;
@@ -195,15 +332,22 @@ struct Traversal {
       if (bmax <= fmin) return;
     }
     const int64_t E = B + 1;
-    const int32_t stride[3] = {1, int32_t(E), int32_t(E * E)};
+    const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
+    const uint16_t* block = bv.data.data() + b * bv.block_elems;
+    if (column) {
+      cast_columns(block, stride, lo, hi, k_lo, k_hi, c0, c1, r0, r1, skip ? bmax : uint16_t(65535), img, pf);
+      return;
+    }
     Segment seg;
-    seg.block = bv.data.data() + b * bv.block_elems;
+    seg.block = block;
     seg.su = stride[view.q[0]];
     seg.sv = stride[view.q[1]];
     seg.sm = stride[m];
     seg.d[0] = view.D[0];
     seg.d[1] = view.D[1];
+    const size_t lines_per_row = pf.remaining() / size_t(r1 - r0 + 1) + 1;
     for (int r = r0; r <= r1; ++r) {
+      pf.step(lines_per_row);
       uint16_t* row = img.raw.data() + size_t(r) * img.width;
       for (int c = c0; c <= c1; ++c) {
         if (skip && bmax <= row[c]) continue;
@@ -234,7 +378,11 @@ Image Engine::render(const ViewSetup& view) const {
   img.type = type_;
   img.map = map_;
   img.raw.assign(size_t(view.width) * view.height, bricks_.min_raw);
-  Traversal t{bricks_, view, opt_.level >= EngineLevel::Skipping, opt_.level >= EngineLevel::Superscalar, {}, {}};
+  // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z.
+  const bool column =
+      opt_.level >= EngineLevel::Superscalar && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0;
+  Traversal t{bricks_, view, opt_.level >= EngineLevel::Skipping, opt_.level >= EngineLevel::Superscalar, column,
+              {},      {}};
   for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
     t.spacing[a] = bricks_.spacing[a];
     t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
@@ -242,7 +390,12 @@ Image Engine::render(const ViewSetup& view) const {
   const size_t nb = order_.size();
   const std::vector<size_t>& order = order_;
   if (opt_.level != EngineLevel::Parallel) {
-    for (size_t b : order) t.cast_block(b, img);
+    Prefetcher pf;
+    for (size_t i = 0; i < nb; ++i) {
+      if (i + 1 < nb) pf.start(t.block(order[i + 1]), bricks_.block_elems);
+      t.cast_block(order[i], img, pf);
+      pf.finish();
+    }
     return img;
   }
   const int nthreads = threads();
@@ -254,7 +407,13 @@ Image Engine::render(const ViewSetup& view) const {
         0, nthreads,
         [&](int) {
           Image& mine = partial.local();
-          for (size_t i = next.fetch_add(1); i < nb; i = next.fetch_add(1)) t.cast_block(order[i], mine);
+          Prefetcher pf;
+          for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
+            n = next.fetch_add(1);  // this thread's next block, fetched while block i is cast
+            if (n < nb) pf.start(t.block(order[n]), bricks_.block_elems);
+            t.cast_block(order[i], mine, pf);
+            pf.finish();
+          }
         },
         tbb::simple_partitioner());
   });

@@ -5,7 +5,11 @@
 #include <hwy/foreach_target.h>  // IWYU pragma: keep
 #include <hwy/highway.h>
 
+#include <algorithm>
+#include <climits>
+
 #include "mipcast/geometry.hpp"
+#include "mipcast/sampling.hpp"
 #include "src/render/segment.hpp"
 
 HWY_BEFORE_NAMESPACE();
@@ -71,6 +75,81 @@ uint16_t CastSimd(const Segment& s) {
   return uint16_t(hn::GetLane(hn::MaxOfLanes(di, best)));
 }
 
+// SIMD across the rows of an image column (see ColumnJob). Per plane: the two z lines at u = iu and iu + 1
+// are loaded contiguously over a window of 2N z values and interpolated along u with the plane's single
+// weight (the first step of sampling.hpp's bilinear); each row then picks its two z neighbours from the
+// window with lane permutes and interpolates along z.
+void CastColumn(const ColumnJob& j) {
+  const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<uint32_t> du;
+  const hn::Rebind<uint16_t, decltype(du)> d16;
+  const int32_t N = int32_t(hn::Lanes(df));
+  const auto half = hn::Set(df, 0.5f);
+  HWY_ALIGN int32_t lane_iv[hn::MaxLanes(di)];
+  HWY_ALIGN float lane_wv[hn::MaxLanes(df)];
+  HWY_ALIGN int32_t lane_best[hn::MaxLanes(di)];
+  for (int32_t r0 = 0; r0 < j.rows; r0 += N) {
+    const int32_t n = std::min(N, j.rows - r0);
+    int32_t zmin = INT32_MAX, zmax = INT32_MIN;
+    uint16_t low = 65535;
+    for (int32_t l = 0; l < N; ++l) {  // lanes past the end repeat the last row
+      const int32_t r = r0 + std::min(l, n - 1);
+      lane_iv[l] = j.iv[r];
+      lane_wv[l] = j.wv[r];
+      zmin = std::min(zmin, j.iv[r]);
+      zmax = std::max(zmax, j.iv[r]);
+      low = std::min(low, j.pixels[r]);
+    }
+    if (low >= j.skip_max) continue;
+    if (zmax + 1 - zmin >= 2 * N) {  // rows too far apart in z for one window: plain loop
+      ColumnJob part = j;
+      part.rows = n;
+      part.iv = j.iv + r0;
+      part.wv = j.wv + r0;
+      part.pixels = j.pixels + r0;
+      cast_column_scalar(part);
+      continue;
+    }
+    const auto t = hn::Sub(hn::Load(di, lane_iv), hn::Set(di, zmin));
+    const auto t1 = hn::Add(t, hn::Set(di, 1));
+    const auto lane_mask = hn::Set(di, N - 1);
+    const auto ia = hn::IndicesFromVec(df, hn::And(t, lane_mask));
+    const auto ib = hn::IndicesFromVec(df, hn::And(t1, lane_mask));
+    const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
+    const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
+    const auto wv = hn::Load(df, lane_wv);
+    auto best = hn::Zero(di);
+    int64_t pu = j.pu;
+    for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+      const auto wu = hn::Set(df, weight_of(pu));
+      const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
+      const uint16_t* l1 = l0 + j.su;
+      auto load = [&](const uint16_t* p) {
+        return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
+      };
+      const auto f0a = load(l0), f0b = load(l0 + N), f1a = load(l1), f1b = load(l1 + N);
+      const auto A0 = hn::Add(f0a, hn::Mul(hn::Sub(f1a, f0a), wu));  // z window [zmin, zmin + N)
+      const auto A1 = hn::Add(f0b, hn::Mul(hn::Sub(f1b, f0b), wu));  // z window [zmin + N, zmin + 2N)
+      const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
+      const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
+      const auto smp = hn::Add(a, hn::Mul(hn::Sub(b, a), wv));
+      best = hn::Max(best, hn::ConvertTo(di, hn::Add(smp, half)));
+    }
+    hn::Store(best, di, lane_best);
+    for (int32_t l = 0; l < n; ++l) j.pixels[r0 + l] = std::max(j.pixels[r0 + l], uint16_t(lane_best[l]));
+  }
+}
+
+// out[i] = max(out[i], src[i]): one streaming pass, the floor a MIP frame is compared with.
+void MaxInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
+  const hn::ScalableTag<uint16_t> d;
+  const size_t N = hn::Lanes(d);
+  size_t i = 0;
+  for (; i + N <= n; i += N) hn::StoreU(hn::Max(hn::LoadU(d, out + i), hn::LoadU(d, src + i)), d, out + i);
+  for (; i < n; ++i) out[i] = std::max(out[i], src[i]);
+}
+
 const char* TargetName() { return hwy::TargetName(HWY_TARGET); }
 
 }  // namespace HWY_NAMESPACE
@@ -80,9 +159,13 @@ HWY_AFTER_NAMESPACE();
 #if HWY_ONCE
 namespace mipcast {
 HWY_EXPORT(CastSimd);
+HWY_EXPORT(CastColumn);
+HWY_EXPORT(MaxInto);
 HWY_EXPORT(TargetName);
 
 uint16_t cast_simd(const Segment& s) { return HWY_DYNAMIC_DISPATCH(CastSimd)(s); }
+void cast_column_simd(const ColumnJob& j) { HWY_DYNAMIC_DISPATCH(CastColumn)(j); }
+void max_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MaxInto)(src, out, n); }
 std::string simd_target_name() { return HWY_DYNAMIC_DISPATCH(TargetName)(); }
 }  // namespace mipcast
 #endif

@@ -15,10 +15,28 @@ struct Segment {
   int32_t su, sv, sm;  // element strides of the in-plane axes and of the plane axis
 };
 
+/// The rows of one image column through one block, for views whose image columns run along z with a
+/// fixed in-plane u (rotations about z, elevation 0): on plane k every row samples the same two z lines
+/// (u = iu and iu + 1) with one u weight, and row r always samples z index iv[r] with weight wv[r].
+struct ColumnJob {
+  const uint16_t* block;
+  int32_t su, sm;     // element strides of the u axis and of the plane axis (z lines have stride 1)
+  int64_t pu, du;     // local fixed-point u position on the first plane, and its step per plane
+  int32_t k0, count;  // first local plane and number of planes
+  int32_t rows;
+  const int32_t* iv;  // per row: local z index (iv + 1 is the other neighbour)
+  const float* wv;    // per row: z weight
+  uint16_t* pixels;   // per row: the pixel's value in, max(value, samples) out
+  uint16_t skip_max;  // rows whose value is >= skip_max cannot change (65535: no skipping)
+};
+
 /// The max sample of a segment (0 if count == 0): plain scalar loop.
 uint16_t cast_scalar(const Segment& s);
 /// The same with the SIMD kernel of the dispatched target.
 uint16_t cast_simd(const Segment& s);
+/// Column jobs: scalar loop and SIMD kernel (SIMD across rows, contiguous z loads and lane permutes).
+void cast_column_scalar(const ColumnJob& j);
+void cast_column_simd(const ColumnJob& j);
 /// The target cast_simd runs on.
 std::string simd_target_name();
 

@@ -71,9 +71,13 @@ void Volume::update_range() {
     min_raw = max_raw = 0;
     return;
   }
-  auto [lo, hi] = std::minmax_element(raw.begin(), raw.end());
-  min_raw = *lo;
-  max_raw = *hi;
+  uint16_t lo = 65535, hi = 0;
+  for (const uint16_t r : raw) {  // two plain reductions: vectorised, unlike std::minmax_element
+    lo = std::min(lo, r);
+    hi = std::max(hi, r);
+  }
+  min_raw = lo;
+  max_raw = hi;
 }
 
 }  // namespace mipcast

@@ -1,0 +1,131 @@
+#!/usr/bin/python3
+"""Times VTK's CPU ray caster and mipcast on the same volume, rotation and image size, in one run.
+
+VTK: vtkFixedPointVolumeRayCastMapper, maximum-intensity blend, linear interpolation, sample distance = the
+smallest voxel spacing, automatic sample-distance adjustment off, one ray per pixel. mipcast: `mipcast rotate`
+with its default (parallel) engine. Both: a full turn about z at elevation 0, orthographic, the volume's
+diagonal filling the image. Prints per thread count the mean ms per frame of each and the ratio.
+
+Needs Debian's python3-vtk9 and xvfb (scripts/install-deps.sh --extras); outside CI. Run:
+  xvfb-run -a /usr/bin/python3 bench/compare_vtk.py [--input phantom:512x512x376] [--size 512] [--frames 36]
+"""
+import argparse
+import math
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def vtk_rotation(path, size, frames, threads):
+    import vtk
+
+    vtk.vtkObject.GlobalWarningDisplayOff()
+    vtk.vtkMultiThreader.SetGlobalMaximumNumberOfThreads(threads)
+    # The NRRD mipcast exports, read as raw data after its header (VTK's own NRRD reader is too strict).
+    with open(path, "rb") as f:
+        data = f.read(4096)
+    end = data.index(b"\n\n") + 2
+    fields = dict(l.split(": ", 1) for l in data[:end].decode().splitlines()[1:] if ": " in l)
+    sizes = [int(x) for x in fields["sizes"].split()]
+    reader = vtk.vtkImageReader2()
+    reader.SetFileName(path)
+    reader.SetHeaderSize(end)
+    reader.SetFileDimensionality(3)
+    reader.SetDataExtent(0, sizes[0] - 1, 0, sizes[1] - 1, 0, sizes[2] - 1)
+    reader.SetDataSpacing(*[float(x) for x in fields["spacings"].split()])
+    if fields["type"] == "short":
+        reader.SetDataScalarTypeToShort()
+    else:
+        reader.SetDataScalarTypeToUnsignedShort()
+    reader.SetDataByteOrderToLittleEndian()
+    reader.Update()
+    img = reader.GetOutput()
+    lo, hi = img.GetScalarRange()
+    spacing = img.GetSpacing()
+    dims = img.GetDimensions()
+
+    mapper = vtk.vtkFixedPointVolumeRayCastMapper()
+    mapper.SetInputConnection(reader.GetOutputPort())
+    mapper.SetBlendModeToMaximumIntensity()
+    mapper.SetSampleDistance(min(spacing))
+    mapper.SetAutoAdjustSampleDistances(0)
+    mapper.SetImageSampleDistance(1.0)
+    mapper.SetNumberOfThreads(threads)
+
+    prop = vtk.vtkVolumeProperty()
+    prop.SetInterpolationTypeToLinear()
+    opacity = vtk.vtkPiecewiseFunction()
+    opacity.AddPoint(lo, 1.0)
+    opacity.AddPoint(hi, 1.0)
+    gray = vtk.vtkColorTransferFunction()
+    gray.AddRGBPoint(lo, 0, 0, 0)
+    gray.AddRGBPoint(hi, 1, 1, 1)
+    prop.SetScalarOpacity(opacity)
+    prop.SetColor(gray)
+    volume = vtk.vtkVolume()
+    volume.SetMapper(mapper)
+    volume.SetProperty(prop)
+
+    ren = vtk.vtkRenderer()
+    ren.AddVolume(volume)
+    win = vtk.vtkRenderWindow()
+    win.SetOffScreenRendering(1)
+    win.SetSize(size, size)
+    win.AddRenderer(ren)
+
+    c = [(dims[a] - 1) * spacing[a] / 2 for a in range(3)]
+    diag = 2 * math.sqrt(sum(x * x for x in c))
+    cam = ren.GetActiveCamera()
+    cam.ParallelProjectionOn()
+    cam.SetParallelScale(diag / 2)
+    times = []
+    for i in range(frames + 1):
+        t = math.radians(360.0 * i / frames)
+        f = (-math.sin(t), math.cos(t), 0.0)  # mipcast's viewing direction at elevation 0
+        cam.SetFocalPoint(*c)
+        cam.SetPosition(*[c[a] - f[a] * 2 * diag for a in range(3)])
+        cam.SetViewUp(0, 0, 1)
+        ren.ResetCameraClippingRange()
+        t0 = time.perf_counter()
+        win.Render()
+        if i > 0:  # the first frame builds VTK's acceleration structures
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def mipcast_rotation(exe, inp, size, frames, threads, out):
+    r = subprocess.run([exe, "rotate", inp, "--frames", str(frames), "--size", f"{size}x{size}", "--threads",
+                        str(threads), "-o", out], capture_output=True, text=True, check=True)
+    m = re.search(r"avg ([0-9.]+) ms", r.stdout)
+    return float(m.group(1))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--mipcast", default=os.path.join(os.path.dirname(__file__), "..", "build", "release", "mipcast"))
+    ap.add_argument("--input", default="phantom:512x512x376")
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--frames", type=int, default=36)
+    ap.add_argument("--threads", default="1,2")
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        nrrd = os.path.join(tmp, "volume.nrrd")
+        subprocess.run([a.mipcast, "export", a.input, "-o", nrrd], check=True, capture_output=True)
+        print(f"VTK {__import__('vtk').vtkVersion.GetVTKVersion()} vs mipcast on {a.input} at {a.size}x{a.size}, "
+              f"{a.frames} frames of a rotation about z")
+        print("threads   VTK ms/frame (median, min-max)   mipcast ms/frame (avg)   mipcast faster by")
+        for n in [int(x) for x in a.threads.split(",")]:
+            v = vtk_rotation(nrrd, a.size, a.frames, n)
+            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, os.path.join(tmp, f"frames{n}"))
+            vmean = statistics.mean(v) * 1e3
+            print(f"{n:7d}   {vmean:9.1f} ({statistics.median(v) * 1e3:.1f}, {min(v) * 1e3:.1f}-{max(v) * 1e3:.1f})"
+                  f"   {m:22.2f}   {vmean / m:14.1f}x")
+            sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+// Google Benchmark microbenchmarks of the sampling kernels, per SIMD target this machine supports, with the
+// block in cache: samples per second for the column kernel (rotations about z), the gather kernel (any
+// view) and their scalar oracles.
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "mipcast/engine.hpp"
+#include "mipcast/volume.hpp"
+#include "src/render/segment.hpp"
+
+using namespace mipcast;
+
+namespace {
+
+constexpr int kB = 48, kE = kB + 1;
+
+const BrickedVolume& bricks() {
+  static const BrickedVolume bv = BrickedVolume::build(make_phantom({kE, kE, kE}), kB);
+  return bv;
+}
+
+// A block's worth of column jobs as a rotation about z at 30 degrees makes them: 48 planes, 30 rows
+// 1.6 z voxels apart, u stepping 0.58 voxels per plane.
+struct Columns {
+  std::vector<int32_t> iv;
+  std::vector<float> wv;
+  std::vector<uint16_t> px;
+  ColumnJob job{};
+  Columns() {
+    const int rows = 30;
+    for (int r = 0; r < rows; ++r) {
+      const double z = 0.3 + 1.6 * r;
+      iv.push_back(int32_t(z));
+      wv.push_back(float(z - std::floor(z)));
+    }
+    px.assign(rows, 0);
+    job.block = bricks().data.data();
+    job.su = kE;
+    job.sm = kE * kE;
+    job.du = int64_t(0.58 * 4294967296.0);
+    job.k0 = 0;
+    job.count = kB - 1;
+    job.rows = rows;
+    job.iv = iv.data();
+    job.wv = wv.data();
+    job.pixels = px.data();
+    job.skip_max = 65535;
+  }
+};
+
+void column(benchmark::State& state, const std::string& target) {
+  force_simd_target(target == "scalar" ? "" : target);
+  Columns c;
+  int64_t samples = 0;
+  for (auto _ : state) {
+    for (int col = 0; col < 20; ++col) {
+      c.job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
+      std::fill(c.px.begin(), c.px.end(), 0);
+      target == "scalar" ? cast_column_scalar(c.job) : cast_column_simd(c.job);
+      benchmark::DoNotOptimize(c.px.data());
+      samples += int64_t(c.job.rows) * c.job.count;
+    }
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
+  force_simd_target("");
+}
+
+void segment(benchmark::State& state, const std::string& target) {
+  force_simd_target(target == "scalar" ? "" : target);
+  Segment s{};
+  s.block = bricks().data.data();
+  s.su = kE * kE;  // x
+  s.sv = kE;       // y
+  s.sm = 1;        // z planes
+  s.d[0] = int64_t(0.41 * 4294967296.0);
+  s.d[1] = int64_t(-0.27 * 4294967296.0);
+  s.k0 = 0;
+  s.count = kB - 1;
+  int64_t samples = 0;
+  for (auto _ : state) {
+    for (int ray = 0; ray < 20; ++ray) {
+      s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
+      s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
+      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar(s) : cast_simd(s));
+      samples += s.count;
+    }
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
+  force_simd_target("");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> targets = supported_simd_targets();
+  targets.push_back("scalar");
+  for (const auto& t : targets) {
+    benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);
+    benchmark::RegisterBenchmark(("gather/" + t).c_str(), segment, t);
+  }
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

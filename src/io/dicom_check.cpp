@@ -1,0 +1,186 @@
+// A walk over the data elements of a DICOM file that checks every declared length against the bytes that
+// are there, before GDCM parses it: GDCM allocates what a length claims (gigabytes for a corrupt one) and
+// asserts on some malformed element headers.
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+#include "readers.hpp"
+
+namespace mipcast {
+
+namespace {
+
+class Walker {
+ public:
+  Walker(const std::string& path, std::string bytes) : path_(path), b_(std::move(bytes)) {}
+
+  // A Part 10 file: preamble, "DICM", file meta information, then the data set.
+  void run() {
+    size_t pos = 132;
+    std::string ts;
+    // File meta information: group 0002, explicit VR little endian.
+    int prev = -1;
+    while (pos + 8 <= b_.size() && u16(pos, true) == 0x0002) {
+      const Element e = header(pos, true, true);
+      if (int(e.elem) <= prev) fail(e, "is out of order in the file meta information");
+      prev = e.elem;
+      if (e.len == kUndefined) fail(e, "has an undefined length in the file meta information");
+      need(e, e.len);
+      if (e.elem == 0x0010) ts = trim(b_.substr(e.value, e.len));
+      if (e.elem == 0x0000 && e.len == 4 && u32(e.value, true) > b_.size() - e.value - 4)
+        fail(e, "(the group length) declares " + std::to_string(u32(e.value, true)) + " bytes, but only " +
+                    std::to_string(b_.size() - e.value - 4) + " follow");
+      pos = e.value + e.len;
+    }
+    if (ts == "1.2.840.10008.1.2.1.99") return;  // deflated: the rest is a compressed stream
+    const bool explicit_vr = ts != "1.2.840.10008.1.2", little = ts != "1.2.840.10008.1.2.2";
+    dataset(pos, b_.size(), explicit_vr, little, 0);
+  }
+
+  // A bare data set (no preamble), as GDCM also accepts: explicit VR when the first element has one.
+  void run_bare() {
+    const bool explicit_vr = b_[4] >= 'A' && b_[4] <= 'Z' && b_[5] >= 'A' && b_[5] <= 'Z';
+    dataset(0, b_.size(), explicit_vr, true, 0);
+  }
+
+ private:
+  static constexpr uint32_t kUndefined = 0xFFFFFFFFu;
+  struct Element {
+    uint16_t group, elem;
+    char vr[2];
+    uint32_t len;
+    size_t at, value;
+  };
+
+  uint16_t u16(size_t p, bool little) const {
+    const auto* q = reinterpret_cast<const unsigned char*>(b_.data() + p);
+    return little ? uint16_t(q[0] | q[1] << 8) : uint16_t(q[0] << 8 | q[1]);
+  }
+  uint32_t u32(size_t p, bool little) const {
+    return little ? uint32_t(u16(p, true)) | uint32_t(u16(p + 2, true)) << 16
+                  : uint32_t(u16(p, false)) << 16 | uint32_t(u16(p + 2, false));
+  }
+  static std::string trim(std::string s) {
+    while (!s.empty() && (s.back() == '\0' || s.back() == ' ')) s.pop_back();
+    return s;
+  }
+
+  [[noreturn]] void fail(const Element& e, const std::string& what) const {
+    std::ostringstream m;
+    m << path_ << ": malformed DICOM: element (" << std::hex;
+    m.width(4);
+    m.fill('0');
+    m << e.group << ",";
+    m.width(4);
+    m << e.elem << std::dec << ") at byte " << e.at << " " << what;
+    throw Error(m.str());
+  }
+  void need(const Element& e, uint64_t n) const {
+    if (n > b_.size() - e.value)
+      fail(e, "declares " + std::to_string(n) + " bytes, but only " + std::to_string(b_.size() - e.value) + " follow");
+  }
+
+  Element header(size_t pos, bool explicit_vr, bool little) const {
+    Element e{};
+    e.at = pos;
+    if (pos + 8 > b_.size()) {
+      e.value = b_.size();
+      fail(e, "is cut off");
+    }
+    e.group = u16(pos, little);
+    e.elem = u16(pos + 2, little);
+    if (e.group == 0xFFFE || !explicit_vr) {  // items and delimiters have no VR
+      e.len = u32(pos + 4, little);
+      e.value = pos + 8;
+      return e;
+    }
+    e.vr[0] = b_[pos + 4];
+    e.vr[1] = b_[pos + 5];
+    static const std::string known =
+        "AE AS AT CS DA DS DT FD FL IS LO LT OB OD OF OL OV OW PN SH SL SQ SS ST SV TM UC UI UL UN UR US UT UV";
+    bool valid = false;
+    for (size_t k = 0; k + 1 < known.size(); k += 3) valid |= known[k] == e.vr[0] && known[k + 1] == e.vr[1];
+    if (!valid) {
+      e.value = pos + 8;
+      fail(e, "has an unknown value representation '" + std::string(e.vr, 2) + "'");
+    }
+    static const char* long_vrs[] = {"OB", "OD", "OF", "OL", "OV", "OW", "SQ", "SV", "UC", "UN", "UR", "UT", "UV"};
+    bool long_form = false;
+    for (const char* v : long_vrs) long_form |= std::memcmp(v, e.vr, 2) == 0;
+    if (long_form) {
+      if (pos + 12 > b_.size()) {
+        e.value = b_.size();
+        fail(e, "is cut off");
+      }
+      e.len = u32(pos + 8, little);
+      e.value = pos + 12;
+    } else {
+      e.len = u16(pos + 6, little);
+      e.value = pos + 8;
+    }
+    return e;
+  }
+
+  // Elements in [pos, end); returns where the walk stopped (after a sequence or item delimiter, or at end).
+  size_t dataset(size_t pos, size_t end, bool explicit_vr, bool little, int depth) {
+    if (depth > 64) throw Error(path_ + ": malformed DICOM: sequences nested more than 64 deep");
+    while (pos + 8 <= end) {
+      const Element e = header(pos, explicit_vr, little);
+      if (e.group == 0xFFFE) {
+        if (e.elem == 0xE00D || e.elem == 0xE0DD) return e.value;  // item or sequence delimiter
+        if (e.elem != 0xE000) fail(e, "is not an item");
+        if (e.len == kUndefined) {
+          pos = dataset(e.value, end, explicit_vr, little, depth + 1);
+        } else {
+          need(e, e.len);
+          dataset(e.value, e.value + e.len, explicit_vr, little, depth + 1);
+          pos = e.value + e.len;
+        }
+        continue;
+      }
+      const bool sq = explicit_vr && std::memcmp(e.vr, "SQ", 2) == 0;
+      if (e.len == kUndefined) {
+        if (e.group == 0x7FE0 && e.elem == 0x0010) return fragments(e.value, little);  // encapsulated pixels
+        pos = dataset(e.value, end, explicit_vr, little, depth + 1);  // sequence (or UN) up to its delimiter
+        continue;
+      }
+      need(e, e.len);
+      if (e.group == 0x0028 && e.elem == 0x0002 && e.len == 2 && u16(e.value, little) > 4)
+        fail(e, "(samples per pixel) is " + std::to_string(u16(e.value, little)) + ", more than 4");
+      if (sq) dataset(e.value, e.value + e.len, explicit_vr, little, depth + 1);
+      pos = e.value + e.len;
+    }
+    return pos;
+  }
+
+  // Encapsulated pixel data: items of raw bytes up to a sequence delimiter.
+  size_t fragments(size_t pos, bool little) {
+    while (pos + 8 <= b_.size()) {
+      const Element e = header(pos, false, little);
+      if (e.group != 0xFFFE) fail(e, "is not a pixel data fragment");
+      if (e.elem == 0xE0DD) return e.value;
+      if (e.len == kUndefined) fail(e, "is a pixel data fragment of undefined length");
+      need(e, e.len);
+      pos = e.value + e.len;
+    }
+    return pos;
+  }
+
+  std::string path_;
+  std::string b_;
+};
+
+}  // namespace
+
+void check_dicom_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return;  // unreadable files are reported by the reader
+  std::string bytes((std::istreambuf_iterator<char>(f)), {});
+  if (bytes.size() >= 132 && bytes.compare(128, 4, "DICM") == 0) return Walker(path, std::move(bytes)).run();
+  // Without a preamble GDCM still reads a data set that starts with a plausible group (0002 or 0008).
+  if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8)) Walker(path, std::move(bytes)).run_bare();
+}
+
+}  // namespace mipcast
