@@ -5,6 +5,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "sample_files.hpp"
 #include "test_util.hpp"
 
 namespace fs = std::filesystem;
@@ -16,9 +17,10 @@ struct RunResult {
   std::string out, err;
 };
 
-RunResult run(const std::string& args, const fs::path& dir) {
+RunResult run(const std::string& args, const fs::path& dir, const std::string& shell_prefix = "") {
   const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
-  const std::string cmd = std::string(MIPCAST_EXE) + " " + args + " >" + out + " 2>" + err + " </dev/null";
+  const std::string cmd =
+      shell_prefix + std::string(MIPCAST_EXE) + " " + args + " >" + out + " 2>" + err + " </dev/null";
   const int rc = std::system(cmd.c_str());
   auto slurp = [](const std::string& p) {
     std::ifstream in(p);
@@ -108,6 +110,42 @@ TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
   EXPECT_EQ(header, "block,min_ms,median_ms,avg_ms,max_ms,bricking_ms");
   std::getline(c, row);
   EXPECT_EQ(row.rfind("8,", 0), 0u) << row;
+}
+
+// A full disk (simulated with the shell's file size limit) while writing: one error line naming the file,
+// the old file untouched, no temporary file left.
+TEST_F(Cli, OutputFailureKeepsOldFiles) {
+  const fs::path npy = dir / "v.npy";
+  write_bytes(npy, "old");
+  const RunResult r = run("render phantom:64 --size 256x256 -o " + (dir / "a.png").string() + " --values " +
+                              npy.string(),
+                          dir, "ulimit -f 64; ");
+  EXPECT_NE(r.status, 0);
+  EXPECT_EQ(error_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find(npy.string()), std::string::npos) << r.err;
+  EXPECT_EQ(mipcast::test::slurp(npy), "old");
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "temporary file left: " << e.path();
+}
+
+// A movie interrupted by SIGTERM: every frame on disk is complete and no temporary file is left.
+TEST_F(Cli, InterruptedMovieLeavesOnlyCompleteFrames) {
+  const fs::path movie = dir / "movie";
+  const std::string cmd = std::string(MIPCAST_EXE) + " rotate phantom:160 --frames 100000 --size 300x300 -o " +
+                          movie.string() + " >/dev/null 2>&1 & pid=$!; sleep 1.5; kill -TERM $pid; wait $pid";
+  const int rc = std::system(cmd.c_str());
+  EXPECT_NE(rc, 0);
+  int frames = 0;
+  for (const auto& e : fs::directory_iterator(movie)) {
+    const std::string name = e.path().filename().string();
+    EXPECT_EQ(name.find(".tmp."), std::string::npos) << "temporary file left: " << name;
+    const std::string png = mipcast::test::slurp(e.path());
+    ASSERT_GE(png.size(), 20u) << name;
+    EXPECT_EQ(png.substr(1, 3), "PNG") << name;
+    EXPECT_EQ(png.substr(png.size() - 8, 4), "IEND") << name;  // the last chunk: the file is whole
+    ++frames;
+  }
+  EXPECT_GT(frames, 0);
 }
 
 TEST_F(Cli, MissingFile) { expect_failure("render " + (dir / "nope.nii").string(), "no such file"); }

@@ -8,6 +8,10 @@
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
 
+#include <signal.h>
+#include <sys/resource.h>
+
+#include <csignal>
 #include <cstring>
 #include <fstream>
 
@@ -296,4 +300,91 @@ TEST(Readers, IsolatedReaderTurnsACrashIntoAnError) {
         << e.what();
   }
   EXPECT_THROW(run_isolated("f", "test", []() -> Loaded { throw Error("f: refused"); }), Error);
+}
+
+TEST(Writers, ExportedVolumeReadsBackExactly) {
+  const auto dir = test::temp_dir("export");
+  const Loaded a = load1("phantom:19x13x11");
+  write_nrrd_volume((dir / "v.nrrd").string(), a.volume);
+  const Loaded b = load1((dir / "v.nrrd").string());
+  EXPECT_EQ(b.volume.dims, a.volume.dims);
+  EXPECT_EQ(b.volume.type, a.volume.type);
+  EXPECT_EQ(b.volume.raw, a.volume.raw);
+  EXPECT_EQ(b.info.axis_to_canonical, (std::array<int, 3>{0, 1, 2}));
+}
+
+// A failure while writing (here: the file size limit, as a full disk would) leaves the old file as it was
+// and no temporary file behind.
+TEST(Writers, FailedWriteKeepsTheOldFile) {
+  const auto dir = test::temp_dir("atomic");
+  const fs::path out = dir / "a.png";
+  write_file_atomic(out.string(), "old contents");
+  Image img;
+  img.width = img.height = 300;
+  img.type = ValueType::U16;
+  img.raw.resize(300 * 300);
+  for (size_t i = 0; i < img.raw.size(); ++i) img.raw[i] = uint16_t(i * 2654435761u >> 16);
+  struct rlimit old_limit;
+  getrlimit(RLIMIT_FSIZE, &old_limit);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit small = old_limit;
+  small.rlim_cur = 4096;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  bool failed = false;
+  try {
+    write_npy(out.string(), img);
+  } catch (const Error& e) {
+    failed = true;
+    EXPECT_NE(std::string(e.what()).find(out.string()), std::string::npos) << e.what();
+  }
+  setrlimit(RLIMIT_FSIZE, &old_limit);
+  std::signal(SIGXFSZ, old_handler);
+  EXPECT_TRUE(failed);
+  EXPECT_EQ(test::slurp(out), "old contents");
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path(), out) << "left behind: " << e.path();
+  // On success the file is replaced.
+  write_npy(out.string(), img);
+  EXPECT_EQ(fs::file_size(out), 128u + 300 * 300 * 2);
+}
+
+TEST(Readers, InputFilesAreNotModified) {
+  const auto dir = test::temp_dir("readonly");
+  const std::string path = (dir / "v.nii.gz").string();
+  write_itk(make_itk(6, 5, 4, {1, 1, 1}), path, true);
+  const std::string before = test::slurp(path);
+  const auto mtime = fs::last_write_time(path);
+  for (int i = 0; i < 2; ++i) load1(path);
+  EXPECT_EQ(test::slurp(path), before);
+  EXPECT_EQ(fs::last_write_time(path), mtime);
+}
+
+TEST(Readers, DicomElementLengthsAreCheckedBeforeParsing) {
+  const auto dir = test::temp_dir("dicomlen");
+  write_dicom_series(dir, 3, 1.0, "1.2.826.0.1.3680043.9.9999.5");
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(dir)) files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  // Declare a huge length for the first element after the file meta information.
+  std::string bytes = test::slurp(files[0]);
+  size_t pos = 132;
+  while (bytes[pos] == 2 && bytes[pos + 1] == 0) {
+    const std::string vr = bytes.substr(pos + 4, 2);
+    const bool long_form = vr == "OB" || vr == "UN" || vr == "SQ" || vr == "UT";
+    const uint32_t len = long_form ? uint32_t(uint8_t(bytes[pos + 8]) | uint8_t(bytes[pos + 9]) << 8)
+                                   : uint32_t(uint8_t(bytes[pos + 6]) | uint8_t(bytes[pos + 7]) << 8);
+    pos += (long_form ? 12 : 8) + len;
+  }
+  bytes[pos + 4] = char(0xF0);  // implicit VR: the 32-bit length follows the tag
+  bytes[pos + 5] = char(0xFF);
+  bytes[pos + 6] = char(0xFF);
+  bytes[pos + 7] = char(0x7F);
+  std::ofstream(files[0], std::ios::binary | std::ios::trunc) << bytes;
+  try {
+    load1(dir.string());
+    ADD_FAILURE() << "a corrupt length was accepted";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find(files[0].string() + ": malformed DICOM: element (0008,"), std::string::npos) << m;
+    EXPECT_NE(m.find("declares 2147483632 bytes"), std::string::npos) << m;
+  }
 }

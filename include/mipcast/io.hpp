@@ -66,6 +66,9 @@ void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);
 /// The volume in the canonical frame as a raw little-endian NRRD (for other tools).
 void write_nrrd_volume(const std::string& path, const Volume& v);
+/// Makes SIGINT, SIGTERM, SIGHUP and SIGQUIT remove the temporary files being written before the process
+/// ends, and turns a file size limit into a write error (call once, from main).
+void install_output_cleanup();
 /// Writes `path` through a temporary file in the same directory, renamed on success.
 void write_file_atomic(const std::string& path, const std::string& bytes);
 

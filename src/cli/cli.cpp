@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
 
 namespace mipcast::cli {
 
@@ -97,6 +98,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
 }
 
 int run_cli(int argc, const char* const* argv) {
+  install_output_cleanup();
   Invocation inv;
   const int rc = parse_command_line(argc, argv, inv);
   if (rc >= 0) return rc;

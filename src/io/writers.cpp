@@ -5,6 +5,8 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
+#include <csignal>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -19,6 +21,42 @@ namespace fs = std::filesystem;
 
 namespace mipcast {
 
+namespace {
+
+// Temporary files being written, for the signal handler to remove (a process killed with SIGKILL cannot).
+constexpr int kSlots = 16;
+std::atomic<const char*> in_flight[kSlots];
+
+class InFlight {
+ public:
+  explicit InFlight(const std::string& name) {
+    for (int i = 0; i < kSlots && slot_ < 0; ++i) {
+      const char* expected = nullptr;
+      if (in_flight[i].compare_exchange_strong(expected, name.c_str())) slot_ = i;
+    }
+  }
+  ~InFlight() {
+    if (slot_ >= 0) in_flight[slot_] = nullptr;
+  }
+
+ private:
+  int slot_ = -1;
+};
+
+void remove_in_flight_and_reraise(int sig) {
+  for (auto& slot : in_flight)
+    if (const char* p = slot.load()) ::unlink(p);
+  std::signal(sig, SIG_DFL);
+  std::raise(sig);
+}
+
+}  // namespace
+
+void install_output_cleanup() {
+  for (int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, remove_in_flight_and_reraise);
+  std::signal(SIGXFSZ, SIG_IGN);  // past a file size limit, write() fails with EFBIG and is reported
+}
+
 void write_file_atomic(const std::string& path, const std::string& bytes) {
   const fs::path target(path);
   fs::path dir = target.parent_path();
@@ -32,6 +70,7 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   const int fd = mkstemp(name.data());
   if (fd < 0) throw Error(path + ": cannot create output file: " + std::strerror(errno));
   const std::string tmp(name.data());
+  const InFlight guard(tmp);
   size_t done = 0;
   while (done < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
