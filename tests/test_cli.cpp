@@ -117,9 +117,9 @@ TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
 TEST_F(Cli, OutputFailureKeepsOldFiles) {
   const fs::path npy = dir / "v.npy";
   write_bytes(npy, "old");
-  const RunResult r = run("render phantom:64 --size 256x256 -o " + (dir / "a.png").string() + " --values " +
-                              npy.string(),
-                          dir, "ulimit -f 64; ");
+  const RunResult r =
+      run("render phantom:64 --size 256x256 -o " + (dir / "a.png").string() + " --values " + npy.string(), dir,
+          "ulimit -f 64; ");
   EXPECT_NE(r.status, 0);
   EXPECT_EQ(error_lines(r.err), 1) << r.err;
   EXPECT_NE(r.err.find(npy.string()), std::string::npos) << r.err;

@@ -7,7 +7,6 @@
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
-
 #include <signal.h>
 #include <sys/resource.h>
 

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <iostream>
 #include <numeric>
+#include <regex>
 #include <sstream>
 
 #include "mipcast/error.hpp"
@@ -31,6 +32,8 @@ std::string one_line(const itk::ExceptionObject& e) {
   std::string s = e.GetDescription();
   for (char& c : s)
     if (c == '\n' || c == '\r') c = ' ';
+  static const std::regex object(R"((itk::ERROR|ITK ERROR): \w+\(0x[0-9a-f]+\): )");  // the reporting object's address
+  s = std::regex_replace(s, object, "");
   while (!s.empty() && s.back() == ' ') s.pop_back();
   return s;
 }

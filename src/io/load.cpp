@@ -36,6 +36,35 @@ Loaded load_phantom(const std::string& spec, const LoadOptions& opt) {
   return out;
 }
 
+Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt) {
+  const std::string& in = inputs.front();
+  Loaded out;
+  if (opt.raw_dims || !opt.raw_type.empty()) {
+    out = read_raw(inputs, opt);
+  } else if (inputs.size() > 1) {
+    throw Error(in + ": several inputs are only accepted as raw slices (give --raw-dims and --raw-type)");
+  } else if (fs::is_directory(in)) {
+    std::error_code ec;
+    if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
+    out = run_isolated(in, "DICOM", [&] { return read_dicom_dir(in, opt); });
+  } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
+    out = read_itk_file(in, "NIfTI");
+  } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
+    out = read_itk_file(in, "NRRD");
+  } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
+    out = read_itk_file(in, "MetaImage");
+  } else if (ends_with(in, ".dcm")) {
+    out = run_isolated(in, "DICOM", [&] { return read_itk_file(in, "DICOM"); });
+  } else {
+    std::ifstream f(in, std::ios::binary);
+    if (!f) throw Error(in + ": cannot open file");
+    throw Error(in +
+                ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
+                "with --raw-dims/--raw-type/--spacing)");
+  }
+  return out;
+}
+
 }  // namespace
 
 Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt) {
@@ -53,28 +82,12 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
       std::error_code ec;
       if (!fs::exists(f, ec)) throw Error(f + ": no such file or directory");
     }
-    if (opt.raw_dims || !opt.raw_type.empty()) {
-      out = read_raw(inputs, opt);
-    } else if (inputs.size() > 1) {
-      throw Error(in + ": several inputs are only accepted as raw slices (give --raw-dims and --raw-type)");
-    } else if (fs::is_directory(in)) {
-      std::error_code ec;
-      if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
-      out = run_isolated(in, "DICOM", [&] { return read_dicom_dir(in, opt); });
-    } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
-      out = read_itk_file(in, "NIfTI");
-    } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
-      out = read_itk_file(in, "NRRD");
-    } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
-      out = read_itk_file(in, "MetaImage");
-    } else if (ends_with(in, ".dcm")) {
-      out = run_isolated(in, "DICOM", [&] { return read_itk_file(in, "DICOM"); });
-    } else {
-      std::ifstream f(in, std::ios::binary);
-      if (!f) throw Error(in + ": cannot open file");
-      throw Error(in +
-                  ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
-                  "with --raw-dims/--raw-type/--spacing)");
+    try {
+      out = read_file(inputs, opt);
+    } catch (const Error& e) {  // the shared conversion step names "volume": name the input instead
+      const std::string m = e.what();
+      if (m.rfind("volume: ", 0) == 0) throw Error(in + ": " + m.substr(8));
+      throw;
     }
     if (opt.spacing && out.info.format != "raw") {
       for (int a = 0; a < 3; ++a) out.volume.spacing[out.info.axis_to_canonical[a]] = (*opt.spacing)[a];

@@ -286,33 +286,27 @@ struct Traversal {
 
   const uint16_t* block(size_t b) const { return bv.data.data() + b * bv.block_elems; }
 
-  // Casts every ray of the image through block b into img, prefetching with pf as it goes.
-  void cast_block(size_t b, Image& img, Prefetcher& pf) const {
-    const int B = bv.B;
-    const uint16_t bmax = bv.block_max[b];
-    if (skip && bmax <= bv.min_raw) return;
-    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
-    int64_t o[3], top[3];
+  // Where block b lies: its voxel range and its pixel footprint.
+  struct Place {
+    int64_t bi[3], o[3], top[3];
+    int c0, c1, r0, r1;
+  };
+  Place place(size_t b) const {
+    Place p;
+    p.bi[0] = int64_t(b) % bv.nblocks[0];
+    p.bi[1] = (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1];
+    p.bi[2] = int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]);
     for (int a = 0; a < 3; ++a) {
-      o[a] = bi[a] * B;
+      p.o[a] = p.bi[a] * bv.B;
       // The last block along an axis also owns the volume's last voxel plane.
-      top[a] = bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : o[a] + B;
-    }
-    const int m = view.m;
-    const int64_t k_lo = o[m], k_hi = bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : o[m] + B - 1;
-    int64_t lo[2], hi[2];
-    for (int s = 0; s < 2; ++s) {
-      const int q = view.q[s];
-      lo[s] = o[q] << kFracBits;
-      hi[s] = bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((o[q] + B) << kFracBits) - 1;
+      p.top[a] = p.bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : p.o[a] + bv.B;
     }
     // Footprint: the block's corners projected onto the image, widened by a pixel.
     double cmin = 1e300, cmax = -1e300, rmin = 1e300, rmax = -1e300;
     for (int corner = 0; corner < 8; ++corner) {
       double A = 0, Bu = 0;
       for (int a = 0; a < 3; ++a) {
-        const double X = double((corner >> a) & 1 ? top[a] : o[a]) * spacing[a] - C[a];
+        const double X = double((corner >> a) & 1 ? p.top[a] : p.o[a]) * spacing[a] - C[a];
         A += X * view.cam.r[a];
         Bu += X * view.cam.u[a];
       }
@@ -322,14 +316,49 @@ struct Traversal {
       rmin = std::min(rmin, r);
       rmax = std::max(rmax, r);
     }
-    const int c0 = int(std::max(0.0, std::floor(cmin) - 1)), c1 = int(std::min(view.width - 1.0, std::ceil(cmax) + 1));
-    const int r0 = int(std::max(0.0, std::floor(rmin) - 1)), r1 = int(std::min(view.height - 1.0, std::ceil(rmax) + 1));
-    if (c0 > c1 || r0 > r1) return;
-    if (skip) {  // a block that cannot raise any pixel of its footprint is skipped outright
-      uint16_t fmin = 65535;
-      for (int r = r0; r <= r1; ++r)
-        for (int c = c0; c <= c1; ++c) fmin = std::min(fmin, img.raw[size_t(r) * img.width + c]);
-      if (bmax <= fmin) return;
+    p.c0 = int(std::max(0.0, std::floor(cmin) - 1));
+    p.c1 = int(std::min(view.width - 1.0, std::ceil(cmax) + 1));
+    p.r0 = int(std::max(0.0, std::floor(rmin) - 1));
+    p.r1 = int(std::min(view.height - 1.0, std::ceil(rmax) + 1));
+    return p;
+  }
+
+  // False when block b cannot raise any pixel: outside the image, or (skipping) its max is <= the minimum
+  // of its footprint. Pixels only grow, so a false answer stays true for the rest of the frame.
+  bool may_raise(size_t b, const Place& p, const Image& img) const {
+    if (p.c0 > p.c1 || p.r0 > p.r1) return false;
+    if (!skip) return true;
+    const uint16_t bmax = bv.block_max[b];
+    if (bmax <= bv.min_raw) return false;
+    uint16_t fmin = 65535;
+    for (int r = p.r0; r <= p.r1; ++r)
+      for (int c = p.c0; c <= p.c1; ++c) fmin = std::min(fmin, img.raw[size_t(r) * img.width + c]);
+    return bmax > fmin;
+  }
+
+  // Starts prefetching block b if it may be cast.
+  void prefetch(size_t b, const Image& img, Prefetcher& pf) const {
+    if (may_raise(b, place(b), img))
+      pf.start(block(b), bv.block_elems);
+    else
+      pf.start(nullptr, 0);
+  }
+
+  // Casts every ray of the image through block b into img, prefetching with pf as it goes.
+  void cast_block(size_t b, Image& img, Prefetcher& pf) const {
+    const Place pl = place(b);
+    if (!may_raise(b, pl, img)) return;
+    const int B = bv.B;
+    const uint16_t bmax = bv.block_max[b];
+    const int64_t *bi = pl.bi, *o = pl.o;
+    const int c0 = pl.c0, c1 = pl.c1, r0 = pl.r0, r1 = pl.r1;
+    const int m = view.m;
+    const int64_t k_lo = o[m], k_hi = bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : o[m] + B - 1;
+    int64_t lo[2], hi[2];
+    for (int s = 0; s < 2; ++s) {
+      const int q = view.q[s];
+      lo[s] = o[q] << kFracBits;
+      hi[s] = bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((o[q] + B) << kFracBits) - 1;
     }
     const int64_t E = B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
@@ -392,7 +421,7 @@ Image Engine::render(const ViewSetup& view) const {
   if (opt_.level != EngineLevel::Parallel) {
     Prefetcher pf;
     for (size_t i = 0; i < nb; ++i) {
-      if (i + 1 < nb) pf.start(t.block(order[i + 1]), bricks_.block_elems);
+      if (i + 1 < nb) t.prefetch(order[i + 1], img, pf);
       t.cast_block(order[i], img, pf);
       pf.finish();
     }
@@ -410,7 +439,7 @@ Image Engine::render(const ViewSetup& view) const {
           Prefetcher pf;
           for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
             n = next.fetch_add(1);  // this thread's next block, fetched while block i is cast
-            if (n < nb) pf.start(t.block(order[n]), bricks_.block_elems);
+            if (n < nb) t.prefetch(order[n], mine, pf);
             t.cast_block(order[i], mine, pf);
             pf.finish();
           }

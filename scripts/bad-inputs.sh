@@ -1,0 +1,98 @@
+#!/usr/bin/env bash
+# Feeds mipcast one bad input of each class and prints a Markdown table: the class, the exit status, the
+# stderr line, and whether an output file was left. docs/robustness.md holds its output.
+#   scripts/bad-inputs.sh [MIPCAST]
+set -uo pipefail
+exe=$(realpath "${1:-build/release/mipcast}")
+root=$(cd "$(dirname "$0")/.." && pwd)
+w=$(mktemp -d)
+trap 'rm -rf "$w"' EXIT
+cd "$w"
+mkdir -p empty junk dicom out
+echo hello >junk/a.txt
+head -c 1000 /dev/zero >junk/b.bin
+head -c 100 /dev/zero >short.raw
+printf 'ObjectType = Image\nNDims = 3\nDimSize = 64 64 64\nElementType = MET_SHORT\nElementDataFile = LOCAL\n' >t.mha
+head -c 1000 /dev/urandom >>t.mha
+printf 'NRRD0004\ntype: short\ndimension: 3\nsizes: 100 100 100\nendian: little\nencoding: raw\n\n' >big.nrrd
+head -c 5000 /dev/zero >>big.nrrd
+"$exe" export phantom:40 -o ok.nrrd >/dev/null 2>&1
+"$exe" export phantom:20x20x2 -o thin.nrrd >/dev/null 2>&1
+gzip -c ok.nrrd | head -c 3000 >cut.nii.gz
+printf 'ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n' >nan.mha
+python3 -c "import struct,sys; sys.stdout.buffer.write(struct.pack('<64f', *([float('nan')]*64)))" >>nan.mha
+printf 'NRRD0004\ntype: short\ndimension: 2\nsizes: 30 30\nendian: little\nencoding: raw\n\n' >flat.nrrd
+head -c 1800 /dev/zero >>flat.nrrd
+# DICOM: a valid 3-slice series from the fuzz seeds with one element length made absurd, and a file
+# that passes the length check but makes GDCM abort (kept from fuzzing).
+seeds=$(mktemp -d)
+"$root/build/release/fuzz/mipcast_fuzz_seeds" "$seeds" >/dev/null 2>&1
+python3 - "$seeds/dicom_series/seed_0" dicom <<'PY'
+import sys, os
+parts = open(sys.argv[1], 'rb').read().split(b"\n--mipcast-part--\n")
+for i, p in enumerate(parts):
+    p = bytearray(p)
+    if i == 0:
+        pos = 132
+        while p[pos] == 2 and p[pos + 1] == 0:
+            vr = bytes(p[pos + 4:pos + 6])
+            long_form = vr in (b"OB", b"UN", b"SQ", b"UT")
+            n = int.from_bytes(p[pos + 8:pos + 12] if long_form else p[pos + 6:pos + 8], "little")
+            pos += (12 if long_form else 8) + n
+        p[pos + 4:pos + 8] = (0x7FFFFFF0).to_bytes(4, "little")
+    open(os.path.join(sys.argv[2], f"s{i}.dcm"), "wb").write(p)
+PY
+abort_case=$(ls "$root"/fuzz/regressions/dicom_series/crash-* 2>/dev/null | head -1)
+if [ -n "$abort_case" ]; then
+  mkdir -p abort
+  python3 - "$abort_case" abort <<'PY'
+import sys, os
+for i, p in enumerate(open(sys.argv[1], 'rb').read().split(b"\n--mipcast-part--\n")[:16]):
+    open(os.path.join(sys.argv[2], f"s{i}.dcm"), "wb").write(p)
+PY
+fi
+rm -rf "$seeds"
+
+row() {
+  local what=$1
+  shift
+  rm -f out/o.png
+  local err rc
+  err=$("$exe" "$@" 2>&1 >/dev/null | grep -v '^loaded\|^bricked\|^rendered' | head -3 | tr '\n' ' ')
+  rc=${PIPESTATUS[0]}
+  "$exe" "$@" >/dev/null 2>&1
+  rc=$?
+  local left="no"
+  [ -e out/o.png ] && left="yes"
+  ls -a out | grep -q '\.tmp\.' && left="temp file"
+  err=${err//$w\//}
+  printf '| %s | %s | `%s` | %s |\n' "$what" "$rc" "${err% }" "$left"
+}
+echo "| input | exit | message | output left |"
+echo "|---|---|---|---|"
+row "missing file" render nope.nii -o out/o.png
+row "empty directory" render empty -o out/o.png
+row "directory without DICOM" render junk -o out/o.png
+row "DICOM element length past the end of the file" render dicom -o out/o.png
+[ -d abort ] && row "DICOM file that makes GDCM abort (fuzz finding)" render abort -o out/o.png
+row "raw file shorter than its dims" render short.raw --raw-dims 10,10,10 --raw-type u8 --spacing 1,1,1 -o out/o.png
+row "MetaImage with truncated data" render t.mha -o out/o.png
+row "NRRD header larger than its data" render big.nrrd -o out/o.png
+row "gzip NIfTI cut short" render cut.nii.gz -o out/o.png
+row "2-D image" render flat.nrrd -o out/o.png
+row "axis with 2 voxels is fine; 1 is not" render phantom:20x20x1 -o out/o.png
+row "dims whose byte count overflows" render short.raw --raw-dims 4000000000,4000000000,4000000000 --raw-type u16le --spacing 1,1,1 -o out/o.png
+row "dims beyond the memory limit" render phantom:100000x100000x1000 -o out/o.png
+row "all voxels NaN" render nan.mha -o out/o.png
+row "unknown raw type" render short.raw --raw-dims 10,10,1 --raw-type u17 --spacing 1,1,1 -o out/o.png
+row "raw without spacing" render short.raw --raw-dims 10,10,1 --raw-type u8 -o out/o.png
+row "bad --size" render ok.nrrd --size 0x10 -o out/o.png
+row "bad --zoom" render ok.nrrd --zoom -2 -o out/o.png
+row "bad --window" render ok.nrrd --window 40 -o out/o.png
+row "bad --block" render ok.nrrd --block 2 -o out/o.png
+row "bad --threads" render ok.nrrd --threads 5000 -o out/o.png
+row "unknown --simd" render ok.nrrd --simd NEON -o out/o.png
+row "unknown --engine" render ok.nrrd --engine fast -o out/o.png
+row "missing output directory" render ok.nrrd -o nodir/o.png
+row "--values with another extension" render ok.nrrd -o out/o.png --values out/v.txt
+row "unknown option" render ok.nrrd --colour red -o out/o.png
