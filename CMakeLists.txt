@@ -57,6 +57,7 @@ target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
 target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG)
 
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp)
+target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_cli PUBLIC mipcast_io)
 if(TARGET CLI11::CLI11)
   target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)

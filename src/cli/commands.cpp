@@ -1,9 +1,6 @@
 #include "commands.hpp"
 
-#include <tbb/blocked_range.h>
 #include <tbb/info.h>
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -21,6 +18,7 @@
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
+#include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
 
@@ -392,15 +390,11 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
   const size_t plane = size_t(v.dims[0]) * size_t(v.dims[1]);
   std::vector<uint16_t> out(plane);
   double best = 1e300;
-  tbb::task_arena arena(threads);
   for (int rep = 0; rep < repeats; ++rep) {
     const auto t0 = std::chrono::steady_clock::now();
-    arena.execute([&] {
-      tbb::parallel_for(tbb::blocked_range<size_t>(0, plane, 4096), [&](const tbb::blocked_range<size_t>& r) {
-        std::copy(v.raw.begin() + r.begin(), v.raw.begin() + r.end(), out.begin() + r.begin());
-        for (int64_t k = 1; k < v.dims[2]; ++k)
-          max_into(v.raw.data() + size_t(k) * plane + r.begin(), out.data() + r.begin(), r.size());
-      });
+    parallel_chunks(0, plane, 4096, threads, [&](size_t lo, size_t hi) {
+      std::copy(v.raw.begin() + lo, v.raw.begin() + hi, out.begin() + lo);
+      for (int64_t k = 1; k < v.dims[2]; ++k) max_into(v.raw.data() + size_t(k) * plane + lo, out.data() + lo, hi - lo);
     });
     best = std::min(best, seconds_since(t0) * 1e3);
   }

@@ -4,10 +4,7 @@
 #include "mipcast/engine.hpp"
 
 #include <sys/mman.h>
-#include <tbb/enumerable_thread_specific.h>
 #include <tbb/info.h>
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -20,6 +17,7 @@
 #include "mipcast/reference.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/segment.hpp"
+#include "src/util/parallel.hpp"
 
 namespace mipcast {
 
@@ -126,7 +124,7 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume) {
   // them, so the blocks and the rest of the volume never add up to much more than one volume.
   for (int64_t bz = 0; bz < bv.nblocks[2]; ++bz)
     for (int64_t by = 0; by < bv.nblocks[1]; ++by) {
-      tbb::parallel_for(int64_t(0), bv.nblocks[0], [&](int64_t bx) {
+      parallel_for_each(int64_t(0), bv.nblocks[0], [&](int64_t bx) {
         const size_t b = bv.block_index(bx, by, bz);
         const int64_t o[3] = {bx * B, by * B, bz * B};
         const int64_t e[3] = {std::min(E, v.dims[0] - o[0]), std::min(E, v.dims[1] - o[1]),
@@ -233,7 +231,12 @@ struct Traversal {
   const ViewSetup& view;
   bool skip;
   bool simd;
-  bool column;  // image columns run along z with fixed u: ColumnJob path
+  bool column;  // image columns run along z with fixed u: ColumnJob path, on an image stored by columns
+
+  // Index of pixel (r, c) in the working image: by rows, or by columns on the column path.
+  size_t pix(int r, int c) const {
+    return column ? size_t(c) * size_t(view.height) + size_t(r) : size_t(r) * size_t(view.width) + size_t(c);
+  }
   Vec3 C;
   Vec3 spacing;
 
@@ -250,7 +253,6 @@ struct Traversal {
     const int rows = rb - ra + 1;
     std::vector<int32_t> iv(static_cast<size_t>(rows));
     std::vector<float> wv(static_cast<size_t>(rows));
-    std::vector<uint16_t> px(static_cast<size_t>(rows));
     for (int r = ra; r <= rb; ++r) {
       const int64_t pv = view.E[1] + r * view.Er[1] - lo[1];
       iv[size_t(r - ra)] = int32_t(pv >> kFracBits);
@@ -264,7 +266,6 @@ struct Traversal {
     job.rows = rows;
     job.iv = iv.data();
     job.wv = wv.data();
-    job.pixels = px.data();
     job.skip_max = skip_max;
     const size_t lines_per_column = pf.remaining() / size_t(c1 - c0 + 1) + 1;
     for (int c = c0; c <= c1; ++c) {
@@ -273,14 +274,13 @@ struct Traversal {
       const int64_t base = view.E[0] + c * view.Ec[0];
       clip_range(base, view.D[0], lo[0], hi[0], ka, kb);
       if (ka > kb) continue;
-      uint16_t low = 65535;
-      for (int r = ra; r <= rb; ++r) low = std::min(low, px[size_t(r - ra)] = img.raw[size_t(r) * img.width + c]);
-      if (low >= skip_max) continue;
+      uint16_t* column_pixels = img.raw.data() + pix(ra, c);  // the image is stored by columns here
+      if (skip_max < 65535 && *std::min_element(column_pixels, column_pixels + rows) >= skip_max) continue;
+      job.pixels = column_pixels;
       job.pu = base + ka * view.D[0] - lo[0];
       job.k0 = int32_t(ka - k_lo);
       job.count = int32_t(kb - ka + 1);
       simd ? cast_column_simd(job) : cast_column_scalar(job);
-      for (int r = ra; r <= rb; ++r) img.raw[size_t(r) * img.width + c] = px[size_t(r - ra)];
     }
   }
 
@@ -332,7 +332,7 @@ struct Traversal {
     if (bmax <= bv.min_raw) return false;
     uint16_t fmin = 65535;
     for (int r = p.r0; r <= p.r1; ++r)
-      for (int c = p.c0; c <= p.c1; ++c) fmin = std::min(fmin, img.raw[size_t(r) * img.width + c]);
+      for (int c = p.c0; c <= p.c1; ++c) fmin = std::min(fmin, img.raw[pix(r, c)]);
     return bmax > fmin;
   }
 
@@ -418,6 +418,14 @@ Image Engine::render(const ViewSetup& view) const {
   }
   const size_t nb = order_.size();
   const std::vector<size_t>& order = order_;
+  // On the column path the working image is stored by columns; the result is turned back into rows.
+  auto finished = [&](Image& work) {
+    if (!column) return std::move(work);
+    Image out = work;
+    for (int r = 0; r < view.height; ++r)
+      for (int c = 0; c < view.width; ++c) out.raw[size_t(r) * view.width + c] = work.raw[t.pix(r, c)];
+    return out;
+  };
   if (opt_.level != EngineLevel::Parallel) {
     Prefetcher pf;
     for (size_t i = 0; i < nb; ++i) {
@@ -425,30 +433,24 @@ Image Engine::render(const ViewSetup& view) const {
       t.cast_block(order[i], img, pf);
       pf.finish();
     }
-    return img;
+    return finished(img);
   }
   const int nthreads = threads();
-  tbb::enumerable_thread_specific<Image> partial([&] { return img; });
+  std::vector<Image> partial(size_t(nthreads), img);  // one private image per worker
   std::atomic<size_t> next{0};
-  tbb::task_arena arena(nthreads);
-  arena.execute([&] {
-    tbb::parallel_for(
-        0, nthreads,
-        [&](int) {
-          Image& mine = partial.local();
-          Prefetcher pf;
-          for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
-            n = next.fetch_add(1);  // this thread's next block, fetched while block i is cast
-            if (n < nb) t.prefetch(order[n], mine, pf);
-            t.cast_block(order[i], mine, pf);
-            pf.finish();
-          }
-        },
-        tbb::simple_partitioner());
+  run_workers(nthreads, [&](int w) {
+    Image& mine = partial[size_t(w)];
+    Prefetcher pf;
+    for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
+      n = next.fetch_add(1);  // this worker's next block, fetched while block i is cast
+      if (n < nb) t.prefetch(order[n], mine, pf);
+      t.cast_block(order[i], mine, pf);
+      pf.finish();
+    }
   });
   for (const Image& p : partial)
     for (size_t i = 0; i < img.raw.size(); ++i) img.raw[i] = std::max(img.raw[i], p.raw[i]);
-  return img;
+  return finished(img);
 }
 
 }  // namespace mipcast

@@ -1,5 +1,4 @@
 // The built-in synthetic CT angiography phantom (values in Hounsfield units).
-#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <cmath>
@@ -8,6 +7,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/volume.hpp"
+#include "src/util/parallel.hpp"
 
 namespace mipcast {
 
@@ -102,7 +102,7 @@ Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double,
   const double scale = std::min({half.x, half.y, half.z});
   auto to_mm = [&](Vec n) { return Vec{n.x * half.x, n.y * half.y, n.z * half.z}; };
 
-  tbb::parallel_for(int64_t(0), dims[2], [&](int64_t k) {
+  parallel_for_each(int64_t(0), dims[2], [&](int64_t k) {
     const double z = cz > 0 ? (k - cz) / cz : 0;
     // Ribs: the bone shell is present in bands along z.
     const bool rib = std::sin(z * 20.0) > 0.7;
@@ -141,7 +141,7 @@ Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double,
       lo[d] = std::clamp<int64_t>(int64_t(std::floor(mn[d] / spacing[d] + c[d])), 0, dims[d] - 1);
       hi[d] = std::clamp<int64_t>(int64_t(std::ceil(mx[d] / spacing[d] + c[d])), 0, dims[d] - 1);
     }
-    tbb::parallel_for(lo[2], hi[2] + 1, [&](int64_t k) {
+    parallel_for_each(lo[2], hi[2] + 1, [&](int64_t k) {
       for (int64_t j = lo[1]; j <= hi[1]; ++j)
         for (int64_t i = lo[0]; i <= hi[0]; ++i) {
           const Vec p{(i - cx) * spacing[0], (j - cy) * spacing[1], (k - cz) * spacing[2]};
