@@ -1,5 +1,6 @@
 #include "isolate.hpp"
 
+#include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -150,6 +151,9 @@ Loaded run_isolated(const std::string& path, const std::string& what, const std:
   if (pid == 0) {  // child
     ::close(fds[0]);
     ::signal(SIGPIPE, SIG_IGN);
+    // What a parser prints on its way down (an assertion message) is not for the user: the parent reports.
+    const int devnull = ::open("/dev/null", O_WRONLY);
+    if (devnull >= 0) ::dup2(devnull, STDERR_FILENO);
     std::string msg;
     Loaded l;
     try {
