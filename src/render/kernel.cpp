@@ -36,7 +36,9 @@ uint16_t CastSimd(const Segment& s) {
   const int32_t* base = reinterpret_cast<const int32_t*>(s.block);
   const bool u_adjacent = s.su == 1;
   const auto off_u = hn::Set(di, 2 * s.su), off_v = hn::Set(di, 2 * s.sv), off_uv = hn::Set(di, 2 * (s.su + s.sv));
-  auto best = hn::Zero(di);
+  // The max is taken before rounding: int(s + 0.5f) is monotone in s, so rounding the largest sample gives
+  // the largest rounded sample, bit for bit, at one conversion per ray instead of one per vector.
+  auto best = hn::Zero(df);
   for (int32_t j0 = 0; j0 < s.count; j0 += N) {
     // Lanes past the end repeat the last sample, which leaves the max unchanged.
     const auto j = hn::BitCast(du, hn::Min(iota, hn::Set(di, s.count - 1 - j0)));
@@ -70,9 +72,9 @@ uint16_t CastSimd(const Segment& s) {
     const auto a = hn::Add(f00, hn::Mul(hn::Sub(f10, f00), wu));
     const auto b = hn::Add(f01, hn::Mul(hn::Sub(f11, f01), wu));
     const auto smp = hn::Add(a, hn::Mul(hn::Sub(b, a), wv));
-    best = hn::Max(best, hn::ConvertTo(di, hn::Add(smp, half)));
+    best = hn::Max(best, smp);
   }
-  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, best)));
+  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, half)))));
 }
 
 // SIMD across the rows of an image column (see ColumnJob). Per plane: the two z lines at u = iu and iu + 1
@@ -119,7 +121,7 @@ void CastColumn(const ColumnJob& j) {
     const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
     const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
     const auto wv = hn::Load(df, lane_wv);
-    auto best = hn::Zero(di);
+    auto best = hn::Zero(df);  // max before rounding, as in CastSimd
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       const auto wu = hn::Set(df, weight_of(pu));
@@ -131,12 +133,20 @@ void CastColumn(const ColumnJob& j) {
       const auto f0a = load(l0), f0b = load(l0 + N), f1a = load(l1), f1b = load(l1 + N);
       const auto A0 = hn::Add(f0a, hn::Mul(hn::Sub(f1a, f0a), wu));  // z window [zmin, zmin + N)
       const auto A1 = hn::Add(f0b, hn::Mul(hn::Sub(f1b, f0b), wu));  // z window [zmin + N, zmin + 2N)
+#if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
+      // One two-table permute per neighbour: lanes 0..N-1 index A0, N..2N-1 index A1.
+      (void)sa;
+      (void)sb;
+      const decltype(A0) a{_mm512_permutex2var_ps(A0.raw, t.raw, A1.raw)};
+      const decltype(A0) b{_mm512_permutex2var_ps(A0.raw, t1.raw, A1.raw)};
+#else
       const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
       const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
+#endif
       const auto smp = hn::Add(a, hn::Mul(hn::Sub(b, a), wv));
-      best = hn::Max(best, hn::ConvertTo(di, hn::Add(smp, half)));
+      best = hn::Max(best, smp);
     }
-    hn::Store(best, di, lane_best);
+    hn::Store(hn::ConvertTo(di, hn::Add(best, half)), di, lane_best);
     for (int32_t l = 0; l < n; ++l) j.pixels[r0 + l] = std::max(j.pixels[r0 + l], uint16_t(lane_best[l]));
   }
 }
