@@ -47,7 +47,7 @@ add_library(mipcast_io
   src/io/convert.cpp
   src/io/load.cpp
   src/io/isolate.cpp
-  src/io/dicom_check.cpp
+  src/io/header_checks.cpp
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/writers.cpp

@@ -6,7 +6,7 @@
 # (build/fuzz/corpus/TARGET, kept between runs). Crashing inputs land in build/fuzz/findings/TARGET/.
 # Prints one line per target (seconds, executions, corpus size, findings) and writes build/fuzz/report.tsv.
 # Exits non-zero when any target found a crash, leak, timeout or out-of-memory that mipcast itself (which
-# parses DICOM in a child process) would suffer.
+# parses the ITK formats in a child process) would suffer.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=60
@@ -47,7 +47,8 @@ run_one() {
   execs=$(grep -oE '^#[0-9]+:' "$out/logs/$t.log" | tail -1 | tr -dc 0-9)
   corpus=$(find "$out/corpus/$t" -type f | wc -l)
   found=$(find "$out/findings/$t" -type f | wc -l)
-  # The targets parse DICOM in-process to see its coverage; mipcast itself parses DICOM in a child process.
+  # The targets parse in-process to see the parsers' coverage; mipcast itself parses the ITK formats in a
+  # child process.
   # A finding that replays cleanly that way (the parser's abort becomes an error message) is contained.
   local contained=0
   for f in "$out/findings/$t"/*; do
@@ -59,7 +60,7 @@ run_one() {
   if [ "$found" -ne "$contained" ] || { [ "$rc" -ne 0 ] && [ "$found" -eq 0 ]; }; then rc=1; else rc=0; fi
   printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$contained" "$rc" \
     >"$out/logs/$t.tsv"
-  printf 'fuzz %-13s %6ss %10s execs  corpus %5s  findings %s (contained by the DICOM child process: %s)%s\n' \
+  printf 'fuzz %-13s %6ss %10s execs  corpus %5s  findings %s (contained by the reader child process: %s)%s\n' \
     "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$contained" \
     "$([ "$rc" -ne 0 ] && echo "  FAILED: see $out/logs/$t.log and $out/findings/$t")"
 }

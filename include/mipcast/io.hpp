@@ -43,8 +43,9 @@ struct Loaded {
 /// Throws Error with a one-line message naming the file and the problem.
 Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt);
 
-/// DICOM is parsed in a child process (on by default), so that a parser abort on a hostile file becomes an
-/// Error. The fuzzers switch it off to see the parser's coverage.
+/// Files in the formats read through ITK (DICOM, NIfTI, NRRD, MetaImage) are parsed in a child process (on
+/// by default), so that a parser abort or memory fault on a hostile file becomes an Error. The fuzzers
+/// switch it off to see the parsers' coverage.
 void set_reader_isolation(bool on);
 
 // ---- conversion shared by the readers ----

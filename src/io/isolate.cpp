@@ -112,27 +112,20 @@ Loaded decode(const std::string& s) {
   return l;
 }
 
-bool write_all(int fd, const char* p, size_t size) {
+// All `size` bytes through read(2) or write(2), retrying short transfers and EINTR; false on EOF or error.
+template <class P, class Op>
+bool transfer_all(int fd, P* p, size_t size, Op op) {
   size_t done = 0;
   while (done < size) {
-    const ssize_t n = ::write(fd, p + done, size - done);
+    const ssize_t n = op(fd, p + done, size - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) return false;
     done += size_t(n);
   }
   return true;
 }
-
-bool read_all(int fd, char* p, size_t size) {
-  size_t done = 0;
-  while (done < size) {
-    const ssize_t n = ::read(fd, p + done, size - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) return false;
-    done += size_t(n);
-  }
-  return true;
-}
+bool write_all(int fd, const char* p, size_t size) { return transfer_all(fd, p, size, ::write); }
+bool read_all(int fd, char* p, size_t size) { return transfer_all(fd, p, size, ::read); }
 
 }  // namespace
 

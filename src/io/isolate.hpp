@@ -1,6 +1,7 @@
 #pragma once
 // Internal: runs a reader in a child process, so that a parser library that aborts, crashes or runs out of
-// memory on a hostile file (GDCM asserts on some malformed DICOM) costs one error message, not the process.
+// memory on a hostile file (GDCM asserts on malformed DICOM, MetaIO reads past a malformed header) costs one
+// error message, not the process.
 #include <functional>
 #include <string>
 

@@ -140,8 +140,10 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
   else if (format.rfind("DICOM", 0) == 0) {
     check_dicom_file(path);
     io = itk::GDCMImageIO::New();
-  } else
+  } else {
+    check_metaimage_header(path);
     io = itk::MetaImageIO::New();
+  }
   Loaded out;
   LoadInfo& info = out.info;
   info.format = format;
@@ -195,6 +197,10 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
     throw Error(path + ": cannot read " + format + ": " + one_line(e));
   } catch (const std::bad_alloc&) {
     throw Error(path + ": out of memory while reading");
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {  // e.g. std::length_error from a parser given a corrupt header
+    throw Error(path + ": cannot read " + format + ": " + e.what());
   }
   return out;
 }
@@ -353,6 +359,10 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));
   } catch (const std::bad_alloc&) {
     throw Error(dir + ": out of memory while reading");
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw Error(dir + ": cannot read DICOM series: " + e.what());
   }
   return out;
 }

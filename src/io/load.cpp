@@ -48,11 +48,11 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
     if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
     out = run_isolated(in, "DICOM", [&] { return read_dicom_dir(in, opt); });
   } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
-    out = read_itk_file(in, "NIfTI");
+    out = run_isolated(in, "NIfTI", [&] { return read_itk_file(in, "NIfTI"); });
   } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
-    out = read_itk_file(in, "NRRD");
+    out = run_isolated(in, "NRRD", [&] { return read_itk_file(in, "NRRD"); });
   } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
-    out = read_itk_file(in, "MetaImage");
+    out = run_isolated(in, "MetaImage", [&] { return read_itk_file(in, "MetaImage"); });
   } else if (ends_with(in, ".dcm")) {
     out = run_isolated(in, "DICOM", [&] { return read_itk_file(in, "DICOM"); });
   } else {

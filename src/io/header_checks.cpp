@@ -1,6 +1,8 @@
-// A walk over the data elements of a DICOM file that checks every declared length against the bytes that
-// are there, before GDCM parses it: GDCM allocates what a length claims (gigabytes for a corrupt one) and
-// asserts on some malformed element headers.
+// Checks of file headers before a parser library sees them, for the faults fuzzing found in those libraries.
+// DICOM: a walk over the data elements that checks every declared length against the bytes that are
+// there (GDCM allocates what a length claims, gigabytes for a corrupt one) and the element headers GDCM
+// asserts on. MetaImage: the header fields ITK's MetaIO reads past or trusts for an allocation.
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -181,6 +183,36 @@ void check_dicom_file(const std::string& path) {
   if (bytes.size() >= 132 && bytes.compare(128, 4, "DICM") == 0) return Walker(path, std::move(bytes)).run();
   // Without a preamble GDCM still reads a data set that starts with a plausible group (0002 or 0008).
   if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8)) Walker(path, std::move(bytes)).run_bare();
+}
+
+void check_metaimage_header(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return;
+  f.seekg(0, std::ios::end);
+  const auto size = uint64_t(f.tellg());
+  f.seekg(0);
+  std::string line;
+  // The header is "Key = Value" lines; ElementDataFile is the last one (its data may follow).
+  for (int n = 0; n < 200 && std::getline(f, line); ++n) {
+    const size_t eq = line.find('=');
+    if (eq == std::string::npos) continue;
+    auto trim = [](std::string s) {
+      const size_t a = s.find_first_not_of(" \t\r"), b = s.find_last_not_of(" \t\r");
+      return a == std::string::npos ? std::string() : s.substr(a, b - a + 1);
+    };
+    const std::string key = trim(line.substr(0, eq)), value = trim(line.substr(eq + 1));
+    if (key == "CompressedDataSize") {
+      char* end = nullptr;
+      const double v = std::strtod(value.c_str(), &end);
+      if (end == value.c_str() || *end || !(v >= 0) || v > double(size))
+        throw Error(path + ": malformed MetaImage: CompressedDataSize '" + value + "' does not fit the file (" +
+                    std::to_string(size) + " bytes)");
+    }
+    if (key == "ElementDataFile") {
+      if (value.empty()) throw Error(path + ": malformed MetaImage: ElementDataFile has no value");
+      return;
+    }
+  }
 }
 
 }  // namespace mipcast
