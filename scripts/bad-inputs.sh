@@ -83,6 +83,7 @@ row "2-D image" render flat.nrrd -o out/o.png
 row "axis with 2 voxels is fine; 1 is not" render phantom:20x20x1 -o out/o.png
 row "dims whose byte count overflows" render short.raw --raw-dims 4000000000,4000000000,4000000000 --raw-type u16le --spacing 1,1,1 -o out/o.png
 row "dims beyond the memory limit" render phantom:100000x100000x1000 -o out/o.png
+row "volume over --memory-limit" render phantom:512 --memory-limit 100 -o out/o.png
 row "all voxels NaN" render nan.mha -o out/o.png
 row "unknown raw type" render short.raw --raw-dims 10,10,1 --raw-type u17 --spacing 1,1,1 -o out/o.png
 row "raw without spacing" render short.raw --raw-dims 10,10,1 --raw-type u8 -o out/o.png

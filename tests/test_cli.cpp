@@ -148,6 +148,12 @@ TEST_F(Cli, InterruptedMovieLeavesOnlyCompleteFrames) {
   EXPECT_GT(frames, 0);
 }
 
+TEST_F(Cli, MemoryLimitIsConfigurable) {
+  expect_failure("render phantom:256 --memory-limit 16", "more than the memory limit of 16777216 bytes");
+  const RunResult r = run("info phantom:64 --memory-limit 16", dir);
+  EXPECT_EQ(r.status, 0) << r.err;
+}
+
 TEST_F(Cli, MissingFile) { expect_failure("render " + (dir / "nope.nii").string(), "no such file"); }
 
 TEST_F(Cli, EmptyDirectory) {

@@ -21,6 +21,8 @@ void add_input(CLI::App* app, InputOptions& in) {
                   "Raw voxel type: u8, i8, u16le, u16be, i16le, i16be, u32le, ..., f32le, f64be");
   app->add_option("--spacing", in.spacing, "Voxel spacing SX,SY,SZ in mm (required for raw, overrides files)");
   app->add_option("--series", in.series, "DICOM SeriesInstanceUID to read from a directory of several series");
+  app->add_option("--memory-limit", in.memory_limit,
+                  "Refuse volumes needing more than this many MiB (default: the memory available)");
 }
 
 void add_engine(CLI::App* app, RenderOptions& r) {

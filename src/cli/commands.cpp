@@ -202,6 +202,11 @@ LoadOptions InputOptions::to_load_options() const {
   o.raw_type = raw_type;
   if (!spacing.empty()) o.spacing = parse_double3("--spacing", spacing);
   o.series_uid = series;
+  if (!memory_limit.empty()) {
+    const int64_t mib = parse_integer("--memory-limit", memory_limit);
+    if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
+    set_memory_limit(size_t(mib) << 20);
+  }
   return o;
 }
 

@@ -13,7 +13,8 @@ namespace mipcast::cli {
 struct InputOptions {
   std::vector<std::string> inputs;
   std::string raw_dims, raw_type, spacing, series;
-  LoadOptions to_load_options() const;
+  std::string memory_limit;             // --memory-limit MiB (default: the memory the machine has available)
+  LoadOptions to_load_options() const;  // also applies --memory-limit (process-wide)
 };
 
 struct RenderOptions {
