@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -162,7 +163,17 @@ double median_of(std::vector<double> v) {
   return t.median();
 }
 
+/// This process's peak resident set (VmHWM), in MB; a reader child's memory is not included.
+double peak_rss_mb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) * 1024 / 1e6;
+  return 0;
+}
+
 int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
+  const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
@@ -191,6 +202,7 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
   std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir
             << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
             << t.avg() * 1e3 << " ms, max " << t.max() * 1e3 << " ms (" << 1 / t.avg() << " frames/s)\n";
+  std::cerr << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
   return 0;
 }
 

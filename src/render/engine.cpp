@@ -144,10 +144,10 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume) {
       });
       if (!consume) continue;
       const int64_t z_end = bz + 1 < bv.nblocks[2] ? (bz + 1) * B : v.dims[2];
-      const int64_t y0 = by * B, y_end = by + 1 < bv.nblocks[1] ? (by + 1) * B : v.dims[1];
+      // From the start of each plane, so that a page straddling two bands goes once both are done.
+      const int64_t y_end = by + 1 < bv.nblocks[1] ? (by + 1) * B : v.dims[1];
       for (int64_t z = bz * B; z < z_end; ++z)
-        release_pages(v.raw.data() + size_t(z) * plane + size_t(y0 * v.dims[0]),
-                      v.raw.data() + size_t(z) * plane + size_t(y_end * v.dims[0]));
+        release_pages(v.raw.data() + size_t(z) * plane, v.raw.data() + size_t(z) * plane + size_t(y_end * v.dims[0]));
     }
   return bv;
 }
