@@ -195,7 +195,7 @@ void check_engines(const Volume& v) {
   }
 }
 
-void run_cli(const uint8_t* data, size_t size) {
+std::vector<std::string> split_args(const uint8_t* data, size_t size) {
   std::vector<std::string> args = {"mipcast"};
   std::string cur;
   for (size_t i = 0; i < size; ++i) {
@@ -207,6 +207,11 @@ void run_cli(const uint8_t* data, size_t size) {
     }
   }
   args.push_back(cur);
+  return args;
+}
+
+void run_cli(const uint8_t* data, size_t size) {
+  const std::vector<std::string> args = split_args(data, size);
   if (args.size() > 64) return;
   std::vector<const char*> argv;
   for (const auto& a : args) argv.push_back(a.c_str());

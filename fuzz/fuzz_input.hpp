@@ -43,6 +43,8 @@ const std::vector<std::string>& raw_type_names();
 /// unless all images are equal. mipcast::Error is the expected outcome for bad input and is swallowed;
 /// anything else (another exception, a crash, a sanitizer report) is a finding.
 void run_load(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);
+/// "mipcast" followed by the NUL-separated arguments of `data`.
+std::vector<std::string> split_args(const uint8_t* data, size_t size);
 /// Parses NUL-separated arguments with the mipcast command line and checks the option values (no IO).
 void run_cli(const uint8_t* data, size_t size);
 

@@ -41,10 +41,7 @@ TEST(FuzzInputs, EverySeedIsValid) {
       const std::string bytes = test::slurp(s);
       const auto* data = reinterpret_cast<const uint8_t*>(bytes.data());
       if (k == fuzz::Kind::Cli) {
-        std::vector<std::string> args = {"mipcast"};
-        std::string cur;
-        for (char c : bytes) c ? cur.push_back(c) : (args.push_back(cur), cur.clear());
-        args.push_back(cur);
+        const std::vector<std::string> args = fuzz::split_args(data, bytes.size());
         std::vector<const char*> argv;
         for (const auto& a : args) argv.push_back(a.c_str());
         cli::Invocation inv;
