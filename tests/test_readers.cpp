@@ -299,6 +299,20 @@ TEST(Readers, IsolatedReaderTurnsACrashIntoAnError) {
         << e.what();
   }
   EXPECT_THROW(run_isolated("f", "test", []() -> Loaded { throw Error("f: refused"); }), Error);
+  // A parser that hangs (MetaIO on a negative NDims did) is stopped.
+  setenv("MIPCAST_READER_TIMEOUT", "1", 1);
+  try {
+    run_isolated("slow.mha", "MetaImage", []() -> Loaded {
+      ::sleep(30);
+      return {};
+    });
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("slow.mha: malformed file: the MetaImage parser did not finish within 1 s"),
+              std::string::npos)
+        << e.what();
+  }
+  unsetenv("MIPCAST_READER_TIMEOUT");
 }
 
 TEST(Writers, ExportedVolumeReadsBackExactly) {

@@ -208,6 +208,18 @@ void check_metaimage_header(const std::string& path) {
         throw Error(path + ": malformed MetaImage: CompressedDataSize '" + value + "' does not fit the file (" +
                     std::to_string(size) + " bytes)");
     }
+    if (key == "NDims" || key == "DimSize") {  // MetaIO loops or allocates on a negative count
+      std::istringstream in(value);
+      long long v = 0;
+      int n = 0;
+      while (in >> v) {
+        ++n;
+        if (v < 1 || v > (key == "NDims" ? 16 : (1LL << 31)))
+          throw Error(path + ": malformed MetaImage: " + key + " '" + value + "' is out of range");
+      }
+      if (n == 0 || !in.eof())
+        throw Error(path + ": malformed MetaImage: " + key + " '" + value + "' is not a list of positive integers");
+    }
     if (key == "ElementDataFile") {
       if (value.empty()) throw Error(path + ": malformed MetaImage: ElementDataFile has no value");
       return;

@@ -1,14 +1,17 @@
 #include "isolate.hpp"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <filesystem>
 #include <type_traits>
 
 #include "mipcast/error.hpp"
@@ -112,20 +115,49 @@ Loaded decode(const std::string& s) {
   return l;
 }
 
-// All `size` bytes through read(2) or write(2), retrying short transfers and EINTR; false on EOF or error.
-template <class P, class Op>
-bool transfer_all(int fd, P* p, size_t size, Op op) {
+bool write_all(int fd, const char* p, size_t size) {
   size_t done = 0;
   while (done < size) {
-    const ssize_t n = op(fd, p + done, size - done);
+    const ssize_t n = ::write(fd, p + done, size - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) return false;
     done += size_t(n);
   }
   return true;
 }
-bool write_all(int fd, const char* p, size_t size) { return transfer_all(fd, p, size, ::write); }
-bool read_all(int fd, char* p, size_t size) { return transfer_all(fd, p, size, ::read); }
+
+// All `size` bytes from fd; false on EOF, error, or when nothing arrives for `idle_ms`.
+bool read_all(int fd, char* p, size_t size, int idle_ms, bool& timed_out) {
+  size_t done = 0;
+  while (done < size) {
+    pollfd pfd{fd, POLLIN, 0};
+    const int r = ::poll(&pfd, 1, idle_ms);
+    if (r < 0 && errno == EINTR) continue;
+    if (r == 0) timed_out = true;
+    if (r <= 0) return false;
+    const ssize_t n = ::read(fd, p + done, size - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    done += size_t(n);
+  }
+  return true;
+}
+
+// How long the parser may go without sending anything: 60 s, plus 1 s per 20 MB of input (a parser in a
+// loop on a malformed header is stopped); MIPCAST_READER_TIMEOUT (seconds) overrides.
+int idle_timeout_ms(const std::string& path) {
+  if (const char* env = std::getenv("MIPCAST_READER_TIMEOUT")) return std::max(1, std::atoi(env)) * 1000;
+  std::error_code ec;
+  uintmax_t bytes = 0;
+  if (std::filesystem::is_directory(path, ec)) {
+    for (const auto& e : std::filesystem::directory_iterator(path, ec))
+      if (e.is_regular_file(ec)) bytes += e.file_size(ec);
+  } else {
+    bytes = std::filesystem::file_size(path, ec);
+    if (ec) bytes = 0;
+  }
+  return int(std::min<uintmax_t>(60000 + bytes / 20000, 3600000));
+}
 
 }  // namespace
 
@@ -166,29 +198,36 @@ Loaded run_isolated(const std::string& path, const std::string& what, const std:
   }
   ::close(fds[1]);
   // Read the whole answer before looking at how the child ended (it exits once all is written).
+  const int idle_ms = idle_timeout_ms(path);
+  bool timed_out = false;
   char head[9];
   std::string body;
   Loaded l;
-  bool complete = read_all(fds[0], head, sizeof head);
+  bool complete = read_all(fds[0], head, sizeof head, idle_ms, timed_out);
   uint64_t len = 0;
   if (complete) {
     std::memcpy(&len, head + 1, sizeof len);
-    complete = len < (uint64_t(1) << 24) && (body.resize(len), read_all(fds[0], body.data(), len));
+    complete = len < (uint64_t(1) << 24) && (body.resize(len), read_all(fds[0], body.data(), len, idle_ms, timed_out));
   }
   std::string decode_error;
   if (complete && head[0] == 'V') {
     try {
       l = decode(body);
       l.volume.allocate(path);
-      complete = read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2);
+      complete =
+          read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2, idle_ms, timed_out);
     } catch (const Error& e) {
       decode_error = e.what();
     }
   }
+  if (timed_out) ::kill(pid, SIGKILL);
   ::close(fds[0]);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
+  if (timed_out)
+    throw Error(path + ": malformed file: the " + what + " parser did not finish within " +
+                std::to_string(idle_ms / 1000) + " s");
   if (WIFSIGNALED(status))
     throw Error(path + ": malformed file: the " + what + " parser stopped with signal " +
                 std::to_string(WTERMSIG(status)) + " (" + strsignal(WTERMSIG(status)) + ")");

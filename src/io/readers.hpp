@@ -15,8 +15,8 @@ std::vector<std::string> natural_sorted_files(const std::string& dir);
 /// Checks every data element length of a DICOM Part 10 file against its size (other files are left alone);
 /// throws Error naming the file, the element and the byte offset.
 void check_dicom_file(const std::string& path);
-/// Checks the MetaImage header fields ITK's MetaIO mishandles (an empty ElementDataFile, a
-/// CompressedDataSize beyond the file); throws Error naming the file.
+/// Checks the MetaImage header fields ITK's MetaIO mishandles (NDims or DimSize not positive, an empty
+/// ElementDataFile, a CompressedDataSize beyond the file); throws Error naming the file.
 void check_metaimage_header(const std::string& path);
 
 }  // namespace mipcast
