@@ -14,7 +14,7 @@ dir=build/fuzz/findings/$t
 [ -x "$bin" ] || { echo "fuzz-triage: no $bin (run scripts/fuzz.sh first)" >&2; exit 2; }
 declare -A count example
 export ASAN_OPTIONS=detect_leaks=1 LSAN_OPTIONS=suppressions=$PWD/fuzz/lsan.supp
-export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 MIPCAST_FUZZ_TMP=${MIPCAST_FUZZ_TMP:-/dev/shm}
+export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 MIPCAST_FUZZ_TMP=${MIPCAST_FUZZ_TMP:-${TMPDIR:-/tmp}}
 for f in "$dir"/*; do
   [ -f "$f" ] || continue
   log=$("$bin" -rss_limit_mb=2560 -malloc_limit_mb=1024 -timeout=20 "$f" 2>&1 || true)

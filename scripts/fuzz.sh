@@ -27,7 +27,10 @@ cmake --build --preset fuzz >/dev/null
 out=build/fuzz
 rm -rf "$out/seeds"
 "$out/fuzz/mipcast_fuzz_seeds" "$out/seeds" >/dev/null 2>&1
-export MIPCAST_FUZZ_TMP=${MIPCAST_FUZZ_TMP:-/dev/shm}
+# Each input's files go to a RAM-backed folder when there is one.
+[ -n "${MIPCAST_FUZZ_TMP:-}" ] || { [ -d /dev/shm ] && [ -w /dev/shm ] && MIPCAST_FUZZ_TMP=/dev/shm; } ||
+  MIPCAST_FUZZ_TMP=${TMPDIR:-/tmp}
+export MIPCAST_FUZZ_TMP
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1}
 export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$PWD/fuzz/lsan.supp}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
