@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 #include <vector>
@@ -104,6 +105,11 @@ class Engine {
   BrickedVolume bricks_;
   std::vector<size_t> order_;  // blocks in the order they are cast
   double brick_seconds_ = 0;
+  // Workers' images kept between renders: fresh pages for every frame cost more than a fast frame's rays.
+  mutable std::mutex scratch_mutex_;
+  mutable std::vector<std::vector<uint16_t>> scratch_;
+  std::vector<uint16_t> take_scratch() const;
+  void give_scratch(std::vector<uint16_t> buf) const;
   Engine(const Volume& vol, const EngineOptions& opt, bool consume);
 };
 

@@ -207,25 +207,6 @@ void clip_range(int64_t base, int64_t d, int64_t lo, int64_t hi, int64_t& ka, in
   while (kb >= ka && !ok(kb)) --kb;
 }
 
-// Brings the next block into cache a little at a time while the current block is cast: the kernels visit a
-// block's cache lines out of the order the hardware prefetcher can follow.
-class Prefetcher {
- public:
-  void start(const uint16_t* block, size_t elems) {
-    p_ = reinterpret_cast<const char*>(block);
-    end_ = p_ + elems * sizeof(uint16_t);
-  }
-  size_t remaining() const { return size_t(end_ - p_) / 64; }
-  void step(size_t lines) {
-    for (; lines > 0 && p_ < end_; --lines, p_ += 64) __builtin_prefetch(p_, 0, 2);
-  }
-  void finish() { step(remaining()); }
-
- private:
-  const char* p_ = nullptr;
-  const char* end_ = nullptr;
-};
-
 struct Traversal {
   const BrickedVolume& bv;
   const ViewSetup& view;
@@ -267,9 +248,9 @@ struct Traversal {
     job.iv = iv.data();
     job.wv = wv.data();
     job.skip_max = skip_max;
-    const size_t lines_per_column = pf.remaining() / size_t(c1 - c0 + 1) + 1;
+    job.prefetch = &pf;
     for (int c = c0; c <= c1; ++c) {
-      pf.step(lines_per_column);
+      job.prefetch_lines = int32_t(pf.remaining() / size_t(c1 - c + 1) + 1);  // this column's share
       int64_t ka = k_lo, kb = k_hi;
       const int64_t base = view.E[0] + c * view.Ec[0];
       clip_range(base, view.D[0], lo[0], hi[0], ka, kb);
@@ -323,25 +304,32 @@ struct Traversal {
     return p;
   }
 
-  // False when block b cannot raise any pixel: outside the image, or (skipping) its max is <= the minimum
+  // True when some pixel of the footprint is below v (early exit; the inner loop runs over contiguous pixels).
+  bool any_below(const Place& p, const Image& img, uint16_t v) const {
+    const int n_out = column ? p.c1 - p.c0 + 1 : p.r1 - p.r0 + 1, n_in = column ? p.r1 - p.r0 + 1 : p.c1 - p.c0 + 1;
+    for (int i = 0; i < n_out; ++i) {
+      const uint16_t* run = img.raw.data() + (column ? pix(p.r0, p.c0 + i) : pix(p.r0 + i, p.c0));
+      uint16_t low = 65535;
+      for (int j = 0; j < n_in; ++j) low = std::min(low, run[j]);
+      if (low < v) return true;
+    }
+    return false;
+  }
+
+  // False when block b cannot raise any pixel: outside the image, or (skipping) its max is <= every pixel
   // of its footprint. Pixels only grow, so a false answer stays true for the rest of the frame.
   bool may_raise(size_t b, const Place& p, const Image& img) const {
     if (p.c0 > p.c1 || p.r0 > p.r1) return false;
     if (!skip) return true;
     const uint16_t bmax = bv.block_max[b];
-    if (bmax <= bv.min_raw) return false;
-    uint16_t fmin = 65535;
-    for (int r = p.r0; r <= p.r1; ++r)
-      for (int c = p.c0; c <= p.c1; ++c) fmin = std::min(fmin, img.raw[pix(r, c)]);
-    return bmax > fmin;
+    return bmax > bv.min_raw && any_below(p, img, bmax);
   }
 
-  // Starts prefetching block b if it may be cast.
-  void prefetch(size_t b, const Image& img, Prefetcher& pf) const {
-    if (may_raise(b, place(b), img))
-      pf.start(block(b), bv.block_elems);
-    else
-      pf.start(nullptr, 0);
+  // Starts prefetching block b if it may be cast, and says whether it may.
+  bool prefetch(size_t b, const Image& img, Prefetcher& pf) const {
+    const bool may = may_raise(b, place(b), img);
+    pf.start(may ? block(b) : nullptr, may ? bv.block_elems : 0);
+    return may;
   }
 
   // Casts every ray of the image through block b into img, prefetching with pf as it goes.
@@ -374,11 +362,12 @@ struct Traversal {
     seg.sm = stride[m];
     seg.d[0] = view.D[0];
     seg.d[1] = view.D[1];
-    const size_t lines_per_row = pf.remaining() / size_t(r1 - r0 + 1) + 1;
+    const size_t rays = size_t(r1 - r0 + 1) * size_t(c1 - c0 + 1);
+    const size_t lines_per_ray = pf.remaining() / rays + 1;
     for (int r = r0; r <= r1; ++r) {
-      pf.step(lines_per_row);
-      uint16_t* row = img.raw.data() + size_t(r) * img.width;
+      uint16_t* row = img.raw.data() + pix(r, 0);
       for (int c = c0; c <= c1; ++c) {
+        pf.step(lines_per_ray);
         if (skip && bmax <= row[c]) continue;
         int64_t ka = k_lo, kb = k_hi;
         int64_t base[2];
@@ -399,6 +388,19 @@ struct Traversal {
 
 }  // namespace
 
+std::vector<uint16_t> Engine::take_scratch() const {
+  std::lock_guard<std::mutex> lock(scratch_mutex_);
+  if (scratch_.empty()) return {};
+  std::vector<uint16_t> buf = std::move(scratch_.back());
+  scratch_.pop_back();
+  return buf;
+}
+
+void Engine::give_scratch(std::vector<uint16_t> buf) const {
+  std::lock_guard<std::mutex> lock(scratch_mutex_);
+  if (scratch_.size() < 64) scratch_.push_back(std::move(buf));
+}
+
 Image Engine::render(const ViewSetup& view) const {
   if (opt_.level == EngineLevel::Simple) return render_reference(*plain_, view);
   Image img;
@@ -406,7 +408,6 @@ Image Engine::render(const ViewSetup& view) const {
   img.height = view.height;
   img.type = type_;
   img.map = map_;
-  img.raw.assign(size_t(view.width) * view.height, bricks_.min_raw);
   // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z.
   const bool column =
       opt_.level >= EngineLevel::Superscalar && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0;
@@ -416,41 +417,44 @@ Image Engine::render(const ViewSetup& view) const {
     t.spacing[a] = bricks_.spacing[a];
     t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
   }
-  const size_t nb = order_.size();
-  const std::vector<size_t>& order = order_;
-  // On the column path the working image is stored by columns; the result is turned back into rows.
-  auto finished = [&](Image& work) {
-    if (!column) return std::move(work);
-    Image out = work;
-    for (int r = 0; r < view.height; ++r)
-      for (int c = 0; c < view.width; ++c) out.raw[size_t(r) * view.width + c] = work.raw[t.pix(r, c)];
-    return out;
-  };
-  if (opt_.level != EngineLevel::Parallel) {
-    Prefetcher pf;
-    for (size_t i = 0; i < nb; ++i) {
-      if (i + 1 < nb) t.prefetch(order[i + 1], img, pf);
-      t.cast_block(order[i], img, pf);
-      pf.finish();
-    }
-    return finished(img);
-  }
+  const size_t nb = order_.size(), npix = size_t(view.width) * size_t(view.height);
   const int nthreads = threads();
-  std::vector<Image> partial(size_t(nthreads), img);  // one private image per worker
+  // One private image per worker (stored by columns on the column path), each filled by its own thread.
+  std::vector<Image> partial(static_cast<size_t>(nthreads), img);
   std::atomic<size_t> next{0};
-  run_workers(nthreads, [&](int w) {
+  auto work = [&](int w) {
     Image& mine = partial[size_t(w)];
+    mine.raw = take_scratch();
+    mine.raw.assign(npix, bricks_.min_raw);
     Prefetcher pf;
+    // The next block's skip test and prefetch run while the current block is cast; a block that failed the
+    // test is not tested again (pixels only grow).
+    bool may = true;
     for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
-      n = next.fetch_add(1);  // this worker's next block, fetched while block i is cast
-      if (n < nb) t.prefetch(order[n], mine, pf);
-      t.cast_block(order[i], mine, pf);
+      n = next.fetch_add(1);
+      const bool next_may = n < nb && t.prefetch(order_[n], mine, pf);
+      if (may) t.cast_block(order_[i], mine, pf);
       pf.finish();
+      may = next_may;
     }
+  };
+  if (nthreads == 1)
+    work(0);
+  else
+    run_workers(nthreads, work);
+  // Max-composition of the workers' images, by rows of the result (turning columns back into rows).
+  img.raw.resize(npix);
+  parallel_chunks(0, size_t(view.height), 16, nthreads, [&](size_t r0, size_t r1) {
+    for (size_t r = r0; r < r1; ++r)
+      for (int c = 0; c < view.width; ++c) {
+        const size_t i = t.pix(int(r), c);
+        uint16_t v = partial[0].raw[i];
+        for (size_t p = 1; p < partial.size(); ++p) v = std::max(v, partial[p].raw[i]);
+        img.raw[r * size_t(view.width) + size_t(c)] = v;
+      }
   });
-  for (const Image& p : partial)
-    for (size_t i = 0; i < img.raw.size(); ++i) img.raw[i] = std::max(img.raw[i], p.raw[i]);
-  return finished(img);
+  for (Image& p : partial) give_scratch(std::move(p.raw));
+  return img;
 }
 
 }  // namespace mipcast

@@ -91,6 +91,9 @@ void CastColumn(const ColumnJob& j) {
   HWY_ALIGN int32_t lane_iv[hn::MaxLanes(di)];
   HWY_ALIGN float lane_wv[hn::MaxLanes(df)];
   HWY_ALIGN int32_t lane_best[hn::MaxLanes(di)];
+  // The next block's share of cache lines, a few per plane.
+  const int32_t groups = (j.rows + N - 1) / N;
+  const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * j.count) + 1) : 0;
   for (int32_t r0 = 0; r0 < j.rows; r0 += N) {
     const int32_t n = std::min(N, j.rows - r0);
     int32_t zmin = INT32_MAX, zmax = INT32_MIN;
@@ -124,6 +127,7 @@ void CastColumn(const ColumnJob& j) {
     auto best = hn::Zero(df);  // max before rounding, as in CastSimd
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+      if (pf_per_plane) j.prefetch->step(pf_per_plane);
       const auto wu = hn::Set(df, weight_of(pu));
       const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
       const uint16_t* l1 = l0 + j.su;
