@@ -69,13 +69,15 @@ void column(benchmark::State& state, const std::string& target) {
   force_simd_target("");
 }
 
-void segment(benchmark::State& state, const std::string& target) {
+// One ray through a block. z_planes: a view from above or below (planes along z, four gathers per vector);
+// otherwise a tilted view with planes along x and z in the plane (z neighbours come in one 32-bit gather).
+void segment(benchmark::State& state, const std::string& target, bool z_planes) {
   force_simd_target(target == "scalar" ? "" : target);
   Segment s{};
   s.block = bricks().data.data();
-  s.su = kE * kE;  // x
-  s.sv = kE;       // y
-  s.sm = 1;        // z planes
+  s.su = z_planes ? kE * kE : kE;  // x or y
+  s.sv = z_planes ? kE : 1;        // y or z
+  s.sm = z_planes ? 1 : kE * kE;   // z or x planes
   s.d[0] = int64_t(0.41 * 4294967296.0);
   s.d[1] = int64_t(-0.27 * 4294967296.0);
   s.k0 = 0;
@@ -101,7 +103,8 @@ int main(int argc, char** argv) {
   targets.push_back("scalar");
   for (const auto& t : targets) {
     benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);
-    benchmark::RegisterBenchmark(("gather/" + t).c_str(), segment, t);
+    benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false);
+    benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true);
   }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();

@@ -187,25 +187,31 @@ namespace {
 
 int64_t clamp_i64(double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); }
 
-// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly: a floating-point estimate widened by
-// one on each side, then shrunk with integer checks (the valid k form one interval).
-void clip_range(int64_t base, int64_t d, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) {
-  if (ka > kb) return;
-  if (d == 0) {
-    if (base < lo || base > hi) kb = ka - 1;
-    return;
+// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly: a floating-point estimate (with 1 / d
+// computed once per view) widened by one on each side, then shrunk with integer checks (the valid k form one
+// interval).
+struct Clip {
+  int64_t d;
+  double inv_d;  // 1 / d (unused when d == 0)
+  explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
+  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
+    if (ka > kb) return;
+    if (d == 0) {
+      if (base < lo || base > hi) kb = ka - 1;
+      return;
+    }
+    double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
+    if (d < 0) std::swap(t1, t2);
+    ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
+    kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
+    auto ok = [&](int64_t k) {
+      const int64_t p = base + k * d;
+      return p >= lo && p <= hi;
+    };
+    while (ka <= kb && !ok(ka)) ++ka;
+    while (kb >= ka && !ok(kb)) --kb;
   }
-  double t1 = double(lo - base) / double(d), t2 = double(hi - base) / double(d);
-  if (d < 0) std::swap(t1, t2);
-  ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
-  kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
-  auto ok = [&](int64_t k) {
-    const int64_t p = base + k * d;
-    return p >= lo && p <= hi;
-  };
-  while (ka <= kb && !ok(ka)) ++ka;
-  while (kb >= ka && !ok(kb)) --kb;
-}
+};
 
 struct Traversal {
   const BrickedVolume& bv;
@@ -220,6 +226,7 @@ struct Traversal {
   }
   Vec3 C;
   Vec3 spacing;
+  Clip clip[2];
 
   // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u
   // range of planes.
@@ -253,7 +260,7 @@ struct Traversal {
       job.prefetch_lines = int32_t(pf.remaining() / size_t(c1 - c + 1) + 1);  // this column's share
       int64_t ka = k_lo, kb = k_hi;
       const int64_t base = view.E[0] + c * view.Ec[0];
-      clip_range(base, view.D[0], lo[0], hi[0], ka, kb);
+      clip[0](base, lo[0], hi[0], ka, kb);
       if (ka > kb) continue;
       uint16_t* column_pixels = img.raw.data() + pix(ra, c);  // the image is stored by columns here
       if (skip_max < 65535 && *std::min_element(column_pixels, column_pixels + rows) >= skip_max) continue;
@@ -373,7 +380,7 @@ struct Traversal {
         int64_t base[2];
         for (int s = 0; s < 2; ++s) {
           base[s] = view.E[s] + c * view.Ec[s] + r * view.Er[s];
-          clip_range(base[s], view.D[s], lo[s], hi[s], ka, kb);
+          clip[s](base[s], lo[s], hi[s], ka, kb);
         }
         if (ka > kb) continue;
         for (int s = 0; s < 2; ++s) seg.p0[s] = base[s] + ka * view.D[s] - lo[s];
@@ -412,7 +419,7 @@ Image Engine::render(const ViewSetup& view) const {
   const bool column =
       opt_.level >= EngineLevel::Superscalar && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0;
   Traversal t{bricks_, view, opt_.level >= EngineLevel::Skipping, opt_.level >= EngineLevel::Superscalar, column,
-              {},      {}};
+              {},      {},   {Clip(view.D[0]), Clip(view.D[1])}};
   for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
     t.spacing[a] = bricks_.spacing[a];
     t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;

@@ -17,9 +17,14 @@ namespace mipcast {
 namespace HWY_NAMESPACE {
 namespace hn = hwy::HWY_NAMESPACE;
 
+// Which neighbours one 32-bit gather brings at once: both along u (u stride 1), both along v (v stride 1:
+// z lines are contiguous), or neither (four gathers).
+enum class Pairs { U, V, None };
+
 // Vectorised over the samples of one ray (SIMD over k). Positions stay exact in 32-bit lanes: with
 // P = p0 + j d, P >> 8 = (p0 >> 8) + j (d >> 8) + (((p0 & 255) + j (d & 255)) >> 8).
-uint16_t CastSimd(const Segment& s) {
+template <Pairs kPairs>
+uint16_t CastRay(const Segment& s) {
   const hn::ScalableTag<uint32_t> du;
   const hn::ScalableTag<int32_t> di;
   const hn::ScalableTag<float> df;
@@ -34,7 +39,6 @@ uint16_t CastSimd(const Segment& s) {
   const auto su = hn::Set(du, uint32_t(s.su)), sv = hn::Set(du, uint32_t(s.sv)), sm = hn::Set(du, uint32_t(s.sm));
   const auto low16 = hn::Set(du, 0xFFFFu);
   const int32_t* base = reinterpret_cast<const int32_t*>(s.block);
-  const bool u_adjacent = s.su == 1;
   const auto off_u = hn::Set(di, 2 * s.su), off_v = hn::Set(di, 2 * s.sv), off_uv = hn::Set(di, 2 * (s.su + s.sv));
   // The max is taken before rounding: int(s + 0.5f) is monotone in s, so rounding the largest sample gives
   // the largest rounded sample, bit for bit, at one conversion per ray instead of one per vector.
@@ -52,16 +56,22 @@ uint16_t CastSimd(const Segment& s) {
     const auto addr = hn::Add(hn::Add(hn::Mul(iu, su), hn::Mul(iv, sv)), hn::Mul(k, sm));
     const auto off = hn::BitCast(di, hn::Add(addr, addr));  // byte offsets of 16-bit voxels
     const auto w0 = hn::BitCast(du, hn::GatherOffset(di, base, off));
-    const auto w1 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_v)));
     hn::Vec<decltype(du)> v00, v10, v01, v11;
-    if (u_adjacent) {  // one 32-bit load holds both neighbours along u
+    if constexpr (kPairs == Pairs::U) {
+      const auto w1 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_v)));
       v00 = hn::And(w0, low16);
       v10 = hn::ShiftRight<16>(w0);
       v01 = hn::And(w1, low16);
       v11 = hn::ShiftRight<16>(w1);
+    } else if constexpr (kPairs == Pairs::V) {
+      const auto w1 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_u)));
+      v00 = hn::And(w0, low16);
+      v01 = hn::ShiftRight<16>(w0);
+      v10 = hn::And(w1, low16);
+      v11 = hn::ShiftRight<16>(w1);
     } else {
       v00 = hn::And(w0, low16);
-      v01 = hn::And(w1, low16);
+      v01 = hn::And(hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_v))), low16);
       v10 = hn::And(hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_u))), low16);
       v11 = hn::And(hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_uv))), low16);
     }
@@ -75,6 +85,12 @@ uint16_t CastSimd(const Segment& s) {
     best = hn::Max(best, smp);
   }
   return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, half)))));
+}
+
+uint16_t CastSimd(const Segment& s) {
+  if (s.su == 1) return CastRay<Pairs::U>(s);
+  if (s.sv == 1) return CastRay<Pairs::V>(s);
+  return CastRay<Pairs::None>(s);
 }
 
 // SIMD across the rows of an image column (see ColumnJob). Per plane: the two z lines at u = iu and iu + 1
