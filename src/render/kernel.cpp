@@ -87,7 +87,40 @@ uint16_t CastRay(const Segment& s) {
   return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, half)))));
 }
 
+// A ray that keeps its in-plane position (views along an axis, e.g. from above) on planes one element apart
+// (plane axis z): the four neighbour lines are contiguous, so plain loads and two constant weights.
+uint16_t CastStraight(const Segment& s) {
+  const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<uint32_t> du;
+  const hn::Rebind<uint16_t, decltype(du)> d16;
+  const int32_t N = int32_t(hn::Lanes(df));
+  const uint16_t* p00 = s.block + (s.p0[0] >> kFracBits) * s.su + (s.p0[1] >> kFracBits) * s.sv + s.k0;
+  const uint16_t *p10 = p00 + s.su, *p01 = p00 + s.sv, *p11 = p00 + s.su + s.sv;
+  const float fu = weight_of(s.p0[0]), fv = weight_of(s.p0[1]);
+  if (s.count < N) {
+    uint16_t best = 0;
+    for (int32_t j = 0; j < s.count; ++j) best = std::max(best, bilinear(p00[j], p10[j], p01[j], p11[j], fu, fv));
+    return best;
+  }
+  const auto wu = hn::Set(df, fu), wv = hn::Set(df, fv);
+  auto load = [&](const uint16_t* p) {
+    return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
+  };
+  auto best = hn::Zero(df);
+  for (int32_t j0 = 0;; j0 += N) {
+    j0 = std::min(j0, s.count - N);  // the last vector overlaps the one before: the max does not mind
+    const auto f00 = load(p00 + j0), f10 = load(p10 + j0), f01 = load(p01 + j0), f11 = load(p11 + j0);
+    const auto a = hn::Add(f00, hn::Mul(hn::Sub(f10, f00), wu));
+    const auto b = hn::Add(f01, hn::Mul(hn::Sub(f11, f01), wu));
+    best = hn::Max(best, hn::Add(a, hn::Mul(hn::Sub(b, a), wv)));  // max before rounding, as in CastRay
+    if (j0 + N >= s.count) break;
+  }
+  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, hn::Set(df, 0.5f))))));
+}
+
 uint16_t CastSimd(const Segment& s) {
+  if (s.d[0] == 0 && s.d[1] == 0 && s.sm == 1) return CastStraight(s);
   if (s.su == 1) return CastRay<Pairs::U>(s);
   if (s.sv == 1) return CastRay<Pairs::V>(s);
   return CastRay<Pairs::None>(s);
