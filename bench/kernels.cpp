@@ -1,6 +1,6 @@
 // Google Benchmark microbenchmarks of the sampling kernels, per SIMD target this machine supports, with the
-// block in cache: samples per second for the column kernel (rotations about z), the gather kernel (any
-// view) and their scalar oracles.
+// block in cache: samples per second for the column kernel (rotations about z), the gather kernel (tilted
+// and top views), the straight-ray kernel (views along z) and their scalar oracles.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -71,7 +71,8 @@ void column(benchmark::State& state, const std::string& target) {
 
 // One ray through a block. z_planes: a view from above or below (planes along z, four gathers per vector);
 // otherwise a tilted view with planes along x and z in the plane (z neighbours come in one 32-bit gather).
-void segment(benchmark::State& state, const std::string& target, bool z_planes) {
+// straight: a view exactly along z (contiguous loads).
+void segment(benchmark::State& state, const std::string& target, bool z_planes, bool straight) {
   force_simd_target(target == "scalar" ? "" : target);
   Segment s{};
   s.block = bricks().data.data();
@@ -80,6 +81,7 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes) 
   s.sm = z_planes ? 1 : kE * kE;   // z or x planes
   s.d[0] = int64_t(0.41 * 4294967296.0);
   s.d[1] = int64_t(-0.27 * 4294967296.0);
+  if (straight) s.d[0] = s.d[1] = 0;
   s.k0 = 0;
   s.count = kB - 1;
   int64_t samples = 0;
@@ -103,8 +105,9 @@ int main(int argc, char** argv) {
   targets.push_back("scalar");
   for (const auto& t : targets) {
     benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);
-    benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false);
-    benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true);
+    benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false, false);
+    benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true, false);
+    benchmark::RegisterBenchmark(("straight-top/" + t).c_str(), segment, t, true, true);
   }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
