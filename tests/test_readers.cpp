@@ -401,3 +401,79 @@ TEST(Readers, DicomElementLengthsAreCheckedBeforeParsing) {
     EXPECT_NE(m.find("declares 2147483632 bytes"), std::string::npos) << m;
   }
 }
+
+namespace {
+
+// Converts `v` (file order, dims d, identity orientation) slice by slice, counting slice reads.
+template <class T>
+Volume convert_slices(const std::vector<T>& v, const std::array<int64_t, 3>& d, LoadInfo& info, int& reads) {
+  info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  snap_orientation(info);
+  const size_t per = size_t(d[0] * d[1]);
+  Volume out;
+  reads = 0;
+  slices_to_volume<T>(
+      [&](int64_t z, T* scratch) {
+        ++reads;
+        std::copy(v.begin() + ptrdiff_t(per * size_t(z)), v.begin() + ptrdiff_t(per * size_t(z + 1)), scratch);
+        return scratch;
+      },
+      d, {1, 1, 1}, info, out);
+  return out;
+}
+
+}  // namespace
+
+TEST(Readers, SliceWiseConversionKeepsExactValues) {
+  const std::array<int64_t, 3> d{3, 2, 4};
+  int reads = 0;
+  {  // uint16 over the whole range: one pass, raw = value
+    std::vector<uint16_t> v(24);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = uint16_t(i * 2849 % 65536);
+    v[5] = 65535;
+    v[7] = 40000;
+    LoadInfo info;
+    const Volume out = convert_slices(v, d, info, reads);
+    EXPECT_EQ(out.type, ValueType::U16);
+    EXPECT_EQ(reads, 4);
+    EXPECT_EQ(out.raw, v);
+  }
+  {  // int16 with negatives: one pass, raw = value + 32768
+    std::vector<int16_t> v(24);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = int16_t(int(i) * 2731 - 32768);
+    LoadInfo info;
+    const Volume out = convert_slices(v, d, info, reads);
+    EXPECT_EQ(out.type, ValueType::I16);
+    EXPECT_EQ(reads, 4);
+    for (size_t i = 0; i < v.size(); ++i) EXPECT_EQ(out.value(out.raw[i]), v[i]);
+  }
+  {  // 32-bit integers that fit int16 (DICOM after rescaling): exact
+    std::vector<int32_t> v(24);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = int32_t(i) * 200 - 2048;
+    LoadInfo info;
+    const Volume out = convert_slices(v, d, info, reads);
+    EXPECT_EQ(out.type, ValueType::I16);
+    EXPECT_TRUE(out.map.exact);
+    for (size_t i = 0; i < v.size(); ++i) EXPECT_EQ(out.value(out.raw[i]), v[i]);
+  }
+  {  // integral floats with a NaN: exact, the NaN takes the minimum, one warning
+    std::vector<float> v(24);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = float(i) * 3.0f - 10.0f;
+    v[9] = std::numeric_limits<float>::quiet_NaN();
+    LoadInfo info;
+    const Volume out = convert_slices(v, d, info, reads);
+    EXPECT_EQ(out.type, ValueType::I16);
+    ASSERT_EQ(info.warnings.size(), 1u);
+    for (size_t i = 0; i < v.size(); ++i) EXPECT_EQ(out.value(out.raw[i]), i == 9 ? -10 : int(v[i]));
+  }
+  {  // a range wider than 16 bits: mapped linearly, after a second pass for the values
+    std::vector<int32_t> v(24);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = int32_t(i) * 10000 - 100000;
+    LoadInfo info;
+    const Volume out = convert_slices(v, d, info, reads);
+    EXPECT_FALSE(out.map.exact);
+    EXPECT_EQ(reads, 8);
+    EXPECT_EQ(out.raw.front(), 0);
+    EXPECT_EQ(out.raw.back(), 65535);
+  }
+}

@@ -2,6 +2,7 @@
 // Reading volumes (DICOM series, NIfTI, NRRD, MetaImage, raw, built-in phantom) into the canonical LPS
 // frame, and writing images (PNG, NumPy .npy, NRRD) atomically.
 #include <array>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -49,7 +50,17 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
 void set_reader_isolation(bool on);
 
 // ---- conversion shared by the readers ----
-/// Converts a native buffer in file index order into a canonical 16-bit volume (see README, Volumes).
+/// Slice z (file axis 2) of a volume in file index order: a pointer to it, either into storage of its own
+/// or into `scratch` (room for one slice), where it may read it.
+template <class T>
+using SliceSource = std::function<const T*(int64_t z, T* scratch)>;
+/// Builds a canonical 16-bit volume (see README, Volumes) from slices read one at a time, so that the file's
+/// own type never needs a whole volume of memory. Integer data that fits 16 bits is read once; other data
+/// (floats, wider ranges) is read twice, first for its range.
+template <class T>
+void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
+                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out);
+/// The same for a whole native buffer in file index order.
 template <class T>
 void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
                        LoadInfo& info, Volume& out);

@@ -41,29 +41,9 @@ void snap_orientation(LoadInfo& info) {
 }
 
 template <class T>
-void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
-                       LoadInfo& info, Volume& out) {
-  const size_t n = size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]);
-  // Pass 1: range, and whether every value is an integer.
-  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
-  bool integral = true;
-  size_t nonfinite = 0;
-  for (size_t i = 0; i < n; ++i) {
-    const double v = double(src[i]);
-    if constexpr (std::is_floating_point_v<T>) {
-      if (!std::isfinite(v)) {
-        ++nonfinite;
-        continue;
-      }
-      if (integral && v != std::floor(v)) integral = false;
-    }
-    lo = std::min(lo, v);
-    hi = std::max(hi, v);
-  }
-  if (nonfinite == n) throw Error("volume: no finite voxel value");
-  if (nonfinite) info.warnings.push_back(std::to_string(nonfinite) + " non-finite voxels set to the minimum");
-
-  // Canonical geometry.
+void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
+                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out) {
+  const size_t per = size_t(dims[0]) * size_t(dims[1]), n = per * size_t(dims[2]);
   std::array<int64_t, 3> cdims;
   for (int a = 0; a < 3; ++a) {
     cdims[info.axis_to_canonical[a]] = dims[a];
@@ -71,6 +51,52 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
   }
   out.dims = cdims;
   out.allocate("volume");
+  // Where file voxel (0, y, z) goes, and the step per file x: permutation and flips only.
+  const int64_t cs[3] = {1, cdims[0], cdims[0] * cdims[1]};
+  int64_t step[3], base = 0;
+  for (int a = 0; a < 3; ++a) {
+    const int64_t st = cs[info.axis_to_canonical[a]];
+    if (info.flipped[a]) {
+      base += (dims[a] - 1) * st;
+      step[a] = -st;
+    } else {
+      step[a] = st;
+    }
+  }
+  uint16_t* dst = out.raw.data();
+  // Calls put(index in the volume, value) for every voxel of file slice z.
+  auto place = [&](int64_t z, const T* src, auto&& put) {
+    size_t i = 0;
+    for (int64_t y = 0; y < dims[1]; ++y) {
+      int64_t o = base + z * step[2] + y * step[1];
+      for (int64_t x = 0; x < dims[0]; ++x, ++i, o += step[0]) put(o, src[i]);
+    }
+  };
+  std::vector<T> scratch(per);
+
+  // Pass 1: range, and whether every value is an integer. Integers are stored at once as
+  // (v + 32768) mod 65536, which is exact for either 16-bit type the range may call for: for int16 it is the
+  // biased value, for uint16 (0 <= v <= 65535) the value with its top bit flipped.
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  bool integral = true;
+  size_t nonfinite = 0;
+  for (int64_t z = 0; z < dims[2]; ++z)
+    place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+      const double v = double(t);
+      if constexpr (std::is_floating_point_v<T>) {
+        if (!std::isfinite(v)) {
+          ++nonfinite;
+          return;
+        }
+        if (integral && v != std::floor(v)) integral = false;
+      }
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+      if (integral && v >= -32768 && v <= 65535) dst[o] = uint16_t(uint64_t(int64_t(v) + 32768));
+    });
+  if (nonfinite == n) throw Error("volume: no finite voxel value");
+  if (nonfinite) info.warnings.push_back(std::to_string(nonfinite) + " non-finite voxels set to the minimum");
+
   ValueMap map;
   if (integral && lo >= 0 && hi <= 65535) {
     out.type = ValueType::U16;
@@ -86,44 +112,45 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
     info.warnings.push_back(w.str());
   }
   out.map = map;
-  const int32_t bias = out.bias();
-
-  const int64_t cs[3] = {1, cdims[0], cdims[0] * cdims[1]};
-  int64_t step[3], base = 0;
-  for (int a = 0; a < 3; ++a) {
-    const int64_t s = cs[info.axis_to_canonical[a]];
-    if (info.flipped[a]) {
-      base += (dims[a] - 1) * s;
-      step[a] = -s;
-    } else {
-      step[a] = s;
-    }
-  }
-  uint16_t* dst = out.raw.data();
-  size_t i = 0;
-  for (int64_t z = 0; z < dims[2]; ++z)
-    for (int64_t y = 0; y < dims[1]; ++y) {
-      int64_t o = base + z * step[2] + y * step[1];
-      for (int64_t x = 0; x < dims[0]; ++x, ++i, o += step[0]) {
-        const double v = double(src[i]);
-        uint16_t r;
+  if (map.exact && integral) {
+    // Non-finite voxels (never stored) take the minimum.
+    const uint16_t low = uint16_t(uint64_t(int64_t(lo) + 32768));
+    if (nonfinite)
+      for (int64_t z = 0; z < dims[2]; ++z)
+        place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+          if (!std::isfinite(double(t))) dst[o] = low;
+        });
+    if (out.type == ValueType::U16)
+      for (size_t i = 0; i < n; ++i) dst[i] ^= 0x8000;
+  } else {
+    // Pass 2, now that the range is known (the slices are read again).
+    const int32_t bias = out.bias();
+    for (int64_t z = 0; z < dims[2]; ++z)
+      place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+        const double v = double(t);
         if (!map.exact) {
-          const double t = std::isfinite(v) ? (v - lo) / map.slope : 0.0;
-          r = uint16_t(std::clamp(std::lround(t), 0L, 65535L));
-        } else if constexpr (std::is_floating_point_v<T>) {
-          r = uint16_t(int32_t(std::isfinite(v) ? v : lo) + bias);
+          const double r = std::isfinite(v) ? (v - lo) / map.slope : 0.0;
+          dst[o] = uint16_t(std::clamp(std::lround(r), 0L, 65535L));
         } else {
-          r = uint16_t(int32_t(src[i]) + bias);
+          dst[o] = uint16_t(int32_t(std::isfinite(v) ? v : lo) + bias);
         }
-        dst[o] = r;
-      }
-    }
+      });
+  }
   out.update_range();
+}
+
+template <class T>
+void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
+                       LoadInfo& info, Volume& out) {
+  const size_t per = size_t(dims[0]) * size_t(dims[1]);
+  slices_to_volume<T>([&](int64_t z, T*) { return src + per * size_t(z); }, dims, spacing, info, out);
 }
 
 #define MIPCAST_CONVERT(T)                                                                                             \
   template void convert_to_volume<T>(const T*, const std::array<int64_t, 3>&, const std::array<double, 3>&, LoadInfo&, \
-                                     Volume&);
+                                     Volume&);                                                                         \
+  template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
+                                    const std::array<double, 3>&, LoadInfo&, Volume&);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

@@ -6,6 +6,7 @@
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
 #include <itkObject.h>
+#include <malloc.h>
 
 #include <algorithm>
 #include <cmath>
@@ -242,6 +243,10 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     }
     info.series_uid = uid;
     const std::vector<std::string> files = names->GetFileNames(uid);
+    // The series scan keeps every file it read, pixel data included: give that memory back to the system
+    // before the volume is allocated.
+    names = nullptr;
+    malloc_trim(0);
 
     // Header of every slice: position, orientation, size.
     struct Slice {
@@ -338,22 +343,23 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
       info.direction[r][2] = normal[r];
     }
     snap_orientation(info);
+    // Slice by slice into the volume: the series in its stored type (often 32-bit after rescaling) is never
+    // held whole.
     with_component_type(ct, dir, [&](auto tag) {
       using T = decltype(tag);
-      const size_t per = size_t(nx) * size_t(ny);
-      std::vector<T> buf(per * size_t(nz));
-      for (int64_t z = 0; z < nz; ++z) {
-        io->SetFileName(slices[z].file);
+      auto read_slice = [&](int64_t z, T* scratch) -> const T* {
+        io->SetFileName(slices[size_t(z)].file);
         try {
           io->ReadImageInformation();
           if (io->GetComponentType() != ct)
-            throw Error(slices[z].file + ": pixel type differs from the other slices of the series");
-          read_whole(io, buf.data() + per * size_t(z));
+            throw Error(slices[size_t(z)].file + ": pixel type differs from the other slices of the series");
+          read_whole(io, scratch);
         } catch (const itk::ExceptionObject& e) {
-          throw Error(slices[z].file + ": cannot read DICOM pixel data: " + one_line(e));
+          throw Error(slices[size_t(z)].file + ": cannot read DICOM pixel data: " + one_line(e));
         }
-      }
-      convert_to_volume(buf.data(), dims, spacing, info, out.volume);
+        return scratch;
+      };
+      slices_to_volume<T>(read_slice, dims, spacing, info, out.volume);
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));
