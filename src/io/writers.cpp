@@ -26,13 +26,14 @@ namespace {
 // Temporary files being written, for the signal handler to remove (a process killed with SIGKILL cannot).
 constexpr int kSlots = 16;
 std::atomic<const char*> in_flight[kSlots];
+std::atomic<bool> dying{false};  // set by the handler before it removes the files
 
 class InFlight {
  public:
-  explicit InFlight(const std::string& name) {
+  explicit InFlight(const char* name) {
     for (int i = 0; i < kSlots && slot_ < 0; ++i) {
       const char* expected = nullptr;
-      if (in_flight[i].compare_exchange_strong(expected, name.c_str())) slot_ = i;
+      if (in_flight[i].compare_exchange_strong(expected, name)) slot_ = i;
     }
   }
   ~InFlight() {
@@ -44,6 +45,7 @@ class InFlight {
 };
 
 void remove_in_flight_and_reraise(int sig) {
+  dying = true;
   for (auto& slot : in_flight)
     if (const char* p = slot.load()) ::unlink(p);
   std::signal(sig, SIG_DFL);
@@ -67,10 +69,15 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   tmpl += ".tmp.XXXXXX";
   std::vector<char> name(tmpl.begin(), tmpl.end());
   name.push_back('\0');
+  // Registered before the file exists: a signal between its creation and the registration would leave it.
+  const InFlight guard(name.data());
   const int fd = mkstemp(name.data());
   if (fd < 0) throw Error(path + ": cannot create output file: " + std::strerror(errno));
+  if (dying) {  // the handler may have run on another thread before the file existed
+    ::unlink(name.data());
+    for (;;) pause();
+  }
   const std::string tmp(name.data());
-  const InFlight guard(tmp);
   size_t done = 0;
   while (done < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
