@@ -128,24 +128,33 @@ TEST_F(Cli, OutputFailureKeepsOldFiles) {
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "temporary file left: " << e.path();
 }
 
-// A movie interrupted by SIGTERM: every frame on disk is complete and no temporary file is left.
+// A movie interrupted by SIGTERM: every frame on disk is complete and no temporary file is left. Tiny
+// frames are written about a thousand times a second, so the signal often lands while a file is being
+// created (before the writer registered its file ahead of creating it, 22 of 40 such runs from a shell
+// left an empty temporary file; this test caught it in about one run of five).
 TEST_F(Cli, InterruptedMovieLeavesOnlyCompleteFrames) {
-  const fs::path movie = dir / "movie";
-  const std::string cmd = std::string(MIPCAST_EXE) + " rotate phantom:160 --frames 100000 --size 300x300 -o " +
-                          movie.string() + " >/dev/null 2>&1 & pid=$!; sleep 1.5; kill -TERM $pid; wait $pid";
-  const int rc = std::system(cmd.c_str());
-  EXPECT_NE(rc, 0);
-  int frames = 0;
-  for (const auto& e : fs::directory_iterator(movie)) {
-    const std::string name = e.path().filename().string();
-    EXPECT_EQ(name.find(".tmp."), std::string::npos) << "temporary file left: " << name;
-    const std::string png = mipcast::test::slurp(e.path());
-    ASSERT_GE(png.size(), 20u) << name;
-    EXPECT_EQ(png.substr(1, 3), "PNG") << name;
-    EXPECT_EQ(png.substr(png.size() - 8, 4), "IEND") << name;  // the last chunk: the file is whole
-    ++frames;
+  std::vector<std::pair<std::string, std::string>> runs{{"phantom:160 --size 300x300", "1.5"}};
+  for (int i = 0; i < 12; ++i) runs.push_back({"phantom:16 --size 16x16", "0." + std::to_string(2 + i % 4)});
+  int n = 0;
+  for (const auto& run : runs) {
+    const fs::path movie = dir / ("movie" + std::to_string(n++));
+    const std::string cmd = std::string(MIPCAST_EXE) + " rotate " + run.first + " --frames 100000 -o " +
+                            movie.string() + " >/dev/null 2>&1 & pid=$!; sleep " + run.second +
+                            "; kill -TERM $pid; wait $pid";
+    const int rc = std::system(cmd.c_str());
+    EXPECT_NE(rc, 0) << run.first;
+    int frames = 0;
+    for (const auto& e : fs::directory_iterator(movie)) {
+      const std::string name = e.path().filename().string();
+      EXPECT_EQ(name.find(".tmp."), std::string::npos) << "temporary file left: " << name;
+      const std::string png = mipcast::test::slurp(e.path());
+      ASSERT_GE(png.size(), 20u) << name;
+      EXPECT_EQ(png.substr(1, 3), "PNG") << name;
+      EXPECT_EQ(png.substr(png.size() - 8, 4), "IEND") << name;  // the last chunk: the file is whole
+      ++frames;
+    }
+    EXPECT_GT(frames, 0) << run.first;
   }
-  EXPECT_GT(frames, 0);
 }
 
 TEST_F(Cli, MemoryLimitIsConfigurable) {
