@@ -129,17 +129,22 @@ TEST_F(Cli, OutputFailureKeepsOldFiles) {
 }
 
 // A movie interrupted by SIGTERM: every frame on disk is complete and no temporary file is left. Tiny
-// frames are written about a thousand times a second, so the signal often lands while a file is being
-// created (before the writer registered its file ahead of creating it, 22 of 40 such runs from a shell
-// left an empty temporary file; this test caught it in about one run of five).
+// frames are written about a thousand times a second, so the signal may land while a file is being
+// created: a writer that registered its file only after creating it left an empty temporary file in CI
+// (and in 22 of 40 runs from a shell). Inside this test that old writer failed only now and then, so this
+// is a guard, not a reliable reproducer.
 TEST_F(Cli, InterruptedMovieLeavesOnlyCompleteFrames) {
-  std::vector<std::pair<std::string, std::string>> runs{{"phantom:160 --size 300x300", "1.5"}};
-  for (int i = 0; i < 12; ++i) runs.push_back({"phantom:16 --size 16x16", "0." + std::to_string(2 + i % 4)});
+  // Each run is interrupted a little after its first frame exists (start-up time varies, e.g. under ASan).
+  std::vector<std::pair<std::string, std::string>> runs{{"phantom:160 --size 300x300", "0.5"}};
+  const char* delays[] = {"0.02", "0.05", "0.1", "0.2"};
+  for (int i = 0; i < 12; ++i) runs.push_back({"phantom:16 --size 16x16", delays[i % 4]});
   int n = 0;
   for (const auto& run : runs) {
     const fs::path movie = dir / ("movie" + std::to_string(n++));
+    const std::string first = (movie / "frame_0000.png").string();
     const std::string cmd = std::string(MIPCAST_EXE) + " rotate " + run.first + " --frames 100000 -o " +
-                            movie.string() + " >/dev/null 2>&1 & pid=$!; sleep " + run.second +
+                            movie.string() + " >/dev/null 2>&1 & pid=$!; n=0; while [ ! -e " + first +
+                            " ] && [ $n -lt 1000 ]; do sleep 0.02; n=$((n + 1)); done; sleep " + run.second +
                             "; kill -TERM $pid; wait $pid";
     const int rc = std::system(cmd.c_str());
     EXPECT_NE(rc, 0) << run.first;
