@@ -17,6 +17,31 @@ namespace mipcast {
 namespace HWY_NAMESPACE {
 namespace hn = hwy::HWY_NAMESPACE;
 
+// The steps of sampling.hpp's bilinear, on vectors, with the same operations in the same order (no fused
+// multiply-add): a + (b - a) * w.
+template <class V>
+V Lerp(V a, V b, V w) {
+  return hn::Add(a, hn::Mul(hn::Sub(b, a), w));
+}
+
+// N consecutive 16-bit voxels as floats (exact).
+template <class DF>
+hn::Vec<DF> LoadVoxels(DF df, const uint16_t* p) {
+  const hn::RebindToSigned<DF> di;
+  const hn::RebindToUnsigned<DF> du;
+  const hn::Rebind<uint16_t, decltype(du)> d16;
+  return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
+}
+
+// The rounded value of the largest sample in `best`. The max is taken before rounding: int(s + 0.5f) is
+// monotone in s, so rounding the largest sample gives the largest rounded sample, bit for bit, at one
+// conversion per ray or row group instead of one per vector.
+template <class DF>
+uint16_t RoundedMax(DF df, hn::Vec<DF> best) {
+  const hn::RebindToSigned<DF> di;
+  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, hn::Set(df, 0.5f))))));
+}
+
 // Which neighbours one 32-bit gather brings at once: both along u (u stride 1), both along v (v stride 1:
 // z lines are contiguous), or neither (four gathers).
 enum class Pairs { U, V, None };
@@ -35,14 +60,11 @@ uint16_t CastRay(const Segment& s) {
   const auto dhi_v = hn::Set(du, uint32_t(s.d[1] >> kShift)), dlo_v = hn::Set(du, uint32_t(s.d[1] & 255));
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
   const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
-  const auto half = hn::Set(df, 0.5f);
   const auto su = hn::Set(du, uint32_t(s.su)), sv = hn::Set(du, uint32_t(s.sv)), sm = hn::Set(du, uint32_t(s.sm));
   const auto low16 = hn::Set(du, 0xFFFFu);
   const int32_t* base = reinterpret_cast<const int32_t*>(s.block);
   const auto off_u = hn::Set(di, 2 * s.su), off_v = hn::Set(di, 2 * s.sv), off_uv = hn::Set(di, 2 * (s.su + s.sv));
-  // The max is taken before rounding: int(s + 0.5f) is monotone in s, so rounding the largest sample gives
-  // the largest rounded sample, bit for bit, at one conversion per ray instead of one per vector.
-  auto best = hn::Zero(df);
+  auto best = hn::Zero(df);  // max before rounding (RoundedMax)
   for (int32_t j0 = 0; j0 < s.count; j0 += N) {
     // Lanes past the end repeat the last sample, which leaves the max unchanged.
     const auto j = hn::BitCast(du, hn::Min(iota, hn::Set(di, s.count - 1 - j0)));
@@ -79,21 +101,15 @@ uint16_t CastRay(const Segment& s) {
     const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(qv, frac_mask))), scale);
     const auto f00 = hn::ConvertTo(df, hn::BitCast(di, v00)), f10 = hn::ConvertTo(df, hn::BitCast(di, v10));
     const auto f01 = hn::ConvertTo(df, hn::BitCast(di, v01)), f11 = hn::ConvertTo(df, hn::BitCast(di, v11));
-    const auto a = hn::Add(f00, hn::Mul(hn::Sub(f10, f00), wu));
-    const auto b = hn::Add(f01, hn::Mul(hn::Sub(f11, f01), wu));
-    const auto smp = hn::Add(a, hn::Mul(hn::Sub(b, a), wv));
-    best = hn::Max(best, smp);
+    best = hn::Max(best, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv));
   }
-  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, half)))));
+  return RoundedMax(df, best);
 }
 
 // A ray that keeps its in-plane position (views along an axis, e.g. from above) on planes one element apart
 // (plane axis z): the four neighbour lines are contiguous, so plain loads and two constant weights.
 uint16_t CastStraight(const Segment& s) {
   const hn::ScalableTag<float> df;
-  const hn::ScalableTag<int32_t> di;
-  const hn::ScalableTag<uint32_t> du;
-  const hn::Rebind<uint16_t, decltype(du)> d16;
   const int32_t N = int32_t(hn::Lanes(df));
   const uint16_t* p00 = s.block + (s.p0[0] >> kFracBits) * s.su + (s.p0[1] >> kFracBits) * s.sv + s.k0;
   const uint16_t *p10 = p00 + s.su, *p01 = p00 + s.sv, *p11 = p00 + s.su + s.sv;
@@ -104,19 +120,15 @@ uint16_t CastStraight(const Segment& s) {
     return best;
   }
   const auto wu = hn::Set(df, fu), wv = hn::Set(df, fv);
-  auto load = [&](const uint16_t* p) {
-    return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
-  };
-  auto best = hn::Zero(df);
+  auto best = hn::Zero(df);  // max before rounding (RoundedMax)
   for (int32_t j0 = 0;; j0 += N) {
     j0 = std::min(j0, s.count - N);  // the last vector overlaps the one before: the max does not mind
-    const auto f00 = load(p00 + j0), f10 = load(p10 + j0), f01 = load(p01 + j0), f11 = load(p11 + j0);
-    const auto a = hn::Add(f00, hn::Mul(hn::Sub(f10, f00), wu));
-    const auto b = hn::Add(f01, hn::Mul(hn::Sub(f11, f01), wu));
-    best = hn::Max(best, hn::Add(a, hn::Mul(hn::Sub(b, a), wv)));  // max before rounding, as in CastRay
+    const auto f00 = LoadVoxels(df, p00 + j0), f10 = LoadVoxels(df, p10 + j0);
+    const auto f01 = LoadVoxels(df, p01 + j0), f11 = LoadVoxels(df, p11 + j0);
+    best = hn::Max(best, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv));
     if (j0 + N >= s.count) break;
   }
-  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, hn::Set(df, 0.5f))))));
+  return RoundedMax(df, best);
 }
 
 uint16_t CastSimd(const Segment& s) {
@@ -133,8 +145,6 @@ uint16_t CastSimd(const Segment& s) {
 void CastColumn(const ColumnJob& j) {
   const hn::ScalableTag<float> df;
   const hn::ScalableTag<int32_t> di;
-  const hn::ScalableTag<uint32_t> du;
-  const hn::Rebind<uint16_t, decltype(du)> d16;
   const int32_t N = int32_t(hn::Lanes(df));
   const auto half = hn::Set(df, 0.5f);
   HWY_ALIGN int32_t lane_iv[hn::MaxLanes(di)];
@@ -173,19 +183,15 @@ void CastColumn(const ColumnJob& j) {
     const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
     const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
     const auto wv = hn::Load(df, lane_wv);
-    auto best = hn::Zero(df);  // max before rounding, as in CastSimd
+    auto best = hn::Zero(df);  // max before rounding (see RoundedMax), rounded per row below
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
       const auto wu = hn::Set(df, weight_of(pu));
       const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
       const uint16_t* l1 = l0 + j.su;
-      auto load = [&](const uint16_t* p) {
-        return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
-      };
-      const auto f0a = load(l0), f0b = load(l0 + N), f1a = load(l1), f1b = load(l1 + N);
-      const auto A0 = hn::Add(f0a, hn::Mul(hn::Sub(f1a, f0a), wu));  // z window [zmin, zmin + N)
-      const auto A1 = hn::Add(f0b, hn::Mul(hn::Sub(f1b, f0b), wu));  // z window [zmin + N, zmin + 2N)
+      const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
+      const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
 #if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
       // One two-table permute per neighbour: lanes 0..N-1 index A0, N..2N-1 index A1.
       (void)sa;
@@ -196,8 +202,7 @@ void CastColumn(const ColumnJob& j) {
       const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
       const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
 #endif
-      const auto smp = hn::Add(a, hn::Mul(hn::Sub(b, a), wv));
-      best = hn::Max(best, smp);
+      best = hn::Max(best, Lerp(a, b, wv));
     }
     hn::Store(hn::ConvertTo(di, hn::Add(best, half)), di, lane_best);
     for (int32_t l = 0; l < n; ++l) j.pixels[r0 + l] = std::max(j.pixels[r0 + l], uint16_t(lane_best[l]));
