@@ -120,7 +120,10 @@ TEST(Engine, ThreadCountsAndConcurrentRendersGiveTheSameImage) {
     const ViewSetup view = make_view(v.dims, v.spacing, views[i]);
     expect_same(one.render(view), ref[i], "1 thread");
     expect_same(many.render(view), ref[i], "4 threads");
+    for (int t : {1, 2, 3, 7}) expect_same(many.render(view, t), ref[i], std::to_string(t) + " threads for one call");
   }
+  EXPECT_THROW(many.render(make_view(v.dims, v.spacing, views[0]), -1), Error);
+  EXPECT_THROW(many.render(make_view(v.dims, v.spacing, views[0]), 1025), Error);
   // Several threads rendering the same engine at once.
   std::vector<std::thread> pool;
   std::vector<int> ok(4, 1);

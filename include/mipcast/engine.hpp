@@ -92,7 +92,9 @@ class Engine {
   /// The Simple level keeps using `vol`, which must then outlive the engine.
   static std::unique_ptr<Engine> consuming(Volume& vol, const EngineOptions& opt);
   ~Engine();
-  Image render(const ViewSetup& view) const;
+  Image render(const ViewSetup& view) const { return render(view, 0); }
+  /// The same with `threads` workers for this call (Parallel level only; 0: the engine's setting, 1..1024).
+  Image render(const ViewSetup& view, int threads) const;
   const EngineOptions& options() const { return opt_; }
   double bricking_seconds() const { return brick_seconds_; }
   int threads() const;

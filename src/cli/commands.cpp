@@ -15,6 +15,8 @@
 #include <numeric>
 #include <regex>
 #include <sstream>
+#include <thread>
+#include <vector>
 
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
@@ -418,6 +420,59 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
   return best;
 }
 
+struct ThreadScaling {
+  std::vector<double> ms1, msn, ratios, independent;
+};
+
+/// Thread scaling, repeated (the machine's second core comes and goes). Each repetition renders the rotation
+/// at 1 and at n threads on one engine, frame by frame in alternating order, so both see the same phase of
+/// the machine and the same caches. It also times n threads each rendering a share of the frames with one
+/// worker, at once: what n cores give with no parallel overhead at all, the bound for the scaling.
+ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames, int n,
+                             int repeats) {
+  EngineOptions o = base;
+  o.level = EngineLevel::Parallel;
+  o.threads = n;
+  const Engine e(vol, o);
+  std::vector<ViewSetup> views;
+  for (int i = 0; i < frames; ++i) {
+    ViewParams q = p;
+    q.azimuth = 360.0 * i / frames;
+    views.push_back(make_view(vol.dims, vol.spacing, q));
+  }
+  auto timed = [&](const ViewSetup& v, int t) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const Image img = e.render(v, t);
+    return seconds_since(t0);
+  };
+  ThreadScaling r;
+  for (int rep = 0; rep < repeats; ++rep) {
+    double s1 = 0, sn = 0;
+    for (int i = 0; i < frames; ++i) {
+      if (i % 2 == 0) {
+        s1 += timed(views[size_t(i)], 1);
+        sn += timed(views[size_t(i)], n);
+      } else {
+        sn += timed(views[size_t(i)], n);
+        s1 += timed(views[size_t(i)], 1);
+      }
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<std::thread> pool;
+    for (int w = 0; w < n; ++w)
+      pool.emplace_back([&, w] {
+        for (int i = w; i < frames; i += n) timed(views[size_t(i)], 1);
+      });
+    for (auto& t : pool) t.join();
+    const double together = seconds_since(t0);
+    r.ms1.push_back(s1 / frames * 1e3);
+    r.msn.push_back(sn / frames * 1e3);
+    r.ratios.push_back(s1 / sn);
+    r.independent.push_back(s1 / together);
+  }
+  return r;
+}
+
 }  // namespace
 
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
@@ -477,24 +532,18 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
               << "x the floor, skipping avg = " << res[3].t.avg() * 1e3 / floor1 << "x the 1-thread floor\n";
     js << ", \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1;
     if (threads > 1) {
-      // Thread scaling, repeated (the machine's second core comes and goes): rotation average at 1 thread and
-      // at N threads, alternating, on one engine each.
-      EngineOptions o1 = base, on = base;
-      o1.level = on.level = EngineLevel::Parallel;
-      o1.threads = 1;
-      on.threads = threads;
-      const Engine e1(vol, o1), en(vol, on);
-      std::vector<double> ratios;
-      std::cout << "thread scaling (rotation avg at 1 / " << threads << " threads):";
-      for (int rep = 0; rep < 5; ++rep) {
-        const double a = time_rotation(e1, vol, p, frames).avg(), b = time_rotation(en, vol, p, frames).avg();
-        ratios.push_back(a / b);
-        std::cout << " " << a * 1e3 << "/" << b * 1e3 << " ms = " << a / b << "x;";
-      }
-      std::cout << " median " << median_of(ratios) << "x\n";
+      const ThreadScaling ts = thread_scaling(vol, base, p, frames, threads, 5);
+      std::cout << "thread scaling (rotation at 1 / " << threads << " threads, frames interleaved on one engine; "
+                << threads << " independent 1-thread renders at once in brackets):";
+      for (size_t i = 0; i < ts.ratios.size(); ++i)
+        std::cout << " " << ts.ms1[i] << "/" << ts.msn[i] << " ms = " << ts.ratios[i] << "x (" << ts.independent[i]
+                  << "x);";
+      std::cout << " median " << median_of(ts.ratios) << "x (independent " << median_of(ts.independent) << "x)\n";
       js << ", \"thread_speedups\": [";
-      for (size_t i = 0; i < ratios.size(); ++i) js << (i ? ", " : "") << ratios[i];
-      js << "], \"thread_speedup_median\": " << median_of(ratios);
+      for (size_t i = 0; i < ts.ratios.size(); ++i) js << (i ? ", " : "") << ts.ratios[i];
+      js << "], \"thread_speedup_median\": " << median_of(ts.ratios) << ", \"independent_speedups\": [";
+      for (size_t i = 0; i < ts.independent.size(); ++i) js << (i ? ", " : "") << ts.independent[i];
+      js << "], \"independent_speedup_median\": " << median_of(ts.independent);
     }
     js << "}\n";
   } else {

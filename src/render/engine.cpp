@@ -408,7 +408,8 @@ void Engine::give_scratch(std::vector<uint16_t> buf) const {
   if (scratch_.size() < 64) scratch_.push_back(std::move(buf));
 }
 
-Image Engine::render(const ViewSetup& view) const {
+Image Engine::render(const ViewSetup& view, int threads_now) const {
+  if (threads_now < 0 || threads_now > 1024) throw Error("render: threads must be in 0..1024");
   if (opt_.level == EngineLevel::Simple) return render_reference(*plain_, view);
   Image img;
   img.width = view.width;
@@ -425,7 +426,7 @@ Image Engine::render(const ViewSetup& view) const {
     t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
   }
   const size_t nb = order_.size(), npix = size_t(view.width) * size_t(view.height);
-  const int nthreads = threads();
+  const int nthreads = threads_now > 0 && opt_.level == EngineLevel::Parallel ? threads_now : threads();
   // One private image per worker (stored by columns on the column path), each filled by its own thread.
   std::vector<Image> partial(static_cast<size_t>(nthreads), img);
   std::atomic<size_t> next{0};
@@ -449,17 +450,25 @@ Image Engine::render(const ViewSetup& view) const {
     work(0);
   else
     run_workers(nthreads, work);
-  // Max-composition of the workers' images, by rows of the result (turning columns back into rows).
+  // Max-composition of the workers' images (SIMD over contiguous runs), into rows of the result; on the
+  // column path by groups of columns, each composed in the column layout and then turned into rows.
   img.raw.resize(npix);
-  parallel_chunks(0, size_t(view.height), 16, nthreads, [&](size_t r0, size_t r1) {
-    for (size_t r = r0; r < r1; ++r)
-      for (int c = 0; c < view.width; ++c) {
-        const size_t i = t.pix(int(r), c);
-        uint16_t v = partial[0].raw[i];
-        for (size_t p = 1; p < partial.size(); ++p) v = std::max(v, partial[p].raw[i]);
-        img.raw[r * size_t(view.width) + size_t(c)] = v;
-      }
-  });
+  const size_t W = size_t(view.width), H = size_t(view.height);
+  if (!column) {
+    parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
+      std::copy(partial[0].raw.begin() + ptrdiff_t(lo), partial[0].raw.begin() + ptrdiff_t(hi),
+                img.raw.begin() + ptrdiff_t(lo));
+      for (size_t p = 1; p < partial.size(); ++p) max_into(partial[p].raw.data() + lo, img.raw.data() + lo, hi - lo);
+    });
+  } else {
+    parallel_chunks(0, W, 32, nthreads, [&](size_t c0, size_t c1) {
+      uint16_t* first = partial[0].raw.data();
+      for (size_t p = 1; p < partial.size(); ++p)
+        max_into(partial[p].raw.data() + c0 * H, first + c0 * H, (c1 - c0) * H);
+      for (size_t r = 0; r < H; ++r)
+        for (size_t c = c0; c < c1; ++c) img.raw[r * W + c] = first[c * H + r];
+    });
+  }
   for (Image& p : partial) give_scratch(std::move(p.raw));
   return img;
 }

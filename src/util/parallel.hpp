@@ -17,6 +17,10 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
+
+#include <map>
+#include <memory>
+#include <mutex>
 #endif
 
 namespace mipcast {
@@ -54,10 +58,20 @@ void parallel_for_each(Index begin, Index end, const F& f) {
 
 #else
 
+/// One arena per thread count, kept for the whole run: a new arena per call makes its workers join late
+/// (about 0.2 ms here, a few percent of a fast frame). Arenas may be used from several threads at once.
+inline tbb::task_arena& arena_of(int n) {
+  static std::mutex m;
+  static auto* arenas = new std::map<int, std::unique_ptr<tbb::task_arena>>;  // never destroyed: used until exit
+  std::lock_guard<std::mutex> lock(m);
+  std::unique_ptr<tbb::task_arena>& a = (*arenas)[n];
+  if (!a) a = std::make_unique<tbb::task_arena>(n);
+  return *a;
+}
+
 template <class F>
 void run_workers(int n, const F& f) {
-  tbb::task_arena arena(n);
-  arena.execute([&] {
+  arena_of(n).execute([&] {
     tbb::parallel_for(
         0, n, [&](int w) { f(w); }, tbb::simple_partitioner());
   });
@@ -65,8 +79,7 @@ void run_workers(int n, const F& f) {
 
 template <class F>
 void parallel_chunks(size_t begin, size_t end, size_t grain, int threads, const F& f) {
-  tbb::task_arena arena(threads);
-  arena.execute([&] {
+  arena_of(threads).execute([&] {
     tbb::parallel_for(tbb::blocked_range<size_t>(begin, end, grain),
                       [&](const tbb::blocked_range<size_t>& r) { f(r.begin(), r.end()); });
   });
