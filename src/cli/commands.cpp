@@ -445,6 +445,7 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
     const Image img = e.render(v, t);
     return seconds_since(t0);
   };
+  for (const ViewSetup& v : views) timed(v, 1), timed(v, n);  // warm-up: the first rotation after bricking runs slower
   ThreadScaling r;
   for (int rep = 0; rep < repeats; ++rep) {
     double s1 = 0, sn = 0;

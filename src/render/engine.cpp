@@ -430,15 +430,41 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
   // One private image per worker (stored by columns on the column path), each filled by its own thread.
   std::vector<Image> partial(static_cast<size_t>(nthreads), img);
   std::atomic<size_t> next{0};
+  // Halfway through the queue each worker publishes a copy of its image, and takes the others' copies into its
+  // own as they appear: a worker's image has seen only its own blocks, so it skips less than a single worker
+  // (LIDC: 5% more samples at 2 threads without this, 1% with). Every published value is one the result
+  // reaches anyway, so the image does not change. Nobody waits: a copy that is not there yet is taken later.
+  const size_t halfway = nthreads > 1 ? nb / 2 : nb;
+  std::vector<std::vector<uint16_t>> copies(static_cast<size_t>(nthreads));
+  std::unique_ptr<std::atomic<bool>[]> published(new std::atomic<bool>[size_t(nthreads)]);
+  for (int w = 0; w < nthreads; ++w) published[size_t(w)].store(false);
   auto work = [&](int w) {
     Image& mine = partial[size_t(w)];
     mine.raw = take_scratch();
     mine.raw.assign(npix, bricks_.min_raw);
     Prefetcher pf;
+    bool mine_published = false;
+    std::vector<char> taken(size_t(nthreads), 0);
+    taken[size_t(w)] = 1;
+    int to_take = nthreads - 1;
     // The next block's skip test and prefetch run while the current block is cast; a block that failed the
     // test is not tested again (pixels only grow).
     bool may = true;
     for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
+      if (i >= halfway) {
+        if (!mine_published) {
+          copies[size_t(w)] = take_scratch();
+          copies[size_t(w)].assign(mine.raw.begin(), mine.raw.end());
+          published[size_t(w)].store(true, std::memory_order_release);
+          mine_published = true;
+        }
+        for (int o = 0; to_take > 0 && o < nthreads; ++o)
+          if (!taken[size_t(o)] && published[size_t(o)].load(std::memory_order_acquire)) {
+            max_into(copies[size_t(o)].data(), mine.raw.data(), npix);
+            taken[size_t(o)] = 1;
+            --to_take;
+          }
+      }
       n = next.fetch_add(1);
       const bool next_may = n < nb && t.prefetch(order_[n], mine, pf);
       if (may) t.cast_block(order_[i], mine, pf);
@@ -470,6 +496,8 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
     });
   }
   for (Image& p : partial) give_scratch(std::move(p.raw));
+  for (auto& c : copies)
+    if (!c.empty()) give_scratch(std::move(c));
   return img;
 }
 
