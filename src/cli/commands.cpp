@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -422,12 +423,36 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
 
 struct ThreadScaling {
   std::vector<double> ms1, msn, ratios, independent;
+  std::vector<double> probe_before, probe_after;  // core_probe around each repetition
+  std::vector<double> quiet_ratios;               // the ratios of repetitions with n free cores before and after
 };
+
+/// How much longer n threads of pure arithmetic take at once than one alone: 1.0 when n cores are free, about
+/// 2 when only one of two is. Measures the machine, not mipcast (no memory traffic).
+double core_probe(int n) {
+  static std::atomic<uint64_t> sink{0};
+  const auto spin = [] {
+    uint64_t x = 1;
+    for (int i = 0; i < 3000000; ++i) x = x * 6364136223846793005ULL + 1442695040888963407ULL;
+    sink += x;
+  };
+  auto t0 = std::chrono::steady_clock::now();
+  spin();
+  const double one = seconds_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  std::vector<std::thread> pool;
+  for (int w = 0; w < n; ++w) pool.emplace_back(spin);
+  for (auto& t : pool) t.join();
+  return seconds_since(t0) / one;
+}
+
+constexpr double kQuietProbe = 1.15;  // a repetition is quiet when core_probe is at most this before and after
 
 /// Thread scaling, repeated (the machine's second core comes and goes). Each repetition renders the rotation
 /// at 1 and at n threads on one engine, frame by frame in alternating order, so both see the same phase of
 /// the machine and the same caches. It also times n threads each rendering a share of the frames with one
-/// worker, at once: what n cores give with no parallel overhead at all, the bound for the scaling.
+/// worker, at once: what n cores give with no parallel overhead at all, the bound for the scaling. A probe before
+/// and after each repetition says whether n cores were free (the quiet repetitions).
 ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames, int n,
                              int repeats) {
   EngineOptions o = base;
@@ -445,9 +470,11 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
     const Image img = e.render(v, t);
     return seconds_since(t0);
   };
-  for (const ViewSetup& v : views) timed(v, 1), timed(v, n);  // warm-up: the first rotation after bricking runs slower
+  // Warm-up: the first rotation after bricking runs slower.
+  for (const ViewSetup& v : views) timed(v, 1), timed(v, n);
   ThreadScaling r;
   for (int rep = 0; rep < repeats; ++rep) {
+    r.probe_before.push_back(core_probe(n));
     double s1 = 0, sn = 0;
     for (int i = 0; i < frames; ++i) {
       if (i % 2 == 0) {
@@ -470,6 +497,8 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
     r.msn.push_back(sn / frames * 1e3);
     r.ratios.push_back(s1 / sn);
     r.independent.push_back(s1 / together);
+    r.probe_after.push_back(core_probe(n));
+    if (std::max(r.probe_before.back(), r.probe_after.back()) <= kQuietProbe) r.quiet_ratios.push_back(s1 / sn);
   }
   return r;
 }
@@ -534,17 +563,25 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
     js << ", \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1;
     if (threads > 1) {
       const ThreadScaling ts = thread_scaling(vol, base, p, frames, threads, 5);
-      std::cout << "thread scaling (rotation at 1 / " << threads << " threads, frames interleaved on one engine; "
-                << threads << " independent 1-thread renders at once in brackets):";
+      std::cout << "thread scaling (rotation at 1 / " << threads << " threads, frames interleaved on one engine; in "
+                << "brackets: " << threads << " independent 1-thread renders at once, and the core probe before / "
+                << "after):";
       for (size_t i = 0; i < ts.ratios.size(); ++i)
         std::cout << " " << ts.ms1[i] << "/" << ts.msn[i] << " ms = " << ts.ratios[i] << "x (" << ts.independent[i]
-                  << "x);";
+                  << "x; " << ts.probe_before[i] << "/" << ts.probe_after[i] << ");";
       std::cout << " median " << median_of(ts.ratios) << "x (independent " << median_of(ts.independent) << "x)\n";
+      std::cout << "quiet repetitions (core probe <= " << kQuietProbe << " before and after: " << threads
+                << " cores free): " << ts.quiet_ratios.size() << " of " << ts.ratios.size();
+      if (!ts.quiet_ratios.empty()) std::cout << ", median " << median_of(ts.quiet_ratios) << "x";
+      std::cout << "\n";
       js << ", \"thread_speedups\": [";
       for (size_t i = 0; i < ts.ratios.size(); ++i) js << (i ? ", " : "") << ts.ratios[i];
       js << "], \"thread_speedup_median\": " << median_of(ts.ratios) << ", \"independent_speedups\": [";
       for (size_t i = 0; i < ts.independent.size(); ++i) js << (i ? ", " : "") << ts.independent[i];
-      js << "], \"independent_speedup_median\": " << median_of(ts.independent);
+      js << "], \"independent_speedup_median\": " << median_of(ts.independent) << ", \"quiet_speedups\": [";
+      for (size_t i = 0; i < ts.quiet_ratios.size(); ++i) js << (i ? ", " : "") << ts.quiet_ratios[i];
+      js << "]";
+      if (!ts.quiet_ratios.empty()) js << ", \"quiet_speedup_median\": " << median_of(ts.quiet_ratios);
     }
     js << "}\n";
   } else {
