@@ -100,6 +100,15 @@ TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
   const std::string j((std::istreambuf_iterator<char>(in)), {});
   EXPECT_NE(j.find("\"median_ms\""), std::string::npos) << j;
   EXPECT_NE(j.find("\"bricking_ms\""), std::string::npos) << j;
+  // Thread scaling (printed with 2 or more threads): 5 repetitions, each with its bound and core probes.
+  const RunResult t = run("bench phantom:40x36x30 --frames 2 --size 32x32 --threads 2 --json " + js.string(), dir);
+  ASSERT_EQ(t.status, 0) << t.err;
+  EXPECT_NE(t.out.find("thread scaling (rotation at 1 / 2 threads"), std::string::npos) << t.out;
+  EXPECT_NE(t.out.find("quiet repetitions"), std::string::npos) << t.out;
+  std::ifstream tin(js);
+  const std::string tj((std::istreambuf_iterator<char>(tin)), {});
+  for (const char* key : {"\"thread_speedups\": [", "\"independent_speedups\": [", "\"quiet_speedups\": ["})
+    EXPECT_NE(tj.find(key), std::string::npos) << key << " in " << tj;
   const RunResult s = run("bench phantom:40x36x30 --frames 2 --size 32x32 --engine skipping --block-sizes 8,16 --csv " +
                               (dir / "b.csv").string(),
                           dir);
