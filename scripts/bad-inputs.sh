@@ -92,6 +92,7 @@ row "bad --zoom" render ok.nrrd --zoom -2 -o out/o.png
 row "bad --window" render ok.nrrd --window 40 -o out/o.png
 row "bad --block" render ok.nrrd --block 2 -o out/o.png
 row "bad --threads" render ok.nrrd --threads 5000 -o out/o.png
+row "bad --repeats (bench)" bench ok.nrrd --repeats 0
 row "unknown --simd" render ok.nrrd --simd NEON -o out/o.png
 row "unknown --engine" render ok.nrrd --engine fast -o out/o.png
 row "missing output directory" render ok.nrrd -o nodir/o.png

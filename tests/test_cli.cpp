@@ -247,6 +247,10 @@ TEST_F(Cli, BadOptionValues) {
   expect_failure("render phantom:16 --spacing 1,0,1", "--spacing");
   expect_failure("render phantom:16 --values " + (dir / "v.txt").string(), "--values");
   expect_failure("render phantom:16 --no-such-option", "no-such-option");
+  const RunResult r = run("bench phantom:16 --repeats 0", dir);  // bench has no -o
+  EXPECT_NE(r.status, 0);
+  EXPECT_EQ(error_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("--repeats: must be in 1..1000"), std::string::npos) << r.err;
 }
 
 TEST_F(Cli, OutputDirectoryMissing) {

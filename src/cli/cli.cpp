@@ -68,6 +68,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   add_input(bench, inv.in);
   add_view(bench, inv.r, false);
   bench->add_option("--frames", inv.frames, "Frames of the rotation (default 36)");
+  bench->add_option("--repeats", inv.repeats, "Repetitions of the thread-scaling measurement (default 5)");
   bench->add_option("--json", inv.json, "Also write the results as JSON");
   bench->add_option("--block-sizes", inv.block_sizes, "Sweep block sizes, e.g. 16,24,32,48,64 (writes CSV)");
   bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");

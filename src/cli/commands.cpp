@@ -284,6 +284,7 @@ void check_options(const Invocation& inv) {
     check_frames(inv.frames, 100000);
   } else if (inv.command == "bench") {
     check_frames(inv.frames, 10000);
+    if (inv.repeats < 1 || inv.repeats > 1000) throw Error("--repeats: must be in 1..1000");
     parse_block_sizes(inv.block_sizes);
   }
 }
@@ -293,7 +294,8 @@ int run_command(Invocation& inv) {
   if (inv.command == "info") return cmd_info(inv.in);
   if (inv.command == "render") return cmd_render(inv.in, inv.r);
   if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir);
-  if (inv.command == "bench") return cmd_bench(inv.in, inv.r, inv.frames, inv.json, inv.block_sizes, inv.csv);
+  if (inv.command == "bench")
+    return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);
@@ -505,7 +507,7 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
 
 }  // namespace
 
-int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
+int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
               const std::string& block_sizes, const std::string& csv) {
   const ViewParams p = view_params(r);
   const EngineOptions base = engine_options(r);
@@ -562,7 +564,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const 
               << "x the floor, skipping avg = " << res[3].t.avg() * 1e3 / floor1 << "x the 1-thread floor\n";
     js << ", \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1;
     if (threads > 1) {
-      const ThreadScaling ts = thread_scaling(vol, base, p, frames, threads, 5);
+      const ThreadScaling ts = thread_scaling(vol, base, p, frames, threads, repeats);
       std::cout << "thread scaling (rotation at 1 / " << threads << " threads, frames interleaved on one engine; in "
                 << "brackets: " << threads << " independent 1-thread renders at once, and the core probe before / "
                 << "after):";

@@ -31,6 +31,7 @@ struct Invocation {
   InputOptions in;
   RenderOptions r;
   int frames = 36;
+  int repeats = 5;  // bench: repetitions of the thread-scaling measurement
   std::string dir;  // rotate, demo: output directory
   std::string json, block_sizes, csv;
 };
@@ -43,7 +44,7 @@ int run_command(Invocation& inv);
 int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);
-int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json,
+int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
               const std::string& block_sizes, const std::string& csv);
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
