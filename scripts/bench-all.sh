@@ -12,9 +12,9 @@ ct=../shared/datasets/lidc-idri-0001-ct-contrast/dicom
 run() { echo "== $*" | tee -a "$out/log.txt"; "$@" 2>&1 | tee -a "$out/log.txt"; }
 : >"$out/log.txt"
 cat /proc/cpuinfo | grep -m1 "model name" | tee -a "$out/log.txt"
-run $exe bench phantom:512x512x376 --size 512x512 --frames 36 --json "$out/phantom512.json"
+run $exe bench phantom:512x512x376 --size 512x512 --frames 36 --repeats 12 --json "$out/phantom512.json"
 run $exe bench phantom:256 --size 256x256 --frames 36 --json "$out/phantom256.json"
-[ -d "$ct" ] && run $exe bench "$ct" --size 512x512 --frames 36 --json "$out/ct.json"
+[ -d "$ct" ] && run $exe bench "$ct" --size 512x512 --frames 36 --repeats 12 --json "$out/ct.json"
 run $exe bench phantom:512x512x376 --size 512x512 --frames 36 --engine skipping \
   --block-sizes 16,24,32,40,48,56,64,80,96,128 --csv "$out/block-sizes.csv"
 [ -x /usr/bin/python3 ] && /usr/bin/python3 -c "import matplotlib" 2>/dev/null &&

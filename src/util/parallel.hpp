@@ -59,7 +59,8 @@ void parallel_for_each(Index begin, Index end, const F& f) {
 #else
 
 /// One arena per thread count, kept for the whole run: a new arena per call makes its workers join late
-/// (about 0.2 ms here, a few percent of a fast frame). Arenas may be used from several threads at once.
+/// (about 0.2 ms here, a few percent of a fast frame). Calls from several threads at once share an arena's n
+/// slots, so together they use at most n threads; none of mipcast's loops waits for another thread.
 inline tbb::task_arena& arena_of(int n) {
   static std::mutex m;
   static auto* arenas = new std::map<int, std::unique_ptr<tbb::task_arena>>;  // never destroyed: used until exit
@@ -71,6 +72,10 @@ inline tbb::task_arena& arena_of(int n) {
 
 template <class F>
 void run_workers(int n, const F& f) {
+  if (n <= 1) {  // on the calling thread: concurrent single-worker calls never wait for an arena slot
+    f(0);
+    return;
+  }
   arena_of(n).execute([&] {
     tbb::parallel_for(
         0, n, [&](int w) { f(w); }, tbb::simple_partitioner());
@@ -79,6 +84,11 @@ void run_workers(int n, const F& f) {
 
 template <class F>
 void parallel_chunks(size_t begin, size_t end, size_t grain, int threads, const F& f) {
+  if (threads <= 1) {
+    for (size_t lo = begin; lo < end; lo += std::max<size_t>(grain, 1))
+      f(lo, std::min(end, lo + std::max<size_t>(grain, 1)));
+    return;
+  }
   arena_of(threads).execute([&] {
     tbb::parallel_for(tbb::blocked_range<size_t>(begin, end, grain),
                       [&](const tbb::blocked_range<size_t>& r) { f(r.begin(), r.end()); });
