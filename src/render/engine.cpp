@@ -434,7 +434,8 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
   // own as they appear: a worker's image has seen only its own blocks, so it skips less than a single worker
   // (LIDC: 5% more samples at 2 threads without this, 1% with). Every published value is one the result
   // reaches anyway, so the image does not change. Nobody waits: a copy that is not there yet is taken later.
-  const size_t halfway = nthreads > 1 ? nb / 2 : nb;
+  // (The copies cost one more image per worker: not for images over 16 Mpixels, where memory matters more.)
+  const size_t halfway = nthreads > 1 && npix <= (size_t(1) << 24) ? nb / 2 : nb;
   std::vector<std::vector<uint16_t>> copies(static_cast<size_t>(nthreads));
   std::unique_ptr<std::atomic<bool>[]> published(new std::atomic<bool>[size_t(nthreads)]);
   for (int w = 0; w < nthreads; ++w) published[size_t(w)].store(false);
