@@ -77,8 +77,8 @@ void release_pages(const uint16_t* begin, const uint16_t* end) {
 }
 
 // Asks for the pages of [begin, begin + elems) at once, before they are written: one system call instead
-// of a page fault per page (which costs more on a virtual machine; bricking took about 25% longer
-// without it here). Pages outside the range (unused parts of edge blocks) stay unallocated. A kernel
+// of a page fault per page, which costs more on a virtual machine (bricking the 512x512x376 phantom:
+// 778 ms against 954 here). Pages outside the range (unused parts of edge blocks) stay unallocated. A kernel
 // without MADV_POPULATE_WRITE (before Linux 5.14) refuses it, and the pages fault in as before.
 void populate(uint16_t* begin, size_t elems) {
 #ifdef MADV_POPULATE_WRITE
