@@ -175,12 +175,18 @@ double peak_rss_mb() {
   return 0;
 }
 
+/// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
+ViewSetup rotation_view(const Volume& vol, ViewParams p, int i, int frames) {
+  p.azimuth = 360.0 * i / frames;
+  return make_view(vol.dims, vol.spacing, p);
+}
+
 int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
   const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
-  ViewParams p = view_params(r);
+  const ViewParams p = view_params(r);
   const auto engine = make_engine(vol, engine_options(r));
   std::string window = r.window;
   double wc = 0, ww = 0;
@@ -188,8 +194,7 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
   Timing t;
   const bool tty = isatty(STDERR_FILENO);
   for (int i = 0; i < frames; ++i) {
-    p.azimuth = 360.0 * i / frames;
-    const ViewSetup view = make_view(vol.dims, vol.spacing, p);
+    const ViewSetup view = rotation_view(vol, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     const Image img = engine->render(view);
     t.add(seconds_since(t0));
@@ -394,12 +399,10 @@ struct LevelResult {
   Timing t;
 };
 
-Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& base, int frames) {
+Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames) {
   Timing t;
-  ViewParams p = base;
   for (int i = 0; i < frames; ++i) {
-    p.azimuth = 360.0 * i / frames;
-    const ViewSetup view = make_view(vol.dims, vol.spacing, p);
+    const ViewSetup view = rotation_view(vol, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     const Image img = e.render(view);
     t.add(seconds_since(t0));
@@ -421,6 +424,15 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
     best = std::min(best, seconds_since(t0) * 1e3);
   }
   return best;
+}
+
+/// A JSON array of numbers: [a, b, ...].
+std::string json_array(const std::vector<double>& v) {
+  std::ostringstream o;
+  o << std::fixed << std::setprecision(3) << "[";
+  for (size_t i = 0; i < v.size(); ++i) o << (i ? ", " : "") << v[i];
+  o << "]";
+  return o.str();
 }
 
 struct ThreadScaling {
@@ -462,11 +474,7 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
   o.threads = n;
   const Engine e(vol, o);
   std::vector<ViewSetup> views;
-  for (int i = 0; i < frames; ++i) {
-    ViewParams q = p;
-    q.azimuth = 360.0 * i / frames;
-    views.push_back(make_view(vol.dims, vol.spacing, q));
-  }
+  for (int i = 0; i < frames; ++i) views.push_back(rotation_view(vol, p, i, frames));
   auto timed = [&](const ViewSetup& v, int t) {
     const auto t0 = std::chrono::steady_clock::now();
     const Image img = e.render(v, t);
@@ -576,13 +584,11 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
                 << " cores free): " << ts.quiet_ratios.size() << " of " << ts.ratios.size();
       if (!ts.quiet_ratios.empty()) std::cout << ", median " << median_of(ts.quiet_ratios) << "x";
       std::cout << "\n";
-      js << ", \"thread_speedups\": [";
-      for (size_t i = 0; i < ts.ratios.size(); ++i) js << (i ? ", " : "") << ts.ratios[i];
-      js << "], \"thread_speedup_median\": " << median_of(ts.ratios) << ", \"independent_speedups\": [";
-      for (size_t i = 0; i < ts.independent.size(); ++i) js << (i ? ", " : "") << ts.independent[i];
-      js << "], \"independent_speedup_median\": " << median_of(ts.independent) << ", \"quiet_speedups\": [";
-      for (size_t i = 0; i < ts.quiet_ratios.size(); ++i) js << (i ? ", " : "") << ts.quiet_ratios[i];
-      js << "]";
+      js << ", \"thread_speedups\": " << json_array(ts.ratios)
+         << ", \"thread_speedup_median\": " << median_of(ts.ratios)
+         << ", \"independent_speedups\": " << json_array(ts.independent)
+         << ", \"independent_speedup_median\": " << median_of(ts.independent)
+         << ", \"quiet_speedups\": " << json_array(ts.quiet_ratios);
       if (!ts.quiet_ratios.empty()) js << ", \"quiet_speedup_median\": " << median_of(ts.quiet_ratios);
     }
     js << "}\n";

@@ -453,8 +453,7 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
   // (The copies cost one more image per worker: not for images over 16 Mpixels, where memory matters more.)
   const size_t halfway = nthreads > 1 && npix <= (size_t(1) << 24) ? nb / 2 : nb;
   std::vector<std::vector<uint16_t>> copies(static_cast<size_t>(nthreads));
-  std::unique_ptr<std::atomic<bool>[]> published(new std::atomic<bool>[size_t(nthreads)]);
-  for (int w = 0; w < nthreads; ++w) published[size_t(w)].store(false);
+  std::vector<std::atomic<bool>> published(static_cast<size_t>(nthreads));  // value-initialised: false
   auto work = [&](int w) {
     Image& mine = partial[size_t(w)];
     mine.raw = take_scratch();

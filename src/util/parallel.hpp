@@ -85,8 +85,8 @@ void run_workers(int n, const F& f) {
 template <class F>
 void parallel_chunks(size_t begin, size_t end, size_t grain, int threads, const F& f) {
   if (threads <= 1) {
-    for (size_t lo = begin; lo < end; lo += std::max<size_t>(grain, 1))
-      f(lo, std::min(end, lo + std::max<size_t>(grain, 1)));
+    grain = std::max<size_t>(grain, 1);
+    for (size_t lo = begin; lo < end; lo += grain) f(lo, std::min(end, lo + grain));
     return;
   }
   arena_of(threads).execute([&] {
