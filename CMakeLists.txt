@@ -35,6 +35,7 @@ add_library(mipcast_core
   src/volume/volume.cpp
   src/volume/phantom.cpp
   src/render/geometry.cpp
+  src/render/projection.cpp
   src/render/reference.cpp
   src/render/engine.cpp
   src/render/kernel.cpp

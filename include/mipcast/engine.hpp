@@ -3,6 +3,7 @@
 // optimisation to the one before (docs/performance.md); every level gives the reference image bit for bit.
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -32,6 +33,8 @@ struct EngineOptions {
   EngineLevel level = EngineLevel::Parallel;
   int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
   int threads = 0;            // Parallel: 0 = all cores
+  /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
+  std::function<void(double)> progress;
 };
 
 /// Zero-filled memory straight from the operating system: a page costs nothing until it is written.
@@ -71,16 +74,17 @@ struct BrickedVolume {
   std::vector<uint16_t> block_max;
   uint16_t min_raw = 0;
 
-  static BrickedVolume build(const Volume& v, int B);
+  /// `progress` (optional) is called on this thread with the fraction done.
+  static BrickedVolume build(const Volume& v, int B, const std::function<void(double)>& progress = {});
   /// The same, giving the volume's memory back while bricking (the peak stays near the size of the blocks);
   /// `v.raw` is empty afterwards.
-  static BrickedVolume build_consuming(Volume& v, int B);
+  static BrickedVolume build_consuming(Volume& v, int B, const std::function<void(double)>& progress = {});
   size_t block_index(int64_t bx, int64_t by, int64_t bz) const {
     return size_t((bz * nblocks[1] + by) * nblocks[0] + bx);
   }
 
  private:
-  static BrickedVolume build_impl(Volume& v, int B, bool consume);
+  static BrickedVolume build_impl(Volume& v, int B, bool consume, const std::function<void(double)>& progress);
 };
 
 /// Renders views of one volume. Construction bricks the volume (once); render() is const and may be called

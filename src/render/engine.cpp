@@ -106,15 +106,17 @@ void cast_column_scalar(const ColumnJob& j) {
   }
 }
 
-BrickedVolume BrickedVolume::build(const Volume& v, int B) { return build_impl(const_cast<Volume&>(v), B, false); }
+BrickedVolume BrickedVolume::build(const Volume& v, int B, const std::function<void(double)>& progress) {
+  return build_impl(const_cast<Volume&>(v), B, false, progress);
+}
 
-BrickedVolume BrickedVolume::build_consuming(Volume& v, int B) {
-  BrickedVolume bv = build_impl(v, B, true);
+BrickedVolume BrickedVolume::build_consuming(Volume& v, int B, const std::function<void(double)>& progress) {
+  BrickedVolume bv = build_impl(v, B, true, progress);
   std::vector<uint16_t>().swap(v.raw);
   return bv;
 }
 
-BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume) {
+BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const std::function<void(double)>& progress) {
   if (B < 4 || B > 255) throw Error("--block: block size must be in 4..255");
   BrickedVolume bv;
   bv.B = B;
@@ -158,6 +160,7 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume) {
           }
         bv.block_max[b] = mx;
       });
+      if (progress) progress(double(bz * bv.nblocks[1] + by + 1) / double(bv.nblocks[1] * bv.nblocks[2]));
       if (!consume) continue;
       const int64_t z_end = bz + 1 < bv.nblocks[2] ? (bz + 1) * B : v.dims[2];
       // From the start of each plane, so that a page straddling two bands goes once both are done.
@@ -181,8 +184,8 @@ Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume) : opt_
     return;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), opt_.block)
-                    : BrickedVolume::build(vol, opt_.block);
+  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), opt_.block, opt_.progress)
+                    : BrickedVolume::build(vol, opt_.block, opt_.progress);
   // Block order does not depend on the view: decreasing max where skipping, storage order otherwise.
   order_.resize(bricks_.block_max.size());
   std::iota(order_.begin(), order_.end(), size_t(0));
