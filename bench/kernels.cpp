@@ -47,7 +47,6 @@ struct Columns {
     job.iv = iv.data();
     job.wv = wv.data();
     job.pixels = px.data();
-    job.skip_max = 65535;
   }
 };
 
@@ -59,7 +58,7 @@ void column(benchmark::State& state, const std::string& target) {
     for (int col = 0; col < 20; ++col) {
       c.job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
       std::fill(c.px.begin(), c.px.end(), 0);
-      target == "scalar" ? cast_column_scalar(c.job) : cast_column_simd(c.job);
+      target == "scalar" ? cast_column_scalar<MaxReducer>(c.job) : cast_column_simd(c.job, Op::Max);
       benchmark::DoNotOptimize(c.px.data());
       samples += int64_t(c.job.rows) * c.job.count;
     }
@@ -89,7 +88,7 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
     for (int ray = 0; ray < 20; ++ray) {
       s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
       s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
-      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar(s) : cast_simd(s));
+      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar<MaxReducer>(s) : cast_simd(s, Op::Max));
       samples += s.count;
     }
   }

@@ -1,11 +1,14 @@
 #pragma once
-// The fast MIP engine: block-based ray casting over a bricked copy of the volume. Each level adds one
-// optimisation to the one before (docs/performance.md); every level gives the reference image bit for bit.
+// The fast engine: block-based ray casting over a bricked copy of the volume, for every projection mode. The
+// algorithm (geometry.hpp, the reference renderer) is separate from its schedule: blocking, kernel, skipping,
+// threads and the image exchange are independent switches, and the levels are named presets of them. Every
+// schedule gives the reference image bit for bit.
 #include <array>
 #include <cstdint>
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -29,12 +32,31 @@ EngineLevel parse_level(const std::string& s);  // throws Error
 
 inline constexpr int kDefaultBlock = 48;  // measured: docs/performance.md
 
+/// How the engine computes an image; no switch changes the image.
+struct Schedule {
+  bool bricked = true;        // false: the reference renderer on the plain volume (the other switches unused)
+  int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
+  bool simd = true;           // SIMD kernels (false: scalar loops)
+  bool skipping = true;       // blocks ordered by their bound; blocks and rays that cannot change a pixel skipped
+  int threads = 1;            // workers taking blocks from a queue into private images (0: all cores)
+  bool exchange = true;       // workers take each other's images halfway through the queue (skipping modes)
+};
+
+/// The schedule a level names: simple = not bricked; blocked = bricked, scalar, no skipping, 1 thread;
+/// superscalar = + SIMD; skipping = + skipping; parallel = + `threads` workers and the exchange.
+Schedule schedule_of(EngineLevel level, int block, int threads);
+
 struct EngineOptions {
+  EngineOptions() = default;
+  EngineOptions(EngineLevel l, int block_edge = kDefaultBlock, int workers = 0)
+      : level(l), block(block_edge), threads(workers) {}
   EngineLevel level = EngineLevel::Parallel;
   int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
   int threads = 0;            // Parallel: 0 = all cores
   /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
   std::function<void(double)> progress;
+  /// When set, used instead of the level's schedule (to measure or test each switch alone).
+  std::optional<Schedule> schedule;
 };
 
 /// Zero-filled memory straight from the operating system: a page costs nothing until it is written.
@@ -63,7 +85,7 @@ class ZeroBuffer {
   size_t n_ = 0;
 };
 
-/// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's max.
+/// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's min and max.
 /// Inside a block z is the fastest axis, then y, then x (z lines are contiguous: see docs/performance.md).
 struct BrickedVolume {
   int B = 0;
@@ -71,8 +93,9 @@ struct BrickedVolume {
   std::array<double, 3> spacing{};
   size_t block_elems = 0;  // (B+1)^3
   ZeroBuffer data;         // the blocks; the parts of edge blocks outside the volume stay zero (and unwritten)
-  std::vector<uint16_t> block_max;
-  uint16_t min_raw = 0;
+  std::vector<uint16_t> block_min, block_max;
+  uint16_t min_raw = 0, max_raw = 0;
+  int32_t bias = 0;  // raw = value + bias
 
   /// `progress` (optional) is called on this thread with the fraction done.
   static BrickedVolume build(const Volume& v, int B, const std::function<void(double)>& progress = {});
@@ -97,30 +120,33 @@ class Engine {
   static std::unique_ptr<Engine> consuming(Volume& vol, const EngineOptions& opt);
   ~Engine();
   Image render(const ViewSetup& view) const { return render(view, 0); }
-  /// The same with `threads` workers for this call (Parallel level only; 0: the engine's setting, 1..1024).
+  /// The same with `threads` workers for this call (0: the schedule's setting, 1..1024).
   Image render(const ViewSetup& view, int threads) const;
   const EngineOptions& options() const { return opt_; }
+  const Schedule& schedule() const { return sched_; }
   double bricking_seconds() const { return brick_seconds_; }
   int threads() const;
 
  private:
+  struct Scratch;  // workers' images kept between renders
+  template <class R>
+  friend struct Render;
   EngineOptions opt_;
+  Schedule sched_;
   const Volume* plain_ = nullptr;
   ValueType type_;
   ValueMap map_;
   BrickedVolume bricks_;
-  std::vector<size_t> order_;  // blocks in the order they are cast
+  std::vector<size_t> order_max_, order_min_;  // blocks in decreasing max, increasing min (skipping)
+  std::vector<size_t> order_plain_;            // storage order
   double brick_seconds_ = 0;
-  // Workers' images kept between renders: fresh pages for every frame cost more than a fast frame's rays.
-  mutable std::mutex scratch_mutex_;
-  mutable std::vector<std::vector<uint16_t>> scratch_;
-  std::vector<uint16_t> take_scratch() const;
-  void give_scratch(std::vector<uint16_t> buf) const;
+  std::unique_ptr<Scratch> scratch_;
   Engine(const Volume& vol, const EngineOptions& opt, bool consume);
 };
 
-/// out[i] = max(out[i], src[i]) for i < n, with the dispatched SIMD target.
+/// out[i] = max(out[i], src[i]) (min_into: min) for i < n, with the dispatched SIMD target.
 void max_into(const uint16_t* src, uint16_t* out, size_t n);
+void min_into(const uint16_t* src, uint16_t* out, size_t n);
 
 /// The SIMD target the kernels run on ("AVX3", "AVX2", "SSE4", ...).
 std::string simd_target();

@@ -3,11 +3,17 @@
 #include <array>
 #include <cstdint>
 
+#include "mipcast/projection.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
 
 using Vec3 = std::array<double, 3>;
+
+/// A box of voxel indices, inclusive on both ends: lo[a] <= index_a <= hi[a].
+struct IndexBox {
+  std::array<int64_t, 3> lo{0, 0, 0}, hi{0, 0, 0};
+};
 
 struct ViewParams {
   double azimuth = 0.0;    // degrees
@@ -15,7 +21,13 @@ struct ViewParams {
   int width = 0;           // 0: the largest of nx, ny, nz
   int height = 0;
   double zoom = 1.0;
+  bool zoom_fit = false;    // the volume's projection for this view fills the image (instead of zoom)
   double pixel_size = 0.0;  // mm; > 0 overrides zoom
+  Mode mode = Mode::Mip;
+  bool crop = false;  // only samples inside crop_box count
+  IndexBox crop_box;
+  double slab = 0.0;         // mm; > 0: only samples within +-slab/2 of the plane through the centre (+ offset) count
+  double slab_offset = 0.0;  // mm along the view direction f
 };
 
 /// Camera basis: right r, up u, forward f (unit vectors in the volume's physical frame).
@@ -32,26 +44,65 @@ inline constexpr int kFracBits = 32;
 /// Bits of the fraction used as interpolation weight.
 inline constexpr int kWeightBits = 24;
 
-/// Everything an engine needs to sample one view. For pixel (c, r) and plane index_m = k, the continuous
-/// index along in-plane axis q[s] is, in fixed point with kFracBits fractional bits,
-///   P_s(c, r, k) = E[s] + c * Ec[s] + r * Er[s] + k * D[s]      (exact 64-bit integer arithmetic).
-/// A sample is valid when 0 <= P_s <= lim[s] for s = 0, 1.
+/// A quantity linear in pixel and plane, in fixed point with kFracBits fractional bits:
+///   L(c, r, k) = e + c * ec + r * er + k * d      (exact 64-bit integer arithmetic).
+struct Linear {
+  int64_t e = 0, ec = 0, er = 0, d = 0;
+  int64_t at(int64_t c, int64_t r, int64_t k) const { return e + c * ec + r * er + k * d; }
+};
+
+/// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly (the valid k form one interval): a
+/// floating-point estimate (1 / d computed once) widened by one on each side, then shrunk with integer checks.
+struct Clip {
+  int64_t d = 0;
+  double inv_d = 0;  // 1 / d (unused when d == 0)
+  Clip() = default;
+  explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
+  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const;
+};
+
+/// Everything an engine needs to sample one view; it also says which samples exist. For pixel (c, r) and
+/// plane index_m = k, the continuous index along in-plane axis q[s] is P_s(c, r, k) = E[s] + c Ec[s] + r Er[s]
+/// + k D[s] in fixed point (docs/geometry.md). Sample (c, r, k) exists when
+///   k_lo <= k <= k_hi,   lo[s] <= P_s <= hi[s] (s = 0, 1),   and, with a slab, slab_lo <= S(c, r, k) <= slab_hi,
+/// where S is the signed distance along f from the slab's centre plane (mm, fixed point).
 struct ViewSetup {
   int width = 0, height = 0;
   double pixel = 0.0;  // mm
   Camera cam;
+  Mode mode = Mode::Mip;
   int m = 0;          // principal axis
   int q[2] = {0, 0};  // in-plane axes, q[0] < q[1]
   int64_t n_m = 0;    // number of planes along m
   int64_t E[2], Ec[2], Er[2], D[2];
-  int64_t lim[2];  // (n_q - 1) << kFracBits
+  // The samples that exist (crop box and volume bounds).
+  IndexBox box;  // voxels that may be sampled: the volume, or the crop box
+  int64_t k_lo = 0, k_hi = 0;
+  int64_t lo[2] = {0, 0}, hi[2] = {0, 0};
+  bool has_slab = false;
+  Linear S;  // distance along f from the slab's centre plane, mm in fixed point
+  int64_t slab_lo = 0, slab_hi = 0;
 
   int64_t pos(int s, int64_t c, int64_t r, int64_t k) const { return E[s] + c * Ec[s] + r * Er[s] + k * D[s]; }
+  /// Whether sample (c, r, k) exists (the plain definition; engines clip ranges with ray_range).
+  bool exists(int64_t c, int64_t r, int64_t k) const {
+    if (k < k_lo || k > k_hi) return false;
+    for (int s = 0; s < 2; ++s) {
+      const int64_t p = pos(s, c, r, k);
+      if (p < lo[s] || p > hi[s]) return false;
+    }
+    if (has_slab) {
+      const int64_t d = S.at(c, r, k);
+      if (d < slab_lo || d > slab_hi) return false;
+    }
+    return true;
+  }
 };
 
-/// Resolves defaults (image size, pixel size) and builds the fixed-point view; throws Error on bad values.
-/// Throws Error naming the option when a view parameter is out of range.
+/// Throws Error naming the view parameter when one is out of range (dims-independent checks).
 void check_view_params(const ViewParams& p);
+/// Resolves defaults (image size, pixel size) and builds the fixed-point view; throws Error on bad values
+/// (including a crop box outside the volume).
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, const ViewParams& p);
 
 }  // namespace mipcast

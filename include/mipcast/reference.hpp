@@ -5,7 +5,8 @@
 
 namespace mipcast {
 
-/// The reference MIP renderer: a plain single-threaded implementation of docs/geometry.md.
+/// The reference renderer (every mode, crop and slab): a plain single-threaded implementation of
+/// docs/geometry.md.
 /// It defines the right image; every faster engine must reproduce it bit for bit.
 Image render_reference(const Volume& vol, const ViewSetup& view);
 

@@ -16,6 +16,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/sampling.hpp"
+#include "src/render/reducer.hpp"
 #include "src/render/segment.hpp"
 #include "src/util/parallel.hpp"
 
@@ -44,15 +45,15 @@ EngineLevel parse_level(const std::string& s) {
   throw Error("--engine: unknown level '" + s + "' (simple, blocked, superscalar, skipping, parallel)");
 }
 
-uint16_t cast_scalar(const Segment& s) {
-  uint16_t best = 0;
-  for (int32_t j = 0; j < s.count; ++j) {
-    const int64_t pu = s.p0[0] + j * s.d[0], pv = s.p0[1] + j * s.d[1];
-    const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
-    const uint16_t* p = s.block + iu * s.su + iv * s.sv + int64_t(s.k0 + j) * s.sm;
-    best = std::max(best, bilinear(p[0], p[s.su], p[s.sv], p[s.su + s.sv], weight_of(pu), weight_of(pv)));
-  }
-  return best;
+Schedule schedule_of(EngineLevel level, int block, int threads) {
+  Schedule s;
+  s.block = block;
+  s.bricked = level != EngineLevel::Simple;
+  s.simd = level >= EngineLevel::Superscalar;
+  s.skipping = level >= EngineLevel::Skipping;
+  s.threads = level == EngineLevel::Parallel ? threads : 1;
+  s.exchange = level == EngineLevel::Parallel;
+  return s;
 }
 
 ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
@@ -93,19 +94,6 @@ void populate(uint16_t* begin, size_t elems) {
 
 }  // namespace
 
-void cast_column_scalar(const ColumnJob& j) {
-  for (int32_t r = 0; r < j.rows; ++r) {
-    uint16_t best = j.pixels[r];
-    if (best >= j.skip_max) continue;
-    int64_t pu = j.pu;
-    for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
-      const uint16_t* p = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + j.iv[r];
-      best = std::max(best, bilinear(p[0], p[j.su], p[1], p[j.su + 1], weight_of(pu), j.wv[r]));
-    }
-    j.pixels[r] = best;
-  }
-}
-
 BrickedVolume BrickedVolume::build(const Volume& v, int B, const std::function<void(double)>& progress) {
   return build_impl(const_cast<Volume&>(v), B, false, progress);
 }
@@ -135,7 +123,10 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const st
     throw Error("bricked volume: needs " + std::to_string(bytes) + " bytes, more than the memory limit of " +
                 std::to_string(memory_limit()) + " bytes");
   bv.data = ZeroBuffer(nb * bv.block_elems + pad);
+  bv.block_min.assign(nb, 0);
   bv.block_max.assign(nb, 0);
+  bv.max_raw = v.max_raw;
+  bv.bias = v.bias();
   const size_t plane = size_t(v.dims[0] * v.dims[1]);
   // Band by band (z slab, then y): a consumed volume gives back each band's rows once no later band reads
   // them, so the blocks and the rest of the volume never add up to much more than one volume.
@@ -148,16 +139,18 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const st
                               std::min(E, v.dims[2] - o[2])};
         uint16_t* dst = bv.data.data() + b * bv.block_elems;  // z fastest, then y, then x
         populate(dst, size_t(e[0] * E * E));
-        uint16_t mx = 0;
+        uint16_t mn = 65535, mx = 0;
         for (int64_t z = 0; z < e[2]; ++z)
           for (int64_t y = 0; y < e[1]; ++y) {
             const uint16_t* src = &v.raw[v.index(o[0], o[1] + y, o[2] + z)];
             uint16_t* d = dst + y * E + z;
             for (int64_t x = 0; x < e[0]; ++x) {
               d[x * E * E] = src[x];
+              mn = std::min(mn, src[x]);
               mx = std::max(mx, src[x]);
             }
           }
+        bv.block_min[b] = mn;
         bv.block_max[b] = mx;
       });
       if (progress) progress(double(bz * bv.nblocks[1] + by + 1) / double(bv.nblocks[1] * bv.nblocks[2]));
@@ -171,149 +164,189 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const st
   return bv;
 }
 
+// Workers' images kept between renders: fresh pages for every frame cost more than a fast frame's rays.
+struct Engine::Scratch {
+  template <class T>
+  struct Pool {
+    std::mutex m;
+    std::vector<std::vector<T>> free;
+    std::vector<T> take() {
+      std::lock_guard<std::mutex> lock(m);
+      if (free.empty()) return {};
+      std::vector<T> buf = std::move(free.back());
+      free.pop_back();
+      return buf;
+    }
+    void give(std::vector<T> buf) {
+      std::lock_guard<std::mutex> lock(m);
+      if (free.size() < 64) free.push_back(std::move(buf));
+    }
+  };
+  Pool<uint16_t> u16;
+  Pool<SumCount> sums;
+  template <class T>
+  Pool<T>& pool() {
+    if constexpr (std::is_same_v<T, uint16_t>)
+      return u16;
+    else
+      return sums;
+  }
+};
+
 Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(vol, opt, false) {}
 
 std::unique_ptr<Engine> Engine::consuming(Volume& vol, const EngineOptions& opt) {
   return std::unique_ptr<Engine>(new Engine(vol, opt, true));
 }
 
-Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume) : opt_(opt), type_(vol.type), map_(vol.map) {
-  if (opt_.threads < 0 || opt_.threads > 1024) throw Error("--threads: must be in 0..1024");
-  if (opt_.level == EngineLevel::Simple) {
+Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume)
+    : opt_(opt),
+      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
+      type_(vol.type),
+      map_(vol.map),
+      scratch_(std::make_unique<Scratch>()) {
+  if (sched_.threads < 0 || sched_.threads > 1024) throw Error("--threads: must be in 0..1024");
+  if (!sched_.bricked) {
     plain_ = &vol;
     return;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), opt_.block, opt_.progress)
-                    : BrickedVolume::build(vol, opt_.block, opt_.progress);
-  // Block order does not depend on the view: decreasing max where skipping, storage order otherwise.
-  order_.resize(bricks_.block_max.size());
-  std::iota(order_.begin(), order_.end(), size_t(0));
-  if (opt_.level >= EngineLevel::Skipping)
-    std::stable_sort(order_.begin(), order_.end(),
+  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), sched_.block, opt_.progress)
+                    : BrickedVolume::build(vol, sched_.block, opt_.progress);
+  // Block orders do not depend on the view: decreasing max (MIP) and increasing min (MinIP) where skipping,
+  // storage order otherwise.
+  order_plain_.resize(bricks_.block_max.size());
+  std::iota(order_plain_.begin(), order_plain_.end(), size_t(0));
+  if (sched_.skipping) {
+    order_max_ = order_min_ = order_plain_;
+    std::stable_sort(order_max_.begin(), order_max_.end(),
                      [&](size_t a, size_t b) { return bricks_.block_max[a] > bricks_.block_max[b]; });
+    std::stable_sort(order_min_.begin(), order_min_.end(),
+                     [&](size_t a, size_t b) { return bricks_.block_min[a] < bricks_.block_min[b]; });
+  }
   brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 Engine::~Engine() = default;
 
 int Engine::threads() const {
-  if (opt_.level != EngineLevel::Parallel) return 1;
-  return opt_.threads > 0 ? opt_.threads : tbb::info::default_concurrency();
+  if (!sched_.bricked) return 1;
+  return sched_.threads > 0 ? sched_.threads : tbb::info::default_concurrency();
 }
 
 namespace {
 
-int64_t clamp_i64(double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); }
+// The reduction of one segment with the schedule's kernel.
+template <class R>
+typename R::Acc cast_segment(const Segment& s, bool simd) {
+  if (!simd) return cast_scalar<R>(s);
+  if constexpr (R::kOp == Op::Sum)
+    return {cast_simd_sum(s), uint64_t(s.count)};
+  else
+    return cast_simd(s, R::kOp);
+}
 
-// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly: a floating-point estimate (with 1 / d
-// computed once per view) widened by one on each side, then shrunk with integer checks (the valid k form one
-// interval).
-struct Clip {
-  int64_t d;
-  double inv_d;  // 1 / d (unused when d == 0)
-  explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
-  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
-    if (ka > kb) return;
-    if (d == 0) {
-      if (base < lo || base > hi) kb = ka - 1;
-      return;
-    }
-    double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
-    if (d < 0) std::swap(t1, t2);
-    ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
-    kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
-    auto ok = [&](int64_t k) {
-      const int64_t p = base + k * d;
-      return p >= lo && p <= hi;
-    };
-    while (ka <= kb && !ok(ka)) ++ka;
-    while (kb >= ka && !ok(kb)) --kb;
+template <class R>
+void cast_column(const ColumnJobT<typename R::Acc>& j, bool simd) {
+  if (!simd) return cast_column_scalar<R>(j);
+  if constexpr (R::kOp == Op::Sum)
+    cast_column_simd(j);
+  else
+    cast_column_simd(j, R::kOp);
+}
+
+// Whether samples within `bound` can change some accumulator of a run (skipping reducers).
+template <class R>
+bool any_may_change(uint16_t bound, const typename R::Acc* p, size_t n) {
+  if constexpr (R::kOp == Op::Max) {
+    uint16_t low = 65535;
+    for (size_t i = 0; i < n; ++i) low = std::min(low, p[i]);
+    return R::may_change(bound, low);
+  } else {
+    uint16_t high = 0;
+    for (size_t i = 0; i < n; ++i) high = std::max(high, p[i]);
+    return R::may_change(bound, high);
   }
-};
+}
 
+// Which samples each block takes (the view's sample set intersected with the block's), and casting them.
+template <class R>
 struct Traversal {
+  using Acc = typename R::Acc;
   const BrickedVolume& bv;
   const ViewSetup& view;
   bool skip;
   bool simd;
   bool column;  // image columns run along z with fixed u: ColumnJob path, on an image stored by columns
+  RawRange range;
+  Vec3 C{}, spacing{};
+  Clip clip[2], slab_clip;
+
+  Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, bool column_)
+      : bv(b),
+        view(v),
+        skip(skip_ && R::kSkips),
+        simd(simd_),
+        column(column_),
+        range{b.min_raw, b.max_raw, b.bias},
+        clip{Clip(v.D[0]), Clip(v.D[1])},
+        slab_clip(v.S.d) {
+    for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
+      spacing[a] = bv.spacing[a];
+      C[a] = (bv.dims[a] - 1) * bv.spacing[a] / 2.0;
+    }
+  }
 
   // Index of pixel (r, c) in the working image: by rows, or by columns on the column path.
   size_t pix(int r, int c) const {
     return column ? size_t(c) * size_t(view.height) + size_t(r) : size_t(r) * size_t(view.width) + size_t(c);
   }
-  Vec3 C;
-  Vec3 spacing;
-  Clip clip[2];
 
-  // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u
-  // range of planes.
-  void cast_columns(const uint16_t* block, const int32_t* stride, const int64_t* lo, const int64_t* hi, int64_t k_lo,
-                    int64_t k_hi, int c0, int c1, int r0, int r1, uint16_t skip_max, Image& img, Prefetcher& pf) const {
-    int ra = r1 + 1, rb = r0 - 1;
-    for (int r = r0; r <= r1; ++r) {
-      const int64_t pv = view.E[1] + r * view.Er[1];
-      if (pv >= lo[1] && pv <= hi[1]) ra = std::min(ra, r), rb = std::max(rb, r);
-    }
-    if (ra > rb) return;
-    const int rows = rb - ra + 1;
-    std::vector<int32_t> iv(static_cast<size_t>(rows));
-    std::vector<float> wv(static_cast<size_t>(rows));
-    for (int r = ra; r <= rb; ++r) {
-      const int64_t pv = view.E[1] + r * view.Er[1] - lo[1];
-      iv[size_t(r - ra)] = int32_t(pv >> kFracBits);
-      wv[size_t(r - ra)] = weight_of(pv);
-    }
-    ColumnJob job;
-    job.block = block;
-    job.su = stride[view.q[0]];
-    job.sm = stride[view.m];
-    job.du = view.D[0];
-    job.rows = rows;
-    job.iv = iv.data();
-    job.wv = wv.data();
-    job.skip_max = skip_max;
-    job.prefetch = &pf;
-    for (int c = c0; c <= c1; ++c) {
-      job.prefetch_lines = int32_t(pf.remaining() / size_t(c1 - c + 1) + 1);  // this column's share
-      int64_t ka = k_lo, kb = k_hi;
-      const int64_t base = view.E[0] + c * view.Ec[0];
-      clip[0](base, lo[0], hi[0], ka, kb);
-      if (ka > kb) continue;
-      uint16_t* column_pixels = img.raw.data() + pix(ra, c);  // the image is stored by columns here
-      if (skip_max < 65535 && *std::min_element(column_pixels, column_pixels + rows) >= skip_max) continue;
-      job.pixels = column_pixels;
-      job.pu = base + ka * view.D[0] - lo[0];
-      job.k0 = int32_t(ka - k_lo);
-      job.count = int32_t(kb - ka + 1);
-      simd ? cast_column_simd(job) : cast_column_scalar(job);
-    }
+  // Narrows [ka, kb] to the planes where pixel (c, r) has samples in a block with in-plane bounds lo, hi.
+  void ray_range(int c, int r, const int64_t* lo, const int64_t* hi, int64_t& ka, int64_t& kb) const {
+    for (int s = 0; s < 2; ++s) clip[s](view.E[s] + c * view.Ec[s] + r * view.Er[s], lo[s], hi[s], ka, kb);
+    if (view.has_slab) slab_clip(view.S.e + c * view.S.ec + r * view.S.er, view.slab_lo, view.slab_hi, ka, kb);
   }
 
   const uint16_t* block(size_t b) const { return bv.data.data() + b * bv.block_elems; }
 
-  // Where block b lies: its voxel range and its pixel footprint.
+  // Where block b's samples lie: its planes k_lo..k_hi, in-plane fixed-point bounds lo..hi (all within the
+  // view's sample set), and its pixel footprint c0..c1, r0..r1 (empty: c0 > c1).
   struct Place {
-    int64_t bi[3], o[3], top[3];
+    int64_t o[3];
+    int64_t k_lo, k_hi, lo[2], hi[2];
     int c0, c1, r0, r1;
   };
   Place place(size_t b) const {
     Place p;
-    p.bi[0] = int64_t(b) % bv.nblocks[0];
-    p.bi[1] = (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1];
-    p.bi[2] = int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]);
+    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+    int64_t box_lo[3], box_hi[3];  // the voxels this block's samples may touch, within the view's box
     for (int a = 0; a < 3; ++a) {
-      p.o[a] = p.bi[a] * bv.B;
+      p.o[a] = bi[a] * bv.B;
       // The last block along an axis also owns the volume's last voxel plane.
-      p.top[a] = p.bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : p.o[a] + bv.B;
+      const int64_t top = bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : p.o[a] + bv.B;
+      box_lo[a] = std::max(p.o[a], view.box.lo[a]);
+      box_hi[a] = std::min(top, view.box.hi[a]);
     }
-    // Footprint: the block's corners projected onto the image, widened by a pixel.
+    p.c0 = 0, p.c1 = -1, p.r0 = 0, p.r1 = -1;
+    const int m = view.m;
+    p.k_lo = std::max(p.o[m], view.k_lo);
+    p.k_hi = std::min(bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : p.o[m] + bv.B - 1, view.k_hi);
+    if (p.k_lo > p.k_hi) return p;
+    for (int s = 0; s < 2; ++s) {
+      const int q = view.q[s];
+      p.lo[s] = std::max(p.o[q] << kFracBits, view.lo[s]);
+      p.hi[s] = std::min(
+          bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((p.o[q] + bv.B) << kFracBits) - 1, view.hi[s]);
+      if (p.lo[s] > p.hi[s]) return p;
+    }
+    // Footprint: the corners of the block's part of the box projected onto the image, widened by a pixel.
     double cmin = 1e300, cmax = -1e300, rmin = 1e300, rmax = -1e300;
     for (int corner = 0; corner < 8; ++corner) {
       double A = 0, Bu = 0;
       for (int a = 0; a < 3; ++a) {
-        const double X = double((corner >> a) & 1 ? p.top[a] : p.o[a]) * spacing[a] - C[a];
+        const double X = double((corner >> a) & 1 ? box_hi[a] : box_lo[a]) * spacing[a] - C[a];
         A += X * view.cam.r[a];
         Bu += X * view.cam.u[a];
       }
@@ -327,197 +360,252 @@ struct Traversal {
     p.c1 = int(std::min(view.width - 1.0, std::ceil(cmax) + 1));
     p.r0 = int(std::max(0.0, std::floor(rmin) - 1));
     p.r1 = int(std::min(view.height - 1.0, std::ceil(rmax) + 1));
+    if (view.has_slab && p.c0 <= p.c1 && p.r0 <= p.r1) {
+      // The slab distance is linear in (c, r, k): its exact extremes over the footprint and planes are at corners.
+      int64_t smin = INT64_MAX, smax = INT64_MIN;
+      for (int corner = 0; corner < 8; ++corner) {
+        const int64_t d = view.S.at(corner & 1 ? p.c1 : p.c0, corner & 2 ? p.r1 : p.r0, corner & 4 ? p.k_hi : p.k_lo);
+        smin = std::min(smin, d);
+        smax = std::max(smax, d);
+      }
+      if (smax < view.slab_lo || smin > view.slab_hi) p.c1 = p.c0 - 1;
+    }
     return p;
   }
 
-  // True when some pixel of the footprint is below v (early exit; the inner loop runs over contiguous pixels).
-  bool any_below(const Place& p, const Image& img, uint16_t v) const {
+  // True when some accumulator of the footprint can be changed by samples within `bound` (early exit; the inner
+  // loop runs over contiguous pixels).
+  bool footprint_may_change(const Place& p, const std::vector<Acc>& img, uint16_t bound) const {
     const int n_out = column ? p.c1 - p.c0 + 1 : p.r1 - p.r0 + 1, n_in = column ? p.r1 - p.r0 + 1 : p.c1 - p.c0 + 1;
     for (int i = 0; i < n_out; ++i) {
-      const uint16_t* run = img.raw.data() + (column ? pix(p.r0, p.c0 + i) : pix(p.r0 + i, p.c0));
-      uint16_t low = 65535;
-      for (int j = 0; j < n_in; ++j) low = std::min(low, run[j]);
-      if (low < v) return true;
+      const Acc* run = img.data() + (column ? pix(p.r0, p.c0 + i) : pix(p.r0 + i, p.c0));
+      if (any_may_change<R>(bound, run, size_t(n_in))) return true;
     }
     return false;
   }
 
-  // False when block b cannot raise any pixel: outside the image, or (skipping) its max is <= every pixel
-  // of its footprint. Pixels only grow, so a false answer stays true for the rest of the frame.
-  bool may_raise(size_t b, const Place& p, const Image& img) const {
+  // False when block b has no samples in the view or (skipping) cannot change any pixel of its footprint.
+  // Skipping reducers only move accumulators toward their bound, so a false answer stays true for the frame.
+  bool may_change(size_t b, const Place& p, const std::vector<Acc>& img) const {
     if (p.c0 > p.c1 || p.r0 > p.r1) return false;
-    if (!skip) return true;
-    const uint16_t bmax = bv.block_max[b];
-    return bmax > bv.min_raw && any_below(p, img, bmax);
+    if constexpr (R::kSkips) {
+      if (!skip) return true;
+      const uint16_t bound = R::bound(bv.block_min[b], bv.block_max[b]);
+      return R::may_change(bound, R::settled(range)) && footprint_may_change(p, img, bound);
+    }
+    return true;
   }
 
   // Starts prefetching block b if it may be cast, and says whether it may.
-  bool prefetch(size_t b, const Image& img, Prefetcher& pf) const {
-    const bool may = may_raise(b, place(b), img);
+  bool prefetch(size_t b, const std::vector<Acc>& img, Prefetcher& pf) const {
+    const bool may = may_change(b, place(b), img);
     pf.start(may ? block(b) : nullptr, may ? bv.block_elems : 0);
     return may;
   }
 
+  // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u range of
+  // planes (and, with a slab, a fixed range of planes: the slab distance does not depend on the row).
+  void cast_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
+                    std::vector<Acc>& img, Prefetcher& pf) const {
+    int ra = pl.r1 + 1, rb = pl.r0 - 1;
+    for (int r = pl.r0; r <= pl.r1; ++r) {
+      const int64_t pv = view.E[1] + r * view.Er[1];
+      if (pv >= pl.lo[1] && pv <= pl.hi[1]) ra = std::min(ra, r), rb = std::max(rb, r);
+    }
+    if (ra > rb) return;
+    const int rows = rb - ra + 1;
+    std::vector<int32_t> iv(static_cast<size_t>(rows));
+    std::vector<float> wv(static_cast<size_t>(rows));
+    const int64_t vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
+    for (int r = ra; r <= rb; ++r) {
+      const int64_t pv = view.E[1] + r * view.Er[1] - vbase;
+      iv[size_t(r - ra)] = int32_t(pv >> kFracBits);
+      wv[size_t(r - ra)] = weight_of(pv);
+    }
+    const int64_t ubase = int64_t(pl.o[view.q[0]]) << kFracBits;
+    ColumnJobT<Acc> job;
+    job.block = block;
+    job.su = stride[view.q[0]];
+    job.sm = stride[view.m];
+    job.du = view.D[0];
+    job.rows = rows;
+    job.iv = iv.data();
+    job.wv = wv.data();
+    job.skip = skip;
+    job.bound = bound;
+    job.prefetch = &pf;
+    for (int c = pl.c0; c <= pl.c1; ++c) {
+      job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);  // this column's share
+      int64_t ka = pl.k_lo, kb = pl.k_hi;
+      const int64_t base = view.E[0] + c * view.Ec[0];
+      clip[0](base, pl.lo[0], pl.hi[0], ka, kb);
+      if (view.has_slab) slab_clip(view.S.e + c * view.S.ec, view.slab_lo, view.slab_hi, ka, kb);
+      if (ka > kb) continue;
+      Acc* column_pixels = img.data() + pix(ra, c);  // the image is stored by columns here
+      if constexpr (R::kSkips)
+        if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
+      job.pixels = column_pixels;
+      job.pu = base + ka * view.D[0] - ubase;
+      job.k0 = int32_t(ka - pl.o[view.m]);
+      job.count = int32_t(kb - ka + 1);
+      cast_column<R>(job, simd);
+    }
+  }
+
   // Casts every ray of the image through block b into img, prefetching with pf as it goes.
-  void cast_block(size_t b, Image& img, Prefetcher& pf) const {
+  void cast_block(size_t b, std::vector<Acc>& img, Prefetcher& pf) const {
     const Place pl = place(b);
-    if (!may_raise(b, pl, img)) return;
-    const int B = bv.B;
-    const uint16_t bmax = bv.block_max[b];
-    const int64_t *bi = pl.bi, *o = pl.o;
-    const int c0 = pl.c0, c1 = pl.c1, r0 = pl.r0, r1 = pl.r1;
-    const int m = view.m;
-    const int64_t k_lo = o[m], k_hi = bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : o[m] + B - 1;
-    int64_t lo[2], hi[2];
-    for (int s = 0; s < 2; ++s) {
-      const int q = view.q[s];
-      lo[s] = o[q] << kFracBits;
-      hi[s] = bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((o[q] + B) << kFracBits) - 1;
-    }
-    const int64_t E = B + 1;
+    if (!may_change(b, pl, img)) return;
+    uint16_t bound = 0;
+    if constexpr (R::kSkips) bound = R::bound(bv.block_min[b], bv.block_max[b]);
+    const int64_t E = bv.B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
-    const uint16_t* block = bv.data.data() + b * bv.block_elems;
-    if (column) {
-      cast_columns(block, stride, lo, hi, k_lo, k_hi, c0, c1, r0, r1, skip ? bmax : uint16_t(65535), img, pf);
-      return;
-    }
+    const uint16_t* blk = block(b);
+    if (column) return cast_columns(pl, blk, stride, bound, img, pf);
+    const int m = view.m;
+    const int64_t base_lo[2] = {pl.o[view.q[0]] << kFracBits, pl.o[view.q[1]] << kFracBits};
     Segment seg;
-    seg.block = block;
+    seg.block = blk;
     seg.su = stride[view.q[0]];
     seg.sv = stride[view.q[1]];
     seg.sm = stride[m];
     seg.d[0] = view.D[0];
     seg.d[1] = view.D[1];
-    const size_t rays = size_t(r1 - r0 + 1) * size_t(c1 - c0 + 1);
+    const size_t rays = size_t(pl.r1 - pl.r0 + 1) * size_t(pl.c1 - pl.c0 + 1);
     const size_t lines_per_ray = pf.remaining() / rays + 1;
-    for (int r = r0; r <= r1; ++r) {
-      uint16_t* row = img.raw.data() + pix(r, 0);
-      for (int c = c0; c <= c1; ++c) {
+    for (int r = pl.r0; r <= pl.r1; ++r) {
+      Acc* row = img.data() + pix(r, 0);
+      for (int c = pl.c0; c <= pl.c1; ++c) {
         pf.step(lines_per_ray);
-        if (skip && bmax <= row[c]) continue;
-        int64_t ka = k_lo, kb = k_hi;
-        int64_t base[2];
-        for (int s = 0; s < 2; ++s) {
-          base[s] = view.E[s] + c * view.Ec[s] + r * view.Er[s];
-          clip[s](base[s], lo[s], hi[s], ka, kb);
-        }
+        if constexpr (R::kSkips)
+          if (skip && !R::may_change(bound, row[c])) continue;
+        int64_t ka = pl.k_lo, kb = pl.k_hi;
+        ray_range(c, r, pl.lo, pl.hi, ka, kb);
         if (ka > kb) continue;
-        for (int s = 0; s < 2; ++s) seg.p0[s] = base[s] + ka * view.D[s] - lo[s];
-        seg.k0 = int32_t(ka - k_lo);
+        for (int s = 0; s < 2; ++s) seg.p0[s] = view.pos(s, c, r, ka) - base_lo[s];
+        seg.k0 = int32_t(ka - pl.o[m]);
         seg.count = int32_t(kb - ka + 1);
-        const uint16_t v = simd ? cast_simd(seg) : cast_scalar(seg);
-        row[c] = std::max(row[c], v);
+        R::merge(row[c], cast_segment<R>(seg, simd));
       }
     }
   }
 };
 
+// dst = compose(dst, src) over n accumulators.
+template <class R>
+void compose_into(const typename R::Acc* src, typename R::Acc* dst, size_t n) {
+  if constexpr (R::kOp == Op::Max)
+    max_into(src, dst, n);
+  else if constexpr (R::kOp == Op::Min)
+    min_into(src, dst, n);
+  else
+    for (size_t i = 0; i < n; ++i) R::merge(dst[i], src[i]);
+}
+
 }  // namespace
 
-std::vector<uint16_t> Engine::take_scratch() const {
-  std::lock_guard<std::mutex> lock(scratch_mutex_);
-  if (scratch_.empty()) return {};
-  std::vector<uint16_t> buf = std::move(scratch_.back());
-  scratch_.pop_back();
-  return buf;
-}
-
-void Engine::give_scratch(std::vector<uint16_t> buf) const {
-  std::lock_guard<std::mutex> lock(scratch_mutex_);
-  if (scratch_.size() < 64) scratch_.push_back(std::move(buf));
-}
+/// One render with reducer R: the block queue, the workers, their exchange and the composition.
+template <class R>
+struct Render {
+  using Acc = typename R::Acc;
+  static Image run(const Engine& e, const ViewSetup& view, int nthreads) {
+    const Schedule& sc = e.sched_;
+    const BrickedVolume& bv = e.bricks_;
+    Image img;
+    img.width = view.width;
+    img.height = view.height;
+    img.type = e.type_;
+    img.map = e.map_;
+    // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z (and the slab
+    // distance does not depend on the row).
+    const bool column = sc.simd && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0 &&
+                        (!view.has_slab || view.S.er == 0);
+    const Traversal<R> t(bv, view, sc.skipping, sc.simd, column);
+    const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
+    const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
+    auto& pool = e.scratch_->pool<Acc>();
+    // One private image per worker (stored by columns on the column path), each filled by its own thread.
+    std::vector<std::vector<Acc>> partial(static_cast<size_t>(nthreads));
+    std::atomic<size_t> next{0};
+    // Halfway through the queue each worker publishes a copy of its image, and takes the others' copies into its
+    // own as they appear: a worker's image has seen only its own blocks, so it skips less than a single worker
+    // would. Every published value is one the result reaches anyway, so the image does not change. Nobody waits:
+    // a copy that is not there yet is taken later. (Only where the reducer allows it and skipping is on; not for
+    // images over 16 Mpixels, where the copies' memory matters more.)
+    const bool exchange = R::kExchange && sc.exchange && t.skip && nthreads > 1 && npix <= (size_t(1) << 24);
+    const size_t halfway = exchange ? nb / 2 : nb;
+    std::vector<std::vector<Acc>> copies(static_cast<size_t>(nthreads));
+    std::vector<std::atomic<bool>> published(static_cast<size_t>(nthreads));  // value-initialised: false
+    auto work = [&](int w) {
+      std::vector<Acc>& mine = partial[size_t(w)];
+      mine = pool.take();
+      mine.assign(npix, R::identity());
+      Prefetcher pf;
+      bool mine_published = false;
+      std::vector<char> taken(size_t(nthreads), 0);
+      taken[size_t(w)] = 1;
+      int to_take = nthreads - 1;
+      // The next block's skip test and prefetch run while the current block is cast; a block that failed the
+      // test is not tested again.
+      bool may = true;
+      for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
+        if (i >= halfway) {
+          if (!mine_published) {
+            copies[size_t(w)] = pool.take();
+            copies[size_t(w)].assign(mine.begin(), mine.end());
+            published[size_t(w)].store(true, std::memory_order_release);
+            mine_published = true;
+          }
+          for (int o = 0; to_take > 0 && o < nthreads; ++o)
+            if (!taken[size_t(o)] && published[size_t(o)].load(std::memory_order_acquire)) {
+              compose_into<R>(copies[size_t(o)].data(), mine.data(), npix);
+              taken[size_t(o)] = 1;
+              --to_take;
+            }
+        }
+        n = next.fetch_add(1);
+        const bool next_may = n < nb && t.prefetch(order[n], mine, pf);
+        if (may) t.cast_block(order[i], mine, pf);
+        pf.finish();
+        may = next_may;
+      }
+    };
+    if (nthreads == 1)
+      work(0);
+    else
+      run_workers(nthreads, work);
+    // Composition of the workers' images (SIMD over contiguous runs for MIP and MinIP) and the reducer's final
+    // step, into rows of the result; on the column path by groups of columns, each composed in the column layout
+    // and then turned into rows.
+    img.raw.resize(npix);
+    const size_t W = size_t(view.width), H = size_t(view.height);
+    Acc* first = partial[0].data();
+    if (!column) {
+      parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
+        for (size_t p = 1; p < partial.size(); ++p) compose_into<R>(partial[p].data() + lo, first + lo, hi - lo);
+        for (size_t i = lo; i < hi; ++i) img.raw[i] = R::finish(first[i], t.range);
+      });
+    } else {
+      parallel_chunks(0, W, 32, nthreads, [&](size_t c0, size_t c1) {
+        for (size_t p = 1; p < partial.size(); ++p)
+          compose_into<R>(partial[p].data() + c0 * H, first + c0 * H, (c1 - c0) * H);
+        for (size_t r = 0; r < H; ++r)
+          for (size_t c = c0; c < c1; ++c) img.raw[r * W + c] = R::finish(first[c * H + r], t.range);
+      });
+    }
+    for (auto& p : partial) pool.give(std::move(p));
+    for (auto& c : copies)
+      if (!c.empty()) pool.give(std::move(c));
+    return img;
+  }
+};
 
 Image Engine::render(const ViewSetup& view, int threads_now) const {
   if (threads_now < 0 || threads_now > 1024) throw Error("render: threads must be in 0..1024");
-  if (opt_.level == EngineLevel::Simple) return render_reference(*plain_, view);
-  Image img;
-  img.width = view.width;
-  img.height = view.height;
-  img.type = type_;
-  img.map = map_;
-  // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z.
-  const bool column =
-      opt_.level >= EngineLevel::Superscalar && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0;
-  Traversal t{bricks_, view, opt_.level >= EngineLevel::Skipping, opt_.level >= EngineLevel::Superscalar, column,
-              {},      {},   {Clip(view.D[0]), Clip(view.D[1])}};
-  for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
-    t.spacing[a] = bricks_.spacing[a];
-    t.C[a] = (bricks_.dims[a] - 1) * bricks_.spacing[a] / 2.0;
-  }
-  const size_t nb = order_.size(), npix = size_t(view.width) * size_t(view.height);
-  const int nthreads = threads_now > 0 && opt_.level == EngineLevel::Parallel ? threads_now : threads();
-  // One private image per worker (stored by columns on the column path), each filled by its own thread.
-  std::vector<Image> partial(static_cast<size_t>(nthreads), img);
-  std::atomic<size_t> next{0};
-  // Halfway through the queue each worker publishes a copy of its image, and takes the others' copies into its
-  // own as they appear: a worker's image has seen only its own blocks, so it skips less than a single worker
-  // (LIDC: 5% more samples at 2 threads without this, 1% with). Every published value is one the result
-  // reaches anyway, so the image does not change. Nobody waits: a copy that is not there yet is taken later.
-  // (The copies cost one more image per worker: not for images over 16 Mpixels, where memory matters more.)
-  const size_t halfway = nthreads > 1 && npix <= (size_t(1) << 24) ? nb / 2 : nb;
-  std::vector<std::vector<uint16_t>> copies(static_cast<size_t>(nthreads));
-  std::vector<std::atomic<bool>> published(static_cast<size_t>(nthreads));  // value-initialised: false
-  auto work = [&](int w) {
-    Image& mine = partial[size_t(w)];
-    mine.raw = take_scratch();
-    mine.raw.assign(npix, bricks_.min_raw);
-    Prefetcher pf;
-    bool mine_published = false;
-    std::vector<char> taken(size_t(nthreads), 0);
-    taken[size_t(w)] = 1;
-    int to_take = nthreads - 1;
-    // The next block's skip test and prefetch run while the current block is cast; a block that failed the
-    // test is not tested again (pixels only grow).
-    bool may = true;
-    for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
-      if (i >= halfway) {
-        if (!mine_published) {
-          copies[size_t(w)] = take_scratch();
-          copies[size_t(w)].assign(mine.raw.begin(), mine.raw.end());
-          published[size_t(w)].store(true, std::memory_order_release);
-          mine_published = true;
-        }
-        for (int o = 0; to_take > 0 && o < nthreads; ++o)
-          if (!taken[size_t(o)] && published[size_t(o)].load(std::memory_order_acquire)) {
-            max_into(copies[size_t(o)].data(), mine.raw.data(), npix);
-            taken[size_t(o)] = 1;
-            --to_take;
-          }
-      }
-      n = next.fetch_add(1);
-      const bool next_may = n < nb && t.prefetch(order_[n], mine, pf);
-      if (may) t.cast_block(order_[i], mine, pf);
-      pf.finish();
-      may = next_may;
-    }
-  };
-  if (nthreads == 1)
-    work(0);
-  else
-    run_workers(nthreads, work);
-  // Max-composition of the workers' images (SIMD over contiguous runs), into rows of the result; on the
-  // column path by groups of columns, each composed in the column layout and then turned into rows.
-  img.raw.resize(npix);
-  const size_t W = size_t(view.width), H = size_t(view.height);
-  if (!column) {
-    parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
-      std::copy(partial[0].raw.begin() + ptrdiff_t(lo), partial[0].raw.begin() + ptrdiff_t(hi),
-                img.raw.begin() + ptrdiff_t(lo));
-      for (size_t p = 1; p < partial.size(); ++p) max_into(partial[p].raw.data() + lo, img.raw.data() + lo, hi - lo);
-    });
-  } else {
-    parallel_chunks(0, W, 32, nthreads, [&](size_t c0, size_t c1) {
-      uint16_t* first = partial[0].raw.data();
-      for (size_t p = 1; p < partial.size(); ++p)
-        max_into(partial[p].raw.data() + c0 * H, first + c0 * H, (c1 - c0) * H);
-      for (size_t r = 0; r < H; ++r)
-        for (size_t c = c0; c < c1; ++c) img.raw[r * W + c] = first[c * H + r];
-    });
-  }
-  for (Image& p : partial) give_scratch(std::move(p.raw));
-  for (auto& c : copies)
-    if (!c.empty()) give_scratch(std::move(c));
-  return img;
+  if (!sched_.bricked) return render_reference(*plain_, view);
+  if (view.n_m != bricks_.dims[size_t(view.m)]) throw Error("render: the view was made for another volume");
+  const int nthreads = threads_now > 0 ? threads_now : threads();
+  return with_reducer(view.mode, [&](auto r) { return Render<decltype(r)>::run(*this, view, nthreads); });
 }
 
 }  // namespace mipcast

@@ -59,6 +59,32 @@ void check_view_params(const ViewParams& p) {
   if (p.pixel_size < 0 || !std::isfinite(p.pixel_size)) throw Error("--pixel-size: must be > 0");
   if (p.width < 0 || p.height < 0 || p.width > 16384 || p.height > 16384)
     throw Error("--size: width and height must be in 1..16384");
+  if (!std::isfinite(p.slab) || p.slab < 0 || p.slab > 1e7) throw Error("view: slab thickness must be in 0..1e7 mm");
+  if (!std::isfinite(p.slab_offset) || std::abs(p.slab_offset) > 1e7)
+    throw Error("view: slab offset must be within +-1e7 mm");
+  if (p.crop)
+    for (int a = 0; a < 3; ++a)
+      if (p.crop_box.lo[a] < 0 || p.crop_box.lo[a] > p.crop_box.hi[a])
+        throw Error("view: crop box must have 0 <= low <= high on every axis");
+}
+
+void Clip::operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
+  if (ka > kb) return;
+  if (d == 0) {
+    if (base < lo || base > hi) kb = ka - 1;
+    return;
+  }
+  auto clamp_i64 = [](double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); };
+  double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
+  if (d < 0) std::swap(t1, t2);
+  ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
+  kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
+  auto ok = [&](int64_t k) {
+    const int64_t p = base + k * d;
+    return p >= lo && p <= hi;
+  };
+  while (ka <= kb && !ok(ka)) ++ka;
+  while (kb >= ka && !ok(kb)) --kb;
 }
 
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
@@ -72,9 +98,28 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
   Vec3 C;
   for (int a = 0; a < 3; ++a) C[a] = (dims[a] - 1) * sp[a] / 2.0;
   const double diag = 2.0 * std::sqrt(C[0] * C[0] + C[1] * C[1] + C[2] * C[2]);
-  v.pixel = p.pixel_size > 0 ? p.pixel_size : diag / (p.zoom * std::max(v.width, v.height));
   v.cam = make_camera(p.azimuth, p.elevation);
   const Camera& cam = v.cam;
+  if (p.pixel_size > 0) {
+    v.pixel = p.pixel_size;
+  } else if (p.zoom_fit) {
+    // The box's projection onto (r, u) is symmetric about the centre: the farthest corner on each image axis.
+    double ea = 0, eb = 0;
+    for (int corner = 0; corner < 8; ++corner) {
+      double A = 0, Bu = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double X = (corner >> a) & 1 ? C[a] : -C[a];
+        A += X * cam.r[a];
+        Bu += X * cam.u[a];
+      }
+      ea = std::max(ea, std::abs(A));
+      eb = std::max(eb, std::abs(Bu));
+    }
+    v.pixel = std::max({2 * ea / v.width, 2 * eb / v.height, 1e-9 * diag});
+  } else {
+    v.pixel = diag / (p.zoom * std::max(v.width, v.height));
+  }
+  v.mode = p.mode;
 
   // Ray direction in index units, and the principal axis (ties: the lowest axis).
   Vec3 g;
@@ -106,7 +151,37 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     v.Ec[s] = to_fixed(Ec);
     v.Er[s] = to_fixed(Er);
     v.D[s] = to_fixed(D);
-    v.lim[s] = (dims[q] - 1) << kFracBits;
+  }
+  // The samples that exist: the volume, or the crop box (checked against the volume).
+  for (int a = 0; a < 3; ++a) {
+    v.box.lo[a] = p.crop ? p.crop_box.lo[a] : 0;
+    v.box.hi[a] = p.crop ? p.crop_box.hi[a] : dims[a] - 1;
+    if (v.box.hi[a] > dims[a] - 1) {
+      std::ostringstream msg;
+      msg << "view: crop box "
+          << "xyz"[a] << " range " << v.box.lo[a] << ".." << v.box.hi[a] << " is outside the volume (0.." << dims[a] - 1
+          << ")";
+      throw Error(msg.str());
+    }
+  }
+  v.k_lo = v.box.lo[m];
+  v.k_hi = v.box.hi[m];
+  for (int s = 0; s < 2; ++s) {
+    v.lo[s] = v.box.lo[v.q[s]] << kFracBits;
+    v.hi[s] = v.box.hi[v.q[s]] << kFracBits;
+  }
+  // Slab: the distance along f of the sample at plane k of pixel (c, r), from X_m = k s_m - C_m on the ray
+  // X = a r + b u + t f:  t = (k s_m - C_m - a r_m - b u_m) / f_m, linear in (c, r, k).
+  if (p.slab > 0) {
+    v.has_slab = true;
+    const double fm = cam.f[m];
+    const double e = (-C[m] - (0.5 - W / 2.0) * px * cam.r[m] - (H / 2.0 - 0.5) * px * cam.u[m]) / fm;
+    const double ec = -px * cam.r[m] / fm, er = px * cam.u[m] / fm, d = sp[m] / fm;
+    bound = std::max(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.n_m) +
+                                std::abs(p.slab_offset) + p.slab);
+    v.S = {to_fixed(e), to_fixed(ec), to_fixed(er), to_fixed(d)};
+    v.slab_lo = to_fixed(p.slab_offset - p.slab / 2);
+    v.slab_hi = to_fixed(p.slab_offset + p.slab / 2);
   }
   // Keep every fixed-point position well inside 64 bits.
   if (!(bound < 1e9)) {

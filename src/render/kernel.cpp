@@ -1,5 +1,6 @@
 // The SIMD sampling kernel, compiled once per target by Highway and dispatched at run time.
-// It mirrors cast_scalar (src/render/engine.cpp) and the operations of sampling.hpp one for one.
+// It mirrors cast_scalar (src/render/segment.hpp) and the operations of sampling.hpp one for one, for each
+// reduction of the projection operator (src/render/reducer.hpp).
 #undef HWY_TARGET_INCLUDE
 #define HWY_TARGET_INCLUDE "src/render/kernel.cpp"
 #include <hwy/foreach_target.h>  // IWYU pragma: keep
@@ -7,6 +8,7 @@
 
 #include <algorithm>
 #include <climits>
+#include <type_traits>
 
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
@@ -33,14 +35,64 @@ hn::Vec<DF> LoadVoxels(DF df, const uint16_t* p) {
   return hn::ConvertTo(df, hn::BitCast(di, hn::PromoteTo(du, hn::LoadU(d16, p))));
 }
 
-// The rounded value of the largest sample in `best`. The max is taken before rounding: int(s + 0.5f) is
-// monotone in s, so rounding the largest sample gives the largest rounded sample, bit for bit, at one
-// conversion per ray or row group instead of one per vector.
+// The rounding of sampling.hpp's bilinear: int(s + 0.5f), per lane.
 template <class DF>
-uint16_t RoundedMax(DF df, hn::Vec<DF> best) {
+hn::Vec<hn::RebindToSigned<DF>> Round(DF df, hn::Vec<DF> s) {
   const hn::RebindToSigned<DF> di;
-  return uint16_t(hn::GetLane(hn::MaxOfLanes(di, hn::ConvertTo(di, hn::Add(best, hn::Set(df, 0.5f))))));
+  return hn::ConvertTo(di, hn::Add(s, hn::Set(df, 0.5f)));
 }
+
+// Max and Min reduce unrounded samples and round once: int(s + 0.5f) is monotone in s, so rounding the
+// largest (smallest) sample gives the largest (smallest) rounded sample, bit for bit, at one conversion per
+// ray or row group instead of one per vector. Sum rounds every sample (Accumulate).
+template <Op kOp, class DF>
+hn::Vec<DF> Start(DF df) {
+  return kOp == Op::Max ? hn::Zero(df) : hn::Set(df, 65535.0f);
+}
+template <Op kOp, class V>
+V Combine(V a, V b) {
+  if constexpr (kOp == Op::Max)
+    return hn::Max(a, b);
+  else
+    return hn::Min(a, b);
+}
+template <Op kOp, class DF>
+uint16_t Rounded(DF df, hn::Vec<DF> best) {
+  const hn::RebindToSigned<DF> di;
+  if constexpr (kOp == Op::Max)
+    return uint16_t(hn::GetLane(hn::MaxOfLanes(di, Round(df, best))));
+  else
+    return uint16_t(hn::GetLane(hn::MinOfLanes(di, Round(df, best))));
+}
+
+// What a ray kernel returns: the reduced sample (Max, Min) or the sum of the rounded samples (Sum).
+template <Op kOp>
+using RayResult = std::conditional_t<kOp == Op::Sum, uint32_t, uint16_t>;
+
+// Per-lane state of a ray kernel: unrounded best samples (Max, Min) or integer sums (Sum).
+template <Op kOp, class DF>
+struct RayAcc {
+  hn::Vec<DF> best;
+  hn::Vec<hn::RebindToSigned<DF>> sum;
+  explicit RayAcc(DF df)
+      : best(Start < kOp == Op::Sum ? Op::Max : kOp > (df)), sum(hn::Zero(hn::RebindToSigned<DF>())) {}
+  // Takes samples s of the lanes in `valid` (Sum; Max and Min take every lane, whose extra lanes repeat a
+  // sample of the run).
+  void Take(DF df, hn::Vec<DF> s, hn::Mask<hn::RebindToSigned<DF>> valid) {
+    if constexpr (kOp == Op::Sum)
+      sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, s)));
+    else
+      best = Combine<kOp>(best, s);
+  }
+  RayResult<kOp> Result(DF df) const {
+    if constexpr (kOp == Op::Sum) {
+      const hn::RebindToSigned<DF> di;
+      return uint32_t(hn::GetLane(hn::SumOfLanes(di, sum)));
+    } else {
+      return Rounded<kOp>(df, best);
+    }
+  }
+};
 
 // Which neighbours one 32-bit gather brings at once: both along u (u stride 1), both along v (v stride 1:
 // z lines are contiguous), or neither (four gathers).
@@ -48,8 +100,8 @@ enum class Pairs { U, V, None };
 
 // Vectorised over the samples of one ray (SIMD over k). Positions stay exact in 32-bit lanes: with
 // P = p0 + j d, P >> 8 = (p0 >> 8) + j (d >> 8) + (((p0 & 255) + j (d & 255)) >> 8).
-template <Pairs kPairs>
-uint16_t CastRay(const Segment& s) {
+template <Pairs kPairs, Op kOp>
+RayResult<kOp> CastRay(const Segment& s) {
   const hn::ScalableTag<uint32_t> du;
   const hn::ScalableTag<int32_t> di;
   const hn::ScalableTag<float> df;
@@ -64,9 +116,9 @@ uint16_t CastRay(const Segment& s) {
   const auto low16 = hn::Set(du, 0xFFFFu);
   const int32_t* base = reinterpret_cast<const int32_t*>(s.block);
   const auto off_u = hn::Set(di, 2 * s.su), off_v = hn::Set(di, 2 * s.sv), off_uv = hn::Set(di, 2 * (s.su + s.sv));
-  auto best = hn::Zero(df);  // max before rounding (RoundedMax)
+  RayAcc<kOp, decltype(df)> acc(df);
   for (int32_t j0 = 0; j0 < s.count; j0 += N) {
-    // Lanes past the end repeat the last sample, which leaves the max unchanged.
+    // Lanes past the end repeat the last sample, which leaves a max or min unchanged (a sum masks them).
     const auto j = hn::BitCast(du, hn::Min(iota, hn::Set(di, s.count - 1 - j0)));
     const int64_t pu = s.p0[0] + int64_t(j0) * s.d[0], pv = s.p0[1] + int64_t(j0) * s.d[1];
     const auto qu = hn::Add(hn::Add(hn::Set(du, uint32_t(pu >> kShift)), hn::Mul(j, dhi_u)),
@@ -101,52 +153,78 @@ uint16_t CastRay(const Segment& s) {
     const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(qv, frac_mask))), scale);
     const auto f00 = hn::ConvertTo(df, hn::BitCast(di, v00)), f10 = hn::ConvertTo(df, hn::BitCast(di, v10));
     const auto f01 = hn::ConvertTo(df, hn::BitCast(di, v01)), f11 = hn::ConvertTo(df, hn::BitCast(di, v11));
-    best = hn::Max(best, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv));
+    acc.Take(df, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv), hn::FirstN(di, size_t(s.count - j0)));
   }
-  return RoundedMax(df, best);
+  return acc.Result(df);
 }
 
 // A ray that keeps its in-plane position (views along an axis, e.g. from above) on planes one element apart
 // (plane axis z): the four neighbour lines are contiguous, so plain loads and two constant weights.
-uint16_t CastStraight(const Segment& s) {
+template <Op kOp>
+RayResult<kOp> CastStraight(const Segment& s) {
   const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
   const int32_t N = int32_t(hn::Lanes(df));
   const uint16_t* p00 = s.block + (s.p0[0] >> kFracBits) * s.su + (s.p0[1] >> kFracBits) * s.sv + s.k0;
   const uint16_t *p10 = p00 + s.su, *p01 = p00 + s.sv, *p11 = p00 + s.su + s.sv;
   const float fu = weight_of(s.p0[0]), fv = weight_of(s.p0[1]);
-  if (s.count < N) {
-    uint16_t best = 0;
-    for (int32_t j = 0; j < s.count; ++j) best = std::max(best, bilinear(p00[j], p10[j], p01[j], p11[j], fu, fv));
-    return best;
-  }
+  auto scalar = [&](int32_t from) {  // samples from..count-1, as sampling.hpp defines them
+    RayResult<kOp> r = kOp == Op::Min ? 65535 : 0;
+    for (int32_t j = from; j < s.count; ++j) {
+      const uint16_t v = bilinear(p00[j], p10[j], p01[j], p11[j], fu, fv);
+      if constexpr (kOp == Op::Max)
+        r = std::max<RayResult<kOp>>(r, v);
+      else if constexpr (kOp == Op::Min)
+        r = std::min<RayResult<kOp>>(r, v);
+      else
+        r += v;
+    }
+    return r;
+  };
+  if (s.count < N) return scalar(0);
   const auto wu = hn::Set(df, fu), wv = hn::Set(df, fv);
-  auto best = hn::Zero(df);  // max before rounding (RoundedMax)
-  for (int32_t j0 = 0;; j0 += N) {
-    j0 = std::min(j0, s.count - N);  // the last vector overlaps the one before: the max does not mind
+  RayAcc<kOp, decltype(df)> acc(df);
+  const auto all = hn::FirstN(di, size_t(N));
+  int32_t j0 = 0;
+  for (; j0 + N <= s.count; j0 += N) {
     const auto f00 = LoadVoxels(df, p00 + j0), f10 = LoadVoxels(df, p10 + j0);
     const auto f01 = LoadVoxels(df, p01 + j0), f11 = LoadVoxels(df, p11 + j0);
-    best = hn::Max(best, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv));
-    if (j0 + N >= s.count) break;
+    acc.Take(df, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv), all);
   }
-  return RoundedMax(df, best);
+  if (j0 == s.count) return acc.Result(df);
+  if constexpr (kOp == Op::Sum) {
+    return acc.Result(df) + scalar(j0);
+  } else {
+    // The last vector overlaps the one before: a max or min does not mind.
+    j0 = s.count - N;
+    const auto f00 = LoadVoxels(df, p00 + j0), f10 = LoadVoxels(df, p10 + j0);
+    const auto f01 = LoadVoxels(df, p01 + j0), f11 = LoadVoxels(df, p11 + j0);
+    acc.Take(df, Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv), all);
+    return acc.Result(df);
+  }
 }
 
-uint16_t CastSimd(const Segment& s) {
-  if (s.d[0] == 0 && s.d[1] == 0 && s.sm == 1) return CastStraight(s);
-  if (s.su == 1) return CastRay<Pairs::U>(s);
-  if (s.sv == 1) return CastRay<Pairs::V>(s);
-  return CastRay<Pairs::None>(s);
+template <Op kOp>
+RayResult<kOp> CastSimdT(const Segment& s) {
+  if (s.d[0] == 0 && s.d[1] == 0 && s.sm == 1) return CastStraight<kOp>(s);
+  if (s.su == 1) return CastRay<Pairs::U, kOp>(s);
+  if (s.sv == 1) return CastRay<Pairs::V, kOp>(s);
+  return CastRay<Pairs::None, kOp>(s);
 }
+uint16_t CastSimdMax(const Segment& s) { return CastSimdT<Op::Max>(s); }
+uint16_t CastSimdMin(const Segment& s) { return CastSimdT<Op::Min>(s); }
+uint32_t CastSimdSum(const Segment& s) { return CastSimdT<Op::Sum>(s); }
 
 // SIMD across the rows of an image column (see ColumnJob). Per plane: the two z lines at u = iu and iu + 1
 // are loaded contiguously over a window of 2N z values and interpolated along u with the plane's single
 // weight (the first step of sampling.hpp's bilinear); each row then picks its two z neighbours from the
 // window with lane permutes and interpolates along z.
-void CastColumn(const ColumnJob& j) {
+template <class R>
+void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
+  constexpr Op kOp = R::kOp;
   const hn::ScalableTag<float> df;
   const hn::ScalableTag<int32_t> di;
   const int32_t N = int32_t(hn::Lanes(df));
-  const auto half = hn::Set(df, 0.5f);
   HWY_ALIGN int32_t lane_iv[hn::MaxLanes(di)];
   HWY_ALIGN float lane_wv[hn::MaxLanes(df)];
   HWY_ALIGN int32_t lane_best[hn::MaxLanes(di)];
@@ -156,23 +234,23 @@ void CastColumn(const ColumnJob& j) {
   for (int32_t r0 = 0; r0 < j.rows; r0 += N) {
     const int32_t n = std::min(N, j.rows - r0);
     int32_t zmin = INT32_MAX, zmax = INT32_MIN;
-    uint16_t low = 65535;
+    bool may_change = !j.skip;
     for (int32_t l = 0; l < N; ++l) {  // lanes past the end repeat the last row
       const int32_t r = r0 + std::min(l, n - 1);
       lane_iv[l] = j.iv[r];
       lane_wv[l] = j.wv[r];
       zmin = std::min(zmin, j.iv[r]);
       zmax = std::max(zmax, j.iv[r]);
-      low = std::min(low, j.pixels[r]);
+      if constexpr (R::kSkips) may_change = may_change || R::may_change(j.bound, j.pixels[r]);
     }
-    if (low >= j.skip_max) continue;
+    if (!may_change) continue;
     if (zmax + 1 - zmin >= 2 * N) {  // rows too far apart in z for one window: plain loop
-      ColumnJob part = j;
+      ColumnJobT<typename R::Acc> part = j;
       part.rows = n;
       part.iv = j.iv + r0;
       part.wv = j.wv + r0;
       part.pixels = j.pixels + r0;
-      cast_column_scalar(part);
+      cast_column_scalar<R>(part);
       continue;
     }
     const auto t = hn::Sub(hn::Load(di, lane_iv), hn::Set(di, zmin));
@@ -183,7 +261,8 @@ void CastColumn(const ColumnJob& j) {
     const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
     const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
     const auto wv = hn::Load(df, lane_wv);
-    auto best = hn::Zero(df);  // max before rounding (see RoundedMax), rounded per row below
+    auto best = Start < kOp == Op::Sum ? Op::Max : kOp > (df);  // Max, Min: unrounded, rounded per row below
+    auto sum = hn::Zero(di);                                    // Sum: rounded samples
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
@@ -202,20 +281,41 @@ void CastColumn(const ColumnJob& j) {
       const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
       const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
 #endif
-      best = hn::Max(best, Lerp(a, b, wv));
+      if constexpr (kOp == Op::Sum)
+        sum = hn::Add(sum, Round(df, Lerp(a, b, wv)));
+      else
+        best = Combine<kOp>(best, Lerp(a, b, wv));
     }
-    hn::Store(hn::ConvertTo(di, hn::Add(best, half)), di, lane_best);
-    for (int32_t l = 0; l < n; ++l) j.pixels[r0 + l] = std::max(j.pixels[r0 + l], uint16_t(lane_best[l]));
+    if constexpr (kOp == Op::Sum) {
+      hn::Store(sum, di, lane_best);
+      for (int32_t l = 0; l < n; ++l) {
+        j.pixels[r0 + l].sum += uint32_t(lane_best[l]);
+        j.pixels[r0 + l].count += uint32_t(j.count);
+      }
+    } else {
+      hn::Store(Round(df, best), di, lane_best);
+      for (int32_t l = 0; l < n; ++l) R::merge(j.pixels[r0 + l], uint16_t(lane_best[l]));
+    }
   }
 }
+void CastColumnMax(const ColumnJob& j) { CastColumnT<MaxReducer>(j); }
+void CastColumnMin(const ColumnJob& j) { CastColumnT<MinReducer>(j); }
+void CastColumnSum(const SumColumnJob& j) { CastColumnT<MeanReducer>(j); }
 
-// out[i] = max(out[i], src[i]): one streaming pass, the floor a MIP frame is compared with.
-void MaxInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
+// out[i] = max(out[i], src[i]) (or min): one streaming pass, the floor a MIP frame is compared with.
+template <Op kOp>
+void ComposeInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
   const hn::ScalableTag<uint16_t> d;
   const size_t N = hn::Lanes(d);
   size_t i = 0;
-  for (; i + N <= n; i += N) hn::StoreU(hn::Max(hn::LoadU(d, out + i), hn::LoadU(d, src + i)), d, out + i);
-  for (; i < n; ++i) out[i] = std::max(out[i], src[i]);
+  for (; i + N <= n; i += N) hn::StoreU(Combine<kOp>(hn::LoadU(d, out + i), hn::LoadU(d, src + i)), d, out + i);
+  for (; i < n; ++i) out[i] = kOp == Op::Max ? std::max(out[i], src[i]) : std::min(out[i], src[i]);
+}
+void MaxInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
+  ComposeInto<Op::Max>(src, out, n);
+}
+void MinInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
+  ComposeInto<Op::Min>(src, out, n);
 }
 
 const char* TargetName() { return hwy::TargetName(HWY_TARGET); }
@@ -226,14 +326,26 @@ HWY_AFTER_NAMESPACE();
 
 #if HWY_ONCE
 namespace mipcast {
-HWY_EXPORT(CastSimd);
-HWY_EXPORT(CastColumn);
+HWY_EXPORT(CastSimdMax);
+HWY_EXPORT(CastSimdMin);
+HWY_EXPORT(CastSimdSum);
+HWY_EXPORT(CastColumnMax);
+HWY_EXPORT(CastColumnMin);
+HWY_EXPORT(CastColumnSum);
 HWY_EXPORT(MaxInto);
+HWY_EXPORT(MinInto);
 HWY_EXPORT(TargetName);
 
-uint16_t cast_simd(const Segment& s) { return HWY_DYNAMIC_DISPATCH(CastSimd)(s); }
-void cast_column_simd(const ColumnJob& j) { HWY_DYNAMIC_DISPATCH(CastColumn)(j); }
+uint16_t cast_simd(const Segment& s, Op op) {
+  return op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastSimdMin)(s) : HWY_DYNAMIC_DISPATCH(CastSimdMax)(s);
+}
+uint32_t cast_simd_sum(const Segment& s) { return HWY_DYNAMIC_DISPATCH(CastSimdSum)(s); }
+void cast_column_simd(const ColumnJob& j, Op op) {
+  op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastColumnMin)(j) : HWY_DYNAMIC_DISPATCH(CastColumnMax)(j);
+}
+void cast_column_simd(const SumColumnJob& j) { HWY_DYNAMIC_DISPATCH(CastColumnSum)(j); }
 void max_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MaxInto)(src, out, n); }
+void min_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MinInto)(src, out, n); }
 std::string simd_target_name() { return HWY_DYNAMIC_DISPATCH(TargetName)(); }
 }  // namespace mipcast
 #endif

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "mipcast/sampling.hpp"
+#include "src/render/reducer.hpp"
 
 namespace mipcast {
 
@@ -16,15 +17,20 @@ Image blank_image(const Volume& v, int width, int height) {
   return img;
 }
 
-Image render_reference(const Volume& vol, const ViewSetup& view) {
+namespace {
+
+// Every plane of every pixel, each sample tested with ViewSetup::exists and reduced with R.
+template <class R>
+Image render_with(const Volume& vol, const ViewSetup& view) {
   Image img = blank_image(vol, view.width, view.height);
+  const RawRange range{vol.min_raw, vol.max_raw, vol.bias()};
   const int m = view.m, qu = view.q[0], qv = view.q[1];
   for (int r = 0; r < view.height; ++r) {
     for (int c = 0; c < view.width; ++c) {
-      uint16_t best = vol.min_raw;
+      typename R::Acc acc = R::identity();
       for (int64_t k = 0; k < view.n_m; ++k) {
+        if (!view.exists(c, r, k)) continue;
         const int64_t pu = view.pos(0, c, r, k), pv = view.pos(1, c, r, k);
-        if (pu < 0 || pu > view.lim[0] || pv < 0 || pv > view.lim[1]) continue;
         const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
         // At the upper edge the weight is 0, so the clamped neighbour does not contribute.
         const int64_t iu1 = std::min(iu + 1, vol.dims[qu] - 1), iv1 = std::min(iv + 1, vol.dims[qv] - 1);
@@ -35,14 +41,19 @@ Image render_reference(const Volume& vol, const ViewSetup& view) {
           idx[qv] = b;
           return vol.at(idx[0], idx[1], idx[2]);
         };
-        const uint16_t s =
-            bilinear(voxel(iu, iv), voxel(iu1, iv), voxel(iu, iv1), voxel(iu1, iv1), weight_of(pu), weight_of(pv));
-        best = std::max(best, s);
+        R::add(acc,
+               bilinear(voxel(iu, iv), voxel(iu1, iv), voxel(iu, iv1), voxel(iu1, iv1), weight_of(pu), weight_of(pv)));
       }
-      img.at(c, r) = best;
+      img.at(c, r) = R::finish(acc, range);
     }
   }
   return img;
+}
+
+}  // namespace
+
+Image render_reference(const Volume& vol, const ViewSetup& view) {
+  return with_reducer(view.mode, [&](auto reducer) { return render_with<decltype(reducer)>(vol, view); });
 }
 
 }  // namespace mipcast

@@ -4,6 +4,10 @@
 #include <cstdint>
 #include <string>
 
+#include "mipcast/geometry.hpp"
+#include "mipcast/sampling.hpp"
+#include "src/render/reducer.hpp"
+
 namespace mipcast {
 
 /// Brings the next block into cache a little at a time while the current block is cast (the kernels visit
@@ -39,27 +43,60 @@ struct Segment {
 /// The rows of one image column through one block, for views whose image columns run along z with a
 /// fixed in-plane u (rotations about z, elevation 0): on plane k every row samples the same two z lines
 /// (u = iu and iu + 1) with one u weight, and row r always samples z index iv[r] with weight wv[r].
-struct ColumnJob {
+/// `Acc` is the reducer's per-pixel accumulator.
+template <class Acc>
+struct ColumnJobT {
   const uint16_t* block;
   int32_t su, sm;     // element strides of the u axis and of the plane axis (z lines have stride 1)
   int64_t pu, du;     // local fixed-point u position on the first plane, and its step per plane
   int32_t k0, count;  // first local plane and number of planes
   int32_t rows;
-  const int32_t* iv;               // per row: local z index (iv + 1 is the other neighbour)
-  const float* wv;                 // per row: z weight
-  uint16_t* pixels;                // per row: the pixel's value in, max(value, samples) out
-  uint16_t skip_max;               // rows whose value is >= skip_max cannot change (65535: no skipping)
+  const int32_t* iv;  // per row: local z index (iv + 1 is the other neighbour)
+  const float* wv;    // per row: z weight
+  Acc* pixels;        // per row: the pixel's accumulator, which takes the samples
+  bool skip = false;  // rows that samples within `bound` cannot change are left alone (Reducer::may_change)
+  uint16_t bound = 0;
   Prefetcher* prefetch = nullptr;  // the next block's lines: about prefetch_lines of them, spread over the job
   int32_t prefetch_lines = 0;
 };
+using ColumnJob = ColumnJobT<uint16_t>;     // MIP and MinIP
+using SumColumnJob = ColumnJobT<SumCount>;  // AIP
 
-/// The max sample of a segment (0 if count == 0): plain scalar loop.
-uint16_t cast_scalar(const Segment& s);
-/// The same with the SIMD kernel of the dispatched target.
-uint16_t cast_simd(const Segment& s);
-/// Column jobs: scalar loop and SIMD kernel (SIMD across rows, contiguous z loads and lane permutes).
-void cast_column_scalar(const ColumnJob& j);
-void cast_column_simd(const ColumnJob& j);
+/// The reduction of a segment's samples with reducer R: plain scalar loop (the oracle of the SIMD kernels).
+template <class R>
+typename R::Acc cast_scalar(const Segment& s) {
+  typename R::Acc acc = R::identity();
+  for (int32_t j = 0; j < s.count; ++j) {
+    const int64_t pu = s.p0[0] + j * s.d[0], pv = s.p0[1] + j * s.d[1];
+    const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
+    const uint16_t* p = s.block + iu * s.su + iv * s.sv + int64_t(s.k0 + j) * s.sm;
+    R::add(acc, bilinear(p[0], p[s.su], p[s.sv], p[s.su + s.sv], weight_of(pu), weight_of(pv)));
+  }
+  return acc;
+}
+
+/// A column job with reducer R: plain scalar loop.
+template <class R>
+void cast_column_scalar(const ColumnJobT<typename R::Acc>& j) {
+  for (int32_t r = 0; r < j.rows; ++r) {
+    typename R::Acc acc = j.pixels[r];
+    if constexpr (R::kSkips)
+      if (j.skip && !R::may_change(j.bound, acc)) continue;
+    int64_t pu = j.pu;
+    for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+      const uint16_t* p = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + j.iv[r];
+      R::add(acc, bilinear(p[0], p[j.su], p[1], p[j.su + 1], weight_of(pu), j.wv[r]));
+    }
+    j.pixels[r] = acc;
+  }
+}
+
+/// The SIMD kernels of the dispatched target. Op::Max or Op::Min: the reduced sample of a segment (count >= 1);
+/// the sum of its samples; column jobs for MIP / MinIP and for AIP.
+uint16_t cast_simd(const Segment& s, Op op);
+uint32_t cast_simd_sum(const Segment& s);
+void cast_column_simd(const ColumnJob& j, Op op);
+void cast_column_simd(const SumColumnJob& j);
 /// The target cast_simd runs on.
 std::string simd_target_name();
 
