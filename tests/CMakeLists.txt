@@ -8,6 +8,7 @@ add_executable(mipcast_tests
   test_datasets.cpp
   test_cli.cpp
   test_engine.cpp
+  test_modes.cpp
   test_fuzz_inputs.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)

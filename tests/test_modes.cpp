@@ -1,0 +1,301 @@
+// Projection modes, slabs and crop boxes: hand-checkable cases, and every schedule against the reference
+// renderer bit for bit over random views with random slabs and crops.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "mipcast/engine.hpp"
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "mipcast/reference.hpp"
+#include "render/reducer.hpp"
+#include "test_util.hpp"
+
+using namespace mipcast;
+
+namespace {
+
+const Mode kModes[] = {Mode::Mip, Mode::MinIp, Mode::Aip};
+
+// A volume whose voxel centres fall exactly on pixel centres in the front view (azimuth 0, elevation 0) at
+// pixel size 1: pixel (c, r) looks along y through voxels (c, *, nz - 1 - r).
+ViewParams front_view(const Volume& v) {
+  ViewParams p;
+  p.width = int(v.dims[0]);
+  p.height = int(v.dims[2]);
+  p.pixel_size = 1;
+  return p;
+}
+
+Volume filled(std::array<int64_t, 3> dims, ValueType type, int32_t (*value)(int64_t, int64_t, int64_t)) {
+  Volume v;
+  v.dims = dims;
+  v.type = type;
+  v.allocate("test");
+  for (int64_t k = 0; k < dims[2]; ++k)
+    for (int64_t j = 0; j < dims[1]; ++j)
+      for (int64_t i = 0; i < dims[0]; ++i) v.raw[v.index(i, j, k)] = v.to_raw(value(i, j, k));
+  v.update_range();
+  return v;
+}
+
+std::vector<Image> render_everywhere(const Volume& v, const ViewSetup& view) {
+  std::vector<Image> out{render_reference(v, view)};
+  for (EngineLevel l : {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Parallel})
+    out.push_back(Engine(v, {l, 8, 2}).render(view));
+  return out;
+}
+
+void expect_same(const Image& a, const Image& b, const std::string& what) {
+  ASSERT_EQ(a.width, b.width);
+  ASSERT_EQ(a.height, b.height);
+  size_t diff = 0, first = 0;
+  for (size_t i = 0; i < a.raw.size(); ++i)
+    if (a.raw[i] != b.raw[i] && diff++ == 0) first = i;
+  ASSERT_EQ(diff, 0u) << what << ": " << diff << " pixels differ, first at (" << first % a.width << ", "
+                      << first / a.width << "): " << a.raw[first] << " vs " << b.raw[first];
+}
+
+}  // namespace
+
+TEST(Modes, NamesRoundTrip) {
+  for (Mode m : kModes) EXPECT_EQ(parse_mode(mode_name(m)), m);
+  EXPECT_THROW(parse_mode("max"), Error);
+}
+
+TEST(Modes, MeanRoundsHalfAwayFromZero) {
+  const RawRange i16{0, 65535, 32768};
+  auto mean = [&](std::initializer_list<int32_t> values, const RawRange& r) {
+    SumCount a;
+    for (int32_t v : values) MeanReducer::add(a, uint16_t(v + r.bias));
+    return int32_t(MeanReducer::finish(a, r)) - r.bias;
+  };
+  EXPECT_EQ(mean({-3, -2}, i16), -3);
+  EXPECT_EQ(mean({2, 3}, i16), 3);
+  EXPECT_EQ(mean({-1, 0, 0}, i16), 0);
+  EXPECT_EQ(mean({-1, -1, 0}, i16), -1);
+  EXPECT_EQ(mean({-1000, 1000}, i16), 0);
+  EXPECT_EQ(mean({65535, 65534}, RawRange{0, 65535, 0}), 65535);
+  EXPECT_EQ(MeanReducer::finish(SumCount{}, RawRange{7, 9, 0}), 7);  // no sample: the volume's minimum
+}
+
+TEST(Modes, ThinSlabIsThePlanesResample) {
+  // Slab thinner than the plane spacing, centred on plane j0: every mode gives that plane's voxels.
+  const Volume v = test::hashed_volume({15, 11, 9}, {1, 1, 1}, ValueType::I16);
+  for (Mode mode : kModes)
+    for (int64_t j0 : {0, 4, 10}) {
+      ViewParams p = front_view(v);
+      p.mode = mode;
+      p.slab = 0.6;
+      p.slab_offset = double(j0) - 5.0;  // plane j0 is at y = j0 - C_y
+      const ViewSetup view = make_view(v.dims, v.spacing, p);
+      for (const Image& img : render_everywhere(v, view))
+        for (int r = 0; r < p.height; ++r)
+          for (int c = 0; c < p.width; ++c)
+            ASSERT_EQ(img.raw[size_t(r) * p.width + c], v.at(c, j0, v.dims[2] - 1 - r))
+                << mode_name(mode) << " j0 " << j0 << " pixel " << c << "," << r;
+    }
+}
+
+TEST(Modes, CropToOneVoxelColumn) {
+  const Volume v = test::hashed_volume({13, 10, 12}, {1, 1, 1}, ValueType::U16);
+  for (Mode mode : kModes) {
+    ViewParams p = front_view(v);
+    p.mode = mode;
+    p.crop = true;
+    p.crop_box.lo = {5, 3, 0};
+    p.crop_box.hi = {5, 3, 11};
+    const ViewSetup view = make_view(v.dims, v.spacing, p);
+    const uint16_t none = mode == Mode::MinIp ? v.max_raw : v.min_raw;
+    for (const Image& img : render_everywhere(v, view))
+      for (int r = 0; r < p.height; ++r)
+        for (int c = 0; c < p.width; ++c)
+          ASSERT_EQ(img.raw[size_t(r) * p.width + c], c == 5 ? v.at(5, 3, 11 - r) : none)
+              << mode_name(mode) << " pixel " << c << "," << r;
+  }
+}
+
+TEST(Modes, MinIpOfConstantVolumeIsTheConstant) {
+  const Volume v = filled({20, 17, 14}, ValueType::I16, [](int64_t, int64_t, int64_t) { return -437; });
+  ViewParams p;
+  p.mode = Mode::MinIp;
+  p.width = p.height = 40;
+  for (double az : {0.0, 33.0, 120.0})
+    for (double el : {0.0, -25.0, 70.0}) {
+      p.azimuth = az;
+      p.elevation = el;
+      for (const Image& img : render_everywhere(v, make_view(v.dims, v.spacing, p)))
+        for (size_t i = 0; i < img.raw.size(); ++i) ASSERT_EQ(img.value(int(i % 40), int(i / 40)), -437);
+    }
+}
+
+TEST(Modes, AipOfRampAlongTheRayIsItsMean) {
+  // value = 100 + 3 j along the viewing direction y: the mean over j = a..b is 100 + 3 (a + b) / 2.
+  const Volume v = filled({9, 21, 7}, ValueType::U16, [](int64_t, int64_t j, int64_t) { return int32_t(100 + 3 * j); });
+  ViewParams p = front_view(v);
+  p.mode = Mode::Aip;
+  for (const Image& img : render_everywhere(v, make_view(v.dims, v.spacing, p)))
+    for (uint16_t px : img.raw) ASSERT_EQ(px, 130);
+  // A slab over planes 2..9 (y = j - 10 in -8..-1): mean 100 + 3 * 5.5 = 116.5, rounded away from zero to 117.
+  p.slab = 7.5;
+  p.slab_offset = -4.5;
+  for (const Image& img : render_everywhere(v, make_view(v.dims, v.spacing, p)))
+    for (uint16_t px : img.raw) ASSERT_EQ(px, 117);
+}
+
+TEST(Modes, CropAndSlabParametersAreChecked) {
+  const std::array<int64_t, 3> dims{10, 10, 10};
+  ViewParams p;
+  p.crop = true;
+  p.crop_box.lo = {0, 0, 0};
+  p.crop_box.hi = {9, 10, 9};
+  EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
+  p.crop_box.hi = {9, 9, 9};
+  p.crop_box.lo = {0, 5, 0};
+  p.crop_box.hi = {9, 4, 9};
+  EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
+  p.crop = false;
+  p.slab = -1;
+  EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
+  p.slab = std::nan("");
+  EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
+}
+
+namespace {
+
+// Random views (some axis-aligned, some rotations about z) with random modes, slabs and crop boxes.
+std::vector<ViewParams> random_views(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, Mode mode,
+                                     int n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0), unit(0, 1);
+  std::uniform_int_distribution<int> size(7, 70), special(0, 5);
+  double diag = 0;
+  for (int a = 0; a < 3; ++a) diag += std::pow((dims[a] - 1) * sp[a], 2);
+  diag = std::sqrt(diag);
+  std::vector<ViewParams> views;
+  for (int i = 0; i < n; ++i) {
+    ViewParams p;
+    p.mode = mode;
+    p.azimuth = az(rng);
+    p.elevation = el(rng);
+    switch (special(rng)) {
+      case 0:
+        p.azimuth = 90.0 * (i % 4);
+        p.elevation = 0;
+        break;
+      case 1:
+        p.elevation = (i % 2) ? 90 : -90;
+        break;
+      case 2:  // a frame of a rotation about z: the engine's column path
+        p.elevation = 0;
+        break;
+      default:
+        break;
+    }
+    p.zoom = zoom(rng);
+    p.width = size(rng);
+    p.height = size(rng);
+    if (unit(rng) < 0.5) {
+      p.slab = unit(rng) * diag * 0.6;
+      p.slab_offset = (unit(rng) - 0.5) * diag * 0.6;
+    }
+    if (unit(rng) < 0.5) {
+      p.crop = true;
+      for (int a = 0; a < 3; ++a) {
+        std::uniform_int_distribution<int64_t> idx(0, dims[a] - 1);
+        int64_t x = idx(rng), y = idx(rng);
+        p.crop_box.lo[a] = std::min(x, y);
+        p.crop_box.hi[a] = std::max(x, y);
+      }
+    }
+    views.push_back(p);
+  }
+  return views;
+}
+
+std::string describe(const ViewParams& p) {
+  std::ostringstream o;
+  o << mode_name(p.mode) << " az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom << " size " << p.width
+    << "x" << p.height << " slab " << p.slab << "@" << p.slab_offset;
+  if (p.crop)
+    o << " crop " << p.crop_box.lo[0] << ".." << p.crop_box.hi[0] << "," << p.crop_box.lo[1] << ".." << p.crop_box.hi[1]
+      << "," << p.crop_box.lo[2] << ".." << p.crop_box.hi[2];
+  return o.str();
+}
+
+}  // namespace
+
+TEST(Modes, EveryScheduleMatchesReferenceOnRandomViews) {
+  struct Shape {
+    std::array<int64_t, 3> dims;
+    std::array<double, 3> spacing;
+  };
+  const Shape shapes[] = {{{37, 29, 23}, {0.9, 1.1, 1.6}}, {{20, 33, 9}, {0.5, 0.5, 2.5}}, {{5, 4, 3}, {1, 1, 1}}};
+  for (Mode mode : kModes) {
+    int views = 0;
+    for (const Shape& sh : shapes) {
+      const Volume v = make_phantom(sh.dims, sh.spacing);
+      for (int B : {4, 7, 16}) {
+        std::vector<std::unique_ptr<Engine>> engines;
+        for (EngineLevel l :
+             {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping, EngineLevel::Parallel})
+          engines.push_back(std::make_unique<Engine>(v, EngineOptions{l, B, 3}));
+        // Switches on their own: skipping with scalar kernels, threads without the exchange.
+        Schedule s;
+        s.block = B;
+        s.simd = false;
+        s.threads = 2;
+        EngineOptions o;
+        o.schedule = s;
+        engines.push_back(std::make_unique<Engine>(v, o));
+        s.simd = true;
+        s.exchange = false;
+        o.schedule = s;
+        engines.push_back(std::make_unique<Engine>(v, o));
+        for (const ViewParams& p : random_views(sh.dims, sh.spacing, mode, B == 7 ? 50 : 12,
+                                                uint32_t(B * 7919 + sh.dims[0] + int(mode) * 31))) {
+          const ViewSetup view = make_view(v.dims, v.spacing, p);
+          const Image ref = render_reference(v, view);
+          for (size_t e = 0; e < engines.size(); ++e) {
+            expect_same(engines[e]->render(view), ref,
+                        "engine " + std::to_string(e) + " B=" + std::to_string(B) + " " + describe(p));
+            if (e + 1 == engines.size()) expect_same(engines[e]->render(view, 1), ref, "1 thread " + describe(p));
+          }
+          ++views;
+        }
+      }
+    }
+    EXPECT_GE(views, 200) << mode_name(mode);
+  }
+}
+
+TEST(Modes, EverySimdTargetMatchesReference) {
+  const Volume v = make_phantom({41, 35, 30}, {0.8, 0.8, 1.2});
+  for (const std::string& target : supported_simd_targets()) {
+    force_simd_target(target);
+    for (Mode mode : kModes) {
+      Engine e(v, {EngineLevel::Skipping, 16, 1});
+      for (const ViewParams& p : random_views(v.dims, v.spacing, mode, 20, 123)) {
+        const ViewSetup view = make_view(v.dims, v.spacing, p);
+        expect_same(e.render(view), render_reference(v, view), target + " " + describe(p));
+      }
+    }
+  }
+  force_simd_target("");
+}
+
+TEST(Modes, RealDatasetMatchesReference) {
+  const std::string root = test::datasets_dir();
+  if (root.empty()) GTEST_SKIP() << "no ../shared/datasets";
+  const Loaded ct = load_volume({root + "/lidc-idri-0001-ct-contrast/dicom"}, {});
+  const Volume& v = ct.volume;
+  Engine e(v, {EngineLevel::Parallel, kDefaultBlock, 2});
+  for (Mode mode : kModes) {
+    int n = 0;
+    for (ViewParams p : random_views(v.dims, v.spacing, mode, 5, 17)) {
+      p.width = p.height = 80;
+      const ViewSetup view = make_view(v.dims, v.spacing, p);
+      expect_same(e.render(view), render_reference(v, view), "LIDC view " + std::to_string(n++) + " " + describe(p));
+    }
+  }
+}
