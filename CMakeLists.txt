@@ -52,6 +52,7 @@ add_library(mipcast_io
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/writers.cpp
+  src/io/window.cpp
 )
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})

@@ -9,6 +9,7 @@
 
 #include "mipcast/image.hpp"
 #include "mipcast/volume.hpp"
+#include "mipcast/window.hpp"  // window_image, default_window
 
 namespace mipcast {
 
@@ -68,11 +69,6 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
 void snap_orientation(LoadInfo& info);
 
 // ---- output ----
-/// 8-bit display image: physical value window [center - width/2, center + width/2] to 0..255.
-std::vector<uint8_t> window_image(const Image& img, double center, double width);
-/// Default window: the image's physical value range.
-void default_window(const Image& img, double& center, double& width);
-
 void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray);
 void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);

@@ -4,10 +4,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <algorithm>
 #include <atomic>
 #include <cerrno>
-#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
@@ -102,24 +100,6 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
     ::unlink(tmp.c_str());
     throw Error(path + ": cannot write output file: " + std::strerror(err));
   }
-}
-
-void default_window(const Image& img, double& center, double& width) {
-  auto [lo, hi] = std::minmax_element(img.raw.begin(), img.raw.end());
-  const double a = img.map.physical(int32_t(*lo) - img.bias()), b = img.map.physical(int32_t(*hi) - img.bias());
-  center = (a + b) / 2;
-  width = std::max(b - a, 1e-9);
-}
-
-std::vector<uint8_t> window_image(const Image& img, double center, double width) {
-  std::vector<uint8_t> out(img.raw.size());
-  const double lo = center - width / 2;
-  for (size_t i = 0; i < img.raw.size(); ++i) {
-    const double v = img.map.physical(int32_t(img.raw[i]) - img.bias());
-    const double t = (v - lo) / width * 255.0;
-    out[i] = uint8_t(std::clamp(std::lround(t), 0L, 255L));
-  }
-  return out;
 }
 
 namespace {
