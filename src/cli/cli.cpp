@@ -6,6 +6,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/window.hpp"
 
 namespace mipcast::cli {
 
@@ -38,7 +39,10 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   app->add_option("--size", r.size, "Image size WxH (default: the largest volume dimension, square)");
   auto* zoom = app->add_option("--zoom", r.zoom, "Zoom factor (1: the volume's diagonal fills the image)");
   app->add_option("--pixel-size", r.pixel_size, "Pixel size in mm (instead of --zoom)")->excludes(zoom);
-  app->add_option("--window", r.window, "Display window CENTER,WIDTH in physical units (default: the image's range)");
+  auto* window = app->add_option("--window", r.window,
+                                 "Display window CENTER,WIDTH in physical units (default: from the image's values, "
+                                 "no-sample and padding pixels left out)");
+  app->add_option("--preset", r.preset, "Display window preset in HU: " + window_preset_names())->excludes(window);
   add_engine(app, r);
 }
 

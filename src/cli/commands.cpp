@@ -22,6 +22,7 @@
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/window.hpp"
 #include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
@@ -123,13 +124,35 @@ void check_output_dir(const std::string& path) {
   if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
 }
 
-void write_display(const std::string& path, const Image& img, const std::string& window) {
-  double c, w;
-  if (window.empty())
-    default_window(img, c, w);
+Window preset_window(const std::string& name) {
+  try {
+    return window_preset(name);
+  } catch (const Error& e) {
+    throw Error(std::string("--preset: ") + e.what());
+  }
+}
+
+/// The display window of `img` rendered from `vol`: --preset, --window, or the default window of the image.
+Window display_window(const RenderOptions& r, const Image& img, const Volume& vol) {
+  if (!r.preset.empty()) return preset_window(r.preset);
+  Window w;
+  if (!r.window.empty())
+    parse_window(r.window, w.center, w.width);
   else
-    parse_window(window, c, w);
-  write_png(path, img.width, img.height, window_image(img, c, w));
+    w = default_window(img, Mode::Mip, RawRange{vol.min_raw, vol.max_raw});
+  return w;
+}
+
+/// Presets are in HU: a warning when the volume's values do not look like a CT's.
+void warn_preset(const RenderOptions& r, const std::string& input, const Volume& vol) {
+  const double lo = vol.map.physical(vol.value(vol.min_raw)), hi = vol.map.physical(vol.value(vol.max_raw));
+  if (!r.preset.empty() && !looks_like_hu(lo))
+    std::cerr << "mipcast: warning: " << input << ": window preset '" << r.preset << "' is in HU, but the values ("
+              << lo << " .. " << hi << ") do not look like a CT's\n";
+}
+
+void write_display(const std::string& path, const Image& img, const RenderOptions& r, const Volume& vol) {
+  write_png(path, img.width, img.height, window_image(img, display_window(r, img, vol)));
 }
 
 void check_values_name(const std::string& path) {
@@ -188,9 +211,7 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
   const ViewParams p = view_params(r);
   const auto engine = make_engine(vol, engine_options(r));
-  std::string window = r.window;
-  double wc = 0, ww = 0;
-  if (!window.empty()) parse_window(window, wc, ww);
+  std::optional<Window> window;
   Timing t;
   const bool tty = isatty(STDERR_FILENO);
   for (int i = 0; i < frames; ++i) {
@@ -199,11 +220,10 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
     const Image img = engine->render(view);
     t.add(seconds_since(t0));
     // One window for the whole movie, from the first frame unless given.
-    if (window.empty()) default_window(img, wc, ww);
-    window = "set";
+    if (!window) window = display_window(r, img, vol);
     std::ostringstream name;
     name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
-    write_png((fs::path(dir) / name.str()).string(), img.width, img.height, window_image(img, wc, ww));
+    write_png((fs::path(dir) / name.str()).string(), img.width, img.height, window_image(img, *window));
     if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
   }
   if (tty) std::cerr << "\n";
@@ -278,6 +298,8 @@ void check_options(const Invocation& inv) {
     return;
   }
   check_view_params(view_params(r));
+  if (!r.preset.empty() && !r.window.empty()) throw Error("--preset and --window are mutually exclusive");
+  if (!r.preset.empty()) preset_window(r.preset);
   if (!r.window.empty()) {
     double c, w;
     parse_window(r.window, c, w);
@@ -368,13 +390,15 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   const Image img = engine->render(view);
   std::cerr << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
             << seconds_since(t0) * 1e3 << " ms\n";
-  write_display(r.output, img, r.window);
+  warn_preset(r, in.inputs.front(), l.volume);
+  write_display(r.output, img, r, l.volume);
   if (!r.values.empty()) write_values(r.values, img);
   return 0;
 }
 
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
   Loaded l = load(in);
+  warn_preset(r, in.inputs.front(), l.volume);
   return rotate(l.volume, r, frames, dir);
 }
 

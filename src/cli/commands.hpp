@@ -20,6 +20,7 @@ struct InputOptions {
 struct RenderOptions {
   double azimuth = 0, elevation = 0, zoom = 1, pixel_size = 0;
   std::string size, window, output, values;
+  std::string preset;  // --preset: a named CT window (excludes --window)
   std::string engine = "parallel";
   int block = 0, threads = 0;
   std::string simd;
