@@ -9,6 +9,7 @@ add_executable(mipcast_tests
   test_cli.cpp
   test_engine.cpp
   test_fuzz_inputs.cpp
+  test_window.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)

@@ -253,6 +253,42 @@ TEST_F(Cli, BadOptionValues) {
   EXPECT_NE(r.err.find("--repeats: must be in 1..1000"), std::string::npos) << r.err;
 }
 
+TEST_F(Cli, WindowPresets) {
+  const RunResult r = run("render phantom:24 --preset bone -o " + (dir / "a.png").string(), dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(fs::exists(dir / "a.png"));
+  EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;  // the phantom is in HU
+  const RunResult m = run("rotate phantom:24 --frames 2 --size 24x24 --preset mip-ct -o " + (dir / "m").string(), dir);
+  ASSERT_EQ(m.status, 0) << m.err;
+  EXPECT_TRUE(fs::exists(dir / "m" / "frame_0001.png"));
+  expect_failure("render phantom:16 --preset bone --window 400,1800", "--preset");
+  expect_failure("rotate phantom:16 --frames 2 --window 400,1800 --preset bone", "--preset");
+  expect_failure("render phantom:16 --preset nope",
+                 "--preset: window preset: unknown 'nope' (angio, bone, brain, lung, mip-ct, soft)");
+  expect_failure("rotate phantom:16 --frames 2 --preset BONE", "window preset: unknown 'BONE'");
+}
+
+// A preset (in HU) on a volume whose values are not HU-like (here unsigned, 0..1000: an MR) is allowed, with
+// a warning.
+TEST_F(Cli, PresetOnNonHuVolumeWarns) {
+  std::string bytes;
+  for (int i = 0; i < 8 * 8 * 8; ++i) {
+    const int v = (i * 37) % 1001;
+    bytes.push_back(char(v & 0xff));
+    bytes.push_back(char(v >> 8));
+  }
+  write_bytes(dir / "mr.raw", bytes);
+  const std::string in = (dir / "mr.raw").string() + " --raw-dims 8,8,8 --raw-type u16le --spacing 1,1,1";
+  const RunResult r = run("render " + in + " --preset angio -o " + (dir / "a.png").string(), dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(fs::exists(dir / "a.png"));
+  EXPECT_NE(r.err.find("mipcast: warning: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("window preset 'angio' is in HU"), std::string::npos) << r.err;
+  const RunResult d = run("render " + in + " -o " + (dir / "b.png").string(), dir);
+  ASSERT_EQ(d.status, 0) << d.err;
+  EXPECT_EQ(d.err.find("window preset"), std::string::npos) << d.err;
+}
+
 TEST_F(Cli, OutputDirectoryMissing) {
   const RunResult r = run("render phantom:16 -o " + (dir / "missing" / "a.png").string(), dir);
   EXPECT_NE(r.status, 0);

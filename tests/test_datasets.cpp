@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "mipcast/io.hpp"
+#include "mipcast/reference.hpp"
+#include "mipcast/window.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -109,4 +111,22 @@ TEST(DatasetOrientation, NiftiRasIsFlippedToLps) {
   // The file's first two axes run toward Right and Anterior (RAS storage): both are flipped into LPS.
   EXPECT_EQ(l.info.axis_to_canonical, (std::array<int, 3>{0, 1, 2}));
   EXPECT_EQ(l.info.flipped, (std::array<bool, 3>{true, true, false}));
+}
+
+// A coronal MIP of the contrast chest CT: padding (-2048 HU) outside the scanner's field of view and no-sample
+// pixels are the image's minimum, and a contrast bolus reaches the ceiling (3071 HU). The default window
+// leaves the padding out and clips the bolus, so it spans air to bone rather than -2048..3071.
+TEST(DatasetWindow, ContrastChestCtMipShowsAnatomy) {
+  const std::string root = test::datasets_dir();
+  if (root.empty()) GTEST_SKIP() << "no ../shared/datasets";
+  const Loaded l = load_volume({root + "/lidc-idri-0001-ct-contrast/dicom"}, {});
+  const Volume& v = l.volume;
+  ViewParams p;
+  p.width = p.height = 128;
+  const Image img = render_reference(v, make_view(v.dims, v.spacing, p));
+  const Window w = default_window(img, Mode::Mip, RawRange{v.min_raw, v.max_raw});
+  EXPECT_GE(w.lo(), -1024) << w.lo() << " .. " << w.hi();
+  EXPECT_LE(w.lo(), -500) << w.lo() << " .. " << w.hi();  // air outside the body is black
+  EXPECT_GE(w.hi(), 1000) << w.lo() << " .. " << w.hi();  // bone is near white
+  EXPECT_LE(w.hi(), 2000) << w.lo() << " .. " << w.hi();
 }
