@@ -136,10 +136,14 @@ Window preset_window(const std::string& name) {
 Window display_window(const RenderOptions& r, const Image& img, const Volume& vol) {
   if (!r.preset.empty()) return preset_window(r.preset);
   Window w;
-  if (!r.window.empty())
+  if (!r.window.empty()) {
     parse_window(r.window, w.center, w.width);
-  else
+  } else {
     w = default_window(img, Mode::Mip, RawRange{vol.min_raw, vol.max_raw});
+    std::ostringstream o;
+    o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
+    std::cerr << o.str();
+  }
   return w;
 }
 
