@@ -64,8 +64,8 @@ TEST(Modes, NamesRoundTrip) {
 }
 
 TEST(Modes, MeanRoundsHalfAwayFromZero) {
-  const RawRange i16{0, 65535, 32768};
-  auto mean = [&](std::initializer_list<int32_t> values, const RawRange& r) {
+  const VolumeRange i16{0, 65535, 32768};
+  auto mean = [&](std::initializer_list<int32_t> values, const VolumeRange& r) {
     SumCount a;
     for (int32_t v : values) MeanReducer::add(a, uint16_t(v + r.bias));
     return int32_t(MeanReducer::finish(a, r)) - r.bias;
@@ -75,8 +75,8 @@ TEST(Modes, MeanRoundsHalfAwayFromZero) {
   EXPECT_EQ(mean({-1, 0, 0}, i16), 0);
   EXPECT_EQ(mean({-1, -1, 0}, i16), -1);
   EXPECT_EQ(mean({-1000, 1000}, i16), 0);
-  EXPECT_EQ(mean({65535, 65534}, RawRange{0, 65535, 0}), 65535);
-  EXPECT_EQ(MeanReducer::finish(SumCount{}, RawRange{7, 9, 0}), 7);  // no sample: the volume's minimum
+  EXPECT_EQ(mean({65535, 65534}, VolumeRange{0, 65535, 0}), 65535);
+  EXPECT_EQ(MeanReducer::finish(SumCount{}, VolumeRange{7, 9, 0}), 7);  // no sample: the volume's minimum
 }
 
 TEST(Modes, ThinSlabIsThePlanesResample) {

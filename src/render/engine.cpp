@@ -278,7 +278,7 @@ struct Traversal {
   bool skip;
   bool simd;
   bool column;  // image columns run along z with fixed u: ColumnJob path, on an image stored by columns
-  RawRange range;
+  VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip;
 

@@ -19,7 +19,7 @@ namespace mipcast {
 enum class Op { Max, Min, Sum };
 
 /// The raw (biased) range of the volume, which `finish` needs.
-struct RawRange {
+struct VolumeRange {
   uint16_t min = 0, max = 0;
   int32_t bias = 0;  // raw = value + bias
 };
@@ -43,8 +43,8 @@ struct ExtremumReducer {
   /// Whether samples within `bound` can change accumulator a.
   static bool may_change(uint16_t bound, Acc a) { return kMax ? bound > a : bound < a; }
   /// The accumulator at which no block can change the final pixel any more (the value `finish` gives no sample).
-  static Acc settled(const RawRange& r) { return kMax ? r.min : r.max; }
-  static uint16_t finish(Acc a, const RawRange& r) { return better(a, settled(r)); }
+  static Acc settled(const VolumeRange& r) { return kMax ? r.min : r.max; }
+  static uint16_t finish(Acc a, const VolumeRange& r) { return better(a, settled(r)); }
 };
 using MaxReducer = ExtremumReducer<Op::Max>;
 using MinReducer = ExtremumReducer<Op::Min>;
@@ -72,7 +72,7 @@ struct MeanReducer {
     a.sum += b.sum;
     a.count += b.count;
   }
-  static uint16_t finish(const Acc& a, const RawRange& r) {
+  static uint16_t finish(const Acc& a, const VolumeRange& r) {
     if (a.count == 0) return r.min;
     // Mean of the values (raw - bias), rounded half away from zero, then back to raw.
     const int64_t n = int64_t(a.count), s = int64_t(a.sum) - int64_t(r.bias) * n;

@@ -23,7 +23,7 @@ namespace {
 template <class R>
 Image render_with(const Volume& vol, const ViewSetup& view) {
   Image img = blank_image(vol, view.width, view.height);
-  const RawRange range{vol.min_raw, vol.max_raw, vol.bias()};
+  const VolumeRange range{vol.min_raw, vol.max_raw, vol.bias()};
   const int m = view.m, qu = view.q[0], qv = view.q[1];
   for (int r = 0; r < view.height; ++r) {
     for (int c = 0; c < view.width; ++c) {
