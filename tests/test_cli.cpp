@@ -2,9 +2,12 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
+#include "mipcast/geometry.hpp"
+#include "mipcast/reference.hpp"
 #include "sample_files.hpp"
 #include "test_util.hpp"
 
@@ -72,6 +75,63 @@ TEST_F(Cli, RenderWritesPngAndValues) {
   png.read(sig, 8);
   EXPECT_EQ(std::string(sig + 1, 3), "PNG");
   EXPECT_EQ(fs::file_size(dir / "a.npy"), 128u + 40 * 30 * 2);
+}
+
+TEST_F(Cli, RenderModesSlabsAndCropsMatchTheLibrary) {
+  // The command's exact values against the reference renderer with the same view.
+  const mipcast::Volume v = mipcast::make_phantom({40, 36, 30});
+  struct Case {
+    std::string args;
+    mipcast::ViewParams p;
+  };
+  std::vector<Case> cases(4);
+  for (auto& c : cases) {
+    c.p.azimuth = 25;
+    c.p.elevation = -15;
+    c.p.width = 33;
+    c.p.height = 29;
+  }
+  cases[0].args = "--mode minip --zoom 1.5";
+  cases[0].p.mode = mipcast::Mode::MinIp;
+  cases[0].p.zoom = 1.5;
+  cases[1].args = "--mode aip --slab 12 --slab-offset -3 --zoom 1";
+  cases[1].p.mode = mipcast::Mode::Aip;
+  cases[1].p.slab = 12;
+  cases[1].p.slab_offset = -3;
+  cases[2].args = "--crop 3,30,0,35,10,25 --zoom 1";
+  cases[2].p.crop = true;
+  cases[2].p.crop_box.lo = {3, 0, 10};
+  cases[2].p.crop_box.hi = {30, 35, 25};
+  cases[3].args = "";  // render's default zoom: fit
+  cases[3].p.zoom_fit = true;
+  for (const Case& c : cases) {
+    const fs::path npy = dir / "v.npy";
+    const RunResult r = run("render phantom:40x36x30 --azimuth 25 --elevation -15 --size 33x29 " + c.args + " -o " +
+                                (dir / "a.png").string() + " --values " + npy.string(),
+                            dir);
+    ASSERT_EQ(r.status, 0) << c.args << "\n" << r.err;
+    std::ifstream in(npy, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    const mipcast::Image ref = mipcast::render_reference(v, mipcast::make_view(v.dims, v.spacing, c.p));
+    ASSERT_EQ(bytes.size(), 128 + ref.raw.size() * 2) << c.args;
+    for (size_t i = 0; i < ref.raw.size(); ++i) {
+      int16_t got;
+      std::memcpy(&got, bytes.data() + 128 + 2 * i, 2);
+      ASSERT_EQ(got, int32_t(ref.raw[i]) - 32768) << c.args << " pixel " << i;
+    }
+  }
+}
+
+TEST_F(Cli, BadModeSlabAndCropOptions) {
+  expect_failure("render phantom:16 --mode max", "--mode: unknown mode 'max'");
+  expect_failure("render phantom:16 --slab -5", "--slab");
+  expect_failure("render phantom:16 --slab-offset 4", "--slab-offset: needs --slab");
+  expect_failure("render phantom:16 --crop 1,2,3", "--crop: expected X0,X1,Y0,Y1,Z0,Z1");
+  expect_failure("render phantom:16 --crop 1,2,3,4,5,x", "--crop");
+  expect_failure("render phantom:16 --crop 5,2,0,4,0,4", "--crop: X0 must not exceed X1");
+  expect_failure("render phantom:16 --crop 0,15,0,16,0,4", "--crop: Y1 = 16 is outside the volume (indices 0..15)");
+  expect_failure("rotate phantom:16 --frames 2 --crop 0,15,0,15,0,99", "--crop: Z1 = 99");
+  expect_failure("render phantom:16 --zoom wide", "--zoom");
 }
 
 TEST_F(Cli, InfoDescribesVolume) {

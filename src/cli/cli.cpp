@@ -37,12 +37,18 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   if (with_azimuth) app->add_option("--azimuth", r.azimuth, "Azimuth in degrees (rotation about z)");
   app->add_option("--elevation", r.elevation, "Elevation in degrees (-90: axial view from the feet)");
   app->add_option("--size", r.size, "Image size WxH (default: the largest volume dimension, square)");
-  auto* zoom = app->add_option("--zoom", r.zoom, "Zoom factor (1: the volume's diagonal fills the image)");
+  auto* zoom = app->add_option("--zoom", r.zoom,
+                               "Zoom factor (1: the volume's diagonal fills the image), or 'fit': the volume's "
+                               "projection for this view fills it (default: fit for render, 1 for rotate)");
   app->add_option("--pixel-size", r.pixel_size, "Pixel size in mm (instead of --zoom)")->excludes(zoom);
   auto* window = app->add_option("--window", r.window,
                                  "Display window CENTER,WIDTH in physical units (default: from the image's values, "
                                  "no-sample and padding pixels left out)");
   app->add_option("--preset", r.preset, "Display window preset in HU: " + window_preset_names())->excludes(window);
+  app->add_option("--mode", r.mode, "Projection: mip (default), minip (minimum), aip (average)");
+  app->add_option("--slab", r.slab, "Thick slab: only samples within THICKNESS/2 mm of the centre plane count");
+  app->add_option("--slab-offset", r.slab_offset, "Slab centre plane: mm from the volume centre along the view");
+  app->add_option("--crop", r.crop, "Crop box X0,X1,Y0,Y1,Z0,Z1 in voxel indices (inclusive): only samples inside");
   add_engine(app, r);
 }
 

@@ -107,16 +107,6 @@ Loaded load(const InputOptions& in) {
   return l;
 }
 
-ViewParams view_params(const RenderOptions& r) {
-  ViewParams p;
-  p.azimuth = r.azimuth;
-  p.elevation = r.elevation;
-  p.zoom = r.zoom;
-  p.pixel_size = r.pixel_size;
-  if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  return p;
-}
-
 void check_output_dir(const std::string& path) {
   fs::path dir = fs::path(path).parent_path();
   if (dir.empty()) dir = ".";
@@ -139,7 +129,7 @@ Window display_window(const RenderOptions& r, const Image& img, const Volume& vo
   if (!r.window.empty()) {
     parse_window(r.window, w.center, w.width);
   } else {
-    w = default_window(img, Mode::Mip, RawRange{vol.min_raw, vol.max_raw});
+    w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
     std::ostringstream o;
     o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
     std::cerr << o.str();
@@ -202,18 +192,29 @@ double peak_rss_mb() {
   return 0;
 }
 
+/// The crop box of p against the volume's dims (the library's check, with the option named).
+void check_crop(const ViewParams& p, const Volume& v) {
+  if (!p.crop) return;
+  for (int a = 0; a < 3; ++a)
+    if (p.crop_box.hi[a] > v.dims[a] - 1)
+      throw Error("--crop: " + std::string(1, "XYZ"[a]) + "1 = " + std::to_string(p.crop_box.hi[a]) +
+                  " is outside the volume (indices 0.." + std::to_string(v.dims[a] - 1) + ")");
+}
+
 /// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
 ViewSetup rotation_view(const Volume& vol, ViewParams p, int i, int frames) {
   p.azimuth = 360.0 * i / frames;
+  check_crop(p, vol);
   return make_view(vol.dims, vol.spacing, p);
 }
 
 int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
   const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
+  const ViewParams p = view_params(r);
+  rotation_view(vol, p, 0, frames);  // the view's errors before anything is written
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
-  const ViewParams p = view_params(r);
   const auto engine = make_engine(vol, engine_options(r));
   std::optional<Window> window;
   Timing t;
@@ -286,6 +287,40 @@ void parse_window(const std::string& s, double& center, double& width) {
   center = parse_number("--window", parts[0]);
   width = parse_number("--window", parts[1]);
   if (!(width > 0)) throw Error("--window: width must be > 0");
+}
+
+ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
+  ViewParams p;
+  p.azimuth = r.azimuth;
+  p.elevation = r.elevation;
+  if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0))
+    p.zoom_fit = true;
+  else if (!r.zoom.empty())
+    p.zoom = parse_number("--zoom", r.zoom);
+  p.pixel_size = r.pixel_size;
+  if (!r.size.empty()) parse_size(r.size, p.width, p.height);
+  try {
+    p.mode = parse_mode(r.mode);
+  } catch (const Error&) {
+    throw Error("--mode: unknown mode '" + r.mode + "' (mip, minip, aip)");
+  }
+  if (!(r.slab >= 0) || r.slab > 1e7) throw Error("--slab: thickness must be in 0..1e7 mm");
+  if (!(std::abs(r.slab_offset) <= 1e7)) throw Error("--slab-offset: must be within +-1e7 mm");
+  if (r.slab_offset != 0 && r.slab == 0) throw Error("--slab-offset: needs --slab");
+  p.slab = r.slab;
+  p.slab_offset = r.slab_offset;
+  if (!r.crop.empty()) {
+    const auto parts = split(r.crop, ',');
+    if (parts.size() != 6) throw Error("--crop: expected X0,X1,Y0,Y1,Z0,Z1, got '" + r.crop + "'");
+    p.crop = true;
+    for (int a = 0; a < 3; ++a) {
+      p.crop_box.lo[a] = parse_integer("--crop", parts[size_t(2 * a)]);
+      p.crop_box.hi[a] = parse_integer("--crop", parts[size_t(2 * a + 1)]);
+      if (p.crop_box.lo[a] > p.crop_box.hi[a])
+        throw Error("--crop: " + std::string(1, "XYZ"[a]) + "0 must not exceed " + std::string(1, "XYZ"[a]) + "1");
+    }
+  }
+  return p;
 }
 
 void check_options(const Invocation& inv) {
@@ -385,9 +420,10 @@ int cmd_info(const InputOptions& in) {
 int cmd_render(const InputOptions& in, const RenderOptions& r) {
   check_output_dir(r.output);
   if (!r.values.empty()) check_output_dir(r.values);
-  ViewParams p = view_params(r);
+  ViewParams p = view_params(r, true);
   const EngineOptions eo = engine_options(r);
   Loaded l = load(in);
+  check_crop(p, l.volume);
   const ViewSetup view = make_view(l.volume.dims, l.volume.spacing, p);
   const auto engine = make_engine(l.volume, eo);
   const auto t0 = std::chrono::steady_clock::now();
@@ -552,19 +588,22 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
   const Loaded l = load(in);
   const double load_s = seconds_since(t_load);
   const Volume& vol = l.volume;
+  check_crop(p, vol);
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();
   std::cout << "mipcast bench: " << in.inputs.front() << " " << vol.dims[0] << "x" << vol.dims[1] << "x" << vol.dims[2]
             << " at " << first.width << "x" << first.height << ", " << frames
-            << " frames of a rotation about z (elevation " << p.elevation << "), SIMD " << simd_target() << ", block "
-            << base.block << ", " << threads << " thread(s) for parallel\n";
+            << " frames of a rotation about z (elevation " << p.elevation << "), mode " << mode_name(p.mode)
+            << (p.slab > 0 ? ", slab " + std::to_string(p.slab) + " mm" : "") << (p.crop ? ", cropped" : "")
+            << ", SIMD " << simd_target() << ", block " << base.block << ", " << threads << " thread(s) for parallel\n";
   std::cout << std::fixed << std::setprecision(2) << "load " << load_s * 1e3 << " ms (" << vol.voxel_count() * 2 / 1e6
             << " MB of 16-bit voxels); times below are per frame, render only\n";
   std::ostringstream js;
   js << std::fixed << std::setprecision(3);
   js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
      << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
-     << ", \"simd\": \"" << simd_target() << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
+     << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd_target()
+     << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
   auto timing_json = [](const Timing& t) {
     std::ostringstream o;
     o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3

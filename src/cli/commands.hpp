@@ -18,7 +18,11 @@ struct InputOptions {
 };
 
 struct RenderOptions {
-  double azimuth = 0, elevation = 0, zoom = 1, pixel_size = 0;
+  double azimuth = 0, elevation = 0, pixel_size = 0;
+  std::string zoom;  // a factor, or "fit" (default: fit for render, 1 for rotate and bench)
+  std::string mode = "mip";
+  double slab = 0, slab_offset = 0;  // mm
+  std::string crop;                  // X0,X1,Y0,Y1,Z0,Z1 voxel indices, inclusive
   std::string size, window, output, values;
   std::string preset;  // --preset: a named CT window (excludes --window)
   std::string engine = "parallel";
@@ -54,5 +58,7 @@ std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);
 std::array<double, 3> parse_double3(const std::string& opt, const std::string& s);
 void parse_size(const std::string& s, int& w, int& h);
 void parse_window(const std::string& s, double& center, double& width);
+/// The view options of `r` (zoom "fit" where r.zoom is empty and `fit_by_default`); throws Error naming the option.
+ViewParams view_params(const RenderOptions& r, bool fit_by_default = false);
 
 }  // namespace mipcast::cli
