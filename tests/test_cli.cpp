@@ -84,7 +84,7 @@ TEST_F(Cli, RenderModesSlabsAndCropsMatchTheLibrary) {
     std::string args;
     mipcast::ViewParams p;
   };
-  std::vector<Case> cases(4);
+  std::vector<Case> cases(5);
   for (auto& c : cases) {
     c.p.azimuth = 25;
     c.p.elevation = -15;
@@ -104,6 +104,10 @@ TEST_F(Cli, RenderModesSlabsAndCropsMatchTheLibrary) {
   cases[2].p.crop_box.hi = {30, 35, 25};
   cases[3].args = "";  // render's default zoom: fit
   cases[3].p.zoom_fit = true;
+  cases[4].args = "--perspective 35 --distance 80 --mode mip --slab 20";
+  cases[4].p.perspective = 35;
+  cases[4].p.distance = 80;
+  cases[4].p.slab = 20;
   for (const Case& c : cases) {
     const fs::path npy = dir / "v.npy";
     const RunResult r = run("render phantom:40x36x30 --azimuth 25 --elevation -15 --size 33x29 " + c.args + " -o " +
@@ -132,6 +136,9 @@ TEST_F(Cli, BadModeSlabAndCropOptions) {
   expect_failure("render phantom:16 --crop 0,15,0,16,0,4", "--crop: Y1 = 16 is outside the volume (indices 0..15)");
   expect_failure("rotate phantom:16 --frames 2 --crop 0,15,0,15,0,99", "--crop: Z1 = 99");
   expect_failure("render phantom:16 --zoom wide", "--zoom");
+  expect_failure("render phantom:16 --perspective 200", "--perspective");
+  expect_failure("render phantom:16 --distance 100", "--distance: needs --perspective");
+  expect_failure("render phantom:16 --perspective 40 --zoom fit", "--zoom fit: not with --perspective");
 }
 
 TEST_F(Cli, InfoDescribesVolume) {

@@ -2,6 +2,7 @@
 // renderer bit for bit over random views with random slabs and crops.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "mipcast/engine.hpp"
@@ -143,6 +144,47 @@ TEST(Modes, AipOfRampAlongTheRayIsItsMean) {
     for (uint16_t px : img.raw) ASSERT_EQ(px, 117);
 }
 
+TEST(Modes, DistantNarrowPerspectiveApproachesParallel) {
+  const Volume v = make_phantom({40, 34, 28}, {0.9, 1.0, 1.3});
+  for (Mode mode : kModes) {
+    ViewParams par;
+    par.mode = mode;
+    par.azimuth = 37;
+    par.elevation = 21;
+    par.width = 60;
+    par.height = 50;
+    const ViewSetup pv = make_view(v.dims, v.spacing, par);
+    ViewParams per = par;
+    per.distance = 1e6;  // mm; the field of view that gives the parallel pixel size at the centre
+    per.perspective = 2 * std::atan(pv.pixel * 60 / 2 / per.distance) * 180 / M_PI;
+    const Image a = render_reference(v, pv), b = render_reference(v, make_view(v.dims, v.spacing, per));
+    size_t far = 0;
+    for (size_t i = 0; i < a.raw.size(); ++i) far += std::abs(int(a.raw[i]) - int(b.raw[i])) > 1;
+    EXPECT_LE(far, a.raw.size() / 200) << mode_name(mode);  // rays at the box's edges may gain or lose a sample
+    expect_same(Engine(v, {EngineLevel::Parallel, 8, 2}).render(make_view(v.dims, v.spacing, per)), b, mode_name(mode));
+  }
+}
+
+TEST(Modes, PerspectiveEyeInsideTheVolumeSeesOnlyAhead) {
+  // A ramp along y seen from inside: the eye at y = 0 (the centre) looking toward +y sees only values ahead.
+  const Volume v = filled({15, 21, 15}, ValueType::U16, [](int64_t, int64_t j, int64_t) { return int32_t(10 * j); });
+  ViewParams p;
+  p.perspective = 60;
+  p.distance = 1e-3;
+  p.width = p.height = 9;
+  for (Mode mode : {Mode::MinIp, Mode::Mip}) {
+    p.mode = mode;
+    const ViewSetup view = make_view(v.dims, v.spacing, p);
+    for (const Image& img : render_everywhere(v, view)) {
+      // The central ray runs along +y from j = 10: its MinIP is j = 10 (100), its MIP j = 20 (200).
+      EXPECT_EQ(img.raw[4 * 9 + 4], mode == Mode::MinIp ? 100 : 200);
+      if (mode == Mode::MinIp) {
+        for (uint16_t px : img.raw) EXPECT_GE(px, 100);
+      }
+    }
+  }
+}
+
 TEST(Modes, CropAndSlabParametersAreChecked) {
   const std::array<int64_t, 3> dims{10, 10, 10};
   ViewParams p;
@@ -195,6 +237,10 @@ std::vector<ViewParams> random_views(const std::array<int64_t, 3>& dims, const s
     p.zoom = zoom(rng);
     p.width = size(rng);
     p.height = size(rng);
+    if (unit(rng) < 0.3) {  // perspective: default distance, or an eye anywhere from inside the volume to far out
+      p.perspective = 5 + 95 * unit(rng);
+      if (unit(rng) < 0.5) p.distance = diag / 2 * (0.3 + 2.7 * unit(rng));
+    }
     if (unit(rng) < 0.5) {
       p.slab = unit(rng) * diag * 0.6;
       p.slab_offset = (unit(rng) - 0.5) * diag * 0.6;
@@ -217,6 +263,7 @@ std::string describe(const ViewParams& p) {
   std::ostringstream o;
   o << mode_name(p.mode) << " az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom << " size " << p.width
     << "x" << p.height << " slab " << p.slab << "@" << p.slab_offset;
+  if (p.perspective > 0) o << " perspective " << p.perspective << " distance " << p.distance;
   if (p.crop)
     o << " crop " << p.crop_box.lo[0] << ".." << p.crop_box.hi[0] << "," << p.crop_box.lo[1] << ".." << p.crop_box.hi[1]
       << "," << p.crop_box.lo[2] << ".." << p.crop_box.hi[2];

@@ -28,6 +28,8 @@ struct ViewParams {
   IndexBox crop_box;
   double slab = 0.0;         // mm; > 0: only samples within +-slab/2 of the plane through the centre (+ offset) count
   double slab_offset = 0.0;  // mm along the view direction f
+  double perspective = 0.0;  // degrees: > 0 is a perspective camera with this field of view (across max(W, H))
+  double distance = 0.0;     // mm from the volume centre to the eye (0: the bounding sphere fills the view)
 };
 
 /// Camera basis: right r, up u, forward f (unit vectors in the volume's physical frame).
@@ -61,6 +63,29 @@ struct Clip {
   void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const;
 };
 
+/// One pixel's ray in index space: on plane index_m = k (k_lo <= k <= k_hi) the continuous in-plane index along
+/// q[s] is P_s(k) = E[s] + k D[s] in fixed point; the sample exists when lo[s] <= P_s <= hi[s], and, where set,
+/// the slab distance S(k) = slab_e + k slab_d lies in [slab_lo, slab_hi] and (perspective) the distance from the
+/// eye along the ray F(k) = front_e + k front_d is >= 0.
+struct Ray {
+  bool empty = false;  // no sample at all (a perspective ray whose positions would not fit in fixed point)
+  int m = 0, q[2] = {0, 1};
+  int64_t E[2] = {0, 0}, D[2] = {0, 0};
+  int64_t k_lo = 0, k_hi = -1, lo[2] = {0, 0}, hi[2] = {0, 0};
+  bool has_slab = false, has_front = false;
+  int64_t slab_e = 0, slab_d = 0, slab_lo = 0, slab_hi = 0;
+  int64_t front_e = 0, front_d = 0;
+  int64_t pos(int s, int64_t k) const { return E[s] + k * D[s]; }
+  bool exists(int64_t k) const {
+    if (empty || k < k_lo || k > k_hi) return false;
+    for (int s = 0; s < 2; ++s)
+      if (pos(s, k) < lo[s] || pos(s, k) > hi[s]) return false;
+    if (has_slab && (slab_e + k * slab_d < slab_lo || slab_e + k * slab_d > slab_hi)) return false;
+    if (has_front && front_e + k * front_d < 0) return false;
+    return true;
+  }
+};
+
 /// Everything an engine needs to sample one view; it also says which samples exist. For pixel (c, r) and
 /// plane index_m = k, the continuous index along in-plane axis q[s] is P_s(c, r, k) = E[s] + c Ec[s] + r Er[s]
 /// + k D[s] in fixed point (docs/geometry.md). Sample (c, r, k) exists when
@@ -83,7 +108,18 @@ struct ViewSetup {
   Linear S;  // distance along f from the slab's centre plane, mm in fixed point
   int64_t slab_lo = 0, slab_hi = 0;
 
+  // Perspective camera (docs/geometry.md): each ray has its own direction and principal axis; the linear
+  // coefficients above then describe nothing, and engines ask ray(c, r).
+  bool perspective = false;
+  Vec3 eye{};               // mm, volume frame
+  double eye_distance = 0;  // mm from the centre
+  double tan_pixel = 0;     // image-plane step per pixel at unit distance
+  std::array<int64_t, 3> dims{};
+  Vec3 spacing{}, C{};  // voxel spacing, and the centre offset of docs/geometry.md
+
   int64_t pos(int s, int64_t c, int64_t r, int64_t k) const { return E[s] + c * Ec[s] + r * Er[s] + k * D[s]; }
+  /// The ray of pixel (c, r), for every camera (for a parallel view, from the linear coefficients above).
+  Ray ray(int c, int r) const;
   /// Whether sample (c, r, k) exists (the plain definition; engines clip ranges with ray_range).
   bool exists(int64_t c, int64_t r, int64_t k) const {
     if (k < k_lo || k > k_hi) return false;

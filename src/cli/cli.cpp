@@ -49,6 +49,9 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   app->add_option("--slab", r.slab, "Thick slab: only samples within THICKNESS/2 mm of the centre plane count");
   app->add_option("--slab-offset", r.slab_offset, "Slab centre plane: mm from the volume centre along the view");
   app->add_option("--crop", r.crop, "Crop box X0,X1,Y0,Y1,Z0,Z1 in voxel indices (inclusive): only samples inside");
+  app->add_option("--perspective", r.perspective, "Perspective camera with this field of view in degrees");
+  app->add_option("--distance", r.distance,
+                  "Perspective: eye distance from the volume centre in mm (default: the volume fills the view)");
   add_engine(app, r);
 }
 

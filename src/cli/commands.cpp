@@ -293,7 +293,15 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
   ViewParams p;
   p.azimuth = r.azimuth;
   p.elevation = r.elevation;
-  if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0))
+  if (!(r.perspective >= 0 && r.perspective <= 170))
+    throw Error("--perspective: field of view must be in 0..170 degrees");
+  if (!(r.distance >= 0 && r.distance <= 1e7)) throw Error("--distance: must be in 0..1e7 mm");
+  if (r.distance > 0 && r.perspective == 0) throw Error("--distance: needs --perspective");
+  if (r.perspective > 0 && r.zoom == "fit") throw Error("--zoom fit: not with --perspective (use a zoom factor)");
+  if (r.perspective > 0 && r.pixel_size > 0) throw Error("--pixel-size: not with --perspective (use --zoom)");
+  p.perspective = r.perspective;
+  p.distance = r.distance;
+  if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0 && r.perspective == 0))
     p.zoom_fit = true;
   else if (!r.zoom.empty())
     p.zoom = parse_number("--zoom", r.zoom);

@@ -21,8 +21,9 @@ struct RenderOptions {
   double azimuth = 0, elevation = 0, pixel_size = 0;
   std::string zoom;  // a factor, or "fit" (default: fit for render, 1 for rotate and bench)
   std::string mode = "mip";
-  double slab = 0, slab_offset = 0;  // mm
-  std::string crop;                  // X0,X1,Y0,Y1,Z0,Z1 voxel indices, inclusive
+  double slab = 0, slab_offset = 0;      // mm
+  std::string crop;                      // X0,X1,Y0,Y1,Z0,Z1 voxel indices, inclusive
+  double perspective = 0, distance = 0;  // field of view in degrees (0: parallel), eye distance in mm
   std::string size, window, output, values;
   std::string preset;  // --preset: a named CT window (excludes --window)
   std::string engine = "parallel";

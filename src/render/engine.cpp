@@ -310,65 +310,92 @@ struct Traversal {
 
   const uint16_t* block(size_t b) const { return bv.data.data() + b * bv.block_elems; }
 
-  // Where block b's samples lie: its planes k_lo..k_hi, in-plane fixed-point bounds lo..hi (all within the
-  // view's sample set), and its pixel footprint c0..c1, r0..r1 (empty: c0 > c1).
+  // Where block b's samples lie: along each axis its planes pk_lo..pk_hi and its in-plane fixed-point bounds
+  // plo..phi (all within the view's sample set); for the view's principal axis m and in-plane axes q, k_lo..k_hi
+  // and lo..hi; and its pixel footprint c0..c1, r0..r1 (empty: c0 > c1).
   struct Place {
     int64_t o[3];
+    int64_t pk_lo[3], pk_hi[3], plo[3], phi[3];
     int64_t k_lo, k_hi, lo[2], hi[2];
     int c0, c1, r0, r1;
   };
   Place place(size_t b) const {
     Place p;
+    p.c0 = 0, p.c1 = -1, p.r0 = 0, p.r1 = -1;
     const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
                            int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
     int64_t box_lo[3], box_hi[3];  // the voxels this block's samples may touch, within the view's box
     for (int a = 0; a < 3; ++a) {
       p.o[a] = bi[a] * bv.B;
       // The last block along an axis also owns the volume's last voxel plane.
-      const int64_t top = bi[a] == bv.nblocks[a] - 1 ? bv.dims[a] - 1 : p.o[a] + bv.B;
+      const bool last = bi[a] == bv.nblocks[a] - 1;
+      const int64_t top = last ? bv.dims[a] - 1 : p.o[a] + bv.B;
       box_lo[a] = std::max(p.o[a], view.box.lo[a]);
       box_hi[a] = std::min(top, view.box.hi[a]);
+      if (box_lo[a] > box_hi[a]) return p;
+      p.pk_lo[a] = box_lo[a];
+      p.pk_hi[a] = std::min(last ? bv.dims[a] - 1 : p.o[a] + bv.B - 1, view.box.hi[a]);
+      p.plo[a] = box_lo[a] << kFracBits;
+      p.phi[a] = std::min(last ? (bv.dims[a] - 1) << kFracBits : ((p.o[a] + bv.B) << kFracBits) - 1,
+                          view.box.hi[a] << kFracBits);
     }
-    p.c0 = 0, p.c1 = -1, p.r0 = 0, p.r1 = -1;
-    const int m = view.m;
-    p.k_lo = std::max(p.o[m], view.k_lo);
-    p.k_hi = std::min(bi[m] == bv.nblocks[m] - 1 ? bv.dims[m] - 1 : p.o[m] + bv.B - 1, view.k_hi);
-    if (p.k_lo > p.k_hi) return p;
-    for (int s = 0; s < 2; ++s) {
-      const int q = view.q[s];
-      p.lo[s] = std::max(p.o[q] << kFracBits, view.lo[s]);
-      p.hi[s] = std::min(
-          bi[q] == bv.nblocks[q] - 1 ? (bv.dims[q] - 1) << kFracBits : ((p.o[q] + bv.B) << kFracBits) - 1, view.hi[s]);
-      if (p.lo[s] > p.hi[s]) return p;
+    if (!view.perspective) {
+      p.k_lo = p.pk_lo[view.m];
+      p.k_hi = p.pk_hi[view.m];
+      if (p.k_lo > p.k_hi) return p;
+      for (int s = 0; s < 2; ++s) {
+        p.lo[s] = p.plo[view.q[s]];
+        p.hi[s] = p.phi[view.q[s]];
+        if (p.lo[s] > p.hi[s]) return p;
+      }
     }
-    // Footprint: the corners of the block's part of the box projected onto the image, widened by a pixel.
-    double cmin = 1e300, cmax = -1e300, rmin = 1e300, rmax = -1e300;
+    // Footprint: the corners of the block's part of the box projected onto the image, widened by a pixel (for a
+    // perspective camera, the whole image when a corner is not in front of the eye).
+    double cmin = 1e300, cmax = -1e300, rmin = 1e300, rmax = -1e300, fmin = 1e300, fmax = -1e300;
+    bool behind = false;  // a corner not in front of the eye
     for (int corner = 0; corner < 8; ++corner) {
-      double A = 0, Bu = 0;
+      double A = 0, Bu = 0, F = 0;
       for (int a = 0; a < 3; ++a) {
         const double X = double((corner >> a) & 1 ? box_hi[a] : box_lo[a]) * spacing[a] - C[a];
         A += X * view.cam.r[a];
         Bu += X * view.cam.u[a];
+        F += X * view.cam.f[a];
       }
-      const double c = A / view.pixel + view.width / 2.0 - 0.5, r = view.height / 2.0 - 0.5 - Bu / view.pixel;
+      fmin = std::min(fmin, F);
+      fmax = std::max(fmax, F);
+      double scale = 1 / view.pixel;
+      if (view.perspective) {
+        const double depth = F + view.eye_distance;
+        if (depth <= 1e-6 * view.eye_distance) behind = true;
+        scale = 1 / (std::max(depth, 1e-6 * view.eye_distance) * view.tan_pixel);
+      }
+      const double c = A * scale + view.width / 2.0 - 0.5, r = view.height / 2.0 - 0.5 - Bu * scale;
       cmin = std::min(cmin, c);
       cmax = std::max(cmax, c);
       rmin = std::min(rmin, r);
       rmax = std::max(rmax, r);
     }
-    p.c0 = int(std::max(0.0, std::floor(cmin) - 1));
-    p.c1 = int(std::min(view.width - 1.0, std::ceil(cmax) + 1));
-    p.r0 = int(std::max(0.0, std::floor(rmin) - 1));
-    p.r1 = int(std::min(view.height - 1.0, std::ceil(rmax) + 1));
+    if (behind) cmin = rmin = -1e300, cmax = rmax = 1e300;
+    p.c0 = int(std::clamp(std::floor(cmin) - 1, 0.0, double(view.width)));
+    p.c1 = int(std::clamp(std::ceil(cmax) + 1, -1.0, view.width - 1.0));
+    p.r0 = int(std::clamp(std::floor(rmin) - 1, 0.0, double(view.height)));
+    p.r1 = int(std::clamp(std::ceil(rmax) + 1, -1.0, view.height - 1.0));
     if (view.has_slab && p.c0 <= p.c1 && p.r0 <= p.r1) {
-      // The slab distance is linear in (c, r, k): its exact extremes over the footprint and planes are at corners.
-      int64_t smin = INT64_MAX, smax = INT64_MIN;
-      for (int corner = 0; corner < 8; ++corner) {
-        const int64_t d = view.S.at(corner & 1 ? p.c1 : p.c0, corner & 2 ? p.r1 : p.r0, corner & 4 ? p.k_hi : p.k_lo);
-        smin = std::min(smin, d);
-        smax = std::max(smax, d);
+      if (!view.perspective) {
+        // The slab distance is linear in (c, r, k): its exact extremes over the footprint and planes are at corners.
+        int64_t smin = INT64_MAX, smax = INT64_MIN;
+        for (int corner = 0; corner < 8; ++corner) {
+          const int64_t d = view.S.at(corner & 1 ? p.c1 : p.c0, corner & 2 ? p.r1 : p.r0, corner & 4 ? p.k_hi : p.k_lo);
+          smin = std::min(smin, d);
+          smax = std::max(smax, d);
+        }
+        if (smax < view.slab_lo || smin > view.slab_hi) p.c1 = p.c0 - 1;
+      } else {
+        // The samples lie in the block's box, whose distances along f span fmin..fmax (a margin for rounding).
+        const double margin = 1e-6 * (view.eye_distance + 1), lo = std::ldexp(double(view.slab_lo), -kFracBits),
+                     hi = std::ldexp(double(view.slab_hi), -kFracBits);
+        if (fmax < lo - margin || fmin > hi + margin) p.c1 = p.c0 - 1;
       }
-      if (smax < view.slab_lo || smin > view.slab_hi) p.c1 = p.c0 - 1;
     }
     return p;
   }
@@ -452,6 +479,51 @@ struct Traversal {
     }
   }
 
+  // f(c, r, accumulator) for every pixel of the footprint whose accumulator samples within `bound` may change,
+  // prefetching the next block as it goes.
+  template <class F>
+  void for_each_ray(const Place& pl, uint16_t bound, std::vector<Acc>& img, Prefetcher& pf, const F& f) const {
+    const size_t rays = size_t(pl.r1 - pl.r0 + 1) * size_t(pl.c1 - pl.c0 + 1);
+    const size_t lines_per_ray = pf.remaining() / rays + 1;
+    for (int r = pl.r0; r <= pl.r1; ++r) {
+      Acc* row = img.data() + pix(r, 0);
+      for (int c = pl.c0; c <= pl.c1; ++c) {
+        pf.step(lines_per_ray);
+        if constexpr (R::kSkips)
+          if (skip && !R::may_change(bound, row[c])) continue;
+        f(c, r, row[c]);
+      }
+    }
+  }
+
+  // The perspective path: each pixel's own ray (its principal axis, positions, slab and eye constraint) through
+  // the block.
+  void cast_rays(const Place& pl, const uint16_t* blk, const int32_t* stride, uint16_t bound, std::vector<Acc>& img,
+                 Prefetcher& pf) const {
+    Segment seg;
+    seg.block = blk;
+    for_each_ray(pl, bound, img, pf, [&](int c, int r, Acc& px) {
+      const Ray ray = view.ray(c, r);
+      if (ray.empty) return;
+      const int m = ray.m;
+      int64_t ka = pl.pk_lo[m], kb = pl.pk_hi[m];
+      for (int s = 0; s < 2; ++s) Clip(ray.D[s])(ray.E[s], pl.plo[ray.q[s]], pl.phi[ray.q[s]], ka, kb);
+      if (ray.has_slab) Clip(ray.slab_d)(ray.slab_e, ray.slab_lo, ray.slab_hi, ka, kb);
+      Clip(ray.front_d)(ray.front_e, 0, int64_t(1) << 61, ka, kb);
+      if (ka > kb) return;
+      seg.su = stride[ray.q[0]];
+      seg.sv = stride[ray.q[1]];
+      seg.sm = stride[m];
+      for (int s = 0; s < 2; ++s) {
+        seg.d[s] = ray.D[s];
+        seg.p0[s] = ray.pos(s, ka) - (pl.o[ray.q[s]] << kFracBits);
+      }
+      seg.k0 = int32_t(ka - pl.o[m]);
+      seg.count = int32_t(kb - ka + 1);
+      R::merge(px, cast_segment<R>(seg, simd));
+    });
+  }
+
   // Casts every ray of the image through block b into img, prefetching with pf as it goes.
   void cast_block(size_t b, std::vector<Acc>& img, Prefetcher& pf) const {
     const Place pl = place(b);
@@ -462,6 +534,7 @@ struct Traversal {
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
     const uint16_t* blk = block(b);
     if (column) return cast_columns(pl, blk, stride, bound, img, pf);
+    if (view.perspective) return cast_rays(pl, blk, stride, bound, img, pf);
     const int m = view.m;
     const int64_t base_lo[2] = {pl.o[view.q[0]] << kFracBits, pl.o[view.q[1]] << kFracBits};
     Segment seg;
@@ -471,23 +544,15 @@ struct Traversal {
     seg.sm = stride[m];
     seg.d[0] = view.D[0];
     seg.d[1] = view.D[1];
-    const size_t rays = size_t(pl.r1 - pl.r0 + 1) * size_t(pl.c1 - pl.c0 + 1);
-    const size_t lines_per_ray = pf.remaining() / rays + 1;
-    for (int r = pl.r0; r <= pl.r1; ++r) {
-      Acc* row = img.data() + pix(r, 0);
-      for (int c = pl.c0; c <= pl.c1; ++c) {
-        pf.step(lines_per_ray);
-        if constexpr (R::kSkips)
-          if (skip && !R::may_change(bound, row[c])) continue;
-        int64_t ka = pl.k_lo, kb = pl.k_hi;
-        ray_range(c, r, pl.lo, pl.hi, ka, kb);
-        if (ka > kb) continue;
-        for (int s = 0; s < 2; ++s) seg.p0[s] = view.pos(s, c, r, ka) - base_lo[s];
-        seg.k0 = int32_t(ka - pl.o[m]);
-        seg.count = int32_t(kb - ka + 1);
-        R::merge(row[c], cast_segment<R>(seg, simd));
-      }
-    }
+    for_each_ray(pl, bound, img, pf, [&](int c, int r, Acc& px) {
+      int64_t ka = pl.k_lo, kb = pl.k_hi;
+      ray_range(c, r, pl.lo, pl.hi, ka, kb);
+      if (ka > kb) return;
+      for (int s = 0; s < 2; ++s) seg.p0[s] = view.pos(s, c, r, ka) - base_lo[s];
+      seg.k0 = int32_t(ka - pl.o[m]);
+      seg.count = int32_t(kb - ka + 1);
+      R::merge(px, cast_segment<R>(seg, simd));
+    });
   }
 };
 
@@ -518,8 +583,8 @@ struct Render {
     img.map = e.map_;
     // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z (and the slab
     // distance does not depend on the row).
-    const bool column = sc.simd && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 && view.Er[0] == 0 &&
-                        (!view.has_slab || view.S.er == 0);
+    const bool column = sc.simd && !view.perspective && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 &&
+                        view.Er[0] == 0 && (!view.has_slab || view.S.er == 0);
     const Traversal<R> t(bv, view, sc.skipping, sc.simd, column);
     const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
     const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
@@ -603,7 +668,7 @@ struct Render {
 Image Engine::render(const ViewSetup& view, int threads_now) const {
   if (threads_now < 0 || threads_now > 1024) throw Error("render: threads must be in 0..1024");
   if (!sched_.bricked) return render_reference(*plain_, view);
-  if (view.n_m != bricks_.dims[size_t(view.m)]) throw Error("render: the view was made for another volume");
+  if (view.dims != bricks_.dims) throw Error("render: the view was made for another volume");
   const int nthreads = threads_now > 0 ? threads_now : threads();
   return with_reducer(view.mode, [&](auto r) { return Render<decltype(r)>::run(*this, view, nthreads); });
 }

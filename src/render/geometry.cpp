@@ -62,6 +62,12 @@ void check_view_params(const ViewParams& p) {
   if (!std::isfinite(p.slab) || p.slab < 0 || p.slab > 1e7) throw Error("view: slab thickness must be in 0..1e7 mm");
   if (!std::isfinite(p.slab_offset) || std::abs(p.slab_offset) > 1e7)
     throw Error("view: slab offset must be within +-1e7 mm");
+  if (!std::isfinite(p.perspective) || p.perspective < 0 || p.perspective > 170)
+    throw Error("view: perspective field of view must be in 0..170 degrees");
+  if (!std::isfinite(p.distance) || p.distance < 0 || p.distance > 1e7)
+    throw Error("view: eye distance must be in 0..1e7 mm");
+  if (p.perspective > 0 && (p.pixel_size > 0 || p.zoom_fit))
+    throw Error("view: a perspective camera takes a field of view and zoom, not a pixel size or zoom to fit");
   if (p.crop)
     for (int a = 0; a < 3; ++a)
       if (p.crop_box.lo[a] < 0 || p.crop_box.lo[a] > p.crop_box.hi[a])
@@ -183,6 +189,17 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     v.slab_lo = to_fixed(p.slab_offset - p.slab / 2);
     v.slab_hi = to_fixed(p.slab_offset + p.slab / 2);
   }
+  v.dims = dims;
+  v.spacing = sp;
+  v.C = C;
+  if (p.perspective > 0) {
+    const double R = diag / 2;
+    v.perspective = true;
+    v.eye_distance = p.distance > 0 ? p.distance : std::max(R, 1e-9) / std::sin(p.perspective * M_PI / 360.0);
+    for (int a = 0; a < 3; ++a) v.eye[a] = -v.eye_distance * cam.f[a];
+    v.tan_pixel = 2 * std::tan(p.perspective * M_PI / 360.0) / (p.zoom * std::max(v.width, v.height));
+    return v;  // per-ray positions: ray(c, r)
+  }
   // Keep every fixed-point position well inside 64 bits.
   if (!(bound < 1e9)) {
     std::ostringstream msg;
@@ -190,6 +207,70 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     throw Error(msg.str());
   }
   return v;
+}
+
+Ray ViewSetup::ray(int c, int r) const {
+  Ray ray;
+  if (!perspective) {
+    ray.m = m;
+    for (int s = 0; s < 2; ++s) {
+      ray.q[s] = q[s];
+      ray.E[s] = E[s] + c * Ec[s] + r * Er[s];
+      ray.D[s] = D[s];
+    }
+    if (has_slab) {
+      ray.has_slab = true;
+      ray.slab_e = S.e + c * S.ec + r * S.er;
+      ray.slab_d = S.d;
+    }
+  } else {
+    // Direction d = f + a' r + b' u (a', b': the pixel centre on the image plane at unit distance), in index units
+    // g = d / s; principal axis and in-plane axes as for parallel views. From the eye's index e, on plane k:
+    // idx_q = e_q + (k - e_m) D_q with D_q = g_q / g_m; the distance travelled is t = (k - e_m) / g_m (|d| >= 1 mm
+    // per unit t), and the distance along f from the centre plane is t - eye_distance (d . f = 1).
+    const double a = (c + 0.5 - width / 2.0) * tan_pixel, b = (height / 2.0 - r - 0.5) * tan_pixel;
+    Vec3 g, e;
+    for (int x = 0; x < 3; ++x) {
+      g[x] = (cam.f[x] + a * cam.r[x] + b * cam.u[x]) / spacing[x];
+      e[x] = (eye[x] + C[x]) / spacing[x];
+    }
+    int mm = 0;
+    for (int x = 1; x < 3; ++x)
+      if (std::abs(g[x]) > std::abs(g[mm])) mm = x;
+    ray.m = mm;
+    ray.q[0] = mm == 0 ? 1 : 0;
+    ray.q[1] = mm == 2 ? 1 : 2;
+    const double n = double(dims[mm]);
+    double bound = 0;
+    for (int s = 0; s < 2; ++s) {
+      const double D = g[ray.q[s]] / g[mm], E = e[ray.q[s]] - e[mm] * D;
+      bound = std::max(bound, std::abs(E) + std::abs(D) * n);
+      ray.E[s] = to_fixed(E);
+      ray.D[s] = to_fixed(D);
+    }
+    const double fe = -e[mm] / g[mm], fd = 1 / g[mm];
+    if (!(bound < 1e9) || !(std::abs(fe) + std::abs(fd) * n + eye_distance < 1e8)) {
+      ray.empty = true;
+      return ray;
+    }
+    ray.has_front = true;
+    ray.front_e = to_fixed(fe);
+    ray.front_d = to_fixed(fd);
+    if (has_slab) {
+      ray.has_slab = true;
+      ray.slab_e = to_fixed(fe - eye_distance);
+      ray.slab_d = ray.front_d;
+    }
+  }
+  ray.k_lo = box.lo[ray.m];
+  ray.k_hi = box.hi[ray.m];
+  for (int s = 0; s < 2; ++s) {
+    ray.lo[s] = box.lo[ray.q[s]] << kFracBits;
+    ray.hi[s] = box.hi[ray.q[s]] << kFracBits;
+  }
+  ray.slab_lo = slab_lo;
+  ray.slab_hi = slab_hi;
+  return ray;
 }
 
 }  // namespace mipcast

@@ -19,18 +19,19 @@ Image blank_image(const Volume& v, int width, int height) {
 
 namespace {
 
-// Every plane of every pixel, each sample tested with ViewSetup::exists and reduced with R.
+// Every plane of every pixel's ray, each sample tested with Ray::exists and reduced with R.
 template <class R>
 Image render_with(const Volume& vol, const ViewSetup& view) {
   Image img = blank_image(vol, view.width, view.height);
   const VolumeRange range{vol.min_raw, vol.max_raw, vol.bias()};
-  const int m = view.m, qu = view.q[0], qv = view.q[1];
   for (int r = 0; r < view.height; ++r) {
     for (int c = 0; c < view.width; ++c) {
+      const Ray ray = view.ray(c, r);
+      const int m = ray.m, qu = ray.q[0], qv = ray.q[1];
       typename R::Acc acc = R::identity();
-      for (int64_t k = 0; k < view.n_m; ++k) {
-        if (!view.exists(c, r, k)) continue;
-        const int64_t pu = view.pos(0, c, r, k), pv = view.pos(1, c, r, k);
+      for (int64_t k = 0; k < vol.dims[m]; ++k) {
+        if (!ray.exists(k)) continue;
+        const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
         const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
         // At the upper edge the weight is 0, so the clamped neighbour does not contribute.
         const int64_t iu1 = std::min(iu + 1, vol.dims[qu] - 1), iv1 = std::min(iv + 1, vol.dims[qv] - 1);
