@@ -30,6 +30,11 @@ function(mipcast_use_itk target scope)
   endif()
 endfunction()
 find_package(CLI11 CONFIG QUIET)
+# Movie outputs: FFmpeg (MP4, WebM), giflib (GIF), libwebp's animation encoder (WebP).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libavutil)
+pkg_check_modules(WEBP REQUIRED IMPORTED_TARGET libwebp libwebpmux)
+find_package(GIF REQUIRED)
 
 add_library(mipcast_core
   src/volume/volume.cpp
@@ -52,10 +57,12 @@ add_library(mipcast_io
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/writers.cpp
+  src/io/movie.cpp
 )
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG)
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG PkgConfig::FFMPEG
+                                                         PkgConfig::WEBP GIF::GIF)
 
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})

@@ -11,6 +11,9 @@ PKGS=(
   libtbb-dev                          # oneTBB: threads
   libcli11-dev                        # CLI11: command line
   libpng-dev zlib1g-dev               # PNG output, gzip
+  pkgconf libavcodec-dev libavformat-dev libavutil-dev  # FFmpeg: MP4 (H.264) and WebM (VP9) movies
+  libgif-dev libwebp-dev              # looping GIF (giflib) and animated WebP (WebPAnimEncoder) movies
+  ffmpeg                              # ffprobe: the tests decode the movies
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev libfuzzer-14-dev  # libFuzzer targets with ASan/UBSan
 )

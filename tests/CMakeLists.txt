@@ -7,12 +7,14 @@ add_executable(mipcast_tests
   test_readers.cpp
   test_datasets.cpp
   test_cli.cpp
+  test_movie.cpp
   test_engine.cpp
   test_fuzz_inputs.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)
-target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main)
+pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
   MIPCAST_EXE="$<TARGET_FILE:mipcast>"

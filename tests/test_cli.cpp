@@ -5,39 +5,17 @@
 #include <fstream>
 #include <sstream>
 
+#include "cli_util.hpp"
 #include "sample_files.hpp"
 #include "test_util.hpp"
 
 namespace fs = std::filesystem;
 
+using mipcast::test::error_lines;
+using mipcast::test::run;
+using mipcast::test::RunResult;
+
 namespace {
-
-struct RunResult {
-  int status;
-  std::string out, err;
-};
-
-RunResult run(const std::string& args, const fs::path& dir, const std::string& shell_prefix = "") {
-  const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
-  const std::string cmd =
-      shell_prefix + std::string(MIPCAST_EXE) + " " + args + " >" + out + " 2>" + err + " </dev/null";
-  const int rc = std::system(cmd.c_str());
-  auto slurp = [](const std::string& p) {
-    std::ifstream in(p);
-    return std::string((std::istreambuf_iterator<char>(in)), {});
-  };
-  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : 128, slurp(out), slurp(err)};
-}
-
-// Counts stderr lines that are not progress or load messages.
-int error_lines(const std::string& err) {
-  std::istringstream in(err);
-  std::string line;
-  int n = 0;
-  while (std::getline(in, line))
-    if (line.rfind("mipcast: error:", 0) == 0) ++n;
-  return n;
-}
 
 class Cli : public ::testing::Test {
  protected:

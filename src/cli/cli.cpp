@@ -58,11 +58,16 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
   render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
 
-  auto* rotate = app.add_subcommand("rotate", "Render a full turn about the z axis as numbered PNGs");
+  auto* rotate =
+      app.add_subcommand("rotate", "Render a full turn about the z axis as a movie or a directory of numbered PNGs");
   add_input(rotate, inv.in);
   add_view(rotate, inv.r, false);
   rotate->add_option("--frames", inv.frames, "Number of frames (default 36)");
-  rotate->add_option("-o,--output", inv.dir, "Output directory")->required();
+  rotate->add_option("--fps", inv.fps, "Frames per second of a movie, 1..120 (default 12)");
+  rotate
+      ->add_option("-o,--output", inv.dir,
+                   "Output: a movie (.mp4, .webm, .gif, .webp) or a directory of frame_NNNN.png (DIR or DIR/)")
+      ->required();
 
   auto* bench = app.add_subcommand("bench", "Time a rotation with every engine level, or a block-size sweep");
   add_input(bench, inv.in);

@@ -21,6 +21,7 @@
 
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/movie.hpp"
 #include "mipcast/reference.hpp"
 #include "src/util/parallel.hpp"
 
@@ -181,16 +182,40 @@ ViewSetup rotation_view(const Volume& vol, ViewParams p, int i, int frames) {
   return make_view(vol.dims, vol.spacing, p);
 }
 
-int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
-  const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
+/// What `rotate -o` names: a movie by its extension (.mp4, .webm, .gif, .webp), or a directory of PNG frames
+/// (a name ending in '/', an existing directory, or a name with no extension). Throws for other extensions.
+bool rotate_output_is_movie(const std::string& out) {
+  MovieFormat f;
+  if (movie_format(out, f)) return true;
   std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
+  if (out.empty() || out.back() == '/' || fs::is_directory(out, ec)) return false;
+  const std::string ext = fs::path(out).extension().string();
+  if (!ext.empty())
+    throw Error(out + ": unknown movie format '" + ext +
+                "' (use .mp4, .webm, .gif or .webp, or a directory of PNG frames: DIR or DIR/)");
+  return false;
+}
+
+void check_fps(int fps) {
+  if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120, got " + std::to_string(fps));
+}
+
+int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& out, int fps) {
+  const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
+  const bool movie = rotate_output_is_movie(out);
+  if (movie) {
+    check_output_dir(out);
+  } else {
+    std::error_code ec;
+    fs::create_directories(out, ec);
+    if (!fs::is_directory(out)) throw Error(out + ": cannot create output directory");
+  }
   const ViewParams p = view_params(r);
   const auto engine = make_engine(vol, engine_options(r));
   std::string window = r.window;
   double wc = 0, ww = 0;
   if (!window.empty()) parse_window(window, wc, ww);
+  MovieWriter writer;
   Timing t;
   const bool tty = isatty(STDERR_FILENO);
   for (int i = 0; i < frames; ++i) {
@@ -201,14 +226,21 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& d
     // One window for the whole movie, from the first frame unless given.
     if (window.empty()) default_window(img, wc, ww);
     window = "set";
-    std::ostringstream name;
-    name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
-    write_png((fs::path(dir) / name.str()).string(), img.width, img.height, window_image(img, wc, ww));
+    if (movie) {
+      if (i == 0) writer.open(out, img.width, img.height, fps);
+      writer.add_frame(window_image(img, wc, ww));
+    } else {
+      std::ostringstream name;
+      name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
+      write_png((fs::path(out) / name.str()).string(), img.width, img.height, window_image(img, wc, ww));
+    }
     if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
   }
+  if (movie) writer.finish();
   if (tty) std::cerr << "\n";
-  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir
-            << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
+  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << out;
+  if (movie) std::cout << " (" << writer.encoder() << ", " << fps << " frames/s)";
+  std::cout << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
             << t.avg() * 1e3 << " ms, max " << t.max() * 1e3 << " ms (" << 1 / t.avg() << " frames/s)\n";
   std::cerr << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
   return 0;
@@ -287,6 +319,8 @@ void check_options(const Invocation& inv) {
     if (!r.values.empty()) check_values_name(r.values);
   } else if (inv.command == "rotate") {
     check_frames(inv.frames, 100000);
+    check_fps(inv.fps);
+    rotate_output_is_movie(inv.dir);
   } else if (inv.command == "bench") {
     check_frames(inv.frames, 10000);
     if (inv.repeats < 1 || inv.repeats > 1000) throw Error("--repeats: must be in 1..1000");
@@ -298,7 +332,7 @@ int run_command(Invocation& inv) {
   check_options(inv);
   if (inv.command == "info") return cmd_info(inv.in);
   if (inv.command == "render") return cmd_render(inv.in, inv.r);
-  if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir);
+  if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir, inv.fps);
   if (inv.command == "bench")
     return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
@@ -373,9 +407,10 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   return 0;
 }
 
-int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
+int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps) {
+  if (rotate_output_is_movie(out)) check_output_dir(out);
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, dir);
+  return rotate(l.volume, r, frames, out, fps);
 }
 
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
@@ -385,7 +420,7 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   r.elevation = 20;
   std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, dir);
+  return rotate(l.volume, r, frames, dir, 12);
 }
 
 }  // namespace mipcast::cli

@@ -32,7 +32,8 @@ struct Invocation {
   RenderOptions r;
   int frames = 36;
   int repeats = 5;  // bench: repetitions of the thread-scaling measurement
-  std::string dir;  // rotate, demo: output directory
+  int fps = 12;     // rotate: frames per second of a movie
+  std::string dir;  // rotate: output directory or movie file; demo: output directory
   std::string json, block_sizes, csv;
 };
 
@@ -43,7 +44,7 @@ int run_command(Invocation& inv);
 
 int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
-int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir);
+int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps);
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
               const std::string& block_sizes, const std::string& csv);
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);

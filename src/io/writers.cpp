@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <sstream>
 
+#include "atomic_file.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 
@@ -27,22 +28,6 @@ namespace {
 constexpr int kSlots = 16;
 std::atomic<const char*> in_flight[kSlots];
 std::atomic<bool> dying{false};  // set by the handler before it removes the files
-
-class InFlight {
- public:
-  explicit InFlight(const char* name) {
-    for (int i = 0; i < kSlots && slot_ < 0; ++i) {
-      const char* expected = nullptr;
-      if (in_flight[i].compare_exchange_strong(expected, name)) slot_ = i;
-    }
-  }
-  ~InFlight() {
-    if (slot_ >= 0) in_flight[slot_] = nullptr;
-  }
-
- private:
-  int slot_ = -1;
-};
 
 void remove_in_flight_and_reraise(int sig) {
   dying = true;
@@ -59,7 +44,7 @@ void install_output_cleanup() {
   std::signal(SIGXFSZ, SIG_IGN);  // past a file size limit, write() fails with EFBIG and is reported
 }
 
-void write_file_atomic(const std::string& path, const std::string& bytes) {
+AtomicFile::AtomicFile(const std::string& path) : path_(path) {
   const fs::path target(path);
   fs::path dir = target.parent_path();
   if (dir.empty()) dir = ".";
@@ -67,41 +52,60 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   tmpl += "/.";
   tmpl += target.filename().string();
   tmpl += ".tmp.XXXXXX";
-  std::vector<char> name(tmpl.begin(), tmpl.end());
-  name.push_back('\0');
+  tmp_.assign(tmpl.begin(), tmpl.end());
+  tmp_.push_back('\0');
   // Registered before the file exists: a signal between its creation and the registration would leave it.
-  const InFlight guard(name.data());
-  const int fd = mkstemp(name.data());
-  if (fd < 0) throw Error(path + ": cannot create output file: " + std::strerror(errno));
+  for (int i = 0; i < kSlots && slot_ < 0; ++i) {
+    const char* expected = nullptr;
+    if (in_flight[i].compare_exchange_strong(expected, tmp_.data())) slot_ = i;
+  }
+  fd_ = mkstemp(tmp_.data());
+  if (fd_ < 0) {
+    const int err = errno;
+    if (slot_ >= 0) in_flight[slot_] = nullptr;
+    throw Error(path + ": cannot create output file: " + std::strerror(err));
+  }
   if (dying) {  // the handler may have run on another thread before the file existed
-    ::unlink(name.data());
+    ::unlink(tmp_.data());
     for (;;) pause();
   }
-  const std::string tmp(name.data());
+}
+
+AtomicFile::~AtomicFile() {
+  if (!committed_) {
+    if (fd_ >= 0) ::close(fd_);
+    ::unlink(tmp_.data());
+  }
+  if (slot_ >= 0) in_flight[slot_] = nullptr;
+}
+
+void AtomicFile::write(const void* data, size_t n) {
+  const char* p = static_cast<const char*>(data);
   size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0) {
+  while (done < n) {
+    const ssize_t w = ::write(fd_, p + done, n - done);
+    if (w < 0) {
       if (errno == EINTR) continue;
-      const int err = errno;
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      throw Error(path + ": write failed: " + std::strerror(err));
+      throw Error(path_ + ": write failed: " + std::strerror(errno));
     }
-    done += size_t(n);
+    done += size_t(w);
   }
-  fchmod(fd, 0644);
-  if (::fsync(fd) != 0 && errno != EINVAL) {
-    const int err = errno;
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    throw Error(path + ": write failed: " + std::strerror(err));
-  }
-  if (::close(fd) != 0 || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    throw Error(path + ": cannot write output file: " + std::strerror(err));
-  }
+}
+
+void AtomicFile::commit() {
+  fchmod(fd_, 0644);
+  if (::fsync(fd_) != 0 && errno != EINVAL) throw Error(path_ + ": write failed: " + std::strerror(errno));
+  const int rc = ::close(fd_);
+  fd_ = -1;
+  if (rc != 0 || std::rename(tmp_.data(), path_.c_str()) != 0)
+    throw Error(path_ + ": cannot write output file: " + std::strerror(errno));
+  committed_ = true;
+}
+
+void write_file_atomic(const std::string& path, const std::string& bytes) {
+  AtomicFile f(path);
+  f.write(bytes.data(), bytes.size());
+  f.commit();
 }
 
 void default_window(const Image& img, double& center, double& width) {

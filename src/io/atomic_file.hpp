@@ -1,0 +1,33 @@
+#pragma once
+// A temporary file in an output's directory, renamed over the output on success and removed otherwise,
+// also by the signal handlers of install_output_cleanup().
+#include <string>
+#include <vector>
+
+namespace mipcast {
+
+class AtomicFile {
+ public:
+  /// Creates `.NAME.tmp.XXXXXX` beside `path` (mode 0600 until commit). Throws Error naming `path`.
+  explicit AtomicFile(const std::string& path);
+  /// Removes the temporary file unless commit() succeeded.
+  ~AtomicFile();
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+
+  int fd() const { return fd_; }
+  const std::string& path() const { return path_; }
+  /// Writes all of `n` bytes at the current offset; throws Error("PATH: write failed: ...").
+  void write(const void* data, size_t n);
+  /// Makes the file 0644, syncs, closes and renames it over the output; throws Error naming the output.
+  void commit();
+
+ private:
+  std::string path_;
+  std::vector<char> tmp_;  // NUL-terminated; its address is registered with the signal handlers
+  int fd_ = -1;
+  int slot_ = -1;
+  bool committed_ = false;
+};
+
+}  // namespace mipcast
