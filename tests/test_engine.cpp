@@ -77,7 +77,7 @@ TEST(Engine, EveryLevelMatchesReferenceOnRandomViews) {
     const Volume v = make_phantom(sh.dims, sh.spacing);
     for (int B : {4, 7, 16, 32}) {
       std::vector<std::unique_ptr<Engine>> engines;
-      for (EngineLevel l : kLevels) engines.push_back(std::make_unique<Engine>(v, EngineOptions{l, B, 2}));
+      for (EngineLevel l : kLevels) engines.push_back(std::make_unique<Engine>(v, EngineOptions{l, B, 2, {}}));
       for (const ViewParams& p : random_views(B == 16 ? 70 : 12, uint32_t(B * 1000 + sh.dims[0]))) {
         const ViewSetup view = make_view(v.dims, v.spacing, p);
         const Image ref = render_reference(v, view);
@@ -100,7 +100,7 @@ TEST(Engine, EverySimdTargetMatchesReference) {
   for (const std::string& target : supported_simd_targets()) {
     force_simd_target(target);
     ASSERT_EQ(simd_target(), target);
-    Engine e(v, {EngineLevel::Superscalar, 16, 1});
+    Engine e(v, {EngineLevel::Superscalar, 16, 1, {}});
     for (const ViewParams& p : random_views(25, 99)) {
       const ViewSetup view = make_view(v.dims, v.spacing, p);
       expect_same(e.render(view), render_reference(v, view), target);
@@ -112,7 +112,7 @@ TEST(Engine, EverySimdTargetMatchesReference) {
 
 TEST(Engine, ThreadCountsAndConcurrentRendersGiveTheSameImage) {
   const Volume v = make_phantom({48, 40, 44});
-  Engine one(v, {EngineLevel::Parallel, 12, 1}), many(v, {EngineLevel::Parallel, 12, 4});
+  Engine one(v, {EngineLevel::Parallel, 12, 1, {}}), many(v, {EngineLevel::Parallel, 12, 4, {}});
   const auto views = random_views(16, 5);
   std::vector<Image> ref;
   for (const auto& p : views) ref.push_back(render_reference(v, make_view(v.dims, v.spacing, p)));
@@ -161,8 +161,8 @@ TEST(Engine, RealDatasetMatchesReference) {
   const Loaded l = load_volume({root + "/topcow-cow-crops/example_input_dummy_mra.mha"}, {});
   const Loaded ct = load_volume({root + "/lidc-idri-0001-ct-contrast/dicom"}, {});
   for (const Volume* v : {&l.volume, &ct.volume}) {
-    Engine e(*v, {EngineLevel::Parallel, kDefaultBlock, 2});
-    Engine s(*v, {EngineLevel::Superscalar, 24, 1});
+    Engine e(*v, {EngineLevel::Parallel, kDefaultBlock, 2, {}});
+    Engine s(*v, {EngineLevel::Superscalar, 24, 1, {}});
     int n = 0;
     for (ViewParams p : random_views(v == &ct.volume ? 6 : 30, 3)) {
       if (v == &ct.volume) p.width = p.height = 96;
