@@ -73,7 +73,9 @@ std::vector<uint8_t> window_image(const Image& img, double center, double width)
 /// Default window: the image's physical value range.
 void default_window(const Image& img, double& center, double& width);
 
-void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray);
+/// 8-bit gray PNG; `level` is zlib's compression level (6: libpng's default; 3 writes MIP frames about twice as
+/// fast, 15-20% larger).
+void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray, int level = 6);
 void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);
 /// The volume in the canonical frame as a raw little-endian NRRD (for other tools).

@@ -7,12 +7,17 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <deque>
+#include <exception>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <mutex>
 #include <numeric>
 #include <regex>
 #include <sstream>
@@ -200,7 +205,93 @@ void check_fps(int fps) {
   if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120, got " + std::to_string(fps));
 }
 
-int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& out, int fps) {
+/// Encodes frames on a worker thread while the next ones render. At most `capacity` rendered frames wait
+/// in the queue (push blocks while it is full), so memory stays bounded. The worker's first error stops it;
+/// push and finish rethrow it on the rendering thread.
+class EncodeQueue {
+ public:
+  using Encode = std::function<void(const Image&, int index)>;
+  EncodeQueue(Encode encode, size_t capacity) : encode_(std::move(encode)), capacity_(capacity) {
+    worker_ = std::thread([this] { work(); });
+  }
+  /// Without finish() (an error on the rendering thread): drops the waiting frames and stops the worker.
+  ~EncodeQueue() {
+    {
+      const std::lock_guard lock(mu_);
+      closed_ = abandon_ = true;
+    }
+    ready_.notify_all();
+    if (worker_.joinable()) worker_.join();
+  }
+  EncodeQueue(const EncodeQueue&) = delete;
+  EncodeQueue& operator=(const EncodeQueue&) = delete;
+
+  void push(Image img, int index) {
+    std::unique_lock lock(mu_);
+    room_.wait(lock, [&] { return queue_.size() < capacity_ || error_; });
+    if (error_) std::rethrow_exception(error_);
+    queue_.emplace_back(std::move(img), index);
+    lock.unlock();
+    ready_.notify_one();
+  }
+  /// Waits until every frame is encoded.
+  void finish() {
+    {
+      const std::lock_guard lock(mu_);
+      closed_ = true;
+    }
+    ready_.notify_all();
+    worker_.join();
+    if (error_) std::rethrow_exception(error_);
+  }
+  /// Seconds the worker spent encoding.
+  double busy_seconds() const { return busy_; }
+
+ private:
+  void work() {
+    for (;;) {
+      std::unique_lock lock(mu_);
+      ready_.wait(lock, [&] { return !queue_.empty() || closed_; });
+      if (abandon_ || queue_.empty()) return;
+      std::pair<Image, int> item = std::move(queue_.front());
+      queue_.pop_front();
+      lock.unlock();
+      room_.notify_one();
+      const auto t0 = std::chrono::steady_clock::now();
+      try {
+        encode_(item.first, item.second);
+      } catch (...) {
+        lock.lock();
+        error_ = std::current_exception();
+        lock.unlock();
+        room_.notify_all();
+        return;
+      }
+      busy_ += seconds_since(t0);
+    }
+  }
+
+  Encode encode_;
+  size_t capacity_;
+  std::mutex mu_;
+  std::condition_variable ready_, room_;
+  std::deque<std::pair<Image, int>> queue_;
+  bool closed_ = false, abandon_ = false;
+  std::exception_ptr error_;
+  double busy_ = 0;  // written by the worker, read after join
+  std::thread worker_;
+};
+
+/// Rendered frames wait for the encoder in a queue of this many (each is width * height * 2 bytes).
+constexpr size_t kEncodeQueue = 3;
+/// zlib level of rotate's PNG frames: at the default (6) a 512x512 frame took longer to write than to render.
+constexpr int kFramePngLevel = 3;
+
+/// A full turn about z into `out` (a movie or a directory of PNGs). Frames are encoded on a worker thread
+/// while the next renders. `start` is when the command started and `load_s` the time the volume took to load,
+/// for the total wall time.
+int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& out, int fps,
+           std::chrono::steady_clock::time_point start, double load_s) {
   const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
   const bool movie = rotate_output_is_movie(out);
   if (movie) {
@@ -212,36 +303,48 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
   }
   const ViewParams p = view_params(r);
   const auto engine = make_engine(vol, engine_options(r));
-  std::string window = r.window;
+  bool have_window = !r.window.empty();
   double wc = 0, ww = 0;
-  if (!window.empty()) parse_window(window, wc, ww);
-  MovieWriter writer;
-  Timing t;
-  const bool tty = isatty(STDERR_FILENO);
-  for (int i = 0; i < frames; ++i) {
-    const ViewSetup view = rotation_view(vol, p, i, frames);
-    const auto t0 = std::chrono::steady_clock::now();
-    const Image img = engine->render(view);
-    t.add(seconds_since(t0));
+  if (have_window) parse_window(r.window, wc, ww);
+  MovieWriter writer;  // used by the worker only, until finish()
+  // On the worker thread, in frame order.
+  auto encode = [&](const Image& img, int i) {
     // One window for the whole movie, from the first frame unless given.
-    if (window.empty()) default_window(img, wc, ww);
-    window = "set";
+    if (!have_window) default_window(img, wc, ww), have_window = true;
+    const std::vector<uint8_t> gray = window_image(img, wc, ww);
     if (movie) {
       if (i == 0) writer.open(out, img.width, img.height, fps);
-      writer.add_frame(window_image(img, wc, ww));
+      writer.add_frame(gray);
     } else {
       std::ostringstream name;
       name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
-      write_png((fs::path(out) / name.str()).string(), img.width, img.height, window_image(img, wc, ww));
+      write_png((fs::path(out) / name.str()).string(), img.width, img.height, gray, kFramePngLevel);
     }
+  };
+  Timing t;
+  const bool tty = isatty(STDERR_FILENO);
+  EncodeQueue queue(encode, kEncodeQueue);
+  for (int i = 0; i < frames; ++i) {
+    const ViewSetup view = rotation_view(vol, p, i, frames);
+    const auto t0 = std::chrono::steady_clock::now();
+    Image img = engine->render(view);
+    t.add(seconds_since(t0));
+    queue.push(std::move(img), i);
     if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
   }
+  queue.finish();
   if (movie) writer.finish();
   if (tty) std::cerr << "\n";
+  const double wall = seconds_since(start), render = std::accumulate(t.t.begin(), t.t.end(), 0.0);
   std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << out;
   if (movie) std::cout << " (" << writer.encoder() << ", " << fps << " frames/s)";
   std::cout << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
             << t.avg() * 1e3 << " ms, max " << t.max() * 1e3 << " ms (" << 1 / t.avg() << " frames/s)\n";
+  const double sum = load_s + engine->bricking_seconds() + render;
+  std::cout << std::setprecision(3) << "total wall time " << wall << " s = " << std::setprecision(2) << wall / sum
+            << "x the sum of load " << std::setprecision(3) << load_s << " s, bricking " << engine->bricking_seconds()
+            << " s and render " << render << " s; encoding took " << queue.busy_seconds()
+            << " s on a worker thread beside rendering\n";
   std::cerr << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
   return 0;
 }
@@ -408,9 +511,10 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
 }
 
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps) {
+  const auto start = std::chrono::steady_clock::now();
   if (rotate_output_is_movie(out)) check_output_dir(out);
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, out, fps);
+  return rotate(l.volume, r, frames, out, fps, start, seconds_since(start));
 }
 
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
@@ -419,8 +523,9 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   RenderOptions r = engine;
   r.elevation = 20;
   std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
+  const auto start = std::chrono::steady_clock::now();
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, dir, 12);
+  return rotate(l.volume, r, frames, dir, 12, start, seconds_since(start));
 }
 
 }  // namespace mipcast::cli

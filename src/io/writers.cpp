@@ -134,7 +134,7 @@ void png_append(png_structp png, png_bytep data, png_size_t n) {
 void png_flush_noop(png_structp) {}
 }  // namespace
 
-void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray) {
+void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray, int level) {
   std::string bytes;
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
@@ -147,6 +147,7 @@ void write_png(const std::string& path, int width, int height, const std::vector
     throw Error(path + ": PNG encoding failed");
   }
   png_set_write_fn(png, &bytes, png_append, png_flush_noop);
+  png_set_compression_level(png, std::clamp(level, 1, 9));
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_write_info(png, info);
