@@ -64,7 +64,7 @@ target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
 target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG PkgConfig::FFMPEG
                                                          PkgConfig::WEBP GIF::GIF)
 
-add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp)
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/progress.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_cli PUBLIC mipcast_io)
 if(TARGET CLI11::CLI11)

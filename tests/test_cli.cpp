@@ -237,3 +237,52 @@ TEST_F(Cli, OutputDirectoryMissing) {
   EXPECT_EQ(error_lines(r.err), 1) << r.err;
   EXPECT_FALSE(fs::exists(dir / "missing"));
 }
+
+// Progress bars are drawn on a terminal only (here a pseudo-terminal from script(1)); pipes, files and CI logs
+// get the plain lines, and --quiet leaves stderr to errors while stdout keeps the results.
+TEST_F(Cli, ProgressOnlyOnATerminal) {
+  if (std::system("command -v script >/dev/null 2>&1") != 0) GTEST_SKIP() << "script(1) is missing";
+  const std::string args = "rotate phantom:64 --frames 12 --size 64x64 -o " + (dir / "m.gif").string();
+  const fs::path typescript = dir / "tty.txt";
+  const std::string tty = "script -qec '" + std::string(MIPCAST_EXE) + " " + args + "' /dev/null >" +
+                          typescript.string() + " 2>&1 </dev/null";
+  ASSERT_EQ(std::system(tty.c_str()), 0);
+  const std::string shown = mipcast::test::slurp(typescript);
+  EXPECT_NE(shown.find("\rrotate ["), std::string::npos) << shown;
+  EXPECT_NE(shown.find("100%  12/12"), std::string::npos) << shown;
+  EXPECT_NE(shown.find("\rbricking ["), std::string::npos) << shown;
+  EXPECT_NE(shown.find("frames written to"), std::string::npos) << shown;
+
+  const std::string quiet_tty = "script -qec '" + std::string(MIPCAST_EXE) + " " + args + " --quiet' /dev/null >" +
+                                typescript.string() + " 2>&1 </dev/null";
+  ASSERT_EQ(std::system(quiet_tty.c_str()), 0);
+  const std::string quiet_shown = mipcast::test::slurp(typescript);
+  EXPECT_EQ(quiet_shown.find('['), std::string::npos) << quiet_shown;
+  EXPECT_EQ(quiet_shown.find("loaded"), std::string::npos) << quiet_shown;
+  EXPECT_NE(quiet_shown.find("frames written to"), std::string::npos) << quiet_shown;
+
+  const RunResult piped = run(args, dir);
+  ASSERT_EQ(piped.status, 0) << piped.err;
+  EXPECT_EQ(piped.err.find('\r'), std::string::npos) << piped.err;
+  EXPECT_EQ(piped.err.find('['), std::string::npos) << piped.err;
+  EXPECT_NE(piped.err.find("loaded phantom:64"), std::string::npos) << piped.err;
+  EXPECT_NE(piped.out.find("total wall time"), std::string::npos) << piped.out;
+}
+
+TEST_F(Cli, QuietLeavesStderrToErrors) {
+  const std::string png = (dir / "a.png").string();
+  for (const std::string& args : std::vector<std::string>{
+           "rotate phantom:32 --frames 3 --size 32x32 -o " + (dir / "f").string(), "render phantom:32 -o " + png,
+           "info phantom:16", "export phantom:16 -o " + (dir / "v.nrrd").string(),
+           "bench phantom:24 --frames 2 --size 16x16 --repeats 1"}) {
+    const RunResult r = run(args + " --quiet", dir);
+    EXPECT_EQ(r.status, 0) << args << "\n" << r.err;
+    EXPECT_EQ(r.err, "") << args;
+    if (args.rfind("render", 0) != 0) {
+      EXPECT_NE(r.out, "") << args;  // the results stay on stdout
+    }
+  }
+  const RunResult bad = run("render phantom:16 --zoom -1 --quiet -o " + png, dir);
+  EXPECT_NE(bad.status, 0);
+  EXPECT_EQ(error_lines(bad.err), 1) << bad.err;
+}

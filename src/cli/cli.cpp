@@ -6,10 +6,16 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "progress.hpp"
 
 namespace mipcast::cli {
 
 namespace {
+
+void add_quiet(CLI::App* app, bool& quiet) {
+  app->add_flag("-q,--quiet", quiet,
+                "No progress and no messages on stderr but errors and data warnings (results on stdout stay)");
+}
 
 void add_input(CLI::App* app, InputOptions& in) {
   app->add_option("input", in.inputs,
@@ -87,6 +93,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
+  for (auto* sub : {info, render, rotate, bench, exp, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -110,6 +117,7 @@ int run_cli(int argc, const char* const* argv) {
   Invocation inv;
   const int rc = parse_command_line(argc, argv, inv);
   if (rc >= 0) return rc;
+  set_quiet(inv.quiet);
   try {
     return run_command(inv);
   } catch (const Error& e) {

@@ -1,7 +1,6 @@
 #include "commands.hpp"
 
 #include <tbb/info.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -28,6 +27,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/movie.hpp"
 #include "mipcast/reference.hpp"
+#include "progress.hpp"
 #include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
@@ -93,11 +93,21 @@ EngineOptions engine_options(const RenderOptions& r) {
   return o;
 }
 
+/// `o` with a progress bar for bricking (the engine keeps the callback, so the bar lives as long as it).
+EngineOptions with_bricking_progress(EngineOptions o, const std::string& label) {
+  auto bar = std::make_shared<ProgressBar>(label);
+  o.progress = [bar](double f) {
+    bar->update(f);
+    if (f >= 1) bar->done();
+  };
+  return o;
+}
+
 /// Builds the engine; the block-based levels take over the volume's memory (vol.raw is empty afterwards).
 std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
-  auto e = Engine::consuming(vol, o);
+  auto e = Engine::consuming(vol, with_bricking_progress(o, "bricking"));
   if (o.level != EngineLevel::Simple)
-    std::cerr << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
+    chatter() << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
               << " thread(s), SIMD " << simd_target() << "\n";
   return e;
@@ -105,9 +115,14 @@ std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
 
 Loaded load(const InputOptions& in) {
   const auto t0 = std::chrono::steady_clock::now();
-  Loaded l = load_volume(in.inputs, in.to_load_options());
+  Loaded l;
+  {
+    const Spinner spinner("loading " + in.inputs.front());
+    l = load_volume(in.inputs, in.to_load_options());
+  }
+  // Warnings are about the data (uneven slice gaps, gantry tilt...): kept under --quiet.
   for (const auto& w : l.info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
-  std::cerr << "loaded " << in.inputs.front() << " (" << l.volume.dims[0] << "x" << l.volume.dims[1] << "x"
+  chatter() << "loaded " << in.inputs.front() << " (" << l.volume.dims[0] << "x" << l.volume.dims[1] << "x"
             << l.volume.dims[2] << ") in " << std::fixed << std::setprecision(2) << seconds_since(t0) << " s\n";
   return l;
 }
@@ -322,7 +337,7 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
     }
   };
   Timing t;
-  const bool tty = isatty(STDERR_FILENO);
+  ProgressBar bar("rotate");
   EncodeQueue queue(encode, kEncodeQueue);
   for (int i = 0; i < frames; ++i) {
     const ViewSetup view = rotation_view(vol, p, i, frames);
@@ -330,11 +345,11 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
     Image img = engine->render(view);
     t.add(seconds_since(t0));
     queue.push(std::move(img), i);
-    if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
+    bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   queue.finish();
   if (movie) writer.finish();
-  if (tty) std::cerr << "\n";
+  bar.done();
   const double wall = seconds_since(start), render = std::accumulate(t.t.begin(), t.t.end(), 0.0);
   std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << out;
   if (movie) std::cout << " (" << writer.encoder() << ", " << fps << " frames/s)";
@@ -345,7 +360,7 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
             << "x the sum of load " << std::setprecision(3) << load_s << " s, bricking " << engine->bricking_seconds()
             << " s and render " << render << " s; encoding took " << queue.busy_seconds()
             << " s on a worker thread beside rendering\n";
-  std::cerr << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
+  chatter() << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
   return 0;
 }
 
@@ -503,7 +518,7 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   const auto engine = make_engine(l.volume, eo);
   const auto t0 = std::chrono::steady_clock::now();
   const Image img = engine->render(view);
-  std::cerr << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
+  chatter() << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
             << seconds_since(t0) * 1e3 << " ms\n";
   write_display(r.output, img, r.window);
   if (!r.values.empty()) write_values(r.values, img);
@@ -522,7 +537,7 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   in.inputs = {"phantom:256"};
   RenderOptions r = engine;
   r.elevation = 20;
-  std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
+  if (!quiet()) std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
   const auto start = std::chrono::steady_clock::now();
   Loaded l = load(in);
   return rotate(l.volume, r, frames, dir, 12, start, seconds_since(start));
@@ -539,13 +554,15 @@ struct LevelResult {
   Timing t;
 };
 
-Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames) {
+Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames, const std::string& label) {
   Timing t;
+  ProgressBar bar(label);
   for (int i = 0; i < frames; ++i) {
     const ViewSetup view = rotation_view(vol, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     const Image img = e.render(view);
     t.add(seconds_since(t0));
+    bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   return t;
 }
@@ -612,7 +629,7 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
   EngineOptions o = base;
   o.level = EngineLevel::Parallel;
   o.threads = n;
-  const Engine e(vol, o);
+  const Engine e(vol, with_bricking_progress(o, "bricking (thread scaling)"));
   std::vector<ViewSetup> views;
   for (int i = 0; i < frames; ++i) views.push_back(rotation_view(vol, p, i, frames));
   auto timed = [&](const ViewSetup& v, int t) {
@@ -620,10 +637,12 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
     const Image img = e.render(v, t);
     return seconds_since(t0);
   };
+  ProgressBar bar("thread scaling");
   // Warm-up: the first rotation after bricking runs slower.
   for (const ViewSetup& v : views) timed(v, 1), timed(v, n);
   ThreadScaling r;
   for (int rep = 0; rep < repeats; ++rep) {
+    bar.update(double(rep) / repeats, std::to_string(rep) + "/" + std::to_string(repeats) + " repetitions");
     r.probe_before.push_back(core_probe(n));
     double s1 = 0, sn = 0;
     for (int i = 0; i < frames; ++i) {
@@ -692,8 +711,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
                             EngineLevel::Parallel}) {
       EngineOptions o = base;
       o.level = lvl;
-      const Engine e(vol, o);
-      const Timing t = time_rotation(e, vol, p, frames);
+      const Engine e(vol, with_bricking_progress(o, std::string("bricking (") + level_name(lvl) + ")"));
+      const Timing t = time_rotation(e, vol, p, frames, std::string("bench ") + level_name(lvl));
       const double prev = res.empty() ? t.avg() : res.back().t.avg();
       const double simple = res.empty() ? t.avg() : res.front().t.avg();
       std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min() * 1e3
@@ -740,8 +759,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     for (size_t i = 0; i < sizes.size(); ++i) {
       EngineOptions o = base;
       o.block = sizes[i];
-      const Engine e(vol, o);
-      const Timing t = time_rotation(e, vol, p, frames);
+      const Engine e(vol, with_bricking_progress(o, "bricking (block " + std::to_string(sizes[i]) + ")"));
+      const Timing t = time_rotation(e, vol, p, frames, "bench block " + std::to_string(sizes[i]));
       std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min() * 1e3 << std::setw(11) << t.median() * 1e3
                 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3 << std::setw(14)
                 << e.bricking_seconds() * 1e3 << "\n";

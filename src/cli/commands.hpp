@@ -31,9 +31,10 @@ struct Invocation {
   InputOptions in;
   RenderOptions r;
   int frames = 36;
-  int repeats = 5;  // bench: repetitions of the thread-scaling measurement
-  int fps = 12;     // rotate: frames per second of a movie
-  std::string dir;  // rotate: output directory or movie file; demo: output directory
+  int repeats = 5;     // bench: repetitions of the thread-scaling measurement
+  int fps = 12;        // rotate: frames per second of a movie
+  bool quiet = false;  // --quiet: no progress, no chatter on stderr
+  std::string dir;     // rotate: output directory or movie file; demo: output directory
   std::string json, block_sizes, csv;
 };
 
