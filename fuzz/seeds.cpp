@@ -78,6 +78,7 @@ int write_seeds(const fs::path& out) {
             "-o", "out", "--zoom", "1.5", "--threads", "2", "--simd", "SSE4"},
            {"bench", "phantom:64", "--frames", "4", "--block-sizes", "16,32", "--csv", "b.csv", "--json", "b.json"},
            {"demo", "--frames", "3", "-o", "d"},
+           {"rotate", "phantom:16", "--frames", "3", "--fps", "30", "-o", "turn.mp4", "--quiet"},
            {"render", "dir", "--series", "1.2.3", "--pixel-size", "0.5", "-o", "x.png"}})
     seeds[Kind::Cli].push_back(join_args(args));
 

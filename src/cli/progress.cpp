@@ -82,19 +82,23 @@ void ProgressBar::done() {
 
 Spinner::Spinner(std::string label, bool enabled) : label_(std::move(label)) {
   if (!enabled) return;
+  // Draws with write(2) and snprintf only: the readers fork a child while this thread runs, and a stdio lock
+  // held here at that moment would stay locked in the child.
   thread_ = std::thread([this] {
     const auto start = std::chrono::steady_clock::now();
     bool drawn = false;
+    char line[512];
     while (!stop_) {
       // Draw only after a moment: quick steps leave no trace.
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       if (s >= 0.3) {
-        std::cerr << "\r" << label_ << "  " << format_seconds(s) << "\033[K" << std::flush;
+        const int n = std::snprintf(line, sizeof line, "\r%s  %.1f s\033[K", label_.c_str(), s);
+        if (n > 0 && ::write(STDERR_FILENO, line, std::min(size_t(n), sizeof line - 1)) < 0) return;
         drawn = true;
       }
       for (int i = 0; i < 10 && !stop_; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
-    if (drawn) std::cerr << "\r\033[K" << std::flush;
+    if (drawn && ::write(STDERR_FILENO, "\r\033[K", 4) < 0) return;
   });
 }
 
