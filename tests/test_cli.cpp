@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "cli_util.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/reference.hpp"
 #include "sample_files.hpp"
@@ -13,34 +14,11 @@
 
 namespace fs = std::filesystem;
 
+using mipcast::test::error_lines;
+using mipcast::test::run;
+using mipcast::test::RunResult;
+
 namespace {
-
-struct RunResult {
-  int status;
-  std::string out, err;
-};
-
-RunResult run(const std::string& args, const fs::path& dir, const std::string& shell_prefix = "") {
-  const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
-  const std::string cmd =
-      shell_prefix + std::string(MIPCAST_EXE) + " " + args + " >" + out + " 2>" + err + " </dev/null";
-  const int rc = std::system(cmd.c_str());
-  auto slurp = [](const std::string& p) {
-    std::ifstream in(p);
-    return std::string((std::istreambuf_iterator<char>(in)), {});
-  };
-  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : 128, slurp(out), slurp(err)};
-}
-
-// Counts stderr lines that are not progress or load messages.
-int error_lines(const std::string& err) {
-  std::istringstream in(err);
-  std::string line;
-  int n = 0;
-  while (std::getline(in, line))
-    if (line.rfind("mipcast: error:", 0) == 0) ++n;
-  return n;
-}
 
 class Cli : public ::testing::Test {
  protected:
@@ -134,7 +112,7 @@ TEST_F(Cli, BadModeSlabAndCropOptions) {
   expect_failure("render phantom:16 --crop 1,2,3,4,5,x", "--crop");
   expect_failure("render phantom:16 --crop 5,2,0,4,0,4", "--crop: X0 must not exceed X1");
   expect_failure("render phantom:16 --crop 0,15,0,16,0,4", "--crop: Y1 = 16 is outside the volume (indices 0..15)");
-  expect_failure("rotate phantom:16 --frames 2 --crop 0,15,0,15,0,99", "--crop: Z1 = 99");
+  expect_failure("render phantom:16 --crop 0,15,0,15,0,99", "--crop: Z1 = 99");
   expect_failure("render phantom:16 --zoom wide", "--zoom");
   expect_failure("render phantom:16 --perspective 200", "--perspective");
   expect_failure("render phantom:16 --distance 100", "--distance: needs --perspective");
@@ -361,4 +339,53 @@ TEST_F(Cli, OutputDirectoryMissing) {
   EXPECT_NE(r.status, 0);
   EXPECT_EQ(error_lines(r.err), 1) << r.err;
   EXPECT_FALSE(fs::exists(dir / "missing"));
+}
+
+// Progress bars are drawn on a terminal only (here a pseudo-terminal from script(1)); pipes, files and CI logs
+// get the plain lines, and --quiet leaves stderr to errors while stdout keeps the results.
+TEST_F(Cli, ProgressOnlyOnATerminal) {
+  if (std::system("command -v script >/dev/null 2>&1") != 0) GTEST_SKIP() << "script(1) is missing";
+  const std::string args = "rotate phantom:64 --frames 12 --size 64x64 -o " + (dir / "m.gif").string();
+  const fs::path typescript = dir / "tty.txt";
+  const std::string tty = "script -qec '" + std::string(MIPCAST_EXE) + " " + args + "' /dev/null >" +
+                          typescript.string() + " 2>&1 </dev/null";
+  ASSERT_EQ(std::system(tty.c_str()), 0);
+  const std::string shown = mipcast::test::slurp(typescript);
+  EXPECT_NE(shown.find("\rrotate ["), std::string::npos) << shown;
+  EXPECT_NE(shown.find("100%  12/12"), std::string::npos) << shown;
+  EXPECT_NE(shown.find("\rbricking ["), std::string::npos) << shown;
+  EXPECT_NE(shown.find("frames written to"), std::string::npos) << shown;
+
+  const std::string quiet_tty = "script -qec '" + std::string(MIPCAST_EXE) + " " + args + " --quiet' /dev/null >" +
+                                typescript.string() + " 2>&1 </dev/null";
+  ASSERT_EQ(std::system(quiet_tty.c_str()), 0);
+  const std::string quiet_shown = mipcast::test::slurp(typescript);
+  EXPECT_EQ(quiet_shown.find('['), std::string::npos) << quiet_shown;
+  EXPECT_EQ(quiet_shown.find("loaded"), std::string::npos) << quiet_shown;
+  EXPECT_NE(quiet_shown.find("frames written to"), std::string::npos) << quiet_shown;
+
+  const RunResult piped = run(args, dir);
+  ASSERT_EQ(piped.status, 0) << piped.err;
+  EXPECT_EQ(piped.err.find('\r'), std::string::npos) << piped.err;
+  EXPECT_EQ(piped.err.find('['), std::string::npos) << piped.err;
+  EXPECT_NE(piped.err.find("loaded phantom:64"), std::string::npos) << piped.err;
+  EXPECT_NE(piped.out.find("total wall time"), std::string::npos) << piped.out;
+}
+
+TEST_F(Cli, QuietLeavesStderrToErrors) {
+  const std::string png = (dir / "a.png").string();
+  for (const std::string& args : std::vector<std::string>{
+           "rotate phantom:32 --frames 3 --size 32x32 -o " + (dir / "f").string(), "render phantom:32 -o " + png,
+           "info phantom:16", "export phantom:16 -o " + (dir / "v.nrrd").string(),
+           "bench phantom:24 --frames 2 --size 16x16 --repeats 1"}) {
+    const RunResult r = run(args + " --quiet", dir);
+    EXPECT_EQ(r.status, 0) << args << "\n" << r.err;
+    EXPECT_EQ(r.err, "") << args;
+    if (args.rfind("render", 0) != 0) {
+      EXPECT_NE(r.out, "") << args;  // the results stay on stdout
+    }
+  }
+  const RunResult bad = run("render phantom:16 --zoom -1 --quiet -o " + png, dir);
+  EXPECT_NE(bad.status, 0);
+  EXPECT_EQ(error_lines(bad.err), 1) << bad.err;
 }

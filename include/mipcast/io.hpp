@@ -69,7 +69,9 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
 void snap_orientation(LoadInfo& info);
 
 // ---- output ----
-void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray);
+/// 8-bit gray PNG; `level` is zlib's compression level (6: libpng's default; 3 writes MIP frames about twice as
+/// fast, 15-20% larger).
+void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray, int level = 6);
 void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);
 /// The volume in the canonical frame as a raw little-endian NRRD (for other tools).

@@ -7,10 +7,16 @@
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/window.hpp"
+#include "progress.hpp"
 
 namespace mipcast::cli {
 
 namespace {
+
+void add_quiet(CLI::App* app, bool& quiet) {
+  app->add_flag("-q,--quiet", quiet,
+                "No progress and no messages on stderr but errors and data warnings (results on stdout stay)");
+}
 
 void add_input(CLI::App* app, InputOptions& in) {
   app->add_option("input", in.inputs,
@@ -71,11 +77,16 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
   render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
 
-  auto* rotate = app.add_subcommand("rotate", "Render a full turn about the z axis as numbered PNGs");
+  auto* rotate =
+      app.add_subcommand("rotate", "Render a full turn about the z axis as a movie or a directory of numbered PNGs");
   add_input(rotate, inv.in);
   add_view(rotate, inv.r, false);
   rotate->add_option("--frames", inv.frames, "Number of frames (default 36)");
-  rotate->add_option("-o,--output", inv.dir, "Output directory")->required();
+  rotate->add_option("--fps", inv.fps, "Frames per second of a movie, 1..120 (default 12)");
+  rotate
+      ->add_option("-o,--output", inv.dir,
+                   "Output: a movie (.mp4, .webm, .gif, .webp) or a directory of frame_NNNN.png (DIR or DIR/)")
+      ->required();
 
   auto* bench = app.add_subcommand("bench", "Time a rotation with every engine level, or a block-size sweep");
   add_input(bench, inv.in);
@@ -95,6 +106,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
+  for (auto* sub : {info, render, rotate, bench, exp, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -118,6 +130,7 @@ int run_cli(int argc, const char* const* argv) {
   Invocation inv;
   const int rc = parse_command_line(argc, argv, inv);
   if (rc >= 0) return rc;
+  set_quiet(inv.quiet);
   try {
     return run_command(inv);
   } catch (const Error& e) {

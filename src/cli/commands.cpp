@@ -1,18 +1,22 @@
 #include "commands.hpp"
 
 #include <tbb/info.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <deque>
+#include <exception>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <mutex>
 #include <numeric>
 #include <regex>
 #include <sstream>
@@ -21,8 +25,10 @@
 
 #include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/movie.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/window.hpp"
+#include "progress.hpp"
 #include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
@@ -88,11 +94,21 @@ EngineOptions engine_options(const RenderOptions& r) {
   return o;
 }
 
+/// `o` with a progress bar for bricking (the engine keeps the callback, so the bar lives as long as it).
+EngineOptions with_bricking_progress(EngineOptions o, const std::string& label) {
+  auto bar = std::make_shared<ProgressBar>(label);
+  o.progress = [bar](double f) {
+    bar->update(f);
+    if (f >= 1) bar->done();
+  };
+  return o;
+}
+
 /// Builds the engine; the block-based levels take over the volume's memory (vol.raw is empty afterwards).
 std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
-  auto e = Engine::consuming(vol, o);
+  auto e = Engine::consuming(vol, with_bricking_progress(o, "bricking"));
   if (o.level != EngineLevel::Simple)
-    std::cerr << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
+    chatter() << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
               << " thread(s), SIMD " << simd_target() << "\n";
   return e;
@@ -100,9 +116,14 @@ std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
 
 Loaded load(const InputOptions& in) {
   const auto t0 = std::chrono::steady_clock::now();
-  Loaded l = load_volume(in.inputs, in.to_load_options());
+  Loaded l;
+  {
+    const Spinner spinner("loading " + in.inputs.front());
+    l = load_volume(in.inputs, in.to_load_options());
+  }
+  // Warnings are about the data (uneven slice gaps, gantry tilt...): kept under --quiet.
   for (const auto& w : l.info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
-  std::cerr << "loaded " << in.inputs.front() << " (" << l.volume.dims[0] << "x" << l.volume.dims[1] << "x"
+  chatter() << "loaded " << in.inputs.front() << " (" << l.volume.dims[0] << "x" << l.volume.dims[1] << "x"
             << l.volume.dims[2] << ") in " << std::fixed << std::setprecision(2) << seconds_since(t0) << " s\n";
   return l;
 }
@@ -132,7 +153,7 @@ Window display_window(const RenderOptions& r, const Image& img, const Volume& vo
     w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
     std::ostringstream o;
     o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
-    std::cerr << o.str();
+    chatter() << o.str();
   }
   return w;
 }
@@ -208,34 +229,164 @@ ViewSetup rotation_view(const Volume& vol, ViewParams p, int i, int frames) {
   return make_view(vol.dims, vol.spacing, p);
 }
 
-int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& dir) {
+/// What `rotate -o` names: a movie by its extension (.mp4, .webm, .gif, .webp), or a directory of PNG frames
+/// (a name ending in '/', an existing directory, or a name with no extension). Throws for other extensions.
+bool rotate_output_is_movie(const std::string& out) {
+  MovieFormat f;
+  if (movie_format(out, f)) return true;
+  std::error_code ec;
+  if (out.empty() || out.back() == '/' || fs::is_directory(out, ec)) return false;
+  const std::string ext = fs::path(out).extension().string();
+  if (!ext.empty())
+    throw Error(out + ": unknown movie format '" + ext +
+                "' (use .mp4, .webm, .gif or .webp, or a directory of PNG frames: DIR or DIR/)");
+  return false;
+}
+
+void check_fps(int fps) {
+  if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120, got " + std::to_string(fps));
+}
+
+/// Encodes frames on a worker thread while the next ones render. At most `capacity` rendered frames wait
+/// in the queue (push blocks while it is full), so memory stays bounded. The worker's first error stops it;
+/// push and finish rethrow it on the rendering thread.
+class EncodeQueue {
+ public:
+  using Encode = std::function<void(const Image&, int index)>;
+  EncodeQueue(Encode encode, size_t capacity) : encode_(std::move(encode)), capacity_(capacity) {
+    worker_ = std::thread([this] { work(); });
+  }
+  /// Without finish() (an error on the rendering thread): drops the waiting frames and stops the worker.
+  ~EncodeQueue() {
+    {
+      const std::lock_guard lock(mu_);
+      closed_ = abandon_ = true;
+    }
+    ready_.notify_all();
+    if (worker_.joinable()) worker_.join();
+  }
+  EncodeQueue(const EncodeQueue&) = delete;
+  EncodeQueue& operator=(const EncodeQueue&) = delete;
+
+  void push(Image img, int index) {
+    std::unique_lock lock(mu_);
+    room_.wait(lock, [&] { return queue_.size() < capacity_ || error_; });
+    if (error_) std::rethrow_exception(error_);
+    queue_.emplace_back(std::move(img), index);
+    lock.unlock();
+    ready_.notify_one();
+  }
+  /// Waits until every frame is encoded.
+  void finish() {
+    {
+      const std::lock_guard lock(mu_);
+      closed_ = true;
+    }
+    ready_.notify_all();
+    worker_.join();
+    if (error_) std::rethrow_exception(error_);
+  }
+  /// Seconds the worker spent encoding.
+  double busy_seconds() const { return busy_; }
+
+ private:
+  void work() {
+    for (;;) {
+      std::unique_lock lock(mu_);
+      ready_.wait(lock, [&] { return !queue_.empty() || closed_; });
+      if (abandon_ || queue_.empty()) return;
+      std::pair<Image, int> item = std::move(queue_.front());
+      queue_.pop_front();
+      lock.unlock();
+      room_.notify_one();
+      const auto t0 = std::chrono::steady_clock::now();
+      try {
+        encode_(item.first, item.second);
+      } catch (...) {
+        lock.lock();
+        error_ = std::current_exception();
+        lock.unlock();
+        room_.notify_all();
+        return;
+      }
+      busy_ += seconds_since(t0);
+    }
+  }
+
+  Encode encode_;
+  size_t capacity_;
+  std::mutex mu_;
+  std::condition_variable ready_, room_;
+  std::deque<std::pair<Image, int>> queue_;
+  bool closed_ = false, abandon_ = false;
+  std::exception_ptr error_;
+  double busy_ = 0;  // written by the worker, read after join
+  std::thread worker_;
+};
+
+/// Rendered frames wait for the encoder in a queue of this many (each is width * height * 2 bytes).
+constexpr size_t kEncodeQueue = 3;
+/// zlib level of rotate's PNG frames: at the default (6) a 512x512 frame took longer to write than to render.
+constexpr int kFramePngLevel = 3;
+
+/// A full turn about z into `out` (a movie or a directory of PNGs). Frames are encoded on a worker thread
+/// while the next renders. `start` is when the command started and `load_s` the time the volume took to load,
+/// for the total wall time.
+int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& out, int fps,
+           std::chrono::steady_clock::time_point start, double load_s) {
   const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
+  const bool movie = rotate_output_is_movie(out);
   const ViewParams p = view_params(r);
   rotation_view(vol, p, 0, frames);  // the view's errors before anything is written
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (!fs::is_directory(dir)) throw Error(dir + ": cannot create output directory");
+  if (movie) {
+    check_output_dir(out);
+  } else {
+    std::error_code ec;
+    fs::create_directories(out, ec);
+    if (!fs::is_directory(out)) throw Error(out + ": cannot create output directory");
+  }
   const auto engine = make_engine(vol, engine_options(r));
   std::optional<Window> window;
+  MovieWriter writer;  // used by the worker only, until finish()
+  // On the worker thread, in frame order.
+  auto encode = [&](const Image& img, int i) {
+    // One window for the whole movie, from the first frame unless given.
+    if (!window) window = display_window(r, img, vol);
+    const std::vector<uint8_t> gray = window_image(img, *window);
+    if (movie) {
+      if (i == 0) writer.open(out, img.width, img.height, fps);
+      writer.add_frame(gray);
+    } else {
+      std::ostringstream name;
+      name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
+      write_png((fs::path(out) / name.str()).string(), img.width, img.height, gray, kFramePngLevel);
+    }
+  };
   Timing t;
-  const bool tty = isatty(STDERR_FILENO);
+  ProgressBar bar("rotate");
+  EncodeQueue queue(encode, kEncodeQueue);
   for (int i = 0; i < frames; ++i) {
     const ViewSetup view = rotation_view(vol, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
-    const Image img = engine->render(view);
+    Image img = engine->render(view);
     t.add(seconds_since(t0));
-    // One window for the whole movie, from the first frame unless given.
-    if (!window) window = display_window(r, img, vol);
-    std::ostringstream name;
-    name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
-    write_png((fs::path(dir) / name.str()).string(), img.width, img.height, window_image(img, *window));
-    if (tty) std::cerr << "\rframe " << (i + 1) << "/" << frames << std::flush;
+    queue.push(std::move(img), i);
+    bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
-  if (tty) std::cerr << "\n";
-  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << dir
-            << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
+  queue.finish();
+  if (movie) writer.finish();
+  bar.done();
+  const double wall = seconds_since(start), render = std::accumulate(t.t.begin(), t.t.end(), 0.0);
+  std::cout << std::fixed << std::setprecision(2) << frames << " frames written to " << out;
+  if (movie) std::cout << " (" << writer.encoder() << ", " << fps << " frames/s)";
+  std::cout << "; render time per frame: min " << t.min() * 1e3 << " ms, median " << t.median() * 1e3 << " ms, avg "
             << t.avg() * 1e3 << " ms, max " << t.max() * 1e3 << " ms (" << 1 / t.avg() << " frames/s)\n";
-  std::cerr << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
+  const double sum = load_s + engine->bricking_seconds() + render;
+  std::cout << std::setprecision(3) << "total wall time " << wall << " s = " << std::setprecision(2) << wall / sum
+            << "x the sum of load " << std::setprecision(3) << load_s << " s, bricking " << engine->bricking_seconds()
+            << " s and render " << render << " s; encoding took " << queue.busy_seconds()
+            << " s on a worker thread beside rendering\n";
+  chatter() << "peak memory of this process: " << peak_rss_mb() << " MB (volume " << volume_mb << " MB)\n";
   return 0;
 }
 
@@ -356,6 +507,8 @@ void check_options(const Invocation& inv) {
     if (!r.values.empty()) check_values_name(r.values);
   } else if (inv.command == "rotate") {
     check_frames(inv.frames, 100000);
+    check_fps(inv.fps);
+    rotate_output_is_movie(inv.dir);
   } else if (inv.command == "bench") {
     check_frames(inv.frames, 10000);
     if (inv.repeats < 1 || inv.repeats > 1000) throw Error("--repeats: must be in 1..1000");
@@ -367,7 +520,7 @@ int run_command(Invocation& inv) {
   check_options(inv);
   if (inv.command == "info") return cmd_info(inv.in);
   if (inv.command == "render") return cmd_render(inv.in, inv.r);
-  if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir);
+  if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir, inv.fps);
   if (inv.command == "bench")
     return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
@@ -436,7 +589,7 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   const auto engine = make_engine(l.volume, eo);
   const auto t0 = std::chrono::steady_clock::now();
   const Image img = engine->render(view);
-  std::cerr << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
+  chatter() << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
             << seconds_since(t0) * 1e3 << " ms\n";
   warn_preset(r, in.inputs.front(), l.volume);
   write_display(r.output, img, r, l.volume);
@@ -444,10 +597,12 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   return 0;
 }
 
-int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& dir) {
+int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps) {
+  const auto start = std::chrono::steady_clock::now();
+  if (rotate_output_is_movie(out)) check_output_dir(out);
   Loaded l = load(in);
   warn_preset(r, in.inputs.front(), l.volume);
-  return rotate(l.volume, r, frames, dir);
+  return rotate(l.volume, r, frames, out, fps, start, seconds_since(start));
 }
 
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
@@ -455,9 +610,10 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   in.inputs = {"phantom:256"};
   RenderOptions r = engine;
   r.elevation = 20;
-  std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
+  if (!quiet()) std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
+  const auto start = std::chrono::steady_clock::now();
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, dir);
+  return rotate(l.volume, r, frames, dir, 12, start, seconds_since(start));
 }
 
 }  // namespace mipcast::cli
@@ -471,13 +627,15 @@ struct LevelResult {
   Timing t;
 };
 
-Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames) {
+Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames, const std::string& label) {
   Timing t;
+  ProgressBar bar(label);
   for (int i = 0; i < frames; ++i) {
     const ViewSetup view = rotation_view(vol, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     const Image img = e.render(view);
     t.add(seconds_since(t0));
+    bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   return t;
 }
@@ -544,7 +702,7 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
   EngineOptions o = base;
   o.level = EngineLevel::Parallel;
   o.threads = n;
-  const Engine e(vol, o);
+  const Engine e(vol, with_bricking_progress(o, "bricking (thread scaling)"));
   std::vector<ViewSetup> views;
   for (int i = 0; i < frames; ++i) views.push_back(rotation_view(vol, p, i, frames));
   auto timed = [&](const ViewSetup& v, int t) {
@@ -552,10 +710,12 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
     const Image img = e.render(v, t);
     return seconds_since(t0);
   };
+  ProgressBar bar("thread scaling");
   // Warm-up: the first rotation after bricking runs slower.
   for (const ViewSetup& v : views) timed(v, 1), timed(v, n);
   ThreadScaling r;
   for (int rep = 0; rep < repeats; ++rep) {
+    bar.update(double(rep) / repeats, std::to_string(rep) + "/" + std::to_string(repeats) + " repetitions");
     r.probe_before.push_back(core_probe(n));
     double s1 = 0, sn = 0;
     for (int i = 0; i < frames; ++i) {
@@ -627,8 +787,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
                             EngineLevel::Parallel}) {
       EngineOptions o = base;
       o.level = lvl;
-      const Engine e(vol, o);
-      const Timing t = time_rotation(e, vol, p, frames);
+      const Engine e(vol, with_bricking_progress(o, std::string("bricking (") + level_name(lvl) + ")"));
+      const Timing t = time_rotation(e, vol, p, frames, std::string("bench ") + level_name(lvl));
       const double prev = res.empty() ? t.avg() : res.back().t.avg();
       const double simple = res.empty() ? t.avg() : res.front().t.avg();
       std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min() * 1e3
@@ -675,8 +835,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     for (size_t i = 0; i < sizes.size(); ++i) {
       EngineOptions o = base;
       o.block = sizes[i];
-      const Engine e(vol, o);
-      const Timing t = time_rotation(e, vol, p, frames);
+      const Engine e(vol, with_bricking_progress(o, "bricking (block " + std::to_string(sizes[i]) + ")"));
+      const Timing t = time_rotation(e, vol, p, frames, "bench block " + std::to_string(sizes[i]));
       std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min() * 1e3 << std::setw(11) << t.median() * 1e3
                 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3 << std::setw(14)
                 << e.bricking_seconds() * 1e3 << "\n";
