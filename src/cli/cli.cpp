@@ -95,6 +95,9 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   bench->add_option("--repeats", inv.repeats, "Repetitions of the thread-scaling measurement (default 5)");
   bench->add_option("--json", inv.json, "Also write the results as JSON");
   bench->add_option("--block-sizes", inv.block_sizes, "Sweep block sizes, e.g. 16,24,32,48,64 (writes CSV)");
+  bench->add_option("--modes", inv.modes,
+                    "Compare projection variants frame by frame on one engine, e.g. "
+                    "mip,minip,aip,mip+noskip,mip+slab=20 (instead of the level table)");
   bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");
 
   auto* exp = app.add_subcommand("export", "Write the volume, as mipcast reads it (canonical LPS, 16-bit), to NRRD");

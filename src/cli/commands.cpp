@@ -75,6 +75,41 @@ std::vector<int> parse_block_sizes(const std::string& list) {
   return sizes;
 }
 
+/// One projection variant of bench --modes: MODE[+slab=MM][+noskip].
+struct Variant {
+  std::string name;
+  Mode mode = Mode::Mip;
+  double slab = 0;
+  bool noskip = false;
+};
+
+std::vector<Variant> parse_variants(const std::string& list) {
+  std::vector<Variant> out;
+  if (list.empty()) return out;
+  for (const auto& item : split(list, ',')) {
+    Variant v;
+    v.name = item;
+    const auto parts = split(item, '+');
+    try {
+      v.mode = parse_mode(parts[0]);
+    } catch (const Error&) {
+      throw Error("--modes: unknown mode '" + parts[0] + "' in '" + item + "' (mip, minip, aip)");
+    }
+    for (size_t i = 1; i < parts.size(); ++i) {
+      if (parts[i] == "noskip") {
+        v.noskip = true;
+      } else if (parts[i].rfind("slab=", 0) == 0) {
+        v.slab = parse_number("--modes", parts[i].substr(5));
+        if (!(v.slab > 0) || v.slab > 1e7) throw Error("--modes: slab thickness must be in (0, 1e7] mm");
+      } else {
+        throw Error("--modes: unknown option '" + parts[i] + "' in '" + item + "' (slab=MM, noskip)");
+      }
+    }
+    out.push_back(v);
+  }
+  return out;
+}
+
 void check_frames(int frames, int max) {
   if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
 }
@@ -513,6 +548,8 @@ void check_options(const Invocation& inv) {
     check_frames(inv.frames, 10000);
     if (inv.repeats < 1 || inv.repeats > 1000) throw Error("--repeats: must be in 1..1000");
     parse_block_sizes(inv.block_sizes);
+    parse_variants(inv.modes);
+    if (!inv.modes.empty() && !inv.block_sizes.empty()) throw Error("--modes: not with --block-sizes");
   }
 }
 
@@ -522,7 +559,7 @@ int run_command(Invocation& inv) {
   if (inv.command == "render") return cmd_render(inv.in, inv.r);
   if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir, inv.fps);
   if (inv.command == "bench")
-    return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv);
+    return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv, inv.modes);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);
@@ -745,10 +782,55 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
   return r;
 }
 
+/// bench --modes: each variant renders every frame of the rotation on the same engine (one without skipping for
+/// the noskip variants), in an order that rotates from frame to frame, so all see the same phases of the machine.
+void compare_variants(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames,
+                      const std::vector<Variant>& vs, std::ostringstream& js) {
+  EngineOptions o = base;
+  o.level = EngineLevel::Parallel;
+  const Engine skipping(vol, with_bricking_progress(o, "bricking"));
+  std::unique_ptr<Engine> plain;
+  if (std::any_of(vs.begin(), vs.end(), [](const Variant& v) { return v.noskip; })) {
+    Schedule s = schedule_of(EngineLevel::Parallel, o.block, o.threads);
+    s.skipping = false;
+    o.schedule = s;
+    plain = std::make_unique<Engine>(vol, with_bricking_progress(o, "bricking (no skipping)"));
+  }
+  std::vector<Timing> t(vs.size());
+  ProgressBar bar("rendering");
+  for (int pass = 0; pass < 2; ++pass)  // a warm-up pass, then the timed one
+    for (int i = 0; i < frames; ++i) {
+      for (size_t j = 0; j < vs.size(); ++j) {
+        const Variant& v = vs[(j + size_t(i)) % vs.size()];
+        ViewParams q = p;
+        q.mode = v.mode;
+        if (v.slab > 0) q.slab = v.slab, q.slab_offset = 0;
+        const ViewSetup view = rotation_view(vol, q, i, frames);
+        const auto t0 = std::chrono::steady_clock::now();
+        const Image img = (v.noskip ? *plain : skipping).render(view);
+        if (pass == 1) t[(j + size_t(i)) % vs.size()].add(seconds_since(t0));
+      }
+      bar.update((pass * frames + i + 1) / (2.0 * frames));
+    }
+  bar.done();
+  std::cout << "variant                 min ms  median ms    avg ms    max ms   median / first\n";
+  js << ", \"variants\": [";
+  for (size_t j = 0; j < vs.size(); ++j) {
+    std::cout << std::left << std::setw(20) << vs[j].name << std::right << std::fixed << std::setprecision(2)
+              << std::setw(10) << t[j].min() * 1e3 << std::setw(11) << t[j].median() * 1e3 << std::setw(10)
+              << t[j].avg() * 1e3 << std::setw(10) << t[j].max() * 1e3 << std::setw(12) << t[j].median() / t[0].median()
+              << "x\n";
+    js << (j ? ", " : "") << "{\"variant\": \"" << vs[j].name << "\", \"min_ms\": " << t[j].min() * 1e3
+       << ", \"median_ms\": " << t[j].median() * 1e3 << ", \"avg_ms\": " << t[j].avg() * 1e3
+       << ", \"max_ms\": " << t[j].max() * 1e3 << "}";
+  }
+  js << "]";
+}
+
 }  // namespace
 
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
-              const std::string& block_sizes, const std::string& csv) {
+              const std::string& block_sizes, const std::string& csv, const std::string& modes) {
   const ViewParams p = view_params(r);
   const EngineOptions base = engine_options(r);
   const std::vector<int> sizes = parse_block_sizes(block_sizes);
@@ -779,7 +861,10 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
       << ", \"max_ms\": " << t.max() * 1e3;
     return o.str();
   };
-  if (sizes.empty()) {
+  if (!modes.empty()) {
+    compare_variants(vol, base, p, frames, parse_variants(modes), js);
+    js << "}\n";
+  } else if (sizes.empty()) {
     std::vector<LevelResult> res;
     std::cout << "level         min ms  median ms    avg ms    max ms   speedup   total   bricking ms\n";
     js << ", \"levels\": [";

@@ -424,8 +424,8 @@ struct Traversal {
   }
 
   // Starts prefetching block b if it may be cast, and says whether it may.
-  bool prefetch(size_t b, const std::vector<Acc>& img, Prefetcher& pf) const {
-    const bool may = may_change(b, place(b), img);
+  bool prefetch(size_t b, const Place& pl, const std::vector<Acc>& img, Prefetcher& pf) const {
+    const bool may = may_change(b, pl, img);
     pf.start(may ? block(b) : nullptr, may ? bv.block_elems : 0);
     return may;
   }
@@ -441,8 +441,10 @@ struct Traversal {
     }
     if (ra > rb) return;
     const int rows = rb - ra + 1;
-    std::vector<int32_t> iv(static_cast<size_t>(rows));
-    std::vector<float> wv(static_cast<size_t>(rows));
+    thread_local std::vector<int32_t> iv;  // kept between blocks: no allocation per block
+    thread_local std::vector<float> wv;
+    iv.resize(static_cast<size_t>(rows));
+    wv.resize(static_cast<size_t>(rows));
     const int64_t vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
     for (int r = ra; r <= rb; ++r) {
       const int64_t pv = view.E[1] + r * view.Er[1] - vbase;
@@ -524,9 +526,8 @@ struct Traversal {
     });
   }
 
-  // Casts every ray of the image through block b into img, prefetching with pf as it goes.
-  void cast_block(size_t b, std::vector<Acc>& img, Prefetcher& pf) const {
-    const Place pl = place(b);
+  // Casts every ray of the image through block b (placed at pl) into img, prefetching with pf as it goes.
+  void cast_block(size_t b, const Place& pl, std::vector<Acc>& img, Prefetcher& pf) const {
     if (!may_change(b, pl, img)) return;
     uint16_t bound = 0;
     if constexpr (R::kSkips) bound = R::bound(bv.block_min[b], bv.block_max[b]);
@@ -613,7 +614,10 @@ struct Render {
       // The next block's skip test and prefetch run while the current block is cast; a block that failed the
       // test is not tested again.
       bool may = true;
-      for (size_t i = next.fetch_add(1), n = 0; i < nb; i = n) {
+      size_t i = next.fetch_add(1), n = 0;
+      typename Traversal<R>::Place pl, next_pl;
+      if (i < nb) pl = t.place(order[i]);
+      for (; i < nb; i = n, pl = next_pl) {
         if (i >= halfway) {
           if (!mine_published) {
             copies[size_t(w)] = pool.take();
@@ -629,8 +633,9 @@ struct Render {
             }
         }
         n = next.fetch_add(1);
-        const bool next_may = n < nb && t.prefetch(order[n], mine, pf);
-        if (may) t.cast_block(order[i], mine, pf);
+        if (n < nb) next_pl = t.place(order[n]);
+        const bool next_may = n < nb && t.prefetch(order[n], next_pl, mine, pf);
+        if (may) t.cast_block(order[i], pl, mine, pf);
         pf.finish();
         may = next_may;
       }
