@@ -9,6 +9,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <sstream>
 
@@ -29,8 +30,17 @@ std::atomic<bool> dying{false};  // set by the handler before it removes the fil
 
 void remove_in_flight_and_reraise(int sig) {
   dying = true;
-  for (auto& slot : in_flight)
-    if (const char* p = slot.load()) ::unlink(p);
+  // Twice: a writer on another thread (the encoding worker) may be creating its file right now. It registers
+  // the name before creating the file and removes the file itself when it sees `dying` afterwards, but the
+  // process may end before it gets there; the second pass, a little later, removes what it created meanwhile.
+  for (int pass = 0; pass < 2; ++pass) {
+    for (auto& slot : in_flight)
+      if (const char* p = slot.load()) ::unlink(p);
+    if (pass == 0) {
+      const timespec pause_for{0, 20 * 1000 * 1000};
+      nanosleep(&pause_for, nullptr);
+    }
+  }
   std::signal(sig, SIG_DFL);
   std::raise(sig);
 }
