@@ -390,6 +390,13 @@ struct Traversal {
           smax = std::max(smax, d);
         }
         if (smax < view.slab_lo || smin > view.slab_hi) p.c1 = p.c0 - 1;
+        // The planes where some pixel of the footprint has slab samples: S.e + cr + k S.d within the slab for
+        // some cr = c S.ec + r S.er of the footprint.
+        const int64_t cr[4] = {p.c0 * view.S.ec + p.r0 * view.S.er, p.c1 * view.S.ec + p.r0 * view.S.er,
+                               p.c0 * view.S.ec + p.r1 * view.S.er, p.c1 * view.S.ec + p.r1 * view.S.er};
+        const auto [crmin, crmax] = std::minmax({cr[0], cr[1], cr[2], cr[3]});
+        slab_clip(view.S.e, view.slab_lo - crmax, view.slab_hi - crmin, p.k_lo, p.k_hi);
+        if (p.k_lo > p.k_hi) p.c1 = p.c0 - 1;
       } else {
         // The samples lie in the block's box, whose distances along f span fmin..fmax (a margin for rounding).
         const double margin = 1e-6 * (view.eye_distance + 1), lo = std::ldexp(double(view.slab_lo), -kFracBits),
@@ -424,9 +431,18 @@ struct Traversal {
   }
 
   // Starts prefetching block b if it may be cast, and says whether it may.
+  // Only the planes the view reads where they are long runs (plane axis x or y; blocks store z fastest).
   bool prefetch(size_t b, const Place& pl, const std::vector<Acc>& img, Prefetcher& pf) const {
     const bool may = may_change(b, pl, img);
-    pf.start(may ? block(b) : nullptr, may ? bv.block_elems : 0);
+    const size_t E = size_t(bv.B + 1), planes = size_t(pl.k_hi - pl.k_lo + 1), k0 = size_t(pl.k_lo - pl.o[view.m]);
+    if (!may)
+      pf.start(nullptr, 0);
+    else if (view.perspective || view.m == 2)
+      pf.start(block(b), bv.block_elems);
+    else if (view.m == 0)
+      pf.start(block(b) + k0 * E * E, planes * E * E, 0, 1);
+    else
+      pf.start(block(b) + k0 * E, planes * E, E * E, E);
     return may;
   }
 

@@ -15,19 +15,36 @@ namespace mipcast {
 /// the work matters: a burst of them fills the core's miss buffers and stalls it.
 class Prefetcher {
  public:
-  void start(const uint16_t* block, size_t elems) {
-    p_ = reinterpret_cast<const char*>(block);
-    end_ = p_ + elems * sizeof(uint16_t);
+  /// The whole block.
+  void start(const uint16_t* block, size_t elems) { start(block, elems, elems, 1); }
+  /// `runs` runs of `run` elements, `stride` elements apart, from `first` (the part of a block a view reads).
+  void start(const uint16_t* first, size_t run, size_t stride, size_t runs) {
+    base_ = reinterpret_cast<const char*>(first);
+    run_bytes_ = run * sizeof(uint16_t);
+    stride_bytes_ = stride * sizeof(uint16_t);
+    runs_left_ = first ? runs : 0;
+    p_ = base_;
+    end_ = runs_left_ ? base_ + run_bytes_ : base_;
   }
-  size_t remaining() const { return size_t(end_ - p_) / 64; }
+  size_t remaining() const {
+    if (runs_left_ == 0) return 0;
+    return size_t(end_ - p_) / 64 + (runs_left_ - 1) * (run_bytes_ / 64 + 1);
+  }
   void step(size_t lines) {
-    for (; lines > 0 && p_ < end_; --lines, p_ += 64) __builtin_prefetch(p_, 0, 2);
+    while (lines > 0 && runs_left_ > 0) {
+      for (; lines > 0 && p_ < end_; --lines, p_ += 64) __builtin_prefetch(p_, 0, 2);
+      if (p_ >= end_ && --runs_left_ > 0) {
+        base_ += stride_bytes_;
+        p_ = base_;
+        end_ = base_ + run_bytes_;
+      }
+    }
   }
   void finish() { step(remaining()); }
 
  private:
-  const char* p_ = nullptr;
-  const char* end_ = nullptr;
+  const char *base_ = nullptr, *p_ = nullptr, *end_ = nullptr;
+  size_t run_bytes_ = 0, stride_bytes_ = 0, runs_left_ = 0;
 };
 
 /// Samples j = 0 .. count-1 lie on block-local plane k0 + j at the local fixed-point in-plane positions
