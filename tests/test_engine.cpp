@@ -1,6 +1,7 @@
 // Every engine level, block size, SIMD target and thread count against the reference renderer, bit for bit.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 #include <thread>
 
@@ -172,4 +173,39 @@ TEST(Engine, RealDatasetMatchesReference) {
       expect_same(s.render(view), ref, "superscalar view " + std::to_string(n++));
     }
   }
+}
+
+TEST(Engine, TiltedColumnsAndAxisSwitchesMatchReference) {
+  // Views that exercise the tilted column path and its edges: elevations near the switch of the principal axis
+  // to z, azimuths near the x/y switch, views within 1e-9 degrees of axis-aligned, tiny and huge zooms (rows whose
+  // z span fits the kernel's window by a wide margin, just fits, or does not fit), anisotropic spacing.
+  const Volume v = make_phantom({45, 38, 41}, {0.7, 0.9, 1.3});
+  std::vector<ViewParams> views;
+  for (double az : {0.0, 1e-9, 30.0, 45.0 - 1e-9, 45.0, 45.0 + 1e-9, 137.0, 270.0 - 1e-9}) {
+    const double t = az * M_PI / 180;
+    // Principal axis z from this elevation on: |sin e| / s_z = |cos e| max(|sin t| / s_x, |cos t| / s_y).
+    const double e_switch =
+        std::atan(v.spacing[2] * std::max(std::abs(std::sin(t)) / v.spacing[0], std::abs(std::cos(t)) / v.spacing[1])) *
+        180 / M_PI;
+    for (double el : {1e-9, -1e-9, 7.0, -33.0, e_switch - 1e-6, e_switch + 1e-6, -e_switch + 1e-7, 90.0 - 1e-9})
+      for (double zoom : {0.07, 0.6, 1.0, 2.3, 9.0, 40.0}) {
+        ViewParams p;
+        p.azimuth = az;
+        p.elevation = el;
+        p.zoom = zoom;
+        p.width = 57;
+        p.height = 83;
+        views.push_back(p);
+      }
+  }
+  Engine one(v, {EngineLevel::Skipping, 16, 1}), two(v, {EngineLevel::Parallel, 7, 2});
+  for (const ViewParams& p : views) {
+    const ViewSetup view = make_view(v.dims, v.spacing, p);
+    const Image ref = render_reference(v, view);
+    std::ostringstream what;
+    what << "az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom;
+    expect_same(one.render(view), ref, "skipping " + what.str());
+    expect_same(two.render(view), ref, "parallel " + what.str());
+  }
+  EXPECT_EQ(views.size(), 8u * 8u * 6u);
 }

@@ -98,6 +98,9 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   bench->add_option("--modes", inv.modes,
                     "Compare projection variants frame by frame on one engine, e.g. "
                     "mip,minip,aip,mip+noskip,mip+slab=20 (instead of the level table)");
+  bench->add_option("--elevations", inv.elevations,
+                    "Compare rotations about z at these elevations frame by frame on one engine, e.g. "
+                    "0,15,30,45,60,75,90 (instead of the level table)");
   bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");
 
   auto* exp = app.add_subcommand("export", "Write the volume, as mipcast reads it (canonical LPS, 16-bit), to NRRD");

@@ -81,7 +81,23 @@ struct Variant {
   Mode mode = Mode::Mip;
   double slab = 0;
   bool noskip = false;
+  std::optional<double> elevation;  // bench --elevations: this elevation instead of the view's
 };
+
+/// bench --elevations E1,E2,...: one variant per elevation, in the view's mode.
+std::vector<Variant> parse_elevations(const std::string& list, Mode mode) {
+  std::vector<Variant> out;
+  if (list.empty()) return out;
+  for (const auto& item : split(list, ',')) {
+    Variant v;
+    v.mode = mode;
+    v.elevation = parse_number("--elevations", item);
+    if (std::abs(*v.elevation) > 90) throw Error("--elevations: each must be in -90..90, got '" + item + "'");
+    v.name = "elevation " + item;
+    out.push_back(v);
+  }
+  return out;
+}
 
 std::vector<Variant> parse_variants(const std::string& list) {
   std::vector<Variant> out;
@@ -549,7 +565,9 @@ void check_options(const Invocation& inv) {
     if (inv.repeats < 1 || inv.repeats > 1000) throw Error("--repeats: must be in 1..1000");
     parse_block_sizes(inv.block_sizes);
     parse_variants(inv.modes);
-    if (!inv.modes.empty() && !inv.block_sizes.empty()) throw Error("--modes: not with --block-sizes");
+    parse_elevations(inv.elevations, Mode::Mip);
+    if (!inv.modes.empty() + !inv.elevations.empty() + !inv.block_sizes.empty() > 1)
+      throw Error("bench: --modes, --elevations and --block-sizes exclude each other");
   }
 }
 
@@ -559,7 +577,8 @@ int run_command(Invocation& inv) {
   if (inv.command == "render") return cmd_render(inv.in, inv.r);
   if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir, inv.fps);
   if (inv.command == "bench")
-    return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv, inv.modes);
+    return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv, inv.modes,
+                     inv.elevations);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);
@@ -804,6 +823,7 @@ void compare_variants(const Volume& vol, const EngineOptions& base, const ViewPa
         const Variant& v = vs[(j + size_t(i)) % vs.size()];
         ViewParams q = p;
         q.mode = v.mode;
+        if (v.elevation) q.elevation = *v.elevation;
         if (v.slab > 0) q.slab = v.slab, q.slab_offset = 0;
         const ViewSetup view = rotation_view(vol, q, i, frames);
         const auto t0 = std::chrono::steady_clock::now();
@@ -830,7 +850,8 @@ void compare_variants(const Volume& vol, const EngineOptions& base, const ViewPa
 }  // namespace
 
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
-              const std::string& block_sizes, const std::string& csv, const std::string& modes) {
+              const std::string& block_sizes, const std::string& csv, const std::string& modes,
+              const std::string& elevations) {
   const ViewParams p = view_params(r);
   const EngineOptions base = engine_options(r);
   const std::vector<int> sizes = parse_block_sizes(block_sizes);
@@ -861,8 +882,9 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
       << ", \"max_ms\": " << t.max() * 1e3;
     return o.str();
   };
-  if (!modes.empty()) {
-    compare_variants(vol, base, p, frames, parse_variants(modes), js);
+  if (!modes.empty() || !elevations.empty()) {
+    compare_variants(vol, base, p, frames, modes.empty() ? parse_elevations(elevations, p.mode) : parse_variants(modes),
+                     js);
     js << "}\n";
   } else if (sizes.empty()) {
     std::vector<LevelResult> res;

@@ -42,7 +42,8 @@ struct Invocation {
   bool quiet = false;  // --quiet: no progress, no chatter on stderr
   std::string dir;     // rotate: output directory or movie file; demo: output directory
   std::string json, block_sizes, csv;
-  std::string modes;  // bench --modes: projection variants compared frame by frame
+  std::string modes;       // bench --modes: projection variants compared frame by frame
+  std::string elevations;  // bench --elevations: rotations at several elevations, frame by frame
 };
 
 /// Checks every option value of `inv` without touching any file; throws Error naming the option.
@@ -54,7 +55,8 @@ int cmd_info(const InputOptions& in);
 int cmd_render(const InputOptions& in, const RenderOptions& r);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps);
 int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int repeats, const std::string& json,
-              const std::string& block_sizes, const std::string& csv, const std::string& modes = "");
+              const std::string& block_sizes, const std::string& csv, const std::string& modes = "",
+              const std::string& elevations = "");
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
 // Option parsing helpers (throw Error naming the option).

@@ -277,20 +277,25 @@ struct Traversal {
   const ViewSetup& view;
   bool skip;
   bool simd;
-  bool column;  // image columns run along z with fixed u: ColumnJob path, on an image stored by columns
+  bool column;         // image stored by columns: the column path (ColumnJob) or the tilted column path (TiltJob)
+  int32_t tilt_group;  // > 0: the tilted column path (TiltJob), with this many rows per group
   VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip;
+  Clip row_clip, slab_row_clip;  // tilted columns: along the rows of a column (z position, slab distance)
 
-  Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, bool column_)
+  Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, bool column_, int32_t tilt_group_)
       : bv(b),
         view(v),
         skip(skip_ && R::kSkips),
         simd(simd_),
-        column(column_),
+        column(column_ || tilt_group_ > 0),
+        tilt_group(tilt_group_),
         range{b.min_raw, b.max_raw, b.bias},
         clip{Clip(v.D[0]), Clip(v.D[1])},
-        slab_clip(v.S.d) {
+        slab_clip(v.S.d),
+        row_clip(v.Er[1]),
+        slab_row_clip(v.S.er) {
     for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
       spacing[a] = bv.spacing[a];
       C[a] = (bv.dims[a] - 1) * bv.spacing[a] / 2.0;
@@ -497,6 +502,63 @@ struct Traversal {
     }
   }
 
+  // The tilted column path (principal axis x or y, any elevation): on each plane the rows of a column sample one
+  // pair of z lines; which rows have samples on a plane (z within the block, slab) is an interval found exactly.
+  void cast_tilted_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
+                           std::vector<Acc>& img, Prefetcher& pf) const {
+    thread_local std::vector<int32_t> ra, rb;
+    const int64_t ubase = int64_t(pl.o[view.q[0]]) << kFracBits, vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
+    TiltJobT<Acc> job;
+    job.block = block;
+    job.su = stride[view.q[0]];
+    job.sm = stride[view.m];
+    job.du = view.D[0];
+    job.dv_row = view.Er[1];
+    job.dv_plane = view.D[1];
+    job.group = tilt_group;
+    job.skip = skip;
+    job.bound = bound;
+    job.prefetch = &pf;
+    for (int c = pl.c0; c <= pl.c1; ++c) {
+      job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);  // this column's share
+      int64_t ka = pl.k_lo, kb = pl.k_hi;
+      const int64_t base = view.E[0] + c * view.Ec[0];
+      clip[0](base, pl.lo[0], pl.hi[0], ka, kb);
+      if (ka > kb) continue;
+      const size_t count = size_t(kb - ka + 1);
+      ra.resize(count);
+      rb.resize(count);
+      int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1;
+      for (size_t i = 0; i < count; ++i) {
+        const int64_t k = ka + int64_t(i);
+        int64_t a = pl.r0, b = pl.r1;
+        row_clip(view.E[1] + c * view.Ec[1] + k * view.D[1], pl.lo[1], pl.hi[1], a, b);
+        if (view.has_slab) slab_row_clip(view.S.e + c * view.S.ec + k * view.S.d, view.slab_lo, view.slab_hi, a, b);
+        ra[i] = int32_t(a);
+        rb[i] = int32_t(b);
+        if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b);
+      }
+      if (rmin > rmax) continue;
+      const int rows = int(rmax - rmin + 1);
+      Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
+      if constexpr (R::kSkips)
+        if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
+      for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
+      job.ra = ra.data();
+      job.rb = rb.data();
+      job.rows = rows;
+      job.pixels = column_pixels;
+      job.pu = base + ka * view.D[0] - ubase;
+      job.pv = view.E[1] + c * view.Ec[1] + ka * view.D[1] + rmin * view.Er[1] - vbase;
+      job.k0 = int32_t(ka - pl.o[view.m]);
+      job.count = int32_t(count);
+      if constexpr (R::kOp == Op::Sum)
+        cast_tilt_simd(job);
+      else
+        cast_tilt_simd(job, R::kOp);
+    }
+  }
+
   // f(c, r, accumulator) for every pixel of the footprint whose accumulator samples within `bound` may change,
   // prefetching the next block as it goes.
   template <class F>
@@ -550,6 +612,7 @@ struct Traversal {
     const int64_t E = bv.B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
     const uint16_t* blk = block(b);
+    if (tilt_group > 0) return cast_tilted_columns(pl, blk, stride, bound, img, pf);
     if (column) return cast_columns(pl, blk, stride, bound, img, pf);
     if (view.perspective) return cast_rays(pl, blk, stride, bound, img, pf);
     const int m = view.m;
@@ -602,7 +665,14 @@ struct Render {
     // distance does not depend on the row).
     const bool column = sc.simd && !view.perspective && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 &&
                         view.Er[0] == 0 && (!view.has_slab || view.S.er == 0);
-    const Traversal<R> t(bv, view, sc.skipping, sc.simd, column);
+    // Any other view whose principal axis is x or y (rows keep their u position: Er[0] is exactly 0): the tilted
+    // column path, when enough rows fit one window of the kernel (else the gather kernel, per ray).
+    int32_t tilt_group = 0;
+    if (!column && sc.simd && !view.perspective && view.q[1] == 2 && view.Er[0] == 0) {
+      const int32_t g = rows_per_tilt_group(view.Er[1]);
+      if (g >= std::max(2, column_lanes() / 4)) tilt_group = g;
+    }
+    const Traversal<R> t(bv, view, sc.skipping, sc.simd, column, tilt_group);
     const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
     const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
     auto& pool = e.scratch_->pool<Acc>();
@@ -666,7 +736,7 @@ struct Render {
     img.raw.resize(npix);
     const size_t W = size_t(view.width), H = size_t(view.height);
     Acc* first = partial[0].data();
-    if (!column) {
+    if (!t.column) {
       parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
         for (size_t p = 1; p < partial.size(); ++p) compose_into<R>(partial[p].data() + lo, first + lo, hi - lo);
         for (size_t i = lo; i < hi; ++i) img.raw[i] = R::finish(first[i], t.range);

@@ -302,6 +302,128 @@ void CastColumnMax(const ColumnJob& j) { CastColumnT<MaxReducer>(j); }
 void CastColumnMin(const ColumnJob& j) { CastColumnT<MinReducer>(j); }
 void CastColumnSum(const SumColumnJob& j) { CastColumnT<MeanReducer>(j); }
 
+// The window a group's rows pick their z neighbours from: 2N floats of each of the plane's two z lines.
+int32_t ColumnLanes() { return int32_t(hn::Lanes(hn::ScalableTag<float>())); }
+
+// Whether n rows dv_row apart fit the window on every plane: z indices floor(P / 2^32) of two positions D apart
+// differ by at most (D >> 32) + 1, and a row also reads its z + 1 neighbour.
+bool TiltGroupFits(int64_t n, int64_t dv_row, int32_t N) {
+  const int64_t span = (n - 1) * (dv_row < 0 ? -dv_row : dv_row);
+  return (span >> kFracBits) + 2 < 2 * int64_t(N);
+}
+
+int32_t RowsPerTiltGroup(int64_t dv_row) {
+  const int32_t N = ColumnLanes();
+  int32_t n = 1;
+  while (n < N && TiltGroupFits(n + 1, dv_row, N)) ++n;
+  return n;
+}
+
+// SIMD across the rows of a tilted image column (see TiltJobT). As CastColumn, except that the rows' z positions
+// move from plane to plane: per plane each lane's z position (P >> 8, exact in 32 bits: P0 >> 8 + j (d >> 8) +
+// ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are recomputed, the window starts at the
+// group's smallest z on that plane, and lanes whose row has no sample on the plane are masked out.
+template <class R>
+void CastTiltT(const TiltJobT<typename R::Acc>& j) {
+  constexpr Op kOp = R::kOp;
+  const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<uint32_t> du;
+  const int32_t N = int32_t(hn::Lanes(df));
+  HWY_ALIGN uint32_t lane_hi[hn::MaxLanes(du)];
+  HWY_ALIGN uint32_t lane_lo[hn::MaxLanes(du)];
+  HWY_ALIGN int32_t lane_out[hn::MaxLanes(di)];
+  HWY_ALIGN int32_t lane_cnt[hn::MaxLanes(di)];
+  const int32_t groups = (j.rows + j.group - 1) / j.group;
+  const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * j.count) + 1) : 0;
+  const auto iota = hn::Iota(di, 0);
+  const auto dhi = hn::Set(du, uint32_t(j.dv_plane >> 8)), dlo = hn::Set(du, uint32_t(j.dv_plane & 255));
+  const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
+  const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
+  const auto lane_mask = hn::Set(di, N - 1);
+  for (int32_t r0 = 0; r0 < j.rows; r0 += j.group) {
+    const int32_t n = std::min(j.group, j.rows - r0);
+    if constexpr (R::kSkips) {
+      bool may = !j.skip;
+      for (int32_t l = 0; l < n && !may; ++l) may = R::may_change(j.bound, j.pixels[r0 + l]);
+      if (!may) continue;
+    }
+    if (!TiltGroupFits(n, j.dv_row, N)) {  // not for the groups rows_per_tilt_group makes: plain loop
+      TiltJobT<typename R::Acc> part = j;
+      HWY_ALIGN int32_t ra[256], rb[256];
+      for (int32_t k = 0; k < j.count; ++k) ra[k] = j.ra[k] - r0, rb[k] = j.rb[k] - r0;
+      part.rows = n;
+      part.pv = j.pv + r0 * j.dv_row;
+      part.ra = ra;
+      part.rb = rb;
+      part.pixels = j.pixels + r0;
+      cast_tilt_scalar<R>(part);
+      continue;
+    }
+    for (int32_t l = 0; l < N; ++l) {
+      const int64_t p0 = j.pv + int64_t(r0 + std::min(l, n - 1)) * j.dv_row;
+      lane_hi[l] = uint32_t(p0 >> 8);
+      lane_lo[l] = uint32_t(p0 & 255);
+    }
+    auto A = hn::Load(du, lane_hi), L = hn::Load(du, lane_lo);
+    const auto row = hn::Add(iota, hn::Set(di, r0));
+    auto best = Start < kOp == Op::Sum ? Op::Max : kOp > (df);
+    auto sum = hn::Zero(di), cnt = hn::Zero(di);
+    int64_t pu = j.pu;
+    for (int32_t k = 0; k < j.count; ++k, pu += j.du, A = hn::Add(A, dhi), L = hn::Add(L, dlo)) {
+      if (pf_per_plane) j.prefetch->step(pf_per_plane);
+      const int32_t ra = std::max(j.ra[k], r0), rb = std::min(j.rb[k], r0 + n - 1);
+      if (ra > rb) continue;
+      const int64_t za = (j.pv + ra * j.dv_row + k * j.dv_plane) >> kFracBits;
+      const int64_t zb = (j.pv + rb * j.dv_row + k * j.dv_plane) >> kFracBits;
+      const int32_t zmin = int32_t(std::min(za, zb));
+      const auto q = hn::Add(A, hn::ShiftRight<8>(L));
+      const auto t = hn::Sub(hn::BitCast(di, hn::ShiftRight<kWeightBits>(q)), hn::Set(di, zmin));
+      const auto t1 = hn::Add(t, hn::Set(di, 1));
+      const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
+      const auto valid = hn::And(hn::Gt(row, hn::Set(di, ra - 1)), hn::Lt(row, hn::Set(di, rb + 1)));
+      const auto wu = hn::Set(df, weight_of(pu));
+      const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
+      const uint16_t* l1 = l0 + j.su;
+      const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
+      const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
+#if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
+      const decltype(A0) a{_mm512_permutex2var_ps(A0.raw, t.raw, A1.raw)};
+      const decltype(A0) b{_mm512_permutex2var_ps(A0.raw, t1.raw, A1.raw)};
+#else
+      const auto ia = hn::IndicesFromVec(df, hn::And(t, lane_mask));
+      const auto ib = hn::IndicesFromVec(df, hn::And(t1, lane_mask));
+      const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
+      const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
+      const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
+      const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
+#endif
+      const auto sample = Lerp(a, b, wv);
+      if constexpr (kOp == Op::Sum) {
+        sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
+        cnt = hn::Add(cnt, hn::IfThenElseZero(valid, hn::Set(di, 1)));
+      } else {
+        best = hn::IfThenElse(hn::RebindMask(df, valid), Combine<kOp>(best, sample), best);
+      }
+    }
+    (void)lane_mask;
+    if constexpr (kOp == Op::Sum) {
+      hn::Store(sum, di, lane_out);
+      hn::Store(cnt, di, lane_cnt);
+      for (int32_t l = 0; l < n; ++l) {
+        j.pixels[r0 + l].sum += uint32_t(lane_out[l]);
+        j.pixels[r0 + l].count += uint32_t(lane_cnt[l]);
+      }
+    } else {
+      hn::Store(Round(df, best), di, lane_out);
+      for (int32_t l = 0; l < n; ++l) R::merge(j.pixels[r0 + l], uint16_t(lane_out[l]));
+    }
+  }
+}
+void CastTiltMax(const TiltJob& j) { CastTiltT<MaxReducer>(j); }
+void CastTiltMin(const TiltJob& j) { CastTiltT<MinReducer>(j); }
+void CastTiltSum(const SumTiltJob& j) { CastTiltT<MeanReducer>(j); }
+
 // out[i] = max(out[i], src[i]) (or min): one streaming pass, the floor a MIP frame is compared with.
 template <Op kOp>
 void ComposeInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
@@ -332,6 +454,11 @@ HWY_EXPORT(CastSimdSum);
 HWY_EXPORT(CastColumnMax);
 HWY_EXPORT(CastColumnMin);
 HWY_EXPORT(CastColumnSum);
+HWY_EXPORT(CastTiltMax);
+HWY_EXPORT(CastTiltMin);
+HWY_EXPORT(CastTiltSum);
+HWY_EXPORT(ColumnLanes);
+HWY_EXPORT(RowsPerTiltGroup);
 HWY_EXPORT(MaxInto);
 HWY_EXPORT(MinInto);
 HWY_EXPORT(TargetName);
@@ -344,6 +471,12 @@ void cast_column_simd(const ColumnJob& j, Op op) {
   op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastColumnMin)(j) : HWY_DYNAMIC_DISPATCH(CastColumnMax)(j);
 }
 void cast_column_simd(const SumColumnJob& j) { HWY_DYNAMIC_DISPATCH(CastColumnSum)(j); }
+void cast_tilt_simd(const TiltJob& j, Op op) {
+  op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastTiltMin)(j) : HWY_DYNAMIC_DISPATCH(CastTiltMax)(j);
+}
+void cast_tilt_simd(const SumTiltJob& j) { HWY_DYNAMIC_DISPATCH(CastTiltSum)(j); }
+int32_t rows_per_tilt_group(int64_t dv_row) { return HWY_DYNAMIC_DISPATCH(RowsPerTiltGroup)(dv_row); }
+int32_t column_lanes() { return HWY_DYNAMIC_DISPATCH(ColumnLanes)(); }
 void max_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MaxInto)(src, out, n); }
 void min_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MinInto)(src, out, n); }
 std::string simd_target_name() { return HWY_DYNAMIC_DISPATCH(TargetName)(); }

@@ -79,6 +79,47 @@ struct ColumnJobT {
 using ColumnJob = ColumnJobT<uint16_t>;     // MIP and MinIP
 using SumColumnJob = ColumnJobT<SumCount>;  // AIP
 
+/// The rows of one image column through one block, for views whose principal axis is x or y at any elevation:
+/// on plane k0 + j every row samples the same two z lines (u = iu and iu + 1, u at pu + j du) with one u weight,
+/// and row r samples z at the local fixed-point position pv + r dv_row + j dv_plane. Rows ra[j]..rb[j] (of
+/// 0..rows-1) have samples on plane j. Groups of `group` rows span few enough z values for one window of the
+/// kernel (rows_per_tilt_group).
+template <class Acc>
+struct TiltJobT {
+  const uint16_t* block;
+  int32_t su, sm;
+  int64_t pu, du;
+  int64_t pv, dv_row, dv_plane;
+  int32_t k0, count, rows, group;
+  const int32_t* ra;
+  const int32_t* rb;
+  Acc* pixels;  // per row: the pixel's accumulator, which takes the samples
+  bool skip = false;
+  uint16_t bound = 0;
+  Prefetcher* prefetch = nullptr;
+  int32_t prefetch_lines = 0;
+};
+using TiltJob = TiltJobT<uint16_t>;
+using SumTiltJob = TiltJobT<SumCount>;
+
+/// A tilted column job with reducer R: plain scalar loop.
+template <class R>
+void cast_tilt_scalar(const TiltJobT<typename R::Acc>& j) {
+  for (int32_t r = 0; r < j.rows; ++r) {
+    typename R::Acc acc = j.pixels[r];
+    if constexpr (R::kSkips)
+      if (j.skip && !R::may_change(j.bound, acc)) continue;
+    int64_t pu = j.pu;
+    for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+      if (r < j.ra[k] || r > j.rb[k]) continue;
+      const int64_t pv = j.pv + r * j.dv_row + k * j.dv_plane;
+      const uint16_t* p = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + (pv >> kFracBits);
+      R::add(acc, bilinear(p[0], p[j.su], p[1], p[j.su + 1], weight_of(pu), weight_of(pv)));
+    }
+    j.pixels[r] = acc;
+  }
+}
+
 /// The reduction of a segment's samples with reducer R: plain scalar loop (the oracle of the SIMD kernels).
 template <class R>
 typename R::Acc cast_scalar(const Segment& s) {
@@ -114,6 +155,12 @@ uint16_t cast_simd(const Segment& s, Op op);
 uint32_t cast_simd_sum(const Segment& s);
 void cast_column_simd(const ColumnJob& j, Op op);
 void cast_column_simd(const SumColumnJob& j);
+void cast_tilt_simd(const TiltJob& j, Op op);
+void cast_tilt_simd(const SumTiltJob& j);
+/// The most rows of a tilted column group whose z positions, dv_row apart, fit the kernel's window on every plane.
+int32_t rows_per_tilt_group(int64_t dv_row);
+/// The float lanes of the dispatched target's column kernels.
+int32_t column_lanes();
 /// The target cast_simd runs on.
 std::string simd_target_name();
 
