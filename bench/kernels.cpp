@@ -68,6 +68,43 @@ void column(benchmark::State& state, const std::string& target) {
   force_simd_target("");
 }
 
+// A block's worth of tilted column jobs as a rotation about z at 30 degrees and elevation 30 makes them: 48
+// planes, 30 rows 1.4 z voxels apart, z moving 0.09 voxels and u 0.58 voxels per plane.
+void tilted(benchmark::State& state, const std::string& target) {
+  force_simd_target(target == "scalar" ? "" : target);
+  const int rows = 30;
+  std::vector<uint16_t> px(rows, 0);
+  std::vector<int32_t> ra(kB - 1, 0), rb(kB - 1, rows - 1);
+  TiltJob job{};
+  job.block = bricks().data.data();
+  job.su = kE;
+  job.sm = kE * kE;
+  job.du = int64_t(0.58 * 4294967296.0);
+  job.pv = int64_t(0.3 * 4294967296.0);
+  job.dv_row = int64_t(1.4 * 4294967296.0);
+  job.dv_plane = int64_t(0.36 * 4294967296.0) / 4;
+  job.k0 = 0;
+  job.count = kB - 1;
+  job.rows = rows;
+  job.group = rows_per_tilt_group(job.dv_row);
+  job.ra = ra.data();
+  job.rb = rb.data();
+  job.pixels = px.data();
+  int64_t samples = 0;
+  for (auto _ : state) {
+    for (int col = 0; col < 20; ++col) {
+      job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
+      std::fill(px.begin(), px.end(), 0);
+      target == "scalar" ? cast_tilt_scalar<MaxReducer>(job) : cast_tilt_simd(job, Op::Max);
+      benchmark::DoNotOptimize(px.data());
+      samples += int64_t(job.rows) * job.count;
+    }
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
+  force_simd_target("");
+}
+
 // One ray through a block. z_planes: a view from above or below (planes along z, four gathers per vector);
 // otherwise a tilted view with planes along x and z in the plane (z neighbours come in one 32-bit gather).
 // straight: a view exactly along z (contiguous loads).
@@ -104,6 +141,7 @@ int main(int argc, char** argv) {
   targets.push_back("scalar");
   for (const auto& t : targets) {
     benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);
+    benchmark::RegisterBenchmark(("column-tilted/" + t).c_str(), tilted, t);
     benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false, false);
     benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true, false);
     benchmark::RegisterBenchmark(("straight-top/" + t).c_str(), segment, t, true, true);

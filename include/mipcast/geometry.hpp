@@ -1,6 +1,8 @@
 #pragma once
 // The projection geometry (docs/geometry.md). Defined once here; every engine takes a ViewSetup.
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdint>
 
 #include "mipcast/projection.hpp"
@@ -60,7 +62,24 @@ struct Clip {
   double inv_d = 0;  // 1 / d (unused when d == 0)
   Clip() = default;
   explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
-  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const;
+  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
+    if (ka > kb) return;
+    if (d == 0) {
+      if (base < lo || base > hi) kb = ka - 1;
+      return;
+    }
+    auto clamp_i64 = [](double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); };
+    double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
+    if (d < 0) std::swap(t1, t2);
+    ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
+    kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
+    auto ok = [&](int64_t k) {
+      const int64_t p = base + k * d;
+      return p >= lo && p <= hi;
+    };
+    while (ka <= kb && !ok(ka)) ++ka;
+    while (kb >= ka && !ok(kb)) --kb;
+  }
 };
 
 /// One pixel's ray in index space: on plane index_m = k (k_lo <= k <= k_hi) the continuous in-plane index along

@@ -269,6 +269,56 @@ bool any_may_change(uint16_t bound, const typename R::Acc* p, size_t n) {
   }
 }
 
+// The rows r of an image column whose value base + k dk + r dr lies in [lo, hi], plane after plane (k, k + 1, ...):
+// exact integer bounds ceil((lo - B) / dr) and floor((hi - B) / dr) (for dr > 0; mirrored for dr < 0), kept as
+// quotient and remainder and advanced by the step's quotient and remainder, so a plane costs a few additions.
+class RowRange {
+ public:
+  RowRange(int64_t base, int64_t dk, int64_t dr, int64_t lo, int64_t hi) {
+    flat_ = dr == 0;
+    if (flat_) {
+      base_ = base, dk_ = dk, lo_ = lo, hi_ = hi;
+      return;
+    }
+    d_ = dr > 0 ? dr : -dr;
+    // dr > 0: lo - B <= r dr <= hi - B; dr < 0: B - hi <= r |dr| <= B - lo. B moves by dk per plane.
+    divide(dr > 0 ? lo - base : base - hi, qa_, ra_);
+    divide(dr > 0 ? hi - base : base - lo, qb_, rb_);
+    divide(dr > 0 ? -dk : dk, sq_, sr_);
+  }
+  /// The rows of the current plane within [a, b] (empty: a > b).
+  void clamp(int64_t& a, int64_t& b) const {
+    if (flat_) {
+      const int64_t v = base_ + k_ * dk_;
+      if (v < lo_ || v > hi_) b = a - 1;
+      return;
+    }
+    a = std::max(a, qa_ + (ra_ > 0 ? 1 : 0));
+    b = std::min(b, qb_);
+  }
+  void next() {
+    ++k_;
+    if (flat_) return;
+    step(qa_, ra_);
+    step(qb_, rb_);
+  }
+
+ private:
+  void divide(int64_t n, int64_t& q, int64_t& r) const {  // n = q d + r, 0 <= r < d
+    q = n / d_;
+    r = n - q * d_;
+    if (r < 0) r += d_, --q;
+  }
+  void step(int64_t& q, int64_t& r) const {
+    q += sq_;
+    r += sr_;
+    if (r >= d_) r -= d_, ++q;
+  }
+  bool flat_ = false;
+  int64_t d_ = 1, qa_ = 0, ra_ = 0, qb_ = 0, rb_ = 0, sq_ = 0, sr_ = 0;
+  int64_t base_ = 0, dk_ = 0, lo_ = 0, hi_ = 0, k_ = 0;
+};
+
 // Which samples each block takes (the view's sample set intersected with the block's), and casting them.
 template <class R>
 struct Traversal {
@@ -282,7 +332,6 @@ struct Traversal {
   VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip;
-  Clip row_clip, slab_row_clip;  // tilted columns: along the rows of a column (z position, slab distance)
 
   Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, bool column_, int32_t tilt_group_)
       : bv(b),
@@ -293,9 +342,7 @@ struct Traversal {
         tilt_group(tilt_group_),
         range{b.min_raw, b.max_raw, b.bias},
         clip{Clip(v.D[0]), Clip(v.D[1])},
-        slab_clip(v.S.d),
-        row_clip(v.Er[1]),
-        slab_row_clip(v.S.er) {
+        slab_clip(v.S.d) {
     for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
       spacing[a] = bv.spacing[a];
       C[a] = (bv.dims[a] - 1) * bv.spacing[a] / 2.0;
@@ -529,11 +576,12 @@ struct Traversal {
       ra.resize(count);
       rb.resize(count);
       int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1;
-      for (size_t i = 0; i < count; ++i) {
-        const int64_t k = ka + int64_t(i);
+      RowRange in_block(view.E[1] + c * view.Ec[1] + ka * view.D[1], view.D[1], view.Er[1], pl.lo[1], pl.hi[1]);
+      RowRange in_slab(view.S.e + c * view.S.ec + ka * view.S.d, view.S.d, view.S.er, view.slab_lo, view.slab_hi);
+      for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
         int64_t a = pl.r0, b = pl.r1;
-        row_clip(view.E[1] + c * view.Ec[1] + k * view.D[1], pl.lo[1], pl.hi[1], a, b);
-        if (view.has_slab) slab_row_clip(view.S.e + c * view.S.ec + k * view.S.d, view.slab_lo, view.slab_hi, a, b);
+        in_block.clamp(a, b);
+        if (view.has_slab) in_slab.clamp(a, b);
         ra[i] = int32_t(a);
         rb[i] = int32_t(b);
         if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b);

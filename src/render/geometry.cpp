@@ -74,24 +74,6 @@ void check_view_params(const ViewParams& p) {
         throw Error("view: crop box must have 0 <= low <= high on every axis");
 }
 
-void Clip::operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
-  if (ka > kb) return;
-  if (d == 0) {
-    if (base < lo || base > hi) kb = ka - 1;
-    return;
-  }
-  auto clamp_i64 = [](double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); };
-  double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
-  if (d < 0) std::swap(t1, t2);
-  ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
-  kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
-  auto ok = [&](int64_t k) {
-    const int64_t p = base + k * d;
-    return p >= lo && p <= hi;
-  };
-  while (ka <= kb && !ok(ka)) ++ka;
-  while (kb >= ka && !ok(kb)) --kb;
-}
 
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
   check_view_params(p);
