@@ -74,7 +74,6 @@ void check_view_params(const ViewParams& p) {
         throw Error("view: crop box must have 0 <= low <= high on every axis");
 }
 
-
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
   check_view_params(p);
   ViewSetup v;

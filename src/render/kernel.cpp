@@ -374,14 +374,14 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
       const int32_t ra = std::max(j.ra[k], r0), rb = std::min(j.rb[k], r0 + n - 1);
       if (ra > rb) continue;
-      const int64_t za = (j.pv + ra * j.dv_row + k * j.dv_plane) >> kFracBits;
-      const int64_t zb = (j.pv + rb * j.dv_row + k * j.dv_plane) >> kFracBits;
-      const int32_t zmin = int32_t(std::min(za, zb));
+      // The smallest z of the plane's rows: at the first row when z grows down the column, else at the last.
+      const int32_t zmin = int32_t((j.pv + (j.dv_row >= 0 ? ra : rb) * j.dv_row + k * j.dv_plane) >> kFracBits);
       const auto q = hn::Add(A, hn::ShiftRight<8>(L));
       const auto t = hn::Sub(hn::BitCast(di, hn::ShiftRight<kWeightBits>(q)), hn::Set(di, zmin));
       const auto t1 = hn::Add(t, hn::Set(di, 1));
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
-      const auto valid = hn::And(hn::Gt(row, hn::Set(di, ra - 1)), hn::Lt(row, hn::Set(di, rb + 1)));
+      // Every row of the group has a sample here (the common case), or the lanes outside ra..rb are masked out.
+      const bool all = ra == r0 && rb == r0 + n - 1;
       const auto wu = hn::Set(df, weight_of(pu));
       const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
       const uint16_t* l1 = l0 + j.su;
@@ -399,11 +399,21 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
 #endif
       const auto sample = Lerp(a, b, wv);
-      if constexpr (kOp == Op::Sum) {
-        sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
-        cnt = hn::Add(cnt, hn::IfThenElseZero(valid, hn::Set(di, 1)));
+      if (all) {
+        if constexpr (kOp == Op::Sum) {
+          sum = hn::Add(sum, Round(df, sample));
+          cnt = hn::Add(cnt, hn::Set(di, 1));
+        } else {
+          best = Combine<kOp>(best, sample);
+        }
       } else {
-        best = hn::IfThenElse(hn::RebindMask(df, valid), Combine<kOp>(best, sample), best);
+        const auto valid = hn::And(hn::Gt(row, hn::Set(di, ra - 1)), hn::Lt(row, hn::Set(di, rb + 1)));
+        if constexpr (kOp == Op::Sum) {
+          sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
+          cnt = hn::Add(cnt, hn::IfThenElseZero(valid, hn::Set(di, 1)));
+        } else {
+          best = hn::IfThenElse(hn::RebindMask(df, valid), Combine<kOp>(best, sample), best);
+        }
       }
     }
     (void)lane_mask;
