@@ -74,8 +74,7 @@ template <Op kOp, class DF>
 struct RayAcc {
   hn::Vec<DF> best;
   hn::Vec<hn::RebindToSigned<DF>> sum;
-  explicit RayAcc(DF df)
-      : best(Start < kOp == Op::Sum ? Op::Max : kOp > (df)), sum(hn::Zero(hn::RebindToSigned<DF>())) {}
+  explicit RayAcc(DF df) : best(Start<(kOp == Op::Sum ? Op::Max : kOp)>(df)), sum(hn::Zero(hn::RebindToSigned<DF>())) {}
   // Takes samples s of the lanes in `valid` (Sum; Max and Min take every lane, whose extra lanes repeat a
   // sample of the run).
   void Take(DF df, hn::Vec<DF> s, hn::Mask<hn::RebindToSigned<DF>> valid) {
@@ -215,6 +214,64 @@ uint16_t CastSimdMax(const Segment& s) { return CastSimdT<Op::Max>(s); }
 uint16_t CastSimdMin(const Segment& s) { return CastSimdT<Op::Min>(s); }
 uint32_t CastSimdSum(const Segment& s) { return CastSimdT<Op::Sum>(s); }
 
+// Each lane's two z neighbours, window indices t and t + 1 (in 0..2N-1), from the window A0 (z values 0..N-1)
+// and A1 (N..2N-1): one two-table permute each on AVX-512, two lookups and a select elsewhere (their indices and
+// masks made once, where t stays the same over planes).
+template <class DF>
+struct Neighbours {
+  using VI = hn::Vec<hn::RebindToSigned<DF>>;
+  VI t, t1;
+#if !(HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL)
+  using Idx = decltype(hn::IndicesFromVec(DF(), hn::Zero(hn::RebindToSigned<DF>())));
+  Idx ia, ib;
+  hn::Mask<DF> sa, sb;
+#endif
+  Neighbours(DF df, VI t_, VI t1_) : t(t_), t1(t1_) {
+#if !(HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL)
+    const hn::RebindToSigned<DF> di;
+    const int32_t N = int32_t(hn::Lanes(df));
+    const auto lane_mask = hn::Set(di, N - 1);
+    ia = hn::IndicesFromVec(df, hn::And(t, lane_mask));
+    ib = hn::IndicesFromVec(df, hn::And(t1, lane_mask));
+    sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
+    sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
+#else
+    (void)df;
+#endif
+  }
+  void Pick(hn::Vec<DF> A0, hn::Vec<DF> A1, hn::Vec<DF>& a, hn::Vec<DF>& b) const {
+#if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
+    a = hn::Vec<DF>{_mm512_permutex2var_ps(A0.raw, t.raw, A1.raw)};
+    b = hn::Vec<DF>{_mm512_permutex2var_ps(A0.raw, t1.raw, A1.raw)};
+#else
+    a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
+    b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
+#endif
+  }
+};
+
+// Gives rows 0..n-1 of `pixels` their lanes' results: the rounded best samples (Max, Min), or sums and counts.
+template <class R, class DF>
+void StoreGroup(DF df, typename R::Acc* pixels, int32_t n, hn::Vec<DF> best, hn::Vec<hn::RebindToSigned<DF>> sum,
+                hn::Vec<hn::RebindToSigned<DF>> cnt) {
+  const hn::RebindToSigned<DF> di;
+  HWY_ALIGN int32_t out[hn::MaxLanes(di)];
+  if constexpr (R::kOp == Op::Sum) {
+    HWY_ALIGN int32_t counts[hn::MaxLanes(di)];
+    hn::Store(sum, di, out);
+    hn::Store(cnt, di, counts);
+    for (int32_t l = 0; l < n; ++l) {
+      pixels[l].sum += uint32_t(out[l]);
+      pixels[l].count += uint32_t(counts[l]);
+    }
+  } else {
+    (void)sum;
+    (void)cnt;
+    hn::Store(Round(df, best), di, out);
+    for (int32_t l = 0; l < n; ++l) R::merge(pixels[l], uint16_t(out[l]));
+  }
+}
+
 // SIMD across the rows of an image column (see ColumnJob). Per plane: the two z lines at u = iu and iu + 1
 // are loaded contiguously over a window of 2N z values and interpolated along u with the plane's single
 // weight (the first step of sampling.hpp's bilinear); each row then picks its two z neighbours from the
@@ -222,12 +279,12 @@ uint32_t CastSimdSum(const Segment& s) { return CastSimdT<Op::Sum>(s); }
 template <class R>
 void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
   constexpr Op kOp = R::kOp;
+  constexpr Op kBestOp = kOp == Op::Sum ? Op::Max : kOp;  // the unrounded best sample's start (unused for Sum)
   const hn::ScalableTag<float> df;
   const hn::ScalableTag<int32_t> di;
   const int32_t N = int32_t(hn::Lanes(df));
   HWY_ALIGN int32_t lane_iv[hn::MaxLanes(di)];
   HWY_ALIGN float lane_wv[hn::MaxLanes(df)];
-  HWY_ALIGN int32_t lane_best[hn::MaxLanes(di)];
   // The next block's share of cache lines, a few per plane.
   const int32_t groups = (j.rows + N - 1) / N;
   const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * j.count) + 1) : 0;
@@ -255,14 +312,10 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
     }
     const auto t = hn::Sub(hn::Load(di, lane_iv), hn::Set(di, zmin));
     const auto t1 = hn::Add(t, hn::Set(di, 1));
-    const auto lane_mask = hn::Set(di, N - 1);
-    const auto ia = hn::IndicesFromVec(df, hn::And(t, lane_mask));
-    const auto ib = hn::IndicesFromVec(df, hn::And(t1, lane_mask));
-    const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
-    const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
+    const Neighbours<decltype(df)> pick(df, t, t1);
     const auto wv = hn::Load(df, lane_wv);
-    auto best = Start < kOp == Op::Sum ? Op::Max : kOp > (df);  // Max, Min: unrounded, rounded per row below
-    auto sum = hn::Zero(di);                                    // Sum: rounded samples
+    auto best = Start<kBestOp>(df);  // Max, Min: unrounded, rounded per row below
+    auto sum = hn::Zero(di);         // Sum: rounded samples
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
@@ -271,31 +324,14 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
       const uint16_t* l1 = l0 + j.su;
       const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
       const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
-#if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
-      // One two-table permute per neighbour: lanes 0..N-1 index A0, N..2N-1 index A1.
-      (void)sa;
-      (void)sb;
-      const decltype(A0) a{_mm512_permutex2var_ps(A0.raw, t.raw, A1.raw)};
-      const decltype(A0) b{_mm512_permutex2var_ps(A0.raw, t1.raw, A1.raw)};
-#else
-      const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
-      const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
-#endif
+      hn::Vec<decltype(df)> a, b;
+      pick.Pick(A0, A1, a, b);
       if constexpr (kOp == Op::Sum)
         sum = hn::Add(sum, Round(df, Lerp(a, b, wv)));
       else
         best = Combine<kOp>(best, Lerp(a, b, wv));
     }
-    if constexpr (kOp == Op::Sum) {
-      hn::Store(sum, di, lane_best);
-      for (int32_t l = 0; l < n; ++l) {
-        j.pixels[r0 + l].sum += uint32_t(lane_best[l]);
-        j.pixels[r0 + l].count += uint32_t(j.count);
-      }
-    } else {
-      hn::Store(Round(df, best), di, lane_best);
-      for (int32_t l = 0; l < n; ++l) R::merge(j.pixels[r0 + l], uint16_t(lane_best[l]));
-    }
+    StoreGroup<R>(df, j.pixels + r0, n, best, sum, hn::Set(di, j.count));
   }
 }
 void CastColumnMax(const ColumnJob& j) { CastColumnT<MaxReducer>(j); }
@@ -326,21 +362,19 @@ int32_t RowsPerTiltGroup(int64_t dv_row) {
 template <class R>
 void CastTiltT(const TiltJobT<typename R::Acc>& j) {
   constexpr Op kOp = R::kOp;
+  constexpr Op kBestOp = kOp == Op::Sum ? Op::Max : kOp;
   const hn::ScalableTag<float> df;
   const hn::ScalableTag<int32_t> di;
   const hn::ScalableTag<uint32_t> du;
   const int32_t N = int32_t(hn::Lanes(df));
   HWY_ALIGN uint32_t lane_hi[hn::MaxLanes(du)];
   HWY_ALIGN uint32_t lane_lo[hn::MaxLanes(du)];
-  HWY_ALIGN int32_t lane_out[hn::MaxLanes(di)];
-  HWY_ALIGN int32_t lane_cnt[hn::MaxLanes(di)];
   const int32_t groups = (j.rows + j.group - 1) / j.group;
   const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * j.count) + 1) : 0;
   const auto iota = hn::Iota(di, 0);
   const auto dhi = hn::Set(du, uint32_t(j.dv_plane >> 8)), dlo = hn::Set(du, uint32_t(j.dv_plane & 255));
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
   const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
-  const auto lane_mask = hn::Set(di, N - 1);
   for (int32_t r0 = 0; r0 < j.rows; r0 += j.group) {
     const int32_t n = std::min(j.group, j.rows - r0);
     if constexpr (R::kSkips) {
@@ -367,7 +401,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
     }
     auto A = hn::Load(du, lane_hi), L = hn::Load(du, lane_lo);
     const auto row = hn::Add(iota, hn::Set(di, r0));
-    auto best = Start < kOp == Op::Sum ? Op::Max : kOp > (df);
+    auto best = Start<kBestOp>(df);
     auto sum = hn::Zero(di), cnt = hn::Zero(di);
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du, A = hn::Add(A, dhi), L = hn::Add(L, dlo)) {
@@ -387,17 +421,8 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       const uint16_t* l1 = l0 + j.su;
       const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
       const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
-#if HWY_TARGET == HWY_AVX3 || HWY_TARGET == HWY_AVX3_DL
-      const decltype(A0) a{_mm512_permutex2var_ps(A0.raw, t.raw, A1.raw)};
-      const decltype(A0) b{_mm512_permutex2var_ps(A0.raw, t1.raw, A1.raw)};
-#else
-      const auto ia = hn::IndicesFromVec(df, hn::And(t, lane_mask));
-      const auto ib = hn::IndicesFromVec(df, hn::And(t1, lane_mask));
-      const auto sa = hn::RebindMask(df, hn::Lt(t, hn::Set(di, N)));
-      const auto sb = hn::RebindMask(df, hn::Lt(t1, hn::Set(di, N)));
-      const auto a = hn::IfThenElse(sa, hn::TableLookupLanes(A0, ia), hn::TableLookupLanes(A1, ia));
-      const auto b = hn::IfThenElse(sb, hn::TableLookupLanes(A0, ib), hn::TableLookupLanes(A1, ib));
-#endif
+      hn::Vec<decltype(df)> a, b;
+      Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       const auto sample = Lerp(a, b, wv);
       if (all) {
         if constexpr (kOp == Op::Sum) {
@@ -416,18 +441,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
         }
       }
     }
-    (void)lane_mask;
-    if constexpr (kOp == Op::Sum) {
-      hn::Store(sum, di, lane_out);
-      hn::Store(cnt, di, lane_cnt);
-      for (int32_t l = 0; l < n; ++l) {
-        j.pixels[r0 + l].sum += uint32_t(lane_out[l]);
-        j.pixels[r0 + l].count += uint32_t(lane_cnt[l]);
-      }
-    } else {
-      hn::Store(Round(df, best), di, lane_out);
-      for (int32_t l = 0; l < n; ++l) R::merge(j.pixels[r0 + l], uint16_t(lane_out[l]));
-    }
+    StoreGroup<R>(df, j.pixels + r0, n, best, sum, cnt);
   }
 }
 void CastTiltMax(const TiltJob& j) { CastTiltT<MaxReducer>(j); }
