@@ -12,6 +12,7 @@
 #include "test_util.hpp"
 
 using namespace mipcast;
+using mipcast::test::expect_same;
 
 namespace {
 
@@ -22,44 +23,9 @@ struct Shape {
 
 std::vector<ViewParams> random_views(int n, uint32_t seed) {
   std::mt19937 rng(seed);
-  std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0);
-  std::uniform_int_distribution<int> size(7, 90), special(0, 5);
   std::vector<ViewParams> views;
-  for (int i = 0; i < n; ++i) {
-    ViewParams p;
-    p.azimuth = az(rng);
-    p.elevation = el(rng);
-    // Some views exactly axis-aligned or at elevation +-90.
-    switch (special(rng)) {
-      case 0:
-        p.azimuth = 90.0 * (i % 4);
-        p.elevation = 0;
-        break;
-      case 1:
-        p.elevation = (i % 2) ? 90 : -90;
-        break;
-      case 2:  // a frame of a rotation about z: the engine's column path
-        p.elevation = 0;
-        break;
-      default:
-        break;
-    }
-    p.zoom = zoom(rng);
-    p.width = size(rng);
-    p.height = size(rng);
-    views.push_back(p);
-  }
+  for (int i = 0; i < n; ++i) views.push_back(test::random_camera(rng, i, 90));
   return views;
-}
-
-void expect_same(const Image& a, const Image& b, const std::string& what) {
-  ASSERT_EQ(a.width, b.width);
-  ASSERT_EQ(a.height, b.height);
-  size_t diff = 0, first = 0;
-  for (size_t i = 0; i < a.raw.size(); ++i)
-    if (a.raw[i] != b.raw[i] && diff++ == 0) first = i;
-  ASSERT_EQ(diff, 0u) << what << ": " << diff << " pixels differ, first at (" << first % a.width << ", "
-                      << first / a.width << "): " << a.raw[first] << " vs " << b.raw[first];
 }
 
 const EngineLevel kLevels[] = {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,

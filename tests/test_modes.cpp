@@ -13,6 +13,7 @@
 #include "test_util.hpp"
 
 using namespace mipcast;
+using mipcast::test::expect_same;
 
 namespace {
 
@@ -45,16 +46,6 @@ std::vector<Image> render_everywhere(const Volume& v, const ViewSetup& view) {
   for (EngineLevel l : {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Parallel})
     out.push_back(Engine(v, {l, 8, 2}).render(view));
   return out;
-}
-
-void expect_same(const Image& a, const Image& b, const std::string& what) {
-  ASSERT_EQ(a.width, b.width);
-  ASSERT_EQ(a.height, b.height);
-  size_t diff = 0, first = 0;
-  for (size_t i = 0; i < a.raw.size(); ++i)
-    if (a.raw[i] != b.raw[i] && diff++ == 0) first = i;
-  ASSERT_EQ(diff, 0u) << what << ": " << diff << " pixels differ, first at (" << first % a.width << ", "
-                      << first / a.width << "): " << a.raw[first] << " vs " << b.raw[first];
 }
 
 }  // namespace
@@ -209,34 +200,14 @@ namespace {
 std::vector<ViewParams> random_views(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, Mode mode,
                                      int n, uint32_t seed) {
   std::mt19937 rng(seed);
-  std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0), unit(0, 1);
-  std::uniform_int_distribution<int> size(7, 70), special(0, 5);
+  std::uniform_real_distribution<double> unit(0, 1);
   double diag = 0;
   for (int a = 0; a < 3; ++a) diag += std::pow((dims[a] - 1) * sp[a], 2);
   diag = std::sqrt(diag);
   std::vector<ViewParams> views;
   for (int i = 0; i < n; ++i) {
-    ViewParams p;
+    ViewParams p = test::random_camera(rng, i, 70);
     p.mode = mode;
-    p.azimuth = az(rng);
-    p.elevation = el(rng);
-    switch (special(rng)) {
-      case 0:
-        p.azimuth = 90.0 * (i % 4);
-        p.elevation = 0;
-        break;
-      case 1:
-        p.elevation = (i % 2) ? 90 : -90;
-        break;
-      case 2:  // a frame of a rotation about z: the engine's column path
-        p.elevation = 0;
-        break;
-      default:
-        break;
-    }
-    p.zoom = zoom(rng);
-    p.width = size(rng);
-    p.height = size(rng);
     if (unit(rng) < 0.3) {  // perspective: default distance, or an eye anywhere from inside the volume to far out
       p.perspective = 5 + 95 * unit(rng);
       if (unit(rng) < 0.5) p.distance = diag / 2 * (0.3 + 2.7 * unit(rng));

@@ -1,9 +1,14 @@
 #pragma once
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <random>
 #include <string>
 
+#include "mipcast/geometry.hpp"
+#include "mipcast/image.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast::test {
@@ -33,6 +38,45 @@ inline Volume hashed_volume(std::array<int64_t, 3> dims, std::array<double, 3> s
   for (size_t i = 0; i < v.raw.size(); ++i) v.raw[i] = uint16_t((i * 2654435761u) >> 7);
   v.update_range();
   return v;
+}
+
+/// Expects two images to be equal bit for bit, saying where they differ first.
+inline void expect_same(const Image& a, const Image& b, const std::string& what) {
+  ASSERT_EQ(a.width, b.width);
+  ASSERT_EQ(a.height, b.height);
+  size_t diff = 0, first = 0;
+  for (size_t i = 0; i < a.raw.size(); ++i)
+    if (a.raw[i] != b.raw[i] && diff++ == 0) first = i;
+  ASSERT_EQ(diff, 0u) << what << ": " << diff << " pixels differ, first at (" << first % a.width << ", "
+                      << first / a.width << "): " << a.raw[first] << " vs " << b.raw[first];
+}
+
+/// A random camera for the i-th random view: azimuth, elevation, zoom and size, with some views exactly
+/// axis-aligned, some at elevation +-90 and some at elevation 0 (a frame of a rotation about z: the column path).
+inline ViewParams random_camera(std::mt19937& rng, int i, int max_size) {
+  std::uniform_real_distribution<double> az(-360, 360), el(-90, 90), zoom(0.5, 3.0);
+  std::uniform_int_distribution<int> size(7, max_size), special(0, 5);
+  ViewParams p;
+  p.azimuth = az(rng);
+  p.elevation = el(rng);
+  switch (special(rng)) {
+    case 0:
+      p.azimuth = 90.0 * (i % 4);
+      p.elevation = 0;
+      break;
+    case 1:
+      p.elevation = (i % 2) ? 90 : -90;
+      break;
+    case 2:
+      p.elevation = 0;
+      break;
+    default:
+      break;
+  }
+  p.zoom = zoom(rng);
+  p.width = size(rng);
+  p.height = size(rng);
+  return p;
 }
 
 }  // namespace mipcast::test
