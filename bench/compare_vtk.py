@@ -2,12 +2,14 @@
 """Times VTK's CPU ray caster and mipcast on the same volume, rotation and image size, in one run.
 
 VTK: vtkFixedPointVolumeRayCastMapper, maximum-intensity blend, linear interpolation, sample distance = the
-smallest voxel spacing, automatic sample-distance adjustment off, one ray per pixel. mipcast: `mipcast rotate`
-with its default (parallel) engine. Both: a full turn about z at elevation 0, orthographic, the volume's
-diagonal filling the image. Prints per thread count the mean ms per frame of each and the ratio.
+smallest voxel spacing, automatic sample-distance adjustment off, one ray per pixel. mipcast: `mipcast bench
+--elevations E` with its default (parallel) engine (render time only). Both: a full turn about z at elevation E
+(default 0), orthographic, the volume's diagonal filling the image. Prints per thread count the mean ms per frame
+of each and the ratio.
 
 Needs Debian's python3-vtk9 and xvfb (scripts/install-deps.sh --extras); outside CI. Run:
   xvfb-run -a /usr/bin/python3 bench/compare_vtk.py [--input phantom:512x512x376] [--size 512] [--frames 36]
+                                                    [--elevation E]
 """
 import argparse
 import math
@@ -20,7 +22,7 @@ import tempfile
 import time
 
 
-def vtk_rotation(path, size, frames, threads):
+def vtk_rotation(path, size, frames, threads, elevation):
     import vtk
 
     vtk.vtkObject.GlobalWarningDisplayOff()
@@ -83,12 +85,15 @@ def vtk_rotation(path, size, frames, threads):
     cam.ParallelProjectionOn()
     cam.SetParallelScale(diag / 2)
     times = []
+    e = math.radians(elevation)
     for i in range(frames + 1):
         t = math.radians(360.0 * i / frames)
-        f = (-math.sin(t), math.cos(t), 0.0)  # mipcast's viewing direction at elevation 0
+        # mipcast's camera (docs/geometry.md): forward f and up u at azimuth t, elevation e.
+        f = (-math.sin(t) * math.cos(e), math.cos(t) * math.cos(e), -math.sin(e))
+        u = (-math.sin(t) * math.sin(e), math.cos(t) * math.sin(e), math.cos(e))
         cam.SetFocalPoint(*c)
         cam.SetPosition(*[c[a] - f[a] * 2 * diag for a in range(3)])
-        cam.SetViewUp(0, 0, 1)
+        cam.SetViewUp(*u)
         ren.ResetCameraClippingRange()
         t0 = time.perf_counter()
         win.Render()
@@ -97,10 +102,12 @@ def vtk_rotation(path, size, frames, threads):
     return times
 
 
-def mipcast_rotation(exe, inp, size, frames, threads, out):
-    r = subprocess.run([exe, "rotate", inp, "--frames", str(frames), "--size", f"{size}x{size}", "--threads",
-                        str(threads), "-o", out], capture_output=True, text=True, check=True)
-    m = re.search(r"avg ([0-9.]+) ms", r.stdout)
+def mipcast_rotation(exe, inp, size, frames, threads, elevation):
+    r = subprocess.run([exe, "bench", inp, "--frames", str(frames), "--size", f"{size}x{size}", "--threads",
+                        str(threads), "--elevations", f"{elevation:g}", "-q"], capture_output=True, text=True,
+                       check=True)
+    # The row "elevation E  min median avg max ratio": the average.
+    m = re.search(r"^elevation \S+\s+[0-9.]+\s+[0-9.]+\s+([0-9.]+)", r.stdout, re.M)
     return float(m.group(1))
 
 
@@ -111,16 +118,17 @@ def main():
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--frames", type=int, default=36)
     ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--elevation", type=float, default=0.0)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         nrrd = os.path.join(tmp, "volume.nrrd")
         subprocess.run([a.mipcast, "export", a.input, "-o", nrrd], check=True, capture_output=True)
         print(f"VTK {__import__('vtk').vtkVersion.GetVTKVersion()} vs mipcast on {a.input} at {a.size}x{a.size}, "
-              f"{a.frames} frames of a rotation about z")
+              f"{a.frames} frames of a rotation about z at elevation {a.elevation:g}")
         print("threads   VTK ms/frame (median, min-max)   mipcast ms/frame (avg)   mipcast faster by")
         for n in [int(x) for x in a.threads.split(",")]:
-            v = vtk_rotation(nrrd, a.size, a.frames, n)
-            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, os.path.join(tmp, f"frames{n}"))
+            v = vtk_rotation(nrrd, a.size, a.frames, n, a.elevation)
+            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, a.elevation)
             vmean = statistics.mean(v) * 1e3
             print(f"{n:7d}   {vmean:9.1f} ({statistics.median(v) * 1e3:.1f}, {min(v) * 1e3:.1f}-{max(v) * 1e3:.1f})"
                   f"   {m:22.2f}   {vmean / m:14.1f}x")
