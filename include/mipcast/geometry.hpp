@@ -1,8 +1,6 @@
 #pragma once
 // The projection geometry (docs/geometry.md). Defined once here; every engine takes a ViewSetup.
-#include <algorithm>
 #include <array>
-#include <cmath>
 #include <cstdint>
 
 #include "mipcast/projection.hpp"
@@ -53,33 +51,6 @@ inline constexpr int kWeightBits = 24;
 struct Linear {
   int64_t e = 0, ec = 0, er = 0, d = 0;
   int64_t at(int64_t c, int64_t r, int64_t k) const { return e + c * ec + r * er + k * d; }
-};
-
-/// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly (the valid k form one interval): a
-/// floating-point estimate (1 / d computed once) widened by one on each side, then shrunk with integer checks.
-struct Clip {
-  int64_t d = 0;
-  double inv_d = 0;  // 1 / d (unused when d == 0)
-  Clip() = default;
-  explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
-  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
-    if (ka > kb) return;
-    if (d == 0) {
-      if (base < lo || base > hi) kb = ka - 1;
-      return;
-    }
-    auto clamp_i64 = [](double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); };
-    double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
-    if (d < 0) std::swap(t1, t2);
-    ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
-    kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
-    auto ok = [&](int64_t k) {
-      const int64_t p = base + k * d;
-      return p >= lo && p <= hi;
-    };
-    while (ka <= kb && !ok(ka)) ++ka;
-    while (kb >= ka && !ok(kb)) --kb;
-  }
 };
 
 /// One pixel's ray in index space: on plane index_m = k (k_lo <= k <= k_hi) the continuous in-plane index along
@@ -139,19 +110,6 @@ struct ViewSetup {
   int64_t pos(int s, int64_t c, int64_t r, int64_t k) const { return E[s] + c * Ec[s] + r * Er[s] + k * D[s]; }
   /// The ray of pixel (c, r), for every camera (for a parallel view, from the linear coefficients above).
   Ray ray(int c, int r) const;
-  /// Whether sample (c, r, k) exists (the plain definition; engines clip ranges with ray_range).
-  bool exists(int64_t c, int64_t r, int64_t k) const {
-    if (k < k_lo || k > k_hi) return false;
-    for (int s = 0; s < 2; ++s) {
-      const int64_t p = pos(s, c, r, k);
-      if (p < lo[s] || p > hi[s]) return false;
-    }
-    if (has_slab) {
-      const int64_t d = S.at(c, r, k);
-      if (d < slab_lo || d > slab_hi) return false;
-    }
-    return true;
-  }
 };
 
 /// Throws Error naming the view parameter when one is out of range (dims-independent checks).

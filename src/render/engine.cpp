@@ -236,6 +236,33 @@ int Engine::threads() const {
 
 namespace {
 
+/// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly (the valid k form one interval): a
+/// floating-point estimate (1 / d computed once) widened by one on each side, then shrunk with integer checks.
+struct Clip {
+  int64_t d = 0;
+  double inv_d = 0;  // 1 / d (unused when d == 0)
+  Clip() = default;
+  explicit Clip(int64_t step) : d(step), inv_d(step ? 1.0 / double(step) : 0.0) {}
+  void operator()(int64_t base, int64_t lo, int64_t hi, int64_t& ka, int64_t& kb) const {
+    if (ka > kb) return;
+    if (d == 0) {
+      if (base < lo || base > hi) kb = ka - 1;
+      return;
+    }
+    auto clamp_i64 = [](double x) { return int64_t(std::clamp(x, -4.0e18, 4.0e18)); };
+    double t1 = double(lo - base) * inv_d, t2 = double(hi - base) * inv_d;
+    if (d < 0) std::swap(t1, t2);
+    ka = std::max(ka, clamp_i64(std::ceil(t1)) - 1);
+    kb = std::min(kb, clamp_i64(std::floor(t2)) + 1);
+    auto ok = [&](int64_t k) {
+      const int64_t p = base + k * d;
+      return p >= lo && p <= hi;
+    };
+    while (ka <= kb && !ok(ka)) ++ka;
+    while (kb >= ka && !ok(kb)) --kb;
+  }
+};
+
 // The reduction of one segment with the schedule's kernel.
 template <class R>
 typename R::Acc cast_segment(const Segment& s, bool simd) {
@@ -486,15 +513,17 @@ struct Traversal {
   // Only the planes the view reads where they are long runs (plane axis x or y; blocks store z fastest).
   bool prefetch(size_t b, const Place& pl, const std::vector<Acc>& img, Prefetcher& pf) const {
     const bool may = may_change(b, pl, img);
-    const size_t E = size_t(bv.B + 1), planes = size_t(pl.k_hi - pl.k_lo + 1), k0 = size_t(pl.k_lo - pl.o[view.m]);
-    if (!may)
+    if (!may) {
       pf.start(nullptr, 0);
-    else if (view.perspective || view.m == 2)
+    } else if (view.perspective || view.m == 2) {  // (a perspective Place has no k_lo, k_hi)
       pf.start(block(b), bv.block_elems);
-    else if (view.m == 0)
-      pf.start(block(b) + k0 * E * E, planes * E * E, 0, 1);
-    else
-      pf.start(block(b) + k0 * E, planes * E, E * E, E);
+    } else {
+      const size_t E = size_t(bv.B + 1), planes = size_t(pl.k_hi - pl.k_lo + 1), k0 = size_t(pl.k_lo - pl.o[view.m]);
+      if (view.m == 0)
+        pf.start(block(b) + k0 * E * E, planes * E * E, 0, 1);
+      else
+        pf.start(block(b) + k0 * E, planes * E, E * E, E);
+    }
     return may;
   }
 
