@@ -527,6 +527,36 @@ struct Traversal {
     return may;
   }
 
+  // The fields every column job of a block shares.
+  void start_job(ColumnJobBase<Acc>& job, const uint16_t* block, const int32_t* stride, uint16_t bound,
+                 Prefetcher& pf) const {
+    job.block = block;
+    job.su = stride[view.q[0]];
+    job.sm = stride[view.m];
+    job.du = view.D[0];
+    job.skip = skip;
+    job.bound = bound;
+    job.prefetch = &pf;
+  }
+
+  // Image column c's planes in the block, ka..kb, from its fixed u position (false: none); gives the job the
+  // column's share of the next block's prefetch.
+  bool column_planes(const Place& pl, int c, const Prefetcher& pf, ColumnJobBase<Acc>& job, int64_t& ka,
+                     int64_t& kb) const {
+    job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);
+    ka = pl.k_lo, kb = pl.k_hi;
+    clip[0](view.E[0] + c * view.Ec[0], pl.lo[0], pl.hi[0], ka, kb);
+    return ka <= kb;
+  }
+
+  // The job of image column c over planes ka..kb, into the accumulators from `pixels` on.
+  void place_job(ColumnJobBase<Acc>& job, const Place& pl, int c, Acc* pixels, int64_t ka, int64_t kb) const {
+    job.pixels = pixels;
+    job.pu = view.E[0] + c * view.Ec[0] + ka * view.D[0] - (int64_t(pl.o[view.q[0]]) << kFracBits);
+    job.k0 = int32_t(ka - pl.o[view.m]);
+    job.count = int32_t(kb - ka + 1);
+  }
+
   // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u range of
   // planes (and, with a slab, a fixed range of planes: the slab distance does not depend on the row).
   void cast_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
@@ -548,32 +578,20 @@ struct Traversal {
       iv[size_t(r - ra)] = int32_t(pv >> kFracBits);
       wv[size_t(r - ra)] = weight_of(pv);
     }
-    const int64_t ubase = int64_t(pl.o[view.q[0]]) << kFracBits;
     ColumnJobT<Acc> job;
-    job.block = block;
-    job.su = stride[view.q[0]];
-    job.sm = stride[view.m];
-    job.du = view.D[0];
+    start_job(job, block, stride, bound, pf);
     job.rows = rows;
     job.iv = iv.data();
     job.wv = wv.data();
-    job.skip = skip;
-    job.bound = bound;
-    job.prefetch = &pf;
     for (int c = pl.c0; c <= pl.c1; ++c) {
-      job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);  // this column's share
-      int64_t ka = pl.k_lo, kb = pl.k_hi;
-      const int64_t base = view.E[0] + c * view.Ec[0];
-      clip[0](base, pl.lo[0], pl.hi[0], ka, kb);
+      int64_t ka, kb;
+      if (!column_planes(pl, c, pf, job, ka, kb)) continue;
       if (view.has_slab) slab_clip(view.S.e + c * view.S.ec, view.slab_lo, view.slab_hi, ka, kb);
       if (ka > kb) continue;
       Acc* column_pixels = img.data() + pix(ra, c);  // the image is stored by columns here
       if constexpr (R::kSkips)
         if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
-      job.pixels = column_pixels;
-      job.pu = base + ka * view.D[0] - ubase;
-      job.k0 = int32_t(ka - pl.o[view.m]);
-      job.count = int32_t(kb - ka + 1);
+      place_job(job, pl, c, column_pixels, ka, kb);
       cast_column<R>(job, simd);
     }
   }
@@ -583,24 +601,15 @@ struct Traversal {
   void cast_tilted_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
                            std::vector<Acc>& img, Prefetcher& pf) const {
     thread_local std::vector<int32_t> ra, rb;
-    const int64_t ubase = int64_t(pl.o[view.q[0]]) << kFracBits, vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
+    const int64_t vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
     TiltJobT<Acc> job;
-    job.block = block;
-    job.su = stride[view.q[0]];
-    job.sm = stride[view.m];
-    job.du = view.D[0];
+    start_job(job, block, stride, bound, pf);
     job.dv_row = view.Er[1];
     job.dv_plane = view.D[1];
     job.group = tilt_group;
-    job.skip = skip;
-    job.bound = bound;
-    job.prefetch = &pf;
     for (int c = pl.c0; c <= pl.c1; ++c) {
-      job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);  // this column's share
-      int64_t ka = pl.k_lo, kb = pl.k_hi;
-      const int64_t base = view.E[0] + c * view.Ec[0];
-      clip[0](base, pl.lo[0], pl.hi[0], ka, kb);
-      if (ka > kb) continue;
+      int64_t ka, kb;
+      if (!column_planes(pl, c, pf, job, ka, kb)) continue;
       const size_t count = size_t(kb - ka + 1);
       ra.resize(count);
       rb.resize(count);
@@ -624,11 +633,8 @@ struct Traversal {
       job.ra = ra.data();
       job.rb = rb.data();
       job.rows = rows;
-      job.pixels = column_pixels;
-      job.pu = base + ka * view.D[0] - ubase;
+      place_job(job, pl, c, column_pixels, ka, kb);
       job.pv = view.E[1] + c * view.Ec[1] + ka * view.D[1] + rmin * view.Er[1] - vbase;
-      job.k0 = int32_t(ka - pl.o[view.m]);
-      job.count = int32_t(count);
       if constexpr (R::kOp == Op::Sum)
         cast_tilt_simd(job);
       else

@@ -250,6 +250,19 @@ struct Neighbours {
   }
 };
 
+// The window of plane k at u position pu: the two z lines at u = iu and iu + 1 from z = zmin, 2N values each,
+// interpolated along u with the plane's one weight (the first step of sampling.hpp's bilinear): A0 holds z
+// values zmin..zmin+N-1, A1 the next N.
+template <class DF, class Job>
+void LoadWindow(DF df, const Job& j, int64_t pu, int32_t k, int32_t zmin, hn::Vec<DF>& A0, hn::Vec<DF>& A1) {
+  const size_t N = hn::Lanes(df);
+  const auto wu = hn::Set(df, weight_of(pu));
+  const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
+  const uint16_t* l1 = l0 + j.su;
+  A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);
+  A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);
+}
+
 // Gives rows 0..n-1 of `pixels` their lanes' results: the rounded best samples (Max, Min), or sums and counts.
 template <class R, class DF>
 void StoreGroup(DF df, typename R::Acc* pixels, int32_t n, hn::Vec<DF> best, hn::Vec<hn::RebindToSigned<DF>> sum,
@@ -319,11 +332,8 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
-      const auto wu = hn::Set(df, weight_of(pu));
-      const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
-      const uint16_t* l1 = l0 + j.su;
-      const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
-      const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
+      hn::Vec<decltype(df)> A0, A1;
+      LoadWindow(df, j, pu, k, zmin, A0, A1);
       hn::Vec<decltype(df)> a, b;
       pick.Pick(A0, A1, a, b);
       if constexpr (kOp == Op::Sum)
@@ -416,11 +426,8 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
       // Every row of the group has a sample here (the common case), or the lanes outside ra..rb are masked out.
       const bool all = ra == r0 && rb == r0 + n - 1;
-      const auto wu = hn::Set(df, weight_of(pu));
-      const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
-      const uint16_t* l1 = l0 + j.su;
-      const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);          // z window [zmin, zmin + N)
-      const auto A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);  // [zmin + N, zmin + 2N)
+      hn::Vec<decltype(df)> A0, A1;
+      LoadWindow(df, j, pu, k, zmin, A0, A1);
       hn::Vec<decltype(df)> a, b;
       Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       const auto sample = Lerp(a, b, wv);

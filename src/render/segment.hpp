@@ -57,47 +57,42 @@ struct Segment {
   int32_t su, sv, sm;  // element strides of the in-plane axes and of the plane axis
 };
 
-/// The rows of one image column through one block, for views whose image columns run along z with a
-/// fixed in-plane u (rotations about z, elevation 0): on plane k every row samples the same two z lines
-/// (u = iu and iu + 1) with one u weight, and row r always samples z index iv[r] with weight wv[r].
+/// What the column kernels share: the rows of one image column through one block, sampling on each plane
+/// k0 + j the same two z lines (u = iu and iu + 1, u at the local fixed-point position pu + j du) with one u weight.
 /// `Acc` is the reducer's per-pixel accumulator.
 template <class Acc>
-struct ColumnJobT {
+struct ColumnJobBase {
   const uint16_t* block;
   int32_t su, sm;     // element strides of the u axis and of the plane axis (z lines have stride 1)
   int64_t pu, du;     // local fixed-point u position on the first plane, and its step per plane
   int32_t k0, count;  // first local plane and number of planes
   int32_t rows;
-  const int32_t* iv;  // per row: local z index (iv + 1 is the other neighbour)
-  const float* wv;    // per row: z weight
   Acc* pixels;        // per row: the pixel's accumulator, which takes the samples
   bool skip = false;  // rows that samples within `bound` cannot change are left alone (Reducer::may_change)
   uint16_t bound = 0;
   Prefetcher* prefetch = nullptr;  // the next block's lines: about prefetch_lines of them, spread over the job
   int32_t prefetch_lines = 0;
 };
+
+/// Views whose image columns run along z with a fixed in-plane u (rotations about z, elevation 0): row r always
+/// samples z index iv[r] with weight wv[r].
+template <class Acc>
+struct ColumnJobT : ColumnJobBase<Acc> {
+  const int32_t* iv;  // per row: local z index (iv + 1 is the other neighbour)
+  const float* wv;    // per row: z weight
+};
 using ColumnJob = ColumnJobT<uint16_t>;     // MIP and MinIP
 using SumColumnJob = ColumnJobT<SumCount>;  // AIP
 
-/// The rows of one image column through one block, for views whose principal axis is x or y at any elevation:
-/// on plane k0 + j every row samples the same two z lines (u = iu and iu + 1, u at pu + j du) with one u weight,
-/// and row r samples z at the local fixed-point position pv + r dv_row + j dv_plane. Rows ra[j]..rb[j] (of
-/// 0..rows-1) have samples on plane j. Groups of `group` rows span few enough z values for one window of the
-/// kernel (rows_per_tilt_group).
+/// Views whose principal axis is x or y at any elevation: row r samples z at the local fixed-point position
+/// pv + r dv_row + j dv_plane. Rows ra[j]..rb[j] (of 0..rows-1) have samples on plane j. Groups of `group` rows
+/// span few enough z values for one window of the kernel (rows_per_tilt_group).
 template <class Acc>
-struct TiltJobT {
-  const uint16_t* block;
-  int32_t su, sm;
-  int64_t pu, du;
+struct TiltJobT : ColumnJobBase<Acc> {
   int64_t pv, dv_row, dv_plane;
-  int32_t k0, count, rows, group;
+  int32_t group;
   const int32_t* ra;
   const int32_t* rb;
-  Acc* pixels;  // per row: the pixel's accumulator, which takes the samples
-  bool skip = false;
-  uint16_t bound = 0;
-  Prefetcher* prefetch = nullptr;
-  int32_t prefetch_lines = 0;
 };
 using TiltJob = TiltJobT<uint16_t>;
 using SumTiltJob = TiltJobT<SumCount>;
