@@ -801,6 +801,14 @@ ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const
   return r;
 }
 
+/// "min_ms": ..., "median_ms": ..., "avg_ms": ..., "max_ms": ... of per-frame times.
+std::string timing_json(const Timing& t) {
+  std::ostringstream o;
+  o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3 << ", \"median_ms\": " << t.median() * 1e3
+    << ", \"avg_ms\": " << t.avg() * 1e3 << ", \"max_ms\": " << t.max() * 1e3;
+  return o.str();
+}
+
 /// bench --modes: each variant renders every frame of the rotation on the same engine (one without skipping for
 /// the noskip variants), in an order that rotates from frame to frame, so all see the same phases of the machine.
 void compare_variants(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames,
@@ -840,9 +848,7 @@ void compare_variants(const Volume& vol, const EngineOptions& base, const ViewPa
               << std::setw(10) << t[j].min() * 1e3 << std::setw(11) << t[j].median() * 1e3 << std::setw(10)
               << t[j].avg() * 1e3 << std::setw(10) << t[j].max() * 1e3 << std::setw(12) << t[j].median() / t[0].median()
               << "x\n";
-    js << (j ? ", " : "") << "{\"variant\": \"" << vs[j].name << "\", \"min_ms\": " << t[j].min() * 1e3
-       << ", \"median_ms\": " << t[j].median() * 1e3 << ", \"avg_ms\": " << t[j].avg() * 1e3
-       << ", \"max_ms\": " << t[j].max() * 1e3 << "}";
+    js << (j ? ", " : "") << "{\"variant\": \"" << vs[j].name << "\", " << timing_json(t[j]) << "}";
   }
   js << "]";
 }
@@ -875,13 +881,6 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
      << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
      << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd_target()
      << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
-  auto timing_json = [](const Timing& t) {
-    std::ostringstream o;
-    o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3
-      << ", \"median_ms\": " << t.median() * 1e3 << ", \"avg_ms\": " << t.avg() * 1e3
-      << ", \"max_ms\": " << t.max() * 1e3;
-    return o.str();
-  };
   if (!modes.empty() || !elevations.empty()) {
     compare_variants(vol, base, p, frames, modes.empty() ? parse_elevations(elevations, p.mode) : parse_variants(modes),
                      js);
