@@ -134,6 +134,40 @@ TEST_F(Cli, RotateWritesFramesAndTiming) {
   EXPECT_NE(r.out.find("avg"), std::string::npos);
 }
 
+TEST_F(Cli, BenchComparesVariantsAndElevations) {
+  const fs::path js = dir / "v.json";
+  const RunResult r = run(
+      "bench phantom:40x36x30 --frames 3 --size 32x32 --modes mip,minip+slab=8,aip+noskip --json " + js.string(), dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* row : {"\nmip ", "\nminip+slab=8 ", "\naip+noskip ", "median / first"})
+    EXPECT_NE(r.out.find(row), std::string::npos) << row << " in " << r.out;
+  EXPECT_EQ(r.out.find("superscalar"), std::string::npos) << "no level table: " << r.out;
+  std::ifstream in(js);
+  const std::string j((std::istreambuf_iterator<char>(in)), {});
+  for (const char* key : {"\"variants\": [", "{\"variant\": \"minip+slab=8\", \"min_ms\": ", "\"median_ms\": "})
+    EXPECT_NE(j.find(key), std::string::npos) << key << " in " << j;
+  const RunResult e = run("bench phantom:40x36x30 --frames 3 --size 32x32 --elevations 0,30,90", dir);
+  ASSERT_EQ(e.status, 0) << e.err;
+  for (const char* row : {"\nelevation 0 ", "\nelevation 30 ", "\nelevation 90 "})
+    EXPECT_NE(e.out.find(row), std::string::npos) << row << " in " << e.out;
+}
+
+TEST_F(Cli, BadBenchVariants) {
+  const fs::path js = dir / "bad.json";
+  for (const auto& [args, needle] :
+       std::vector<std::pair<std::string, std::string>>{{"--modes mip,max", "--modes: unknown mode 'max'"},
+                                                        {"--modes mip+slab=0", "--modes: slab thickness"},
+                                                        {"--modes mip+fast", "--modes: unknown option 'fast'"},
+                                                        {"--elevations 0,95", "--elevations: each must be in -90..90"},
+                                                        {"--modes mip --block-sizes 8", "exclude each other"}}) {
+    const RunResult r = run("bench phantom:16 " + args + " --json " + js.string(), dir);
+    EXPECT_NE(r.status, 0) << args;
+    EXPECT_EQ(error_lines(r.err), 1) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(needle), std::string::npos) << args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(js)) << args;
+  }
+}
+
 TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
   const fs::path js = dir / "b.json";
   const RunResult r = run("bench phantom:40x36x30 --frames 3 --size 32x32 --json " + js.string(), dir);
