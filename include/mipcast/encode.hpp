@@ -1,0 +1,34 @@
+#pragma once
+// Encoding images to memory (PNG, NumPy .npy, NRRD) and writing them atomically: a temporary file in the
+// target directory, renamed over the output on success, so that no partial output is ever left.
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "mipcast/image.hpp"
+#include "mipcast/volume.hpp"
+
+namespace mipcast {
+
+/// 8-bit gray PNG of width * height values, row 0 at the top; `level` is zlib's compression level (6: libpng's
+/// default; 3 writes MIP frames about twice as fast, 15-20% larger).
+std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level = 6);
+/// The image's values (int16 for signed volumes, else uint16) as a NumPy .npy file, shape (height, width).
+std::string encode_npy(const Image& img);
+/// The same as a raw little-endian NRRD.
+std::string encode_nrrd(const Image& img);
+
+void write_png(const std::string& path, int width, int height, std::span<const uint8_t> gray, int level = 6);
+void write_npy(const std::string& path, const Image& img);
+void write_nrrd(const std::string& path, const Image& img);
+/// The volume in the canonical frame as a raw little-endian NRRD (for other tools).
+void write_nrrd_volume(const std::string& path, const Volume& v);
+/// Writes `path` through a temporary file in the same directory, renamed on success; throws Error naming it.
+void write_file_atomic(const std::string& path, const std::string& bytes);
+/// For programs: makes SIGINT, SIGTERM, SIGHUP and SIGQUIT remove the temporary files being written before the
+/// process ends, and turns a file size limit into a write error. Changes process-wide signal handlers, so a
+/// library never calls it; a program's main may.
+void install_output_cleanup();
+
+}  // namespace mipcast

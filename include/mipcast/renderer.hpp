@@ -1,0 +1,133 @@
+#pragma once
+// The renderer: one bricked volume, views of it, and renders of those views (docs/api.md). Construction
+// bricks the volume once; render() is const and may be called from several threads at once.
+#include <array>
+#include <atomic>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "mipcast/geometry.hpp"
+#include "mipcast/image.hpp"
+#include "mipcast/schedule.hpp"
+#include "mipcast/volume.hpp"
+
+namespace mipcast {
+
+/// The element type of a caller's voxel buffer.
+enum class ScalarType { U8, I16, U16 };
+const char* scalar_type_name(ScalarType t);  // "uint8", "int16", "uint16"
+
+/// Voxels in a caller's memory, x fastest, then y, then z (a C array [nz][ny][nx]), in the canonical frame
+/// (index axes toward Left, Posterior, Superior). The renderer reads them once while bricking and keeps no
+/// pointer to them.
+struct VolumeBuffer {
+  const void* data = nullptr;
+  ScalarType type = ScalarType::U16;
+  std::array<int64_t, 3> dims{0, 0, 0};          // nx, ny, nz
+  std::array<double, 3> spacing{1.0, 1.0, 1.0};  // mm
+  size_t bytes = 0;                              // the buffer's size, checked against dims
+};
+
+/// A copy of a buffer as a Volume (for the reference renderer, or to keep the voxels).
+Volume to_volume(const VolumeBuffer& buf, size_t memory_limit = 0);
+
+struct RendererOptions {
+  RendererOptions() = default;
+  RendererOptions(EngineLevel l, int block_edge = kDefaultBlock, int workers = 0)
+      : level(l), block(block_edge), threads(workers) {}
+  EngineLevel level = EngineLevel::Parallel;
+  int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
+  int threads = 0;            // workers of the parallel level; 0: all cores
+  /// When set, used instead of the level's schedule (to measure or test each switch alone).
+  std::optional<Schedule> schedule;
+  /// The SIMD target of the kernels ("AVX3", "AVX2", ...: one of simd_targets()); "": the best one.
+  std::string simd_target;
+  /// Most bytes the bricked volume may take; 0: the machine's available memory.
+  size_t memory_limit = 0;
+  /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
+  std::function<void(double)> progress;
+};
+
+/// What a renderer holds: the volume's geometry and values.
+struct VolumeInfo {
+  std::array<int64_t, 3> dims{0, 0, 0};
+  std::array<double, 3> spacing{1, 1, 1};
+  ValueType type = ValueType::U16;
+  ValueMap map;
+  uint16_t min_raw = 0, max_raw = 0;  // smallest and largest voxel (raw = value + bias)
+  int32_t bias() const { return type == ValueType::I16 ? 32768 : 0; }
+  double min_physical() const { return map.physical(int32_t(min_raw) - bias()); }
+  double max_physical() const { return map.physical(int32_t(max_raw) - bias()); }
+};
+
+/// A checked view of one renderer's volume (made by Renderer::view).
+class View {
+ public:
+  int width() const { return setup_.width; }
+  int height() const { return setup_.height; }
+  const ViewParams& params() const { return params_; }
+  /// The fixed-point view definition (docs/geometry.md).
+  const ViewSetup& setup() const { return setup_; }
+
+ private:
+  friend class Renderer;
+  ViewParams params_;
+  ViewSetup setup_;
+  const void* owner_ = nullptr;
+};
+
+/// Per-call settings of a render.
+struct RenderControl {
+  int threads = 0;                            // 0: the renderer's setting; else 1..1024 workers for this call
+  const std::atomic<bool>* cancel = nullptr;  // when it becomes true the render stops with CancelledError
+};
+
+struct RenderStats {
+  uint64_t samples = 0;         // samples handed to the kernels
+  uint64_t blocks_cast = 0;     // blocks whose rays were cast
+  uint64_t blocks_skipped = 0;  // blocks that could not change a pixel (or held no sample of the view)
+  double seconds = 0;           // wall time of the render
+};
+
+struct RenderResult {
+  Image image;
+  RenderStats stats;
+};
+
+class Renderer {
+ public:
+  /// Bricks `vol`, giving its memory back as it goes (the volume is moved in; the reference level keeps it).
+  explicit Renderer(Volume&& vol, const RendererOptions& opt = {});
+  /// Bricks a copy of `vol`; `vol` is not needed afterwards.
+  explicit Renderer(const Volume& vol, const RendererOptions& opt = {});
+  /// Bricks straight from a caller's buffer (no intermediate copy of the volume).
+  explicit Renderer(const VolumeBuffer& buf, const RendererOptions& opt = {});
+  ~Renderer();
+  Renderer(Renderer&&) noexcept;
+  Renderer& operator=(Renderer&&) noexcept;
+
+  const VolumeInfo& info() const;
+  /// Resolves defaults and checks `p` against this volume; throws Error naming the parameter.
+  View view(const ViewParams& p) const;
+  /// Throws Error when `v` was made by another renderer, CancelledError when cancelled.
+  RenderResult render(const View& v, const RenderControl& c = {}) const;
+  /// Renders into `out` (raw values, row 0 at the top, width * height of them; out.size() must be at least that).
+  RenderStats render_into(const View& v, std::span<uint16_t> out, const RenderControl& c = {}) const;
+
+  const Schedule& schedule() const;
+  int threads() const;
+  std::string simd_target() const;
+  double bricking_seconds() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mipcast
