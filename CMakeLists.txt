@@ -36,38 +36,53 @@ pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libavut
 pkg_check_modules(WEBP REQUIRED IMPORTED_TARGET libwebp libwebpmux)
 find_package(GIF REQUIRED)
 
-add_library(mipcast_core
+# The libraries are shared, so that a consumer (or the Python module) needs none of their private dependencies
+# at build time: mipcast_core (volumes, rendering, windows, image encoding; no ITK) and mipcast_io (loading files
+# through ITK, movies through FFmpeg, giflib and libwebp).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+include(GNUInstallDirs)
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+add_library(mipcast_core SHARED
   src/volume/volume.cpp
+  src/volume/buffer.cpp
+  src/volume/convert.cpp
   src/volume/phantom.cpp
   src/render/geometry.cpp
   src/render/projection.cpp
   src/render/reference.cpp
   src/render/engine.cpp
+  src/render/renderer.cpp
   src/render/kernel.cpp
   src/render/simd.cpp
+  src/image/window.cpp
+  src/image/writers.cpp
 )
-target_include_directories(mipcast_core PUBLIC include PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_core PUBLIC TBB::tbb hwy::hwy)
+target_include_directories(mipcast_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/include>
+                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+                                        PRIVATE ${CMAKE_SOURCE_DIR})
+target_link_libraries(mipcast_core PRIVATE TBB::tbb hwy::hwy PNG::PNG)
+set_target_properties(mipcast_core PROPERTIES EXPORT_NAME core VERSION ${PROJECT_VERSION} SOVERSION 0)
 
-add_library(mipcast_io
-  src/io/convert.cpp
+add_library(mipcast_io SHARED
   src/io/load.cpp
   src/io/isolate.cpp
   src/io/header_checks.cpp
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
-  src/io/writers.cpp
-  src/io/window.cpp
   src/io/movie.cpp
 )
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PNG::PNG PkgConfig::FFMPEG
+target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PkgConfig::FFMPEG
                                                          PkgConfig::WEBP GIF::GIF)
+set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VERSION} SOVERSION 0)
+add_library(mipcast::core ALIAS mipcast_core)
+add_library(mipcast::io ALIAS mipcast_io)
 
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/progress.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_cli PUBLIC mipcast_io)
+target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb)
 if(TARGET CLI11::CLI11)
   target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)
 endif()

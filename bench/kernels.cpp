@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "mipcast/engine.hpp"
 #include "mipcast/volume.hpp"
+#include "src/render/engine.hpp"
 #include "src/render/segment.hpp"
 
 using namespace mipcast;
@@ -51,27 +51,26 @@ struct Columns {
 };
 
 void column(benchmark::State& state, const std::string& target) {
-  force_simd_target(target == "scalar" ? "" : target);
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
   Columns c;
   int64_t samples = 0;
   for (auto _ : state) {
     for (int col = 0; col < 20; ++col) {
       c.job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
       std::fill(c.px.begin(), c.px.end(), 0);
-      target == "scalar" ? cast_column_scalar<MaxReducer>(c.job) : cast_column_simd(c.job, Op::Max);
+      target == "scalar" ? cast_column_scalar<MaxReducer>(c.job) : cast_column_simd(t, c.job, Op::Max);
       benchmark::DoNotOptimize(c.px.data());
       samples += int64_t(c.job.rows) * c.job.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
-  force_simd_target("");
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
 // A block's worth of tilted column jobs as a rotation about z at 30 degrees and elevation 30 makes them: 48
 // planes, 30 rows 1.4 z voxels apart, z moving 0.09 voxels and u 0.58 voxels per plane.
 void tilted(benchmark::State& state, const std::string& target) {
-  force_simd_target(target == "scalar" ? "" : target);
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
   const int rows = 30;
   std::vector<uint16_t> px(rows, 0);
   std::vector<int32_t> ra(kB - 1, 0), rb(kB - 1, rows - 1);
@@ -86,7 +85,7 @@ void tilted(benchmark::State& state, const std::string& target) {
   job.k0 = 0;
   job.count = kB - 1;
   job.rows = rows;
-  job.group = rows_per_tilt_group(job.dv_row);
+  job.group = rows_per_tilt_group(t, job.dv_row);
   job.ra = ra.data();
   job.rb = rb.data();
   job.pixels = px.data();
@@ -95,21 +94,20 @@ void tilted(benchmark::State& state, const std::string& target) {
     for (int col = 0; col < 20; ++col) {
       job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
       std::fill(px.begin(), px.end(), 0);
-      target == "scalar" ? cast_tilt_scalar<MaxReducer>(job) : cast_tilt_simd(job, Op::Max);
+      target == "scalar" ? cast_tilt_scalar<MaxReducer>(job) : cast_tilt_simd(t, job, Op::Max);
       benchmark::DoNotOptimize(px.data());
       samples += int64_t(job.rows) * job.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
-  force_simd_target("");
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
 // One ray through a block. z_planes: a view from above or below (planes along z, four gathers per vector);
 // otherwise a tilted view with planes along x and z in the plane (z neighbours come in one 32-bit gather).
 // straight: a view exactly along z (contiguous loads).
 void segment(benchmark::State& state, const std::string& target, bool z_planes, bool straight) {
-  force_simd_target(target == "scalar" ? "" : target);
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
   Segment s{};
   s.block = bricks().data.data();
   s.su = z_planes ? kE * kE : kE;  // x or y
@@ -125,19 +123,18 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
     for (int ray = 0; ray < 20; ++ray) {
       s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
       s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
-      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar<MaxReducer>(s) : cast_simd(s, Op::Max));
+      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar<MaxReducer>(s) : cast_simd(t, s, Op::Max));
       samples += s.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target());
-  force_simd_target("");
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::vector<std::string> targets = supported_simd_targets();
+  std::vector<std::string> targets = simd_targets();
   targets.push_back("scalar");
   for (const auto& t : targets) {
     benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);

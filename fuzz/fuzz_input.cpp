@@ -3,10 +3,10 @@
 #include <cstring>
 #include <fstream>
 
-#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "src/cli/cli.hpp"
+#include "src/render/engine.hpp"
 
 namespace fs = std::filesystem;
 
@@ -91,6 +91,11 @@ const std::vector<std::string>& raw_type_names() {
   return names;
 }
 
+Settings& settings() {
+  static Settings s;
+  return s;
+}
+
 Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
   std::error_code ec;
   fs::remove_all(dir, ec);
@@ -99,6 +104,8 @@ Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
   const uint8_t b0 = size ? data[0] : 0;
   const std::string rest = size ? all.substr(1) : "";
   Case c;
+  c.options.memory_limit = settings().memory_limit;
+  c.options.isolate = settings().isolate;
   switch (k) {
     case Kind::Dicom:
       write(dir / "in.dcm", all);
@@ -190,6 +197,7 @@ void check_engines(const Volume& v) {
     o.level = lvl;
     o.block = 8;
     o.threads = 2;
+    o.memory_limit = settings().memory_limit;
     const Engine e(v, o);
     if (e.render(view).raw != ref.raw) __builtin_trap();
   }
@@ -221,7 +229,6 @@ void run_cli(const uint8_t* data, size_t size) {
     cli::check_options(inv);
   } catch (const Error&) {
   }
-  force_simd_target("");
 }
 
 }  // namespace mipcast::fuzz

@@ -35,6 +35,13 @@ struct Case {
   std::vector<std::string> inputs;
   LoadOptions options;
 };
+/// What every case's load options start from (the fuzz targets set them once).
+struct Settings {
+  size_t memory_limit = 0;  // LoadOptions::memory_limit and the engines' limit
+  bool isolate = true;      // LoadOptions::isolate
+};
+Settings& settings();
+
 /// Writes the files of `data` into `dir` (created, emptied first).
 Case unpack(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);
 const std::vector<std::string>& raw_type_names();

@@ -15,9 +15,9 @@ std::filesystem::path work_dir;
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
   // Small volumes only (a declared size above 2 MiB must be refused before allocation), so that each input,
   // rendered with the reference and three engine levels, takes milliseconds.
-  mipcast::set_memory_limit(size_t(2) << 20);
+  mipcast::fuzz::settings().memory_limit = size_t(2) << 20;
   // DICOM parsing in-process, so that the fuzzer sees its coverage (crashes are isolated in production).
-  if (!std::getenv("MIPCAST_FUZZ_ISOLATE")) mipcast::set_reader_isolation(false);
+  if (!std::getenv("MIPCAST_FUZZ_ISOLATE")) mipcast::fuzz::settings().isolate = false;
   const char* tmp = std::getenv("MIPCAST_FUZZ_TMP");
   work_dir =
       std::filesystem::path(tmp ? tmp : "/tmp") /

@@ -5,10 +5,10 @@
 #include <random>
 #include <thread>
 
-#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/reference.hpp"
+#include "src/render/engine.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -64,17 +64,19 @@ TEST(Engine, EveryLevelMatchesReferenceOnRandomViews) {
 
 TEST(Engine, EverySimdTargetMatchesReference) {
   const Volume v = make_phantom({41, 35, 30}, {0.8, 0.8, 1.2});
-  for (const std::string& target : supported_simd_targets()) {
-    force_simd_target(target);
-    ASSERT_EQ(simd_target(), target);
-    Engine e(v, {EngineLevel::Superscalar, 16, 1});
+  for (const std::string& target : simd_targets()) {
+    EngineOptions o{EngineLevel::Superscalar, 16, 1};
+    o.simd_target = target;
+    Engine e(v, o);
+    ASSERT_EQ(simd_target_name(e.target()), target);
     for (const ViewParams& p : random_views(25, 99)) {
       const ViewSetup view = make_view(v.dims, v.spacing, p);
       expect_same(e.render(view), render_reference(v, view), target);
     }
   }
-  force_simd_target("");
-  EXPECT_THROW(force_simd_target("NO_SUCH_TARGET"), Error);
+  EngineOptions bad;
+  bad.simd_target = "NO_SUCH_TARGET";
+  EXPECT_THROW(Engine(v, bad), Error);
 }
 
 TEST(Engine, ThreadCountsAndConcurrentRendersGiveTheSameImage) {

@@ -6,10 +6,10 @@
 
 #include "fuzz/fuzz_input.hpp"
 #include "fuzz/seeds.hpp"
-#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "sample_files.hpp"
 #include "src/cli/cli.hpp"
+#include "src/render/engine.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -47,7 +47,6 @@ TEST(FuzzInputs, EverySeedIsValid) {
         cli::Invocation inv;
         ASSERT_EQ(cli::parse_command_line(int(argv.size()), argv.data(), inv), -1);
         EXPECT_NO_THROW(cli::check_options(inv));
-        force_simd_target("");
         continue;
       }
       const fuzz::Case c = fuzz::unpack(k, data, bytes.size(), dir / "case");

@@ -5,11 +5,11 @@
 #include <cmath>
 #include <random>
 
-#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/reference.hpp"
 #include "render/reducer.hpp"
+#include "src/render/engine.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -289,17 +289,17 @@ TEST(Modes, EveryScheduleMatchesReferenceOnRandomViews) {
 
 TEST(Modes, EverySimdTargetMatchesReference) {
   const Volume v = make_phantom({41, 35, 30}, {0.8, 0.8, 1.2});
-  for (const std::string& target : supported_simd_targets()) {
-    force_simd_target(target);
+  for (const std::string& target : simd_targets()) {
     for (Mode mode : kModes) {
-      Engine e(v, {EngineLevel::Skipping, 16, 1});
+      EngineOptions o{EngineLevel::Skipping, 16, 1};
+      o.simd_target = target;
+      Engine e(v, o);
       for (const ViewParams& p : random_views(v.dims, v.spacing, mode, 20, 123)) {
         const ViewSetup view = make_view(v.dims, v.spacing, p);
         expect_same(e.render(view), render_reference(v, view), target + " " + describe(p));
       }
     }
   }
-  force_simd_target("");
 }
 
 TEST(Modes, RealDatasetMatchesReference) {

@@ -286,23 +286,23 @@ TEST(Writers, NpyAndNrrdHoldExactValues) {
 
 TEST(Readers, IsolatedReaderTurnsACrashIntoAnError) {
   const Loaded direct = load1("phantom:9x7x5");
-  const Loaded back = run_isolated("p", "test", [&] { return direct; });
+  const Loaded back = run_isolated("p", "test", LoadOptions{}, [&] { return direct; });
   EXPECT_EQ(back.volume.raw, direct.volume.raw);
   EXPECT_EQ(back.volume.dims, direct.volume.dims);
   EXPECT_EQ(back.info.format, direct.info.format);
   try {
-    run_isolated("bad.dcm", "DICOM", []() -> Loaded { std::abort(); });
+    run_isolated("bad.dcm", "DICOM", LoadOptions{}, []() -> Loaded { std::abort(); });
     ADD_FAILURE() << "no error";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("bad.dcm: malformed file: the DICOM parser stopped with signal 6"),
               std::string::npos)
         << e.what();
   }
-  EXPECT_THROW(run_isolated("f", "test", []() -> Loaded { throw Error("f: refused"); }), Error);
+  EXPECT_THROW(run_isolated("f", "test", LoadOptions{}, []() -> Loaded { throw Error("f: refused"); }), Error);
   // A parser that hangs (MetaIO on a negative NDims did) is stopped.
   setenv("MIPCAST_READER_TIMEOUT", "1", 1);
   try {
-    run_isolated("slow.mha", "MetaImage", []() -> Loaded {
+    run_isolated("slow.mha", "MetaImage", LoadOptions{}, []() -> Loaded {
       ::sleep(30);
       return {};
     });

@@ -22,6 +22,7 @@ namespace mipcast {
 /// The element type of a caller's voxel buffer.
 enum class ScalarType { U8, I16, U16 };
 const char* scalar_type_name(ScalarType t);  // "uint8", "int16", "uint16"
+size_t scalar_size(ScalarType t);            // bytes
 
 /// Voxels in a caller's memory, x fastest, then y, then z (a C array [nz][ny][nx]), in the canonical frame
 /// (index axes toward Left, Posterior, Superior). The renderer reads them once while bricking and keeps no
@@ -34,7 +35,9 @@ struct VolumeBuffer {
   size_t bytes = 0;                              // the buffer's size, checked against dims
 };
 
-/// A copy of a buffer as a Volume (for the reference renderer, or to keep the voxels).
+/// Throws Error naming the buffer's problem: no data, dims, spacing, or fewer bytes than dims and type need.
+void check_buffer(const VolumeBuffer& buf);
+/// A copy of a buffer as a Volume (for the reference renderer, or to keep the voxels); memory_limit 0: available.
 Volume to_volume(const VolumeBuffer& buf, size_t memory_limit = 0);
 
 struct RendererOptions {
@@ -52,18 +55,6 @@ struct RendererOptions {
   size_t memory_limit = 0;
   /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
   std::function<void(double)> progress;
-};
-
-/// What a renderer holds: the volume's geometry and values.
-struct VolumeInfo {
-  std::array<int64_t, 3> dims{0, 0, 0};
-  std::array<double, 3> spacing{1, 1, 1};
-  ValueType type = ValueType::U16;
-  ValueMap map;
-  uint16_t min_raw = 0, max_raw = 0;  // smallest and largest voxel (raw = value + bias)
-  int32_t bias() const { return type == ValueType::I16 ? 32768 : 0; }
-  double min_physical() const { return map.physical(int32_t(min_raw) - bias()); }
-  double max_physical() const { return map.physical(int32_t(max_raw) - bias()); }
 };
 
 /// A checked view of one renderer's volume (made by Renderer::view).

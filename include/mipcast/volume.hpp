@@ -36,20 +36,37 @@ struct Volume {
   size_t voxel_count() const { return size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]); }
   size_t index(int64_t i, int64_t j, int64_t k) const { return size_t((k * dims[1] + j) * dims[0] + i); }
   uint16_t at(int64_t i, int64_t j, int64_t k) const { return raw[index(i, j, k)]; }
-  /// Allocates raw storage for dims (checked against overflow and the memory limit).
-  void allocate(const std::string& name);
+  /// Allocates raw storage for dims (checked against overflow and `memory_limit`, 0: the available memory);
+  /// errors name `name`.
+  void allocate(const std::string& name, size_t memory_limit = 0);
   void update_range();
 };
 
-/// Checks dims (each >= 2, product and bytes without overflow, bytes <= limit); throws Error naming `name`.
-void check_dims(const std::string& name, const std::array<int64_t, 3>& dims, size_t bytes_per_voxel);
-/// The memory limit for one volume in bytes (default: the machine's available memory).
-size_t memory_limit();
-void set_memory_limit(size_t bytes);
+/// A volume's geometry and values, without its voxels (what a renderer keeps of it).
+struct VolumeInfo {
+  std::array<int64_t, 3> dims{0, 0, 0};
+  std::array<double, 3> spacing{1, 1, 1};
+  ValueType type = ValueType::U16;
+  ValueMap map;
+  uint16_t min_raw = 0, max_raw = 0;  // smallest and largest voxel (raw = value + bias)
+  int32_t bias() const { return type == ValueType::I16 ? 32768 : 0; }
+  double min_physical() const { return map.physical(int32_t(min_raw) - bias()); }
+  double max_physical() const { return map.physical(int32_t(max_raw) - bias()); }
+};
+
+VolumeInfo volume_info(const Volume& v);
+
+/// Checks dims (each >= 2, product and bytes without overflow, bytes_per_voxel * voxels <= memory_limit, where 0 is
+/// the available memory); throws Error (MemoryError past the limit) naming `name`.
+void check_dims(const std::string& name, const std::array<int64_t, 3>& dims, size_t bytes_per_voxel,
+                size_t memory_limit = 0);
+/// The machine's available memory in bytes (MemAvailable).
+size_t available_memory();
 
 /// Built-in synthetic CT angiography phantom: air, a soft-tissue body with noise, a bone-like shell and a
 /// branching tree of contrasted vessels of several radii; values in Hounsfield units (int16). Deterministic.
-Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing = {1, 1, 1});
+Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing = {1, 1, 1},
+                    size_t memory_limit = 0);
 
 /// Parses "phantom:N" or "phantom:NXxNYxNZ"; returns false if `spec` is not a phantom name.
 bool parse_phantom_spec(const std::string& spec, std::array<int64_t, 3>& dims);

@@ -131,6 +131,26 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   return -1;
 }
 
+namespace {
+/// A library error about a parameter, with the parameter named by its option.
+std::string message_with_flag(const Error& e) {
+  static const std::pair<const char*, const char*> flags[] = {{"zoom", "--zoom"},
+                                                              {"size", "--size"},
+                                                              {"pixel size", "--pixel-size"},
+                                                              {"block", "--block"},
+                                                              {"threads", "--threads"},
+                                                              {"simd target", "--simd"},
+                                                              {"engine level", "--engine"},
+                                                              {"raw dims", "--raw-dims"},
+                                                              {"raw type", "--raw-type"},
+                                                              {"spacing", "--spacing"},
+                                                              {"fps", "--fps"}};
+  for (const auto& [param, flag] : flags)
+    if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
+  return e.what();
+}
+}  // namespace
+
 int run_cli(int argc, const char* const* argv) {
   install_output_cleanup();
   Invocation inv;
@@ -140,7 +160,7 @@ int run_cli(int argc, const char* const* argv) {
   try {
     return run_command(inv);
   } catch (const Error& e) {
-    std::cerr << "mipcast: error: " << e.what() << "\n";
+    std::cerr << "mipcast: error: " << message_with_flag(e) << "\n";
   } catch (const std::bad_alloc&) {
     std::cerr << "mipcast: error: out of memory\n";
   } catch (const std::exception& e) {

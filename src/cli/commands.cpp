@@ -23,12 +23,14 @@
 #include <thread>
 #include <vector>
 
-#include "mipcast/engine.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
 #include "mipcast/movie.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/renderer.hpp"
 #include "mipcast/window.hpp"
 #include "progress.hpp"
+#include "src/render/segment.hpp"  // max_into, for the streaming floor of bench
 #include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
@@ -134,19 +136,31 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-EngineOptions engine_options(const RenderOptions& r) {
-  EngineOptions o;
+/// --memory-limit, once parsed (for the loader and the renderer alike).
+size_t g_memory_limit = 0;
+
+RendererOptions engine_options(const RenderOptions& r) {
+  RendererOptions o;
   o.level = parse_level(r.engine);
   o.block = r.block ? r.block : kDefaultBlock;
   o.threads = r.threads;
   if (o.block < 4 || o.block > 255) throw Error("--block: block size must be in 4..255");
   if (o.threads < 0 || o.threads > 1024) throw Error("--threads: must be in 0..1024");
-  if (!r.simd.empty()) force_simd_target(r.simd);
+  if (!r.simd.empty()) {
+    const std::vector<std::string> targets = simd_targets();
+    if (std::find(targets.begin(), targets.end(), r.simd) == targets.end()) {
+      std::string list;
+      for (const auto& t : targets) list += (list.empty() ? "" : ", ") + t;
+      throw Error("--simd: target '" + r.simd + "' is not available here (" + list + ")");
+    }
+    o.simd_target = r.simd;
+  }
+  o.memory_limit = g_memory_limit;
   return o;
 }
 
-/// `o` with a progress bar for bricking (the engine keeps the callback, so the bar lives as long as it).
-EngineOptions with_bricking_progress(EngineOptions o, const std::string& label) {
+/// `o` with a progress bar for bricking (the renderer keeps the callback, so the bar lives as long as it).
+RendererOptions with_bricking_progress(RendererOptions o, const std::string& label) {
   auto bar = std::make_shared<ProgressBar>(label);
   o.progress = [bar](double f) {
     bar->update(f);
@@ -155,13 +169,13 @@ EngineOptions with_bricking_progress(EngineOptions o, const std::string& label) 
   return o;
 }
 
-/// Builds the engine; the block-based levels take over the volume's memory (vol.raw is empty afterwards).
-std::unique_ptr<Engine> make_engine(Volume& vol, const EngineOptions& o) {
-  auto e = Engine::consuming(vol, with_bricking_progress(o, "bricking"));
+/// Builds the renderer, which takes over the volume (bricking gives its memory back as it goes).
+std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) {
+  auto e = std::make_unique<Renderer>(std::move(vol), with_bricking_progress(o, "bricking"));
   if (o.level != EngineLevel::Simple)
     chatter() << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
-              << " thread(s), SIMD " << simd_target() << "\n";
+              << " thread(s), SIMD " << e->simd_target() << "\n";
   return e;
 }
 
@@ -195,7 +209,7 @@ Window preset_window(const std::string& name) {
 }
 
 /// The display window of `img` rendered from `vol`: --preset, --window, or the default window of the image.
-Window display_window(const RenderOptions& r, const Image& img, const Volume& vol) {
+Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol) {
   if (!r.preset.empty()) return preset_window(r.preset);
   Window w;
   if (!r.window.empty()) {
@@ -210,14 +224,14 @@ Window display_window(const RenderOptions& r, const Image& img, const Volume& vo
 }
 
 /// Presets are in HU: a warning when the volume's values do not look like a CT's.
-void warn_preset(const RenderOptions& r, const std::string& input, const Volume& vol) {
-  const double lo = vol.map.physical(vol.value(vol.min_raw)), hi = vol.map.physical(vol.value(vol.max_raw));
+void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol) {
+  const double lo = vol.min_physical(), hi = vol.max_physical();
   if (!r.preset.empty() && !looks_like_hu(lo))
     std::cerr << "mipcast: warning: " << input << ": window preset '" << r.preset << "' is in HU, but the values ("
               << lo << " .. " << hi << ") do not look like a CT's\n";
 }
 
-void write_display(const std::string& path, const Image& img, const RenderOptions& r, const Volume& vol) {
+void write_display(const std::string& path, const Image& img, const RenderOptions& r, const VolumeInfo& vol) {
   write_png(path, img.width, img.height, window_image(img, display_window(r, img, vol)));
 }
 
@@ -265,7 +279,7 @@ double peak_rss_mb() {
 }
 
 /// The crop box of p against the volume's dims (the library's check, with the option named).
-void check_crop(const ViewParams& p, const Volume& v) {
+void check_crop(const ViewParams& p, const VolumeInfo& v) {
   if (!p.crop) return;
   for (int a = 0; a < 3; ++a)
     if (p.crop_box.hi[a] > v.dims[a] - 1)
@@ -274,10 +288,16 @@ void check_crop(const ViewParams& p, const Volume& v) {
 }
 
 /// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
-ViewSetup rotation_view(const Volume& vol, ViewParams p, int i, int frames) {
+View rotation_view(const Renderer& e, ViewParams p, int i, int frames) {
   p.azimuth = 360.0 * i / frames;
+  check_crop(p, e.info());
+  return e.view(p);
+}
+
+/// The checks of rotation_view before there is a renderer.
+void check_rotation_view(const VolumeInfo& vol, const ViewParams& p) {
   check_crop(p, vol);
-  return make_view(vol.dims, vol.spacing, p);
+  make_view(vol.dims, vol.spacing, p);
 }
 
 /// What `rotate -o` names: a movie by its extension (.mp4, .webm, .gif, .webp), or a directory of PNG frames
@@ -383,12 +403,12 @@ constexpr int kFramePngLevel = 3;
 /// A full turn about z into `out` (a movie or a directory of PNGs). Frames are encoded on a worker thread
 /// while the next renders. `start` is when the command started and `load_s` the time the volume took to load,
 /// for the total wall time.
-int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& out, int fps,
+int rotate(Volume&& vol, const RenderOptions& r, int frames, const std::string& out, int fps,
            std::chrono::steady_clock::time_point start, double load_s) {
   const double volume_mb = double(vol.voxel_count()) * 2 / 1e6;
   const bool movie = rotate_output_is_movie(out);
   const ViewParams p = view_params(r);
-  rotation_view(vol, p, 0, frames);  // the view's errors before anything is written
+  check_rotation_view(volume_info(vol), p);  // the view's errors before anything is written
   if (movie) {
     check_output_dir(out);
   } else {
@@ -396,13 +416,13 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
     fs::create_directories(out, ec);
     if (!fs::is_directory(out)) throw Error(out + ": cannot create output directory");
   }
-  const auto engine = make_engine(vol, engine_options(r));
+  const auto engine = make_renderer(std::move(vol), engine_options(r));
   std::optional<Window> window;
   MovieWriter writer;  // used by the worker only, until finish()
   // On the worker thread, in frame order.
   auto encode = [&](const Image& img, int i) {
     // One window for the whole movie, from the first frame unless given.
-    if (!window) window = display_window(r, img, vol);
+    if (!window) window = display_window(r, img, engine->info());
     const std::vector<uint8_t> gray = window_image(img, *window);
     if (movie) {
       if (i == 0) writer.open(out, img.width, img.height, fps);
@@ -417,9 +437,9 @@ int rotate(Volume& vol, const RenderOptions& r, int frames, const std::string& o
   ProgressBar bar("rotate");
   EncodeQueue queue(encode, kEncodeQueue);
   for (int i = 0; i < frames; ++i) {
-    const ViewSetup view = rotation_view(vol, p, i, frames);
+    const View view = rotation_view(*engine, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
-    Image img = engine->render(view);
+    Image img = engine->render(view).image;
     t.add(seconds_since(t0));
     queue.push(std::move(img), i);
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
@@ -452,8 +472,9 @@ LoadOptions InputOptions::to_load_options() const {
   if (!memory_limit.empty()) {
     const int64_t mib = parse_integer("--memory-limit", memory_limit);
     if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
-    set_memory_limit(size_t(mib) << 20);
+    g_memory_limit = size_t(mib) << 20;
   }
+  o.memory_limit = g_memory_limit;
   return o;
 }
 
@@ -626,8 +647,8 @@ int cmd_info(const InputOptions& in) {
   std::cout << "values:      " << v.map.physical(v.value(v.min_raw)) << " .. " << v.map.physical(v.value(v.max_raw))
             << (v.map.exact ? " (exact)" : " (mapped linearly to 16 bits)") << "\n";
   if (!v.map.exact) std::cout << "mapping:     physical = value * " << v.map.slope << " + " << v.map.intercept << "\n";
-  std::cout << "SIMD:        " << simd_target() << " (supported:";
-  for (const auto& t : supported_simd_targets()) std::cout << " " << t;
+  std::cout << "SIMD:        " << simd_targets().front() << " (supported:";
+  for (const auto& t : simd_targets()) std::cout << " " << t;
   std::cout << ")\n";
   std::cout << "warnings:    " << i.warnings.size() << "\n";
   for (const auto& w : i.warnings) std::cout << "  - " << w << "\n";
@@ -638,17 +659,18 @@ int cmd_render(const InputOptions& in, const RenderOptions& r) {
   check_output_dir(r.output);
   if (!r.values.empty()) check_output_dir(r.values);
   ViewParams p = view_params(r, true);
-  const EngineOptions eo = engine_options(r);
+  const RendererOptions eo = engine_options(r);
   Loaded l = load(in);
-  check_crop(p, l.volume);
-  const ViewSetup view = make_view(l.volume.dims, l.volume.spacing, p);
-  const auto engine = make_engine(l.volume, eo);
-  const auto t0 = std::chrono::steady_clock::now();
-  const Image img = engine->render(view);
+  check_rotation_view(volume_info(l.volume), p);  // the view's errors before bricking
+  const auto engine = make_renderer(std::move(l.volume), eo);
+  const View view = engine->view(p);
+  const RenderResult res = engine->render(view);
+  const Image& img = res.image;
   chatter() << "rendered " << img.width << "x" << img.height << " in " << std::fixed << std::setprecision(2)
-            << seconds_since(t0) * 1e3 << " ms\n";
-  warn_preset(r, in.inputs.front(), l.volume);
-  write_display(r.output, img, r, l.volume);
+            << res.stats.seconds * 1e3 << " ms (" << res.stats.samples << " samples, " << res.stats.blocks_cast
+            << " blocks cast, " << res.stats.blocks_skipped << " skipped)\n";
+  warn_preset(r, in.inputs.front(), engine->info());
+  write_display(r.output, img, r, engine->info());
   if (!r.values.empty()) write_values(r.values, img);
   return 0;
 }
@@ -657,8 +679,8 @@ int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const
   const auto start = std::chrono::steady_clock::now();
   if (rotate_output_is_movie(out)) check_output_dir(out);
   Loaded l = load(in);
-  warn_preset(r, in.inputs.front(), l.volume);
-  return rotate(l.volume, r, frames, out, fps, start, seconds_since(start));
+  warn_preset(r, in.inputs.front(), volume_info(l.volume));
+  return rotate(std::move(l.volume), r, frames, out, fps, start, seconds_since(start));
 }
 
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
@@ -669,7 +691,7 @@ int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine) {
   if (!quiet()) std::cout << "mipcast demo: rotating the built-in CT angiography phantom (phantom:256)\n";
   const auto start = std::chrono::steady_clock::now();
   Loaded l = load(in);
-  return rotate(l.volume, r, frames, dir, 12, start, seconds_since(start));
+  return rotate(std::move(l.volume), r, frames, dir, 12, start, seconds_since(start));
 }
 
 }  // namespace mipcast::cli
@@ -683,13 +705,13 @@ struct LevelResult {
   Timing t;
 };
 
-Timing time_rotation(const Engine& e, const Volume& vol, const ViewParams& p, int frames, const std::string& label) {
+Timing time_rotation(const Renderer& e, const ViewParams& p, int frames, const std::string& label) {
   Timing t;
   ProgressBar bar(label);
   for (int i = 0; i < frames; ++i) {
-    const ViewSetup view = rotation_view(vol, p, i, frames);
+    const View view = rotation_view(e, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
-    const Image img = e.render(view);
+    const RenderResult img = e.render(view);
     t.add(seconds_since(t0));
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
@@ -705,7 +727,8 @@ double streaming_pass_ms(const Volume& v, int threads, int repeats) {
     const auto t0 = std::chrono::steady_clock::now();
     parallel_chunks(0, plane, 4096, threads, [&](size_t lo, size_t hi) {
       std::copy(v.raw.begin() + lo, v.raw.begin() + hi, out.begin() + lo);
-      for (int64_t k = 1; k < v.dims[2]; ++k) max_into(v.raw.data() + size_t(k) * plane + lo, out.data() + lo, hi - lo);
+      for (int64_t k = 1; k < v.dims[2]; ++k)
+        max_into(best_simd_target(), v.raw.data() + size_t(k) * plane + lo, out.data() + lo, hi - lo);
     });
     best = std::min(best, seconds_since(t0) * 1e3);
   }
@@ -753,22 +776,24 @@ constexpr double kQuietProbe = 1.15;  // a repetition is quiet when core_probe i
 /// the machine and the same caches. It also times n threads each rendering a share of the frames with one
 /// worker, at once: what n cores give with no parallel overhead at all, the bound for the scaling. A probe before
 /// and after each repetition says whether n cores were free (the quiet repetitions).
-ThreadScaling thread_scaling(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames, int n,
+ThreadScaling thread_scaling(const Volume& vol, const RendererOptions& base, const ViewParams& p, int frames, int n,
                              int repeats) {
-  EngineOptions o = base;
+  RendererOptions o = base;
   o.level = EngineLevel::Parallel;
   o.threads = n;
-  const Engine e(vol, with_bricking_progress(o, "bricking (thread scaling)"));
-  std::vector<ViewSetup> views;
-  for (int i = 0; i < frames; ++i) views.push_back(rotation_view(vol, p, i, frames));
-  auto timed = [&](const ViewSetup& v, int t) {
+  const Renderer e(vol, with_bricking_progress(o, "bricking (thread scaling)"));
+  std::vector<View> views;
+  for (int i = 0; i < frames; ++i) views.push_back(rotation_view(e, p, i, frames));
+  auto timed = [&](const View& v, int t) {
     const auto t0 = std::chrono::steady_clock::now();
-    const Image img = e.render(v, t);
+    RenderControl c;
+    c.threads = t;
+    const RenderResult img = e.render(v, c);
     return seconds_since(t0);
   };
   ProgressBar bar("thread scaling");
   // Warm-up: the first rotation after bricking runs slower.
-  for (const ViewSetup& v : views) timed(v, 1), timed(v, n);
+  for (const View& v : views) timed(v, 1), timed(v, n);
   ThreadScaling r;
   for (int rep = 0; rep < repeats; ++rep) {
     bar.update(double(rep) / repeats, std::to_string(rep) + "/" + std::to_string(repeats) + " repetitions");
@@ -811,17 +836,17 @@ std::string timing_json(const Timing& t) {
 
 /// bench --modes: each variant renders every frame of the rotation on the same engine (one without skipping for
 /// the noskip variants), in an order that rotates from frame to frame, so all see the same phases of the machine.
-void compare_variants(const Volume& vol, const EngineOptions& base, const ViewParams& p, int frames,
+void compare_variants(const Volume& vol, const RendererOptions& base, const ViewParams& p, int frames,
                       const std::vector<Variant>& vs, std::ostringstream& js) {
-  EngineOptions o = base;
+  RendererOptions o = base;
   o.level = EngineLevel::Parallel;
-  const Engine skipping(vol, with_bricking_progress(o, "bricking"));
-  std::unique_ptr<Engine> plain;
+  const Renderer skipping(vol, with_bricking_progress(o, "bricking"));
+  std::unique_ptr<Renderer> plain;
   if (std::any_of(vs.begin(), vs.end(), [](const Variant& v) { return v.noskip; })) {
     Schedule s = schedule_of(EngineLevel::Parallel, o.block, o.threads);
     s.skipping = false;
     o.schedule = s;
-    plain = std::make_unique<Engine>(vol, with_bricking_progress(o, "bricking (no skipping)"));
+    plain = std::make_unique<Renderer>(vol, with_bricking_progress(o, "bricking (no skipping)"));
   }
   std::vector<Timing> t(vs.size());
   ProgressBar bar("rendering");
@@ -833,9 +858,10 @@ void compare_variants(const Volume& vol, const EngineOptions& base, const ViewPa
         q.mode = v.mode;
         if (v.elevation) q.elevation = *v.elevation;
         if (v.slab > 0) q.slab = v.slab, q.slab_offset = 0;
-        const ViewSetup view = rotation_view(vol, q, i, frames);
+        const Renderer& e = v.noskip ? *plain : skipping;
+        const View view = rotation_view(e, q, i, frames);
         const auto t0 = std::chrono::steady_clock::now();
-        const Image img = (v.noskip ? *plain : skipping).render(view);
+        const RenderResult img = e.render(view);
         if (pass == 1) t[(j + size_t(i)) % vs.size()].add(seconds_since(t0));
       }
       bar.update((pass * frames + i + 1) / (2.0 * frames));
@@ -859,27 +885,28 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
               const std::string& block_sizes, const std::string& csv, const std::string& modes,
               const std::string& elevations) {
   const ViewParams p = view_params(r);
-  const EngineOptions base = engine_options(r);
+  const RendererOptions base = engine_options(r);
   const std::vector<int> sizes = parse_block_sizes(block_sizes);
   const auto t_load = std::chrono::steady_clock::now();
   const Loaded l = load(in);
   const double load_s = seconds_since(t_load);
   const Volume& vol = l.volume;
-  check_crop(p, vol);
+  check_crop(p, volume_info(vol));
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
+  const std::string simd = base.simd_target.empty() ? simd_targets().front() : base.simd_target;
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();
   std::cout << "mipcast bench: " << in.inputs.front() << " " << vol.dims[0] << "x" << vol.dims[1] << "x" << vol.dims[2]
             << " at " << first.width << "x" << first.height << ", " << frames
             << " frames of a rotation about z (elevation " << p.elevation << "), mode " << mode_name(p.mode)
             << (p.slab > 0 ? ", slab " + std::to_string(p.slab) + " mm" : "") << (p.crop ? ", cropped" : "")
-            << ", SIMD " << simd_target() << ", block " << base.block << ", " << threads << " thread(s) for parallel\n";
+            << ", SIMD " << simd << ", block " << base.block << ", " << threads << " thread(s) for parallel\n";
   std::cout << std::fixed << std::setprecision(2) << "load " << load_s * 1e3 << " ms (" << vol.voxel_count() * 2 / 1e6
             << " MB of 16-bit voxels); times below are per frame, render only\n";
   std::ostringstream js;
   js << std::fixed << std::setprecision(3);
   js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
      << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
-     << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd_target()
+     << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd
      << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
   if (!modes.empty() || !elevations.empty()) {
     compare_variants(vol, base, p, frames, modes.empty() ? parse_elevations(elevations, p.mode) : parse_variants(modes),
@@ -891,10 +918,10 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     js << ", \"levels\": [";
     for (EngineLevel lvl : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
                             EngineLevel::Parallel}) {
-      EngineOptions o = base;
+      RendererOptions o = base;
       o.level = lvl;
-      const Engine e(vol, with_bricking_progress(o, std::string("bricking (") + level_name(lvl) + ")"));
-      const Timing t = time_rotation(e, vol, p, frames, std::string("bench ") + level_name(lvl));
+      const Renderer e(vol, with_bricking_progress(o, std::string("bricking (") + level_name(lvl) + ")"));
+      const Timing t = time_rotation(e, p, frames, std::string("bench ") + level_name(lvl));
       const double prev = res.empty() ? t.avg() : res.back().t.avg();
       const double simple = res.empty() ? t.avg() : res.front().t.avg();
       std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min() * 1e3
@@ -908,8 +935,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     js << "]";
     const double floor_ms = streaming_pass_ms(vol, threads, 5), floor1 = streaming_pass_ms(vol, 1, 5);
     const double par = res.back().t.avg() * 1e3;
-    std::cout << "streaming pass over the volume (max along z, SIMD " << simd_target() << "): " << floor_ms
-              << " ms with " << threads << " thread(s), " << floor1 << " ms with 1; parallel avg = " << par / floor_ms
+    std::cout << "streaming pass over the volume (max along z, SIMD " << simd << "): " << floor_ms << " ms with "
+              << threads << " thread(s), " << floor1 << " ms with 1; parallel avg = " << par / floor_ms
               << "x the floor, skipping avg = " << res[3].t.avg() * 1e3 / floor1 << "x the 1-thread floor\n";
     js << ", \"streaming_ms\": " << floor_ms << ", \"streaming_1thread_ms\": " << floor1;
     if (threads > 1) {
@@ -939,10 +966,10 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     std::cout << "block   min ms  median ms    avg ms    max ms   bricking ms\n";
     js << ", \"level\": \"" << level_name(base.level) << "\", \"blocks\": [";
     for (size_t i = 0; i < sizes.size(); ++i) {
-      EngineOptions o = base;
+      RendererOptions o = base;
       o.block = sizes[i];
-      const Engine e(vol, with_bricking_progress(o, "bricking (block " + std::to_string(sizes[i]) + ")"));
-      const Timing t = time_rotation(e, vol, p, frames, "bench block " + std::to_string(sizes[i]));
+      const Renderer e(vol, with_bricking_progress(o, "bricking (block " + std::to_string(sizes[i]) + ")"));
+      const Timing t = time_rotation(e, p, frames, "bench block " + std::to_string(sizes[i]));
       std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min() * 1e3 << std::setw(11) << t.median() * 1e3
                 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3 << std::setw(14)
                 << e.bricking_seconds() * 1e3 << "\n";

@@ -20,8 +20,6 @@ namespace mipcast {
 
 namespace {
 
-std::atomic<bool> isolation{true};
-
 // A flat encoding of Loaded: fixed-size fields as bytes, strings and vectors with a length first.
 struct Out {
   std::string s;
@@ -161,10 +159,9 @@ int idle_timeout_ms(const std::string& path) {
 
 }  // namespace
 
-void set_reader_isolation(bool on) { isolation = on; }
-
-Loaded run_isolated(const std::string& path, const std::string& what, const std::function<Loaded()>& read) {
-  if (!isolation) return read();
+Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
+                    const std::function<Loaded()>& read) {
+  if (!opt.isolate) return read();
   int fds[2];
   if (::pipe(fds) != 0) throw Error(path + ": cannot start the reader: " + std::strerror(errno));
   const pid_t pid = ::fork();
@@ -213,7 +210,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const std:
   if (complete && head[0] == 'V') {
     try {
       l = decode(body);
-      l.volume.allocate(path);
+      l.volume.allocate(path, opt.memory_limit);
       complete =
           read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2, idle_ms, timed_out);
     } catch (const Error& e) {

@@ -11,7 +11,8 @@ namespace mipcast {
 
 /// Runs `read` in a forked child and returns its result, sent back through a pipe. An Error thrown by `read`
 /// is rethrown here; a child that dies becomes Error("<path>: <what> parser failed ..."). With isolation
-/// switched off (set_reader_isolation(false), as the fuzzers do to see coverage) `read` runs in-process.
-Loaded run_isolated(const std::string& path, const std::string& what, const std::function<Loaded()>& read);
+/// switched off (opt.isolate false, as the fuzzers do to see coverage) `read` runs in-process.
+Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
+                    const std::function<Loaded()>& read);
 
 }  // namespace mipcast

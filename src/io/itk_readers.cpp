@@ -131,7 +131,7 @@ void quiet_itk() {
 
 }  // namespace
 
-Loaded read_itk_file(const std::string& path, const std::string& format) {
+Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt) {
   quiet_itk();
   itk::ImageIOBase::Pointer io;
   if (format == "NIfTI")
@@ -164,7 +164,7 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
     const IOComponent ct = io->GetComponentType();
     const size_t bytes = component_bytes(ct);
     if (!bytes) throw Error(path + ": unsupported voxel type " + io->GetComponentTypeAsString(ct));
-    check_dims(path, dims, bytes);
+    check_dims(path, dims, bytes, opt.memory_limit);
     info.dims_as_read = dims;
     info.stored_type = io->GetComponentTypeAsString(ct);
     info.slice_count = int(dims[2]);
@@ -192,7 +192,7 @@ Loaded read_itk_file(const std::string& path, const std::string& format) {
       read_whole(io, buf.data());
       const std::string msg = capture.first_line();
       if (!msg.empty()) throw Error(path + ": cannot read " + format + " data: " + msg);
-      convert_to_volume(buf.data(), dims, spacing, info, out.volume);
+      convert_to_volume(buf.data(), dims, spacing, info, out.volume, opt.memory_limit);
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(path + ": cannot read " + format + ": " + one_line(e));
@@ -239,7 +239,7 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
       }
       if (uids.size() > 1)
         info.warnings.push_back(std::to_string(uids.size()) + " series in the directory: chose " + uid + " (" +
-                                std::to_string(best) + " slices, the most); use --series UID for another");
+                                std::to_string(best) + " slices, the most); give another series UID to choose it");
     }
     info.series_uid = uid;
     const std::vector<std::string> files = names->GetFileNames(uid);
@@ -290,7 +290,7 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
       slices.push_back({f, {io->GetOrigin(0), io->GetOrigin(1), io->GetOrigin(2)}, 0.0});
       if (frames > 1) {
         // A single multi-frame file: ITK gives the volume directly.
-        return read_itk_file(f, "DICOM-multiframe");
+        return read_itk_file(f, "DICOM-multiframe", opt);
       }
     }
     const std::array<double, 3> normal{row[1] * col[2] - row[2] * col[1], row[2] * col[0] - row[0] * col[2],
@@ -332,7 +332,7 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
 
     const std::array<int64_t, 3> dims{nx, ny, nz};
     const std::array<double, 3> spacing{sx, sy, sz};
-    check_dims(dir, dims, 4);
+    check_dims(dir, dims, 4, opt.memory_limit);
     info.dims_as_read = dims;
     info.spacing_as_read = spacing;
     info.slice_count = int(nz);
@@ -359,7 +359,7 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
         }
         return scratch;
       };
-      slices_to_volume<T>(read_slice, dims, spacing, info, out.volume);
+      slices_to_volume<T>(read_slice, dims, spacing, info, out.volume, opt.memory_limit);
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));

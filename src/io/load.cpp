@@ -23,9 +23,9 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 Loaded load_phantom(const std::string& spec, const LoadOptions& opt) {
   std::array<int64_t, 3> dims;
   parse_phantom_spec(spec, dims);
-  check_dims(spec, dims, 2);
+  check_dims(spec, dims, 2, opt.memory_limit);
   Loaded out;
-  out.volume = make_phantom(dims, opt.spacing.value_or(std::array<double, 3>{1, 1, 1}));
+  out.volume = make_phantom(dims, opt.spacing.value_or(std::array<double, 3>{1, 1, 1}), opt.memory_limit);
   LoadInfo& info = out.info;
   info.format = "phantom";
   info.stored_type = "int16";
@@ -42,25 +42,25 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
   if (opt.raw_dims || !opt.raw_type.empty()) {
     out = read_raw(inputs, opt);
   } else if (inputs.size() > 1) {
-    throw Error(in + ": several inputs are only accepted as raw slices (give --raw-dims and --raw-type)");
+    throw Error(in + ": several inputs are only accepted as raw slices (give raw dims and type)");
   } else if (fs::is_directory(in)) {
     std::error_code ec;
     if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
-    out = run_isolated(in, "DICOM", [&] { return read_dicom_dir(in, opt); });
+    out = run_isolated(in, "DICOM", opt, [&] { return read_dicom_dir(in, opt); });
   } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
-    out = run_isolated(in, "NIfTI", [&] { return read_itk_file(in, "NIfTI"); });
+    out = run_isolated(in, "NIfTI", opt, [&] { return read_itk_file(in, "NIfTI", opt); });
   } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
-    out = run_isolated(in, "NRRD", [&] { return read_itk_file(in, "NRRD"); });
+    out = run_isolated(in, "NRRD", opt, [&] { return read_itk_file(in, "NRRD", opt); });
   } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
-    out = run_isolated(in, "MetaImage", [&] { return read_itk_file(in, "MetaImage"); });
+    out = run_isolated(in, "MetaImage", opt, [&] { return read_itk_file(in, "MetaImage", opt); });
   } else if (ends_with(in, ".dcm")) {
-    out = run_isolated(in, "DICOM", [&] { return read_itk_file(in, "DICOM"); });
+    out = run_isolated(in, "DICOM", opt, [&] { return read_itk_file(in, "DICOM", opt); });
   } else {
     std::ifstream f(in, std::ios::binary);
     if (!f) throw Error(in + ": cannot open file");
     throw Error(in +
                 ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
-                "with --raw-dims/--raw-type/--spacing)");
+                "with its dims, type and spacing)");
   }
   return out;
 }
@@ -72,7 +72,7 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
   const std::string& in = inputs.front();
   if (opt.spacing) {
     for (double s : *opt.spacing)
-      if (!(s > 0) || !std::isfinite(s) || s > 1e6) throw Error("--spacing: each value must be > 0 mm");
+      if (!(s > 0) || !std::isfinite(s) || s > 1e6) throw Error("spacing", "each value must be > 0 mm");
   }
   Loaded out;
   if (in.rfind("phantom:", 0) == 0) {
@@ -86,12 +86,13 @@ Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& op
       out = read_file(inputs, opt);
     } catch (const Error& e) {  // the shared conversion step names "volume": name the input instead
       const std::string m = e.what();
-      if (m.rfind("volume: ", 0) == 0) throw Error(in + ": " + m.substr(8));
-      throw;
+      if (m.rfind("volume: ", 0) != 0) throw;
+      if (dynamic_cast<const MemoryError*>(&e)) throw MemoryError(in + ": " + m.substr(8));
+      throw Error(in + ": " + m.substr(8));
     }
     if (opt.spacing && out.info.format != "raw") {
       for (int a = 0; a < 3; ++a) out.volume.spacing[out.info.axis_to_canonical[a]] = (*opt.spacing)[a];
-      out.info.warnings.push_back("spacing overridden by --spacing");
+      out.info.warnings.push_back("spacing overridden by the given spacing");
     }
   }
   return out;

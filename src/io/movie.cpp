@@ -15,8 +15,8 @@
 #include <cstring>
 #include <filesystem>
 
-#include "atomic_file.hpp"
 #include "mipcast/error.hpp"
+#include "src/image/atomic_file.hpp"
 
 extern "C" {
 #include <libavcodec/avcodec.h>
@@ -383,7 +383,7 @@ void MovieWriter::open(const std::string& path, int width, int height, int fps) 
   MovieFormat format;
   if (!movie_format(path, format)) throw Error(path + ": not a movie name (.mp4, .webm, .gif or .webp)");
   if (width < 1 || height < 1) throw Error(path + ": empty frames");
-  if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120");
+  if (fps < 1 || fps > 120) throw Error("fps", "must be in 1..120");
   impl_.reset();
   switch (format) {
     case MovieFormat::Mp4:

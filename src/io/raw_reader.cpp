@@ -25,13 +25,13 @@ RawType parse_raw_type(const std::string& s) {
   static const std::regex re(R"((u8|i8|u16|i16|u32|i32|f32|f64)(le|be)?)");
   std::smatch m;
   if (!std::regex_match(s, m, re))
-    throw Error("--raw-type: unknown type '" + s +
-                "' (expected u8, i8, u16le, u16be, i16le, i16be, u32.., i32.., f32.., f64..)");
+    throw Error("raw type",
+                "unknown type '" + s + "' (expected u8, i8, u16le, u16be, i16le, i16be, u32.., i32.., f32.., f64..)");
   RawType t;
   const std::string base = m[1];
   t.kind = base[0];
   t.bytes = std::stoi(base.substr(1)) / 8;
-  if (t.bytes > 1 && !m[2].matched) throw Error("--raw-type: '" + s + "' needs an endianness suffix (le or be)");
+  if (t.bytes > 1 && !m[2].matched) throw Error("raw type", "'" + s + "' needs an endianness suffix (le or be)");
   t.big_endian = m[2] == "be";
   return t;
 }
@@ -78,7 +78,7 @@ void read_exact(const std::string& path, char* dst, size_t bytes) {
   if (ec) throw Error(path + ": cannot read: " + ec.message());
   if (size != bytes)
     throw Error(path + ": size " + std::to_string(size) + " bytes does not match the " + std::to_string(bytes) +
-                " bytes that --raw-dims and --raw-type need");
+                " bytes that the raw dims and type need");
   std::ifstream in(path, std::ios::binary);
   if (!in || !in.read(dst, std::streamsize(bytes))) throw Error(path + ": cannot read");
 }
@@ -100,12 +100,12 @@ std::vector<std::string> natural_sorted_files(const std::string& dir) {
 
 Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) {
   const std::string& name = inputs.front();
-  if (!opt.raw_dims) throw Error(name + ": raw input needs --raw-dims X,Y,Z");
-  if (opt.raw_type.empty()) throw Error(name + ": raw input needs --raw-type (e.g. u16be)");
-  if (!opt.spacing) throw Error(name + ": raw input needs --spacing SX,SY,SZ");
+  if (!opt.raw_dims) throw Error("raw dims", name + ": raw input needs its dims X,Y,Z");
+  if (opt.raw_type.empty()) throw Error("raw type", name + ": raw input needs its voxel type (e.g. u16be)");
+  if (!opt.spacing) throw Error("spacing", name + ": raw input needs its spacing SX,SY,SZ");
   const RawType t = parse_raw_type(opt.raw_type);
   const auto dims = *opt.raw_dims;
-  check_dims(name, dims, size_t(t.bytes));
+  check_dims(name, dims, size_t(t.bytes), opt.memory_limit);
 
   std::vector<std::string> files;
   if (inputs.size() > 1) {
@@ -123,7 +123,7 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
     read_exact(files[0], bytes.data(), total);
   } else {
     if (files.size() != size_t(dims[2]))
-      throw Error(name + ": " + std::to_string(files.size()) + " slice files but --raw-dims gives " +
+      throw Error(name + ": " + std::to_string(files.size()) + " slice files but the raw dims give " +
                   std::to_string(dims[2]) + " slices");
     for (size_t z = 0; z < files.size(); ++z) read_exact(files[z], bytes.data() + z * slice, slice);
   }
@@ -143,7 +143,7 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
     std::vector<T> v;
     decode(bytes, t.big_endian, v);
     std::vector<char>().swap(bytes);
-    convert_to_volume(v.data(), dims, *opt.spacing, info, out.volume);
+    convert_to_volume(v.data(), dims, *opt.spacing, info, out.volume, opt.memory_limit);
   };
   switch (t.kind) {
     case 'u':

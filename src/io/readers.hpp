@@ -10,7 +10,7 @@ namespace mipcast {
 Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt);
 Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt);
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
-Loaded read_itk_file(const std::string& path, const std::string& format);
+Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
 /// Checks every data element length of a DICOM Part 10 file against its size (other files are left alone);
 /// throws Error naming the file, the element and the byte offset.

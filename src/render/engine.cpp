@@ -1,7 +1,7 @@
 // Block traversal and scheduling of the fast engine. The geometry comes from ViewSetup (geometry.cpp),
 // the sampling from sampling.hpp (scalar) and kernel.cpp (SIMD); this file only decides which samples
 // each block takes, in which order blocks run, and on which thread.
-#include "mipcast/engine.hpp"
+#include "src/render/engine.hpp"
 
 #include <sys/mman.h>
 #include <tbb/info.h>
@@ -42,7 +42,7 @@ EngineLevel parse_level(const std::string& s) {
   for (EngineLevel l : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
                         EngineLevel::Parallel})
     if (s == level_name(l)) return l;
-  throw Error("--engine: unknown level '" + s + "' (simple, blocked, superscalar, skipping, parallel)");
+  throw Error("engine level", "unknown level '" + s + "' (simple, blocked, superscalar, skipping, parallel)");
 }
 
 Schedule schedule_of(EngineLevel level, int block, int threads) {
@@ -59,7 +59,7 @@ Schedule schedule_of(EngineLevel level, int block, int threads) {
 ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
   if (elems == 0) return;
   void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-  if (p == MAP_FAILED) throw Error("bricked volume: cannot map " + std::to_string(elems * 2) + " bytes");
+  if (p == MAP_FAILED) throw MemoryError("bricked volume: cannot map " + std::to_string(elems * 2) + " bytes");
   p_ = static_cast<uint16_t*>(p);
 }
 
@@ -94,24 +94,47 @@ void populate(uint16_t* begin, size_t elems) {
 
 }  // namespace
 
+namespace {
+
+// Copies the voxels of block (bx, by, bz) into dst (z fastest) as raw values, returning their min and max.
+template <class T, class ToRaw>
+std::pair<uint16_t, uint16_t> copy_block(const T* src, const std::array<int64_t, 3>& dims, const int64_t o[3],
+                                         const int64_t e[3], int64_t E, uint16_t* dst, ToRaw to_raw) {
+  uint16_t mn = 65535, mx = 0;
+  for (int64_t z = 0; z < e[2]; ++z)
+    for (int64_t y = 0; y < e[1]; ++y) {
+      const T* row = src + size_t(((o[2] + z) * dims[1] + o[1] + y) * dims[0] + o[0]);
+      uint16_t* d = dst + y * E + z;
+      for (int64_t x = 0; x < e[0]; ++x) {
+        const uint16_t r = to_raw(row[x]);
+        d[x * E * E] = r;
+        mn = std::min(mn, r);
+        mx = std::max(mx, r);
+      }
+    }
+  return {mn, mx};
+}
+
+}  // namespace
+
 BrickedVolume BrickedVolume::build(const Volume& v, int B, const std::function<void(double)>& progress) {
-  return build_impl(const_cast<Volume&>(v), B, false, progress);
+  BrickSource src;
+  src.data = v.raw.data();
+  src.dims = v.dims;
+  src.spacing = v.spacing;
+  src.type = v.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+  return build(src, B, 0, progress);
 }
 
-BrickedVolume BrickedVolume::build_consuming(Volume& v, int B, const std::function<void(double)>& progress) {
-  BrickedVolume bv = build_impl(v, B, true, progress);
-  std::vector<uint16_t>().swap(v.raw);
-  return bv;
-}
-
-BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const std::function<void(double)>& progress) {
-  if (B < 4 || B > 255) throw Error("--block: block size must be in 4..255");
+BrickedVolume BrickedVolume::build(const BrickSource& src, int B, size_t limit,
+                                   const std::function<void(double)>& progress) {
+  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  check_dims("volume", src.dims, 0, limit);
   BrickedVolume bv;
   bv.B = B;
-  bv.dims = v.dims;
-  bv.min_raw = v.min_raw;
-  bv.spacing = v.spacing;
-  for (int a = 0; a < 3; ++a) bv.nblocks[a] = std::max<int64_t>(1, (v.dims[a] - 2) / B + 1);  // ceil((n-1)/B)
+  bv.dims = src.dims;
+  bv.spacing = src.spacing;
+  for (int a = 0; a < 3; ++a) bv.nblocks[a] = std::max<int64_t>(1, (src.dims[a] - 2) / B + 1);  // ceil((n-1)/B)
   const int64_t E = B + 1;
   bv.block_elems = size_t(E * E * E);
   const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
@@ -119,15 +142,16 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const st
   // and the column kernel loads whole vectors of a z line.
   const size_t pad = size_t(2 * E * E + 256);
   const size_t bytes = (nb * bv.block_elems + pad) * sizeof(uint16_t);
-  if (bytes > memory_limit())
-    throw Error("bricked volume: needs " + std::to_string(bytes) + " bytes, more than the memory limit of " +
-                std::to_string(memory_limit()) + " bytes");
+  const size_t lim = limit ? limit : available_memory();
+  if (bytes > lim)
+    throw MemoryError("bricked volume: needs " + std::to_string(bytes) + " bytes, more than the memory limit of " +
+                      std::to_string(lim) + " bytes");
   bv.data = ZeroBuffer(nb * bv.block_elems + pad);
   bv.block_min.assign(nb, 0);
   bv.block_max.assign(nb, 0);
-  bv.max_raw = v.max_raw;
-  bv.bias = v.bias();
-  const size_t plane = size_t(v.dims[0] * v.dims[1]);
+  bv.bias = src.type == ScalarType::I16 ? 32768 : 0;
+  const size_t plane = size_t(src.dims[0] * src.dims[1]);
+  uint16_t* consumed = src.consume ? src.consume->raw.data() : nullptr;
   // Band by band (z slab, then y): a consumed volume gives back each band's rows once no later band reads
   // them, so the blocks and the rest of the volume never add up to much more than one volume.
   for (int64_t bz = 0; bz < bv.nblocks[2]; ++bz)
@@ -135,32 +159,32 @@ BrickedVolume BrickedVolume::build_impl(Volume& v, int B, bool consume, const st
       parallel_for_each(int64_t(0), bv.nblocks[0], [&](int64_t bx) {
         const size_t b = bv.block_index(bx, by, bz);
         const int64_t o[3] = {bx * B, by * B, bz * B};
-        const int64_t e[3] = {std::min(E, v.dims[0] - o[0]), std::min(E, v.dims[1] - o[1]),
-                              std::min(E, v.dims[2] - o[2])};
+        const int64_t e[3] = {std::min(E, src.dims[0] - o[0]), std::min(E, src.dims[1] - o[1]),
+                              std::min(E, src.dims[2] - o[2])};
         uint16_t* dst = bv.data.data() + b * bv.block_elems;  // z fastest, then y, then x
         populate(dst, size_t(e[0] * E * E));
-        uint16_t mn = 65535, mx = 0;
-        for (int64_t z = 0; z < e[2]; ++z)
-          for (int64_t y = 0; y < e[1]; ++y) {
-            const uint16_t* src = &v.raw[v.index(o[0], o[1] + y, o[2] + z)];
-            uint16_t* d = dst + y * E + z;
-            for (int64_t x = 0; x < e[0]; ++x) {
-              d[x * E * E] = src[x];
-              mn = std::min(mn, src[x]);
-              mx = std::max(mx, src[x]);
-            }
-          }
-        bv.block_min[b] = mn;
-        bv.block_max[b] = mx;
+        std::pair<uint16_t, uint16_t> r;
+        if (src.raw || src.type == ScalarType::U16)
+          r = copy_block(static_cast<const uint16_t*>(src.data), src.dims, o, e, E, dst, [](uint16_t v) { return v; });
+        else if (src.type == ScalarType::I16)
+          r = copy_block(static_cast<const int16_t*>(src.data), src.dims, o, e, E, dst,
+                         [](int16_t v) { return uint16_t(int32_t(v) + 32768); });
+        else
+          r = copy_block(static_cast<const uint8_t*>(src.data), src.dims, o, e, E, dst,
+                         [](uint8_t v) { return uint16_t(v); });
+        bv.block_min[b] = r.first;
+        bv.block_max[b] = r.second;
       });
       if (progress) progress(double(bz * bv.nblocks[1] + by + 1) / double(bv.nblocks[1] * bv.nblocks[2]));
-      if (!consume) continue;
-      const int64_t z_end = bz + 1 < bv.nblocks[2] ? (bz + 1) * B : v.dims[2];
+      if (!consumed) continue;
+      const int64_t z_end = bz + 1 < bv.nblocks[2] ? (bz + 1) * B : src.dims[2];
       // From the start of each plane, so that a page straddling two bands goes once both are done.
-      const int64_t y_end = by + 1 < bv.nblocks[1] ? (by + 1) * B : v.dims[1];
+      const int64_t y_end = by + 1 < bv.nblocks[1] ? (by + 1) * B : src.dims[1];
       for (int64_t z = bz * B; z < z_end; ++z)
-        release_pages(v.raw.data() + size_t(z) * plane, v.raw.data() + size_t(z) * plane + size_t(y_end * v.dims[0]));
+        release_pages(consumed + size_t(z) * plane, consumed + size_t(z) * plane + size_t(y_end * src.dims[0]));
     }
+  bv.min_raw = *std::min_element(bv.block_min.begin(), bv.block_min.end());
+  bv.max_raw = *std::max_element(bv.block_max.begin(), bv.block_max.end());
   return bv;
 }
 
@@ -193,26 +217,93 @@ struct Engine::Scratch {
   }
 };
 
-Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(vol, opt, false) {}
+namespace {
 
-std::unique_ptr<Engine> Engine::consuming(Volume& vol, const EngineOptions& opt) {
-  return std::unique_ptr<Engine>(new Engine(vol, opt, true));
+BrickSource source_of(const Volume& v) {
+  BrickSource s;
+  s.data = v.raw.data();
+  s.type = v.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+  s.dims = v.dims;
+  s.spacing = v.spacing;
+  return s;
 }
 
-Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume)
+void check_volume(const Volume& v) {
+  check_dims("volume", v.dims, 0, 0);
+  if (v.raw.size() != v.voxel_count())
+    throw Error("volume",
+                "holds " + std::to_string(v.raw.size()) + " voxels, its dims need " + std::to_string(v.voxel_count()));
+}
+
+}  // namespace
+
+void Engine::check_options() {
+  if (sched_.threads < 0 || sched_.threads > 1024) throw Error("threads", "must be in 0..1024");
+  if (sched_.bricked && (sched_.block < 4 || sched_.block > 255)) throw Error("block", "block edge must be in 4..255");
+  target_ = simd_target_named(opt_.simd_target);
+}
+
+Engine::Engine(Volume&& vol, const EngineOptions& opt)
     : opt_(opt),
       sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
-      type_(vol.type),
-      map_(vol.map),
       scratch_(std::make_unique<Scratch>()) {
-  if (sched_.threads < 0 || sched_.threads > 1024) throw Error("--threads: must be in 0..1024");
+  check_options();
+  check_volume(vol);
+  info_ = volume_info(vol);
   if (!sched_.bricked) {
-    plain_ = &vol;
+    plain_ = std::move(vol);
+    plain_->update_range();
+    info_ = volume_info(*plain_);
     return;
   }
+  BrickSource src = source_of(vol);
+  src.consume = &vol;
+  build(src);
+  std::vector<uint16_t>().swap(vol.raw);
+}
+
+Engine::Engine(const Volume& vol, const EngineOptions& opt)
+    : opt_(opt),
+      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
+      scratch_(std::make_unique<Scratch>()) {
+  check_options();
+  check_volume(vol);
+  info_ = volume_info(vol);
+  if (!sched_.bricked) {
+    plain_ = vol;
+    plain_->update_range();
+    info_ = volume_info(*plain_);
+    return;
+  }
+  build(source_of(vol));
+}
+
+Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
+    : opt_(opt),
+      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
+      scratch_(std::make_unique<Scratch>()) {
+  check_options();
+  check_buffer(buf);
+  if (!sched_.bricked) {
+    plain_ = to_volume(buf, opt.memory_limit);
+    info_ = volume_info(*plain_);
+    return;
+  }
+  BrickSource src;
+  src.data = buf.data;
+  src.type = buf.type;
+  src.raw = false;
+  src.dims = buf.dims;
+  src.spacing = buf.spacing;
+  build(src);
+  info_.dims = buf.dims;
+  info_.spacing = buf.spacing;
+  info_.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
+}
+
+void Engine::build(const BrickSource& src) {
   const auto t0 = std::chrono::steady_clock::now();
-  bricks_ = consume ? BrickedVolume::build_consuming(const_cast<Volume&>(vol), sched_.block, opt_.progress)
-                    : BrickedVolume::build(vol, sched_.block, opt_.progress);
+  bricks_ = BrickedVolume::build(src, sched_.block, opt_.memory_limit, opt_.progress);
   // Block orders do not depend on the view: decreasing max (MIP) and increasing min (MinIP) where skipping,
   // storage order otherwise.
   order_plain_.resize(bricks_.block_max.size());
@@ -224,6 +315,8 @@ Engine::Engine(const Volume& vol, const EngineOptions& opt, bool consume)
     std::stable_sort(order_min_.begin(), order_min_.end(),
                      [&](size_t a, size_t b) { return bricks_.block_min[a] < bricks_.block_min[b]; });
   }
+  info_.min_raw = bricks_.min_raw;
+  info_.max_raw = bricks_.max_raw;
   brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -265,21 +358,21 @@ struct Clip {
 
 // The reduction of one segment with the schedule's kernel.
 template <class R>
-typename R::Acc cast_segment(const Segment& s, bool simd) {
+typename R::Acc cast_segment(const Segment& s, bool simd, SimdTarget t) {
   if (!simd) return cast_scalar<R>(s);
   if constexpr (R::kOp == Op::Sum)
-    return {cast_simd_sum(s), uint64_t(s.count)};
+    return {cast_simd_sum(t, s), uint64_t(s.count)};
   else
-    return cast_simd(s, R::kOp);
+    return cast_simd(t, s, R::kOp);
 }
 
 template <class R>
-void cast_column(const ColumnJobT<typename R::Acc>& j, bool simd) {
+void cast_column(const ColumnJobT<typename R::Acc>& j, bool simd, SimdTarget t) {
   if (!simd) return cast_column_scalar<R>(j);
   if constexpr (R::kOp == Op::Sum)
-    cast_column_simd(j);
+    cast_column_simd(t, j);
   else
-    cast_column_simd(j, R::kOp);
+    cast_column_simd(t, j, R::kOp);
 }
 
 // Whether samples within `bound` can change some accumulator of a run (skipping reducers).
@@ -354,17 +447,20 @@ struct Traversal {
   const ViewSetup& view;
   bool skip;
   bool simd;
+  SimdTarget target;
   bool column;         // image stored by columns: the column path (ColumnJob) or the tilted column path (TiltJob)
   int32_t tilt_group;  // > 0: the tilted column path (TiltJob), with this many rows per group
   VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip;
 
-  Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, bool column_, int32_t tilt_group_)
+  Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, SimdTarget target_, bool column_,
+            int32_t tilt_group_)
       : bv(b),
         view(v),
         skip(skip_ && R::kSkips),
         simd(simd_),
+        target(target_),
         column(column_ || tilt_group_ > 0),
         tilt_group(tilt_group_),
         range{b.min_raw, b.max_raw, b.bias},
@@ -560,7 +656,7 @@ struct Traversal {
   // The column path: rows have a fixed z position (independent of column and plane), columns a fixed u range of
   // planes (and, with a slab, a fixed range of planes: the slab distance does not depend on the row).
   void cast_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
-                    std::vector<Acc>& img, Prefetcher& pf) const {
+                    std::vector<Acc>& img, Prefetcher& pf, uint64_t& samples) const {
     int ra = pl.r1 + 1, rb = pl.r0 - 1;
     for (int r = pl.r0; r <= pl.r1; ++r) {
       const int64_t pv = view.E[1] + r * view.Er[1];
@@ -592,14 +688,15 @@ struct Traversal {
       if constexpr (R::kSkips)
         if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
       place_job(job, pl, c, column_pixels, ka, kb);
-      cast_column<R>(job, simd);
+      samples += uint64_t(rows) * uint64_t(job.count);
+      cast_column<R>(job, simd, target);
     }
   }
 
   // The tilted column path (principal axis x or y, any elevation): on each plane the rows of a column sample one
   // pair of z lines; which rows have samples on a plane (z within the block, slab) is an interval found exactly.
   void cast_tilted_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
-                           std::vector<Acc>& img, Prefetcher& pf) const {
+                           std::vector<Acc>& img, Prefetcher& pf, uint64_t& samples) const {
     thread_local std::vector<int32_t> ra, rb;
     const int64_t vbase = int64_t(pl.o[view.q[1]]) << kFracBits;
     TiltJobT<Acc> job;
@@ -613,7 +710,7 @@ struct Traversal {
       const size_t count = size_t(kb - ka + 1);
       ra.resize(count);
       rb.resize(count);
-      int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1;
+      int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1, n = 0;
       RowRange in_block(view.E[1] + c * view.Ec[1] + ka * view.D[1], view.D[1], view.Er[1], pl.lo[1], pl.hi[1]);
       RowRange in_slab(view.S.e + c * view.S.ec + ka * view.S.d, view.S.d, view.S.er, view.slab_lo, view.slab_hi);
       for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
@@ -622,7 +719,7 @@ struct Traversal {
         if (view.has_slab) in_slab.clamp(a, b);
         ra[i] = int32_t(a);
         rb[i] = int32_t(b);
-        if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b);
+        if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
       }
       if (rmin > rmax) continue;
       const int rows = int(rmax - rmin + 1);
@@ -635,10 +732,11 @@ struct Traversal {
       job.rows = rows;
       place_job(job, pl, c, column_pixels, ka, kb);
       job.pv = view.E[1] + c * view.Ec[1] + ka * view.D[1] + rmin * view.Er[1] - vbase;
+      samples += uint64_t(n);
       if constexpr (R::kOp == Op::Sum)
-        cast_tilt_simd(job);
+        cast_tilt_simd(target, job);
       else
-        cast_tilt_simd(job, R::kOp);
+        cast_tilt_simd(target, job, R::kOp);
     }
   }
 
@@ -662,7 +760,7 @@ struct Traversal {
   // The perspective path: each pixel's own ray (its principal axis, positions, slab and eye constraint) through
   // the block.
   void cast_rays(const Place& pl, const uint16_t* blk, const int32_t* stride, uint16_t bound, std::vector<Acc>& img,
-                 Prefetcher& pf) const {
+                 Prefetcher& pf, uint64_t& samples) const {
     Segment seg;
     seg.block = blk;
     for_each_ray(pl, bound, img, pf, [&](int c, int r, Acc& px) {
@@ -683,21 +781,34 @@ struct Traversal {
       }
       seg.k0 = int32_t(ka - pl.o[m]);
       seg.count = int32_t(kb - ka + 1);
-      R::merge(px, cast_segment<R>(seg, simd));
+      samples += uint64_t(seg.count);
+      R::merge(px, cast_segment<R>(seg, simd, target));
     });
   }
 
-  // Casts every ray of the image through block b (placed at pl) into img, prefetching with pf as it goes.
-  void cast_block(size_t b, const Place& pl, std::vector<Acc>& img, Prefetcher& pf) const {
-    if (!may_change(b, pl, img)) return;
+  // Casts every ray of the image through block b (placed at pl) into img, prefetching with pf as it goes, and
+  // counts the samples; false when the block cannot change a pixel.
+  bool cast_block(size_t b, const Place& pl, std::vector<Acc>& img, Prefetcher& pf, uint64_t& samples) const {
+    if (!may_change(b, pl, img)) return false;
     uint16_t bound = 0;
     if constexpr (R::kSkips) bound = R::bound(bv.block_min[b], bv.block_max[b]);
     const int64_t E = bv.B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
     const uint16_t* blk = block(b);
-    if (tilt_group > 0) return cast_tilted_columns(pl, blk, stride, bound, img, pf);
-    if (column) return cast_columns(pl, blk, stride, bound, img, pf);
-    if (view.perspective) return cast_rays(pl, blk, stride, bound, img, pf);
+    if (tilt_group > 0)
+      cast_tilted_columns(pl, blk, stride, bound, img, pf, samples);
+    else if (column)
+      cast_columns(pl, blk, stride, bound, img, pf, samples);
+    else if (view.perspective)
+      cast_rays(pl, blk, stride, bound, img, pf, samples);
+    else
+      cast_planar(pl, blk, stride, bound, img, pf, samples);
+    return true;
+  }
+
+  // Any other parallel view: each ray's segment through the block.
+  void cast_planar(const Place& pl, const uint16_t* blk, const int32_t* stride, uint16_t bound, std::vector<Acc>& img,
+                   Prefetcher& pf, uint64_t& samples) const {
     const int m = view.m;
     const int64_t base_lo[2] = {pl.o[view.q[0]] << kFracBits, pl.o[view.q[1]] << kFracBits};
     Segment seg;
@@ -714,18 +825,19 @@ struct Traversal {
       for (int s = 0; s < 2; ++s) seg.p0[s] = view.pos(s, c, r, ka) - base_lo[s];
       seg.k0 = int32_t(ka - pl.o[m]);
       seg.count = int32_t(kb - ka + 1);
-      R::merge(px, cast_segment<R>(seg, simd));
+      samples += uint64_t(seg.count);
+      R::merge(px, cast_segment<R>(seg, simd, target));
     });
   }
 };
 
 // dst = compose(dst, src) over n accumulators.
 template <class R>
-void compose_into(const typename R::Acc* src, typename R::Acc* dst, size_t n) {
+void compose_into(SimdTarget t, const typename R::Acc* src, typename R::Acc* dst, size_t n) {
   if constexpr (R::kOp == Op::Max)
-    max_into(src, dst, n);
+    max_into(t, src, dst, n);
   else if constexpr (R::kOp == Op::Min)
-    min_into(src, dst, n);
+    min_into(t, src, dst, n);
   else
     for (size_t i = 0; i < n; ++i) R::merge(dst[i], src[i]);
 }
@@ -736,14 +848,10 @@ void compose_into(const typename R::Acc* src, typename R::Acc* dst, size_t n) {
 template <class R>
 struct Render {
   using Acc = typename R::Acc;
-  static Image run(const Engine& e, const ViewSetup& view, int nthreads) {
+  static void run(const Engine& e, const ViewSetup& view, int nthreads, uint16_t* out, RenderCounters* counters,
+                  const std::atomic<bool>* cancel) {
     const Schedule& sc = e.sched_;
     const BrickedVolume& bv = e.bricks_;
-    Image img;
-    img.width = view.width;
-    img.height = view.height;
-    img.type = e.type_;
-    img.map = e.map_;
     // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z (and the slab
     // distance does not depend on the row).
     const bool column = sc.simd && !view.perspective && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 &&
@@ -752,10 +860,10 @@ struct Render {
     // column path, when enough rows fit one window of the kernel (else the gather kernel, per ray).
     int32_t tilt_group = 0;
     if (!column && sc.simd && !view.perspective && view.q[1] == 2 && view.Er[0] == 0) {
-      const int32_t g = rows_per_tilt_group(view.Er[1]);
-      if (g >= std::max(2, column_lanes() / 4)) tilt_group = g;
+      const int32_t g = rows_per_tilt_group(e.target_, view.Er[1]);
+      if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
     }
-    const Traversal<R> t(bv, view, sc.skipping, sc.simd, column, tilt_group);
+    const Traversal<R> t(bv, view, sc.skipping, sc.simd, e.target_, column, tilt_group);
     const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
     const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
     auto& pool = e.scratch_->pool<Acc>();
@@ -783,6 +891,7 @@ struct Render {
       // The next block's skip test and prefetch run while the current block is cast; a block that failed the
       // test is not tested again.
       bool may = true;
+      uint64_t samples = 0, cast = 0, skipped = 0;
       size_t i = next.fetch_add(1), n = 0;
       typename Traversal<R>::Place pl, next_pl;
       if (i < nb) pl = t.place(order[i]);
@@ -796,7 +905,7 @@ struct Render {
           }
           for (int o = 0; to_take > 0 && o < nthreads; ++o)
             if (!taken[size_t(o)] && published[size_t(o)].load(std::memory_order_acquire)) {
-              compose_into<R>(copies[size_t(o)].data(), mine.data(), npix);
+              compose_into<R>(e.target_, copies[size_t(o)].data(), mine.data(), npix);
               taken[size_t(o)] = 1;
               --to_take;
             }
@@ -804,9 +913,21 @@ struct Render {
         n = next.fetch_add(1);
         if (n < nb) next_pl = t.place(order[n]);
         const bool next_may = n < nb && t.prefetch(order[n], next_pl, mine, pf);
-        if (may) t.cast_block(order[i], pl, mine, pf);
+        if (may && t.cast_block(order[i], pl, mine, pf, samples))
+          ++cast;
+        else
+          ++skipped;
         pf.finish();
         may = next_may;
+        if (cancel && cancel->load(std::memory_order_relaxed)) {
+          next.store(nb);
+          break;
+        }
+      }
+      if (counters) {
+        counters->samples += samples;
+        counters->blocks_cast += cast;
+        counters->blocks_skipped += skipped;
       }
     };
     if (nthreads == 1)
@@ -816,35 +937,54 @@ struct Render {
     // Composition of the workers' images (SIMD over contiguous runs for MIP and MinIP) and the reducer's final
     // step, into rows of the result; on the column path by groups of columns, each composed in the column layout
     // and then turned into rows.
-    img.raw.resize(npix);
+    if (cancel && cancel->load()) {
+      for (auto& p : partial) pool.give(std::move(p));
+      throw CancelledError("render", "cancelled");
+    }
     const size_t W = size_t(view.width), H = size_t(view.height);
     Acc* first = partial[0].data();
     if (!t.column) {
       parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
-        for (size_t p = 1; p < partial.size(); ++p) compose_into<R>(partial[p].data() + lo, first + lo, hi - lo);
-        for (size_t i = lo; i < hi; ++i) img.raw[i] = R::finish(first[i], t.range);
+        for (size_t p = 1; p < partial.size(); ++p)
+          compose_into<R>(e.target_, partial[p].data() + lo, first + lo, hi - lo);
+        for (size_t i = lo; i < hi; ++i) out[i] = R::finish(first[i], t.range);
       });
     } else {
       parallel_chunks(0, W, 32, nthreads, [&](size_t c0, size_t c1) {
         for (size_t p = 1; p < partial.size(); ++p)
-          compose_into<R>(partial[p].data() + c0 * H, first + c0 * H, (c1 - c0) * H);
+          compose_into<R>(e.target_, partial[p].data() + c0 * H, first + c0 * H, (c1 - c0) * H);
         for (size_t r = 0; r < H; ++r)
-          for (size_t c = c0; c < c1; ++c) img.raw[r * W + c] = R::finish(first[c * H + r], t.range);
+          for (size_t c = c0; c < c1; ++c) out[r * W + c] = R::finish(first[c * H + r], t.range);
       });
     }
     for (auto& p : partial) pool.give(std::move(p));
     for (auto& c : copies)
       if (!c.empty()) pool.give(std::move(c));
-    return img;
   }
 };
 
 Image Engine::render(const ViewSetup& view, int threads_now) const {
-  if (threads_now < 0 || threads_now > 1024) throw Error("render: threads must be in 0..1024");
-  if (!sched_.bricked) return render_reference(*plain_, view);
-  if (view.dims != bricks_.dims) throw Error("render: the view was made for another volume");
+  Image img;
+  img.width = view.width;
+  img.height = view.height;
+  img.type = info_.type;
+  img.map = info_.map;
+  img.raw.resize(size_t(view.width) * size_t(view.height));
+  render_into(view, threads_now, img.raw.data(), nullptr, nullptr);
+  return img;
+}
+
+void Engine::render_into(const ViewSetup& view, int threads_now, uint16_t* out, RenderCounters* counters,
+                         const std::atomic<bool>* cancel) const {
+  if (threads_now < 0 || threads_now > 1024) throw Error("threads", "must be in 0..1024");
+  if (view.dims != info_.dims) throw Error("view", "made for another volume");
+  if (!sched_.bricked) {
+    const Image img = render_reference(*plain_, view);
+    std::copy(img.raw.begin(), img.raw.end(), out);
+    return;
+  }
   const int nthreads = threads_now > 0 ? threads_now : threads();
-  return with_reducer(view.mode, [&](auto r) { return Render<decltype(r)>::run(*this, view, nthreads); });
+  with_reducer(view.mode, [&](auto r) { Render<decltype(r)>::run(*this, view, nthreads, out, counters, cancel); });
 }
 
 }  // namespace mipcast

@@ -55,10 +55,10 @@ void check_view_params(const ViewParams& p) {
   if (!std::isfinite(p.azimuth) || !std::isfinite(p.elevation))
     throw Error("view: azimuth and elevation must be finite numbers");
   if (!(p.zoom > 0) || !std::isfinite(p.zoom) || p.zoom > 1e4 || p.zoom < 1e-4)
-    throw Error("--zoom: must be in [1e-4, 1e4]");
-  if (p.pixel_size < 0 || !std::isfinite(p.pixel_size)) throw Error("--pixel-size: must be > 0");
+    throw Error("zoom", "must be in [1e-4, 1e4]");
+  if (p.pixel_size < 0 || !std::isfinite(p.pixel_size)) throw Error("pixel size", "must be > 0");
   if (p.width < 0 || p.height < 0 || p.width > 16384 || p.height > 16384)
-    throw Error("--size: width and height must be in 1..16384");
+    throw Error("size", "width and height must be in 1..16384");
   if (!std::isfinite(p.slab) || p.slab < 0 || p.slab > 1e7) throw Error("view: slab thickness must be in 0..1e7 mm");
   if (!std::isfinite(p.slab_offset) || std::abs(p.slab_offset) > 1e7)
     throw Error("view: slab offset must be within +-1e7 mm");

@@ -10,6 +10,7 @@
 #include <climits>
 #include <type_traits>
 
+#include "mipcast/error.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/segment.hpp"
@@ -494,22 +495,44 @@ HWY_EXPORT(MaxInto);
 HWY_EXPORT(MinInto);
 HWY_EXPORT(TargetName);
 
-uint16_t cast_simd(const Segment& s, Op op) {
-  return op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastSimdMin)(s) : HWY_DYNAMIC_DISPATCH(CastSimdMax)(s);
+namespace {
+// The dispatch table index of a target bit set (as ChosenTarget::GetIndex computes it for this file's tables).
+size_t index_of(int64_t targets) {
+  return hwy::Num0BitsBelowLS1Bit_Nonzero64(
+      uint64_t((HWY_CHOSEN_TARGET_SHIFT(targets) | HWY_CHOSEN_TARGET_MASK_SCALAR) & HWY_CHOSEN_TARGET_MASK_TARGETS));
 }
-uint32_t cast_simd_sum(const Segment& s) { return HWY_DYNAMIC_DISPATCH(CastSimdSum)(s); }
-void cast_column_simd(const ColumnJob& j, Op op) {
-  op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastColumnMin)(j) : HWY_DYNAMIC_DISPATCH(CastColumnMax)(j);
+}  // namespace
+
+SimdTarget best_simd_target() { return SimdTarget{index_of(hwy::SupportedTargets())}; }
+
+SimdTarget simd_target_named(const std::string& name) {
+  if (name.empty()) return best_simd_target();
+  std::string list;
+  for (int64_t t : hwy::SupportedAndGeneratedTargets()) {
+    if (name == hwy::TargetName(t)) return SimdTarget{index_of(t)};
+    list += (list.empty() ? "" : ", ") + std::string(hwy::TargetName(t));
+  }
+  throw Error("simd target", "'" + name + "' is not available here (" + list + ")");
 }
-void cast_column_simd(const SumColumnJob& j) { HWY_DYNAMIC_DISPATCH(CastColumnSum)(j); }
-void cast_tilt_simd(const TiltJob& j, Op op) {
-  op == Op::Min ? HWY_DYNAMIC_DISPATCH(CastTiltMin)(j) : HWY_DYNAMIC_DISPATCH(CastTiltMax)(j);
+
+#define MIPCAST_CALL(t, f) (*HWY_DISPATCH_TABLE(f)[(t).index])
+uint16_t cast_simd(SimdTarget t, const Segment& s, Op op) {
+  return op == Op::Min ? MIPCAST_CALL(t, CastSimdMin)(s) : MIPCAST_CALL(t, CastSimdMax)(s);
 }
-void cast_tilt_simd(const SumTiltJob& j) { HWY_DYNAMIC_DISPATCH(CastTiltSum)(j); }
-int32_t rows_per_tilt_group(int64_t dv_row) { return HWY_DYNAMIC_DISPATCH(RowsPerTiltGroup)(dv_row); }
-int32_t column_lanes() { return HWY_DYNAMIC_DISPATCH(ColumnLanes)(); }
-void max_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MaxInto)(src, out, n); }
-void min_into(const uint16_t* src, uint16_t* out, size_t n) { HWY_DYNAMIC_DISPATCH(MinInto)(src, out, n); }
-std::string simd_target_name() { return HWY_DYNAMIC_DISPATCH(TargetName)(); }
+uint32_t cast_simd_sum(SimdTarget t, const Segment& s) { return MIPCAST_CALL(t, CastSimdSum)(s); }
+void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op) {
+  op == Op::Min ? MIPCAST_CALL(t, CastColumnMin)(j) : MIPCAST_CALL(t, CastColumnMax)(j);
+}
+void cast_column_simd(SimdTarget t, const SumColumnJob& j) { MIPCAST_CALL(t, CastColumnSum)(j); }
+void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op) {
+  op == Op::Min ? MIPCAST_CALL(t, CastTiltMin)(j) : MIPCAST_CALL(t, CastTiltMax)(j);
+}
+void cast_tilt_simd(SimdTarget t, const SumTiltJob& j) { MIPCAST_CALL(t, CastTiltSum)(j); }
+int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) { return MIPCAST_CALL(t, RowsPerTiltGroup)(dv_row); }
+int32_t column_lanes(SimdTarget t) { return MIPCAST_CALL(t, ColumnLanes)(); }
+void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MaxInto)(src, out, n); }
+void min_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MinInto)(src, out, n); }
+std::string simd_target_name(SimdTarget t) { return MIPCAST_CALL(t, TargetName)(); }
+#undef MIPCAST_CALL
 }  // namespace mipcast
 #endif

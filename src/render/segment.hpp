@@ -144,19 +144,31 @@ void cast_column_scalar(const ColumnJobT<typename R::Acc>& j) {
   }
 }
 
-/// The SIMD kernels of the dispatched target. Op::Max or Op::Min: the reduced sample of a segment (count >= 1);
-/// the sum of its samples; column jobs for MIP / MinIP and for AIP.
-uint16_t cast_simd(const Segment& s, Op op);
-uint32_t cast_simd_sum(const Segment& s);
-void cast_column_simd(const ColumnJob& j, Op op);
-void cast_column_simd(const SumColumnJob& j);
-void cast_tilt_simd(const TiltJob& j, Op op);
-void cast_tilt_simd(const SumTiltJob& j);
+/// A SIMD target of the kernels (an index into the dispatch tables), chosen per engine: no process-wide state.
+struct SimdTarget {
+  size_t index = 0;
+};
+/// The best target this machine supports.
+SimdTarget best_simd_target();
+/// The target of that name (one of simd_targets()); "" is the best. Throws Error naming the simd target.
+SimdTarget simd_target_named(const std::string& name);
+
+/// The SIMD kernels. Op::Max or Op::Min: the reduced sample of a segment (count >= 1); the sum of its samples;
+/// column jobs for MIP / MinIP and for AIP.
+uint16_t cast_simd(SimdTarget t, const Segment& s, Op op);
+uint32_t cast_simd_sum(SimdTarget t, const Segment& s);
+void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op);
+void cast_column_simd(SimdTarget t, const SumColumnJob& j);
+void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op);
+void cast_tilt_simd(SimdTarget t, const SumTiltJob& j);
 /// The most rows of a tilted column group whose z positions, dv_row apart, fit the kernel's window on every plane.
-int32_t rows_per_tilt_group(int64_t dv_row);
-/// The float lanes of the dispatched target's column kernels.
-int32_t column_lanes();
-/// The target cast_simd runs on.
-std::string simd_target_name();
+int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row);
+/// The float lanes of the target's column kernels.
+int32_t column_lanes(SimdTarget t);
+/// out[i] = max(out[i], src[i]) (min_into: min) for i < n.
+void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n);
+void min_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n);
+/// The target's name ("AVX3", "AVX2", ...).
+std::string simd_target_name(SimdTarget t);
 
 }  // namespace mipcast

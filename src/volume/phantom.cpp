@@ -77,12 +77,12 @@ bool parse_phantom_spec(const std::string& spec, std::array<int64_t, 3>& dims) {
   return true;
 }
 
-Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing) {
+Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, size_t memory_limit) {
   Volume v;
   v.dims = dims;
   v.spacing = spacing;
   v.type = ValueType::I16;
-  v.allocate("phantom");
+  v.allocate("phantom", memory_limit);
 
   // Vessel tree: an aorta-like trunk along z with recursive branches.
   std::vector<Segment> segs;

@@ -3,7 +3,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
 #include <fstream>
 #include <limits>
 #include <sstream>
@@ -11,9 +10,6 @@
 #include "mipcast/error.hpp"
 
 namespace mipcast {
-
-namespace {
-std::atomic<size_t> g_memory_limit{0};
 
 size_t available_memory() {
   std::ifstream in("/proc/meminfo");
@@ -28,18 +24,21 @@ size_t available_memory() {
   if (pages > 0 && page > 0) return size_t(pages) * size_t(page);
   return size_t(8) << 30;
 }
-}  // namespace
 
-size_t memory_limit() {
-  size_t v = g_memory_limit.load();
-  return v ? v : available_memory();
+VolumeInfo volume_info(const Volume& v) {
+  VolumeInfo i;
+  i.dims = v.dims;
+  i.spacing = v.spacing;
+  i.type = v.type;
+  i.map = v.map;
+  i.min_raw = v.min_raw;
+  i.max_raw = v.max_raw;
+  return i;
 }
-
-void set_memory_limit(size_t bytes) { g_memory_limit.store(bytes); }
 
 const char* type_name(ValueType t) { return t == ValueType::I16 ? "int16" : "uint16"; }
 
-void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t bytes_per_voxel) {
+void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t bytes_per_voxel, size_t memory_limit) {
   std::ostringstream dims;
   dims << d[0] << "x" << d[1] << "x" << d[2];
   for (int a = 0; a < 3; ++a) {
@@ -52,17 +51,17 @@ void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t
       throw Error(name + ": dims " + dims.str() + " absurd: an axis exceeds " + std::to_string(kMaxAxis) + " voxels");
   }
   const uint64_t bytes = uint64_t(d[0]) * d[1] * d[2] * bytes_per_voxel;
-  const size_t limit = memory_limit();
+  const size_t limit = memory_limit ? memory_limit : available_memory();
   if (bytes > limit) {
     std::ostringstream msg;
     msg << name << ": dims " << dims.str() << " need " << bytes << " bytes, more than the memory limit of " << limit
         << " bytes";
-    throw Error(msg.str());
+    throw MemoryError(msg.str());
   }
 }
 
-void Volume::allocate(const std::string& name) {
-  check_dims(name, dims, sizeof(uint16_t));
+void Volume::allocate(const std::string& name, size_t memory_limit) {
+  check_dims(name, dims, sizeof(uint16_t), memory_limit);
   raw.assign(voxel_count(), 0);
 }
 

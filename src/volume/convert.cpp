@@ -1,4 +1,6 @@
 // Conversion of native buffers into canonical 16-bit volumes, and orientation snapping.
+#include "mipcast/convert.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -6,7 +8,6 @@
 #include <type_traits>
 
 #include "mipcast/error.hpp"
-#include "mipcast/io.hpp"
 
 namespace mipcast {
 
@@ -42,7 +43,7 @@ void snap_orientation(LoadInfo& info) {
 
 template <class T>
 void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
-                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out) {
+                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit) {
   const size_t per = size_t(dims[0]) * size_t(dims[1]), n = per * size_t(dims[2]);
   std::array<int64_t, 3> cdims;
   for (int a = 0; a < 3; ++a) {
@@ -50,7 +51,7 @@ void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>&
     out.spacing[info.axis_to_canonical[a]] = spacing[a];
   }
   out.dims = cdims;
-  out.allocate("volume");
+  out.allocate("volume", memory_limit);
   // Where file voxel (0, y, z) goes, and the step per file x: permutation and flips only.
   const int64_t cs[3] = {1, cdims[0], cdims[0] * cdims[1]};
   int64_t step[3], base = 0;
@@ -141,16 +142,16 @@ void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>&
 
 template <class T>
 void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
-                       LoadInfo& info, Volume& out) {
+                       LoadInfo& info, Volume& out, size_t memory_limit) {
   const size_t per = size_t(dims[0]) * size_t(dims[1]);
-  slices_to_volume<T>([&](int64_t z, T*) { return src + per * size_t(z); }, dims, spacing, info, out);
+  slices_to_volume<T>([&](int64_t z, T*) { return src + per * size_t(z); }, dims, spacing, info, out, memory_limit);
 }
 
 #define MIPCAST_CONVERT(T)                                                                                             \
   template void convert_to_volume<T>(const T*, const std::array<int64_t, 3>&, const std::array<double, 3>&, LoadInfo&, \
-                                     Volume&);                                                                         \
+                                     Volume&, size_t);                                                                 \
   template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
-                                    const std::array<double, 3>&, LoadInfo&, Volume&);
+                                    const std::array<double, 3>&, LoadInfo&, Volume&, size_t);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

@@ -4,6 +4,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <csignal>
@@ -13,9 +14,9 @@
 #include <filesystem>
 #include <sstream>
 
-#include "atomic_file.hpp"
+#include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
-#include "mipcast/io.hpp"
+#include "src/image/atomic_file.hpp"
 
 namespace fs = std::filesystem;
 
@@ -124,17 +125,22 @@ void png_append(png_structp png, png_bytep data, png_size_t n) {
 void png_flush_noop(png_structp) {}
 }  // namespace
 
-void write_png(const std::string& path, int width, int height, const std::vector<uint8_t>& gray, int level) {
+std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level) {
+  if (width < 1 || height < 1 || width > 65535 || height > 65535)
+    throw Error("png", "width and height must be in 1..65535");
+  if (gray.size() < size_t(width) * size_t(height))
+    throw Error("png", "holds " + std::to_string(gray.size()) + " values, " + std::to_string(width) + "x" +
+                           std::to_string(height) + " needs " + std::to_string(size_t(width) * size_t(height)));
   std::string bytes;
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
   if (!png || !info) {
     png_destroy_write_struct(&png, &info);
-    throw Error(path + ": cannot initialise PNG writer");
+    throw Error("png: cannot initialise the encoder");
   }
   if (setjmp(png_jmpbuf(png))) {
     png_destroy_write_struct(&png, &info);
-    throw Error(path + ": PNG encoding failed");
+    throw Error("png: encoding failed");
   }
   png_set_write_fn(png, &bytes, png_append, png_flush_noop);
   png_set_compression_level(png, std::clamp(level, 1, 9));
@@ -144,6 +150,16 @@ void write_png(const std::string& path, int width, int height, const std::vector
   for (int r = 0; r < height; ++r) png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * size_t(width)));
   png_write_end(png, nullptr);
   png_destroy_write_struct(&png, &info);
+  return bytes;
+}
+
+void write_png(const std::string& path, int width, int height, std::span<const uint8_t> gray, int level) {
+  std::string bytes;
+  try {
+    bytes = encode_png(width, height, gray, level);
+  } catch (const Error& e) {
+    throw Error(path + ": " + e.what());
+  }
   write_file_atomic(path, bytes);
 }
 
@@ -160,7 +176,7 @@ std::string values_le(const std::vector<uint16_t>& raw, int32_t bias) {
 std::string pixel_values_le(const Image& img) { return values_le(img.raw, img.bias()); }
 }  // namespace
 
-void write_npy(const std::string& path, const Image& img) {
+std::string encode_npy(const Image& img) {
   std::ostringstream h;
   h << "{'descr': '" << (img.type == ValueType::I16 ? "<i2" : "<u2") << "', 'fortran_order': False, 'shape': ("
     << img.height << ", " << img.width << "), }";
@@ -173,17 +189,20 @@ void write_npy(const std::string& path, const Image& img) {
   out.push_back(char(header.size() >> 8));
   out += header;
   out += pixel_values_le(img);
-  write_file_atomic(path, out);
+  return out;
 }
 
-void write_nrrd(const std::string& path, const Image& img) {
+std::string encode_nrrd(const Image& img) {
   std::ostringstream h;
   h << "NRRD0004\n# mipcast projection\ntype: " << (img.type == ValueType::I16 ? "short" : "ushort")
     << "\ndimension: 2\nsizes: " << img.width << " " << img.height << "\nendian: little\nencoding: raw\n";
   if (!img.map.exact) h << "# physical = value * " << img.map.slope << " + " << img.map.intercept << "\n";
   h << "\n";
-  write_file_atomic(path, h.str() + pixel_values_le(img));
+  return h.str() + pixel_values_le(img);
 }
+
+void write_npy(const std::string& path, const Image& img) { write_file_atomic(path, encode_npy(img)); }
+void write_nrrd(const std::string& path, const Image& img) { write_file_atomic(path, encode_nrrd(img)); }
 
 void write_nrrd_volume(const std::string& path, const Volume& v) {
   std::ostringstream h;

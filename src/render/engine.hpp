@@ -1,0 +1,130 @@
+#pragma once
+// The fast engine behind Renderer (include/mipcast/renderer.hpp): block-based ray casting over a bricked copy of
+// the volume, for every projection mode, with the schedule's switches (schedule.hpp).
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "mipcast/geometry.hpp"
+#include "mipcast/image.hpp"
+#include "mipcast/renderer.hpp"
+#include "mipcast/schedule.hpp"
+#include "mipcast/volume.hpp"
+#include "src/render/segment.hpp"
+
+namespace mipcast {
+
+using EngineOptions = RendererOptions;
+
+/// Zero-filled memory straight from the operating system: a page costs nothing until it is written.
+class ZeroBuffer {
+ public:
+  ZeroBuffer() = default;
+  explicit ZeroBuffer(size_t elems);  // throws Error when the system refuses
+  ZeroBuffer(ZeroBuffer&& o) noexcept { swap(o); }
+  ZeroBuffer& operator=(ZeroBuffer&& o) noexcept {
+    swap(o);
+    return *this;
+  }
+  ZeroBuffer(const ZeroBuffer&) = delete;
+  ZeroBuffer& operator=(const ZeroBuffer&) = delete;
+  ~ZeroBuffer();
+  uint16_t* data() { return p_; }
+  const uint16_t* data() const { return p_; }
+  size_t size() const { return n_; }
+
+ private:
+  void swap(ZeroBuffer& o) noexcept {
+    std::swap(p_, o.p_);
+    std::swap(n_, o.n_);
+  }
+  uint16_t* p_ = nullptr;
+  size_t n_ = 0;
+};
+
+/// Voxels to brick: a Volume's raw values, or a caller's buffer converted on the fly.
+struct BrickSource {
+  const void* data = nullptr;
+  ScalarType type = ScalarType::U16;  // I16: raw = value + 32768
+  bool raw = true;                    // data are raw values already (a Volume's)
+  std::array<int64_t, 3> dims{};
+  std::array<double, 3> spacing{};
+  Volume* consume = nullptr;  // a volume whose pages are given back while bricking
+};
+
+/// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's min and max.
+/// Inside a block z is the fastest axis, then y, then x (z lines are contiguous: see docs/performance.md).
+struct BrickedVolume {
+  int B = 0;
+  std::array<int64_t, 3> dims{}, nblocks{};
+  std::array<double, 3> spacing{};
+  size_t block_elems = 0;  // (B+1)^3
+  ZeroBuffer data;         // the blocks; the parts of edge blocks outside the volume stay zero (and unwritten)
+  std::vector<uint16_t> block_min, block_max;
+  uint16_t min_raw = 0, max_raw = 0;
+  int32_t bias = 0;  // raw = value + bias
+
+  /// `progress` (optional) is called on this thread with the fraction done; `memory_limit` 0: available memory.
+  static BrickedVolume build(const BrickSource& src, int B, size_t memory_limit,
+                             const std::function<void(double)>& progress = {});
+  static BrickedVolume build(const Volume& v, int B, const std::function<void(double)>& progress = {});
+  size_t block_index(int64_t bx, int64_t by, int64_t bz) const {
+    return size_t((bz * nblocks[1] + by) * nblocks[0] + bx);
+  }
+};
+
+/// What one render did (summed over its workers).
+struct RenderCounters {
+  std::atomic<uint64_t> samples{0}, blocks_cast{0}, blocks_skipped{0};
+};
+
+/// Renders views of one volume. Construction bricks the volume (once); render() is const and may be called
+/// from several threads at once.
+class Engine {
+ public:
+  /// Bricks `vol`, giving its memory back while bricking; the Simple level keeps it.
+  Engine(Volume&& vol, const EngineOptions& opt);
+  /// Bricks a copy (the Simple level copies `vol`).
+  Engine(const Volume& vol, const EngineOptions& opt);
+  /// Bricks a caller's buffer (the Simple level converts it to a Volume).
+  Engine(const VolumeBuffer& buf, const EngineOptions& opt);
+  ~Engine();
+  Image render(const ViewSetup& view) const { return render(view, 0); }
+  /// The same with `threads` workers for this call (0: the schedule's setting, 1..1024).
+  Image render(const ViewSetup& view, int threads) const;
+  /// Into `out` (width * height raw values); counters and cancellation optional.
+  void render_into(const ViewSetup& view, int threads, uint16_t* out, RenderCounters* counters,
+                   const std::atomic<bool>* cancel) const;
+  const EngineOptions& options() const { return opt_; }
+  const Schedule& schedule() const { return sched_; }
+  const VolumeInfo& info() const { return info_; }
+  SimdTarget target() const { return target_; }
+  double bricking_seconds() const { return brick_seconds_; }
+  int threads() const;
+
+ private:
+  struct Scratch;  // workers' images kept between renders
+  template <class R>
+  friend struct Render;
+  EngineOptions opt_;
+  Schedule sched_;
+  SimdTarget target_;
+  VolumeInfo info_;
+  std::optional<Volume> plain_;  // the Simple level's volume
+  BrickedVolume bricks_;
+  std::vector<size_t> order_max_, order_min_;  // blocks in decreasing max, increasing min (skipping)
+  std::vector<size_t> order_plain_;            // storage order
+  double brick_seconds_ = 0;
+  std::unique_ptr<Scratch> scratch_;
+  void check_options();
+  void build(const BrickSource& src);
+};
+
+}  // namespace mipcast
