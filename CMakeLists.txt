@@ -89,6 +89,26 @@ endif()
 add_executable(mipcast src/cli/main.cpp)
 target_link_libraries(mipcast PRIVATE mipcast_cli)
 
+option(MIPCAST_BUILD_EXAMPLES "Build the examples of docs/api.md" ON)
+if(MIPCAST_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+
+# cmake --install: the command, the libraries, the public headers and a package for find_package(mipcast).
+include(CMakePackageConfigHelpers)
+install(TARGETS mipcast RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS mipcast_core mipcast_io EXPORT mipcastTargets
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/mipcast DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+set(MIPCAST_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/mipcast)
+install(EXPORT mipcastTargets NAMESPACE mipcast:: DESTINATION ${MIPCAST_CMAKE_DIR})
+configure_package_config_file(cmake/mipcastConfig.cmake.in ${CMAKE_BINARY_DIR}/mipcastConfig.cmake
+                              INSTALL_DESTINATION ${MIPCAST_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/mipcastConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/mipcastConfig.cmake ${CMAKE_BINARY_DIR}/mipcastConfigVersion.cmake
+        DESTINATION ${MIPCAST_CMAKE_DIR})
+
 if(MIPCAST_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_executable(mipcast_kernel_bench bench/kernels.cpp)

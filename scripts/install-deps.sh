@@ -7,6 +7,7 @@ set -euo pipefail
 PKGS=(
   cmake g++ make clang-format
   libinsighttoolkit5-dev libgdcm-dev  # ITK IO: DICOM (GDCM), NIfTI, NRRD, MetaImage
+  libgdcm-tools                       # GDCM's package config expects its tools (else ~120 lines of configure noise)
   libhwy-dev                          # Google Highway: SIMD with run-time dispatch
   libtbb-dev                          # oneTBB: threads
   libcli11-dev                        # CLI11: command line
@@ -15,10 +16,11 @@ PKGS=(
   libgif-dev libwebp-dev              # looping GIF (giflib) and animated WebP (WebPAnimEncoder) movies
   ffmpeg                              # ffprobe: the tests decode the movies
   libgtest-dev libgmock-dev libbenchmark-dev
+  pybind11-dev python3-pybind11 python3-dev python3-numpy python3-pytest  # the Python module and its tests
   clang libclang-rt-14-dev libfuzzer-14-dev  # libFuzzer targets with ASan/UBSan
 )
 if [ "${1:-}" = "--extras" ]; then
-  PKGS+=(python3-vtk9 xvfb python3-matplotlib python3-numpy)
+  PKGS+=(python3-vtk9 xvfb python3-matplotlib)
 fi
 missing=()
 for p in "${PKGS[@]}"; do

@@ -12,6 +12,7 @@ add_executable(mipcast_tests
   test_modes.cpp
   test_fuzz_inputs.cpp
   test_window.cpp
+  test_api.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)
@@ -23,3 +24,8 @@ target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(mipcast_tests mipcast)
 gtest_discover_tests(mipcast_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+# cmake --install and find_package(mipcast) from a separate project (the examples).
+add_test(NAME Install.FindPackageBuildsTheExamples
+         COMMAND bash ${CMAKE_SOURCE_DIR}/tests/install_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Install.FindPackageBuildsTheExamples PROPERTIES TIMEOUT 600)

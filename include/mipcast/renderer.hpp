@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/error.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/schedule.hpp"

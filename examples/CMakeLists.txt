@@ -1,0 +1,17 @@
+# The examples of docs/api.md. Built here against the build tree, and by tests/install against an installed
+# mipcast through find_package(mipcast).
+cmake_minimum_required(VERSION 3.25)
+if(NOT TARGET mipcast::core)
+  project(mipcast_examples LANGUAGES CXX)
+  set(CMAKE_CXX_STANDARD 20)
+  set(CMAKE_CXX_STANDARD_REQUIRED ON)
+  find_package(mipcast REQUIRED)
+endif()
+foreach(example file_to_png buffer_to_values rotation concurrent)
+  add_executable(example_${example} ${example}.cpp)
+  target_compile_options(example_${example} PRIVATE -Wall -Wextra -Wpedantic)
+endforeach()
+target_link_libraries(example_file_to_png PRIVATE mipcast::io)
+foreach(example buffer_to_values rotation concurrent)
+  target_link_libraries(example_${example} PRIVATE mipcast::core)
+endforeach()

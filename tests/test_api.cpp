@@ -1,0 +1,242 @@
+// The public library API (include/mipcast/): the renderer against the reference renderer, buffers, views,
+// statistics, cancellation, errors, and encoding to memory. Only public headers are used here.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <thread>
+
+#include "mipcast/encode.hpp"
+#include "mipcast/error.hpp"
+#include "mipcast/reference.hpp"
+#include "mipcast/renderer.hpp"
+#include "mipcast/window.hpp"
+#include "test_util.hpp"
+
+namespace mipcast {
+namespace {
+
+using test::expect_same;
+
+std::vector<ViewParams> api_views(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<ViewParams> out;
+  const Mode modes[] = {Mode::Mip, Mode::MinIp, Mode::Aip};
+  for (int i = 0; i < n; ++i) {
+    ViewParams p = test::random_camera(rng, i, 40);
+    p.mode = modes[i % 3];
+    if (i % 4 == 1) p.slab = 6;
+    out.push_back(p);
+  }
+  return out;
+}
+
+TEST(Api, RendererMatchesReferenceFromVolumeAndFromBuffers) {
+  const Volume v = make_phantom({33, 29, 26}, {0.8, 0.9, 1.3});
+  // The same voxels as a caller's int16 buffer (values) and the volume moved in.
+  std::vector<int16_t> values(v.raw.size());
+  for (size_t i = 0; i < v.raw.size(); ++i) values[i] = int16_t(v.value(v.raw[i]));
+  VolumeBuffer buf{values.data(), ScalarType::I16, v.dims, v.spacing, values.size() * 2};
+  const Renderer from_volume(v, {EngineLevel::Parallel, 12, 2});
+  const Renderer from_buffer(buf, {EngineLevel::Parallel, 9, 2});
+  Volume moved = v;
+  const Renderer from_moved(std::move(moved), {EngineLevel::Skipping, 16, 1});
+  EXPECT_EQ(from_buffer.info().min_raw, v.min_raw);
+  EXPECT_EQ(from_buffer.info().max_raw, v.max_raw);
+  EXPECT_EQ(from_buffer.info().type, ValueType::I16);
+  for (const ViewParams& p : api_views(30, 7)) {
+    const Image ref = render_reference(v, make_view(v.dims, v.spacing, p));
+    expect_same(from_volume.render(from_volume.view(p)).image, ref, "volume");
+    expect_same(from_buffer.render(from_buffer.view(p)).image, ref, "buffer");
+    expect_same(from_moved.render(from_moved.view(p)).image, ref, "moved");
+  }
+}
+
+TEST(Api, EightAndSixteenBitUnsignedBuffers) {
+  const std::array<int64_t, 3> dims{17, 13, 11};
+  std::vector<uint8_t> u8(size_t(dims[0] * dims[1] * dims[2]));
+  std::vector<uint16_t> u16(u8.size());
+  for (size_t i = 0; i < u8.size(); ++i) u8[i] = uint8_t((i * 2654435761u) >> 13), u16[i] = uint16_t(i * 40503u);
+  for (bool wide : {false, true}) {
+    VolumeBuffer b{wide ? static_cast<const void*>(u16.data()) : u8.data(), wide ? ScalarType::U16 : ScalarType::U8,
+                   dims, {1, 1.1, 0.9}, u8.size() * (wide ? 2 : 1)};
+    const Volume copy = to_volume(b);
+    const Renderer r(b, {EngineLevel::Parallel, 5, 2});
+    for (const ViewParams& p : api_views(12, 11)) {
+      const RenderResult res = r.render(r.view(p));
+      expect_same(res.image, render_reference(copy, make_view(copy.dims, copy.spacing, p)), scalar_type_name(b.type));
+      EXPECT_EQ(res.image.type, ValueType::U16);
+    }
+  }
+}
+
+TEST(Api, BadBuffersAreRefusedNamingTheProblem) {
+  std::vector<uint16_t> data(8 * 8 * 8);
+  auto refused = [](const VolumeBuffer& b, const std::string& what) {
+    try {
+      Renderer r(b);
+      ADD_FAILURE() << "accepted: " << what;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  refused({nullptr, ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}, "no data");
+  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1000}, "holds 1000 bytes");
+  refused({data.data(), ScalarType::U16, {8, 1, 8}, {1, 1, 1}, 1024}, "at least 2 voxels");
+  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 0, 1}, 1024}, "spacing");
+  // Past an explicit memory limit: a MemoryError, and nothing global changed.
+  RendererOptions small;
+  small.memory_limit = 1000;
+  EXPECT_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}, small), MemoryError);
+  EXPECT_NO_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}));
+}
+
+TEST(Api, ErrorsNameParametersNotFlags) {
+  const Renderer r(make_phantom({12, 12, 12}));
+  auto parameter_of = [&](const std::function<void()>& f) -> std::string {
+    try {
+      f();
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).find("--"), std::string::npos) << e.what();
+      return e.parameter().empty() ? e.what() : e.parameter();
+    }
+    return "no error";
+  };
+  ViewParams p;
+  p.zoom = -1;
+  EXPECT_EQ(parameter_of([&] { r.view(p); }), "zoom");
+  p = {};
+  p.width = 20000;
+  p.height = 10;
+  EXPECT_EQ(parameter_of([&] { r.view(p); }), "size");
+  EXPECT_EQ(parameter_of([&] { Renderer(make_phantom({12, 12, 12}), {EngineLevel::Parallel, 3, 1}); }), "block");
+  EXPECT_EQ(parameter_of([&] { Renderer(make_phantom({12, 12, 12}), {EngineLevel::Parallel, 8, 5000}); }), "threads");
+  RendererOptions o;
+  o.simd_target = "NO_SUCH_TARGET";
+  EXPECT_EQ(parameter_of([&] { Renderer(make_phantom({12, 12, 12}), o); }), "simd target");
+  EXPECT_EQ(parameter_of([] { parse_level("fast"); }), "engine level");
+  RenderControl c;
+  c.threads = -1;
+  EXPECT_EQ(parameter_of([&] { r.render(r.view({}), c); }), "threads");
+}
+
+TEST(Api, ViewsBelongToTheirRenderer) {
+  const Volume v = make_phantom({12, 12, 12});
+  const Renderer a(v), b(v);
+  const View va = a.view({});
+  EXPECT_NO_THROW(a.render(va));
+  EXPECT_THROW(b.render(va), Error);
+  std::vector<uint16_t> out(size_t(va.width()) * size_t(va.height()));
+  EXPECT_THROW(b.render_into(va, out), Error);
+}
+
+TEST(Api, RenderIntoACallersBufferAndItsStatistics) {
+  const Volume v = make_phantom({40, 36, 30});
+  const Renderer r(v, {EngineLevel::Parallel, 8, 2});
+  ViewParams p;
+  p.azimuth = 30;
+  p.elevation = 20;
+  p.width = 37;
+  p.height = 31;
+  const View view = r.view(p);
+  std::vector<uint16_t> out(size_t(37 * 31) + 5, 7);
+  const RenderStats s = r.render_into(view, out);
+  const Image ref = render_reference(v, view.setup());
+  EXPECT_TRUE(std::equal(ref.raw.begin(), ref.raw.end(), out.begin()));
+  EXPECT_EQ(out.back(), 7);  // nothing written past the image
+  EXPECT_GT(s.samples, 0u);
+  EXPECT_GT(s.blocks_cast, 0u);
+  EXPECT_GE(s.seconds, 0.0);
+  // No skipping: every block's samples are taken; at least one sample per pixel that has one.
+  RendererOptions noskip;
+  Schedule sc = schedule_of(EngineLevel::Parallel, 8, 2);
+  sc.skipping = false;
+  noskip.schedule = sc;
+  const Renderer plain(v, noskip);
+  const RenderStats all = plain.render_into(plain.view(p), out);
+  EXPECT_GE(all.samples, s.samples);
+  EXPECT_EQ(all.blocks_cast + all.blocks_skipped, 5u * 5u * 4u);  // ceil((n - 1) / 8) blocks per axis
+  std::vector<uint16_t> small(10);
+  EXPECT_THROW(r.render_into(view, small), Error);
+}
+
+TEST(Api, CancelledRenderThrowsAndTheRendererStaysUsable) {
+  const Volume v = make_phantom({64, 64, 64});
+  const Renderer r(v, {EngineLevel::Parallel, 8, 2});
+  const View view = r.view({});
+  std::atomic<bool> cancel{true};
+  RenderControl c;
+  c.cancel = &cancel;
+  EXPECT_THROW(r.render(view, c), CancelledError);
+  cancel = false;
+  expect_same(r.render(view, c).image, render_reference(v, view.setup()), "after cancel");
+}
+
+TEST(Api, ConcurrentRendersOfOneRenderer) {
+  const Volume v = make_phantom({48, 40, 36});
+  const Renderer r(v, {EngineLevel::Parallel, 12, 2});
+  const std::vector<ViewParams> views = api_views(16, 5);
+  std::vector<Image> got(views.size());
+  std::vector<std::thread> ts;
+  for (int t = 0; t < 4; ++t)
+    ts.emplace_back([&, t] {
+      for (size_t i = size_t(t); i < views.size(); i += 4) got[i] = r.render(r.view(views[i])).image;
+    });
+  for (auto& t : ts) t.join();
+  for (size_t i = 0; i < views.size(); ++i)
+    expect_same(got[i], render_reference(v, make_view(v.dims, v.spacing, views[i])), "thread");
+}
+
+TEST(Api, EncodesPngAndNpyToMemory) {
+  Image img;
+  img.width = 3;
+  img.height = 2;
+  img.type = ValueType::I16;
+  img.raw = {0, 32768, 65535, 1, 2, 3};
+  const std::string npy = encode_npy(img);
+  ASSERT_GT(npy.size(), 12u);
+  EXPECT_EQ(npy.substr(0, 6), "\x93NUMPY");
+  EXPECT_NE(npy.find("'<i2'"), std::string::npos);
+  EXPECT_NE(npy.find("(2, 3)"), std::string::npos);
+  int16_t last;
+  std::memcpy(&last, npy.data() + npy.size() - 2, 2);
+  EXPECT_EQ(last, 3 - 32768);
+  const std::vector<uint8_t> gray = window_image(img, Window{0, 100});
+  const std::string png = encode_png(3, 2, gray);
+  EXPECT_EQ(png.substr(1, 3), "PNG");
+  EXPECT_THROW(encode_png(3, 3, gray), Error);  // fewer values than pixels
+  EXPECT_THROW(encode_png(0, 3, gray), Error);
+}
+
+}  // namespace
+}  // namespace mipcast
+
+namespace mipcast {
+namespace {
+
+// The library's messages speak of parameters; only the CLI knows its flags.
+TEST(Api, LibrarySourcesNameNoCommandLineFlags) {
+  const std::filesystem::path root = std::filesystem::path(MIPCAST_SOURCE_DIR);
+  int files = 0;
+  for (const char* dir : {"src/render", "src/volume", "src/image", "src/io", "include/mipcast"})
+    for (const auto& e : std::filesystem::recursive_directory_iterator(root / dir)) {
+      if (!e.is_regular_file()) continue;
+      ++files;
+      std::ifstream in(e.path());
+      std::string line;
+      for (int n = 1; std::getline(in, line); ++n) {
+        const size_t quote = line.find('"'), comment = line.find("//");
+        if (quote == std::string::npos || (comment != std::string::npos && comment < quote)) continue;
+        const size_t flag = line.find("--", quote);
+        if (flag != std::string::npos && flag + 2 < line.size() && std::islower(line[flag + 2]))
+          ADD_FAILURE() << e.path().string() << ":" << n << ": " << line;
+      }
+    }
+  EXPECT_GT(files, 20);
+}
+
+}  // namespace
+}  // namespace mipcast
