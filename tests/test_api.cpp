@@ -39,7 +39,7 @@ TEST(Api, RendererMatchesReferenceFromVolumeAndFromBuffers) {
   // The same voxels as a caller's int16 buffer (values) and the volume moved in.
   std::vector<int16_t> values(v.raw.size());
   for (size_t i = 0; i < v.raw.size(); ++i) values[i] = int16_t(v.value(v.raw[i]));
-  VolumeBuffer buf{values.data(), ScalarType::I16, v.dims, v.spacing, values.size() * 2};
+  VolumeBuffer buf{values.data(), ScalarType::I16, v.dims, v.spacing, values.size() * 2, {}};
   const Renderer from_volume(v, {EngineLevel::Parallel, 12, 2});
   const Renderer from_buffer(buf, {EngineLevel::Parallel, 9, 2});
   Volume moved = v;
@@ -47,6 +47,12 @@ TEST(Api, RendererMatchesReferenceFromVolumeAndFromBuffers) {
   EXPECT_EQ(from_buffer.info().min_raw, v.min_raw);
   EXPECT_EQ(from_buffer.info().max_raw, v.max_raw);
   EXPECT_EQ(from_buffer.info().type, ValueType::I16);
+  VolumeBuffer scaled = buf;
+  scaled.map = ValueMap{0.5, -10, false};
+  const Renderer from_scaled(scaled, {EngineLevel::Parallel, 9, 1});
+  EXPECT_EQ(from_scaled.info().map.slope, 0.5);
+  EXPECT_EQ(from_scaled.info().min_physical(), v.value(v.min_raw) * 0.5 - 10);
+  EXPECT_EQ(from_scaled.render(from_scaled.view({})).image.map.intercept, -10);
   for (const ViewParams& p : api_views(30, 7)) {
     const Image ref = render_reference(v, make_view(v.dims, v.spacing, p));
     expect_same(from_volume.render(from_volume.view(p)).image, ref, "volume");
@@ -62,7 +68,7 @@ TEST(Api, EightAndSixteenBitUnsignedBuffers) {
   for (size_t i = 0; i < u8.size(); ++i) u8[i] = uint8_t((i * 2654435761u) >> 13), u16[i] = uint16_t(i * 40503u);
   for (bool wide : {false, true}) {
     VolumeBuffer b{wide ? static_cast<const void*>(u16.data()) : u8.data(), wide ? ScalarType::U16 : ScalarType::U8,
-                   dims, {1, 1.1, 0.9}, u8.size() * (wide ? 2 : 1)};
+                   dims, {1, 1.1, 0.9}, u8.size() * (wide ? 2 : 1), {}};
     const Volume copy = to_volume(b);
     const Renderer r(b, {EngineLevel::Parallel, 5, 2});
     for (const ViewParams& p : api_views(12, 11)) {
@@ -83,15 +89,16 @@ TEST(Api, BadBuffersAreRefusedNamingTheProblem) {
       EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
     }
   };
-  refused({nullptr, ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}, "no data");
-  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1000}, "holds 1000 bytes");
-  refused({data.data(), ScalarType::U16, {8, 1, 8}, {1, 1, 1}, 1024}, "at least 2 voxels");
-  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 0, 1}, 1024}, "spacing");
+  refused({nullptr, ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}, "no data");
+  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1000, {}}, "holds 1000 bytes");
+  refused({data.data(), ScalarType::U16, {8, 1, 8}, {1, 1, 1}, 1024, {}}, "at least 2 voxels");
+  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 0, 1}, 1024, {}}, "spacing");
+  refused({data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, ValueMap{0, 1, false}}, "value map");
   // Past an explicit memory limit: a MemoryError, and nothing global changed.
   RendererOptions small;
   small.memory_limit = 1000;
-  EXPECT_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}, small), MemoryError);
-  EXPECT_NO_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024}));
+  EXPECT_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}, small), MemoryError);
+  EXPECT_NO_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}));
 }
 
 TEST(Api, ErrorsNameParametersNotFlags) {

@@ -34,6 +34,7 @@ struct VolumeBuffer {
   std::array<int64_t, 3> dims{0, 0, 0};          // nx, ny, nz
   std::array<double, 3> spacing{1.0, 1.0, 1.0};  // mm
   size_t bytes = 0;                              // the buffer's size, checked against dims
+  ValueMap map;                                  // physical = value * slope + intercept (e.g. a scanner's rescale)
 };
 
 /// Throws Error naming the buffer's problem: no data, dims, spacing, or fewer bytes than dims and type need.

@@ -299,6 +299,7 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
   info_.dims = buf.dims;
   info_.spacing = buf.spacing;
   info_.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
+  info_.map = buf.map;
 }
 
 void Engine::build(const BrickSource& src) {

@@ -1,4 +1,5 @@
 // Volumes in a caller's memory.
+#include <cmath>
 #include <cstring>
 
 #include "mipcast/error.hpp"
@@ -28,6 +29,8 @@ void check_buffer(const VolumeBuffer& b) {
     if (!(b.spacing[a] > 0) || !(b.spacing[a] < 1e6)) throw Error("spacing", "must be in (0, 1e6) mm on every axis");
   const size_t need = size_t(b.dims[0]) * size_t(b.dims[1]) * size_t(b.dims[2]) * scalar_size(b.type);
   if (!b.data) throw Error("volume buffer", "no data");
+  if (!std::isfinite(b.map.slope) || b.map.slope == 0 || !std::isfinite(b.map.intercept))
+    throw Error("value map", "slope must be finite and non-zero, intercept finite");
   if (b.bytes < need)
     throw Error("volume buffer",
                 "holds " + std::to_string(b.bytes) + " bytes, its dims and type need " + std::to_string(need));
@@ -39,6 +42,7 @@ Volume to_volume(const VolumeBuffer& b, size_t memory_limit) {
   v.dims = b.dims;
   v.spacing = b.spacing;
   v.type = b.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
+  v.map = b.map;
   v.allocate("volume buffer", memory_limit);
   const size_t n = v.voxel_count();
   if (b.type == ScalarType::U16) {
