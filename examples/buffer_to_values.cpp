@@ -1,15 +1,14 @@
 // A volume in the caller's memory to exact projection values in the caller's buffer: no file, no copy of the
 // volume, no ITK. Prints the MIP and the AIP of a bright line through a dark cube.
-#include <mipcast/renderer.hpp>
-
 #include <cstdint>
 #include <iostream>
+#include <mipcast/renderer.hpp>
 #include <vector>
 
 int main() {
   const int64_t n = 64;
-  std::vector<int16_t> voxels(size_t(n * n * n), -1000);                // x fastest: voxels[(k * n + j) * n + i]
-  for (int64_t k = 0; k < n; ++k)  // a bright bar along z: x 31..32, y 31..32
+  std::vector<int16_t> voxels(size_t(n * n * n), -1000);  // x fastest: voxels[(k * n + j) * n + i]
+  for (int64_t k = 0; k < n; ++k)                         // a bright bar along z: x 31..32, y 31..32
     for (int64_t j = 31; j <= 32; ++j)
       for (int64_t i = 31; i <= 32; ++i) voxels[size_t((k * n + j) * n + i)] = 300;
   mipcast::VolumeBuffer buf;

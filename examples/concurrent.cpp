@@ -1,10 +1,9 @@
 // Concurrent renders of one bricked volume: render() is const and thread-safe, so several threads (a server's
 // clients, a GUI's views) share one renderer. Each render here takes one worker thread; a cancelled render stops.
-#include <mipcast/error.hpp>
-#include <mipcast/renderer.hpp>
-
 #include <atomic>
 #include <iostream>
+#include <mipcast/error.hpp>
+#include <mipcast/renderer.hpp>
 #include <thread>
 #include <vector>
 

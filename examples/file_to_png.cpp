@@ -1,9 +1,8 @@
 // A file (or the built-in phantom) to a PNG: mipcast's shortest complete program.
 //   file_to_png INPUT OUT.png      e.g. file_to_png phantom:256 mip.png
+#include <iostream>
 #include <mipcast/io.hpp>
 #include <mipcast/renderer.hpp>
-
-#include <iostream>
 
 int main(int argc, char** argv) {
   if (argc != 3) {
@@ -19,8 +18,8 @@ int main(int argc, char** argv) {
     p.width = p.height = 512;
     p.zoom_fit = true;
     const mipcast::RenderResult r = renderer.render(renderer.view(p));
-    const mipcast::Window w = mipcast::default_window(r.image, p.mode, mipcast::RawRange{renderer.info().min_raw,
-                                                                                          renderer.info().max_raw});
+    const mipcast::Window w =
+        mipcast::default_window(r.image, p.mode, mipcast::RawRange{renderer.info().min_raw, renderer.info().max_raw});
     mipcast::write_png(argv[2], r.image.width, r.image.height, mipcast::window_image(r.image, w));
     std::cout << "rendered " << r.stats.samples << " samples in " << r.stats.seconds * 1e3 << " ms\n";
   } catch (const mipcast::Error& e) {

@@ -1,8 +1,7 @@
 // A full turn about z: one renderer, 36 views, frame times. Views are cheap; the bricked volume is made once.
-#include <mipcast/renderer.hpp>
-
 #include <algorithm>
 #include <iostream>
+#include <mipcast/renderer.hpp>
 #include <vector>
 
 int main() {
@@ -15,7 +14,7 @@ int main() {
     ms.push_back(renderer.render(renderer.view(p)).stats.seconds * 1e3);
   }
   std::sort(ms.begin(), ms.end());
-  std::cout << "36 frames on " << renderer.threads() << " thread(s), SIMD " << renderer.simd_target()
-            << ": median " << ms[18] << " ms, min " << ms.front() << " ms, max " << ms.back() << " ms\n";
+  std::cout << "36 frames on " << renderer.threads() << " thread(s), SIMD " << renderer.simd_target() << ": median "
+            << ms[18] << " ms, min " << ms.front() << " ms, max " << ms.back() << " ms\n";
   return 0;
 }

@@ -67,8 +67,12 @@ TEST(Api, EightAndSixteenBitUnsignedBuffers) {
   std::vector<uint16_t> u16(u8.size());
   for (size_t i = 0; i < u8.size(); ++i) u8[i] = uint8_t((i * 2654435761u) >> 13), u16[i] = uint16_t(i * 40503u);
   for (bool wide : {false, true}) {
-    VolumeBuffer b{wide ? static_cast<const void*>(u16.data()) : u8.data(), wide ? ScalarType::U16 : ScalarType::U8,
-                   dims, {1, 1.1, 0.9}, u8.size() * (wide ? 2 : 1), {}};
+    VolumeBuffer b{wide ? static_cast<const void*>(u16.data()) : u8.data(),
+                   wide ? ScalarType::U16 : ScalarType::U8,
+                   dims,
+                   {1, 1.1, 0.9},
+                   u8.size() * (wide ? 2 : 1),
+                   {}};
     const Volume copy = to_volume(b);
     const Renderer r(b, {EngineLevel::Parallel, 5, 2});
     for (const ViewParams& p : api_views(12, 11)) {
@@ -97,7 +101,8 @@ TEST(Api, BadBuffersAreRefusedNamingTheProblem) {
   // Past an explicit memory limit: a MemoryError, and nothing global changed.
   RendererOptions small;
   small.memory_limit = 1000;
-  EXPECT_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}, small), MemoryError);
+  EXPECT_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}, small),
+               MemoryError);
   EXPECT_NO_THROW(Renderer(VolumeBuffer{data.data(), ScalarType::U16, {8, 8, 8}, {1, 1, 1}, 1024, {}}));
 }
 
