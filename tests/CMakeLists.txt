@@ -25,7 +25,10 @@ target_compile_definitions(mipcast_tests PRIVATE
 add_dependencies(mipcast_tests mipcast)
 gtest_discover_tests(mipcast_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
-# cmake --install and find_package(mipcast) from a separate project (the examples).
-add_test(NAME Install.FindPackageBuildsTheExamples
-         COMMAND bash ${CMAKE_SOURCE_DIR}/tests/install_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
-set_tests_properties(Install.FindPackageBuildsTheExamples PROPERTIES TIMEOUT 600)
+# cmake --install and find_package(mipcast) from a separate project (the examples); not in the sanitizer builds,
+# whose libraries a plain consumer cannot load.
+if(NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
+  add_test(NAME Install.FindPackageBuildsTheExamples
+           COMMAND bash ${CMAKE_SOURCE_DIR}/tests/install_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+  set_tests_properties(Install.FindPackageBuildsTheExamples PROPERTIES TIMEOUT 600)
+endif()
