@@ -1,0 +1,492 @@
+// mipcast viewer (docs/viewer.md): one page, plain ES2020, talking to `mipcast serve`'s API.
+// Rendering is coalesced: at most one render request is in flight; view changes meanwhile only update the
+// wanted view, and each reply triggers a request for the newest wanted view. A moving view is requested as
+// JPEG; once it has rested for REST_MS the lossless PNG of the same view is requested and shown.
+
+const REST_MS = 150;
+const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
+const JPEG_QUALITY = 80;
+const ROTATE_DEG_PER_PX = 0.4;
+const PROBE_MS = 80;
+
+const $ = (id) => document.getElementById(id);
+const el = {
+  view: $('view'), image: $('image'), status: $('status'), probe: $('probe'), overlay: $('overlay-tl'),
+windowNow: $('window-now'), viewNow: $('view-now'), presets: $('presets'),
+  slab: $('slab'), slabOffset: $('slab-offset'), perspective: $('perspective'), crop: $('crop'),
+  dlPng: $('dl-png'), dlNpy: $('dl-npy'), dlMovie: $('dl-movie'), movieFormat: $('movie-format'),
+  movieFrames: $('movie-frames'),
+};
+const orientEls = {top: $('orient-top'), bottom: $('orient-bottom'), left: $('orient-left'), right: $('orient-right')};
+
+// ---- geometry (docs/geometry.md) --------------------------------------------------------------------------
+
+const rad = (d) => (d * Math.PI) / 180;
+// The camera basis in LPS: right r, up u (the image's right and top edges), forward f.
+export function camera(azimuth, elevation) {
+  const t = rad(azimuth), e = rad(elevation);
+  const [ct, st, ce, se] = [Math.cos(t), Math.sin(t), Math.cos(e), Math.sin(e)];
+  return {r: [ct, st, 0], u: [-st * se, ct * se, ce], f: [-st * ce, ct * ce, -se]};
+}
+
+// The label of a direction in LPS: the letters of its axes with a component of at least sin 15 deg, the
+// largest first (e.g. "L", "LA", "SPL").
+export function orientationLabel(v) {
+  const letters = [['R', 'L'], ['A', 'P'], ['I', 'S']];
+  return [0, 1, 2]
+      .filter((a) => Math.abs(v[a]) >= 0.258)
+      .sort((a, b) => Math.abs(v[b]) - Math.abs(v[a]) || a - b)
+      .map((a) => letters[a][v[a] > 0 ? 1 : 0])
+      .join('');
+}
+
+export function orientationLabels(azimuth, elevation) {
+  const {r, u} = camera(azimuth, elevation);
+  const neg = (v) => v.map((x) => -x);
+  return {
+    top: orientationLabel(u), bottom: orientationLabel(neg(u)),
+    left: orientationLabel(neg(r)), right: orientationLabel(r),
+  };
+}
+
+// The zoom at which the volume box's projection fills a W x H image (the server's zoom=fit, as a number).
+function fitZoom(v) {
+  const C = info.dims.map((n, a) => ((n - 1) * info.spacing[a]) / 2);
+  const diag = 2 * Math.hypot(...C);
+  const {r, u} = camera(v.azimuth, v.elevation);
+  const ea = C.reduce((s, c, a) => s + Math.abs(c * r[a]), 0);
+  const eb = C.reduce((s, c, a) => s + Math.abs(c * u[a]), 0);
+  const [w, h] = v.size;
+  const pixel = Math.max((2 * ea) / w, (2 * eb) / h, 1e-9 * diag);
+  return diag / (pixel * Math.max(w, h));
+}
+
+// ---- state -------------------------------------------------------------------------------------------------
+
+let info = null;
+const clientId = Math.random().toString(36).slice(2, 10);
+const view = {
+  azimuth: 0, elevation: 0, zoom: 1, mode: 'mip', slab: 0, slabOffset: 0, crop: null, perspective: 0,
+  window: 'auto',  // 'auto' | {preset: NAME} | {center, width}
+  size: null,      // [W, H], from the element's size
+};
+let homeZoom = 1;            // the first zoom: the volume's diagonal fits the view's shorter side
+let moving = false;          // the view changed less than REST_MS ago
+let restTimer = 0;
+let changedAt = 0;           // time of the last view change (for latency)
+let inFlight = null;         // the render request out, if any
+let active = 0;              // render fetches not yet finished (the test hook checks it never exceeds 1)
+let shown = null;            // what the image shows: {query, format, key, window, size, blob}
+let failedKey = null;        // a request that answered 400: not repeated until the view changes
+let lastWindow = null;       // [C, W] the server used for the image shown
+const stats = {requests: 0, maxInFlight: 0, sent: [], frames: [], latencies: [], renderMs: 0, encodeMs: 0, fps: 0};
+
+const round = (x, d = 2) => Math.round(x * 10 ** d) / 10 ** d;
+const num = (x) => String(Number(x.toPrecision(6)));
+const wrap360 = (a) => round(((a % 360) + 360) % 360);
+
+// The query of a view, in a fixed order: the key by which requests and images are compared.
+export function viewQuery(v, {withSize = true} = {}) {
+  const q = [`azimuth=${num(v.azimuth)}`, `elevation=${num(v.elevation)}`];
+  if (withSize && v.size) q.push(`size=${v.size[0]}x${v.size[1]}`);
+  q.push(`zoom=${num(v.zoom)}`, `mode=${v.mode}`);
+  if (v.slab > 0) q.push(`slab=${num(v.slab)}`, `slab-offset=${num(v.slabOffset)}`);
+  if (v.crop) q.push(`crop=${v.crop.join(',')}`);
+  if (v.perspective > 0) q.push(`perspective=${num(v.perspective)}`);
+  if (v.window.preset) q.push(`preset=${encodeURIComponent(v.window.preset)}`);
+  else if (v.window !== 'auto') q.push(`window=${num(v.window.center)},${num(v.window.width)}`);
+  return q.join('&');
+}
+
+// Every change of the view goes through here. `continuous`: part of a movement (drag, wheel, slider, key
+// repeat): requested as JPEG until it rests. A discrete change (a button) is requested lossless at once.
+function change(patch, continuous = true) {
+  Object.assign(view, patch);
+  view.azimuth = wrap360(view.azimuth);
+  view.elevation = round(Math.max(-90, Math.min(90, view.elevation)));
+  view.zoom = Math.max(0.01, Math.min(100, view.zoom));
+  changedAt = performance.now();
+  clearTimeout(restTimer);
+  if (continuous) {
+    moving = true;
+    restTimer = setTimeout(() => {
+      moving = false;
+      pump();
+    }, REST_MS);
+  } else {
+    moving = false;
+  }
+  updateControls();
+  pump();
+}
+
+// ---- rendering ---------------------------------------------------------------------------------------------
+
+function pump() {
+  if (inFlight || !view.size || !info) return;
+  const query = viewQuery(view);
+  const format = moving ? 'jpeg' : 'png';
+  const key = `${query}&format=${format}`;
+  if (key === failedKey || (shown && (shown.key === key || (format === 'jpeg' && shown.query === query)))) return;
+  send(query, format, key);
+}
+
+async function send(query, format, key) {
+  const url = `/api/render?${query}&format=${format}${format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : ''}` +
+              `&client=${clientId}`;
+  const t0 = performance.now(), since = changedAt;
+  inFlight = {query, format, t0};
+  stats.requests++;
+  stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
+  const entry = {query, format, t: t0};  // + ms: until shown, net: until the body arrived
+  stats.sent.push(entry);
+  if (stats.sent.length > 2000) stats.sent.shift();
+  try {
+    const res = await fetch(url, {cache: 'no-store'});
+    if (res.status === 409) return;  // superseded on the server (another tab with our id): ask again
+    if (!res.ok) {
+      failedKey = key;
+      setStatus(`render: ${(await res.text()).trim() || res.status}`);
+      return;
+    }
+    const blob = await res.blob();
+    entry.net = performance.now() - t0;
+    // Decoded off the main thread, then handed to the canvas without a copy.
+    const bitmap = await createImageBitmap(blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
+    [el.image.width, el.image.height] = [bitmap.width, bitmap.height];
+    el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
+    el.image.classList.add('ready');
+    const now = performance.now();
+    entry.ms = now - t0;
+    const win = (res.headers.get('X-Window') || '').split(',').map(Number);
+    if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
+    shown = {query, format, key, window: lastWindow, size: parseSize(res.headers.get('X-Image-Size')), blob};
+    failedKey = null;
+    stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
+    stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
+    stats.frames.push(now);
+    while (stats.frames.length && stats.frames[0] < now - 1000) stats.frames.shift();
+    if (stats.frames.length > 1) stats.fps = ((stats.frames.length - 1) * 1000) / (now - stats.frames[0]);
+    stats.latencies.push(now - since);
+    if (stats.latencies.length > 2000) stats.latencies.shift();
+    setStatus('');
+    updateReadouts();
+  } catch (err) {
+    failedKey = key;
+    setStatus(`render: ${err.message || err}`);
+    setTimeout(() => {
+      if (failedKey === key) failedKey = null;
+      pump();
+    }, 1000);
+  } finally {
+    active--;
+    inFlight = null;
+    pump();
+  }
+  if (shown && shown.key === key && format === 'png' && probeAt) probe();  // the value under a resting cursor
+}
+
+function parseSize(s) {
+  const m = /^(\d+)x(\d+)$/.exec(s || '');
+  return m ? [Number(m[1]), Number(m[2])] : view.size;
+}
+
+function setStatus(text) { el.status.textContent = text; }
+
+// ---- readouts ----------------------------------------------------------------------------------------------
+
+function effectiveWindow() {
+  if (view.window === 'auto') return lastWindow;
+  if (view.window.preset) {
+    const p = info.presets.find((x) => x.name === view.window.preset);
+    return p ? [p.center, p.width] : lastWindow;
+  }
+  return [view.window.center, view.window.width];
+}
+
+function updateReadouts() {
+  const w = shown && shown.window;
+  const units = info.units ? ` ${info.units}` : '';
+  el.windowNow.textContent = w ? `C ${num(w[0])} W ${num(w[1])}${units}` : '';
+  el.overlay.textContent =
+      `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
+      `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${stats.fps.toFixed(1)} fps\n` +
+      `${shown.format} ${shown.size.join('×')}`;
+}
+
+function updateControls() {
+  const labels = orientationLabels(view.azimuth, view.elevation);
+  for (const k in orientEls) orientEls[k].textContent = labels[k];
+  el.viewNow.textContent = `azimuth ${view.azimuth.toFixed(1)}° · elevation ${view.elevation.toFixed(1)}° · ` +
+                           `zoom ${num(round(view.zoom, 3))}`;
+  for (const b of document.querySelectorAll('#modes button')) b.setAttribute('aria-pressed', b.dataset.mode === view.mode);
+  const wname = view.window === 'auto' ? 'auto' : view.window.preset || '';
+  for (const b of el.presets.querySelectorAll('button')) b.setAttribute('aria-pressed', b.dataset.window === wname);
+  el.slab.value = view.slab;
+  el.slabOffset.value = view.slabOffset;
+  el.perspective.value = view.perspective;
+  const box = view.crop || info.dims.flatMap((n) => [0, n - 1]);
+  el.crop.querySelectorAll('input').forEach((input, i) => (input.value = box[i]));
+  updateCropOutputs();
+  $('slab-out').textContent = view.slab > 0 ? `${view.slab} mm` : 'off';
+  $('slab-offset-out').textContent = `${view.slabOffset} mm`;
+  el.slabOffset.disabled = !(view.slab > 0);
+  $('perspective-out').textContent = view.perspective > 0 ? `${view.perspective}°` : 'off';
+  updateLinks();
+}
+
+// Download links: the wanted view, without the client id (a plain, repeatable URL).
+function updateLinks() {
+  if (!view.size) return;
+  const q = viewQuery(view);
+  el.dlPng.href = `/api/render?${q}&format=png`;
+  el.dlNpy.href = `/api/render?${q}&format=npy`;
+  const fmt = el.movieFormat.value;
+  const frames = Math.max(2, Math.min(720, Math.round(Number(el.movieFrames.value) || 72)));
+  el.dlMovie.href = `/api/movie?${q}&frames=${frames}&format=${fmt}`;
+  el.dlMovie.download = `mipcast.${fmt}`;
+}
+
+// ---- the value under the cursor (at rest, throttled, one probe in flight) --------------------------------
+
+let probeAt = null, probeTimer = 0, probing = false;
+
+function scheduleProbe(ev) {
+  const rect = el.view.getBoundingClientRect();
+  probeAt = [(ev.clientX - rect.left) / rect.width, (ev.clientY - rect.top) / rect.height];
+  clearTimeout(probeTimer);
+  probeTimer = setTimeout(probe, PROBE_MS);
+}
+
+async function probe() {
+  if (probing || !probeAt || !shown || moving || drag) return;
+  const [w, h] = shown.size;
+  const c = Math.floor(probeAt[0] * w), r = Math.floor(probeAt[1] * h);
+  if (c < 0 || r < 0 || c >= w || r >= h) return;
+  const asked = probeAt;
+  probing = true;
+  try {
+    const res = await fetch(`/api/probe?${shown.query}&c=${c}&r=${r}`, {cache: 'no-store'});
+    if (!res.ok) throw new Error((await res.text()).trim());
+    const p = await res.json();
+    const units = p.units ? ` ${p.units}` : '';
+    el.probe.textContent = `(${c}, ${r}) ${num(p.physical)}${units}${p.inside ? '' : ' (no sample)'}`;
+    stats.probe = p;
+  } catch (err) {
+    el.probe.textContent = `probe: ${err.message || err}`;
+  } finally {
+    probing = false;
+    if (probeAt !== asked) probe();
+  }
+}
+
+// ---- input -------------------------------------------------------------------------------------------------
+
+let drag = null;  // {kind: 'rotate'|'window', x, y, start}
+
+el.view.addEventListener('contextmenu', (ev) => ev.preventDefault());
+el.view.addEventListener('pointerdown', (ev) => {
+  if (ev.button !== 0 && ev.button !== 2) return;
+  el.view.focus();
+  el.view.setPointerCapture(ev.pointerId);
+  const kind = ev.button === 2 || ev.shiftKey ? 'window' : 'rotate';
+  const w = effectiveWindow() || [(info.range[0] + info.range[1]) / 2, info.range[1] - info.range[0]];
+  drag = {kind, x: ev.clientX, y: ev.clientY, start: {azimuth: view.azimuth, elevation: view.elevation, w}};
+  el.view.classList.add(kind === 'rotate' ? 'dragging' : 'windowing');
+  ev.preventDefault();
+});
+el.view.addEventListener('pointermove', (ev) => {
+  if (!drag) {
+    scheduleProbe(ev);
+    return;
+  }
+  const dx = ev.clientX - drag.x, dy = ev.clientY - drag.y;
+  if (drag.kind === 'rotate') {
+    // The volume follows the pointer: dragging right turns its front to the right (azimuth decreases),
+    // dragging down tilts its top toward the viewer (looking more from above).
+    change({azimuth: drag.start.azimuth - dx * ROTATE_DEG_PER_PX, elevation: drag.start.elevation + dy * ROTATE_DEG_PER_PX});
+  } else {
+    // As in PACS viewers: right widens the window, down raises the centre (darker); both scale with the width.
+    const [c0, w0] = drag.start.w;
+    const width = Math.max(1e-3 * Math.max(1, info.range[1] - info.range[0]), w0 * Math.exp(dx / 200));
+    change({window: {center: Number((c0 + (dy * w0) / 400).toPrecision(6)), width: Number(width.toPrecision(6))}});
+  }
+});
+const endDrag = () => {
+  drag = null;
+  el.view.classList.remove('dragging', 'windowing');
+};
+el.view.addEventListener('pointerup', endDrag);
+el.view.addEventListener('pointercancel', endDrag);
+el.view.addEventListener('pointerleave', () => {
+  probeAt = null;
+  el.probe.textContent = '';
+});
+el.view.addEventListener('wheel', (ev) => {
+  ev.preventDefault();
+  const dy = ev.deltaMode === 1 ? ev.deltaY * 40 : ev.deltaY;  // lines to pixels
+  change({zoom: view.zoom * Math.exp(-dy * 0.002)});
+}, {passive: false});
+
+document.addEventListener('keydown', (ev) => {
+  if (/^(INPUT|SELECT|TEXTAREA)$/.test(ev.target.tagName) || ev.ctrlKey || ev.metaKey || ev.altKey) return;
+  const step = ev.shiftKey ? 1 : 5;
+  const keys = {
+    ArrowLeft: {azimuth: view.azimuth + step}, ArrowRight: {azimuth: view.azimuth - step},
+    ArrowUp: {elevation: view.elevation - step}, ArrowDown: {elevation: view.elevation + step},
+    '+': {zoom: view.zoom * 1.1}, '=': {zoom: view.zoom * 1.1}, '-': {zoom: view.zoom / 1.1},
+  };
+  if (!keys[ev.key]) return;
+  ev.preventDefault();
+  change(keys[ev.key]);
+});
+
+for (const b of document.querySelectorAll('#modes button')) b.addEventListener('click', () => change({mode: b.dataset.mode}, false));
+for (const b of document.querySelectorAll('[data-view]')) {
+  b.addEventListener('click', () => {
+    const [azimuth, elevation] = b.dataset.view.split(',').map(Number);
+    change({azimuth, elevation}, false);
+  });
+}
+$('fit').addEventListener('click', () => change({zoom: round(fitZoom(view), 4), perspective: 0}, false));
+$('reset').addEventListener('click', () => change({azimuth: 0, elevation: 0, zoom: homeZoom}, false));
+el.slab.addEventListener('input', () => change({slab: Number(el.slab.value)}));
+el.slabOffset.addEventListener('input', () => change({slabOffset: Number(el.slabOffset.value)}));
+el.perspective.addEventListener('input', () => change({perspective: Number(el.perspective.value)}));
+el.movieFormat.addEventListener('change', updateLinks);
+el.movieFrames.addEventListener('input', updateLinks);
+$('crop-reset').addEventListener('click', () => change({crop: null}, false));
+
+function setWindow(w) { change({window: w}, false); }
+
+// ---- setup -------------------------------------------------------------------------------------------------
+
+function buildControls() {
+  for (const p of info.presets) {
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.textContent = p.name;
+    b.dataset.window = p.name;
+    b.title = `${p.use} (C ${p.center}, W ${p.width})`;
+    b.addEventListener('click', () => setWindow({preset: p.name}));
+    el.presets.append(b);
+  }
+  el.presets.querySelector('[data-window=auto]').addEventListener('click', () => setWindow('auto'));
+
+  const C = info.dims.map((n, a) => ((n - 1) * info.spacing[a]) / 2);
+  const diag = Math.ceil(2 * Math.hypot(...C));
+  el.slab.max = diag;
+  el.slabOffset.min = -Math.ceil(diag / 2);
+  el.slabOffset.max = Math.ceil(diag / 2);
+
+  // Crop: two sliders per index axis (i toward L, j toward P, k toward S).
+  const names = [['i', 'R → L'], ['j', 'A → P'], ['k', 'I → S']];
+  info.dims.forEach((n, a) => {
+    const box = document.createElement('div');
+    box.className = 'axis';
+    const out = document.createElement('output');
+    const label = document.createElement('label');
+    label.textContent = `${names[a][0]} (${names[a][1]}) `;
+    label.append(out);
+    box.append(label);
+    for (const side of ['lo', 'hi']) {
+      const input = document.createElement('input');
+      Object.assign(input, {type: 'range', min: 0, max: n - 1, step: 1, value: side === 'lo' ? 0 : n - 1});
+      input.dataset.axis = a;
+      input.dataset.side = side;
+      input.setAttribute('aria-label', `crop ${names[a][0]} ${side === 'lo' ? 'first' : 'last'} voxel`);
+      input.addEventListener('input', () => cropInput(input));
+      box.append(input);
+    }
+    el.crop.append(box);
+  });
+  updateCropOutputs();
+}
+
+function cropInput(input) {
+  const inputs = [...el.crop.querySelectorAll('input')];
+  const a = Number(input.dataset.axis);
+  const [lo, hi] = inputs.filter((x) => Number(x.dataset.axis) === a);
+  if (Number(lo.value) > Number(hi.value)) (input === lo ? hi : lo).value = input.value;
+  const box = inputs.map((x) => Number(x.value));
+  const full = info.dims.every((n, i) => box[2 * i] === 0 && box[2 * i + 1] === n - 1);
+  change({crop: full ? null : box});
+}
+
+function updateCropOutputs() {
+  for (const box of el.crop.querySelectorAll('.axis')) {
+    const [lo, hi] = box.querySelectorAll('input');
+    box.querySelector('output').textContent = `${lo.value} – ${hi.value}`;
+  }
+}
+
+function measure() {
+  const r = el.view.getBoundingClientRect();
+  const dpr = window.devicePixelRatio || 1;
+  let w = Math.round(r.width * dpr), h = Math.round(r.height * dpr);
+  const s = Math.min(1, MAX_SIDE / Math.max(w, h, 1));
+  w = Math.max(1, Math.round(w * s));
+  h = Math.max(1, Math.round(h * s));
+  if (view.size && view.size[0] === w && view.size[1] === h) return;
+  // The first zoom fits the volume's diagonal into the shorter side: no view direction crops it.
+  if (!view.size) {
+    homeZoom = round(Math.min(w, h) / Math.max(w, h), 4);
+    change({size: [w, h], zoom: homeZoom}, false);
+  } else {
+    change({size: [w, h]});
+  }
+}
+
+async function start() {
+  try {
+    const res = await fetch('/api/info', {cache: 'no-store'});
+    if (!res.ok) throw new Error(`${res.status} ${await res.text()}`);
+    info = await res.json();
+  } catch (err) {
+    setStatus(`info: ${err.message || err}`);
+    return;
+  }
+  $('input').textContent = info.input;
+  document.title = `mipcast · ${info.input}`;
+  $('dims').textContent = `${info.dims.join(' × ')} voxels · ${info.spacing.map((s) => num(s)).join(' × ')} mm · ` +
+                          `${info.type} · ${num(info.range[0])} … ${num(info.range[1])}${info.units ? ` ${info.units}` : ''}`;
+  buildControls();
+  new ResizeObserver(measure).observe(el.view);
+  measure();
+}
+
+// ---- the test hook -----------------------------------------------------------------------------------------
+
+window.mipcastViewer = {
+  get info() { return info; },
+  get view() { return structuredClone(view); },
+  get query() { return view.size ? viewQuery(view) : null; },
+  get shown() { return shown && {query: shown.query, format: shown.format, window: shown.window, size: shown.size}; },
+  get moving() { return moving; },
+  get inFlight() { return inFlight ? 1 : 0; },
+  get requests() { return stats.requests; },
+  get maxInFlight() { return stats.maxInFlight; },
+  get sent() { return stats.sent.slice(); },
+  get lastFormat() { return stats.sent.length ? stats.sent[stats.sent.length - 1].format : null; },
+  get formats() { return stats.sent.map((s) => s.format); },
+  get fps() { return stats.fps; },
+  get renderMs() { return stats.renderMs; },
+  get encodeMs() { return stats.encodeMs; },
+  get latencies() { return stats.latencies.slice(); },
+  get probe() { return stats.probe || null; },
+  get labels() { return Object.fromEntries(Object.entries(orientEls).map(([k, e]) => [k, e.textContent])); },
+  // At rest: no movement, nothing in flight, and the image shows the wanted view losslessly.
+  get settled() { return !!shown && !moving && !inFlight && shown.format === 'png' && shown.query === viewQuery(view); },
+  // The bytes of the image shown, base64.
+  shownBytes: async () => {
+    if (!shown) return null;
+    const bytes = new Uint8Array(await shown.blob.arrayBuffer());
+    let s = '';
+    for (let i = 0; i < bytes.length; i += 0x8000) s += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+    return btoa(s);
+  },
+  setView: (patch, continuous = false) => change(patch, continuous),
+  viewQuery, orientationLabels, camera,
+};
+
+start();
