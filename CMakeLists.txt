@@ -80,9 +80,20 @@ set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VER
 add_library(mipcast::core ALIAS mipcast_core)
 add_library(mipcast::io ALIAS mipcast_io)
 
-add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/progress.cpp)
+# mipcast serve: cpp-httplib (HTTP server), libjpeg-turbo (quick frames while the view moves); the page's files
+# (web/) are embedded into the binary.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
+set(MIPCAST_WEB ${CMAKE_SOURCE_DIR}/web/index.html ${CMAKE_SOURCE_DIR}/web/viewer.js ${CMAKE_SOURCE_DIR}/web/viewer.css)
+add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/web_assets.cpp
+                   COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/web_assets.cpp
+                           -P ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
+                   DEPENDS ${MIPCAST_WEB} ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
+                   COMMENT "Embedding the viewer page")
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/progress.cpp src/cli/serve.cpp
+                               ${CMAKE_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb)
+target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB PkgConfig::TURBOJPEG)
 if(TARGET CLI11::CLI11)
   target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)
 endif()

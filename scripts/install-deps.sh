@@ -14,6 +14,7 @@ PKGS=(
   libpng-dev zlib1g-dev               # PNG output, gzip
   pkgconf libavcodec-dev libavformat-dev libavutil-dev  # FFmpeg: MP4 (H.264) and WebM (VP9) movies
   libgif-dev libwebp-dev              # looping GIF (giflib) and animated WebP (WebPAnimEncoder) movies
+  libcpp-httplib-dev libturbojpeg0-dev  # mipcast serve: HTTP server, quick JPEG frames while the view moves
   ffmpeg                              # ffprobe: the tests decode the movies
   libgtest-dev libgmock-dev libbenchmark-dev
   pybind11-dev python3-pybind11 python3-dev python3-numpy python3-pytest  # the Python module and its tests

@@ -13,11 +13,12 @@ add_executable(mipcast_tests
   test_fuzz_inputs.cpp
   test_window.cpp
   test_api.cpp
+  test_serve.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
-target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX)
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
   MIPCAST_EXE="$<TARGET_FILE:mipcast>"

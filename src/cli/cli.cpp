@@ -107,12 +107,20 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   add_input(exp, inv.in);
   exp->add_option("-o,--output", inv.r.output, "Output .nrrd")->required();
 
+  auto* serve = app.add_subcommand(
+      "serve", "Serve an interactive viewer of the volume to a browser (docs/viewer.md), on loopback by default");
+  add_input(serve, inv.in);
+  add_engine(serve, inv.r);
+  serve->add_option("--port", inv.port, "TCP port (default 8080; 0: any free port, printed)");
+  serve->add_option("--bind", inv.bind,
+                    "Address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes the volume)");
+
   auto* demo = app.add_subcommand("demo", "Rotate the built-in phantom into ./out and print the timing");
   demo->add_option("-o,--output", inv.dir, "Output directory (default ./out)");
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
-  for (auto* sub : {info, render, rotate, bench, exp, demo}) add_quiet(sub, inv.quiet);
+  for (auto* sub : {info, render, rotate, bench, exp, serve, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -125,7 +133,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
     return 2;
   }
-  for (auto* sub : {info, render, rotate, bench, exp, demo})
+  for (auto* sub : {info, render, rotate, bench, exp, serve, demo})
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;

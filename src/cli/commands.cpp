@@ -128,9 +128,13 @@ std::vector<Variant> parse_variants(const std::string& list) {
   return out;
 }
 
+}  // namespace
+
 void check_frames(int frames, int max) {
   if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
 }
+
+namespace {
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -138,6 +142,8 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 
 /// --memory-limit, once parsed (for the loader and the renderer alike).
 size_t g_memory_limit = 0;
+
+}  // namespace
 
 RendererOptions engine_options(const RenderOptions& r) {
   RendererOptions o;
@@ -193,6 +199,8 @@ Loaded load(const InputOptions& in) {
   return l;
 }
 
+namespace {
+
 void check_output_dir(const std::string& path) {
   fs::path dir = fs::path(path).parent_path();
   if (dir.empty()) dir = ".";
@@ -208,8 +216,9 @@ Window preset_window(const std::string& name) {
   }
 }
 
-/// The display window of `img` rendered from `vol`: --preset, --window, or the default window of the image.
-Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol) {
+}  // namespace
+
+Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say) {
   if (!r.preset.empty()) return preset_window(r.preset);
   Window w;
   if (!r.window.empty()) {
@@ -218,10 +227,12 @@ Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo
     w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
     std::ostringstream o;
     o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
-    chatter() << o.str();
+    if (say) chatter() << o.str();
   }
   return w;
 }
+
+namespace {
 
 /// Presets are in HU: a warning when the volume's values do not look like a CT's.
 void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol) {
@@ -278,7 +289,8 @@ double peak_rss_mb() {
   return 0;
 }
 
-/// The crop box of p against the volume's dims (the library's check, with the option named).
+}  // namespace
+
 void check_crop(const ViewParams& p, const VolumeInfo& v) {
   if (!p.crop) return;
   for (int a = 0; a < 3; ++a)
@@ -286,6 +298,8 @@ void check_crop(const ViewParams& p, const VolumeInfo& v) {
       throw Error("--crop: " + std::string(1, "XYZ"[a]) + "1 = " + std::to_string(p.crop_box.hi[a]) +
                   " is outside the volume (indices 0.." + std::to_string(v.dims[a] - 1) + ")");
 }
+
+namespace {
 
 /// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
 View rotation_view(const Renderer& e, ViewParams p, int i, int frames) {
@@ -567,6 +581,10 @@ void check_options(const Invocation& inv) {
     check_frames(inv.frames, 100000);
     return;
   }
+  if (inv.command == "serve") {
+    if (inv.port < 0 || inv.port > 65535) throw Error("--port: must be in 0..65535");
+    return;
+  }
   check_view_params(view_params(r));
   if (!r.preset.empty() && !r.window.empty()) throw Error("--preset and --window are mutually exclusive");
   if (!r.preset.empty()) preset_window(r.preset);
@@ -601,6 +619,7 @@ int run_command(Invocation& inv) {
     return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv, inv.modes,
                      inv.elevations);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
+  if (inv.command == "serve") return cmd_serve(inv.in, inv.r, inv.bind, inv.port);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);
     const Loaded l = load(inv.in);

@@ -1,11 +1,13 @@
 #pragma once
 #include <array>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "mipcast/geometry.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/renderer.hpp"
 
 namespace mipcast::cli {
 
@@ -42,8 +44,10 @@ struct Invocation {
   bool quiet = false;  // --quiet: no progress, no chatter on stderr
   std::string dir;     // rotate: output directory or movie file; demo: output directory
   std::string json, block_sizes, csv;
-  std::string modes;       // bench --modes: projection variants compared frame by frame
-  std::string elevations;  // bench --elevations: rotations at several elevations, frame by frame
+  std::string modes;               // bench --modes: projection variants compared frame by frame
+  std::string elevations;          // bench --elevations: rotations at several elevations, frame by frame
+  int port = 8080;                 // serve
+  std::string bind = "127.0.0.1";  // serve
 };
 
 /// Checks every option value of `inv` without touching any file; throws Error naming the option.
@@ -58,6 +62,21 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
               const std::string& block_sizes, const std::string& csv, const std::string& modes = "",
               const std::string& elevations = "");
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
+
+int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port);
+
+// Shared by the commands (throw Error naming the option).
+void check_frames(int frames, int max);
+/// The renderer's options from the engine options of `r` (checked).
+RendererOptions engine_options(const RenderOptions& r);
+/// Loads the input with a spinner, printing its warnings.
+Loaded load(const InputOptions& in);
+/// The renderer of `vol` (moved in), with a bricking progress bar.
+std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o);
+/// The display window of `img`: r.preset, r.window, or the default window of the image (said on stderr if `say`).
+Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say = true);
+/// The crop box of p against the volume's dims, with the option named.
+void check_crop(const ViewParams& p, const VolumeInfo& v);
 
 // Option parsing helpers (throw Error naming the option).
 std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);

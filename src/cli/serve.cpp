@@ -1,0 +1,370 @@
+// mipcast serve: one volume, one page and a small HTTP API (docs/viewer.md), over cpp-httplib. Frames travel
+// as HTTP replies; the page keeps one request in flight, and a newer request from the same page cancels the
+// older render, so a fast drag never queues stale frames.
+#include <httplib.h>
+#include <turbojpeg.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <list>
+#include <map>
+#include <mutex>
+#include <set>
+#include <sstream>
+
+#include "commands.hpp"
+#include "mipcast/encode.hpp"
+#include "mipcast/error.hpp"
+#include "mipcast/movie.hpp"
+#include "mipcast/window.hpp"
+#include "src/cli/web_assets.hpp"
+
+namespace mipcast::cli {
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+std::string json_string(const std::string& s) {
+  std::string o = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\')
+      o += '\\', o += c;
+    else if (uint8_t(c) < 0x20)
+      o += ' ';
+    else
+      o += c;
+  }
+  return o + "\"";
+}
+
+/// An error for the client: the message without a command-line flag's dashes ("zoom: must be ...").
+std::string client_message(const Error& e) {
+  std::string m = e.parameter().empty() ? e.what() : e.parameter() + ": " + e.detail();
+  for (size_t at = m.find("--"); at != std::string::npos; at = m.find("--", at))
+    if (at + 2 < m.size() && std::islower(uint8_t(m[at + 2])) && (at == 0 || m[at - 1] == ' '))
+      m.erase(at, 2);
+    else
+      at += 2;
+  return m;
+}
+
+/// The view parameters of a request, as the render command's options (the same defaults and checks).
+const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom", "pixel-size",
+                                           "mode",     "slab",      "slab-offset", "crop", "perspective",
+                                           "distance", "window",    "preset"};
+
+double number(const httplib::Request& q, const std::string& name) {
+  const std::string s = q.get_param_value(name.c_str());
+  size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(s, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(name + ": '" + s + "' is not a number");
+  return v;
+}
+
+RenderOptions request_options(const httplib::Request& q, const RenderOptions& base,
+                              const std::set<std::string>& extra) {
+  for (const auto& [name, value] : q.params)
+    if (!kViewParams.count(name) && !extra.count(name)) throw Error("unknown parameter '" + name + "'");
+  RenderOptions r = base;
+  auto text = [&](const char* name, std::string& field) {
+    if (q.has_param(name)) field = q.get_param_value(name);
+  };
+  auto num = [&](const char* name, double& field) {
+    if (q.has_param(name)) field = number(q, name);
+  };
+  num("azimuth", r.azimuth);
+  num("elevation", r.elevation);
+  num("pixel-size", r.pixel_size);
+  num("slab", r.slab);
+  num("slab-offset", r.slab_offset);
+  num("perspective", r.perspective);
+  num("distance", r.distance);
+  text("size", r.size);
+  text("zoom", r.zoom);
+  text("mode", r.mode);
+  text("crop", r.crop);
+  text("window", r.window);
+  text("preset", r.preset);
+  if (!r.window.empty() && !r.preset.empty()) throw Error("window and preset are mutually exclusive");
+  return r;
+}
+
+/// The view and display options of a request without the parameters that do not change the image's values.
+std::string view_key(const httplib::Request& q) {
+  std::string key;
+  for (const auto& [name, value] : q.params)
+    if (kViewParams.count(name) && name != "window" && name != "preset") key += name + "=" + value + "&";
+  return key;
+}
+
+std::string encode_jpeg(int width, int height, const std::vector<uint8_t>& gray, int quality) {
+  tjhandle h = tjInitCompress();
+  if (!h) throw Error("jpeg: cannot initialise the encoder");
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
+  const int rc =
+      tjCompress2(h, gray.data(), width, 0, height, TJPF_GRAY, &buf, &size, TJSAMP_GRAY, quality, TJFLAG_FASTDCT);
+  std::string out;
+  if (rc == 0) out.assign(reinterpret_cast<const char*>(buf), size);
+  tjFree(buf);
+  tjDestroy(h);
+  if (rc != 0) throw Error("jpeg: encoding failed");
+  return out;
+}
+
+class Server {
+ public:
+  Server(std::unique_ptr<Renderer> renderer, const std::string& input, const RenderOptions& base)
+      : renderer_(std::move(renderer)), input_(input), base_(base) {}
+
+  void routes(httplib::Server& svr) {
+    for (const WebAsset& a : web_assets())
+      svr.Get(a.path, [a](const httplib::Request&, httplib::Response& res) {
+        res.set_content(std::string(a.data, a.size), a.type);
+        res.set_header("Cache-Control", "no-cache");
+      });
+    svr.Get("/api/info", [this](const httplib::Request&, httplib::Response& res) {
+      res.set_content(info_json(), "application/json");
+    });
+    svr.Get("/api/render",
+            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { render(q, res); }); });
+    svr.Get("/api/probe",
+            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { probe(q, res); }); });
+    svr.Get("/api/movie",
+            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { movie(q, res); }); });
+  }
+
+ private:
+  template <class F>
+  static void guarded(httplib::Response& res, const F& f) {
+    try {
+      f();
+    } catch (const CancelledError&) {
+      res.status = 409;
+      res.set_content("superseded by a newer request of this client\n", "text/plain");
+    } catch (const MemoryError& e) {
+      res.status = 503;
+      res.set_content(client_message(e) + "\n", "text/plain");
+    } catch (const Error& e) {
+      res.status = 400;
+      res.set_content(client_message(e) + "\n", "text/plain");
+    } catch (const std::exception& e) {
+      res.status = 500;
+      res.set_content(std::string("internal error: ") + e.what() + "\n", "text/plain");
+    }
+  }
+
+  std::string info_json() const {
+    const VolumeInfo& v = renderer_->info();
+    std::ostringstream o;
+    o << std::setprecision(10) << "{\"input\": " << json_string(input_) << ", \"dims\": [" << v.dims[0] << ", "
+      << v.dims[1] << ", " << v.dims[2] << "], \"spacing\": [" << v.spacing[0] << ", " << v.spacing[1] << ", "
+      << v.spacing[2] << "], \"type\": \"" << type_name(v.type) << "\", \"range\": [" << v.min_physical() << ", "
+      << v.max_physical() << "], \"exact\": " << (v.map.exact ? "true" : "false") << ", \"units\": \""
+      << (looks_like_hu(v.min_physical()) ? "HU" : "") << "\", \"presets\": [";
+    bool first = true;
+    for (const WindowPreset& p : window_presets()) {
+      o << (first ? "" : ", ") << "{\"name\": " << json_string(p.name) << ", \"center\": " << p.center
+        << ", \"width\": " << p.width << ", \"use\": " << json_string(p.use) << "}";
+      first = false;
+    }
+    const int64_t largest = std::max({v.dims[0], v.dims[1], v.dims[2]});
+    o << "], \"modes\": [\"mip\", \"minip\", \"aip\"], \"frame\": \"LPS\", \"default_size\": [" << largest << ", "
+      << largest << "], \"simd\": " << json_string(renderer_->simd_target())
+      << ", \"threads\": " << renderer_->threads() << "}";
+    return o.str();
+  }
+
+  /// The view of a request, checked as the render command checks it.
+  View view_of(const RenderOptions& r) const {
+    const ViewParams p = view_params(r, true);
+    check_crop(p, renderer_->info());
+    return renderer_->view(p);
+  }
+
+  /// Renders for `client` (cancelling that client's previous render still running) and keeps the image for
+  /// probes of the same view.
+  std::shared_ptr<const Image> render_image(const View& view, const std::string& key, const std::string& client,
+                                            double& ms) {
+    auto cancel = std::make_shared<std::atomic<bool>>(false);
+    if (!client.empty()) {
+      const std::lock_guard lock(mu_);
+      auto& slot = running_[client];
+      if (slot) slot->store(true);
+      slot = cancel;
+    }
+    RenderControl c;
+    c.cancel = cancel.get();
+    auto release = [&] {
+      if (client.empty()) return;
+      const std::lock_guard lock(mu_);
+      auto it = running_.find(client);
+      if (it != running_.end() && it->second == cancel) running_.erase(it);
+    };
+    RenderResult res;
+    try {
+      res = renderer_->render(view, c);
+    } catch (...) {
+      release();
+      throw;
+    }
+    release();
+    ms = res.stats.seconds * 1e3;
+    auto img = std::make_shared<const Image>(std::move(res.image));
+    const std::lock_guard lock(mu_);
+    cache_.emplace_front(key, img);
+    if (cache_.size() > 8) cache_.pop_back();
+    return img;
+  }
+
+  void render(const httplib::Request& q, httplib::Response& res) {
+    const RenderOptions r = request_options(q, base_, {"format", "quality", "client"});
+    const std::string format = q.has_param("format") ? q.get_param_value("format") : "png";
+    if (format != "png" && format != "npy" && format != "jpeg")
+      throw Error("format: unknown '" + format + "' (png, npy, jpeg)");
+    int quality = 80;
+    if (q.has_param("quality")) {
+      const double qv = number(q, "quality");
+      if (qv < 1 || qv > 100 || qv != std::floor(qv)) throw Error("quality: must be an integer in 1..100");
+      quality = int(qv);
+    }
+    const View view = view_of(r);
+    double render_ms = 0;
+    const auto img = render_image(view, view_key(q), q.get_param_value("client"), render_ms);
+    const auto t0 = std::chrono::steady_clock::now();
+    std::string body;
+    const Window w = display_window(r, *img, renderer_->info(), false);
+    if (format == "npy") {
+      body = encode_npy(*img);
+    } else {
+      const std::vector<uint8_t> gray = window_image(*img, w);
+      body = format == "png" ? encode_png(img->width, img->height, gray)
+                             : encode_jpeg(img->width, img->height, gray, quality);
+    }
+    std::ostringstream win, ms1, ms2;
+    win << std::setprecision(10) << w.center << "," << w.width;
+    ms1 << std::fixed << std::setprecision(3) << render_ms;
+    ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
+    res.set_header("X-Render-Ms", ms1.str());
+    res.set_header("X-Encode-Ms", ms2.str());
+    res.set_header("X-Window", win.str());
+    res.set_header("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
+    res.set_header("Access-Control-Expose-Headers", "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size");
+    res.set_header("Cache-Control", "no-store");
+    if (format == "npy") res.set_header("Content-Disposition", "attachment; filename=\"mipcast-view.npy\"");
+    res.set_content(body, format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream");
+  }
+
+  void probe(const httplib::Request& q, httplib::Response& res) {
+    const RenderOptions r = request_options(q, base_, {"c", "r", "client"});
+    if (!q.has_param("c") || !q.has_param("r")) throw Error("probe: needs the pixel's c and r");
+    const double c = number(q, "c"), row = number(q, "r");
+    const View view = view_of(r);
+    const std::string key = view_key(q);
+    std::shared_ptr<const Image> img;
+    {
+      const std::lock_guard lock(mu_);
+      for (const auto& [k, i] : cache_)
+        if (k == key) img = i;
+    }
+    double ms = 0;
+    if (!img) img = render_image(view, key, "", ms);
+    const bool inside =
+        c >= 0 && row >= 0 && c < img->width && row < img->height && c == std::floor(c) && row == std::floor(row);
+    std::ostringstream o;
+    o << std::setprecision(10) << "{\"inside\": " << (inside ? "true" : "false");
+    if (inside) {
+      const int32_t v = img->value(int(c), int(row));
+      o << ", \"value\": " << v << ", \"physical\": " << img->map.physical(v) << ", \"units\": \""
+        << (looks_like_hu(renderer_->info().min_physical()) ? "HU" : "") << "\"";
+    }
+    o << "}";
+    res.set_content(o.str(), "application/json");
+  }
+
+  void movie(const httplib::Request& q, httplib::Response& res) {
+    const RenderOptions r = request_options(q, base_, {"frames", "format", "fps"});
+    const std::string format = q.has_param("format") ? q.get_param_value("format") : "webm";
+    MovieFormat mf;
+    if (!movie_format("x." + format, mf))
+      throw Error("format: unknown movie format '" + format + "' (mp4, webm, gif, webp)");
+    const int frames = q.has_param("frames") ? int(number(q, "frames")) : 36;
+    check_frames(frames, 720);
+    const int fps = q.has_param("fps") ? int(number(q, "fps")) : 12;
+    if (fps < 1 || fps > 120) throw Error("fps: must be in 1..120");
+    RenderOptions fr = r;
+    fr.azimuth = 0;
+    view_of(fr);  // the view's errors before any work
+    const auto dir = std::filesystem::temp_directory_path() / ("mipcast-serve-" + std::to_string(::getpid()));
+    std::filesystem::create_directories(dir);
+    const std::string path = (dir / ("movie-" + std::to_string(counter_++) + "." + format)).string();
+    {
+      MovieWriter writer;
+      std::optional<Window> w;
+      for (int i = 0; i < frames; ++i) {
+        fr.azimuth = 360.0 * i / frames;
+        const Image img = renderer_->render(view_of(fr)).image;
+        if (!w) w = display_window(r, img, renderer_->info(), false);
+        if (i == 0) writer.open(path, img.width, img.height, fps);
+        writer.add_frame(window_image(img, *w));
+      }
+      writer.finish();
+    }
+    std::ifstream in(path, std::ios::binary);
+    std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::filesystem::remove(path);
+    res.set_header("Content-Disposition", "attachment; filename=\"mipcast-rotation." + format + "\"");
+    const char* type = mf == MovieFormat::Mp4    ? "video/mp4"
+                       : mf == MovieFormat::WebM ? "video/webm"
+                       : mf == MovieFormat::Gif  ? "image/gif"
+                                                 : "image/webp";
+    res.set_content(body, type);
+  }
+
+  std::unique_ptr<Renderer> renderer_;
+  std::string input_;
+  RenderOptions base_;
+  std::mutex mu_;
+  std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;      // each client's render in flight
+  std::list<std::pair<std::string, std::shared_ptr<const Image>>> cache_;  // recent images, newest first
+  std::atomic<int> counter_{0};
+};
+
+}  // namespace
+
+int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port) {
+  if (port < 0 || port > 65535) throw Error("--port: must be in 0..65535");
+  const RendererOptions eo = engine_options(r);
+  Loaded l = load(in);
+  auto renderer = make_renderer(std::move(l.volume), eo);
+  Server server(std::move(renderer), in.inputs.front(), r);
+  httplib::Server svr;
+  server.routes(svr);
+  svr.set_payload_max_length(1 << 16);
+  svr.set_read_timeout(10, 0);
+  const int bound = port == 0 ? svr.bind_to_any_port(bind) : (svr.bind_to_port(bind, port) ? port : -1);
+  if (bound < 0) throw Error("--port: cannot listen on " + bind + ":" + std::to_string(port));
+  if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
+    std::cerr << "mipcast: warning: serving on " << bind << ": the volume can be viewed from the network\n";
+  std::cout << "mipcast serve: http://" << (bind.find(':') != std::string::npos ? "[" + bind + "]" : bind) << ":"
+            << bound << "/" << std::endl;
+  if (!svr.listen_after_bind()) throw Error("serve: the server stopped");
+  return 0;
+}
+
+}  // namespace mipcast::cli

@@ -1,0 +1,220 @@
+// mipcast serve: the API answers what `mipcast render` writes, errors name the parameter, nothing but the page
+// and the API is served, and a newer request of a client cancels its older render.
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <future>
+#include <thread>
+
+#include "cli_util.hpp"
+#include "test_util.hpp"
+
+namespace mipcast {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string slurp_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), {});
+}
+
+/// A running `mipcast serve` on a free port, stopped at the end.
+class Served {
+ public:
+  explicit Served(const std::string& args) {
+    dir_ = test::temp_dir("serve");
+    const std::string out = (dir_ / "out.txt").string();
+    pid_ = fork();
+    if (pid_ == 0) {
+      const std::string cmd = std::string("exec ") + MIPCAST_EXE + " serve " + args + " --port 0 -q >" + out + " 2>" +
+                              (dir_ / "err.txt").string();
+      execl("/bin/sh", "sh", "-c", cmd.c_str(), nullptr);
+      _exit(127);
+    }
+    for (int i = 0; i < 600 && url_.empty(); ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      const std::string s = slurp_file(out);
+      const size_t at = s.find("http://");
+      if (at != std::string::npos && s.find('\n', at) != std::string::npos) url_ = s.substr(at, s.find('\n', at) - at);
+    }
+    if (url_.empty()) ADD_FAILURE() << "server did not start: " << slurp_file(dir_ / "err.txt");
+    const size_t colon = url_.rfind(':');
+    host_ = url_.substr(7, colon - 7);
+    port_ = std::stoi(url_.substr(colon + 1));
+  }
+  ~Served() {
+    if (pid_ > 0) {
+      kill(pid_, SIGTERM);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  httplib::Client client() const {
+    httplib::Client c(host_, port_);
+    c.set_read_timeout(120, 0);
+    return c;
+  }
+  const std::string& host() const { return host_; }
+  const fs::path& dir() const { return dir_; }
+
+ private:
+  pid_t pid_ = -1;
+  fs::path dir_;
+  std::string url_, host_;
+  int port_ = 0;
+};
+
+TEST(Serve, RenderAnswersWhatTheRenderCommandWrites) {
+  const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
+  EXPECT_EQ(s.host(), "127.0.0.1");  // loopback by default
+  auto c = s.client();
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"azimuth=30&elevation=20&size=96x80", "--azimuth 30 --elevation 20 --size 96x80"},
+      {"azimuth=-70&elevation=55&size=64x64&zoom=1.5&mode=minip",
+       "--azimuth -70 --elevation 55 --size 64x64 --zoom 1.5 --mode minip"},
+      {"azimuth=10&size=72x60&mode=aip&slab=12&slab-offset=3&window=0,800",
+       "--azimuth 10 --size 72x60 --mode aip --slab 12 --slab-offset 3 --window 0,800"},
+      {"elevation=-90&crop=5,40,2,50,10,40&preset=angio", "--elevation -90 --crop 5,40,2,50,10,40 --preset angio"},
+      {"azimuth=40&perspective=40&distance=150&size=64x64",
+       "--azimuth 40 --perspective 40 --distance 150 --size 64x64"},
+  };
+  for (const auto& [query, flags] : cases) {
+    SCOPED_TRACE(query);
+    const auto png = c.Get("/api/render?" + query + "&format=png");
+    ASSERT_TRUE(png);
+    ASSERT_EQ(png->status, 200) << png->body;
+    EXPECT_EQ(png->get_header_value("Content-Type"), "image/png");
+    EXPECT_TRUE(png->has_header("X-Render-Ms"));
+    EXPECT_TRUE(png->has_header("X-Encode-Ms"));
+    const auto npy = c.Get("/api/render?" + query + "&format=npy");
+    ASSERT_TRUE(npy);
+    ASSERT_EQ(npy->status, 200) << npy->body;
+    const fs::path out = s.dir() / "r.png", values = s.dir() / "r.npy";
+    const test::RunResult r = test::run("render phantom:64x56x48 --spacing 0.8,0.8,1 " + flags + " -o " + out.string() +
+                                            " --values " + values.string() + " -q",
+                                        s.dir());
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_TRUE(png->body == slurp_file(out)) << "PNG bytes differ";
+    EXPECT_TRUE(npy->body == slurp_file(values)) << "npy bytes differ";
+    const auto jpeg = c.Get("/api/render?" + query + "&format=jpeg&quality=60");
+    ASSERT_TRUE(jpeg);
+    EXPECT_EQ(jpeg->status, 200);
+    EXPECT_EQ(jpeg->body.substr(0, 3), "\xff\xd8\xff");
+  }
+  const auto probe = c.Get("/api/probe?azimuth=30&elevation=20&size=96x80&c=48&r=40");
+  ASSERT_TRUE(probe);
+  EXPECT_EQ(probe->status, 200);
+  EXPECT_NE(probe->body.find("\"inside\": true"), std::string::npos) << probe->body;
+  EXPECT_NE(probe->body.find("\"units\": \"HU\""), std::string::npos) << probe->body;
+}
+
+TEST(Serve, InfoPageAndNothingElse) {
+  const Served s("phantom:40x30x20");
+  auto c = s.client();
+  const auto info = c.Get("/api/info");
+  ASSERT_TRUE(info);
+  EXPECT_EQ(info->status, 200);
+  for (const char* field : {"\"dims\": [40, 30, 20]", "\"spacing\": [1, 1, 1]", "\"type\": \"int16\"", "\"range\": [",
+                            "\"presets\": [", "\"frame\": \"LPS\""})
+    EXPECT_NE(info->body.find(field), std::string::npos) << field << " in " << info->body;
+  const auto page = c.Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_NE(page->get_header_value("Content-Type").find("text/html"), std::string::npos);
+  EXPECT_NE(page->body.find("viewer.js"), std::string::npos);
+  for (const char* path : {"/viewer.js", "/viewer.css"}) {
+    const auto r = c.Get(path);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 200) << path;
+  }
+  for (const char* path : {"/index.html", "/web/viewer.js", "/../CMakeLists.txt", "/etc/passwd", "/api", "/api/x"}) {
+    const auto r = c.Get(path);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 404) << path;
+  }
+  const auto post = c.Post("/api/render", "x", "text/plain");
+  ASSERT_TRUE(post);
+  EXPECT_GE(post->status, 400);
+}
+
+TEST(Serve, BadRequestsGetOneLineNamingTheParameter) {
+  const Served s("phantom:32");
+  auto c = s.client();
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"/api/render?zoom=-1", "zoom:"},
+      {"/api/render?size=0x10", "size:"},
+      {"/api/render?azimuth=abc", "azimuth:"},
+      {"/api/render?mode=max", "mode:"},
+      {"/api/render?format=tiff", "format:"},
+      {"/api/render?quality=0&format=jpeg", "quality:"},
+      {"/api/render?crop=0,99,0,5,0,5", "crop:"},
+      {"/api/render?window=10,0", "window:"},
+      {"/api/render?preset=nope", "preset:"},
+      {"/api/render?window=1,2&preset=bone", "mutually exclusive"},
+      {"/api/render?slab-offset=3", "slab-offset:"},
+      {"/api/render?bogus=1", "unknown parameter 'bogus'"},
+      {"/api/probe?c=1", "needs the pixel"},
+      {"/api/movie?frames=0", "frames:"},
+      {"/api/movie?format=avi", "format:"},
+  };
+  for (const auto& [path, what] : bad) {
+    const auto r = c.Get(path);
+    ASSERT_TRUE(r) << path;
+    EXPECT_EQ(r->status, 400) << path;
+    EXPECT_NE(r->body.find(what), std::string::npos) << path << ": " << r->body;
+    EXPECT_EQ(r->body.find("--"), std::string::npos) << path << ": " << r->body;
+    EXPECT_EQ(std::count(r->body.begin(), r->body.end(), '\n'), 1) << r->body;
+  }
+  const auto ok = c.Get("/api/render?size=8x8");  // still serving
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+}
+
+TEST(Serve, NewerRequestOfAClientCancelsItsOlderRender) {
+  const Served s("phantom:160 --engine superscalar");  // one thread, no skipping: a long render
+  auto slow = std::async(std::launch::async, [&] {
+    auto c = s.client();
+    return c.Get("/api/render?size=4000x4000&zoom=4&client=page1&format=npy");
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  auto c = s.client();
+  const auto other = c.Get("/api/render?size=16x16&client=page2");  // another client: not cancelled
+  const auto newer = c.Get("/api/render?size=16x16&client=page1");
+  ASSERT_TRUE(other);
+  ASSERT_TRUE(newer);
+  EXPECT_EQ(other->status, 200);
+  EXPECT_EQ(newer->status, 200);
+  const auto older = slow.get();
+  ASSERT_TRUE(older);
+  EXPECT_EQ(older->status, 409) << older->body.substr(0, 100);
+}
+
+TEST(Serve, MovieOfTheRotation) {
+  const Served s("phantom:48");
+  auto c = s.client();
+  const auto gif = c.Get("/api/movie?size=40x32&frames=6&format=gif&elevation=20");
+  ASSERT_TRUE(gif);
+  ASSERT_EQ(gif->status, 200) << gif->body;
+  EXPECT_EQ(gif->body.substr(0, 6), "GIF89a");
+  EXPECT_NE(gif->get_header_value("Content-Disposition").find("mipcast-rotation.gif"), std::string::npos);
+}
+
+TEST(Serve, BadOptionsAndInputsExitWithOneLine) {
+  const fs::path dir = test::temp_dir("serve_bad");
+  for (const auto& [args, what] : std::vector<std::pair<std::string, std::string>>{
+           {"serve phantom:16 --port 70000", "--port"},
+           {"serve " + (dir / "missing.nii").string() + " --port 0", "missing.nii"},
+           {"serve phantom:16 --threads -1 --port 0", "--threads"}}) {
+    const test::RunResult r = test::run(args, dir);
+    EXPECT_EQ(r.status, 1) << args;
+    EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(what), std::string::npos) << r.err;
+  }
+}
+
+}  // namespace
+}  // namespace mipcast

@@ -1,0 +1,2 @@
+"use strict";
+document.getElementById("view").src = "/api/render?size=512x512&format=png";
