@@ -106,6 +106,10 @@ function change(patch, continuous = true) {
   view.elevation = round(Math.max(-90, Math.min(90, view.elevation)));
   view.zoom = Math.max(0.01, Math.min(100, view.zoom));
   changedAt = performance.now();
+  if (failedKey) {  // the error was about the previous view
+    failedKey = null;
+    setStatus('');
+  }
   clearTimeout(restTimer);
   if (continuous) {
     moving = true;
@@ -164,9 +168,11 @@ async function send(query, format, key) {
     failedKey = null;
     stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
     stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
-    stats.frames.push(now);
-    while (stats.frames.length && stats.frames[0] < now - 1000) stats.frames.shift();
-    if (stats.frames.length > 1) stats.fps = ((stats.frames.length - 1) * 1000) / (now - stats.frames[0]);
+    if (format === 'jpeg') {  // frames per second while moving, over the last second
+      stats.frames.push(now);
+      while (stats.frames[0] < now - 1000) stats.frames.shift();
+      if (stats.frames.length > 1) stats.fps = ((stats.frames.length - 1) * 1000) / (now - stats.frames[0]);
+    }
     stats.latencies.push(now - since);
     if (stats.latencies.length > 2000) stats.latencies.shift();
     setStatus('');
@@ -270,7 +276,7 @@ async function probe() {
     if (!res.ok) throw new Error((await res.text()).trim());
     const p = await res.json();
     const units = p.units ? ` ${p.units}` : '';
-    el.probe.textContent = `(${c}, ${r}) ${num(p.physical)}${units}${p.inside ? '' : ' (no sample)'}`;
+    el.probe.textContent = p.inside ? `(${c}, ${r}) ${num(p.physical)}${units}` : '';
     stats.probe = p;
   } catch (err) {
     el.probe.textContent = `probe: ${err.message || err}`;
