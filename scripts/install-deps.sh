@@ -19,6 +19,7 @@ PKGS=(
   libgtest-dev libgmock-dev libbenchmark-dev
   pybind11-dev python3-pybind11 python3-dev python3-numpy python3-pytest  # the Python module and its tests
   clang libclang-rt-14-dev libfuzzer-14-dev  # libFuzzer targets with ASan/UBSan
+  chromium fonts-liberation nodejs    # the viewer's browser test (tests/browser: headless Chromium, puppeteer-core)
 )
 if [ "${1:-}" = "--extras" ]; then
   PKGS+=(python3-vtk9 xvfb python3-matplotlib)
@@ -27,6 +28,8 @@ missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# Debian's nodejs comes without npm (NodeSource's includes it); the browser test's `npm ci` needs it.
+command -v npm >/dev/null || missing+=(npm)
 if [ ${#missing[@]} -eq 0 ]; then
   echo "install-deps: all ${#PKGS[@]} packages present"
   exit 0

@@ -33,3 +33,13 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
            COMMAND bash ${CMAKE_SOURCE_DIR}/tests/install_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
   set_tests_properties(Install.FindPackageBuildsTheExamples PROPERTIES TIMEOUT 600)
 endif()
+
+# The viewer page in headless Chromium against `mipcast serve` (tests/browser/run.sh: npm ci of puppeteer-core on
+# first run). Without node or Debian's chromium the script exits 77 and ctest reports the test as skipped.
+find_program(MIPCAST_NODE node)
+if(NOT MIPCAST_NODE OR NOT EXISTS /usr/bin/chromium)
+  message(STATUS "Browser.Viewer: will be skipped: node or /usr/bin/chromium not found (scripts/install-deps.sh)")
+endif()
+add_test(NAME Browser.Viewer COMMAND bash ${CMAKE_SOURCE_DIR}/tests/browser/run.sh)
+set_tests_properties(Browser.Viewer PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE
+  ENVIRONMENT "MIPCAST_EXE=$<TARGET_FILE:mipcast>;MIPCAST_BROWSER_OUT=${CMAKE_BINARY_DIR}/browser")
