@@ -1,7 +1,8 @@
 // mipcast viewer (docs/viewer.md): one page, plain ES2020, talking to `mipcast serve`'s API.
 // Rendering is coalesced: at most one render request is in flight; view changes meanwhile only update the
 // wanted view, and each reply triggers a request for the newest wanted view. A moving view is requested as
-// JPEG; once it has rested for REST_MS the lossless PNG of the same view is requested and shown.
+// JPEG; once it rests (the drag or slider is let go, or REST_MS without a change) the lossless PNG of the same
+// view is requested and shown.
 
 const REST_MS = 150;
 const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
@@ -10,14 +11,35 @@ const ROTATE_DEG_PER_PX = 0.4;
 const PROBE_MS = 80;
 
 const $ = (id) => document.getElementById(id);
+// DOM writes only when something changed (the controls are refreshed at every pointer move).
+const setText = (e, text) => e.textContent !== text && (e.textContent = text);
+const setValue = (input, v) => input.value !== String(v) && (input.value = v);
+const setPressed = (b, on) => b.getAttribute('aria-pressed') !== String(on) && b.setAttribute('aria-pressed', on);
 const el = {
-  view: $('view'), image: $('image'), status: $('status'), probe: $('probe'), overlay: $('overlay-tl'),
-windowNow: $('window-now'), viewNow: $('view-now'), presets: $('presets'),
-  slab: $('slab'), slabOffset: $('slab-offset'), perspective: $('perspective'), crop: $('crop'),
-  dlPng: $('dl-png'), dlNpy: $('dl-npy'), dlMovie: $('dl-movie'), movieFormat: $('movie-format'),
+  view: $('view'),
+  image: $('image'),
+  status: $('status'),
+  probe: $('probe'),
+  overlay: $('overlay-tl'),
+  windowNow: $('window-now'),
+  viewNow: $('view-now'),
+  presets: $('presets'),
+  slab: $('slab'),
+  slabOffset: $('slab-offset'),
+  perspective: $('perspective'),
+  crop: $('crop'),
+  dlPng: $('dl-png'),
+  dlNpy: $('dl-npy'),
+  dlMovie: $('dl-movie'),
+  movieFormat: $('movie-format'),
   movieFrames: $('movie-frames'),
 };
-const orientEls = {top: $('orient-top'), bottom: $('orient-bottom'), left: $('orient-left'), right: $('orient-right')};
+const orientEls = {
+  top: $('orient-top'),
+  bottom: $('orient-bottom'),
+  left: $('orient-left'),
+  right: $('orient-right')
+};
 
 // ---- geometry (docs/geometry.md) --------------------------------------------------------------------------
 
@@ -44,8 +66,10 @@ export function orientationLabels(azimuth, elevation) {
   const {r, u} = camera(azimuth, elevation);
   const neg = (v) => v.map((x) => -x);
   return {
-    top: orientationLabel(u), bottom: orientationLabel(neg(u)),
-    left: orientationLabel(neg(r)), right: orientationLabel(r),
+    top: orientationLabel(u),
+    bottom: orientationLabel(neg(u)),
+    left: orientationLabel(neg(r)),
+    right: orientationLabel(r),
   };
 }
 
@@ -66,20 +90,36 @@ function fitZoom(v) {
 let info = null;
 const clientId = Math.random().toString(36).slice(2, 10);
 const view = {
-  azimuth: 0, elevation: 0, zoom: 1, mode: 'mip', slab: 0, slabOffset: 0, crop: null, perspective: 0,
+  azimuth: 0,
+  elevation: 0,
+  zoom: 1,
+  mode: 'mip',
+  slab: 0,
+  slabOffset: 0,
+  crop: null,
+  perspective: 0,
   window: 'auto',  // 'auto' | {preset: NAME} | {center, width}
   size: null,      // [W, H], from the element's size
 };
-let homeZoom = 1;            // the first zoom: the volume's diagonal fits the view's shorter side
-let moving = false;          // the view changed less than REST_MS ago
+let homeZoom = 1;    // the first zoom: the volume's diagonal fits the view's shorter side
+let moving = false;  // the view changed less than REST_MS ago
 let restTimer = 0;
-let changedAt = 0;           // time of the last view change (for latency)
-let inFlight = null;         // the render request out, if any
-let active = 0;              // render fetches not yet finished (the test hook checks it never exceeds 1)
-let shown = null;            // what the image shows: {query, format, key, window, size, blob}
-let failedKey = null;        // a request that answered 400: not repeated until the view changes
-let lastWindow = null;       // [C, W] the server used for the image shown
-const stats = {requests: 0, maxInFlight: 0, sent: [], frames: [], latencies: [], renderMs: 0, encodeMs: 0, fps: 0};
+let changedAt = 0;      // time of the last view change (for latency)
+let inFlight = null;    // the render request out, if any
+let active = 0;         // render fetches not yet finished (the test hook checks it never exceeds 1)
+let shown = null;       // what the image shows: {query, format, key, window, size, blob}
+let failedKey = null;   // a request that answered 400: not repeated until the view changes
+let lastWindow = null;  // [C, W] the server used for the image shown
+const stats = {
+  requests: 0,
+  maxInFlight: 0,
+  sent: [],
+  frames: [],
+  latencies: [],
+  renderMs: 0,
+  encodeMs: 0,
+  fps: 0
+};
 
 const round = (x, d = 2) => Math.round(x * 10 ** d) / 10 ** d;
 const num = (x) => String(Number(x.toPrecision(6)));
@@ -93,8 +133,10 @@ export function viewQuery(v, {withSize = true} = {}) {
   if (v.slab > 0) q.push(`slab=${num(v.slab)}`, `slab-offset=${num(v.slabOffset)}`);
   if (v.crop) q.push(`crop=${v.crop.join(',')}`);
   if (v.perspective > 0) q.push(`perspective=${num(v.perspective)}`);
-  if (v.window.preset) q.push(`preset=${encodeURIComponent(v.window.preset)}`);
-  else if (v.window !== 'auto') q.push(`window=${num(v.window.center)},${num(v.window.width)}`);
+  if (v.window.preset)
+    q.push(`preset=${encodeURIComponent(v.window.preset)}`);
+  else if (v.window !== 'auto')
+    q.push(`window=${num(v.window.center)},${num(v.window.width)}`);
   return q.join('&');
 }
 
@@ -111,16 +153,17 @@ function change(patch, continuous = true) {
     setStatus('');
   }
   clearTimeout(restTimer);
-  if (continuous) {
-    moving = true;
-    restTimer = setTimeout(() => {
-      moving = false;
-      pump();
-    }, REST_MS);
-  } else {
-    moving = false;
-  }
+  moving = continuous;
+  if (continuous) restTimer = setTimeout(rest, REST_MS);
   updateControls();
+  pump();
+}
+
+// The view comes to rest: REST_MS after its last change, or at once when a drag or a slider is let go.
+function rest() {
+  clearTimeout(restTimer);
+  if (!moving) return;
+  moving = false;
   pump();
 }
 
@@ -137,12 +180,13 @@ function pump() {
 
 async function send(query, format, key) {
   const url = `/api/render?${query}&format=${format}${format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : ''}` +
-              `&client=${clientId}`;
+      `&client=${clientId}`;
   const t0 = performance.now(), since = changedAt;
   inFlight = {query, format, t0};
   stats.requests++;
   stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
-  const entry = {query, format, t: t0};  // + ms: until shown, net: until the body arrived
+  // t: sent, since: the view's last change; later net: ms until the body arrived, ms: until shown.
+  const entry = {query, format, t: t0, since};
   stats.sent.push(entry);
   if (stats.sent.length > 2000) stats.sent.shift();
   try {
@@ -166,8 +210,8 @@ async function send(query, format, key) {
     if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
     shown = {query, format, key, window: lastWindow, size: parseSize(res.headers.get('X-Image-Size')), blob};
     failedKey = null;
-    stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
-    stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
+    entry.renderMs = stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
+    entry.encodeMs = stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
     if (format === 'jpeg') {  // frames per second while moving, over the last second
       stats.frames.push(now);
       while (stats.frames[0] < now - 1000) stats.frames.shift();
@@ -197,7 +241,9 @@ function parseSize(s) {
   return m ? [Number(m[1]), Number(m[2])] : view.size;
 }
 
-function setStatus(text) { el.status.textContent = text; }
+function setStatus(text) {
+  el.status.textContent = text;
+}
 
 // ---- readouts ----------------------------------------------------------------------------------------------
 
@@ -213,31 +259,35 @@ function effectiveWindow() {
 function updateReadouts() {
   const w = shown && shown.window;
   const units = info.units ? ` ${info.units}` : '';
-  el.windowNow.textContent = w ? `C ${num(w[0])} W ${num(w[1])}${units}` : '';
-  el.overlay.textContent =
+  setText(el.windowNow, w ? `C ${num(w[0])} W ${num(w[1])}${units}` : '');
+  setText(
+      el.overlay,
       `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
-      `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${stats.fps.toFixed(1)} fps\n` +
-      `${shown.format} ${shown.size.join('×')}`;
+          `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
+              stats.fps.toFixed(1)} fps\n` +
+          `${shown.format} ${shown.size.join('×')}`);
 }
 
 function updateControls() {
   const labels = orientationLabels(view.azimuth, view.elevation);
-  for (const k in orientEls) orientEls[k].textContent = labels[k];
-  el.viewNow.textContent = `azimuth ${view.azimuth.toFixed(1)}° · elevation ${view.elevation.toFixed(1)}° · ` +
-                           `zoom ${num(round(view.zoom, 3))}`;
-  for (const b of document.querySelectorAll('#modes button')) b.setAttribute('aria-pressed', b.dataset.mode === view.mode);
+  for (const k in orientEls) setText(orientEls[k], labels[k]);
+  setText(
+      el.viewNow,
+      `azimuth ${view.azimuth.toFixed(1)}° · elevation ${view.elevation.toFixed(1)}° · ` +
+          `zoom ${num(round(view.zoom, 3))}`);
+  for (const b of document.querySelectorAll('#modes button')) setPressed(b, b.dataset.mode === view.mode);
   const wname = view.window === 'auto' ? 'auto' : view.window.preset || '';
-  for (const b of el.presets.querySelectorAll('button')) b.setAttribute('aria-pressed', b.dataset.window === wname);
-  el.slab.value = view.slab;
-  el.slabOffset.value = view.slabOffset;
-  el.perspective.value = view.perspective;
+  for (const b of el.presets.querySelectorAll('button')) setPressed(b, b.dataset.window === wname);
+  setValue(el.slab, view.slab);
+  setValue(el.slabOffset, view.slabOffset);
+  setValue(el.perspective, view.perspective);
   const box = view.crop || info.dims.flatMap((n) => [0, n - 1]);
-  el.crop.querySelectorAll('input').forEach((input, i) => (input.value = box[i]));
+  el.crop.querySelectorAll('input').forEach((input, i) => setValue(input, box[i]));
   updateCropOutputs();
-  $('slab-out').textContent = view.slab > 0 ? `${view.slab} mm` : 'off';
-  $('slab-offset-out').textContent = `${view.slabOffset} mm`;
+  setText($('slab-out'), view.slab > 0 ? `${view.slab} mm` : 'off');
+  setText($('slab-offset-out'), `${view.slabOffset} mm`);
   el.slabOffset.disabled = !(view.slab > 0);
-  $('perspective-out').textContent = view.perspective > 0 ? `${view.perspective}°` : 'off';
+  setText($('perspective-out'), view.perspective > 0 ? `${view.perspective}°` : 'off');
   updateLinks();
 }
 
@@ -310,7 +360,10 @@ el.view.addEventListener('pointermove', (ev) => {
   if (drag.kind === 'rotate') {
     // The volume follows the pointer: dragging right turns its front to the right (azimuth decreases),
     // dragging down tilts its top toward the viewer (looking more from above).
-    change({azimuth: drag.start.azimuth - dx * ROTATE_DEG_PER_PX, elevation: drag.start.elevation + dy * ROTATE_DEG_PER_PX});
+    change({
+      azimuth: drag.start.azimuth - dx * ROTATE_DEG_PER_PX,
+      elevation: drag.start.elevation + dy * ROTATE_DEG_PER_PX
+    });
   } else {
     // As in PACS viewers: right widens the window, down raises the centre (darker); both scale with the width.
     const [c0, w0] = drag.start.w;
@@ -319,8 +372,10 @@ el.view.addEventListener('pointermove', (ev) => {
   }
 });
 const endDrag = () => {
+  if (!drag) return;
   drag = null;
   el.view.classList.remove('dragging', 'windowing');
+  rest();
 };
 el.view.addEventListener('pointerup', endDrag);
 el.view.addEventListener('pointercancel', endDrag);
@@ -338,16 +393,21 @@ document.addEventListener('keydown', (ev) => {
   if (/^(INPUT|SELECT|TEXTAREA)$/.test(ev.target.tagName) || ev.ctrlKey || ev.metaKey || ev.altKey) return;
   const step = ev.shiftKey ? 1 : 5;
   const keys = {
-    ArrowLeft: {azimuth: view.azimuth + step}, ArrowRight: {azimuth: view.azimuth - step},
-    ArrowUp: {elevation: view.elevation - step}, ArrowDown: {elevation: view.elevation + step},
-    '+': {zoom: view.zoom * 1.1}, '=': {zoom: view.zoom * 1.1}, '-': {zoom: view.zoom / 1.1},
+    ArrowLeft: {azimuth: view.azimuth + step},
+    ArrowRight: {azimuth: view.azimuth - step},
+    ArrowUp: {elevation: view.elevation - step},
+    ArrowDown: {elevation: view.elevation + step},
+    '+': {zoom: view.zoom * 1.1},
+    '=': {zoom: view.zoom * 1.1},
+    '-': {zoom: view.zoom / 1.1},
   };
   if (!keys[ev.key]) return;
   ev.preventDefault();
   change(keys[ev.key]);
 });
 
-for (const b of document.querySelectorAll('#modes button')) b.addEventListener('click', () => change({mode: b.dataset.mode}, false));
+for (const b of document.querySelectorAll('#modes button'))
+  b.addEventListener('click', () => change({mode: b.dataset.mode}, false));
 for (const b of document.querySelectorAll('[data-view]')) {
   b.addEventListener('click', () => {
     const [azimuth, elevation] = b.dataset.view.split(',').map(Number);
@@ -359,11 +419,14 @@ $('reset').addEventListener('click', () => change({azimuth: 0, elevation: 0, zoo
 el.slab.addEventListener('input', () => change({slab: Number(el.slab.value)}));
 el.slabOffset.addEventListener('input', () => change({slabOffset: Number(el.slabOffset.value)}));
 el.perspective.addEventListener('input', () => change({perspective: Number(el.perspective.value)}));
+for (const slider of [el.slab, el.slabOffset, el.perspective]) slider.addEventListener('change', rest);
 el.movieFormat.addEventListener('change', updateLinks);
 el.movieFrames.addEventListener('input', updateLinks);
 $('crop-reset').addEventListener('click', () => change({crop: null}, false));
 
-function setWindow(w) { change({window: w}, false); }
+function setWindow(w) {
+  change({window: w}, false);
+}
 
 // ---- setup -------------------------------------------------------------------------------------------------
 
@@ -402,6 +465,7 @@ function buildControls() {
       input.dataset.side = side;
       input.setAttribute('aria-label', `crop ${names[a][0]} ${side === 'lo' ? 'first' : 'last'} voxel`);
       input.addEventListener('input', () => cropInput(input));
+      input.addEventListener('change', rest);
       box.append(input);
     }
     el.crop.append(box);
@@ -422,7 +486,7 @@ function cropInput(input) {
 function updateCropOutputs() {
   for (const box of el.crop.querySelectorAll('.axis')) {
     const [lo, hi] = box.querySelectorAll('input');
-    box.querySelector('output').textContent = `${lo.value} – ${hi.value}`;
+    setText(box.querySelector('output'), `${lo.value} – ${hi.value}`);
   }
 }
 
@@ -455,7 +519,7 @@ async function start() {
   $('input').textContent = info.input;
   document.title = `mipcast · ${info.input}`;
   $('dims').textContent = `${info.dims.join(' × ')} voxels · ${info.spacing.map((s) => num(s)).join(' × ')} mm · ` +
-                          `${info.type} · ${num(info.range[0])} … ${num(info.range[1])}${info.units ? ` ${info.units}` : ''}`;
+      `${info.type} · ${num(info.range[0])} … ${num(info.range[1])}${info.units ? ` ${info.units}` : ''}`;
   buildControls();
   new ResizeObserver(measure).observe(el.view);
   measure();
@@ -464,25 +528,61 @@ async function start() {
 // ---- the test hook -----------------------------------------------------------------------------------------
 
 window.mipcastViewer = {
-  get info() { return info; },
-  get view() { return structuredClone(view); },
-  get query() { return view.size ? viewQuery(view) : null; },
-  get shown() { return shown && {query: shown.query, format: shown.format, window: shown.window, size: shown.size}; },
-  get moving() { return moving; },
-  get inFlight() { return inFlight ? 1 : 0; },
-  get requests() { return stats.requests; },
-  get maxInFlight() { return stats.maxInFlight; },
-  get sent() { return stats.sent.slice(); },
-  get lastFormat() { return stats.sent.length ? stats.sent[stats.sent.length - 1].format : null; },
-  get formats() { return stats.sent.map((s) => s.format); },
-  get fps() { return stats.fps; },
-  get renderMs() { return stats.renderMs; },
-  get encodeMs() { return stats.encodeMs; },
-  get latencies() { return stats.latencies.slice(); },
-  get probe() { return stats.probe || null; },
-  get labels() { return Object.fromEntries(Object.entries(orientEls).map(([k, e]) => [k, e.textContent])); },
+  get info() {
+    return info;
+  },
+  get view() {
+    return structuredClone(view);
+  },
+  get query() {
+    return view.size ? viewQuery(view) : null;
+  },
+  get shown() {
+    return shown && {query: shown.query, format: shown.format, window: shown.window, size: shown.size};
+  },
+  get moving() {
+    return moving;
+  },
+  get inFlight() {
+    return inFlight ? 1 : 0;
+  },
+  get requests() {
+    return stats.requests;
+  },
+  get maxInFlight() {
+    return stats.maxInFlight;
+  },
+  get sent() {
+    return stats.sent.slice();
+  },
+  get lastFormat() {
+    return stats.sent.length ? stats.sent[stats.sent.length - 1].format : null;
+  },
+  get formats() {
+    return stats.sent.map((s) => s.format);
+  },
+  get fps() {
+    return stats.fps;
+  },
+  get renderMs() {
+    return stats.renderMs;
+  },
+  get encodeMs() {
+    return stats.encodeMs;
+  },
+  get latencies() {
+    return stats.latencies.slice();
+  },
+  get probe() {
+    return stats.probe || null;
+  },
+  get labels() {
+    return Object.fromEntries(Object.entries(orientEls).map(([k, e]) => [k, e.textContent]));
+  },
   // At rest: no movement, nothing in flight, and the image shows the wanted view losslessly.
-  get settled() { return !!shown && !moving && !inFlight && shown.format === 'png' && shown.query === viewQuery(view); },
+  get settled() {
+    return !!shown && !moving && !inFlight && shown.format === 'png' && shown.query === viewQuery(view);
+  },
   // The bytes of the image shown, base64.
   shownBytes: async () => {
     if (!shown) return null;
@@ -492,7 +592,9 @@ window.mipcastViewer = {
     return btoa(s);
   },
   setView: (patch, continuous = false) => change(patch, continuous),
-  viewQuery, orientationLabels, camera,
+  viewQuery,
+  orientationLabels,
+  camera,
 };
 
 start();
