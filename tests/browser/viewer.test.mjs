@@ -13,8 +13,12 @@ const exe = process.env.MIPCAST_EXE;
 const out = process.env.MIPCAST_BROWSER_OUT || process.cwd();
 const INPUT = 'phantom:96';
 let server, browser, page, base, origin;
-const external = [];                    // requests to anything but the server
-const net = {inFlight: 0, max: 0, renders: 0};  // /api/render requests as the network sees them
+const external = [];  // requests to anything but the server
+const net = {
+  inFlight: 0,
+  max: 0,
+  renders: 0
+};  // /api/render requests as the network sees them
 
 // ---- helpers -----------------------------------------------------------------------------------------------
 
@@ -42,7 +46,9 @@ async function get(url) {
   const res = await fetch(new URL(url, base));
   return {status: res.status, headers: res.headers, body: Buffer.from(await res.arrayBuffer())};
 }
-async function shownBytes() { return Buffer.from(await viewer('shownBytes()'), 'base64'); }
+async function shownBytes() {
+  return Buffer.from(await viewer('shownBytes()'), 'base64');
+}
 const params = (query) => Object.fromEntries(new URLSearchParams(query));
 
 // A .npy file (version 1, 2-D, little-endian 16-bit) as {h, w, at(c, r)}.
@@ -76,11 +82,15 @@ before(async () => {
   fs.mkdirSync(out, {recursive: true});
   ({proc: server, url: base} = await startServer());
   origin = new URL(base).origin;
-  const args = ['--disable-gpu', '--no-first-run', '--disable-background-networking', '--disable-component-update',
-                '--disable-sync', '--disable-quic', '--disable-extensions'];
+  const args = [
+    '--disable-gpu', '--no-first-run', '--disable-background-networking', '--disable-component-update',
+    '--disable-sync', '--disable-quic', '--disable-extensions'
+  ];
   if (process.getuid && process.getuid() === 0) args.push('--no-sandbox');
   browser = await puppeteer.launch({
-    executablePath: process.env.CHROMIUM || '/usr/bin/chromium', headless: true, args,
+    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+    headless: true,
+    args,
     userDataDir: fs.mkdtempSync(path.join(os.tmpdir(), 'mipcast-chromium-')),
   });
   page = await browser.newPage();
@@ -89,7 +99,8 @@ before(async () => {
   page.on('request', (req) => {
     const u = req.url();
     if (u.startsWith('data:') || u.startsWith('blob:')) return;
-    if (new URL(u).origin !== origin) external.push(u);
+    if (new URL(u).origin !== origin)
+      external.push(u);
     else if (new URL(u).pathname === '/api/render') {
       net.renders++;
       net.max = Math.max(net.max, ++net.inFlight);
@@ -154,9 +165,10 @@ describe('viewer', () => {
     await settle();
     const sent = (await viewer('sent')).slice(sent0);
     const view = await viewer('view');
-    console.log(`drag: ${moves} moves, ${during.length} requests while moving, ${sent.length} in all, ` +
-                `fps ${(await viewer('fps')).toFixed(1)}, request to image ms ` +
-                `${during.map((s) => `${Math.round(s.net)}/${Math.round(s.ms)}`).join(' ')}`);
+    console.log(
+        `drag: ${moves} moves, ${during.length} requests while moving, ${sent.length} in all, ` +
+        `fps ${(await viewer('fps')).toFixed(1)}, request to image ms ` +
+        `${during.map((s) => `${Math.round(s.net)}/${Math.round(s.ms)}`).join(' ')}`);
     assert.ok(view.azimuth > before.azimuth + 100, `azimuth turned: ${view.azimuth}`);
     assert.ok(sent.length >= 2 && sent.length <= moves / 3, `requests ${sent.length} for ${moves} moves`);
     assert.equal(await viewer('maxInFlight'), 1, 'page: at most one render in flight');
@@ -280,17 +292,23 @@ describe('viewer', () => {
   it('orientation labels match the camera at the axis views', async () => {
     // Hand-derived from docs/geometry.md: [azimuth, elevation, top, bottom, left, right].
     const table = [
-      [0, 0, 'S', 'I', 'R', 'L'],      // anterior: patient left on the image right
-      [90, 0, 'S', 'I', 'A', 'P'],     // from the patient's left
-      [180, 0, 'S', 'I', 'L', 'R'],    // posterior
-      [270, 0, 'S', 'I', 'P', 'A'],    // from the patient's right
-      [0, 90, 'P', 'A', 'R', 'L'],     // from the head
-      [0, -90, 'A', 'P', 'R', 'L'],    // from the feet (radiological axial)
-      [45, 0, 'S', 'I', 'RA', 'LP'],   // oblique: two letters
+      [0, 0, 'S', 'I', 'R', 'L'],     // anterior: patient left on the image right
+      [90, 0, 'S', 'I', 'A', 'P'],    // from the patient's left
+      [180, 0, 'S', 'I', 'L', 'R'],   // posterior
+      [270, 0, 'S', 'I', 'P', 'A'],   // from the patient's right
+      [0, 90, 'P', 'A', 'R', 'L'],    // from the head
+      [0, -90, 'A', 'P', 'R', 'L'],   // from the feet (radiological axial)
+      [45, 0, 'S', 'I', 'RA', 'LP'],  // oblique: two letters
       [0, 30, 'SP', 'IA', 'R', 'L'],
     ];
-    const half = {L: [48, 95, 0, 95, 0, 95], R: [0, 47, 0, 95, 0, 95], P: [0, 95, 48, 95, 0, 95],
-                  A: [0, 95, 0, 47, 0, 95], S: [0, 95, 0, 95, 48, 95], I: [0, 95, 0, 95, 0, 47]};
+    const half = {
+      L: [48, 95, 0, 95, 0, 95],
+      R: [0, 47, 0, 95, 0, 95],
+      P: [0, 95, 48, 95, 0, 95],
+      A: [0, 95, 0, 47, 0, 95],
+      S: [0, 95, 0, 95, 48, 95],
+      I: [0, 95, 0, 95, 0, 47]
+    };
     for (const [azimuth, elevation, top, bottom, left, right] of table) {
       await page.evaluate((a, e) => window.mipcastViewer.setView({azimuth: a, elevation: e}), azimuth, elevation);
       await settle();
@@ -338,8 +356,8 @@ describe('viewer', () => {
     const box = await viewBox();
     await page.mouse.move(box.cx + 3, box.cy + 5);
     await page.mouse.move(box.cx + 4, box.cy + 5);
-    await page.waitForFunction(() => /-?\d/.test(document.getElementById('probe').textContent) &&
-                                     window.mipcastViewer.probe);
+    await page.waitForFunction(
+        () => /-?\d/.test(document.getElementById('probe').textContent) && window.mipcastViewer.probe);
     const text = await page.$eval('#probe', (e) => e.textContent);
     const probe = await viewer('probe');
     assert.match(text, new RegExp(`${probe.physical}`));
