@@ -264,7 +264,7 @@ function updateReadouts() {
       el.overlay,
       `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
           `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
-              stats.fps.toFixed(1)} fps\n` +
+              stats.fps ? stats.fps.toFixed(1) : '–'} fps\n` +
           `${shown.format} ${shown.size.join('×')}`);
 }
 
