@@ -209,6 +209,10 @@ async function send(query, format, key) {
     const win = (res.headers.get('X-Window') || '').split(',').map(Number);
     if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
     shown = {query, format, key, window: lastWindow, size: parseSize(res.headers.get('X-Image-Size')), blob};
+    if (stats.probe && stats.probe.query !== query) {  // the readout was about another image
+      stats.probe = null;
+      el.probe.textContent = '';
+    }
     failedKey = null;
     entry.renderMs = stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
     entry.encodeMs = stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
@@ -319,20 +323,21 @@ async function probe() {
   const [w, h] = shown.size;
   const c = Math.floor(probeAt[0] * w), r = Math.floor(probeAt[1] * h);
   if (c < 0 || r < 0 || c >= w || r >= h) return;
-  const asked = probeAt;
+  const asked = probeAt, query = shown.query;
   probing = true;
   try {
-    const res = await fetch(`/api/probe?${shown.query}&c=${c}&r=${r}`, {cache: 'no-store'});
+    const res = await fetch(`/api/probe?${query}&c=${c}&r=${r}`, {cache: 'no-store'});
     if (!res.ok) throw new Error((await res.text()).trim());
     const p = await res.json();
+    if (shown.query !== query) return;  // the image changed meanwhile: probed again below
     const units = p.units ? ` ${p.units}` : '';
     el.probe.textContent = p.inside ? `(${c}, ${r}) ${num(p.physical)}${units}` : '';
-    stats.probe = p;
+    stats.probe = {...p, c, r, query};
   } catch (err) {
     el.probe.textContent = `probe: ${err.message || err}`;
   } finally {
     probing = false;
-    if (probeAt !== asked) probe();
+    if (probeAt !== asked || shown.query !== query) probe();
   }
 }
 
