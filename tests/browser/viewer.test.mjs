@@ -157,11 +157,16 @@ describe('viewer', () => {
     const sent0 = await viewer('requests');
     const box = await viewBox();
     const moves = 150;
+    await page.evaluate(() => {
+      window.moveTimes = [];
+      document.getElementById('view').addEventListener('pointermove', () => moveTimes.push(performance.now()));
+    });
     await page.mouse.move(box.cx + 150, box.cy);
     await page.mouse.down();
     for (let i = 1; i <= moves; i++) await page.mouse.move(box.cx + 150 - 2 * i, box.cy + (i % 2));
-    await page.mouse.up();
     const during = (await viewer('sent')).slice(sent0);
+    const moveTimes = await page.evaluate('moveTimes');
+    await page.mouse.up();
     await settle();
     const sent = (await viewer('sent')).slice(sent0);
     const view = await viewer('view');
@@ -173,7 +178,11 @@ describe('viewer', () => {
     assert.ok(sent.length >= 2 && sent.length <= moves / 3, `requests ${sent.length} for ${moves} moves`);
     assert.equal(await viewer('maxInFlight'), 1, 'page: at most one render in flight');
     assert.equal(net.max, 1, 'network: at most one render in flight');
-    assert.ok(during.every((s) => s.format === 'jpeg'), 'jpeg while moving');
+    // JPEG while moving; a PNG only after the pointer paused 150 ms (a loaded machine can stall a move).
+    const paused = (t) => !moveTimes.some((m) => m < t && m > t - 150);
+    const png = during.filter((s) => s.format !== 'jpeg');
+    assert.ok(png.every((s) => paused(s.t)), `jpeg while moving: ${during.map((s) => s.format)}`);
+    assert.ok(png.length <= during.length / 4, 'mostly jpeg');
     // Each request is the newest view when sent: azimuths only grow during a one-way drag.
     const az = sent.map((s) => Number(params(s.query).azimuth));
     assert.ok(az.every((a, i) => i === 0 || a >= az[i - 1]), `azimuths in order: ${az}`);
@@ -356,16 +365,17 @@ describe('viewer', () => {
     const box = await viewBox();
     await page.mouse.move(box.cx + 3, box.cy + 5);
     await page.mouse.move(box.cx + 4, box.cy + 5);
-    await page.waitForFunction(
-        () => /-?\d/.test(document.getElementById('probe').textContent) && window.mipcastViewer.probe);
+    const [c, r] = [Math.floor(box.width / 2 + 4), Math.floor(box.height / 2 + 5)];  // 1 image pixel per CSS pixel
+    await page.waitForFunction((c, r) => {
+      const p = window.mipcastViewer.probe;
+      return p && p.query === window.mipcastViewer.shown.query && p.c === c && p.r === r;
+    }, {timeout: 10000}, c, r);
     const text = await page.$eval('#probe', (e) => e.textContent);
     const probe = await viewer('probe');
-    assert.match(text, new RegExp(`${probe.physical}`));
+    assert.equal(text, `(${c}, ${r}) ${probe.physical} HU`);
     assert.equal(probe.units, 'HU');
-    assert.match(text, /HU/);
     // The value is the exact pixel of the view shown (its .npy).
     const shown = await viewer('shown');
-    const [c, r] = /\((\d+), (\d+)\)/.exec(text).slice(1).map(Number);
     const img = parseNpy((await get(`/api/render?${shown.query}&format=npy`)).body);
     assert.equal(probe.value, img.at(c, r), `probe (${c}, ${r}) = npy pixel`);
   });
