@@ -102,7 +102,7 @@ const view = {
   size: null,      // [W, H], from the element's size
 };
 let homeZoom = 1;    // the first zoom: the volume's diagonal fits the view's shorter side
-let moving = false;  // the view changed less than REST_MS ago
+let moving = false;  // a movement is going on (see rest())
 let restTimer = 0;
 let changedAt = 0;      // time of the last view change (for latency)
 let inFlight = null;    // the render request out, if any
@@ -126,9 +126,9 @@ const num = (x) => String(Number(x.toPrecision(6)));
 const wrap360 = (a) => round(((a % 360) + 360) % 360);
 
 // The query of a view, in a fixed order: the key by which requests and images are compared.
-export function viewQuery(v, {withSize = true} = {}) {
+export function viewQuery(v) {
   const q = [`azimuth=${num(v.azimuth)}`, `elevation=${num(v.elevation)}`];
-  if (withSize && v.size) q.push(`size=${v.size[0]}x${v.size[1]}`);
+  if (v.size) q.push(`size=${v.size[0]}x${v.size[1]}`);
   q.push(`zoom=${num(v.zoom)}`, `mode=${v.mode}`);
   if (v.slab > 0) q.push(`slab=${num(v.slab)}`, `slab-offset=${num(v.slabOffset)}`);
   if (v.crop) q.push(`crop=${v.crop.join(',')}`);
