@@ -248,10 +248,11 @@ class Server {
     const auto img = render_image(view, view_key(q), q.get_param_value("client"), render_ms);
     const auto t0 = std::chrono::steady_clock::now();
     std::string body;
-    const Window w = display_window(r, *img, renderer_->info(), false);
+    Window w;
     if (format == "npy") {
       body = encode_npy(*img);
     } else {
+      w = display_window(r, *img, renderer_->info(), false);
       const std::vector<uint8_t> gray = window_image(*img, w);
       body = format == "png" ? encode_png(img->width, img->height, gray)
                              : encode_jpeg(img->width, img->height, gray, quality);
@@ -262,7 +263,7 @@ class Server {
     ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
     res.set_header("X-Render-Ms", ms1.str());
     res.set_header("X-Encode-Ms", ms2.str());
-    res.set_header("X-Window", win.str());
+    if (format != "npy") res.set_header("X-Window", win.str());
     res.set_header("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
     res.set_header("Access-Control-Expose-Headers", "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size");
     res.set_header("Cache-Control", "no-store");

@@ -115,12 +115,22 @@ void default_window(const Image& img, double& center, double& width) {
 
 std::vector<uint8_t> window_image(const Image& img, const Window& w) {
   std::vector<uint8_t> out(img.raw.size());
+  if (img.raw.empty()) return out;
   const double lo = w.lo();
-  for (size_t i = 0; i < img.raw.size(); ++i) {
-    const double v = img.map.physical(int32_t(img.raw[i]) - img.bias());
+  const auto gray = [&](uint16_t raw) {
+    const double v = img.map.physical(int32_t(raw) - img.bias());
     const double t = (v - lo) / w.width * 255.0;
-    out[i] = uint8_t(std::clamp(std::lround(t), 0L, 255L));
+    return uint8_t(std::clamp(std::lround(t), 0L, 255L));
+  };
+  // One evaluation per raw value present (a table over the image's range), then a lookup per pixel.
+  const auto [mn, mx] = std::minmax_element(img.raw.begin(), img.raw.end());
+  std::vector<uint8_t> table(size_t(*mx - *mn) + 1);
+  if (table.size() >= img.raw.size()) {
+    for (size_t i = 0; i < img.raw.size(); ++i) out[i] = gray(img.raw[i]);
+    return out;
   }
+  for (size_t v = 0; v < table.size(); ++v) table[v] = gray(uint16_t(*mn + v));
+  for (size_t i = 0; i < img.raw.size(); ++i) out[i] = table[img.raw[i] - *mn];
   return out;
 }
 
