@@ -1,8 +1,11 @@
 // mipcast serve: the API answers what `mipcast render` writes, errors name the parameter, nothing but the page
 // and the API is served, and a newer request of a client cancels its older render.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -47,12 +50,18 @@ class Served {
     host_ = url_.substr(7, colon - 7);
     port_ = std::stoi(url_.substr(colon + 1));
   }
-  ~Served() {
-    if (pid_ > 0) {
-      kill(pid_, SIGTERM);
-      waitpid(pid_, nullptr, 0);
-    }
+  ~Served() { stop(); }
+  /// SIGTERM; the exit status.
+  int stop() {
+    if (pid_ <= 0) return -1;
+    kill(pid_, SIGTERM);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   }
+  int port() const { return port_; }
+  pid_t pid() const { return pid_; }
   httplib::Client client() const {
     httplib::Client c(host_, port_);
     c.set_read_timeout(120, 0);
@@ -147,6 +156,7 @@ TEST(Serve, BadRequestsGetOneLineNamingTheParameter) {
   const std::vector<std::pair<std::string, std::string>> bad = {
       {"/api/render?zoom=-1", "zoom:"},
       {"/api/render?size=0x10", "size:"},
+      {"/api/render?size=5000x100", "size: at most 4096x4096"},
       {"/api/render?azimuth=abc", "azimuth:"},
       {"/api/render?mode=max", "mode:"},
       {"/api/render?format=tiff", "format:"},
@@ -201,6 +211,86 @@ TEST(Serve, MovieOfTheRotation) {
   ASSERT_EQ(gif->status, 200) << gif->body;
   EXPECT_EQ(gif->body.substr(0, 6), "GIF89a");
   EXPECT_NE(gif->get_header_value("Content-Disposition").find("mipcast-rotation.gif"), std::string::npos);
+}
+
+/// Sends raw bytes on a new connection and returns what comes back before the server closes it (or 2 s pass).
+std::string raw_exchange(int port, const std::string& bytes, bool wait_reply = true) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(uint16_t(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    close(fd);
+    return "connect failed";
+  }
+  (void)!write(fd, bytes.data(), bytes.size());
+  std::string got;
+  if (wait_reply) {
+    timeval tv{2, 0};
+    setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    char buf[4096];
+    for (ssize_t n; got.find("\r\n\r\n") == std::string::npos && (n = read(fd, buf, sizeof buf)) > 0;)
+      got.append(buf, size_t(n));
+  }
+  close(fd);
+  return got;
+}
+
+TEST(Serve, MalformedRequestsAndVanishingClientsCostNothing) {
+  Served s("phantom:96 --engine superscalar");
+  for (const std::string& junk :
+       {std::string("GARBAGE\r\n\r\n"), std::string("GET /api/render?size=8x8 HTTP/9.9\r\n\r\n"),
+        std::string("GET ") + std::string(20000, 'a') + " HTTP/1.1\r\n\r\n", std::string("\0\1\2\3\r\n\r\n", 8),
+        std::string("GET /api/render?size=8x8%zz HTTP/1.1\r\nHost: x\r\n\r\n"),
+        std::string("POST /api/render HTTP/1.1\r\nContent-Length: 999999999\r\n\r\nxx")}) {
+    const std::string reply = raw_exchange(s.port(), junk);
+    if (!reply.empty()) {
+      EXPECT_EQ(reply.find("HTTP/1.1 200"), std::string::npos) << junk.substr(0, 60) << ": " << reply;
+    }
+  }
+  // Clients that ask for a long render and go away.
+  for (int i = 0; i < 3; ++i)
+    raw_exchange(s.port(), "GET /api/render?size=1200x1200&zoom=3&format=npy HTTP/1.1\r\nHost: x\r\n\r\n", false);
+  auto c = s.client();
+  const auto ok = c.Get("/api/render?size=16x16");
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+  EXPECT_EQ(s.stop(), 0);  // and a clean stop
+}
+
+TEST(Serve, RapidRequestsOfOneClientRenderOnlyTheNewest) {
+  Served s("phantom:128 --engine superscalar");
+  std::vector<std::future<httplib::Result>> replies;
+  for (int i = 0; i < 10; ++i) {
+    replies.push_back(std::async(std::launch::async, [&, i] {
+      auto c = s.client();
+      return c.Get("/api/render?size=1500x1500&zoom=2&client=drag&azimuth=" + std::to_string(i * 5));
+    }));
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  int done = 0, superseded = 0;
+  for (auto& f : replies) {
+    const auto r = f.get();
+    ASSERT_TRUE(r);
+    if (r->status == 200) ++done;
+    if (r->status == 409) ++superseded;
+  }
+  EXPECT_EQ(done + superseded, 10);
+  EXPECT_GE(superseded, 5) << done << " renders completed";
+  EXPECT_GE(done, 1);
+}
+
+TEST(Serve, StopsOnSignalsLeavingNothingBehind) {
+  Served s("phantom:48");
+  auto c = s.client();
+  ASSERT_TRUE(c.Get("/api/movie?size=32x32&frames=4&format=webm"));
+  const std::string prefix = "mipcast-serve-" + std::to_string(s.pid());
+  EXPECT_EQ(s.stop(), 0);
+  for (const auto& e : fs::directory_iterator(fs::temp_directory_path()))
+    EXPECT_EQ(e.path().filename().string().rfind(prefix, 0), std::string::npos) << e.path();
+  for (const auto& e : fs::directory_iterator(s.dir()))
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
 }
 
 TEST(Serve, BadOptionsAndInputsExitWithOneLine) {

@@ -2,12 +2,15 @@
 // as HTTP replies; the page keeps one request in flight, and a newer request from the same page cancels the
 // older render, so a fast drag never queues stale frames.
 #include <httplib.h>
+#include <pthread.h>
+#include <signal.h>
 #include <turbojpeg.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -18,12 +21,14 @@
 #include <mutex>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include "commands.hpp"
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/movie.hpp"
 #include "mipcast/window.hpp"
+#include "progress.hpp"
 #include "src/cli/web_assets.hpp"
 
 namespace mipcast::cli {
@@ -127,6 +132,39 @@ std::string encode_jpeg(int width, int height, const std::vector<uint8_t>& gray,
   return out;
 }
 
+/// At most kWorkers connections are served at once and kPending more wait for a worker; when that many are
+/// taken, the accept loop waits, and further clients wait in the kernel's listen backlog.
+constexpr size_t kWorkers = 8, kPending = 24;
+/// The largest image side served (a render runs to its end even when its client has gone).
+constexpr int kMaxSide = 4096;
+
+class BoundedQueue : public httplib::TaskQueue {
+ public:
+  BoundedQueue() : pool_(kWorkers) {}
+  void enqueue(std::function<void()> fn) override {
+    {
+      std::unique_lock lock(mu_);
+      room_.wait(lock, [&] { return taken_ < kWorkers + kPending; });
+      ++taken_;
+    }
+    pool_.enqueue([this, fn = std::move(fn)] {
+      fn();
+      {
+        const std::lock_guard lock(mu_);
+        --taken_;
+      }
+      room_.notify_one();
+    });
+  }
+  void shutdown() override { pool_.shutdown(); }
+
+ private:
+  httplib::ThreadPool pool_;
+  std::mutex mu_;
+  std::condition_variable room_;
+  size_t taken_ = 0;
+};
+
 class Server {
  public:
   Server(std::unique_ptr<Renderer> renderer, const std::string& input, const RenderOptions& base)
@@ -190,11 +228,14 @@ class Server {
     return o.str();
   }
 
-  /// The view of a request, checked as the render command checks it.
+  /// The view of a request, checked as the render command checks it, and at most kMaxSide pixels a side.
   View view_of(const RenderOptions& r) const {
     const ViewParams p = view_params(r, true);
     check_crop(p, renderer_->info());
-    return renderer_->view(p);
+    const View v = renderer_->view(p);
+    if (v.width() > kMaxSide || v.height() > kMaxSide)
+      throw Error("size: at most " + std::to_string(kMaxSide) + "x" + std::to_string(kMaxSide) + " in the viewer");
+    return v;
   }
 
   /// Renders for `client` (cancelling that client's previous render still running) and keeps the image for
@@ -311,9 +352,16 @@ class Server {
     RenderOptions fr = r;
     fr.azimuth = 0;
     view_of(fr);  // the view's errors before any work
-    const auto dir = std::filesystem::temp_directory_path() / ("mipcast-serve-" + std::to_string(::getpid()));
-    std::filesystem::create_directories(dir);
-    const std::string path = (dir / ("movie-" + std::to_string(counter_++) + "." + format)).string();
+    // Written (atomically, like every output) into the system's temporary directory and removed once read; a
+    // stop by signal removes a movie being written (install_output_cleanup).
+    const std::string path =
+        (std::filesystem::temp_directory_path() /
+         ("mipcast-serve-" + std::to_string(::getpid()) + "-" + std::to_string(counter_++) + "." + format))
+            .string();
+    struct Remove {
+      std::string p;
+      ~Remove() { std::filesystem::remove(p); }
+    } remove{path};
     {
       MovieWriter writer;
       std::optional<Window> w;
@@ -328,7 +376,6 @@ class Server {
     }
     std::ifstream in(path, std::ios::binary);
     std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    std::filesystem::remove(path);
     res.set_header("Content-Disposition", "attachment; filename=\"mipcast-rotation." + format + "\"");
     const char* type = mf == MovieFormat::Mp4    ? "video/mp4"
                        : mf == MovieFormat::WebM ? "video/webm"
@@ -350,21 +397,52 @@ class Server {
 
 int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port) {
   if (port < 0 || port > 65535) throw Error("--port: must be in 0..65535");
+  // SIGINT and SIGTERM are blocked in every thread (so before any is started) and taken by one that waits for
+  // them: before the server listens it ends the process, then it stops the listener cleanly (requests being
+  // answered finish first, and nothing is left behind).
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  httplib::Server svr;
+  std::atomic<bool> listening{false}, done{false};
+  std::thread stopper([&] {
+    int sig = 0;
+    sigwait(&stop_signals, &sig);
+    if (done) return;
+    if (!listening) std::_Exit(128 + sig);
+    while (!svr.is_running() && !done) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    svr.stop();
+  });
+  struct Join {
+    std::thread& t;
+    std::atomic<bool>& done;
+    ~Join() {
+      done = true;
+      pthread_kill(t.native_handle(), SIGTERM);  // wakes the waiting thread if the server stopped otherwise
+      t.join();
+    }
+  } join{stopper, done};
+
   const RendererOptions eo = engine_options(r);
   Loaded l = load(in);
   auto renderer = make_renderer(std::move(l.volume), eo);
   Server server(std::move(renderer), in.inputs.front(), r);
-  httplib::Server svr;
   server.routes(svr);
+  svr.new_task_queue = [] { return new BoundedQueue; };
   svr.set_payload_max_length(1 << 16);
   svr.set_read_timeout(10, 0);
+  svr.set_keep_alive_timeout(5);
   const int bound = port == 0 ? svr.bind_to_any_port(bind) : (svr.bind_to_port(bind, port) ? port : -1);
   if (bound < 0) throw Error("--port: cannot listen on " + bind + ":" + std::to_string(port));
   if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
     std::cerr << "mipcast: warning: serving on " << bind << ": the volume can be viewed from the network\n";
   std::cout << "mipcast serve: http://" << (bind.find(':') != std::string::npos ? "[" + bind + "]" : bind) << ":"
             << bound << "/" << std::endl;
-  if (!svr.listen_after_bind()) throw Error("serve: the server stopped");
+  listening = true;
+  svr.listen_after_bind();
+  chatter() << "mipcast serve: stopped\n";
   return 0;
 }
 
