@@ -1,11 +1,13 @@
 #include "fuzz/fuzz_input.hpp"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "src/cli/cli.hpp"
+#include "src/cli/commands.hpp"
 #include "src/render/engine.hpp"
 
 namespace fs = std::filesystem;
@@ -56,12 +58,15 @@ const char* kind_name(Kind k) {
       return "raw";
     case Kind::Cli:
       return "cli";
+    case Kind::Request:
+      return "request";
   }
   return "?";
 }
 
 std::vector<Kind> all_kinds() {
-  return {Kind::Dicom, Kind::DicomSeries, Kind::Nifti, Kind::Nrrd, Kind::MetaImage, Kind::Raw, Kind::Cli};
+  return {Kind::Dicom,     Kind::DicomSeries, Kind::Nifti, Kind::Nrrd,
+          Kind::MetaImage, Kind::Raw,         Kind::Cli,   Kind::Request};
 }
 
 Kind parse_kind(const std::string& name) {
@@ -160,7 +165,8 @@ Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
       break;
     }
     case Kind::Cli:
-      throw Error("fuzz: the cli target has no files");
+    case Kind::Request:
+      throw Error("fuzz: the cli and request targets have no files");
   }
   return c;
 }
@@ -229,6 +235,15 @@ void run_cli(const uint8_t* data, size_t size) {
     cli::check_options(inv);
   } catch (const Error&) {
   }
+}
+
+void run_request(const uint8_t* data, size_t size) {
+  if (size > 4096) return;
+  std::string body;
+  const int status = cli::answer_request(std::string(reinterpret_cast<const char*>(data), size), body);
+  if (status == 0 || status == 200 || status == 404) return;
+  if (status != 400 && status != 409 && status != 503) __builtin_trap();
+  if (body.empty() || body.back() != '\n' || std::count(body.begin(), body.end(), '\n') != 1) __builtin_trap();
 }
 
 }  // namespace mipcast::fuzz

@@ -10,7 +10,7 @@
 
 namespace mipcast::fuzz {
 
-enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Cli };
+enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Cli, Request };
 
 const char* kind_name(Kind k);
 std::vector<Kind> all_kinds();
@@ -54,5 +54,8 @@ void run_load(Kind k, const uint8_t* data, size_t size, const std::filesystem::p
 std::vector<std::string> split_args(const uint8_t* data, size_t size);
 /// Parses NUL-separated arguments with the mipcast command line and checks the option values (no IO).
 void run_cli(const uint8_t* data, size_t size);
+/// Answers the bytes as the target of a GET to mipcast serve (e.g. "/api/render?size=8x8&mode=aip"); traps on a
+/// status other than 200, 400, 404, 409 and 503, or an error reply that is not one line.
+void run_request(const uint8_t* data, size_t size);
 
 }  // namespace mipcast::fuzz

@@ -29,6 +29,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using mipcast::fuzz::Kind;
   if (MIPCAST_FUZZ_KIND == Kind::Cli)
     mipcast::fuzz::run_cli(data, size);
+  else if (MIPCAST_FUZZ_KIND == Kind::Request)
+    mipcast::fuzz::run_request(data, size);
   else
     mipcast::fuzz::run_load(MIPCAST_FUZZ_KIND, data, size, work_dir);
   return 0;

@@ -81,6 +81,11 @@ int write_seeds(const fs::path& out) {
            {"rotate", "phantom:16", "--frames", "3", "--fps", "30", "-o", "turn.mp4", "--quiet"},
            {"render", "dir", "--series", "1.2.3", "--pixel-size", "0.5", "-o", "x.png"}})
     seeds[Kind::Cli].push_back(join_args(args));
+  for (const char* target :
+       {"/api/render?azimuth=30&elevation=20&size=16x12&format=png", "/api/render?mode=aip&slab=4&format=npy",
+        "/api/render?crop=1,8,0,9,2,6&preset=bone&format=jpeg&quality=50&client=a", "/api/probe?c=3&r=4&zoom=2",
+        "/api/movie?frames=3&format=gif&size=8x8", "/api/info", "/api/render?perspective=40&distance=30&window=0,100"})
+    seeds[Kind::Request].emplace_back(target);
 
   int n = 0;
   for (const auto& [kind, list] : seeds) {

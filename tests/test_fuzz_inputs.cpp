@@ -40,6 +40,11 @@ TEST(FuzzInputs, EverySeedIsValid) {
       SCOPED_TRACE(s.string());
       const std::string bytes = test::slurp(s);
       const auto* data = reinterpret_cast<const uint8_t*>(bytes.data());
+      if (k == fuzz::Kind::Request) {
+        std::string body;
+        EXPECT_EQ(cli::answer_request(bytes, body), 200) << body;
+        continue;
+      }
       if (k == fuzz::Kind::Cli) {
         const std::vector<std::string> args = fuzz::split_args(data, bytes.size());
         std::vector<const char*> argv;
@@ -79,6 +84,8 @@ TEST(FuzzInputs, CrashRegressionsStayFixed) {
       const auto* data = reinterpret_cast<const uint8_t*>(bytes.data());
       if (k == fuzz::Kind::Cli)
         fuzz::run_cli(data, bytes.size());
+      else if (k == fuzz::Kind::Request)
+        fuzz::run_request(data, bytes.size());
       else
         fuzz::run_load(k, data, bytes.size(), dir / "case");
       ++n;

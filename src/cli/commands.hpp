@@ -64,6 +64,9 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
 int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port);
+/// The server's answer to one GET target ("/api/render?size=8x8"), without a socket, over a small phantom (for the
+/// fuzzer): the HTTP status (0: not tried, too slow), and the reply's body.
+int answer_request(const std::string& target, std::string& body);
 
 // Shared by the commands (throw Error naming the option).
 void check_frames(int frames, int max);

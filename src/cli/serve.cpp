@@ -170,21 +170,29 @@ class Server {
   Server(std::unique_ptr<Renderer> renderer, const std::string& input, const RenderOptions& base)
       : renderer_(std::move(renderer)), input_(input), base_(base) {}
 
+  /// Answers a GET of one API path (the routes' handlers, also used without a socket by answer_request).
+  bool answer(const std::string& path, const httplib::Request& q, httplib::Response& res) {
+    if (path == "/api/info")
+      res.set_content(info_json(), "application/json");
+    else if (path == "/api/render")
+      guarded(res, [&] { render(q, res); });
+    else if (path == "/api/probe")
+      guarded(res, [&] { probe(q, res); });
+    else if (path == "/api/movie")
+      guarded(res, [&] { movie(q, res); });
+    else
+      return false;
+    return true;
+  }
+
   void routes(httplib::Server& svr) {
     for (const WebAsset& a : web_assets())
       svr.Get(a.path, [a](const httplib::Request&, httplib::Response& res) {
         res.set_content(std::string(a.data, a.size), a.type);
         res.set_header("Cache-Control", "no-cache");
       });
-    svr.Get("/api/info", [this](const httplib::Request&, httplib::Response& res) {
-      res.set_content(info_json(), "application/json");
-    });
-    svr.Get("/api/render",
-            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { render(q, res); }); });
-    svr.Get("/api/probe",
-            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { probe(q, res); }); });
-    svr.Get("/api/movie",
-            [this](const httplib::Request& q, httplib::Response& res) { guarded(res, [&] { movie(q, res); }); });
+    for (const char* path : {"/api/info", "/api/render", "/api/probe", "/api/movie"})
+      svr.Get(path, [this, path](const httplib::Request& q, httplib::Response& res) { answer(path, q, res); });
   }
 
  private:
@@ -394,6 +402,21 @@ class Server {
 };
 
 }  // namespace
+
+int answer_request(const std::string& target, std::string& body) {
+  static Server server(
+      std::make_unique<Renderer>(make_phantom({12, 10, 8}), RendererOptions{EngineLevel::Parallel, 4, 2}),
+      "phantom:12x10x8", RenderOptions{});
+  httplib::Request q;
+  httplib::Response res;
+  const size_t mark = target.find('?');
+  const std::string path = target.substr(0, mark);
+  if (mark != std::string::npos) httplib::detail::parse_query_text(target.substr(mark + 1), q.params);
+  if (path == "/api/movie" && q.has_param("frames") && q.get_param_value("frames").size() > 1) return 0;  // slow
+  if (!server.answer(path, q, res)) return 404;
+  body = res.body;
+  return res.status == -1 ? 200 : res.status;
+}
 
 int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port) {
   if (port < 0 || port > 65535) throw Error("--port: must be in 0..65535");
