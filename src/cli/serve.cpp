@@ -60,6 +60,8 @@ std::string client_message(const Error& e) {
       m.erase(at, 2);
     else
       at += 2;
+  for (char& ch : m)  // a value echoed in the message stays on one line
+    if (uint8_t(ch) < 0x20 || ch == 0x7f) ch = '?';
   return m;
 }
 
