@@ -11,8 +11,8 @@
 
 namespace mipcast {
 
-/// 8-bit gray PNG of width * height values, row 0 at the top; `level` is zlib's compression level (6: libpng's
-/// default; 3 writes MIP frames about twice as fast, 15-20% larger).
+/// 8-bit gray PNG of width * height values, row 0 at the top: Paeth filter, zlib's run-length strategy at
+/// `level` (a few ms for 512x512).
 std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level = 6);
 /// The image's values (int16 for signed volumes, else uint16) as a NumPy .npy file, shape (height, width).
 std::string encode_npy(const Image& img);

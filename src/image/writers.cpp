@@ -1,6 +1,7 @@
 // Image outputs, each written atomically: a temporary file in the target directory, renamed on success.
 #include <fcntl.h>
 #include <png.h>
+#include <zlib.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -144,6 +145,10 @@ std::string encode_png(int width, int height, std::span<const uint8_t> gray, int
   }
   png_set_write_fn(png, &bytes, png_append, png_flush_noop);
   png_set_compression_level(png, std::clamp(level, 1, 9));
+  // One filter (Paeth) and zlib's run-length strategy instead of libpng's per-row filter search with full
+  // deflate: several times faster on projection images, and no larger (docs/performance.md).
+  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_PAETH);
+  png_set_compression_strategy(png, Z_RLE);
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_write_info(png, info);
