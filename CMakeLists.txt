@@ -127,6 +127,11 @@ if(MIPCAST_BUILD_BENCH)
   target_link_libraries(mipcast_kernel_bench PRIVATE mipcast_core benchmark::benchmark)
 endif()
 
+option(MIPCAST_BUILD_PYTHON "Build the Python module when pybind11 and NumPy are found (python/)" ON)
+if(MIPCAST_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+
 if(MIPCAST_BUILD_TESTS OR MIPCAST_BUILD_FUZZERS)
   add_subdirectory(fuzz)
 endif()

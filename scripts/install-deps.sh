@@ -18,6 +18,7 @@ PKGS=(
   ffmpeg                              # ffprobe: the tests decode the movies
   libgtest-dev libgmock-dev libbenchmark-dev
   pybind11-dev python3-pybind11 python3-dev python3-numpy python3-pytest  # the Python module and its tests
+  python3-pil                         # the Python tests read the command's PNGs
   clang libclang-rt-14-dev libfuzzer-14-dev  # libFuzzer targets with ASan/UBSan
   chromium fonts-liberation nodejs    # the viewer's browser test (tests/browser: headless Chromium, puppeteer-core)
 )
