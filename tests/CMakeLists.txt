@@ -43,3 +43,17 @@ endif()
 add_test(NAME Browser.Viewer COMMAND bash ${CMAKE_SOURCE_DIR}/tests/browser/run.sh)
 set_tests_properties(Browser.Viewer PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE
   ENVIRONMENT "MIPCAST_EXE=$<TARGET_FILE:mipcast>;MIPCAST_BROWSER_OUT=${CMAKE_BINARY_DIR}/browser")
+
+# The Python module's tests (tests/python, pytest), against the `mipcast` command.
+if(TARGET mipcast_python)
+  execute_process(COMMAND ${MIPCAST_PYTHON} -c "import pytest" RESULT_VARIABLE no_pytest OUTPUT_QUIET ERROR_QUIET)
+  if(no_pytest)
+    message(STATUS "Python tests: not registered (no pytest for ${MIPCAST_PYTHON}: python3-pytest)")
+  else()
+    add_test(NAME Python COMMAND ${MIPCAST_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+    set_tests_properties(Python PROPERTIES TIMEOUT 600 ENVIRONMENT
+      "PYTHONPATH=$<TARGET_FILE_DIR:mipcast_python>;MIPCAST_EXE=$<TARGET_FILE:mipcast>;MIPCAST_DATASETS=${CMAKE_SOURCE_DIR}/../shared/datasets")
+  endif()
+else()
+  message(STATUS "Python tests: not registered (the module is not built)")
+endif()
