@@ -125,6 +125,8 @@ if(MIPCAST_BUILD_BENCH)
   add_executable(mipcast_kernel_bench bench/kernels.cpp)
   target_include_directories(mipcast_kernel_bench PRIVATE ${CMAKE_SOURCE_DIR})
   target_link_libraries(mipcast_kernel_bench PRIVATE mipcast_core benchmark::benchmark)
+  add_executable(mipcast_renderer_bench bench/renderer_api.cpp)
+  target_link_libraries(mipcast_renderer_bench PRIVATE mipcast_core benchmark::benchmark)
 endif()
 
 option(MIPCAST_BUILD_PYTHON "Build the Python module when pybind11 and NumPy are found (python/)" ON)
