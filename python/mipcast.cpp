@@ -117,7 +117,7 @@ struct PyVolume {
   const std::array<int64_t, 3>& dims() const { return vol ? vol->dims : buf.dims; }
   const std::array<double, 3>& spacing() const { return vol ? vol->spacing : buf.spacing; }
   bool is_signed() const { return vol ? vol->type == ValueType::I16 : buf.type == ScalarType::I16; }
-  ValueMap map() const { return vol ? vol->map : ValueMap{}; }
+  ValueMap map() const { return vol ? vol->map : buf.map; }
   /// The smallest and largest value (unmapped), read from the buffer each time (it is the caller's).
   std::array<int32_t, 2> range() const {
     if (vol) return {vol->value(vol->min_raw), vol->value(vol->max_raw)};
@@ -152,7 +152,7 @@ void convert_array(const py::array& a, PyVolume& v, const std::array<int64_t, 3>
 /// Volume(array, spacing): uint8, int16 and uint16 arrays are read in place when C-contiguous in native byte
 /// order (else from a contiguous copy); other integer and float dtypes are converted as the CLI converts a raw
 /// file of that type.
-PyVolume volume_from_array(const py::array& in, const py::object& spacing) {
+PyVolume volume_from_array(const py::array& in, const py::object& spacing, double slope, double intercept) {
   if (in.ndim() != 3)
     throw Error("array", "expected a 3-D array indexed [k, j, i] (z, y, x), got " + std::to_string(in.ndim()) + "-D");
   const py::dtype dt = in.dtype();
@@ -186,8 +186,13 @@ PyVolume volume_from_array(const py::array& in, const py::object& spacing) {
     v.buf.dims = dims;
     v.buf.spacing = sp;
     v.buf.bytes = size_t(a.nbytes());
+    v.buf.map.slope = slope;
+    v.buf.map.intercept = intercept;
+    check_buffer(v.buf);
     return v;
   }
+  if (slope != 1 || intercept != 0)
+    throw Error("slope", "only for uint8, int16 and uint16 arrays (a converted array's mapping is its own)");
   if (kind == 'f')
     size == 4 ? convert_array<float>(a, v, dims, sp) : convert_array<double>(a, v, dims, sp);
   else if (kind == 'u')
@@ -489,13 +494,16 @@ PYBIND11_MODULE(mipcast, m) {
   py::register_exception_translator(translate);
   static const std::string presets_doc = "(center, width) of a named CT window in HU: " + window_preset_names();
 
-  py::class_<PyVolume>(m, "Volume",
-                       "A volume: array[k, j, i] (z, y, x; x fastest, as NumPy and ITK order the axes) with "
-                       "spacing (sx, sy, sz) in mm. uint8, int16 and uint16 C-contiguous arrays are read in place "
-                       "(the Volume keeps a reference; changes to the array show in renderers made afterwards); "
-                       "other layouts are copied, other integer and float dtypes converted as the CLI converts a "
-                       "raw file (info() gives the mapping).")
-      .def(py::init(&volume_from_array), py::arg("array"), py::arg("spacing") = py::make_tuple(1.0, 1.0, 1.0))
+  py::class_<PyVolume>(
+      m, "Volume",
+      "A volume: array[k, j, i] (z, y, x; x fastest, as NumPy and ITK order the axes) with "
+      "spacing (sx, sy, sz) in mm. uint8, int16 and uint16 C-contiguous arrays are read in place "
+      "(the Volume keeps a reference; changes to the array show in renderers made afterwards); "
+      "other layouts are copied, other integer and float dtypes converted as the CLI converts a "
+      "raw file (info() gives the mapping). slope and intercept: the physical values of a 16-bit array "
+      "(physical = value * slope + intercept), for windows and info().")
+      .def(py::init(&volume_from_array), py::arg("array"), py::arg("spacing") = py::make_tuple(1.0, 1.0, 1.0),
+           py::kw_only(), py::arg("slope") = 1.0, py::arg("intercept") = 0.0)
       .def("info", &volume_dict, "dims, spacing, dtype, value range in physical units, mapping, and how it was read")
       .def("to_numpy", &volume_values, "The values as a new array[k, j, i] of the rendered dtype (int16 or uint16)")
       .def_property_readonly(

@@ -25,4 +25,15 @@ test "$(head -c 4 "$work/mip.png" | tail -c 3)" = "PNG"
 if "$work/consumer/example_file_to_png" "$work/missing.nii" "$work/x.png" 2>"$work/err.txt"; then exit 1; fi
 grep -q "missing.nii: no such file" "$work/err.txt"
 test ! -e "$work/x.png"
+# The Python module, where built: it imports from the prefix and loads the installed libraries.
+python=$(sed -n 's/^MIPCAST_PYTHON:INTERNAL=//p' "$build/CMakeCache.txt")
+if ls "$build"/python/mipcast*.so >/dev/null 2>&1 && [ -n "$python" ]; then
+  module=$(find "$work/prefix" -name 'mipcast*.so' -path '*-packages/*')
+  test -n "$module"
+  if ldd "$module" | grep -q "$build"; then
+    echo "install test: the Python module links the build tree" >&2
+    exit 1
+  fi
+  PYTHONPATH=$(dirname "$module") "$python" -c "import mipcast; mipcast.Renderer(mipcast.phantom((16, 16, 16))).render()"
+fi
 echo "install test: installed package builds and runs the examples"

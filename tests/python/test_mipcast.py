@@ -156,6 +156,22 @@ def test_layouts_are_copied_and_render_the_same():
                           mipcast.Renderer(mipcast.Volume(i16)).render(**view))
 
 
+def test_value_map_of_a_16_bit_array():
+    arr = sample(np.uint16, (10, 12, 14)) // 16  # a CT stored without its rescale: HU = value - 1024
+    vol = mipcast.Volume(arr, slope=1.0, intercept=-1024.0)
+    info = vol.info()
+    assert info["zero_copy"] and info["intercept"] == -1024 and info["min"] == arr.min() - 1024.0
+    r = mipcast.Renderer(vol)
+    assert r.info()["intercept"] == -1024 and r.info()["max"] == arr.max() - 1024.0
+    img = r.render(azimuth=30, size=(20, 20))
+    assert np.array_equal(mipcast.window(img, 40, 400, volume=r), mipcast.window(img, 40 + 1024, 400))
+    assert np.array_equal(mipcast.window(img, 40, 400, volume=vol), mipcast.window(img, 40 + 1024, 400))
+    with pytest.raises(ValueError, match="slope"):
+        mipcast.Volume(arr.astype(np.float32), slope=2.0)
+    with pytest.raises(ValueError):
+        mipcast.Volume(arr, slope=0.0)
+
+
 def test_info_and_to_numpy():
     arr = sample(np.int16, (10, 12, 14))
     vol = mipcast.Volume(arr, spacing=(0.5, 0.6, 2.0))
