@@ -394,10 +394,24 @@ py::dict stats_dict(const RenderStats& s) {
 }
 
 /// Renders view `v` into a new (height, width) array of the exact values: int16 for signed volumes, else uint16.
-py::object render_view(const Renderer& r, const View& v, int threads, bool return_stats) {
+/// `into`: None, or a caller's C-contiguous writable array of that dtype and shape to render into.
+py::object render_view(const Renderer& r, const View& v, int threads, bool return_stats,
+                       const py::object& into = py::none()) {
   const bool is_signed = r.info().type == ValueType::I16;
+  const py::dtype dt = is_signed ? py::dtype::of<int16_t>() : py::dtype::of<uint16_t>();
   const std::vector<py::ssize_t> shape{v.height(), v.width()};
-  py::array out = is_signed ? py::array(py::dtype::of<int16_t>(), shape) : py::array(py::dtype::of<uint16_t>(), shape);
+  py::array out;
+  if (into.is_none()) {
+    out = py::array(dt, shape);
+  } else {
+    if (!py::isinstance<py::array>(into) || !py::reinterpret_borrow<py::array>(into).dtype().is(dt))
+      throw py::type_error(std::string("out: expected a NumPy array of ") + (is_signed ? "int16" : "uint16"));
+    out = py::reinterpret_borrow<py::array>(into);
+    if (out.ndim() != 2 || out.shape(0) != shape[0] || out.shape(1) != shape[1] ||
+        !(out.flags() & py::array::c_style) || !out.writeable())
+      throw Error("out", "expected a writable C-contiguous array of shape (" + std::to_string(shape[0]) + ", " +
+                             std::to_string(shape[1]) + ")");
+  }
   auto* px = static_cast<uint16_t*>(out.mutable_data());
   const size_t n = size_t(v.width()) * size_t(v.height());
   RenderStats s;
@@ -549,14 +563,14 @@ PYBIND11_MODULE(mipcast, m) {
           "render",
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
-             double distance, double pixel_size, int threads, bool return_stats) {
+             double distance, double pixel_size, int threads, bool return_stats, const py::object& out) {
             const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
                                               perspective, distance, pixel_size));
-            return render_view(r, v, threads, return_stats);
+            return render_view(r, v, threads, return_stats, out);
           },
-          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS,
+          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(),
           "One view as a (height, width) array of the exact values (int16 for signed volumes, else uint16), as "
-          "`mipcast render --values`; with return_stats=True, (image, stats)")
+          "`mipcast render --values`; with return_stats=True, (image, stats); `out`: an array to render into")
       .def(
           "rotate",
           [](py::object self, int frames, double elevation, const py::object& size, const py::object& zoom,

@@ -193,6 +193,17 @@ def test_info_and_to_numpy():
     img, stats = r.render(size=(20, 20), return_stats=True)
     assert img.shape == (20, 20) and stats["samples"] > 0 and stats["seconds"] >= 0
     assert stats["blocks_cast"] + stats["blocks_skipped"] > 0
+    out = np.zeros((20, 20), np.int16)
+    assert r.render(size=(20, 20), out=out) is out and np.array_equal(out, img)
+    with pytest.raises(TypeError, match="out"):
+        r.render(size=(20, 20), out=np.zeros((20, 20), np.uint16))
+    for bad in (np.zeros((20, 21), np.int16), np.zeros((40, 20), np.int16)[::2], np.zeros((20, 20), np.int16).T):
+        with pytest.raises(ValueError, match="out"):
+            r.render(size=(20, 20), out=bad)
+    readonly = np.zeros((20, 20), np.int16)
+    readonly.flags.writeable = False
+    with pytest.raises(ValueError, match="out"):
+        r.render(size=(20, 20), out=readonly)
 
 
 def test_rotate_yields_the_cli_azimuths():
