@@ -1,9 +1,11 @@
 // Google Benchmark of a render through the C++ API: Renderer::view and Renderer::render of the 512x512x376
-// phantom (0.7 x 0.7 x 1.0 mm) at 512x512, zoom 1, all cores. One iteration is one frame of a turn about z in
-// 36 frames (azimuth 360 i / 36); one repetition is one turn (36 iterations), so each repetition's time is the
-// mean time per frame over a turn (after one untimed turn). bench/python_overhead.py compares it with the same
+// phantom (0.7 x 0.7 x 1.0 mm) at 512x512, zoom 1, all cores (--threads=N: N). One iteration is one frame of a turn
+// about z in 36 frames (azimuth 360 i / 36); one repetition is one turn (36 iterations), so each repetition's time is
+// the mean time per frame over a turn (after one untimed turn). bench/python_overhead.py compares it with the same
 // renders from Python.
 #include <benchmark/benchmark.h>
+
+#include <string>
 
 #include "mipcast/renderer.hpp"
 
@@ -12,6 +14,7 @@ using namespace mipcast;
 namespace {
 
 constexpr int kFrames = 36;
+int g_threads = 0;  // --threads=N (0: all cores)
 
 ViewParams frame(int i) {
   ViewParams p;
@@ -24,7 +27,8 @@ ViewParams frame(int i) {
 /// The renderer, after one untimed turn (as bench/python_overhead.py warms up its own).
 const Renderer& phantom_renderer() {
   static const Renderer r = [] {
-    Renderer w(make_phantom({512, 512, 376}, {0.7, 0.7, 1.0}));
+    Renderer w(make_phantom({512, 512, 376}, {0.7, 0.7, 1.0}),
+               RendererOptions(EngineLevel::Parallel, kDefaultBlock, g_threads));
     for (int i = 0; i < kFrames; ++i) w.render(w.view(frame(i)));
     return w;
   }();
@@ -49,4 +53,19 @@ BENCHMARK(render_turn)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  // Our one option, --threads=N, is taken out before Google Benchmark reads the rest.
+  int n = 1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--threads=", 0) == 0)
+      g_threads = std::stoi(a.substr(10));
+    else
+      argv[n++] = argv[i];
+  }
+  argc = n;
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
