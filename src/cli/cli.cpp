@@ -152,7 +152,13 @@ std::string message_with_flag(const Error& e) {
                                                               {"raw dims", "--raw-dims"},
                                                               {"raw type", "--raw-type"},
                                                               {"spacing", "--spacing"},
-                                                              {"fps", "--fps"}};
+                                                              {"fps", "--fps"},
+                                                              {"slab", "--slab"},
+                                                              {"slab offset", "--slab-offset"},
+                                                              {"perspective", "--perspective"},
+                                                              {"distance", "--distance"},
+                                                              {"crop", "--crop"},
+                                                              {"azimuth", "--azimuth"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
   return e.what();

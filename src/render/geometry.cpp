@@ -53,25 +53,25 @@ int64_t to_fixed(double v) { return std::llround(std::ldexp(v, kFracBits)); }
 
 void check_view_params(const ViewParams& p) {
   if (!std::isfinite(p.azimuth) || !std::isfinite(p.elevation))
-    throw Error("view: azimuth and elevation must be finite numbers");
+    throw Error("azimuth", "azimuth and elevation must be finite numbers");
   if (!(p.zoom > 0) || !std::isfinite(p.zoom) || p.zoom > 1e4 || p.zoom < 1e-4)
     throw Error("zoom", "must be in [1e-4, 1e4]");
   if (p.pixel_size < 0 || !std::isfinite(p.pixel_size)) throw Error("pixel size", "must be > 0");
   if (p.width < 0 || p.height < 0 || p.width > 16384 || p.height > 16384)
     throw Error("size", "width and height must be in 1..16384");
-  if (!std::isfinite(p.slab) || p.slab < 0 || p.slab > 1e7) throw Error("view: slab thickness must be in 0..1e7 mm");
+  if (!std::isfinite(p.slab) || p.slab < 0 || p.slab > 1e7) throw Error("slab", "thickness must be in 0..1e7 mm");
   if (!std::isfinite(p.slab_offset) || std::abs(p.slab_offset) > 1e7)
-    throw Error("view: slab offset must be within +-1e7 mm");
+    throw Error("slab offset", "must be within +-1e7 mm");
   if (!std::isfinite(p.perspective) || p.perspective < 0 || p.perspective > 170)
-    throw Error("view: perspective field of view must be in 0..170 degrees");
+    throw Error("perspective", "field of view must be in 0..170 degrees");
   if (!std::isfinite(p.distance) || p.distance < 0 || p.distance > 1e7)
-    throw Error("view: eye distance must be in 0..1e7 mm");
+    throw Error("distance", "eye distance must be in 0..1e7 mm");
   if (p.perspective > 0 && (p.pixel_size > 0 || p.zoom_fit))
     throw Error("view: a perspective camera takes a field of view and zoom, not a pixel size or zoom to fit");
   if (p.crop)
     for (int a = 0; a < 3; ++a)
       if (p.crop_box.lo[a] < 0 || p.crop_box.lo[a] > p.crop_box.hi[a])
-        throw Error("view: crop box must have 0 <= low <= high on every axis");
+        throw Error("crop", "the box must have 0 <= low <= high on every axis");
 }
 
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
