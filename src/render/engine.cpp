@@ -243,7 +243,11 @@ void Engine::check_options() {
   target_ = simd_target_named(opt_.simd_target);
 }
 
-Engine::Engine(Volume&& vol, const EngineOptions& opt)
+Engine::Engine(Volume&& vol, const EngineOptions& opt) : Engine(vol, opt, true) {}
+
+Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(const_cast<Volume&>(vol), opt, false) {}
+
+Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume)
     : opt_(opt),
       sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
       scratch_(std::make_unique<Scratch>()) {
@@ -251,31 +255,15 @@ Engine::Engine(Volume&& vol, const EngineOptions& opt)
   check_volume(vol);
   info_ = volume_info(vol);
   if (!sched_.bricked) {
-    plain_ = std::move(vol);
+    plain_ = consume ? std::move(vol) : vol;
     plain_->update_range();
     info_ = volume_info(*plain_);
     return;
   }
   BrickSource src = source_of(vol);
-  src.consume = &vol;
+  if (consume) src.consume = &vol;  // the only write: a consumed volume's pages are given back
   build(src);
-  std::vector<uint16_t>().swap(vol.raw);
-}
-
-Engine::Engine(const Volume& vol, const EngineOptions& opt)
-    : opt_(opt),
-      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
-      scratch_(std::make_unique<Scratch>()) {
-  check_options();
-  check_volume(vol);
-  info_ = volume_info(vol);
-  if (!sched_.bricked) {
-    plain_ = vol;
-    plain_->update_range();
-    info_ = volume_info(*plain_);
-    return;
-  }
-  build(source_of(vol));
+  if (consume) std::vector<uint16_t>().swap(vol.raw);
 }
 
 Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)

@@ -123,6 +123,7 @@ class Engine {
   std::vector<size_t> order_plain_;            // storage order
   double brick_seconds_ = 0;
   std::unique_ptr<Scratch> scratch_;
+  Engine(Volume& vol, const EngineOptions& opt, bool consume);  // consume: give vol's memory back
   void check_options();
   void build(const BrickSource& src);
 };
