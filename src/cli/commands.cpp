@@ -48,18 +48,6 @@ std::vector<std::string> split(const std::string& s, char sep) {
   return out;
 }
 
-double parse_number(const std::string& opt, const std::string& s) {
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt + ": '" + s + "' is not a number");
-  return v;
-}
-
 int64_t parse_integer(const std::string& opt, const std::string& s) {
   static const std::regex re(R"(\d{1,9})");
   if (!std::regex_match(s, re)) throw Error(opt + ": '" + s + "' is not a positive integer");
@@ -129,6 +117,18 @@ std::vector<Variant> parse_variants(const std::string& list) {
 }
 
 }  // namespace
+
+double parse_number(const std::string& opt, const std::string& s) {
+  size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(s, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt + ": '" + s + "' is not a number");
+  return v;
+}
 
 void check_frames(int frames, int max) {
   if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));

@@ -82,6 +82,8 @@ Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo
 void check_crop(const ViewParams& p, const VolumeInfo& v);
 
 // Option parsing helpers (throw Error naming the option).
+/// A finite number, the whole of `s`.
+double parse_number(const std::string& opt, const std::string& s);
 std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);
 std::array<double, 3> parse_double3(const std::string& opt, const std::string& s);
 void parse_size(const std::string& s, int& w, int& h);

@@ -71,16 +71,7 @@ const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",     
                                            "distance", "window",    "preset"};
 
 double number(const httplib::Request& q, const std::string& name) {
-  const std::string s = q.get_param_value(name.c_str());
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(name + ": '" + s + "' is not a number");
-  return v;
+  return parse_number(name, q.get_param_value(name.c_str()));
 }
 
 RenderOptions request_options(const httplib::Request& q, const RenderOptions& base,
