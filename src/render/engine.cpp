@@ -115,15 +115,20 @@ std::pair<uint16_t, uint16_t> copy_block(const T* src, const std::array<int64_t,
   return {mn, mx};
 }
 
+/// A volume's raw values as a source of bricks.
+BrickSource source_of(const Volume& v) {
+  BrickSource s;
+  s.data = v.raw.data();
+  s.type = v.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+  s.dims = v.dims;
+  s.spacing = v.spacing;
+  return s;
+}
+
 }  // namespace
 
 BrickedVolume BrickedVolume::build(const Volume& v, int B, const std::function<void(double)>& progress) {
-  BrickSource src;
-  src.data = v.raw.data();
-  src.dims = v.dims;
-  src.spacing = v.spacing;
-  src.type = v.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
-  return build(src, B, 0, progress);
+  return build(source_of(v), B, 0, progress);
 }
 
 BrickedVolume BrickedVolume::build(const BrickSource& src, int B, size_t limit,
@@ -218,15 +223,6 @@ struct Engine::Scratch {
 };
 
 namespace {
-
-BrickSource source_of(const Volume& v) {
-  BrickSource s;
-  s.data = v.raw.data();
-  s.type = v.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
-  s.dims = v.dims;
-  s.spacing = v.spacing;
-  return s;
-}
 
 void check_volume(const Volume& v) {
   check_dims("volume", v.dims, 0, 0);
