@@ -336,15 +336,15 @@ py::dict renderer_dict(const Renderer& r) {
 }
 
 /// The view keyword arguments of render() and rotate() (after azimuth).
-#define MIPCAST_VIEW_ARGS                                                                                       \
-  py::arg("elevation") = 0.0, py::kw_only(), py::arg("size") = py::none(), py::arg("zoom") = 1.0,               \
-  py::arg("mode") = "mip", py::arg("slab") = 0.0, py::arg("slab_offset") = 0.0, py::arg("crop") = py::none(),   \
-  py::arg("perspective") = 0.0, py::arg("distance") = 0.0, py::arg("pixel_size") = 0.0, py::arg("threads") = 0, \
-  py::arg("return_stats") = false
+#define MIPCAST_VIEW_ARGS                                                                                             \
+  py::arg("elevation") = 0.0, py::kw_only(), py::arg("size") = py::none(), py::arg("zoom") = 1.0,                     \
+  py::arg("mode") = "mip", py::arg("slab") = 0.0, py::arg("slab_offset") = 0.0, py::arg("crop") = py::none(),         \
+  py::arg("perspective") = 0.0, py::arg("distance") = 0.0, py::arg("pixel_size") = 0.0, py::arg("sampling") = "cell", \
+  py::arg("oversample") = 1, py::arg("threads") = 0, py::arg("return_stats") = false
 
 ViewParams view_params(double azimuth, double elevation, py::handle size, py::handle zoom, const std::string& mode,
                        double slab, double slab_offset, py::handle crop, double perspective, double distance,
-                       double pixel_size) {
+                       double pixel_size, const std::string& sampling, int oversample) {
   ViewParams p;
   p.azimuth = azimuth;
   p.elevation = elevation;
@@ -378,6 +378,8 @@ ViewParams view_params(double azimuth, double elevation, py::handle size, py::ha
   p.perspective = perspective;
   p.distance = distance;
   p.pixel_size = pixel_size;
+  p.sampling = parse_sampling(sampling);
+  p.oversample = oversample;
   // Ignored by the library without their companions: a mistake here, as on the command line.
   if (slab_offset != 0 && !(slab > 0)) throw Error("slab_offset", "needs a slab");
   if (distance != 0 && !(perspective > 0)) throw Error("distance", "needs a perspective field of view");
@@ -563,9 +565,10 @@ PYBIND11_MODULE(mipcast, m) {
           "render",
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
-             double distance, double pixel_size, int threads, bool return_stats, const py::object& out) {
+             double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
+             bool return_stats, const py::object& out) {
             const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
-                                              perspective, distance, pixel_size));
+                                              perspective, distance, pixel_size, sampling, oversample));
             return render_view(r, v, threads, return_stats, out);
           },
           py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(),
@@ -575,13 +578,14 @@ PYBIND11_MODULE(mipcast, m) {
           "rotate",
           [](py::object self, int frames, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
-             double distance, double pixel_size, int threads, bool return_stats) {
+             double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
+             bool return_stats) {
             if (frames < 1) throw Error("frames", "must be at least 1");
             Frames f;
             f.owner = self;
             f.r = &self.cast<const Renderer&>();
-            f.p =
-                view_params(0, elevation, size, zoom, mode, slab, slab_offset, crop, perspective, distance, pixel_size);
+            f.p = view_params(0, elevation, size, zoom, mode, slab, slab_offset, crop, perspective, distance,
+                              pixel_size, sampling, oversample);
             f.frames = frames;
             f.threads = threads;
             f.return_stats = return_stats;

@@ -11,6 +11,7 @@ add_executable(mipcast_tests
   test_movie.cpp
   test_engine.cpp
   test_modes.cpp
+  test_trilinear.cpp
   test_fuzz_inputs.cpp
   test_window.cpp
   test_api.cpp

@@ -13,7 +13,9 @@
 #include "test_util.hpp"
 
 using namespace mipcast;
+using mipcast::test::describe;
 using mipcast::test::expect_same;
+using mipcast::test::random_views;
 
 namespace {
 
@@ -193,55 +195,6 @@ TEST(Modes, CropAndSlabParametersAreChecked) {
   p.slab = std::nan("");
   EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
 }
-
-namespace {
-
-// Random views (some axis-aligned, some rotations about z) with random modes, slabs and crop boxes.
-std::vector<ViewParams> random_views(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, Mode mode,
-                                     int n, uint32_t seed) {
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<double> unit(0, 1);
-  double diag = 0;
-  for (int a = 0; a < 3; ++a) diag += std::pow((dims[a] - 1) * sp[a], 2);
-  diag = std::sqrt(diag);
-  std::vector<ViewParams> views;
-  for (int i = 0; i < n; ++i) {
-    ViewParams p = test::random_camera(rng, i, 70);
-    p.mode = mode;
-    if (unit(rng) < 0.3) {  // perspective: default distance, or an eye anywhere from inside the volume to far out
-      p.perspective = 5 + 95 * unit(rng);
-      if (unit(rng) < 0.5) p.distance = diag / 2 * (0.3 + 2.7 * unit(rng));
-    }
-    if (unit(rng) < 0.5) {
-      p.slab = unit(rng) * diag * 0.6;
-      p.slab_offset = (unit(rng) - 0.5) * diag * 0.6;
-    }
-    if (unit(rng) < 0.5) {
-      p.crop = true;
-      for (int a = 0; a < 3; ++a) {
-        std::uniform_int_distribution<int64_t> idx(0, dims[a] - 1);
-        int64_t x = idx(rng), y = idx(rng);
-        p.crop_box.lo[a] = std::min(x, y);
-        p.crop_box.hi[a] = std::max(x, y);
-      }
-    }
-    views.push_back(p);
-  }
-  return views;
-}
-
-std::string describe(const ViewParams& p) {
-  std::ostringstream o;
-  o << mode_name(p.mode) << " az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom << " size " << p.width
-    << "x" << p.height << " slab " << p.slab << "@" << p.slab_offset;
-  if (p.perspective > 0) o << " perspective " << p.perspective << " distance " << p.distance;
-  if (p.crop)
-    o << " crop " << p.crop_box.lo[0] << ".." << p.crop_box.hi[0] << "," << p.crop_box.lo[1] << ".." << p.crop_box.hi[1]
-      << "," << p.crop_box.lo[2] << ".." << p.crop_box.hi[2];
-  return o.str();
-}
-
-}  // namespace
 
 TEST(Modes, EveryScheduleMatchesReferenceOnRandomViews) {
   struct Shape {

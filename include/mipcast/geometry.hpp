@@ -2,6 +2,7 @@
 // The projection geometry (docs/geometry.md). Defined once here; every engine takes a ViewSetup.
 #include <array>
 #include <cstdint>
+#include <string>
 
 #include "mipcast/projection.hpp"
 #include "mipcast/volume.hpp"
@@ -14,6 +15,16 @@ using Vec3 = std::array<double, 3>;
 struct IndexBox {
   std::array<int64_t, 3> lo{0, 0, 0}, hi{0, 0, 0};
 };
+
+/// How a ray is sampled (docs/geometry.md).
+enum class Sampling {
+  Cell,       // on the voxel planes of the ray's principal axis, bilinear in the plane (the default)
+  Trilinear,  // at equal steps of (smallest voxel spacing) / oversample along the ray, trilinear
+};
+const char* sampling_name(Sampling s);  // "cell", "trilinear"
+/// Parses a sampling name; throws Error naming the sampling when it is unknown.
+Sampling parse_sampling(const std::string& s);
+inline constexpr int kMaxOversample = 64;
 
 struct ViewParams {
   double azimuth = 0.0;    // degrees
@@ -30,6 +41,8 @@ struct ViewParams {
   double slab_offset = 0.0;  // mm along the view direction f
   double perspective = 0.0;  // degrees: > 0 is a perspective camera with this field of view (across max(W, H))
   double distance = 0.0;     // mm from the volume centre to the eye (0: the bounding sphere fills the view)
+  Sampling sampling = Sampling::Cell;
+  int oversample = 1;  // trilinear sampling: samples per smallest voxel spacing, 1..kMaxOversample
 };
 
 /// Camera basis: right r, up u, forward f (unit vectors in the volume's physical frame).
@@ -76,6 +89,25 @@ struct Ray {
   }
 };
 
+/// One pixel's ray for trilinear sampling: sample j (0 <= j < count) lies at the continuous index
+/// P_a(j) = E[a] + j D[a] along each axis a (fixed point); it exists when lo[a] <= P_a <= hi[a] for a = 0, 1, 2 and,
+/// where set, the slab distance slab_e + j slab_d lies in [slab_lo, slab_hi].
+struct TriRay {
+  bool empty = false;  // no sample at all (a perspective ray whose positions would not fit in fixed point)
+  int64_t E[3] = {0, 0, 0}, D[3] = {0, 0, 0};
+  int64_t count = 0, lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+  bool has_slab = false;
+  int64_t slab_e = 0, slab_d = 0, slab_lo = 0, slab_hi = 0;
+  int64_t pos(int a, int64_t j) const { return E[a] + j * D[a]; }
+  bool exists(int64_t j) const {
+    if (empty || j < 0 || j >= count) return false;
+    for (int a = 0; a < 3; ++a)
+      if (pos(a, j) < lo[a] || pos(a, j) > hi[a]) return false;
+    if (has_slab && (slab_e + j * slab_d < slab_lo || slab_e + j * slab_d > slab_hi)) return false;
+    return true;
+  }
+};
+
 /// Everything an engine needs to sample one view; it also says which samples exist. For pixel (c, r) and
 /// plane index_m = k, the continuous index along in-plane axis q[s] is P_s(c, r, k) = E[s] + c Ec[s] + r Er[s]
 /// + k D[s] in fixed point (docs/geometry.md). Sample (c, r, k) exists when
@@ -107,9 +139,20 @@ struct ViewSetup {
   std::array<int64_t, 3> dims{};
   Vec3 spacing{}, C{};  // voxel spacing, and the centre offset of docs/geometry.md
 
+  // Trilinear sampling (docs/geometry.md): samples `step` mm apart along each ray. A parallel view's sample j of
+  // pixel (c, r) lies at index tri[a].at(c, r, j) along axis a, at distance tri_slab.at(c, r, j) along f from the
+  // slab's centre plane; j < tri_count. (A perspective view: tri_ray.)
+  Sampling sampling = Sampling::Cell;
+  int oversample = 1;
+  double step = 0;  // mm
+  int64_t tri_count = 0;
+  Linear tri[3], tri_slab;
+
   int64_t pos(int s, int64_t c, int64_t r, int64_t k) const { return E[s] + c * Ec[s] + r * Er[s] + k * D[s]; }
   /// The ray of pixel (c, r), for every camera (for a parallel view, from the linear coefficients above).
   Ray ray(int c, int r) const;
+  /// The trilinear samples of pixel (c, r), for every camera.
+  TriRay tri_ray(int c, int r) const;
 };
 
 /// Throws Error naming the view parameter when one is out of range (dims-independent checks).

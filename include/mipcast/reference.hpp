@@ -1,4 +1,6 @@
 #pragma once
+#include <vector>
+
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/volume.hpp"
@@ -9,5 +11,10 @@ namespace mipcast {
 /// docs/geometry.md.
 /// It defines the right image; every faster engine must reproduce it bit for bit.
 Image render_reference(const Volume& vol, const ViewSetup& view);
+
+/// A high-accuracy image for judging the samplings: the view's trilinear samples (its step; set a large
+/// oversample, e.g. 16) with positions and interpolation in double precision and no rounding, reduced by the view's
+/// mode in double. Raw units (a pixel with no sample is the volume's minimum, or maximum for MinIP). Slow.
+std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view);
 
 }  // namespace mipcast

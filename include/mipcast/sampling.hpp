@@ -1,5 +1,6 @@
 #pragma once
-// The sample definition shared by every engine: the bilinear interpolation of 4 voxels of one plane,
+// The sample definitions shared by every engine: the bilinear interpolation of 4 voxels of one plane (cell-border
+// sampling) and the trilinear interpolation of 8 voxels (trilinear sampling),
 // computed in float with one fixed order of operations (no fused multiply-add), so that scalar and SIMD
 // code produce identical bits. Any vector kernel must mirror these operations one for one.
 #include <cstdint>
@@ -19,6 +20,18 @@ inline uint16_t bilinear(uint16_t v00, uint16_t v10, uint16_t v01, uint16_t v11,
   const float a = float(v00) + (float(v10) - float(v00)) * wu;
   const float b = float(v01) + (float(v11) - float(v01)) * wu;
   const float s = a + (b - a) * wv;
+  return uint16_t(int32_t(s + 0.5f));
+}
+
+/// Trilinear sampling: v[x][y][z] are the 8 voxels of the cell (0: the lower index, 1: the upper), wx, wy, wz the
+/// weights along x, y and z. Interpolated along x first, then y, then z.
+inline uint16_t trilinear(const uint16_t (&v)[2][2][2], float wx, float wy, float wz) {
+  float c[2][2];  // [y][z]
+  for (int y = 0; y < 2; ++y)
+    for (int z = 0; z < 2; ++z) c[y][z] = float(v[0][y][z]) + (float(v[1][y][z]) - float(v[0][y][z])) * wx;
+  const float d0 = c[0][0] + (c[1][0] - c[0][0]) * wy;
+  const float d1 = c[0][1] + (c[1][1] - c[0][1]) * wy;
+  const float s = d0 + (d1 - d0) * wz;
   return uint16_t(int32_t(s + 0.5f));
 }
 

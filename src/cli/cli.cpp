@@ -68,6 +68,10 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   app->add_option("--perspective", r.perspective, "Perspective camera with this field of view in degrees");
   app->add_option("--distance", r.distance,
                   "Perspective: eye distance from the volume centre in mm (default: the volume fills the view)");
+  app->add_option("--sampling", r.sampling,
+                  "cell (default: on the voxel planes, bilinear) or trilinear (equidistant steps, docs/geometry.md)");
+  app->add_option("--oversample", r.oversample,
+                  "Trilinear sampling: samples per smallest voxel spacing, 1..64 (default 1)");
   add_engine(app, r);
 }
 
@@ -173,6 +177,8 @@ std::string error_message(const std::exception& ex) {
                                                               {"perspective", "--perspective"},
                                                               {"distance", "--distance"},
                                                               {"crop", "--crop"},
+                                                              {"sampling", "--sampling"},
+                                                              {"oversample", "--oversample"},
                                                               {"azimuth", "--azimuth"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();

@@ -565,6 +565,16 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
   } catch (const Error&) {
     throw Error("--mode: unknown mode '" + r.mode + "' (mip, minip, aip)");
   }
+  try {
+    p.sampling = parse_sampling(r.sampling);
+  } catch (const Error&) {
+    throw Error("--sampling: unknown sampling '" + r.sampling + "' (cell, trilinear)");
+  }
+  if (r.oversample < 1 || r.oversample > kMaxOversample)
+    throw Error("--oversample: must be in 1.." + std::to_string(kMaxOversample));
+  if (r.oversample != 1 && p.sampling == Sampling::Cell)
+    throw Error("--oversample: needs --sampling trilinear (cell-border sampling takes every voxel plane)");
+  p.oversample = r.oversample;
   if (!(r.slab >= 0) || r.slab > 1e7) throw Error("--slab: thickness must be in 0..1e7 mm");
   if (!(std::abs(r.slab_offset) <= 1e7)) throw Error("--slab-offset: must be within +-1e7 mm");
   if (r.slab_offset != 0 && r.slab == 0) throw Error("--slab-offset: needs --slab");

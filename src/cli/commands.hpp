@@ -27,6 +27,8 @@ struct RenderOptions {
   double slab = 0, slab_offset = 0;      // mm
   std::string crop;                      // X0,X1,Y0,Y1,Z0,Z1 voxel indices, inclusive
   double perspective = 0, distance = 0;  // field of view in degrees (0: parallel), eye distance in mm
+  std::string sampling = "cell";         // cell or trilinear (docs/geometry.md)
+  int oversample = 1;                    // trilinear: samples per smallest voxel spacing
   std::string size, window, output, values;
   std::string preset;  // --preset: a named CT window (excludes --window)
   std::string engine = "parallel";

@@ -66,9 +66,9 @@ std::string client_message(const Error& e) {
 }
 
 /// The view parameters of a request, as the render command's options (the same defaults and checks).
-const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom", "pixel-size",
-                                           "mode",     "slab",      "slab-offset", "crop", "perspective",
-                                           "distance", "window",    "preset"};
+const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",     "pixel-size",
+                                           "mode",     "slab",      "slab-offset", "crop",     "perspective",
+                                           "distance", "window",    "preset",      "sampling", "oversample"};
 
 double number(const httplib::Request& q, const std::string& name) {
   return parse_number(name, q.get_param_value(name.c_str()));
@@ -98,6 +98,13 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   text("crop", r.crop);
   text("window", r.window);
   text("preset", r.preset);
+  text("sampling", r.sampling);
+  if (q.has_param("oversample")) {
+    const double n = number(q, "oversample");
+    if (!(n >= 1 && n <= kMaxOversample && n == std::floor(n)))
+      throw Error("oversample: must be an integer in 1.." + std::to_string(kMaxOversample));
+    r.oversample = int(n);
+  }
   if (!r.window.empty() && !r.preset.empty()) throw Error("window and preset are mutually exclusive");
   return r;
 }

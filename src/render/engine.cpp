@@ -395,6 +395,16 @@ typename R::Acc cast_segment(const Segment& s, bool simd, SimdTarget t) {
     return cast_simd(t, s, R::kOp);
 }
 
+// The reduction of a trilinear segment with the schedule's kernel.
+template <class R>
+typename R::Acc cast_tri_segment(const TriSegment& s, bool simd, SimdTarget t) {
+  if (!simd) return cast_tri_scalar<R>(s);
+  if constexpr (R::kOp == Op::Sum)
+    return {cast_tri_simd_sum(t, s), uint64_t(s.count)};
+  else
+    return cast_tri_simd(t, s, R::kOp);
+}
+
 template <class R>
 void cast_column(const ColumnJobT<typename R::Acc>& j, bool simd, SimdTarget t) {
   if (!simd) return cast_column_scalar<R>(j);
@@ -479,9 +489,10 @@ struct Traversal {
   SimdTarget target;
   bool column;         // image stored by columns: the column path (ColumnJob) or the tilted column path (TiltJob)
   int32_t tilt_group;  // > 0: the tilted column path (TiltJob), with this many rows per group
+  bool tri;            // trilinear sampling (cast_trilinear)
   VolumeRange range;
   Vec3 C{}, spacing{};
-  Clip clip[2], slab_clip;
+  Clip clip[2], slab_clip, tri_clip[3], tri_slab_clip;
 
   Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, SimdTarget target_, bool column_,
             int32_t tilt_group_)
@@ -492,9 +503,12 @@ struct Traversal {
         target(target_),
         column(column_ || tilt_group_ > 0),
         tilt_group(tilt_group_),
+        tri(v.sampling == Sampling::Trilinear),
         range{b.min_raw, b.max_raw, b.bias},
         clip{Clip(v.D[0]), Clip(v.D[1])},
-        slab_clip(v.S.d) {
+        slab_clip(v.S.d),
+        tri_clip{Clip(v.tri[0].d), Clip(v.tri[1].d), Clip(v.tri[2].d)},
+        tri_slab_clip(v.tri_slab.d) {
     for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
       spacing[a] = bv.spacing[a];
       C[a] = (bv.dims[a] - 1) * bv.spacing[a] / 2.0;
@@ -585,7 +599,7 @@ struct Traversal {
     p.r0 = int(std::clamp(std::floor(rmin) - 1, 0.0, double(view.height)));
     p.r1 = int(std::clamp(std::ceil(rmax) + 1, -1.0, view.height - 1.0));
     if (view.has_slab && p.c0 <= p.c1 && p.r0 <= p.r1) {
-      if (!view.perspective) {
+      if (!view.perspective && !tri) {
         // The slab distance is linear in (c, r, k): its exact extremes over the footprint and planes are at corners.
         int64_t smin = INT64_MAX, smax = INT64_MIN;
         for (int corner = 0; corner < 8; ++corner) {
@@ -603,7 +617,8 @@ struct Traversal {
         if (p.k_lo > p.k_hi) p.c1 = p.c0 - 1;
       } else {
         // The samples lie in the block's box, whose distances along f span fmin..fmax (a margin for rounding).
-        const double margin = 1e-6 * (view.eye_distance + 1), lo = std::ldexp(double(view.slab_lo), -kFracBits),
+        const double margin = 1e-6 * (view.eye_distance + 1) + (tri ? view.step : 0.0),
+                     lo = std::ldexp(double(view.slab_lo), -kFracBits),
                      hi = std::ldexp(double(view.slab_hi), -kFracBits);
         if (fmax < lo - margin || fmin > hi + margin) p.c1 = p.c0 - 1;
       }
@@ -640,7 +655,7 @@ struct Traversal {
     const bool may = may_change(b, pl, img);
     if (!may) {
       pf.start(nullptr, 0);
-    } else if (view.perspective || view.m == 2) {  // (a perspective Place has no k_lo, k_hi)
+    } else if (view.perspective || tri || view.m == 2) {  // (a perspective Place has no k_lo, k_hi)
       pf.start(block(b), bv.block_elems);
     } else {
       const size_t E = size_t(bv.B + 1), planes = size_t(pl.k_hi - pl.k_lo + 1), k0 = size_t(pl.k_lo - pl.o[view.m]);
@@ -824,7 +839,9 @@ struct Traversal {
     const int64_t E = bv.B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
     const uint16_t* blk = block(b);
-    if (tilt_group > 0)
+    if (tri)
+      cast_trilinear(pl, blk, stride, bound, img, pf, samples);
+    else if (tilt_group > 0)
       cast_tilted_columns(pl, blk, stride, bound, img, pf, samples);
     else if (column)
       cast_columns(pl, blk, stride, bound, img, pf, samples);
@@ -833,6 +850,42 @@ struct Traversal {
     else
       cast_planar(pl, blk, stride, bound, img, pf, samples);
     return true;
+  }
+
+  // Trilinear sampling: each ray's samples inside the block's cells (and the slab), for every camera.
+  void cast_trilinear(const Place& pl, const uint16_t* blk, const int32_t* stride, uint16_t bound,
+                      std::vector<Acc>& img, Prefetcher& pf, uint64_t& samples) const {
+    TriSegment seg;
+    seg.block = blk;
+    seg.sx = stride[0];
+    seg.sy = stride[1];
+    for_each_ray(pl, bound, img, pf, [&](int c, int r, Acc& px) {
+      const TriRay ray = view.tri_ray(c, r);
+      if (ray.empty) return;
+      int64_t ja = 0, jb = ray.count - 1;
+      for (int a = 0; a < 3; ++a) {
+        if (view.perspective)
+          Clip(ray.D[a])(ray.E[a], pl.plo[a], pl.phi[a], ja, jb);
+        else
+          tri_clip[a](ray.E[a], pl.plo[a], pl.phi[a], ja, jb);
+      }
+      if (ray.has_slab) {
+        if (view.perspective)
+          Clip(ray.slab_d)(ray.slab_e, ray.slab_lo, ray.slab_hi, ja, jb);
+        else
+          tri_slab_clip(ray.slab_e, ray.slab_lo, ray.slab_hi, ja, jb);
+      }
+      // The SIMD sums stay exact in 32 bits for up to 65536 samples: longer runs go in pieces.
+      for (int64_t j = ja; j <= jb; j += 65536) {
+        for (int a = 0; a < 3; ++a) {
+          seg.d[a] = ray.D[a];
+          seg.p0[a] = ray.pos(a, j) - (pl.o[a] << kFracBits);
+        }
+        seg.count = std::min<int64_t>(jb - j + 1, 65536);
+        samples += uint64_t(seg.count);
+        R::merge(px, cast_tri_segment<R>(seg, simd, target));
+      }
+    });
   }
 
   // Any other parallel view: each ray's segment through the block.
@@ -884,12 +937,13 @@ struct Render {
     const BrickedVolume& bv = e.bricks_;
     // Rotations about z (elevation 0): image columns run along z at a fixed u, rows at a fixed z (and the slab
     // distance does not depend on the row).
-    const bool column = sc.simd && !view.perspective && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 &&
+    const bool cell = view.sampling == Sampling::Cell;
+    const bool column = cell && sc.simd && !view.perspective && view.q[1] == 2 && view.D[1] == 0 && view.Ec[1] == 0 &&
                         view.Er[0] == 0 && (!view.has_slab || view.S.er == 0);
     // Any other view whose principal axis is x or y (rows keep their u position: Er[0] is exactly 0): the tilted
     // column path, when enough rows fit one window of the kernel (else the gather kernel, per ray).
     int32_t tilt_group = 0;
-    if (!column && sc.simd && !view.perspective && view.q[1] == 2 && view.Er[0] == 0) {
+    if (cell && !column && sc.simd && !view.perspective && view.q[1] == 2 && view.Er[0] == 0) {
       const int32_t g = rows_per_tilt_group(e.target_, view.Er[1]);
       if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
     }

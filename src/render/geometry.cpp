@@ -8,6 +8,14 @@
 
 namespace mipcast {
 
+const char* sampling_name(Sampling s) { return s == Sampling::Trilinear ? "trilinear" : "cell"; }
+
+Sampling parse_sampling(const std::string& s) {
+  for (Sampling m : {Sampling::Cell, Sampling::Trilinear})
+    if (s == sampling_name(m)) return m;
+  throw Error("sampling", "unknown sampling '" + s + "' (cell, trilinear)");
+}
+
 void sincos_deg(double deg, double& s, double& c) {
   double a = std::fmod(deg, 360.0);
   if (a < 0) a += 360.0;
@@ -68,6 +76,11 @@ void check_view_params(const ViewParams& p) {
     throw Error("distance", "eye distance must be in 0..1e7 mm");
   if (p.perspective > 0 && (p.pixel_size > 0 || p.zoom_fit))
     throw Error("view: a perspective camera takes a field of view and zoom, not a pixel size or zoom to fit");
+  if (p.sampling != Sampling::Cell && p.sampling != Sampling::Trilinear) throw Error("sampling", "unknown sampling");
+  if (p.oversample < 1 || p.oversample > kMaxOversample)
+    throw Error("oversample", "must be in 1.." + std::to_string(kMaxOversample));
+  if (p.sampling == Sampling::Cell && p.oversample != 1)
+    throw Error("oversample", "applies to trilinear sampling only (cell-border sampling takes every voxel plane)");
   if (p.crop)
     for (int a = 0; a < 3; ++a)
       if (p.crop_box.lo[a] < 0 || p.crop_box.lo[a] > p.crop_box.hi[a])
@@ -173,6 +186,30 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
   v.dims = dims;
   v.spacing = sp;
   v.C = C;
+  // Trilinear sampling (docs/geometry.md): samples step mm apart along each ray. Pixel (c, r)'s sample j lies at
+  // t = (j - J + 1/2) step + r px kappa along f from its origin: kappa = tan e (the sample planes are vertical, so
+  // the samples of an image column share x and y: the x and y row steps are exactly 0) when |e| <= 45 degrees, else
+  // 0 (planes perpendicular to f). J covers the bounding sphere (radius diag / 2) for every row.
+  v.sampling = p.sampling;
+  v.oversample = p.oversample;
+  if (p.sampling == Sampling::Trilinear) {
+    v.step = std::min({sp[0], sp[1], sp[2]}) / p.oversample;
+    const bool vertical = std::abs(cam.f[2]) <= std::abs(cam.u[2]);  // |sin e| <= |cos e|
+    const double kappa = vertical ? -cam.f[2] / cam.u[2] : 0.0;
+    const double reach = p.perspective > 0 ? 0.0 : diag / 2 + H * px * std::abs(kappa);
+    const int64_t J = int64_t(std::ceil(reach / v.step + 0.5));
+    v.tri_count = 2 * J;
+    if (p.perspective <= 0) {
+      for (int a = 0; a < 3; ++a) {
+        const double e = origin_index(a, 0, 0) + (0.5 - double(J)) * v.step * cam.f[a] / sp[a];
+        const double ec = px * cam.r[a] / sp[a], d = v.step * cam.f[a] / sp[a];
+        const double er = vertical && a < 2 ? 0.0 : (-px * cam.u[a] + px * kappa * cam.f[a]) / sp[a];
+        bound = std::max(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.tri_count));
+        v.tri[a] = {to_fixed(e), to_fixed(ec), to_fixed(er), to_fixed(d)};
+      }
+      v.tri_slab = {to_fixed((0.5 - double(J)) * v.step), 0, to_fixed(px * kappa), to_fixed(v.step)};
+    }
+  }
   if (p.perspective > 0) {
     const double R = diag / 2;
     v.perspective = true;
@@ -248,6 +285,58 @@ Ray ViewSetup::ray(int c, int r) const {
   for (int s = 0; s < 2; ++s) {
     ray.lo[s] = box.lo[ray.q[s]] << kFracBits;
     ray.hi[s] = box.hi[ray.q[s]] << kFracBits;
+  }
+  ray.slab_lo = slab_lo;
+  ray.slab_hi = slab_hi;
+  return ray;
+}
+
+TriRay ViewSetup::tri_ray(int c, int r) const {
+  TriRay ray;
+  if (!perspective) {
+    for (int a = 0; a < 3; ++a) {
+      ray.E[a] = tri[a].e + c * tri[a].ec + r * tri[a].er;
+      ray.D[a] = tri[a].d;
+    }
+    ray.count = tri_count;
+    if (has_slab) {
+      ray.has_slab = true;
+      ray.slab_e = tri_slab.e + c * tri_slab.ec + r * tri_slab.er;
+      ray.slab_d = tri_slab.d;
+    }
+  } else {
+    // Unit direction w = dir / |dir| (dir = f + a' r + b' u); sample j at eye + (j0 + j + 1/2) step w, from just
+    // before the bounding sphere (radius R) to just after it: j0 = max(0, floor((d - R) / step - 1/2)). Its
+    // distance along f from the centre plane is (j0 + j + 1/2) step / |dir| - eye_distance.
+    const double a = (c + 0.5 - width / 2.0) * tan_pixel, b = (height / 2.0 - r - 0.5) * tan_pixel;
+    Vec3 dir;
+    for (int x = 0; x < 3; ++x) dir[x] = cam.f[x] + a * cam.r[x] + b * cam.u[x];
+    const double len = std::sqrt(dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]);
+    const double R = std::sqrt(C[0] * C[0] + C[1] * C[1] + C[2] * C[2]);
+    const double j0 = std::max(0.0, std::floor((eye_distance - R) / step - 0.5));
+    const double count = std::ceil((eye_distance + R) / step + 0.5) - j0 + 1;
+    const double t0 = (j0 + 0.5) * step;
+    double bound = 0;
+    for (int x = 0; x < 3; ++x) {
+      const double e = (eye[x] + C[x] + t0 * dir[x] / len) / spacing[x], d = step * dir[x] / len / spacing[x];
+      bound = std::max(bound, std::abs(e) + std::abs(d) * count);
+      ray.E[x] = to_fixed(e);
+      ray.D[x] = to_fixed(d);
+    }
+    if (!(bound < 1e9) || !(count < 1e9)) {
+      ray.empty = true;
+      return ray;
+    }
+    ray.count = int64_t(count);
+    if (has_slab) {
+      ray.has_slab = true;
+      ray.slab_e = to_fixed(t0 / len - eye_distance);
+      ray.slab_d = to_fixed(step / len);
+    }
+  }
+  for (int x = 0; x < 3; ++x) {
+    ray.lo[x] = box.lo[x] << kFracBits;
+    ray.hi[x] = box.hi[x] << kFracBits;
   }
   ray.slab_lo = slab_lo;
   ray.slab_hi = slab_hi;

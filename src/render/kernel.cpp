@@ -215,6 +215,61 @@ uint16_t CastSimdMax(const Segment& s) { return CastSimdT<Op::Max>(s); }
 uint16_t CastSimdMin(const Segment& s) { return CastSimdT<Op::Min>(s); }
 uint32_t CastSimdSum(const Segment& s) { return CastSimdT<Op::Sum>(s); }
 
+// Trilinear samples (see TriSegment), vectorised over the samples of one ray: per sample four 32-bit gathers, each
+// bringing a voxel and its z neighbour (z lines are contiguous), then sampling.hpp's trilinear: along x, y, z.
+template <Op kOp>
+RayResult<kOp> CastTriT(const TriSegment& s) {
+  const hn::ScalableTag<uint32_t> du;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<float> df;
+  const int64_t N = int64_t(hn::Lanes(du));
+  constexpr int kShift = kFracBits - kWeightBits;  // 8
+  const auto iota = hn::Iota(di, 0);
+  hn::Vec<decltype(du)> dhi[3], dlo[3];
+  for (int a = 0; a < 3; ++a) {
+    dhi[a] = hn::Set(du, uint32_t(s.d[a] >> kShift));
+    dlo[a] = hn::Set(du, uint32_t(s.d[a] & 255));
+  }
+  const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
+  const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
+  const auto sx = hn::Set(du, uint32_t(s.sx)), sy = hn::Set(du, uint32_t(s.sy));
+  const auto low16 = hn::Set(du, 0xFFFFu);
+  const int32_t* base = reinterpret_cast<const int32_t*>(s.block);
+  const auto off_x = hn::Set(di, 2 * s.sx), off_y = hn::Set(di, 2 * s.sy), off_xy = hn::Set(di, 2 * (s.sx + s.sy));
+  RayAcc<kOp, decltype(df)> acc(df);
+  for (int64_t j0 = 0; j0 < s.count; j0 += N) {
+    // Lanes past the end repeat the last sample, which leaves a max or min unchanged (a sum masks them).
+    const auto j = hn::BitCast(du, hn::Min(iota, hn::Set(di, int32_t(std::min<int64_t>(s.count - 1 - j0, N)))));
+    hn::Vec<decltype(du)> q[3];
+    for (int a = 0; a < 3; ++a) {
+      const int64_t p = s.p0[a] + j0 * s.d[a];
+      q[a] = hn::Add(hn::Add(hn::Set(du, uint32_t(p >> kShift)), hn::Mul(j, dhi[a])),
+                     hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p & 255)), hn::Mul(j, dlo[a]))));
+    }
+    const auto addr =
+        hn::Add(hn::Add(hn::Mul(hn::ShiftRight<kWeightBits>(q[0]), sx), hn::Mul(hn::ShiftRight<kWeightBits>(q[1]), sy)),
+                hn::ShiftRight<kWeightBits>(q[2]));
+    const auto off = hn::BitCast(di, hn::Add(addr, addr));  // byte offsets of 16-bit voxels
+    const auto g00 = hn::BitCast(du, hn::GatherOffset(di, base, off));
+    const auto g01 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_y)));
+    const auto g10 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_x)));
+    const auto g11 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, off_xy)));
+    auto weight = [&](hn::Vec<decltype(du)> qa) {
+      return hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(qa, frac_mask))), scale);
+    };
+    const auto wx = weight(q[0]), wy = weight(q[1]), wz = weight(q[2]);
+    auto lo = [&](hn::Vec<decltype(du)> g) { return hn::ConvertTo(df, hn::BitCast(di, hn::And(g, low16))); };
+    auto hi = [&](hn::Vec<decltype(du)> g) { return hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(g))); };
+    const auto d0 = Lerp(Lerp(lo(g00), lo(g10), wx), Lerp(lo(g01), lo(g11), wx), wy);  // z
+    const auto d1 = Lerp(Lerp(hi(g00), hi(g10), wx), Lerp(hi(g01), hi(g11), wx), wy);  // z + 1
+    acc.Take(df, Lerp(d0, d1, wz), hn::FirstN(di, size_t(std::min<int64_t>(s.count - j0, N))));
+  }
+  return acc.Result(df);
+}
+uint16_t CastTriMax(const TriSegment& s) { return CastTriT<Op::Max>(s); }
+uint16_t CastTriMin(const TriSegment& s) { return CastTriT<Op::Min>(s); }
+uint32_t CastTriSum(const TriSegment& s) { return CastTriT<Op::Sum>(s); }
+
 // Each lane's two z neighbours, window indices t and t + 1 (in 0..2N-1), from the window A0 (z values 0..N-1)
 // and A1 (N..2N-1): one two-table permute each on AVX-512, two lookups and a select elsewhere (their indices and
 // masks made once, where t stays the same over planes).
@@ -483,6 +538,9 @@ namespace mipcast {
 HWY_EXPORT(CastSimdMax);
 HWY_EXPORT(CastSimdMin);
 HWY_EXPORT(CastSimdSum);
+HWY_EXPORT(CastTriMax);
+HWY_EXPORT(CastTriMin);
+HWY_EXPORT(CastTriSum);
 HWY_EXPORT(CastColumnMax);
 HWY_EXPORT(CastColumnMin);
 HWY_EXPORT(CastColumnSum);
@@ -520,6 +578,10 @@ uint16_t cast_simd(SimdTarget t, const Segment& s, Op op) {
   return op == Op::Min ? MIPCAST_CALL(t, CastSimdMin)(s) : MIPCAST_CALL(t, CastSimdMax)(s);
 }
 uint32_t cast_simd_sum(SimdTarget t, const Segment& s) { return MIPCAST_CALL(t, CastSimdSum)(s); }
+uint16_t cast_tri_simd(SimdTarget t, const TriSegment& s, Op op) {
+  return op == Op::Min ? MIPCAST_CALL(t, CastTriMin)(s) : MIPCAST_CALL(t, CastTriMax)(s);
+}
+uint32_t cast_tri_simd_sum(SimdTarget t, const TriSegment& s) { return MIPCAST_CALL(t, CastTriSum)(s); }
 void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op) {
   op == Op::Min ? MIPCAST_CALL(t, CastColumnMin)(j) : MIPCAST_CALL(t, CastColumnMax)(j);
 }

@@ -57,6 +57,31 @@ struct Segment {
   int32_t su, sv, sm;  // element strides of the in-plane axes and of the plane axis
 };
 
+/// Trilinear samples j = 0 .. count-1 at the local fixed-point positions p0[a] + j * d[a] along x, y, z (always
+/// within the block's stored voxels; z lines are contiguous).
+struct TriSegment {
+  const uint16_t* block;
+  int64_t p0[3];
+  int64_t d[3];
+  int64_t count;
+  int32_t sx, sy;  // element strides of x and y (z: 1)
+};
+
+/// The reduction of a trilinear segment's samples with reducer R: plain scalar loop (the SIMD kernels' oracle).
+template <class R>
+typename R::Acc cast_tri_scalar(const TriSegment& s) {
+  typename R::Acc acc = R::identity();
+  for (int64_t j = 0; j < s.count; ++j) {
+    int64_t p[3];
+    for (int a = 0; a < 3; ++a) p[a] = s.p0[a] + j * s.d[a];
+    const uint16_t* b = s.block + (p[0] >> kFracBits) * s.sx + (p[1] >> kFracBits) * s.sy + (p[2] >> kFracBits);
+    const uint16_t v[2][2][2] = {{{b[0], b[1]}, {b[s.sy], b[s.sy + 1]}},
+                                 {{b[s.sx], b[s.sx + 1]}, {b[s.sx + s.sy], b[s.sx + s.sy + 1]}}};
+    R::add(acc, trilinear(v, weight_of(p[0]), weight_of(p[1]), weight_of(p[2])));
+  }
+  return acc;
+}
+
 /// What the column kernels share: the rows of one image column through one block, sampling on each plane
 /// k0 + j the same two z lines (u = iu and iu + 1, u at the local fixed-point position pu + j du) with one u weight.
 /// `Acc` is the reducer's per-pixel accumulator.
@@ -154,9 +179,12 @@ SimdTarget best_simd_target();
 SimdTarget simd_target_named(const std::string& name);
 
 /// The SIMD kernels. Op::Max or Op::Min: the reduced sample of a segment (count >= 1); the sum of its samples;
+/// the same for trilinear segments (the sum of at most 65536 samples);
 /// column jobs for MIP / MinIP and for AIP.
 uint16_t cast_simd(SimdTarget t, const Segment& s, Op op);
 uint32_t cast_simd_sum(SimdTarget t, const Segment& s);
+uint16_t cast_tri_simd(SimdTarget t, const TriSegment& s, Op op);
+uint32_t cast_tri_simd_sum(SimdTarget t, const TriSegment& s);
 void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op);
 void cast_column_simd(SimdTarget t, const SumColumnJob& j);
 void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op);
