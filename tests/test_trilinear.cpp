@@ -175,6 +175,110 @@ TEST(Trilinear, KernelMatchesScalarOracleOnEveryTarget) {
   }
 }
 
+// The column kernel (vertical sample planes) against its scalar loop on random jobs: rows whose z span fits the
+// window or not, steps up and down, rows with and without samples on each plane, every reduction.
+TEST(Trilinear, ColumnKernelMatchesScalarOracleOnEveryTarget) {
+  const int B = 40, E = B + 1;
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> value(0, 65535);
+  std::vector<uint16_t> block(size_t(E * E * E + 2 * E * E + 256));
+  for (auto& x : block) x = uint16_t(value(rng));
+  std::uniform_real_distribution<double> unit(0, 1);
+  const int64_t one = int64_t(1) << kFracBits;
+  for (const std::string& name : simd_targets()) {
+    const SimdTarget t = simd_target_named(name);
+    for (int i = 0; i < 1500; ++i) {
+      TriColumnJob j;
+      j.block = block.data();
+      j.sx = E * E;
+      j.sy = E;
+      j.count = 1 + int32_t(unit(rng) * 60);
+      j.rows = 1 + int32_t(unit(rng) * 40);
+      const int64_t span = int64_t(unit(rng) * 3 * double(one));  // z step per row: up to 3 voxels
+      j.dv_row = i % 2 ? span : -span;
+      j.group = rows_per_tilt_group(t, j.dv_row);
+      if (i % 7 == 0) j.group = std::min(j.rows, column_lanes(t));  // may not fit the window: the plain loop
+      // Every position stays within the block's cells: x, y from a start toward an end, z within [0, B).
+      auto path = [&](int64_t& p0, int64_t& d) {
+        const int64_t a = int64_t(unit(rng) * double(B - 1) * double(one)),
+                      b = int64_t(unit(rng) * double(B - 1) * double(one));
+        p0 = a;
+        d = j.count > 1 ? (b - a) / (j.count - 1) : 0;
+      };
+      path(j.px, j.dx);
+      path(j.py, j.dy);
+      const int64_t zspan = std::abs(j.dv_row) * (j.rows - 1);
+      const int64_t room = (int64_t(B - 1) << kFracBits) - zspan;
+      if (room <= 0) continue;
+      const int64_t z0 = int64_t(unit(rng) * double(room)), z1 = int64_t(unit(rng) * double(room));
+      j.dv_plane = j.count > 1 ? (z1 - z0) / (j.count - 1) : 0;
+      j.pv = z0 + (j.dv_row < 0 ? zspan : 0);
+      std::vector<int32_t> ra(size_t(j.count)), rb(size_t(j.count));
+      for (int32_t k = 0; k < j.count; ++k) {
+        const int32_t a = int32_t(unit(rng) * j.rows), b = int32_t(unit(rng) * j.rows);
+        ra[size_t(k)] = unit(rng) < 0.6 ? 0 : std::min(a, b);
+        rb[size_t(k)] = unit(rng) < 0.6 ? j.rows - 1 : unit(rng) < 0.1 ? -1 : std::max(a, b);
+      }
+      j.ra = ra.data();
+      j.rb = rb.data();
+      std::vector<uint16_t> simd_max(size_t(j.rows), 0), ref_max(size_t(j.rows), 0);
+      std::vector<uint16_t> simd_min(size_t(j.rows), 65535), ref_min(size_t(j.rows), 65535);
+      std::vector<SumCount> simd_sum(size_t(j.rows)), ref_sum(size_t(j.rows));
+      j.pixels = simd_max.data();
+      cast_tri_column_simd(t, j, Op::Max);
+      j.pixels = ref_max.data();
+      cast_tri_column_scalar<MaxReducer>(j);
+      j.pixels = simd_min.data();
+      cast_tri_column_simd(t, j, Op::Min);
+      j.pixels = ref_min.data();
+      cast_tri_column_scalar<MinReducer>(j);
+      ASSERT_EQ(simd_max, ref_max) << name << " " << i;
+      ASSERT_EQ(simd_min, ref_min) << name << " " << i;
+      // The sum kernel: the same job on SumCount accumulators.
+      SumTriColumnJob s;
+      s.block = j.block, s.sx = j.sx, s.sy = j.sy, s.px = j.px, s.py = j.py, s.dx = j.dx, s.dy = j.dy;
+      s.pv = j.pv, s.dv_row = j.dv_row, s.dv_plane = j.dv_plane, s.count = j.count, s.rows = j.rows;
+      s.group = j.group, s.ra = j.ra, s.rb = j.rb;
+      s.pixels = simd_sum.data();
+      cast_tri_column_simd(t, s);
+      s.pixels = ref_sum.data();
+      cast_tri_column_scalar<MeanReducer>(s);
+      for (int32_t r = 0; r < j.rows; ++r) {
+        ASSERT_EQ(simd_sum[size_t(r)].sum, ref_sum[size_t(r)].sum) << name << " " << i << " row " << r;
+        ASSERT_EQ(simd_sum[size_t(r)].count, ref_sum[size_t(r)].count) << name << " " << i << " row " << r;
+      }
+    }
+  }
+}
+
+// Views at the edges of the trilinear paths: elevations at and near 45 degrees (the switch between vertical and
+// perpendicular sample planes), rotations about z, views within 1e-9 degrees of axis-aligned, tiny and huge zooms,
+// anisotropic spacing, and rows too far apart in z for one window.
+TEST(Trilinear, PathEdgesMatchReference) {
+  const Volume v = make_phantom({33, 27, 21}, {0.6, 0.9, 1.7});
+  Engine fast(v, {EngineLevel::Parallel, 8, 2}), other(v, {EngineLevel::Skipping, 13, 1});
+  int n = 0;
+  for (double el : {0.0, 1e-9, -1e-9, 30.0, 44.999999, 45.0, 45.000001, -45.0, 60.0, 89.999999999, 90.0})
+    for (double az : {0.0, 1e-9, 37.0, 90.0, 180.0 - 1e-9, 271.0})
+      for (double zoom : {0.07, 1.0, 6.0, 40.0}) {
+        ViewParams p;
+        p.azimuth = az;
+        p.elevation = el;
+        p.zoom = zoom;
+        p.width = 23;
+        p.height = 31;
+        p.sampling = Sampling::Trilinear;
+        p.oversample = 1 + n % 3;
+        p.mode = kModes[n % 3];
+        const ViewSetup view = make_view(v.dims, v.spacing, p);
+        const Image ref = render_reference(v, view);
+        expect_same(fast.render(view), ref, "parallel " + describe(p));
+        expect_same(other.render(view), ref, "skipping " + describe(p));
+        ++n;
+      }
+  EXPECT_GE(n, 200);
+}
+
 TEST(Trilinear, ThreadCountsGiveTheSameImage) {
   const Volume v = make_phantom({48, 40, 44});
   Engine many(v, {EngineLevel::Parallel, 12, 4});

@@ -784,6 +784,71 @@ struct Traversal {
     }
   }
 
+  // Trilinear samples on vertical sample planes (docs/geometry.md): the rows of an image column share each sample's x
+  // and y, so on each sample the rows take their z neighbours from one window of four z lines, like the tilted
+  // column path's planes. Which samples of the column lie within the block's x and y cells is an interval; which
+  // rows have a sample within its z cells (and the slab), an interval per sample found exactly.
+  void cast_tri_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
+                        std::vector<Acc>& img, Prefetcher& pf, uint64_t& samples) const {
+    constexpr int64_t kMaxSamples = 16384;  // per job: the kernels' 32-bit lane sums stay exact
+    thread_local std::vector<int32_t> ra, rb;
+    TriColumnJobT<Acc> job;
+    job.block = block;
+    job.sx = stride[0];
+    job.sy = stride[1];
+    job.dx = view.tri[0].d;
+    job.dy = view.tri[1].d;
+    job.dv_row = view.tri[2].er;
+    job.dv_plane = view.tri[2].d;
+    job.group = tilt_group;
+    job.skip = skip;
+    job.bound = bound;
+    job.prefetch = &pf;
+    const int64_t base[3] = {pl.o[0] << kFracBits, pl.o[1] << kFracBits, pl.o[2] << kFracBits};
+    const Linear &X = view.tri[0], &Y = view.tri[1], &Z = view.tri[2], &S = view.tri_slab;
+    for (int c = pl.c0; c <= pl.c1; ++c) {
+      int64_t ja = 0, jb = view.tri_count - 1;
+      tri_clip[0](X.e + c * X.ec, pl.plo[0], pl.phi[0], ja, jb);
+      tri_clip[1](Y.e + c * Y.ec, pl.plo[1], pl.phi[1], ja, jb);
+      job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);
+      for (int64_t j0 = ja; j0 <= jb; j0 += kMaxSamples) {
+        const size_t count = size_t(std::min(jb - j0 + 1, kMaxSamples));
+        ra.resize(count);
+        rb.resize(count);
+        int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1, n = 0;
+        RowRange in_block(Z.e + c * Z.ec + j0 * Z.d, Z.d, Z.er, pl.plo[2], pl.phi[2]);
+        RowRange in_slab(S.e + c * S.ec + j0 * S.d, S.d, S.er, view.slab_lo, view.slab_hi);
+        for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
+          int64_t a = pl.r0, b = pl.r1;
+          in_block.clamp(a, b);
+          if (view.has_slab) in_slab.clamp(a, b);
+          ra[i] = int32_t(a);
+          rb[i] = int32_t(b);
+          if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
+        }
+        if (rmin > rmax) continue;
+        const int rows = int(rmax - rmin + 1);
+        Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
+        if constexpr (R::kSkips)
+          if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
+        for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
+        job.ra = ra.data();
+        job.rb = rb.data();
+        job.rows = rows;
+        job.count = int32_t(count);
+        job.pixels = column_pixels;
+        job.px = X.e + c * X.ec + j0 * X.d - base[0];
+        job.py = Y.e + c * Y.ec + j0 * Y.d - base[1];
+        job.pv = Z.e + c * Z.ec + j0 * Z.d + rmin * Z.er - base[2];
+        samples += uint64_t(n);
+        if constexpr (R::kOp == Op::Sum)
+          cast_tri_column_simd(target, job);
+        else
+          cast_tri_column_simd(target, job, R::kOp);
+      }
+    }
+  }
+
   // f(c, r, accumulator) for every pixel of the footprint whose accumulator samples within `bound` may change,
   // prefetching the next block as it goes.
   template <class F>
@@ -839,7 +904,9 @@ struct Traversal {
     const int64_t E = bv.B + 1;
     const int32_t stride[3] = {int32_t(E * E), int32_t(E), 1};  // z fastest
     const uint16_t* blk = block(b);
-    if (tri)
+    if (tri && tilt_group > 0)
+      cast_tri_columns(pl, blk, stride, bound, img, pf, samples);
+    else if (tri)
       cast_trilinear(pl, blk, stride, bound, img, pf, samples);
     else if (tilt_group > 0)
       cast_tilted_columns(pl, blk, stride, bound, img, pf, samples);
@@ -945,6 +1012,12 @@ struct Render {
     int32_t tilt_group = 0;
     if (cell && !column && sc.simd && !view.perspective && view.q[1] == 2 && view.Er[0] == 0) {
       const int32_t g = rows_per_tilt_group(e.target_, view.Er[1]);
+      if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
+    }
+    // Trilinear samples on vertical sample planes (the x and y row steps are exactly 0): the trilinear column path,
+    // when enough rows fit one window.
+    if (!cell && sc.simd && !view.perspective && view.tri[0].er == 0 && view.tri[1].er == 0) {
+      const int32_t g = rows_per_tilt_group(e.target_, view.tri[2].er);
       if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
     }
     const Traversal<R> t(bv, view, sc.skipping, sc.simd, e.target_, column, tilt_group);

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <climits>
 #include <type_traits>
+#include <vector>
 
 #include "mipcast/error.hpp"
 #include "mipcast/geometry.hpp"
@@ -421,12 +422,14 @@ int32_t RowsPerTiltGroup(int64_t dv_row) {
   return n;
 }
 
-// SIMD across the rows of a tilted image column (see TiltJobT). As CastColumn, except that the rows' z positions
-// move from plane to plane: per plane each lane's z position (P >> 8, exact in 32 bits: P0 >> 8 + j (d >> 8) +
+// SIMD across the rows of a tilted image column (TiltJobT, or TriColumnJobT: its samples for planes). As CastColumn,
+// except that the rows' z positions move from plane to plane: per plane each lane's z position (P >> 8, exact in 32
+// bits: P0 >> 8 + j (d >> 8) +
 // ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are recomputed, the window starts at the
 // group's smallest z on that plane, and lanes whose row has no sample on the plane are masked out.
-template <class R>
-void CastTiltT(const TiltJobT<typename R::Acc>& j) {
+// window(df, k, zmin, A0, A1) loads plane k's window from z = zmin.
+template <class R, class Job, class Window>
+void CastTiltRows(const Job& j, const Window& window) {
   constexpr Op kOp = R::kOp;
   constexpr Op kBestOp = kOp == Op::Sum ? Op::Max : kOp;
   const hn::ScalableTag<float> df;
@@ -449,15 +452,18 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       if (!may) continue;
     }
     if (!TiltGroupFits(n, j.dv_row, N)) {  // not for the groups rows_per_tilt_group makes: plain loop
-      TiltJobT<typename R::Acc> part = j;
-      HWY_ALIGN int32_t ra[256], rb[256];
-      for (int32_t k = 0; k < j.count; ++k) ra[k] = j.ra[k] - r0, rb[k] = j.rb[k] - r0;
+      Job part = j;
+      std::vector<int32_t> ra(size_t(j.count)), rb(size_t(j.count));
+      for (int32_t k = 0; k < j.count; ++k) ra[size_t(k)] = j.ra[k] - r0, rb[size_t(k)] = j.rb[k] - r0;
       part.rows = n;
       part.pv = j.pv + r0 * j.dv_row;
-      part.ra = ra;
-      part.rb = rb;
+      part.ra = ra.data();
+      part.rb = rb.data();
       part.pixels = j.pixels + r0;
-      cast_tilt_scalar<R>(part);
+      if constexpr (std::is_same_v<Job, TiltJobT<typename R::Acc>>)
+        cast_tilt_scalar<R>(part);
+      else
+        cast_tri_column_scalar<R>(part);
       continue;
     }
     for (int32_t l = 0; l < N; ++l) {
@@ -469,8 +475,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
     const auto row = hn::Add(iota, hn::Set(di, r0));
     auto best = Start<kBestOp>(df);
     auto sum = hn::Zero(di), cnt = hn::Zero(di);
-    int64_t pu = j.pu;
-    for (int32_t k = 0; k < j.count; ++k, pu += j.du, A = hn::Add(A, dhi), L = hn::Add(L, dlo)) {
+    for (int32_t k = 0; k < j.count; ++k, A = hn::Add(A, dhi), L = hn::Add(L, dlo)) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
       const int32_t ra = std::max(j.ra[k], r0), rb = std::min(j.rb[k], r0 + n - 1);
       if (ra > rb) continue;
@@ -483,7 +488,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
       // Every row of the group has a sample here (the common case), or the lanes outside ra..rb are masked out.
       const bool all = ra == r0 && rb == r0 + n - 1;
       hn::Vec<decltype(df)> A0, A1;
-      LoadWindow(df, j, pu, k, zmin, A0, A1);
+      window(df, k, zmin, A0, A1);
       hn::Vec<decltype(df)> a, b;
       Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       const auto sample = Lerp(a, b, wv);
@@ -507,6 +512,34 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
     StoreGroup<R>(df, j.pixels + r0, n, best, sum, cnt);
   }
 }
+template <class R>
+void CastTiltT(const TiltJobT<typename R::Acc>& j) {
+  CastTiltRows<R>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
+    LoadWindow(df, j, j.pu + k * j.du, k, zmin, A0, A1);
+  });
+}
+
+// Trilinear samples of an image column (TriColumnJobT): sample k's window is the bilinear interpolation in x and y
+// (sampling.hpp's trilinear, its first two steps) of the four z lines around the column's x, y position, and each
+// row takes its z neighbours from it (the last step).
+template <class R>
+void CastTriColumnT(const TriColumnJobT<typename R::Acc>& j) {
+  CastTiltRows<R>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
+    const size_t N = hn::Lanes(df);
+    const int64_t x = j.px + k * j.dx, y = j.py + k * j.dy;
+    const auto wx = hn::Set(df, weight_of(x)), wy = hn::Set(df, weight_of(y));
+    const uint16_t* l00 = j.block + (x >> kFracBits) * j.sx + (y >> kFracBits) * j.sy + zmin;
+    const uint16_t *l10 = l00 + j.sx, *l01 = l00 + j.sy, *l11 = l00 + j.sx + j.sy;
+    A0 = Lerp(Lerp(LoadVoxels(df, l00), LoadVoxels(df, l10), wx), Lerp(LoadVoxels(df, l01), LoadVoxels(df, l11), wx),
+              wy);
+    A1 = Lerp(Lerp(LoadVoxels(df, l00 + N), LoadVoxels(df, l10 + N), wx),
+              Lerp(LoadVoxels(df, l01 + N), LoadVoxels(df, l11 + N), wx), wy);
+  });
+}
+void CastTriColumnMax(const TriColumnJob& j) { CastTriColumnT<MaxReducer>(j); }
+void CastTriColumnMin(const TriColumnJob& j) { CastTriColumnT<MinReducer>(j); }
+void CastTriColumnSum(const SumTriColumnJob& j) { CastTriColumnT<MeanReducer>(j); }
+
 void CastTiltMax(const TiltJob& j) { CastTiltT<MaxReducer>(j); }
 void CastTiltMin(const TiltJob& j) { CastTiltT<MinReducer>(j); }
 void CastTiltSum(const SumTiltJob& j) { CastTiltT<MeanReducer>(j); }
@@ -544,6 +577,9 @@ HWY_EXPORT(CastTriSum);
 HWY_EXPORT(CastColumnMax);
 HWY_EXPORT(CastColumnMin);
 HWY_EXPORT(CastColumnSum);
+HWY_EXPORT(CastTriColumnMax);
+HWY_EXPORT(CastTriColumnMin);
+HWY_EXPORT(CastTriColumnSum);
 HWY_EXPORT(CastTiltMax);
 HWY_EXPORT(CastTiltMin);
 HWY_EXPORT(CastTiltSum);
@@ -590,6 +626,10 @@ void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op) {
   op == Op::Min ? MIPCAST_CALL(t, CastTiltMin)(j) : MIPCAST_CALL(t, CastTiltMax)(j);
 }
 void cast_tilt_simd(SimdTarget t, const SumTiltJob& j) { MIPCAST_CALL(t, CastTiltSum)(j); }
+void cast_tri_column_simd(SimdTarget t, const TriColumnJob& j, Op op) {
+  op == Op::Min ? MIPCAST_CALL(t, CastTriColumnMin)(j) : MIPCAST_CALL(t, CastTriColumnMax)(j);
+}
+void cast_tri_column_simd(SimdTarget t, const SumTriColumnJob& j) { MIPCAST_CALL(t, CastTriColumnSum)(j); }
 int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) { return MIPCAST_CALL(t, RowsPerTiltGroup)(dv_row); }
 int32_t column_lanes(SimdTarget t) { return MIPCAST_CALL(t, ColumnLanes)(); }
 void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MaxInto)(src, out, n); }

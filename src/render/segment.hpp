@@ -82,6 +82,47 @@ typename R::Acc cast_tri_scalar(const TriSegment& s) {
   return acc;
 }
 
+/// Trilinear samples of the rows of one image column through one block, for views whose sample planes are vertical
+/// (docs/geometry.md): sample j of every row lies at the same local x and y positions px + j dx, py + j dy (fixed
+/// point), row r's at z position pv + r dv_row + j dv_plane. Rows ra[j]..rb[j] (of 0..rows-1) have sample j in the
+/// block; groups of `group` rows span few enough z values for one window of the kernel (rows_per_tilt_group).
+template <class Acc>
+struct TriColumnJobT {
+  const uint16_t* block;
+  int32_t sx, sy;  // element strides of x and y (z lines have stride 1)
+  int64_t px, py, dx, dy;
+  int64_t pv, dv_row, dv_plane;
+  int32_t count, rows, group;
+  const int32_t* ra;
+  const int32_t* rb;
+  Acc* pixels;
+  bool skip = false;
+  uint16_t bound = 0;
+  Prefetcher* prefetch = nullptr;
+  int32_t prefetch_lines = 0;
+};
+using TriColumnJob = TriColumnJobT<uint16_t>;
+using SumTriColumnJob = TriColumnJobT<SumCount>;
+
+/// A trilinear column job with reducer R: plain scalar loop.
+template <class R>
+void cast_tri_column_scalar(const TriColumnJobT<typename R::Acc>& j) {
+  for (int32_t r = 0; r < j.rows; ++r) {
+    typename R::Acc acc = j.pixels[r];
+    if constexpr (R::kSkips)
+      if (j.skip && !R::may_change(j.bound, acc)) continue;
+    for (int32_t k = 0; k < j.count; ++k) {
+      if (r < j.ra[k] || r > j.rb[k]) continue;
+      const int64_t x = j.px + k * j.dx, y = j.py + k * j.dy, z = j.pv + r * j.dv_row + k * j.dv_plane;
+      const uint16_t* b = j.block + (x >> kFracBits) * j.sx + (y >> kFracBits) * j.sy + (z >> kFracBits);
+      const uint16_t v[2][2][2] = {{{b[0], b[1]}, {b[j.sy], b[j.sy + 1]}},
+                                   {{b[j.sx], b[j.sx + 1]}, {b[j.sx + j.sy], b[j.sx + j.sy + 1]}}};
+      R::add(acc, trilinear(v, weight_of(x), weight_of(y), weight_of(z)));
+    }
+    j.pixels[r] = acc;
+  }
+}
+
 /// What the column kernels share: the rows of one image column through one block, sampling on each plane
 /// k0 + j the same two z lines (u = iu and iu + 1, u at the local fixed-point position pu + j du) with one u weight.
 /// `Acc` is the reducer's per-pixel accumulator.
@@ -188,6 +229,8 @@ uint32_t cast_tri_simd_sum(SimdTarget t, const TriSegment& s);
 void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op);
 void cast_column_simd(SimdTarget t, const SumColumnJob& j);
 void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op);
+void cast_tri_column_simd(SimdTarget t, const TriColumnJob& j, Op op);
+void cast_tri_column_simd(SimdTarget t, const SumTriColumnJob& j);
 void cast_tilt_simd(SimdTarget t, const SumTiltJob& j);
 /// The most rows of a tilted column group whose z positions, dv_row apart, fit the kernel's window on every plane.
 int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row);
