@@ -102,9 +102,10 @@ def vtk_rotation(path, size, frames, threads, elevation):
     return times
 
 
-def mipcast_rotation(exe, inp, size, frames, threads, elevation):
+def mipcast_rotation(exe, inp, size, frames, threads, elevation, sampling):
+    extra = [] if sampling == "cell" else ["--sampling", "trilinear", "--oversample", sampling.split(":")[1]]
     r = subprocess.run([exe, "bench", inp, "--frames", str(frames), "--size", f"{size}x{size}", "--threads",
-                        str(threads), "--elevations", f"{elevation:g}", "-q"], capture_output=True, text=True,
+                        str(threads), "--elevations", f"{elevation:g}", "-q"] + extra, capture_output=True, text=True,
                        check=True)
     # The row "elevation E  min median avg max ratio": the average.
     m = re.search(r"^elevation \S+\s+[0-9.]+\s+[0-9.]+\s+([0-9.]+)", r.stdout, re.M)
@@ -119,16 +120,20 @@ def main():
     ap.add_argument("--frames", type=int, default=36)
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--elevation", type=float, default=0.0)
+    ap.add_argument("--sampling", default="cell",
+                    help="mipcast's sampling: cell (default) or trilinear:N (equidistant, N samples per smallest spacing)")
     a = ap.parse_args()
+    if a.sampling != "cell" and not re.fullmatch(r"trilinear:[1-9][0-9]?", a.sampling):
+        ap.error(f"--sampling: expected cell or trilinear:N, got '{a.sampling}'")
     with tempfile.TemporaryDirectory() as tmp:
         nrrd = os.path.join(tmp, "volume.nrrd")
         subprocess.run([a.mipcast, "export", a.input, "-o", nrrd], check=True, capture_output=True)
         print(f"VTK {__import__('vtk').vtkVersion.GetVTKVersion()} vs mipcast on {a.input} at {a.size}x{a.size}, "
-              f"{a.frames} frames of a rotation about z at elevation {a.elevation:g}")
+              f"{a.frames} frames of a rotation about z at elevation {a.elevation:g}, mipcast sampling {a.sampling}")
         print("threads   VTK ms/frame (median, min-max)   mipcast ms/frame (avg)   mipcast faster by")
         for n in [int(x) for x in a.threads.split(",")]:
             v = vtk_rotation(nrrd, a.size, a.frames, n, a.elevation)
-            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, a.elevation)
+            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, a.elevation, a.sampling)
             vmean = statistics.mean(v) * 1e3
             print(f"{n:7d}   {vmean:9.1f} ({statistics.median(v) * 1e3:.1f}, {min(v) * 1e3:.1f}-{max(v) * 1e3:.1f})"
                   f"   {m:22.2f}   {vmean / m:14.1f}x")

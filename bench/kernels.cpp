@@ -1,6 +1,7 @@
 // Google Benchmark microbenchmarks of the sampling kernels, per SIMD target this machine supports, with the
 // block in cache: samples per second for the column kernel (rotations about z), the gather kernel (tilted
-// and top views), the straight-ray kernel (views along z) and their scalar oracles.
+// and top views), the straight-ray kernel (views along z), the trilinear column and gather kernels, and their scalar
+// oracles.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -131,6 +132,68 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
   state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
+// Trilinear column jobs as a rotation about z at 30 degrees and elevation 30 makes them at oversample 1: 56 samples
+// 0.87 voxel apart in x and 0.5 in y, 30 rows 1.15 z voxels apart, z moving 0.5 voxels per sample.
+void tri_column(benchmark::State& state, const std::string& target) {
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const int rows = 30, count = 50;
+  std::vector<uint16_t> px(rows, 0);
+  std::vector<int32_t> ra(count, 0), rb(count, rows - 1);
+  TriColumnJob job{};
+  job.block = bricks().data.data();
+  job.sx = kE * kE;
+  job.sy = kE;
+  job.dx = int64_t(0.87 * 0.5 * 4294967296.0);
+  job.dy = int64_t(0.5 * 0.5 * 4294967296.0);
+  job.dv_row = int64_t(1.15 * 4294967296.0);
+  job.dv_plane = -int64_t(0.5 * 0.5 * 4294967296.0);
+  job.count = count;
+  job.rows = rows;
+  job.group = rows_per_tilt_group(t, job.dv_row);
+  job.ra = ra.data();
+  job.rb = rb.data();
+  job.pixels = px.data();
+  int64_t samples = 0;
+  for (auto _ : state) {
+    for (int col = 0; col < 20; ++col) {
+      job.px = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
+      job.py = int64_t(0.23 * col * 4294967296.0) % (int64_t(18) << 32);
+      job.pv = int64_t(13.3 * 4294967296.0);
+      std::fill(px.begin(), px.end(), 0);
+      target == "scalar" ? cast_tri_column_scalar<MaxReducer>(job) : cast_tri_column_simd(t, job, Op::Max);
+      benchmark::DoNotOptimize(px.data());
+      samples += int64_t(job.rows) * job.count;
+    }
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+}
+
+// One trilinear ray through a block (a steep view's samples: four 32-bit gathers per vector).
+void tri_segment(benchmark::State& state, const std::string& target) {
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  TriSegment s{};
+  s.block = bricks().data.data();
+  s.sx = kE * kE;
+  s.sy = kE;
+  s.d[0] = int64_t(0.31 * 4294967296.0);
+  s.d[1] = int64_t(-0.22 * 4294967296.0);
+  s.d[2] = int64_t(0.6 * 4294967296.0);
+  s.count = 70;
+  int64_t samples = 0;
+  for (auto _ : state) {
+    for (int ray = 0; ray < 20; ++ray) {
+      s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
+      s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
+      s.p0[2] = (int64_t(2) << 32) + int64_t(ray) * (int64_t(1) << 28);
+      benchmark::DoNotOptimize(target == "scalar" ? cast_tri_scalar<MaxReducer>(s) : cast_tri_simd(t, s, Op::Max));
+      samples += s.count;
+    }
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -142,6 +205,8 @@ int main(int argc, char** argv) {
     benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false, false);
     benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true, false);
     benchmark::RegisterBenchmark(("straight-top/" + t).c_str(), segment, t, true, true);
+    benchmark::RegisterBenchmark(("trilinear-column/" + t).c_str(), tri_column, t);
+    benchmark::RegisterBenchmark(("trilinear-gather/" + t).c_str(), tri_segment, t);
   }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
