@@ -52,6 +52,7 @@ add_library(mipcast_core SHARED
   src/render/reference.cpp
   src/render/engine.cpp
   src/render/renderer.cpp
+  src/render/brickfile.cpp
   src/render/kernel.cpp
   src/render/simd.cpp
   src/image/window.cpp
@@ -60,7 +61,8 @@ add_library(mipcast_core SHARED
 target_include_directories(mipcast_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/include>
                                                $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
                                         PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_core PRIVATE TBB::tbb hwy::hwy PNG::PNG)
+pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
+target_link_libraries(mipcast_core PRIVATE TBB::tbb hwy::hwy PNG::PNG PkgConfig::XXHASH)
 set_target_properties(mipcast_core PROPERTIES EXPORT_NAME core VERSION ${PROJECT_VERSION} SOVERSION 0)
 
 add_library(mipcast_io SHARED

@@ -314,6 +314,13 @@ Renderer make_renderer(const PyVolume& v, int block, int threads, const std::str
   return v.vol ? Renderer(*v.vol, o) : Renderer(v.buf, o);
 }
 
+Renderer open_bricks(const std::string& path, int threads, const std::string& level, const py::object& simd) {
+  RendererOptions o(parse_level(level), kDefaultBlock, threads);
+  if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
+  py::gil_scoped_release unlocked;
+  return Renderer::open_bricks(path, o);
+}
+
 py::dict renderer_dict(const Renderer& r) {
   const VolumeInfo& i = r.info();
   py::dict d;
@@ -595,6 +602,18 @@ PYBIND11_MODULE(mipcast, m) {
           py::arg("frames") = 36, MIPCAST_VIEW_ARGS,
           "A full turn about z: an iterator over `frames` images, frame i at azimuth 360 i / frames (as the CLI's "
           "rotate)")
+      .def_static("open_bricks", &open_bricks, py::arg("path"), py::kw_only(), py::arg("threads") = 0,
+                  py::arg("level") = "parallel", py::arg("simd") = py::none(),
+                  "A renderer of a brick file (.mipc, docs/brickfile.md), mapped instead of loaded and bricked")
+      .def(
+          "save_bricks",
+          [](const Renderer& r, const std::string& path, const std::string& description) {
+            py::gil_scoped_release unlocked;
+            r.save_bricks(path, description);
+          },
+          py::arg("path"), py::arg("description") = "",
+          "Saves the bricked volume as a brick file that open_bricks and every mipcast command map")
+      .def_property_readonly("description", &Renderer::description)
       .def("info", &renderer_dict, "The volume (dims, spacing, dtype, range, mapping) and the schedule")
       .def_property_readonly("threads", &Renderer::threads)
       .def_property_readonly("simd_target", &Renderer::simd_target)

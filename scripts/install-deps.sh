@@ -12,6 +12,7 @@ PKGS=(
   libtbb-dev                          # oneTBB: threads
   libcli11-dev                        # CLI11: command line
   libpng-dev zlib1g-dev               # PNG output, gzip
+  libxxhash-dev                       # XXH3 checksums of .mipc brick files
   pkgconf libavcodec-dev libavformat-dev libavutil-dev  # FFmpeg: MP4 (H.264) and WebM (VP9) movies
   libgif-dev libwebp-dev              # looping GIF (giflib) and animated WebP (WebPAnimEncoder) movies
   libcpp-httplib-dev libturbojpeg0-dev  # mipcast serve: HTTP server, quick JPEG frames while the view moves

@@ -12,6 +12,7 @@ add_executable(mipcast_tests
   test_engine.cpp
   test_modes.cpp
   test_trilinear.cpp
+  test_brickfile.cpp
   test_fuzz_inputs.cpp
   test_window.cpp
   test_api.cpp
@@ -21,7 +22,8 @@ add_executable(mipcast_tests
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
-target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB)
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB
+                                            PkgConfig::XXHASH)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
   MIPCAST_EXE="$<TARGET_FILE:mipcast>"

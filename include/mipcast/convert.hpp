@@ -27,6 +27,7 @@ struct LoadInfo {
   int series_count = 0;
   int slice_count = 0;
   std::vector<std::string> warnings;
+  std::string description;  // a brick file's saved description (docs/brickfile.md)
 };
 
 /// Slice z (file axis 2) of a volume in file index order: a pointer to it, either into storage of its own

@@ -155,6 +155,16 @@ class Renderer {
   /// The image of composed partial images of this renderer's volume (or of the whole it is a part of).
   Image finish(const PartialImage& p) const;
 
+  /// Saves this renderer's bricked volume with its block bounds and `description` as a brick file (docs/brickfile.md),
+  /// atomically; a bricked level of a whole volume. `progress` gets the fraction done.
+  void save_bricks(const std::string& path, const std::string& description = "",
+                   const std::function<void(double)>& progress = {}) const;
+  /// A renderer of a brick file, mapped instead of loaded and bricked, after checking every checksum (opt.progress
+  /// gets the fraction checked). The file's block edge replaces opt's. Throws Error naming the file.
+  static Renderer open_bricks(const std::string& path, const RendererOptions& opt = {});
+  /// The description saved with the brick file this renderer opened ("" otherwise).
+  const std::string& description() const;
+
   const Schedule& schedule() const;
   int threads() const;
   std::string simd_target() const;
@@ -162,6 +172,7 @@ class Renderer {
 
  private:
   struct Impl;
+  explicit Renderer(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 

@@ -124,6 +124,12 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   add_input(exp, inv.in);
   exp->add_option("-o,--output", inv.r.output, "Output .nrrd")->required();
 
+  auto* brick = app.add_subcommand(
+      "brick", "Brick the volume once and save it as a .mipc file that every command maps instead of loading");
+  add_input(brick, inv.in);
+  brick->add_option("--block", inv.r.block, "Block edge in voxels (default 48)");
+  brick->add_option("-o,--output", inv.r.output, "Output .mipc")->required();
+
   auto* serve = app.add_subcommand(
       "serve", "Serve an interactive viewer of the volume to a browser (docs/viewer.md), on loopback by default");
   add_input(serve, inv.in);
@@ -137,7 +143,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
-  for (auto* sub : {info, render, rotate, bench, exp, serve, demo}) add_quiet(sub, inv.quiet);
+  for (auto* sub : {info, render, rotate, bench, exp, brick, serve, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -150,7 +156,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
     return 2;
   }
-  for (auto* sub : {info, render, rotate, bench, exp, serve, demo})
+  for (auto* sub : {info, render, rotate, bench, exp, brick, serve, demo})
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;

@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/movie.hpp"
@@ -184,6 +185,33 @@ std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) 
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
               << " thread(s), SIMD " << e->simd_target() << "\n";
   return e;
+}
+
+bool brick_input(const InputOptions& in) {
+  if (in.inputs.size() != 1) return false;
+  const fs::path p(in.inputs.front());
+  std::error_code ec;
+  return p.extension() == ".mipc" || (fs::is_regular_file(p, ec) && is_brick_file(p.string()));
+}
+
+std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
+                                        const std::function<void(const VolumeInfo&)>& check, double& load_s) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (brick_input(in) && o.level != EngineLevel::Simple) {
+    // Mapped, not loaded: the time to first image is the checksum pass over the file and one render.
+    auto r =
+        std::make_unique<Renderer>(Renderer::open_bricks(in.inputs.front(), with_bricking_progress(o, "checking")));
+    load_s = seconds_since(t0);
+    const auto& d = r->info().dims;
+    chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", "
+              << r->schedule().block << "^3 blocks) in " << std::fixed << std::setprecision(2) << load_s << " s\n";
+    check(r->info());
+    return r;
+  }
+  Loaded l = load(in);
+  load_s = seconds_since(t0);
+  check(volume_info(l.volume));
+  return make_renderer(std::move(l.volume), o);
 }
 
 Loaded load(const InputOptions& in) { return load(in, in.to_load_options()); }
@@ -597,9 +625,22 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
 void check_options(const Invocation& inv) {
   const RenderOptions& r = inv.r;
   if (inv.command != "demo") inv.in.to_load_options();
+  if (inv.in.inputs.size() == 1 && fs::path(inv.in.inputs.front()).extension() == ".mipc") {
+    const std::pair<const std::string*, const char*> given[] = {{&inv.in.raw_dims, "--raw-dims"},
+                                                                {&inv.in.raw_type, "--raw-type"},
+                                                                {&inv.in.spacing, "--spacing"},
+                                                                {&inv.in.series, "--series"}};
+    for (const auto& [value, flag] : given)
+      if (!value->empty()) throw Error(std::string(flag) + ": not with a brick file (it keeps what it was made with)");
+  }
   if (inv.command == "info") return;
   if (inv.command == "export") {
     if (fs::path(r.output).extension() != ".nrrd") throw Error(r.output + ": export writes .nrrd files");
+    return;
+  }
+  if (inv.command == "brick") {
+    if (fs::path(r.output).extension() != ".mipc") throw Error(r.output + ": brick writes .mipc files");
+    engine_options(r);
     return;
   }
   engine_options(r);
@@ -638,6 +679,25 @@ void check_options(const Invocation& inv) {
   }
 }
 
+int cmd_brick(const InputOptions& in, const RenderOptions& r) {
+  check_output_dir(r.output);
+  RendererOptions o = engine_options(r);
+  Loaded l = load(in);
+  std::ostringstream d;
+  d << "source: " << in.inputs.front() << "\nformat: " << l.info.format;
+  if (!l.info.series_uid.empty()) d << "\nseries: " << l.info.series_uid;
+  if (!l.info.description.empty()) d << "\n" << l.info.description;
+  for (const auto& w : l.info.warnings) d << "\nwarning: " << w;
+  const auto renderer = make_renderer(std::move(l.volume), o);
+  {
+    ProgressBar bar("writing " + r.output);
+    renderer->save_bricks(r.output, d.str(), [&](double f) { bar.update(f); });
+    bar.done();
+  }
+  std::cout << "wrote " << r.output << "\n";
+  return 0;
+}
+
 int run_command(Invocation& inv) {
   check_options(inv);
   if (inv.command == "info") return cmd_info(inv.in);
@@ -649,6 +709,7 @@ int run_command(Invocation& inv) {
                      inv.elevations);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
   if (inv.command == "serve") return cmd_serve(inv.in, inv.r, inv.bind, inv.port);
+  if (inv.command == "brick") return cmd_brick(inv.in, inv.r);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);
     const Loaded l = load(inv.in);
@@ -698,6 +759,11 @@ int cmd_info(const InputOptions& in) {
   std::cout << "SIMD:        " << simd_targets().front() << " (supported:";
   for (const auto& t : simd_targets()) std::cout << " " << t;
   std::cout << ")\n";
+  if (!i.description.empty()) {
+    std::cout << "saved with:\n";
+    std::istringstream lines(i.description);
+    for (std::string line; std::getline(lines, line);) std::cout << "  " << line << "\n";
+  }
   std::cout << "warnings:    " << i.warnings.size() << "\n";
   for (const auto& w : i.warnings) std::cout << "  - " << w << "\n";
   return 0;
@@ -721,11 +787,8 @@ class LocalScene : public Scene {
 std::unique_ptr<Scene> open_scene(const InputOptions& in, const RendererOptions& o, bool mpi,
                                   const std::function<void(const VolumeInfo&)>& check, double& load_s) {
   if (mpi) return open_distributed_scene(in, o, check, load_s);
-  const auto t0 = std::chrono::steady_clock::now();
-  Loaded l = load(in);
-  load_s = seconds_since(t0);
-  check(volume_info(l.volume));
-  return std::make_unique<LocalScene>(make_renderer(std::move(l.volume), o));
+  auto r = open_renderer(in, o, check, load_s);
+  return std::make_unique<LocalScene>(std::move(r));
 }
 
 int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {

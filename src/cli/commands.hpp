@@ -102,6 +102,13 @@ Loaded load(const InputOptions& in, const LoadOptions& opt);
 RendererOptions with_bricking_progress(RendererOptions o, const std::string& label);
 /// The renderer of `vol` (moved in), with a bricking progress bar.
 std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o);
+/// Whether the input is one brick file (.mipc, or a file with its signature).
+bool brick_input(const InputOptions& in);
+/// The renderer of `in`: a brick file mapped (bricked levels), anything else loaded and bricked. `check` sees the
+/// volume's description first; `load_s` is set to the time until bricking (or mapping) starts.
+std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
+                                        const std::function<void(const VolumeInfo&)>& check, double& load_s);
+int cmd_brick(const InputOptions& in, const RenderOptions& r);
 /// The display window of `img`: r.preset, r.window, or the default window of the image (said on stderr if `say`).
 Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say = true);
 /// The crop box of p against the volume's dims, with the option named.

@@ -449,8 +449,9 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   } join{stopper, done};
 
   const RendererOptions eo = engine_options(r);
-  Loaded l = load(in);
-  auto renderer = make_renderer(std::move(l.volume), eo);
+  double load_s = 0;
+  auto renderer = open_renderer(
+      in, eo, [](const VolumeInfo&) {}, load_s);
   Server server(std::move(renderer), in.inputs.front(), r);
   server.routes(svr);
   svr.new_task_queue = [] { return new BoundedQueue; };

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "isolate.hpp"
+#include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
@@ -39,6 +40,38 @@ Loaded load_phantom(const std::string& spec, const LoadOptions& opt) {
   return out;
 }
 
+// A brick file (docs/brickfile.md), reassembled into a volume (or the chosen part of it). Its frame is canonical.
+Loaded load_brick_file(const std::string& in, const LoadOptions& opt) {
+  BrickFileInfo bi;
+  Loaded out;
+  LoadInfo& info = out.info;
+  Volume whole = read_brick_file(in, &bi);
+  info.format = "mipcast brick file";
+  info.stored_type = type_name(whole.type);
+  info.dims_as_read = whole.dims;
+  info.spacing_as_read = whole.spacing;
+  info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  info.slice_count = int(whole.dims[2]);
+  info.description = bi.description;
+  const SliceRange r = choose_slices(in, whole.dims, 2, info, opt);
+  out.place = r.place;
+  if (r.dims[2] == whole.dims[2]) {
+    out.volume = std::move(whole);
+    return out;
+  }
+  Volume& v = out.volume;
+  v.dims = r.dims;
+  v.spacing = whole.spacing;
+  v.type = whole.type;
+  v.map = whole.map;
+  v.allocate(in, opt.memory_limit);
+  const size_t plane = size_t(v.dims[0] * v.dims[1]);
+  std::copy(whole.raw.begin() + std::ptrdiff_t(size_t(r.first) * plane),
+            whole.raw.begin() + std::ptrdiff_t(size_t(r.first + r.dims[2]) * plane), v.raw.begin());
+  v.update_range();
+  return out;
+}
+
 Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt) {
   const std::string& in = inputs.front();
   Loaded out;
@@ -46,6 +79,8 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
     out = read_raw(inputs, opt);
   } else if (inputs.size() > 1) {
     throw Error(in + ": several inputs are only accepted as raw slices (give raw dims and type)");
+  } else if (ends_with(in, ".mipc") || (!fs::is_directory(in) && is_brick_file(in))) {
+    out = load_brick_file(in, opt);
   } else if (fs::is_directory(in)) {
     std::error_code ec;
     if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
@@ -62,8 +97,8 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
     std::ifstream f(in, std::ios::binary);
     if (!f) throw Error(in + ": cannot open file");
     throw Error(in +
-                ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, or raw "
-                "with its dims, type and spacing)");
+                ": unknown format (expected a DICOM directory, .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .mipc, or "
+                "raw with its dims, type and spacing)");
   }
   return out;
 }

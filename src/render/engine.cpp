@@ -64,6 +64,16 @@ ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
   p_ = static_cast<uint16_t*>(p);
 }
 
+ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name) {
+  ZeroBuffer b;
+  if (elems == 0) return b;
+  void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ, MAP_PRIVATE, fd, off_t(offset));
+  if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(elems * 2) + " bytes");
+  b.p_ = static_cast<uint16_t*>(p);
+  b.n_ = elems;
+  return b;
+}
+
 ZeroBuffer::~ZeroBuffer() {
   if (p_) munmap(p_, n_ * sizeof(uint16_t));
 }
@@ -334,6 +344,50 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
 void Engine::build(const BrickSource& src) {
   const auto t0 = std::chrono::steady_clock::now();
   bricks_ = BrickedVolume::build(src, sched_.block, opt_.memory_limit, opt_.progress);
+  order_blocks();
+  info_.min_raw = bricks_.min_raw;
+  info_.max_raw = bricks_.max_raw;
+  brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt)
+    : opt_(opt),
+      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
+      info_(info),
+      scratch_(std::make_unique<Scratch>()) {
+  opt_.block = sched_.block = bricks.B;
+  check_options();
+  if (!sched_.bricked) {
+    plain_ = volume_from_bricks(bricks, info);
+    return;
+  }
+  bricks_ = std::move(bricks);
+  order_blocks();
+}
+
+Volume volume_from_bricks(const BrickedVolume& bv, const VolumeInfo& info) {
+  Volume v;
+  v.dims = info.dims;
+  v.spacing = info.spacing;
+  v.type = info.type;
+  v.map = info.map;
+  v.allocate("volume");
+  const int64_t B = bv.B, E = B + 1;
+  parallel_for_each(int64_t(0), v.dims[2], [&](int64_t z) {
+    for (int64_t y = 0; y < v.dims[1]; ++y)
+      for (int64_t x = 0; x < v.dims[0]; ++x) {
+        // The block that owns the voxel: the last block of an axis also owns its last plane.
+        const int64_t b[3] = {std::min(x / B, bv.nblocks[0] - 1), std::min(y / B, bv.nblocks[1] - 1),
+                              std::min(z / B, bv.nblocks[2] - 1)};
+        const uint16_t* blk = bv.block(bv.block_index(b[0], b[1], b[2]));
+        v.raw[v.index(x, y, z)] = blk[((x - b[0] * B) * E + (y - b[1] * B)) * E + (z - b[2] * B)];
+      }
+  });
+  v.update_range();
+  return v;
+}
+
+void Engine::order_blocks() {
   // Block orders do not depend on the view: decreasing max (MIP) and increasing min (MinIP) where skipping,
   // storage order otherwise.
   order_plain_ = bricks_.stored();
@@ -344,9 +398,6 @@ void Engine::build(const BrickSource& src) {
     std::stable_sort(order_min_.begin(), order_min_.end(),
                      [&](size_t a, size_t b) { return bricks_.block_min[a] < bricks_.block_min[b]; });
   }
-  info_.min_raw = bricks_.min_raw;
-  info_.max_raw = bricks_.max_raw;
-  brick_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 Engine::~Engine() = default;

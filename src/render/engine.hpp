@@ -36,6 +36,9 @@ class ZeroBuffer {
   ZeroBuffer(const ZeroBuffer&) = delete;
   ZeroBuffer& operator=(const ZeroBuffer&) = delete;
   ~ZeroBuffer();
+  /// `elems` voxels of an open file from byte `offset` (a multiple of the page size), mapped read-only; throws
+  /// Error naming `name`.
+  static ZeroBuffer map_file(int fd, size_t offset, size_t elems, const std::string& name);
   uint16_t* data() { return p_; }
   const uint16_t* data() const { return p_; }
   size_t size() const { return n_; }
@@ -111,6 +114,9 @@ class Engine {
   Engine(const VolumeBuffer& buf, const EngineOptions& opt);
   /// Bricks a part of a larger volume (a bricked level only); info() describes the whole.
   Engine(Volume&& part, const PartOf& whole, const EngineOptions& opt);
+  /// Takes bricks made before (a brick file's); their block edge replaces the options'. The Simple level
+  /// reassembles the volume from them.
+  Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt);
   ~Engine();
   Image render(const ViewSetup& view) const { return render(view, 0); }
   /// The same with `threads` workers for this call (0: the schedule's setting, 1..1024).
@@ -127,6 +133,8 @@ class Engine {
   const VolumeInfo& info() const { return info_; }
   SimdTarget target() const { return target_; }
   double bricking_seconds() const { return brick_seconds_; }
+  /// The bricked volume (a bricked level only).
+  const BrickedVolume& bricks() const { return bricks_; }
   int threads() const;
 
  private:
@@ -148,6 +156,10 @@ class Engine {
   void check_options();
   void check_render(const ViewSetup& view, int threads) const;  // throws Error naming the threads or the view
   void build(const BrickSource& src);
+  void order_blocks();
 };
+
+/// The volume held by bricks (each voxel from the block that owns it).
+Volume volume_from_bricks(const BrickedVolume& bv, const VolumeInfo& info);
 
 }  // namespace mipcast

@@ -5,7 +5,9 @@
 #include <chrono>
 #include <type_traits>
 
+#include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
+#include "src/render/brickfile.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/reducer.hpp"
 
@@ -13,6 +15,7 @@ namespace mipcast {
 
 struct Renderer::Impl {
   Engine engine;
+  std::string description;
   template <class... A>
   explicit Impl(A&&... a) : engine(std::forward<A>(a)...) {}
 };
@@ -22,7 +25,33 @@ Renderer::Renderer(const Volume& vol, const RendererOptions& opt) : impl_(std::m
 Renderer::Renderer(const VolumeBuffer& buf, const RendererOptions& opt) : impl_(std::make_unique<Impl>(buf, opt)) {}
 Renderer::Renderer(Volume&& part, const PartOf& whole, const RendererOptions& opt)
     : impl_(std::make_unique<Impl>(std::move(part), whole, opt)) {}
+Renderer::Renderer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Renderer::~Renderer() = default;
+
+void Renderer::save_bricks(const std::string& path, const std::string& description,
+                           const std::function<void(double)>& progress) const {
+  if (!impl_->engine.schedule().bricked) throw Error("level", "a brick file needs a bricked level");
+  write_brick_file(path, impl_->engine.bricks(), info(), description, progress);
+}
+
+Renderer Renderer::open_bricks(const std::string& path, const RendererOptions& opt) {
+  BrickFile f = open_brick_file(path, opt.progress);
+  auto impl = std::make_unique<Impl>(std::move(f.bricks), f.info, opt);
+  impl->description = std::move(f.description);
+  return Renderer(std::move(impl));
+}
+
+const std::string& Renderer::description() const { return impl_->description; }
+
+Volume read_brick_file(const std::string& path, BrickFileInfo* info, const std::function<void(double)>& progress) {
+  const BrickFile f = open_brick_file(path, progress);
+  if (info) {
+    info->volume = f.info;
+    info->block = f.bricks.B;
+    info->description = f.description;
+  }
+  return volume_from_bricks(f.bricks, f.info);
+}
 Renderer::Renderer(Renderer&&) noexcept = default;
 Renderer& Renderer::operator=(Renderer&&) noexcept = default;
 

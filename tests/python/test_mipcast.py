@@ -509,3 +509,27 @@ def test_mr_series_and_float_metaimage_equal_cli(tmp_path):
     vol = mipcast.load(mha[0])
     assert vol.info()["format"] == "MetaImage"
     assert np.array_equal(mipcast.Renderer(vol).render(**view), cli_values(tmp_path, [mha[0]], view))
+
+
+@needs_cli
+def test_brick_files_and_trilinear_sampling_equal_the_cli(tmp_path):
+    arr = sample(np.int16, (30, 28, 36))
+    spacing = (0.9, 0.8, 1.2)
+    r = mipcast.Renderer(mipcast.Volume(arr, spacing=spacing), block=12)
+    path = str(tmp_path / "v.mipc")
+    r.save_bricks(path, "from the Python tests")
+    mapped = mipcast.Renderer.open_bricks(path)
+    assert mapped.description == "from the Python tests" and mapped.info()["block"] == 12
+    for view in ({"azimuth": 20.0, "elevation": 30.0, "size": (40, 36), "zoom": 1.0},
+                 {"azimuth": 70.0, "elevation": -20.0, "size": (33, 41), "zoom": 1.5, "sampling": "trilinear", "oversample": 2,
+                  "mode": "aip"}):
+        img = mapped.render(**view)
+        assert np.array_equal(img, r.render(**view)), view
+        assert np.array_equal(img, cli_values(tmp_path, [path], view)), view
+    with pytest.raises(ValueError, match="oversample"):
+        r.render(sampling="cell", oversample=2)
+    with pytest.raises(ValueError, match="sampling"):
+        r.render(sampling="cubic")
+    (tmp_path / "bad.mipc").write_bytes(b"MIPCBRK\n" + bytes(100))
+    with pytest.raises(ValueError, match="bad.mipc"):
+        mipcast.Renderer.open_bricks(str(tmp_path / "bad.mipc"))

@@ -1,0 +1,237 @@
+// Brick files (.mipc, docs/brickfile.md): the bricked volume as the engine holds it, with its block bounds and
+// description, written once and mapped instead of loaded and bricked.
+#include "src/render/brickfile.hpp"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <xxhash.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+
+#include "mipcast/error.hpp"
+#include "src/image/atomic_file.hpp"
+
+namespace mipcast {
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'I', 'P', 'C', 'B', 'R', 'K', '\n'};
+constexpr uint32_t kVersion = 1;
+constexpr size_t kHeaderBytes = 4096, kAlign = 4096;
+
+// Header fields: byte offsets (little-endian; docs/brickfile.md).
+enum Field : size_t {
+  kVersionAt = 8,
+  kHeaderBytesAt = 12,
+  kBlockAt = 16,
+  kTypeAt = 20,
+  kDimsAt = 24,
+  kSpacingAt = 48,
+  kSlopeAt = 72,
+  kInterceptAt = 80,
+  kExactAt = 88,
+  kMinAt = 92,
+  kMaxAt = 94,
+  kTablesAt = 96,
+  kTextAt = 112,
+  kDataAt = 128,
+  kSumTablesAt = 144,
+  kSumTextAt = 152,
+  kSumDataAt = 160,
+  kSumHeaderAt = 168,
+};
+
+template <class T>
+void put(std::vector<char>& h, size_t at, T v) {
+  std::memcpy(h.data() + at, &v, sizeof v);
+}
+template <class T>
+T get(const char* h, size_t at) {
+  T v;
+  std::memcpy(&v, h + at, sizeof v);
+  return v;
+}
+
+size_t round_up(size_t n, size_t a) { return (n + a - 1) / a * a; }
+
+uint64_t header_sum(const char* h) {
+  std::vector<char> copy(h, h + kHeaderBytes);
+  std::memset(copy.data() + kSumHeaderAt, 0, 8);
+  return XXH3_64bits(copy.data(), copy.size());
+}
+
+// The checksum of n bytes, in pieces so that `progress` (0..1) moves.
+uint64_t data_sum(const void* p, size_t n, const std::function<void(double)>& progress) {
+  XXH3_state_t* st = XXH3_createState();
+  if (!st) throw MemoryError("brick file: no memory for the checksum");
+  XXH3_64bits_reset(st);
+  constexpr size_t kPiece = size_t(64) << 20;
+  for (size_t at = 0; at < n; at += kPiece) {
+    XXH3_64bits_update(st, static_cast<const char*>(p) + at, std::min(kPiece, n - at));
+    if (progress) progress(double(std::min(n, at + kPiece)) / double(std::max<size_t>(n, 1)));
+  }
+  const uint64_t s = XXH3_64bits_digest(st);
+  XXH3_freeState(st);
+  return s;
+}
+
+}  // namespace
+
+bool is_brick_file(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  char m[8] = {};
+  const bool ok = ::read(fd, m, 8) == 8 && std::memcmp(m, kMagic, 8) == 0;
+  ::close(fd);
+  return ok;
+}
+
+void write_brick_file(const std::string& path, const BrickedVolume& bv, const VolumeInfo& info,
+                      const std::string& description, const std::function<void(double)>& progress) {
+  if (bv.first != std::array<int64_t, 3>{0, 0, 0} || bv.count != bv.nblocks)
+    throw Error("brick file", "holds whole volumes, not parts");
+  const size_t nb = bv.block_min.size();
+  const size_t tables_bytes = nb * 4, text_bytes = description.size();
+  const size_t tables_at = kHeaderBytes, text_at = tables_at + tables_bytes;
+  const size_t data_at = round_up(text_at + text_bytes, kAlign), data_elems = bv.data.size();
+  std::vector<char> tables(tables_bytes);
+  std::memcpy(tables.data(), bv.block_min.data(), nb * 2);
+  std::memcpy(tables.data() + nb * 2, bv.block_max.data(), nb * 2);
+  std::vector<char> h(kHeaderBytes, 0);
+  std::memcpy(h.data(), kMagic, 8);
+  put<uint32_t>(h, kVersionAt, kVersion);
+  put<uint32_t>(h, kHeaderBytesAt, uint32_t(kHeaderBytes));
+  put<uint32_t>(h, kBlockAt, uint32_t(bv.B));
+  put<uint32_t>(h, kTypeAt, info.type == ValueType::I16 ? 1 : 0);
+  for (int a = 0; a < 3; ++a) {
+    put<int64_t>(h, kDimsAt + 8 * size_t(a), info.dims[a]);
+    put<double>(h, kSpacingAt + 8 * size_t(a), info.spacing[a]);
+  }
+  put<double>(h, kSlopeAt, info.map.slope);
+  put<double>(h, kInterceptAt, info.map.intercept);
+  put<uint32_t>(h, kExactAt, info.map.exact ? 1 : 0);
+  put<uint16_t>(h, kMinAt, bv.min_raw);
+  put<uint16_t>(h, kMaxAt, bv.max_raw);
+  put<uint64_t>(h, kTablesAt, tables_at);
+  put<uint64_t>(h, kTablesAt + 8, tables_bytes);
+  put<uint64_t>(h, kTextAt, text_at);
+  put<uint64_t>(h, kTextAt + 8, text_bytes);
+  put<uint64_t>(h, kDataAt, data_at);
+  put<uint64_t>(h, kDataAt + 8, data_elems);
+  put<uint64_t>(h, kSumTablesAt, XXH3_64bits(tables.data(), tables.size()));
+  put<uint64_t>(h, kSumTextAt, XXH3_64bits(description.data(), description.size()));
+  auto half = [&](double f) {
+    if (progress) progress(f / 2);
+  };
+  put<uint64_t>(h, kSumDataAt, data_sum(bv.data.data(), data_elems * 2, half));
+  put<uint64_t>(h, kSumHeaderAt, header_sum(h.data()));
+  AtomicFile out(path);
+  out.write(h.data(), h.size());
+  out.write(tables.data(), tables.size());
+  out.write(description.data(), description.size());
+  const std::vector<char> pad(data_at - text_at - text_bytes, 0);
+  out.write(pad.data(), pad.size());
+  constexpr size_t kPiece = size_t(64) << 20;
+  const char* data = reinterpret_cast<const char*>(bv.data.data());
+  for (size_t at = 0; at < data_elems * 2; at += kPiece) {
+    out.write(data + at, std::min(kPiece, data_elems * 2 - at));
+    if (progress) progress(0.5 + 0.5 * double(std::min(data_elems * 2, at + kPiece)) / double(data_elems * 2));
+  }
+  out.commit();
+}
+
+BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress) {
+  auto fail = [&](const std::string& what) { return Error(path + ": not a valid brick file: " + what); };
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw Error(path + ": " + (errno == ENOENT ? "no such file or directory" : std::strerror(errno)));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  if (fstat(fd, &st) != 0) throw Error(path + ": " + std::strerror(errno));
+  const size_t size = size_t(st.st_size);
+  std::vector<char> h(kHeaderBytes);
+  if (size < kHeaderBytes || ::pread(fd, h.data(), kHeaderBytes, 0) != ssize_t(kHeaderBytes))
+    throw fail("shorter than its header");
+  if (std::memcmp(h.data(), kMagic, 8) != 0) throw fail("no brick file signature");
+  const uint32_t version = get<uint32_t>(h.data(), kVersionAt);
+  if (version != kVersion)
+    throw Error(path + ": brick file version " + std::to_string(version) + " (this mipcast reads version " +
+                std::to_string(kVersion) + "; make it again with this mipcast)");
+  if (get<uint64_t>(h.data(), kSumHeaderAt) != header_sum(h.data())) throw fail("header checksum mismatch");
+  BrickFile f;
+  VolumeInfo& info = f.info;
+  const uint32_t B = get<uint32_t>(h.data(), kBlockAt), type = get<uint32_t>(h.data(), kTypeAt);
+  if (get<uint32_t>(h.data(), kHeaderBytesAt) != kHeaderBytes || B < 4 || B > 255 || type > 1)
+    throw fail("header fields out of range");
+  info.type = type ? ValueType::I16 : ValueType::U16;
+  for (int a = 0; a < 3; ++a) {
+    info.dims[a] = get<int64_t>(h.data(), kDimsAt + 8 * size_t(a));
+    info.spacing[a] = get<double>(h.data(), kSpacingAt + 8 * size_t(a));
+    if (!(info.spacing[a] > 0 && info.spacing[a] < 1e6)) throw fail("spacing out of range");
+  }
+  try {
+    check_dims("volume", info.dims, 0, ~size_t(0));
+  } catch (const Error& e) {
+    throw fail(e.detail());
+  }
+  info.map.slope = get<double>(h.data(), kSlopeAt);
+  info.map.intercept = get<double>(h.data(), kInterceptAt);
+  info.map.exact = get<uint32_t>(h.data(), kExactAt) != 0;
+  if (!std::isfinite(info.map.slope) || !std::isfinite(info.map.intercept) || info.map.slope == 0)
+    throw fail("value mapping out of range");
+  info.min_raw = get<uint16_t>(h.data(), kMinAt);
+  info.max_raw = get<uint16_t>(h.data(), kMaxAt);
+  if (info.min_raw > info.max_raw) throw fail("value range out of order");
+  BrickedVolume& bv = f.bricks;
+  bv.B = int(B);
+  bv.dims = info.dims;
+  bv.spacing = info.spacing;
+  for (int a = 0; a < 3; ++a) bv.nblocks[a] = block_layers(info.dims[a], bv.B);
+  bv.first = {0, 0, 0};
+  bv.count = bv.nblocks;
+  const int64_t E = B + 1;
+  bv.block_elems = size_t(E * E * E);
+  const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
+  const size_t data_elems = nb * bv.block_elems + size_t(2 * E * E + 256);
+  const uint64_t tables_at = get<uint64_t>(h.data(), kTablesAt), tables_bytes = get<uint64_t>(h.data(), kTablesAt + 8);
+  const uint64_t text_at = get<uint64_t>(h.data(), kTextAt), text_bytes = get<uint64_t>(h.data(), kTextAt + 8);
+  const uint64_t data_at = get<uint64_t>(h.data(), kDataAt), elems = get<uint64_t>(h.data(), kDataAt + 8);
+  if (tables_at != kHeaderBytes || tables_bytes != nb * 4 || text_at != tables_at + tables_bytes ||
+      text_bytes > (uint64_t(1) << 24) || data_at != round_up(text_at + text_bytes, kAlign) || elems != data_elems)
+    throw fail("layout does not match its dims and block edge");
+  if (size < data_at + elems * 2)
+    throw Error(path + ": cut short: " + std::to_string(size) + " bytes, its header needs " +
+                std::to_string(data_at + elems * 2));
+  std::vector<char> tables(tables_bytes);
+  f.description.resize(text_bytes);
+  if (::pread(fd, tables.data(), tables_bytes, off_t(tables_at)) != ssize_t(tables_bytes) ||
+      ::pread(fd, f.description.data(), text_bytes, off_t(text_at)) != ssize_t(text_bytes))
+    throw Error(path + ": read failed: " + std::strerror(errno));
+  if (get<uint64_t>(h.data(), kSumTablesAt) != XXH3_64bits(tables.data(), tables.size()))
+    throw fail("block table checksum mismatch");
+  if (get<uint64_t>(h.data(), kSumTextAt) != XXH3_64bits(f.description.data(), f.description.size()))
+    throw fail("description checksum mismatch");
+  bv.block_min.resize(nb);
+  bv.block_max.resize(nb);
+  std::memcpy(bv.block_min.data(), tables.data(), nb * 2);
+  std::memcpy(bv.block_max.data(), tables.data() + nb * 2, nb * 2);
+  for (size_t b = 0; b < nb; ++b)
+    if (bv.block_min[b] > bv.block_max[b] || bv.block_min[b] < info.min_raw || bv.block_max[b] > info.max_raw)
+      throw fail("block bounds outside the volume's range");
+  bv.min_raw = info.min_raw;
+  bv.max_raw = info.max_raw;
+  bv.bias = info.bias();
+  bv.data = ZeroBuffer::map_file(fd, data_at, elems, path);
+  if (get<uint64_t>(h.data(), kSumDataAt) != data_sum(bv.data.data(), elems * 2, progress))
+    throw fail("voxel data checksum mismatch");
+  return f;
+}
+
+}  // namespace mipcast

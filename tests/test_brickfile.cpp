@@ -1,0 +1,219 @@
+// Brick files (.mipc): save and open give the same renders, the reassembled volume is the original, and every
+// damaged, cut or foreign file is refused with one error naming it.
+#include <gtest/gtest.h>
+#include <xxhash.h>
+
+#include <cstring>
+#include <fstream>
+#include <random>
+
+#include "cli_util.hpp"
+#include "mipcast/brickfile.hpp"
+#include "mipcast/error.hpp"
+#include "mipcast/reference.hpp"
+#include "mipcast/renderer.hpp"
+#include "test_util.hpp"
+
+using namespace mipcast;
+using mipcast::test::describe;
+using mipcast::test::expect_same;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), {});
+}
+void spit(const fs::path& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
+
+// The error message of opening `path`, or "" when it opens.
+std::string open_error(const fs::path& path) {
+  try {
+    Renderer::open_bricks(path.string());
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// Rewrites the header checksum (XXH3 of the 4096-byte header with its checksum field, bytes 168..175, zero), so
+// that a changed header field reaches the checks behind the checksum.
+void reseal(std::string& file) {
+  std::string h = file.substr(0, 4096);
+  std::memset(h.data() + 168, 0, 8);
+  const uint64_t sum = XXH3_64bits(h.data(), h.size());
+  std::memcpy(file.data() + 168, &sum, 8);
+}
+
+}  // namespace
+
+TEST(BrickFile, SavedAndOpenedRendersMatchTheVolume) {
+  const fs::path dir = test::temp_dir("brickfile_roundtrip");
+  const Volume v = make_phantom({45, 38, 29}, {0.8, 0.9, 1.4});
+  for (int B : {8, 17}) {
+    const Renderer original(v, {EngineLevel::Parallel, B, 2});
+    const fs::path path = dir / ("v" + std::to_string(B) + ".mipc");
+    original.save_bricks(path.string(), "source: test\nline two");
+    ASSERT_TRUE(is_brick_file(path.string()));
+    const Renderer mapped = Renderer::open_bricks(path.string(), {EngineLevel::Parallel, kDefaultBlock, 2});
+    EXPECT_EQ(mapped.schedule().block, B);  // the file's block edge
+    EXPECT_EQ(mapped.description(), "source: test\nline two");
+    EXPECT_EQ(mapped.info().dims, v.dims);
+    EXPECT_EQ(mapped.info().spacing, v.spacing);
+    EXPECT_EQ(mapped.info().min_raw, v.min_raw);
+    EXPECT_EQ(mapped.info().max_raw, v.max_raw);
+    EXPECT_EQ(mapped.info().type, v.type);
+    const Renderer simple = Renderer::open_bricks(path.string(), {EngineLevel::Simple});
+    for (Mode mode : {Mode::Mip, Mode::MinIp, Mode::Aip}) {
+      auto views = test::random_views(v.dims, v.spacing, mode, 8, uint32_t(B + int(mode)));
+      for (size_t i = 0; i < views.size(); ++i) {
+        if (i % 2) views[i].sampling = Sampling::Trilinear;
+        const Image ref = render_reference(v, make_view(v.dims, v.spacing, views[i]));
+        expect_same(mapped.render(mapped.view(views[i])).image, ref, "mapped " + describe(views[i]));
+        expect_same(simple.render(simple.view(views[i])).image, ref, "reassembled " + describe(views[i]));
+      }
+    }
+    BrickFileInfo info;
+    const Volume back = read_brick_file(path.string(), &info);
+    EXPECT_EQ(back.raw, v.raw);
+    EXPECT_EQ(back.dims, v.dims);
+    EXPECT_EQ(info.block, B);
+  }
+}
+
+TEST(BrickFile, DamagedCutAndForeignFilesAreRefused) {
+  const fs::path dir = test::temp_dir("brickfile_bad");
+  const Volume v = make_phantom({30, 26, 22});
+  const fs::path good = dir / "good.mipc";
+  Renderer(v, {EngineLevel::Parallel, 8, 1}).save_bricks(good.string(), "desc");
+  const std::string bytes = slurp(good);
+  ASSERT_GT(bytes.size(), 8192u);
+  ASSERT_EQ(open_error(good), "");
+  struct Case {
+    std::string name, expect;
+    std::string data;
+  };
+  std::vector<Case> cases;
+  auto changed = [&](size_t at, char x) {
+    std::string b = bytes;
+    b[at] ^= x;
+    return b;
+  };
+  cases.push_back({"empty", "shorter than its header", ""});
+  cases.push_back({"header only half", "shorter than its header", bytes.substr(0, 2000)});
+  cases.push_back({"foreign", "no brick file signature", std::string(5000, 'x')});
+  cases.push_back({"header bit", "header checksum mismatch", changed(30, 1)});
+  cases.push_back({"table bit", "block table checksum mismatch", changed(4096 + 3, 1)});
+  cases.push_back({"description bit", "description checksum mismatch", [&] {
+                     std::string b = bytes;
+                     const size_t at = bytes.find("desc");
+                     b[at] = 'D';
+                     return b;
+                   }()});
+  cases.push_back({"voxel bit", "voxel data checksum mismatch", changed(bytes.size() - 20000, 4)});
+  cases.push_back({"cut short", "cut short", bytes.substr(0, bytes.size() - 100)});
+  {
+    std::string b = bytes;
+    const uint32_t version = 7;
+    std::memcpy(b.data() + 8, &version, 4);
+    reseal(b);
+    cases.push_back({"version", "brick file version 7", b});
+  }
+  {
+    std::string b = bytes;
+    const int64_t nx = 60;  // dims whose blocks do not match the layout
+    std::memcpy(b.data() + 24, &nx, 8);
+    reseal(b);
+    cases.push_back({"dims", "layout does not match", b});
+  }
+  {
+    std::string b = bytes;
+    const uint32_t B = 300;
+    std::memcpy(b.data() + 16, &B, 4);
+    reseal(b);
+    cases.push_back({"block", "header fields out of range", b});
+  }
+  {
+    std::string b = bytes;
+    const double sp = -1;
+    std::memcpy(b.data() + 48, &sp, 8);
+    reseal(b);
+    cases.push_back({"spacing", "spacing out of range", b});
+  }
+  for (const Case& c : cases) {
+    const fs::path p = dir / "bad.mipc";
+    spit(p, c.data);
+    const std::string err = open_error(p);
+    EXPECT_NE(err.find(p.string()), std::string::npos) << c.name << ": " << err;
+    EXPECT_NE(err.find(c.expect), std::string::npos) << c.name << ": " << err;
+    EXPECT_EQ(err.find('\n'), std::string::npos) << c.name << ": " << err;
+    EXPECT_THROW(read_brick_file(p.string()), Error) << c.name;
+  }
+  EXPECT_NE(open_error(dir / "missing.mipc").find("no such file"), std::string::npos);
+  EXPECT_FALSE(is_brick_file((dir / "missing.mipc").string()));
+}
+
+TEST(BrickFile, PartsAndTheReferenceLevelCannotBeSaved) {
+  const fs::path dir = test::temp_dir("brickfile_parts");
+  const Volume v = make_phantom({40, 30, 20});
+  EXPECT_THROW(Renderer(v, {EngineLevel::Simple}).save_bricks((dir / "a.mipc").string()), Error);
+  const auto planes = split_planes(v.dims, 0, 2, {EngineLevel::Parallel, 8, 1});
+  Volume part = v;  // the first part's planes along x
+  part.dims[0] = planes[0][1] - planes[0][0] + 1;
+  part.raw.clear();
+  for (int64_t z = 0; z < v.dims[2]; ++z)
+    for (int64_t y = 0; y < v.dims[1]; ++y)
+      for (int64_t x = planes[0][0]; x <= planes[0][1]; ++x) part.raw.push_back(v.at(x, y, z));
+  part.update_range();
+  PartOf whole;
+  whole.place.whole_dims = v.dims;
+  whole.min_raw = v.min_raw;
+  whole.max_raw = v.max_raw;
+  const Renderer r(std::move(part), whole, {EngineLevel::Parallel, 8, 1});
+  EXPECT_THROW(r.save_bricks((dir / "b.mipc").string()), Error);
+  EXPECT_FALSE(fs::exists(dir / "a.mipc"));
+  EXPECT_FALSE(fs::exists(dir / "b.mipc"));
+}
+
+TEST(BrickFile, CommandsMapTheFileAndGiveTheSameOutputs) {
+  const fs::path dir = test::temp_dir("brickfile_cli");
+  const std::string d = dir.string();
+  auto ok = [&](const std::string& args) {
+    const test::RunResult r = test::run(args, dir);
+    EXPECT_EQ(r.status, 0) << args << "\n" << r.err;
+    return r;
+  };
+  ok("brick phantom:40x36x30 --block 12 -o " + d + "/p.mipc");
+  const std::string view = " --azimuth 25 --elevation 35 --size 50x40 --mode aip --slab 20";
+  ok("render phantom:40x36x30" + view + " -o " + d + "/a.png --values " + d + "/a.npy");
+  const test::RunResult mapped = ok("render " + d + "/p.mipc" + view + " -o " + d + "/b.png --values " + d + "/b.npy");
+  EXPECT_NE(mapped.err.find("mapped"), std::string::npos) << mapped.err;
+  EXPECT_EQ(slurp(dir / "a.npy"), slurp(dir / "b.npy"));
+  EXPECT_EQ(slurp(dir / "a.png"), slurp(dir / "b.png"));
+  ok("export phantom:40x36x30 -o " + d + "/a.nrrd");
+  ok("export " + d + "/p.mipc -o " + d + "/b.nrrd");
+  EXPECT_EQ(slurp(dir / "a.nrrd"), slurp(dir / "b.nrrd"));
+  const test::RunResult info = ok("info " + d + "/p.mipc");
+  EXPECT_NE(info.out.find("mipcast brick file"), std::string::npos);
+  EXPECT_NE(info.out.find("source: phantom:40x36x30"), std::string::npos) << info.out;
+  // Errors: one line, non-zero exit, no output.
+  struct Bad {
+    std::string args, expect;
+  };
+  const Bad bad[] = {
+      {"brick phantom:20 -o " + d + "/x.png", "brick writes .mipc files"},
+      {"brick phantom:20 --block 2 -o " + d + "/x.mipc", "--block"},
+      {"brick " + d + "/missing.nii -o " + d + "/x.mipc", "no such file"},
+      {"render " + d + "/p.mipc --spacing 1,1,1 -o " + d + "/x.png", "--spacing: not with a brick file"},
+      {"render " + d + "/missing.mipc -o " + d + "/x.png", "missing.mipc"},
+  };
+  for (const Bad& b : bad) {
+    const test::RunResult r = test::run(b.args, dir);
+    EXPECT_NE(r.status, 0) << b.args;
+    EXPECT_EQ(test::error_lines(r.err), 1) << b.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(b.expect), std::string::npos) << b.args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(dir / "x.png"));
+    EXPECT_FALSE(fs::exists(dir / "x.mipc"));
+  }
+}
