@@ -56,6 +56,8 @@ const char* kind_name(Kind k) {
       return "metaimage";
     case Kind::Raw:
       return "raw";
+    case Kind::Brick:
+      return "brick";
     case Kind::Cli:
       return "cli";
     case Kind::Request:
@@ -65,8 +67,8 @@ const char* kind_name(Kind k) {
 }
 
 std::vector<Kind> all_kinds() {
-  return {Kind::Dicom,     Kind::DicomSeries, Kind::Nifti, Kind::Nrrd,
-          Kind::MetaImage, Kind::Raw,         Kind::Cli,   Kind::Request};
+  return {Kind::Dicom, Kind::DicomSeries, Kind::Nifti, Kind::Nrrd,   Kind::MetaImage,
+          Kind::Raw,   Kind::Brick,       Kind::Cli,   Kind::Request};
 }
 
 Kind parse_kind(const std::string& name) {
@@ -164,6 +166,10 @@ Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
       }
       break;
     }
+    case Kind::Brick:
+      write(dir / "in.mipc", all);
+      c.inputs = {(dir / "in.mipc").string()};
+      break;
     case Kind::Cli:
     case Kind::Request:
       throw Error("fuzz: the cli and request targets have no files");

@@ -10,7 +10,7 @@
 
 namespace mipcast::fuzz {
 
-enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Cli, Request };
+enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Brick, Cli, Request };
 
 const char* kind_name(Kind k);
 std::vector<Kind> all_kinds();
@@ -31,6 +31,7 @@ std::string join_args(const std::vector<std::string>& args);
 ///   MetaImage: byte 0 bit 0 picks in.mha (rest) or detached (parts: in.mhd, in.raw, in.zraw).
 ///   Raw: bytes 0-5 dims as 3 little-endian uint16, byte 6 the type (index into raw_type_names), byte 7 flags
 ///        (bit 0: the data parts are slice files in a directory; bit 1: no --spacing); the rest is the data.
+///   Brick: one file, in.mipc.
 struct Case {
   std::vector<std::string> inputs;
   LoadOptions options;

@@ -4,6 +4,7 @@
 #include <map>
 
 #include "fuzz/fuzz_input.hpp"
+#include "mipcast/renderer.hpp"
 #include "tests/sample_files.hpp"
 
 namespace fs = std::filesystem;
@@ -69,6 +70,20 @@ int write_seeds(const fs::path& out) {
   seeds[Kind::Raw].push_back(header + all);
   header[7] = 1;
   seeds[Kind::Raw].push_back(header + join_parts(raw_slices));
+
+  for (int B : {4, 9}) {  // brick files of a small volume, signed and unsigned
+    Volume v = make_phantom({12, 10, 7});
+    if (B == 9) {
+      v = Volume();
+      v.dims = {9, 8, 6};
+      v.allocate("seed");
+      for (size_t i = 0; i < v.raw.size(); ++i) v.raw[i] = uint16_t(i * 977);
+      v.update_range();
+    }
+    const fs::path p = tmp / (B == 4 ? "b4.mipc" : "b9.mipc");
+    Renderer(v, {EngineLevel::Parallel, B, 1}).save_bricks(p.string(), "seed");
+    seeds[Kind::Brick].push_back(slurp(p));
+  }
 
   for (const auto& args : std::vector<std::vector<std::string>>{
            {"info", "phantom:16"},
