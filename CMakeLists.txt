@@ -72,6 +72,7 @@ add_library(mipcast_io SHARED
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/movie.cpp
+  src/io/brick_stream.cpp
 )
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})

@@ -10,8 +10,10 @@
 #include "cli_util.hpp"
 #include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/renderer.hpp"
+#include "sample_files.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -215,5 +217,83 @@ TEST(BrickFile, CommandsMapTheFileAndGiveTheSameOutputs) {
     EXPECT_NE(r.err.find(b.expect), std::string::npos) << b.args << "\n" << r.err;
     EXPECT_FALSE(fs::exists(dir / "x.png"));
     EXPECT_FALSE(fs::exists(dir / "x.mipc"));
+  }
+}
+
+TEST(BrickFile, LayerByLayerBrickingEqualsBrickingTheLoadedVolume) {
+  const fs::path dir = test::temp_dir("brickfile_stream");
+  // Inputs that load in parts (phantom, raw, DICOM series, NIfTI) and one that does not (NRRD).
+  fs::create_directories(dir / "series");
+  test::write_dicom_series(dir / "series", 23, 1.5, "1.2.826.0.1.3680043.2.1125.77");
+  const auto itk = test::make_itk(26, 21, 31, {0.7, 0.8, 1.1});
+  test::write_itk(itk, (dir / "v.nii").string(), false);
+  test::write_itk(itk, (dir / "v.nrrd").string(), false);
+  {
+    std::ofstream raw(dir / "v.raw", std::ios::binary);  // int16 without a negative value: stored as uint16
+    for (int i = 0; i < 27 * 19 * 25; ++i) {
+      const int16_t v = int16_t((i * 37) % 3000);
+      raw.write(reinterpret_cast<const char*>(&v), 2);
+    }
+  }
+  struct Input {
+    std::vector<std::string> inputs;
+    LoadOptions opt;
+    bool streamed;
+  };
+  std::vector<Input> cases = {{{"phantom:41x37x53"}, {}, true},
+                              {{(dir / "series").string()}, {}, true},
+                              {{(dir / "v.nii").string()}, {}, true},
+                              {{(dir / "v.nrrd").string()}, {}, false},
+                              {{(dir / "v.raw").string()}, {}, false}};
+  cases.back().opt.raw_dims = std::array<int64_t, 3>{27, 19, 25};
+  cases.back().opt.raw_type = "i16le";
+  cases.back().opt.spacing = std::array<double, 3>{1, 1, 1.5};
+  for (const Input& c : cases) {
+    SCOPED_TRACE(c.inputs.front());
+    const Loaded l = load_volume(c.inputs, c.opt);
+    const fs::path out = dir / "out.mipc";
+    double last = 0;
+    const BrickedInput b = brick_input_to_file(c.inputs, c.opt, 8, out.string(), "test", [&](double f) {
+      EXPECT_GE(f, last);
+      last = f;
+    });
+    EXPECT_EQ(last, 1.0);
+    // Raw int16 data without negative values is bricked in layers, then again whole to store it as uint16.
+    EXPECT_EQ(b.streamed, c.streamed);
+    EXPECT_EQ(b.volume.dims, l.volume.dims);
+    const Renderer mapped = Renderer::open_bricks(out.string());
+    EXPECT_EQ(mapped.info().type, l.volume.type);
+    EXPECT_EQ(mapped.info().min_raw, l.volume.min_raw);
+    EXPECT_EQ(mapped.info().max_raw, l.volume.max_raw);
+    EXPECT_EQ(mapped.description().rfind("test\nformat: ", 0), 0u) << mapped.description();
+    BrickFileInfo info;
+    EXPECT_EQ(read_brick_file(out.string(), &info).raw, l.volume.raw);
+    for (const ViewParams& p : test::random_views(l.volume.dims, l.volume.spacing, Mode::Mip, 6, 5))
+      expect_same(mapped.render(mapped.view(p)).image,
+                  render_reference(l.volume, make_view(l.volume.dims, l.volume.spacing, p)), describe(p));
+  }
+  EXPECT_THROW(brick_input_to_file({(dir / "missing.nii").string()}, {}, 8, (dir / "x.mipc").string(), ""), Error);
+  EXPECT_THROW(brick_input_to_file({"phantom:20"}, {}, 3, (dir / "x.mipc").string(), ""), Error);
+  EXPECT_FALSE(fs::exists(dir / "x.mipc"));
+}
+
+TEST(BrickFile, VolumesOverTheMemoryLimitRenderOutOfCore) {
+  const fs::path dir = test::temp_dir("brickfile_ooc");
+  const std::string d = dir.string();
+  fs::create_directories(dir / "tmp");
+  const std::string view = " --azimuth 40 --elevation 25 --size 60x50 -o " + d + "/";
+  auto run = [&](const std::string& args) { return test::run(args, dir, "TMPDIR=" + d + "/tmp "); };
+  // 1 MiB holds the first volume (1.0 MB) but not its bricks; 2 MiB does not hold the second (2.2 MB); a layer of
+  // blocks fits both.
+  const std::pair<std::string, std::string> cases[] = {{"phantom:90x80x70", "1"}, {"phantom:120x100x90", "2"}};
+  for (const auto& [input, limit] : cases) {
+    const test::RunResult in_memory = run("render " + input + view + "a.png --values " + d + "/a.npy");
+    ASSERT_EQ(in_memory.status, 0) << in_memory.err;
+    const test::RunResult ooc =
+        run("render " + input + " --block 8 --memory-limit " + limit + view + "b.png --values " + d + "/b.npy");
+    ASSERT_EQ(ooc.status, 0) << ooc.err;
+    EXPECT_NE(ooc.err.find("rendering out of core"), std::string::npos) << ooc.err;
+    EXPECT_EQ(slurp(dir / "a.npy"), slurp(dir / "b.npy")) << input;
+    EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary brick file was left behind";
   }
 }

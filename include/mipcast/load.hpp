@@ -38,6 +38,24 @@ struct Loaded {
   PartPlace place;  // whole_dims == volume.dims and origin 0 for a whole volume
 };
 
+/// What brick_input_to_file made.
+struct BrickedInput {
+  VolumeInfo volume;      // the whole volume (its raw range included)
+  LoadInfo load;          // as the reader described the input
+  bool streamed = false;  // bricked layer by layer (false: loaded whole first)
+  double seconds = 0;
+};
+/// Called with the temporary file's path before it is removed (to map it): the file is then not committed.
+using WrittenBricks = std::function<void(const std::string& temporary_path)>;
+/// Bricks `inputs` into a brick file at `path` (docs/brickfile.md) with edge `block`. Inputs whose readers load a
+/// part alone (phantom, raw, DICOM series, NIfTI) go one layer of blocks at a time, so memory stays near one
+/// layer's voxels; others (and signed data without negative values) are loaded whole first. `progress` gets the
+/// fraction done. The file is written beside `path` and renamed over it when complete, or with `written`, given
+/// to `written` and then removed. Throws Error naming the input or the output.
+BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
+                                 const std::string& path, const std::string& description,
+                                 const std::function<void(double)>& progress = {}, const WrittenBricks& written = {});
+
 /// Reads `inputs` (one path or phantom name, or several per-slice raw files) into the canonical frame.
 /// Throws Error with a one-line message naming the file and the problem.
 Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt);

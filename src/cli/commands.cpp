@@ -1,6 +1,7 @@
 #include "commands.hpp"
 
 #include <tbb/info.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -23,6 +24,7 @@
 #include <thread>
 #include <vector>
 
+#include "cli.hpp"
 #include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
@@ -197,21 +199,40 @@ bool brick_input(const InputOptions& in) {
 std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
                                         const std::function<void(const VolumeInfo&)>& check, double& load_s) {
   const auto t0 = std::chrono::steady_clock::now();
-  if (brick_input(in) && o.level != EngineLevel::Simple) {
+  auto mapped = [&](const std::string& path, const std::string& label) {
     // Mapped, not loaded: the time to first image is the checksum pass over the file and one render.
-    auto r =
-        std::make_unique<Renderer>(Renderer::open_bricks(in.inputs.front(), with_bricking_progress(o, "checking")));
+    auto r = std::make_unique<Renderer>(Renderer::open_bricks(path, with_bricking_progress(o, "checking")));
     load_s = seconds_since(t0);
     const auto& d = r->info().dims;
-    chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", "
-              << r->schedule().block << "^3 blocks) in " << std::fixed << std::setprecision(2) << load_s << " s\n";
+    chatter() << "mapped " << label << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", " << r->schedule().block
+              << "^3 blocks) in " << std::fixed << std::setprecision(2) << load_s << " s\n";
     check(r->info());
     return r;
+  };
+  if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
+  try {
+    Loaded l = load(in);
+    load_s = seconds_since(t0);
+    check(volume_info(l.volume));
+    return make_renderer(std::move(l.volume), o);
+  } catch (const MemoryError& e) {
+    if (brick_input(in) || o.level == EngineLevel::Simple) throw;
+    // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
+    // removed at once (its pages stay mapped until the renderer goes).
+    const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
+    std::cerr << "mipcast: " << error_message(e) << ": rendering out of core, from a brick file in "
+              << tmp.parent_path().string() << "\n";
+    std::unique_ptr<Renderer> r;
+    ProgressBar bar("bricking out of core");
+    brick_input_to_file(
+        in.inputs, in.to_load_options(), o.block, tmp.string(), "source: " + in.inputs.front(),
+        [&](double f) { bar.update(f); },
+        [&](const std::string& written) {
+          bar.done();
+          r = mapped(written, in.inputs.front() + " out of core");
+        });
+    return r;
   }
-  Loaded l = load(in);
-  load_s = seconds_since(t0);
-  check(volume_info(l.volume));
-  return make_renderer(std::move(l.volume), o);
 }
 
 Loaded load(const InputOptions& in) { return load(in, in.to_load_options()); }
@@ -681,19 +702,18 @@ void check_options(const Invocation& inv) {
 
 int cmd_brick(const InputOptions& in, const RenderOptions& r) {
   check_output_dir(r.output);
-  RendererOptions o = engine_options(r);
-  Loaded l = load(in);
-  std::ostringstream d;
-  d << "source: " << in.inputs.front() << "\nformat: " << l.info.format;
-  if (!l.info.series_uid.empty()) d << "\nseries: " << l.info.series_uid;
-  if (!l.info.description.empty()) d << "\n" << l.info.description;
-  for (const auto& w : l.info.warnings) d << "\nwarning: " << w;
-  const auto renderer = make_renderer(std::move(l.volume), o);
+  const RendererOptions o = engine_options(r);
+  BrickedInput b;
   {
-    ProgressBar bar("writing " + r.output);
-    renderer->save_bricks(r.output, d.str(), [&](double f) { bar.update(f); });
-    bar.done();
+    ProgressBar bar("bricking into " + r.output);
+    b = brick_input_to_file(in.inputs, in.to_load_options(), o.block, r.output, "source: " + in.inputs.front(),
+                            [&](double f) { bar.update(f); });
   }
+  for (const auto& w : b.load.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+  const auto& d = b.volume.dims;
+  chatter() << "bricked " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", " << o.block
+            << "^3 blocks, " << (b.streamed ? "layer by layer" : "loaded whole") << ") in " << std::fixed
+            << std::setprecision(2) << b.seconds << " s\n";
   std::cout << "wrote " << r.output << "\n";
   return 0;
 }

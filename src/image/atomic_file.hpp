@@ -17,6 +17,8 @@ class AtomicFile {
 
   int fd() const { return fd_; }
   const std::string& path() const { return path_; }
+  /// The temporary file's path (until commit).
+  std::string temporary_path() const { return tmp_.data(); }
   /// Writes all of `n` bytes at the current offset; throws Error("PATH: write failed: ...").
   void write(const void* data, size_t n);
   /// Makes the file 0644, syncs, closes and renames it over the output; throws Error naming the output.

@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 #include <xxhash.h>
 
@@ -12,6 +13,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 
 #include "mipcast/error.hpp"
 #include "src/image/atomic_file.hpp"
@@ -91,22 +93,90 @@ bool is_brick_file(const std::string& path) {
   return ok;
 }
 
-void write_brick_file(const std::string& path, const BrickedVolume& bv, const VolumeInfo& info,
-                      const std::string& description, const std::function<void(double)>& progress) {
-  if (bv.first != std::array<int64_t, 3>{0, 0, 0} || bv.count != bv.nblocks)
-    throw Error("brick file", "holds whole volumes, not parts");
-  const size_t nb = bv.block_min.size();
-  const size_t tables_bytes = nb * 4, text_bytes = description.size();
-  const size_t tables_at = kHeaderBytes, text_at = tables_at + tables_bytes;
-  const size_t data_at = round_up(text_at + text_bytes, kAlign), data_elems = bv.data.size();
-  std::vector<char> tables(tables_bytes);
-  std::memcpy(tables.data(), bv.block_min.data(), nb * 2);
-  std::memcpy(tables.data() + nb * 2, bv.block_max.data(), nb * 2);
+struct BrickFileWriter::Impl {
+  AtomicFile out;
+  BrickedVolume shape;  // B, dims, nblocks, block_elems (no data)
+  VolumeInfo info;
+  std::string description;
+  size_t nb = 0, tables_at = 0, text_at = 0, data_at = 0, data_elems = 0;
+  explicit Impl(const std::string& path) : out(path) {}
+  void pwrite_all(const void* p, size_t n, size_t at) {
+    const char* c = static_cast<const char*>(p);
+    while (n > 0) {
+      const ssize_t w = ::pwrite(out.fd(), c, n, off_t(at));
+      if (w <= 0) throw Error(out.path() + ": write failed: " + std::strerror(errno));
+      c += w, n -= size_t(w), at += size_t(w);
+    }
+  }
+};
+
+BrickFileWriter::BrickFileWriter(const std::string& path, const VolumeInfo& info, int B, const std::string& description)
+    : impl_(std::make_unique<Impl>(path)) {
+  Impl& m = *impl_;
+  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  check_dims("volume", info.dims, 0, ~size_t(0));
+  m.info = info;
+  m.description = description;
+  m.shape.B = B;
+  m.shape.dims = info.dims;
+  for (int a = 0; a < 3; ++a) m.shape.nblocks[a] = block_layers(info.dims[a], B);
+  m.shape.count = m.shape.nblocks;
+  const int64_t E = B + 1;
+  m.shape.block_elems = size_t(E * E * E);
+  m.nb = size_t(m.shape.nblocks[0] * m.shape.nblocks[1] * m.shape.nblocks[2]);
+  m.tables_at = kHeaderBytes;
+  m.text_at = m.tables_at + m.nb * 4;
+  m.data_at = round_up(m.text_at + description.size(), kAlign);
+  m.data_elems = m.nb * m.shape.block_elems + size_t(2 * E * E + 256);
+  // Room for the file on its disk (it is made sparse, so a full disk would show only while writing).
+  const size_t bytes = m.data_at + m.data_elems * 2;
+  std::string dir = std::filesystem::path(m.out.path()).parent_path().string();
+  struct statvfs fs{};
+  if (::statvfs(dir.empty() ? "." : dir.c_str(), &fs) == 0 && uint64_t(fs.f_bavail) * fs.f_frsize < bytes)
+    throw Error(path + ": needs " + std::to_string(bytes) + " bytes of disk space, " + (dir.empty() ? "." : dir) +
+                " has " + std::to_string(uint64_t(fs.f_bavail) * fs.f_frsize) + " free");
+  // The whole length at once: blocks not written yet, and the padding, read as zeros.
+  if (::ftruncate(m.out.fd(), off_t(m.data_at + m.data_elems * 2)) != 0)
+    throw Error(path + ": cannot make a file of " + std::to_string(m.data_at + m.data_elems * 2) +
+                " bytes: " + std::strerror(errno));
+}
+
+BrickFileWriter::~BrickFileWriter() = default;
+
+std::string BrickFileWriter::temporary_path() const { return impl_->out.temporary_path(); }
+
+void BrickFileWriter::write_block(size_t b, const uint16_t* voxels) {
+  Impl& m = *impl_;
+  if (b >= m.nb) throw Error("brick file", "block " + std::to_string(b) + " out of range");
+  m.pwrite_all(voxels, m.shape.block_elems * 2, m.data_at + b * m.shape.block_elems * 2);
+}
+
+void BrickFileWriter::set_range(uint16_t min_raw, uint16_t max_raw) {
+  impl_->info.min_raw = min_raw;
+  impl_->info.max_raw = max_raw;
+}
+
+void BrickFileWriter::finish(const std::vector<uint16_t>& block_min, const std::vector<uint16_t>& block_max,
+                             const std::function<void(double)>& progress, const uint16_t* data, bool commit) {
+  Impl& m = *impl_;
+  const VolumeInfo& info = m.info;
+  if (block_min.size() != m.nb || block_max.size() != m.nb) throw Error("brick file", "block tables of the wrong size");
+  std::vector<char> tables(m.nb * 4);
+  std::memcpy(tables.data(), block_min.data(), m.nb * 2);
+  std::memcpy(tables.data() + m.nb * 2, block_max.data(), m.nb * 2);
+  uint64_t sum = 0;
+  if (data) {
+    sum = data_sum(data, m.data_elems * 2, progress);
+  } else {  // read back what was written (blocks may have come in any order)
+    ZeroBuffer written = ZeroBuffer::map_file(m.out.fd(), m.data_at, m.data_elems, m.out.path());
+    madvise(written.data(), m.data_elems * 2, MADV_SEQUENTIAL);
+    sum = data_sum(written.data(), m.data_elems * 2, progress);
+  }
   std::vector<char> h(kHeaderBytes, 0);
   std::memcpy(h.data(), kMagic, 8);
   put<uint32_t>(h, kVersionAt, kVersion);
   put<uint32_t>(h, kHeaderBytesAt, uint32_t(kHeaderBytes));
-  put<uint32_t>(h, kBlockAt, uint32_t(bv.B));
+  put<uint32_t>(h, kBlockAt, uint32_t(m.shape.B));
   put<uint32_t>(h, kTypeAt, info.type == ValueType::I16 ? 1 : 0);
   for (int a = 0; a < 3; ++a) {
     put<int64_t>(h, kDimsAt + 8 * size_t(a), info.dims[a]);
@@ -115,34 +185,42 @@ void write_brick_file(const std::string& path, const BrickedVolume& bv, const Vo
   put<double>(h, kSlopeAt, info.map.slope);
   put<double>(h, kInterceptAt, info.map.intercept);
   put<uint32_t>(h, kExactAt, info.map.exact ? 1 : 0);
-  put<uint16_t>(h, kMinAt, bv.min_raw);
-  put<uint16_t>(h, kMaxAt, bv.max_raw);
-  put<uint64_t>(h, kTablesAt, tables_at);
-  put<uint64_t>(h, kTablesAt + 8, tables_bytes);
-  put<uint64_t>(h, kTextAt, text_at);
-  put<uint64_t>(h, kTextAt + 8, text_bytes);
-  put<uint64_t>(h, kDataAt, data_at);
-  put<uint64_t>(h, kDataAt + 8, data_elems);
+  put<uint16_t>(h, kMinAt, info.min_raw);
+  put<uint16_t>(h, kMaxAt, info.max_raw);
+  put<uint64_t>(h, kTablesAt, m.tables_at);
+  put<uint64_t>(h, kTablesAt + 8, tables.size());
+  put<uint64_t>(h, kTextAt, m.text_at);
+  put<uint64_t>(h, kTextAt + 8, m.description.size());
+  put<uint64_t>(h, kDataAt, m.data_at);
+  put<uint64_t>(h, kDataAt + 8, m.data_elems);
   put<uint64_t>(h, kSumTablesAt, XXH3_64bits(tables.data(), tables.size()));
-  put<uint64_t>(h, kSumTextAt, XXH3_64bits(description.data(), description.size()));
+  put<uint64_t>(h, kSumTextAt, XXH3_64bits(m.description.data(), m.description.size()));
+  put<uint64_t>(h, kSumDataAt, sum);
+  put<uint64_t>(h, kSumHeaderAt, header_sum(h.data()));
+  m.pwrite_all(tables.data(), tables.size(), m.tables_at);
+  m.pwrite_all(m.description.data(), m.description.size(), m.text_at);
+  m.pwrite_all(h.data(), h.size(), 0);
+  if (commit) m.out.commit();
+}
+
+void write_brick_file(const std::string& path, const BrickedVolume& bv, const VolumeInfo& info,
+                      const std::string& description, const std::function<void(double)>& progress) {
+  if (bv.first != std::array<int64_t, 3>{0, 0, 0} || bv.count != bv.nblocks)
+    throw Error("brick file", "holds whole volumes, not parts");
+  VolumeInfo vi = info;
+  vi.min_raw = bv.min_raw;
+  vi.max_raw = bv.max_raw;
+  BrickFileWriter w(path, vi, bv.B, description);
   auto half = [&](double f) {
     if (progress) progress(f / 2);
   };
-  put<uint64_t>(h, kSumDataAt, data_sum(bv.data.data(), data_elems * 2, half));
-  put<uint64_t>(h, kSumHeaderAt, header_sum(h.data()));
-  AtomicFile out(path);
-  out.write(h.data(), h.size());
-  out.write(tables.data(), tables.size());
-  out.write(description.data(), description.size());
-  const std::vector<char> pad(data_at - text_at - text_bytes, 0);
-  out.write(pad.data(), pad.size());
-  constexpr size_t kPiece = size_t(64) << 20;
-  const char* data = reinterpret_cast<const char*>(bv.data.data());
-  for (size_t at = 0; at < data_elems * 2; at += kPiece) {
-    out.write(data + at, std::min(kPiece, data_elems * 2 - at));
-    if (progress) progress(0.5 + 0.5 * double(std::min(data_elems * 2, at + kPiece)) / double(data_elems * 2));
+  const size_t nb = bv.block_min.size();
+  for (size_t b = 0; b < nb; ++b) {
+    w.write_block(b, bv.block(b));
+    if (progress && b % 64 == 0) progress(0.5 * double(b + 1) / double(nb));
   }
-  out.commit();
+  w.finish(
+      bv.block_min, bv.block_max, [&](double f) { half(1 + f); }, bv.data.data(), true);
 }
 
 BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress) {

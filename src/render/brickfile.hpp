@@ -1,7 +1,9 @@
 #pragma once
 // Internal: reading and writing brick files (.mipc, docs/brickfile.md).
 #include <functional>
+#include <memory>
 #include <string>
+#include <vector>
 
 #include "mipcast/brickfile.hpp"
 #include "mipcast/volume.hpp"
@@ -14,6 +16,31 @@ struct BrickFile {
   BrickedVolume bricks;
   VolumeInfo info;
   std::string description;
+};
+
+/// Writes a brick file block by block, in any order (through a temporary file beside `path`; the file has its
+/// whole length from the start, so blocks never written read as zeros).
+class BrickFileWriter {
+ public:
+  /// info: the whole volume's dims, spacing, type, map and raw range (the range may be set at finish).
+  BrickFileWriter(const std::string& path, const VolumeInfo& info, int block, const std::string& description);
+  ~BrickFileWriter();  // removes the temporary file unless committed
+  BrickFileWriter(const BrickFileWriter&) = delete;
+  BrickFileWriter& operator=(const BrickFileWriter&) = delete;
+  /// Block b's (B+1)^3 voxels (z fastest, then y, then x).
+  void write_block(size_t b, const uint16_t* voxels);
+  /// The raw range of the whole volume, known once every block is written.
+  void set_range(uint16_t min_raw, uint16_t max_raw);
+  /// Writes the tables and the header with its checksums (of `data`, the file's voxel data in memory, or else of
+  /// the file read back); with `commit`, renames the file over `path`.
+  void finish(const std::vector<uint16_t>& block_min, const std::vector<uint16_t>& block_max,
+              const std::function<void(double)>& progress, const uint16_t* data, bool commit);
+  /// The temporary file (to map before the writer goes, when not committed).
+  std::string temporary_path() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
 };
 
 /// Writes a whole volume's bricks atomically; `progress` gets the fraction done.

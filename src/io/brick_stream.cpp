@@ -1,0 +1,145 @@
+// Bricking an input into a brick file band by band (docs/brickfile.md): one layer of blocks along the axis the
+// file stores its slices on is loaded, bricked and written at a time, so the whole volume is never in memory.
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+
+#include "mipcast/error.hpp"
+#include "mipcast/io.hpp"
+#include "src/render/brickfile.hpp"
+#include "src/render/engine.hpp"
+
+namespace fs = std::filesystem;
+
+namespace mipcast {
+
+namespace {
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+// Inputs whose readers load a part without reading the rest (load.hpp, LoadOptions::part).
+bool loads_in_parts(const std::vector<std::string>& inputs, const LoadOptions& opt) {
+  const std::string& in = inputs.front();
+  std::error_code ec;
+  return in.rfind("phantom:", 0) == 0 || opt.raw_dims || !opt.raw_type.empty() ||
+         (inputs.size() == 1 && fs::is_directory(in, ec)) || ends_with(in, ".nii");
+}
+
+// The planes of block layer `layer` along an axis of n planes (its boundary planes included).
+std::array<int64_t, 2> layer_planes(int64_t layer, int64_t n, int B) {
+  const int64_t layers = block_layers(n, B);
+  return {layer * B, layer + 1 == layers ? n - 1 : (layer + 1) * B};
+}
+
+// The caller's description, then what the reader said of the input.
+std::string describe(const std::string& description, const LoadInfo& info) {
+  std::string d = description;
+  auto line = [&](const std::string& s) { d += (d.empty() ? "" : "\n") + s; };
+  line("format: " + info.format);
+  if (!info.series_uid.empty()) line("series: " + info.series_uid);
+  if (!info.description.empty()) line(info.description);
+  for (const auto& w : info.warnings) line("warning: " + w);
+  return d;
+}
+
+}  // namespace
+
+BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
+                                 const std::string& path, const std::string& description,
+                                 const std::function<void(double)>& progress, const WrittenBricks& written) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (block < 4 || block > 255) throw Error("block", "block edge must be in 4..255");
+  BrickedInput result;
+  auto say = [&](double f) {
+    if (progress) progress(std::clamp(f, 0.0, 1.0));
+  };
+  std::unique_ptr<BrickFileWriter> writer;
+  std::vector<uint16_t> bmin, bmax;
+  BrickedVolume shape;  // the whole's block grid
+  uint16_t mn = 65535, mx = 0;
+  bool signed_parts = false;
+  auto whole = [&](double from) {  // progress from `from` to 1
+    writer.reset();
+    result = BrickedInput();
+    Loaded l = load_volume(inputs, opt);
+    result.load = l.info;
+    result.volume = volume_info(l.volume);
+    const BrickedVolume bv = BrickedVolume::build(l.volume, block, [&](double f) { say(from + (1 - from) * 0.5 * f); });
+    result.volume.min_raw = bv.min_raw;
+    result.volume.max_raw = bv.max_raw;
+    writer = std::make_unique<BrickFileWriter>(path, result.volume, block, describe(description, l.info));
+    for (size_t b = 0; b < bv.block_min.size(); ++b) writer->write_block(b, bv.block(b));
+    writer->finish(
+        bv.block_min, bv.block_max, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); }, bv.data.data(), !written);
+  };
+  if (!loads_in_parts(inputs, opt)) {
+    whole(0);
+  } else {
+    result.streamed = true;
+    int axis = 2;
+    int64_t layers = 1;
+    for (int64_t layer = 0; layer < layers; ++layer) {
+      LoadOptions part = opt;
+      part.part = [layer, block](const std::array<int64_t, 3>& whole, int a) {
+        return layer_planes(layer, whole[a], block);
+      };
+      Loaded l = load_volume(inputs, part);
+      if (layer == 0) {
+        const auto& whole = l.place.whole_dims;
+        for (int a = 0; a < 3; ++a)
+          if (l.volume.dims[a] != whole[a] || l.place.origin[a] != 0) axis = a;
+        // A single layer: the part is the whole, along whichever axis the reader chose.
+        if (l.volume.dims == whole) axis = 2;
+        layers = block_layers(whole[axis], block);
+        result.load = l.info;
+        result.volume = volume_info(l.volume);
+        result.volume.dims = whole;
+        signed_parts = l.volume.type == ValueType::I16;
+        writer = std::make_unique<BrickFileWriter>(path, result.volume, block, describe(description, l.info));
+        shape.B = block;
+        shape.dims = whole;
+        for (int a = 0; a < 3; ++a) shape.nblocks[a] = block_layers(whole[a], block);
+        const size_t nb = size_t(shape.nblocks[0] * shape.nblocks[1] * shape.nblocks[2]);
+        bmin.assign(nb, 0);
+        bmax.assign(nb, 0);
+      }
+      PartOf of;
+      of.place = l.place;
+      BrickSource src;
+      src.data = l.volume.raw.data();
+      src.type = l.volume.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+      src.dims = l.volume.dims;
+      src.spacing = l.volume.spacing;
+      src.consume = &l.volume;
+      src.place = l.place;
+      const BrickedVolume bv = BrickedVolume::build(src, block, opt.memory_limit);
+      for (size_t b : bv.stored()) {
+        writer->write_block(b, bv.block(b));
+        bmin[b] = bv.block_min[b];
+        bmax[b] = bv.block_max[b];
+      }
+      mn = std::min(mn, bv.min_raw);
+      mx = std::max(mx, bv.max_raw);
+      say(0.9 * double(layer + 1) / double(layers));
+    }
+    if (signed_parts && mn >= 32768) {
+      // Signed data without a negative value: a whole load stores it as uint16, which parts (int16) cannot know
+      // until the end. Loaded whole instead.
+      whole(0.9);
+    } else {
+      result.volume.min_raw = mn;
+      result.volume.max_raw = mx;
+      writer->set_range(mn, mx);
+      writer->finish(
+          bmin, bmax, [&](double f) { say(0.9 + 0.1 * f); }, nullptr, !written);
+    }
+  }
+  if (written) written(writer->temporary_path());
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+}  // namespace mipcast
