@@ -82,6 +82,29 @@ uint64_t data_sum(const void* p, size_t n, const std::function<void(double)>& pr
   return s;
 }
 
+// The checksum of n bytes of a file from `offset`, read a piece at a time (no mapping: a read copies from the page
+// cache faster than faulting its pages in one by one).
+uint64_t file_sum(int fd, size_t offset, size_t n, const std::function<void(double)>& progress,
+                  const std::string& name) {
+  XXH3_state_t* st = XXH3_createState();
+  if (!st) throw MemoryError("brick file: no memory for the checksum");
+  XXH3_64bits_reset(st);
+  std::vector<char> piece(size_t(4) << 20);
+  for (size_t at = 0; at < n;) {
+    const ssize_t got = ::pread(fd, piece.data(), std::min(piece.size(), n - at), off_t(offset + at));
+    if (got <= 0) {
+      XXH3_freeState(st);
+      throw Error(name + ": read failed: " + (got == 0 ? std::string("end of file") : std::strerror(errno)));
+    }
+    XXH3_64bits_update(st, piece.data(), size_t(got));
+    at += size_t(got);
+    if (progress && (at % (size_t(256) << 20) < size_t(got) || at == n)) progress(double(at) / double(n));
+  }
+  const uint64_t s = XXH3_64bits_digest(st);
+  XXH3_freeState(st);
+  return s;
+}
+
 }  // namespace
 
 bool is_brick_file(const std::string& path) {
@@ -131,7 +154,7 @@ BrickFileWriter::BrickFileWriter(const std::string& path, const VolumeInfo& info
   // Room for the file on its disk (it is made sparse, so a full disk would show only while writing).
   const size_t bytes = m.data_at + m.data_elems * 2;
   std::string dir = std::filesystem::path(m.out.path()).parent_path().string();
-  struct statvfs fs{};
+  struct statvfs fs {};
   if (::statvfs(dir.empty() ? "." : dir.c_str(), &fs) == 0 && uint64_t(fs.f_bavail) * fs.f_frsize < bytes)
     throw Error(path + ": needs " + std::to_string(bytes) + " bytes of disk space, " + (dir.empty() ? "." : dir) +
                 " has " + std::to_string(uint64_t(fs.f_bavail) * fs.f_frsize) + " free");
@@ -168,9 +191,7 @@ void BrickFileWriter::finish(const std::vector<uint16_t>& block_min, const std::
   if (data) {
     sum = data_sum(data, m.data_elems * 2, progress);
   } else {  // read back what was written (blocks may have come in any order)
-    ZeroBuffer written = ZeroBuffer::map_file(m.out.fd(), m.data_at, m.data_elems, m.out.path());
-    madvise(written.data(), m.data_elems * 2, MADV_SEQUENTIAL);
-    sum = data_sum(written.data(), m.data_elems * 2, progress);
+    sum = file_sum(m.out.fd(), m.data_at, m.data_elems * 2, progress, m.out.path());
   }
   std::vector<char> h(kHeaderBytes, 0);
   std::memcpy(h.data(), kMagic, 8);
@@ -306,9 +327,10 @@ BrickFile open_brick_file(const std::string& path, const std::function<void(doub
   bv.min_raw = info.min_raw;
   bv.max_raw = info.max_raw;
   bv.bias = info.bias();
-  bv.data = ZeroBuffer::map_file(fd, data_at, elems, path);
-  if (get<uint64_t>(h.data(), kSumDataAt) != data_sum(bv.data.data(), elems * 2, progress))
+  if (get<uint64_t>(h.data(), kSumDataAt) != file_sum(fd, data_at, elems * 2, progress, path))
     throw fail("voxel data checksum mismatch");
+  // Pages in at once when the file fits in memory with room to spare; else (out of core) as the renderer touches them.
+  bv.data = ZeroBuffer::map_file(fd, data_at, elems, path, elems * 2 < available_memory() / 2);
   return f;
 }
 

@@ -64,10 +64,11 @@ ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
   p_ = static_cast<uint16_t*>(p);
 }
 
-ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name) {
+ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate) {
   ZeroBuffer b;
   if (elems == 0) return b;
-  void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ, MAP_PRIVATE, fd, off_t(offset));
+  void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ, MAP_PRIVATE | (populate ? MAP_POPULATE : 0), fd,
+                 off_t(offset));
   if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(elems * 2) + " bytes");
   b.p_ = static_cast<uint16_t*>(p);
   b.n_ = elems;

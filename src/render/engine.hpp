@@ -36,9 +36,9 @@ class ZeroBuffer {
   ZeroBuffer(const ZeroBuffer&) = delete;
   ZeroBuffer& operator=(const ZeroBuffer&) = delete;
   ~ZeroBuffer();
-  /// `elems` voxels of an open file from byte `offset` (a multiple of the page size), mapped read-only; throws
-  /// Error naming `name`.
-  static ZeroBuffer map_file(int fd, size_t offset, size_t elems, const std::string& name);
+  /// `elems` voxels of an open file from byte `offset` (a multiple of the page size), mapped read-only (with
+  /// `populate`, every page at once: one call instead of a fault per page); throws Error naming `name`.
+  static ZeroBuffer map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate);
   uint16_t* data() { return p_; }
   const uint16_t* data() const { return p_; }
   size_t size() const { return n_; }
