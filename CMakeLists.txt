@@ -20,7 +20,7 @@ find_package(ITK 5 REQUIRED COMPONENTS ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta 
 find_package(TBB REQUIRED)
 find_package(hwy REQUIRED)
 find_package(PNG REQUIRED)
-find_package(GDCM REQUIRED)  # ITK's DICOM IO is built on it; used directly to silence its warnings
+find_package(GDCM REQUIRED)  # ITK's DICOM IO is built on it; used directly for warnings, syntaxes and frames
 # Targets that include ITK headers call this (clang needs cmake/clang-itk/itk_clang_prelude.h).
 function(mipcast_use_itk target scope)
   target_include_directories(${target} SYSTEM ${scope} ${ITK_INCLUDE_DIRS})
@@ -67,6 +67,7 @@ add_library(mipcast_io SHARED
   src/io/load.cpp
   src/io/isolate.cpp
   src/io/header_checks.cpp
+  src/io/dicom.cpp
   src/io/raw_reader.cpp
   src/io/itk_readers.cpp
   src/io/movie.cpp
@@ -74,7 +75,7 @@ add_library(mipcast_io SHARED
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
 target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmCommon PkgConfig::FFMPEG
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmMSFF gdcmCommon PkgConfig::FFMPEG
                                                          PkgConfig::WEBP GIF::GIF)
 set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VERSION} SOVERSION 0)
 add_library(mipcast::core ALIAS mipcast_core)

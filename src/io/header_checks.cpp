@@ -20,9 +20,9 @@ class Walker {
   Walker(const std::string& path, std::string bytes) : path_(path), b_(std::move(bytes)) {}
 
   // A Part 10 file: preamble, "DICM", file meta information, then the data set.
-  void run() {
+  DicomHeader run() {
     size_t pos = 132;
-    std::string ts;
+    std::string& ts = header_.syntax;
     // File meta information: group 0002, explicit VR little endian.
     int prev = -1;
     while (pos + 8 <= b_.size() && u16(pos, true) == 0x0002) {
@@ -37,15 +37,27 @@ class Walker {
                     std::to_string(b_.size() - e.value - 4) + " follow");
       pos = e.value + e.len;
     }
-    if (ts == "1.2.840.10008.1.2.1.99") return;  // deflated: the rest is a compressed stream
+    if (ts == "1.2.840.10008.1.2.1.99") return header_;  // deflated: the rest is a compressed stream
     const bool explicit_vr = ts != "1.2.840.10008.1.2", little = ts != "1.2.840.10008.1.2.2";
+    // A syntax mipcast does not read: what matters is its series UID (read_dicom_dir), and a file whose walk
+    // fails before it is refused in any series.
+    if (!transfer_syntax_supported(ts)) {
+      try {
+        dataset(pos, b_.size(), explicit_vr, little, 0);
+      } catch (const Error&) {
+      }
+      return header_;
+    }
     dataset(pos, b_.size(), explicit_vr, little, 0);
+    return header_;
   }
 
   // A bare data set (no preamble), as GDCM also accepts: explicit VR when the first element has one.
-  void run_bare() {
+  DicomHeader run_bare() {
     const bool explicit_vr = b_[4] >= 'A' && b_[4] <= 'Z' && b_[5] >= 'A' && b_[5] <= 'Z';
+    header_.syntax = explicit_vr ? "1.2.840.10008.1.2.1" : "1.2.840.10008.1.2";
     dataset(0, b_.size(), explicit_vr, true, 0);
+    return header_;
   }
 
  private:
@@ -153,6 +165,7 @@ class Walker {
       if (e.group == 0x0028 && e.elem == 0x0002 && e.len == 2 && u16(e.value, little) > 4)
         fail(e, "(samples per pixel) is " + std::to_string(u16(e.value, little)) + ", more than 4");
       if (depth == 0 && e.group == 0x0028) image_element(e, little);
+      if (depth == 0 && e.group == 0x0020 && e.elem == 0x000E) header_.series_uid = trim(b_.substr(e.value, e.len));
       if (depth == 0 && e.group == 0x7FE0 && e.elem == 0x0010) check_pixel_length(e);
       if (sq) dataset(e.value, e.value + e.len, explicit_vr, little, depth + 1);
       pos = e.value + e.len;
@@ -195,19 +208,22 @@ class Walker {
 
   std::string path_;
   std::string b_;
+  DicomHeader header_{true, "", ""};
   uint64_t rows_ = 0, cols_ = 0, bits_ = 0, samples_ = 1;
   long frames_ = 1;
 };
 
 }  // namespace
 
-void check_dicom_file(const std::string& path) {
+DicomHeader check_dicom_file(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
-  if (!f) return;  // unreadable files are reported by the reader
+  if (!f) return {};  // unreadable files are reported by the reader
   std::string bytes((std::istreambuf_iterator<char>(f)), {});
   if (bytes.size() >= 132 && bytes.compare(128, 4, "DICM") == 0) return Walker(path, std::move(bytes)).run();
   // Without a preamble GDCM still reads a data set that starts with a plausible group (0002 or 0008).
-  if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8)) Walker(path, std::move(bytes)).run_bare();
+  if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8))
+    return Walker(path, std::move(bytes)).run_bare();
+  return {};
 }
 
 void check_metaimage_header(const std::string& path) {

@@ -2,6 +2,7 @@
 #include <gdcmTrace.h>
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
+#include <itkMetaDataObject.h>
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
@@ -14,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <numeric>
 #include <regex>
 #include <sstream>
@@ -201,6 +203,11 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
   return {beside(data), uint64_t(skip)};
 }
 
+/// " (transfer syntax UID (name))", for errors of DICOM files; "" without a syntax.
+std::string in_syntax(const std::string& uid) {
+  return uid.empty() ? "" : " (transfer syntax " + syntax_label(uid) + ")";
+}
+
 void quiet_itk() {
   static const bool once = [] {
     itk::Object::GlobalWarningDisplayOff();
@@ -215,12 +222,15 @@ void quiet_itk() {
 Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt) {
   quiet_itk();
   itk::ImageIOBase::Pointer io;
+  const bool dicom = format.rfind("DICOM", 0) == 0;
+  DicomHeader header;
   if (format == "NIfTI")
     io = itk::NiftiImageIO::New();
   else if (format == "NRRD")
     io = itk::NrrdImageIO::New();
-  else if (format.rfind("DICOM", 0) == 0) {
-    check_dicom_file(path);
+  else if (dicom) {
+    header = check_dicom_file(path);
+    if (!transfer_syntax_supported(header.syntax)) refuse_transfer_syntax(path, header.syntax);
     io = itk::GDCMImageIO::New();
   } else {
     check_metaimage_header(path);
@@ -248,9 +258,23 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
     info.dims_as_read = dims;
     info.stored_type = io->GetComponentTypeAsString(ct);
     info.slice_count = int(dims[2]);
+    // DICOM: lossy pixel data are said; the frames of a multi-frame object are stacked in order of their positions.
+    std::optional<FramePlanes> planes;
+    std::optional<StackOrder> frames;
+    if (dicom) {
+      std::string flag;
+      itk::ExposeMetaData<std::string>(io->GetMetaDataDictionary(), "0028|2110", flag);
+      if (lossy_pixel_data(path, header.syntax, flag)) info.warnings.push_back(lossy_warning(1, 1, header.syntax));
+      if (dims[2] > 1 && (planes = read_frame_planes(path, dims[2])))
+        frames = order_stack(path, "frames", true, planes->positions, planes->row, planes->col, info);
+    }
     std::array<double, 3> spacing{1, 1, 1};
     for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
       spacing[a] = io->GetSpacing(a);
+      if (frames) {  // GDCM's spacing is 1 when it cannot make sense of the frames: take all from their groups
+        if (a == 2) spacing[a] = frames->spacing;
+        if (a < 2 && planes->pixel_spacing.size() == 2) spacing[a] = planes->pixel_spacing[1 - a];
+      }
       if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) {
         info.warnings.push_back("spacing along axis " + std::to_string(a) + " is " + std::to_string(spacing[a]) +
                                 ": using 1 mm");
@@ -263,6 +287,8 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
       const auto dir = io->GetDirection(a);
       for (unsigned r = 0; r < std::min<size_t>(dir.size(), 3); ++r) info.direction[r][a] = dir[r];
     }
+    if (frames)
+      for (int r = 0; r < 3; ++r) info.direction[r] = {planes->row[r], planes->col[r], frames->normal[r]};
     snap_orientation(info);
     const SliceRange r = choose_slices(path, dims, bytes, info, opt);
     out.place = r.place;
@@ -295,14 +321,19 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
       CerrCapture capture;
       io->SetIORegion(region);
       io->Read(buf.data());
+      // Not for DICOM: ITK's GDCM reader throws on pixel data it cannot decode, and what GDCM prints is no error
+      // (e.g. that it cannot work out the spacing of frames out of order, which mipcast takes from their positions).
       const std::string msg = capture.first_line();
-      if (!msg.empty()) throw Error(path + ": cannot read " + format + " data: " + msg);
+      if (!msg.empty() && !dicom) throw Error(path + ": cannot read " + format + " data: " + msg);
       const size_t per = size_t(dims[0]) * size_t(dims[1]), skip = size_t(r.first - region.GetIndex(2));
-      convert_slices<T>([&](int64_t z, T*) { return buf.data() + per * (skip + size_t(z)); }, r.dims, spacing, info,
-                        out.volume, opt.memory_limit, bool(opt.part));
+      const auto slice = [&](int64_t z, T*) {
+        const size_t k = skip + size_t(z);
+        return buf.data() + per * (frames ? frames->order[k] : k);
+      };
+      convert_slices<T>(slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part));
     });
   } catch (const itk::ExceptionObject& e) {
-    throw Error(path + ": cannot read " + format + ": " + one_line(e));
+    throw Error(path + ": cannot read " + format + (dicom ? in_syntax(header.syntax) : "") + ": " + one_line(e));
   } catch (const std::bad_alloc&) {
     throw Error(path + ": out of memory while reading");
   } catch (const Error&) {
@@ -321,19 +352,38 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
   try {
     auto names = itk::GDCMSeriesFileNames::New();
     names->SetUseSeriesDetails(false);
+    // Every file's header is checked first; files in transfer syntaxes mipcast does not read are an error when
+    // they belong to the series to be read, else left out with a warning.
+    std::map<std::string, DicomHeader> headers;  // by lexically normal path
+    std::vector<std::pair<std::string, DicomHeader>> unsupported;
     {
       std::error_code ec;
-      for (const auto& e : fs::directory_iterator(dir, ec))
-        if (e.is_regular_file(ec)) check_dicom_file(e.path().string());
+      for (const auto& e : fs::directory_iterator(dir, ec)) {
+        if (!e.is_regular_file(ec)) continue;
+        DicomHeader h = check_dicom_file(e.path().string());
+        if (!h.dicom) continue;
+        if (!transfer_syntax_supported(h.syntax)) unsupported.emplace_back(e.path().string(), h);
+        headers[e.path().lexically_normal().string()] = std::move(h);
+      }
     }
+    std::sort(unsupported.begin(), unsupported.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    const auto refuse_series = [&](const std::string& series) {
+      for (const auto& [f, h] : unsupported)
+        if (h.series_uid.empty() || h.series_uid == series) refuse_transfer_syntax(f, h.syntax);
+    };
     names->SetDirectory(dir);
     const auto uids = names->GetSeriesUIDs();
-    if (uids.empty()) throw Error(dir + ": no DICOM series found in directory");
+    if (uids.empty()) {
+      if (!unsupported.empty()) refuse_transfer_syntax(unsupported.front().first, unsupported.front().second.syntax);
+      throw Error(dir + ": no DICOM series found in directory");
+    }
     info.series_count = int(uids.size());
     std::string uid;
     if (!opt.series_uid.empty()) {
-      if (std::find(uids.begin(), uids.end(), opt.series_uid) == uids.end())
+      if (std::find(uids.begin(), uids.end(), opt.series_uid) == uids.end()) {
+        refuse_series(opt.series_uid);
         throw Error(dir + ": no series with UID " + opt.series_uid);
+      }
       uid = opt.series_uid;
     } else {
       size_t best = 0;
@@ -348,6 +398,10 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
         info.warnings.push_back(std::to_string(uids.size()) + " series in the directory: chose " + uid + " (" +
                                 std::to_string(best) + " slices, the most); give another series UID to choose it");
     }
+    refuse_series(uid);
+    if (!unsupported.empty())
+      info.warnings.push_back(std::to_string(unsupported.size()) + " files of other series left out: transfer syntax " +
+                              syntax_label(unsupported.front().second.syntax) + " is not supported");
     info.series_uid = uid;
     const std::vector<std::string> files = names->GetFileNames(uid);
     // The series scan keeps every file it read, pixel data included: give that memory back to the system
@@ -355,19 +409,20 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     names = nullptr;
     malloc_trim(0);
 
-    // Header of every slice: position, orientation, size.
-    struct Slice {
-      std::string file;
-      std::array<double, 3> ipp;
-      double d;
-    };
-    std::vector<Slice> slices;
+    // Header of every slice: position, orientation, size, lossy compression.
+    std::vector<std::string> slice_files, slice_syntaxes;
+    std::vector<std::array<double, 3>> positions;
     auto io = itk::GDCMImageIO::New();
     std::array<double, 3> row{}, col{};
     int64_t nx = 0, ny = 0;
     double sx = 0, sy = 0;
     IOComponent ct = IOComponent::UNKNOWNCOMPONENTTYPE;
+    size_t lossy = 0;
+    std::string lossy_syntax;
     for (const auto& f : files) {
+      const auto h = headers.find(fs::path(f).lexically_normal().string());
+      const std::string syntax = h != headers.end() ? h->second.syntax : check_dicom_file(f).syntax;
+      if (!transfer_syntax_supported(syntax)) refuse_transfer_syntax(f, syntax);
       io->SetFileName(f);
       try {
         io->ReadImageInformation();
@@ -379,7 +434,15 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
       const int64_t frames = io->GetNumberOfDimensions() > 2 ? int64_t(io->GetDimensions(2)) : 1;
       if (frames > 1 && files.size() > 1)
         throw Error(f + ": multi-frame file inside a series of several files is not supported");
-      if (slices.empty()) {
+      if (frames > 1) {
+        // A single multi-frame file: ITK gives the volume, its functional groups the order of the frames.
+        Loaded one = read_itk_file(f, "DICOM-multiframe", opt);
+        one.info.series_uid = uid;
+        one.info.series_count = info.series_count;
+        one.info.warnings.insert(one.info.warnings.begin(), info.warnings.begin(), info.warnings.end());
+        return one;
+      }
+      if (slice_files.empty()) {
         nx = fx;
         ny = fy;
         sx = io->GetSpacing(0);
@@ -394,48 +457,19 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
       } else if (io->GetComponentType() != ct) {
         throw Error(f + ": pixel type differs from the other slices of the series");
       }
-      slices.push_back({f, {io->GetOrigin(0), io->GetOrigin(1), io->GetOrigin(2)}, 0.0});
-      if (frames > 1) {
-        // A single multi-frame file: ITK gives the volume directly.
-        return read_itk_file(f, "DICOM-multiframe", opt);
-      }
+      std::string flag;
+      itk::ExposeMetaData<std::string>(io->GetMetaDataDictionary(), "0028|2110", flag);
+      if (lossy_pixel_data(f, syntax, flag) && lossy++ == 0) lossy_syntax = syntax;
+      slice_files.push_back(f);
+      slice_syntaxes.push_back(syntax);
+      positions.push_back({io->GetOrigin(0), io->GetOrigin(1), io->GetOrigin(2)});
     }
-    const std::array<double, 3> normal{row[1] * col[2] - row[2] * col[1], row[2] * col[0] - row[0] * col[2],
-                                       row[0] * col[1] - row[1] * col[0]};
-    for (auto& s : slices) s.d = s.ipp[0] * normal[0] + s.ipp[1] * normal[1] + s.ipp[2] * normal[2];
-    std::stable_sort(slices.begin(), slices.end(), [](const Slice& a, const Slice& b) { return a.d < b.d; });
-    const int64_t nz = int64_t(slices.size());
+    const int64_t nz = int64_t(slice_files.size());
     if (nz < 2) throw Error(dir + ": series " + uid + " has only one slice; a volume needs at least 2");
-
-    // Slice spacing from the positions; uneven gaps and gantry tilt are reported.
-    double sz = (slices.back().d - slices.front().d) / double(nz - 1);
-    double gmin = 1e300, gmax = -1e300;
-    for (int64_t i = 1; i < nz; ++i) {
-      const double g = slices[i].d - slices[i - 1].d;
-      gmin = std::min(gmin, g);
-      gmax = std::max(gmax, g);
-    }
-    if (!(sz > 1e-6)) throw Error(dir + ": all slices of series " + uid + " lie at the same position");
-    if (gmin < 1e-4 * sz) {
-      info.warnings.push_back("duplicate slice positions in the series: slices stacked at the mean spacing");
-    }
-    if (gmax - gmin > 0.01 * sz + 1e-3) {
-      std::ostringstream w;
-      w << "uneven slice gaps (" << gmin << ".." << gmax << " mm): slices rendered at equal steps of the mean " << sz
-        << " mm";
-      info.warnings.push_back(w.str());
-    }
-    std::array<double, 3> delta;
-    for (int a = 0; a < 3; ++a) delta[a] = slices.back().ipp[a] - slices.front().ipp[a];
-    const double along = slices.back().d - slices.front().d;
-    double lateral2 = 0;
-    for (int a = 0; a < 3; ++a) lateral2 += std::pow(delta[a] - along * normal[a], 2);
-    const double tilt = std::atan2(std::sqrt(lateral2), along) * 180.0 / M_PI;
-    if (tilt > 0.1) {
-      std::ostringstream w;
-      w << "gantry tilt of " << tilt << " deg: slices rendered stacked along the slice normal (no shear correction)";
-      info.warnings.push_back(w.str());
-    }
+    if (lossy) info.warnings.push_back(lossy_warning(lossy, files.size(), lossy_syntax));
+    const StackOrder stack = order_stack(dir, "slices of series " + uid, false, positions, row, col, info);
+    const std::array<double, 3>& normal = stack.normal;
+    const double sz = stack.spacing;
 
     const std::array<int64_t, 3> dims{nx, ny, nz};
     const std::array<double, 3> spacing{sx, sy, sz};
@@ -456,15 +490,16 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     with_component_type(ct, dir, [&](auto tag) {
       using T = decltype(tag);
       auto read_slice = [&](int64_t part_z, T* scratch) -> const T* {
-        const size_t z = size_t(r.first + part_z);
-        io->SetFileName(slices[z].file);
+        const size_t k = stack.order[size_t(r.first + part_z)];
+        const std::string& file = slice_files[k];
+        io->SetFileName(file);
         try {
           io->ReadImageInformation();
           if (io->GetComponentType() != ct)
-            throw Error(slices[z].file + ": pixel type differs from the other slices of the series");
+            throw Error(file + ": pixel type differs from the other slices of the series");
           read_whole(io, scratch);
         } catch (const itk::ExceptionObject& e) {
-          throw Error(slices[z].file + ": cannot read DICOM pixel data: " + one_line(e));
+          throw Error(file + ": cannot read DICOM pixel data" + in_syntax(slice_syntaxes[k]) + ": " + one_line(e));
         }
         return scratch;
       };

@@ -1,6 +1,7 @@
 #pragma once
 // Internal: the individual readers behind load_volume.
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -23,9 +24,52 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt);
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
 Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
+/// What check_dicom_file saw of a DICOM file.
+struct DicomHeader {
+  bool dicom = false;      // false: not a DICOM file (left to the parser)
+  std::string syntax;      // transfer syntax UID ("" when the file meta information has none)
+  std::string series_uid;  // Series Instance UID ("" when absent, or inside a deflated data set)
+};
 /// Checks every data element length of a DICOM Part 10 file against its size (other files are left alone);
 /// throws Error naming the file, the element and the byte offset.
-void check_dicom_file(const std::string& path);
+DicomHeader check_dicom_file(const std::string& path);
+
+// src/io/dicom.cpp: transfer syntaxes, lossy pixel data and the frames of enhanced multi-frame objects.
+
+/// Whether mipcast reads pixel data in transfer syntax `uid` ("": none given, GDCM's guess, read).
+bool transfer_syntax_supported(const std::string& uid);
+/// "UID (name)", the name as GDCM's dictionary has it ("unknown" when it has none).
+std::string syntax_label(const std::string& uid);
+/// Error "<path>: transfer syntax UID (name) is not supported ...".
+[[noreturn]] void refuse_transfer_syntax(const std::string& path, const std::string& uid);
+/// Whether a file's pixel data are or were lossy compressed: its Lossy Image Compression (0028,2110) `flag` is "01",
+/// its syntax is lossy by definition (JPEG baseline and extended), or, in the syntaxes that hold lossy or lossless
+/// streams (JPEG-LS near-lossless, JPEG 2000), GDCM finds the code stream lossy.
+bool lossy_pixel_data(const std::string& path, const std::string& syntax, const std::string& flag);
+/// The warning for `lossy` of `total` files with lossy pixel data, the first of them in `syntax`.
+std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax);
+
+/// The order of a stack of slices, or of the frames of one file (`frames`), and its spacing, from their positions along
+/// the normal of rows and columns of direction `row` and `col`. Uneven gaps and a gantry tilt add warnings to `info`,
+/// and so do duplicate positions of slices; duplicate positions of frames are an Error. Errors name `name` and the
+/// stack, `what` ("slices of series UID", "frames").
+struct StackOrder {
+  std::vector<size_t> order;  // indices from the lowest position along the normal up
+  double spacing = 0;         // the mean gap, mm
+  std::array<double, 3> normal{};
+};
+StackOrder order_stack(const std::string& name, const std::string& what, bool frames,
+                       const std::vector<std::array<double, 3>>& positions, const std::array<double, 3>& row,
+                       const std::array<double, 3>& col, LoadInfo& info);
+/// The plane of each frame of a multi-frame DICOM file of `frames` frames from its functional groups (enhanced CT,
+/// MR and the like), and their orientation and pixel spacing: none when it has no per-frame functional groups.
+/// Frames that differ in orientation, pixel spacing or rescale are an Error naming the file.
+struct FramePlanes {
+  std::array<double, 3> row{}, col{};
+  std::vector<double> pixel_spacing;  // Pixel Spacing: between rows, between columns; none when absent
+  std::vector<std::array<double, 3>> positions;
+};
+std::optional<FramePlanes> read_frame_planes(const std::string& path, int64_t frames);
 /// Checks the MetaImage header fields ITK's MetaIO mishandles (NDims or DimSize not positive, an empty
 /// ElementDataFile, a CompressedDataSize beyond the file); throws Error naming the file.
 void check_metaimage_header(const std::string& path);
