@@ -5,6 +5,7 @@ add_executable(mipcast_tests
   test_geometry.cpp
   test_reference.cpp
   test_readers.cpp
+  test_dicom_syntaxes.cpp
   test_load_part.cpp
   test_datasets.cpp
   test_cli.cpp
@@ -20,11 +21,20 @@ add_executable(mipcast_tests
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)
+# The DICOM syntax tests write files with GDCM's API and convert them with its gdcmconv (libgdcm-tools); without
+# gdcmconv they skip.
+target_include_directories(mipcast_tests SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
+find_program(MIPCAST_GDCMCONV gdcmconv)
+if(NOT MIPCAST_GDCMCONV)
+  message(STATUS "DicomSyntaxes, DicomMultiframe: will be skipped: gdcmconv not found (scripts/install-deps.sh)")
+endif()
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
-target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB)
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB
+                                            gdcmMSFF)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
   MIPCAST_EXE="$<TARGET_FILE:mipcast>"
+  MIPCAST_GDCMCONV="${MIPCAST_GDCMCONV}"
   MIPCAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 if(MPI_C_FOUND)
   target_compile_definitions(mipcast_tests PRIVATE MIPCAST_MPIRUN="${MPIEXEC_EXECUTABLE}")
