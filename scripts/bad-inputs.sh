@@ -42,6 +42,26 @@ for i, p in enumerate(parts):
         p[pos + 4:pos + 8] = (0x7FFFFFF0).to_bytes(4, "little")
     open(os.path.join(sys.argv[2], f"s{i}.dcm"), "wb").write(p)
 PY
+# The same series with its transfer syntax UID changed to MPEG-2 (a video syntax mipcast does not read).
+mkdir -p mpeg2
+python3 - "$seeds/dicom_series/seed_0" mpeg2 <<'PY'
+import sys, os
+uid = b"1.2.840.10008.1.2.4.100\0"
+for i, p in enumerate(open(sys.argv[1], 'rb').read().split(b"\n--mipcast-part--\n")):
+    pos, meta = 132, b""
+    while p[pos] == 2 and p[pos + 1] == 0:
+        elem, vr = int.from_bytes(p[pos + 2:pos + 4], "little"), p[pos + 4:pos + 6]
+        long_form = vr in (b"OB", b"OW", b"UN", b"SQ", b"UT")
+        head = 12 if long_form else 8
+        n = int.from_bytes(p[pos + 8:pos + 12] if long_form else p[pos + 6:pos + 8], "little")
+        value = uid if elem == 0x10 else p[pos + head:pos + head + n]
+        size = len(value).to_bytes(4 if long_form else 2, "little")
+        if elem != 0:
+            meta += p[pos:pos + 6] + (b"\0\0" + size if long_form else size) + value
+        pos += head + n
+    group = b"\x02\x00\x00\x00UL\x04\x00" + len(meta).to_bytes(4, "little")
+    open(os.path.join(sys.argv[2], f"s{i}.dcm"), "wb").write(p[:132] + group + meta + p[pos:])
+PY
 abort_case=$(ls "$root"/fuzz/regressions/dicom_series/crash-* 2>/dev/null | head -1)
 if [ -n "$abort_case" ]; then
   mkdir -p abort
@@ -74,6 +94,7 @@ row "missing file" render nope.nii -o out/o.png
 row "empty directory" render empty -o out/o.png
 row "directory without DICOM" render junk -o out/o.png
 row "DICOM element length past the end of the file" render dicom -o out/o.png
+row "DICOM in a transfer syntax mipcast does not read" render mpeg2 -o out/o.png
 [ -d abort ] && row "DICOM file that makes GDCM abort (fuzz finding)" render abort -o out/o.png
 row "raw file shorter than its dims" render short.raw --raw-dims 10,10,10 --raw-type u8 --spacing 1,1,1 -o out/o.png
 row "MetaImage with truncated data" render t.mha -o out/o.png
