@@ -2,6 +2,7 @@
 // renderer, and every schedule, block size, SIMD target and thread count against the reference bit for bit.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -315,4 +316,36 @@ TEST(Trilinear, ParametersAreChecked) {
   p.oversample = 1;
   const Volume v = make_phantom(dims);
   EXPECT_EQ(parameter([&] { render_accurate(v, make_view(dims, sp, p)); }), "sampling");
+}
+
+TEST(Trilinear, AccurateRendersRowsOnThreadsWithProgress) {
+  const Volume v = make_phantom({30, 26, 22}, {0.8, 0.9, 1.3});
+  ViewParams p;
+  p.azimuth = 37;
+  p.elevation = -20;
+  p.width = 41;
+  p.height = 35;
+  p.sampling = Sampling::Trilinear;
+  p.oversample = 3;
+  const ViewSetup view = make_view(v.dims, v.spacing, p);
+  AccurateOptions one;
+  one.threads = 1;
+  const std::vector<double> a = render_accurate(v, view, one);
+  std::vector<double> seen;
+  AccurateOptions two;
+  two.threads = 2;
+  two.progress = [&](double f) { seen.push_back(f); };
+  const std::vector<double> b = render_accurate(v, view, two);
+  EXPECT_EQ(a, b);
+  ASSERT_FALSE(seen.empty());
+  EXPECT_TRUE(std::is_sorted(seen.begin(), seen.end()));
+  EXPECT_EQ(seen.back(), 1.0);
+  AccurateOptions bad;
+  bad.threads = -1;
+  try {
+    render_accurate(v, view, bad);
+    ADD_FAILURE() << "threads -1 accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.parameter(), "threads");
+  }
 }

@@ -1,11 +1,15 @@
 #include "mipcast/reference.hpp"
 
+#include <tbb/info.h>
+
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/reducer.hpp"
+#include "src/util/parallel.hpp"
 
 namespace mipcast {
 
@@ -94,8 +98,9 @@ Image render_reference(const Volume& vol, const ViewSetup& view) {
   });
 }
 
-std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view) {
+std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view, const AccurateOptions& opt) {
   if (view.sampling != Sampling::Trilinear) throw Error("sampling", "the accurate renderer samples trilinearly");
+  if (opt.threads < 0 || opt.threads > 1024) throw Error("threads", "must be in 0..1024");
   const double empty = view.mode == Mode::MinIp ? vol.max_raw : vol.min_raw;
   std::vector<double> out(size_t(view.width) * size_t(view.height), empty);
   const Camera& cam = view.cam;
@@ -120,53 +125,64 @@ std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view) {
     }
     return s;
   };
-  for (int r = 0; r < view.height; ++r)
-    for (int c = 0; c < view.width; ++c) {
-      // The ray's origin and unit direction in mm, and the distances t of its samples (as in tri_ray, in double).
-      Vec3 o, w;
-      double t0, len = 1, first = 0, phase = 0;
-      if (!view.perspective) {
-        const double a = (c + 0.5 - view.width / 2.0) * view.pixel, b = (view.height / 2.0 - r - 0.5) * view.pixel;
-        for (int x = 0; x < 3; ++x) o[x] = a * cam.r[x] + b * cam.u[x], w[x] = cam.f[x];
-        // The row's phase (docs/geometry.md): the samples of an image column share x and y when |e| <= 45.
-        const double kappa = std::abs(cam.f[2]) <= std::abs(cam.u[2]) ? -cam.f[2] / cam.u[2] : 0.0;
-        phase = r * view.pixel * kappa;
-        first = -std::ceil((R + std::abs(phase)) / view.step + 0.5);
-      } else {
-        const double a = (c + 0.5 - view.width / 2.0) * view.tan_pixel,
-                     b = (view.height / 2.0 - r - 0.5) * view.tan_pixel;
-        for (int x = 0; x < 3; ++x) o[x] = view.eye[x], w[x] = cam.f[x] + a * cam.r[x] + b * cam.u[x];
-        len = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-        for (double& x : w) x /= len;
-        first = std::max(0.0, std::floor((view.eye_distance - R) / view.step - 0.5));
-      }
-      t0 = (first + 0.5) * view.step + phase;
-      const int64_t count = int64_t(std::ceil(2 * (R + std::abs(phase)) / view.step)) + 3;
-      const double slab_lo = std::ldexp(double(view.slab_lo), -kFracBits),
-                   slab_hi = std::ldexp(double(view.slab_hi), -kFracBits);
-      double best = view.mode == Mode::MinIp ? 1e300 : -1e300, sum = 0;
-      int64_t n = 0;
-      for (int64_t j = 0; j < count; ++j) {
-        const double t = t0 + double(j) * view.step;
-        if (view.has_slab) {
-          const double along = view.perspective ? t / len - view.eye_distance : t;
-          if (along < slab_lo || along > slab_hi) continue;
-        }
-        double idx[3];
-        bool inside = true;
-        for (int a = 0; a < 3; ++a) {
-          idx[a] = (o[a] + t * w[a] + view.C[a]) / view.spacing[a];
-          inside = inside && idx[a] >= double(view.box.lo[a]) && idx[a] <= double(view.box.hi[a]);
-        }
-        if (!inside) continue;
-        const double v = value(idx);
-        best = view.mode == Mode::MinIp ? std::min(best, v) : std::max(best, v);
-        sum += v;
-        ++n;
-      }
-      if (n == 0) continue;
-      out[size_t(r) * size_t(view.width) + size_t(c)] = view.mode == Mode::Aip ? sum / double(n) : best;
+  auto pixel = [&](int c, int r) {
+    // The ray's origin and unit direction in mm, and the distances t of its samples (as in tri_ray, in double).
+    Vec3 o, w;
+    double t0, len = 1, first = 0, phase = 0;
+    if (!view.perspective) {
+      const double a = (c + 0.5 - view.width / 2.0) * view.pixel, b = (view.height / 2.0 - r - 0.5) * view.pixel;
+      for (int x = 0; x < 3; ++x) o[x] = a * cam.r[x] + b * cam.u[x], w[x] = cam.f[x];
+      // The row's phase (docs/geometry.md): the samples of an image column share x and y when |e| <= 45.
+      const double kappa = std::abs(cam.f[2]) <= std::abs(cam.u[2]) ? -cam.f[2] / cam.u[2] : 0.0;
+      phase = r * view.pixel * kappa;
+      first = -std::ceil((R + std::abs(phase)) / view.step + 0.5);
+    } else {
+      const double a = (c + 0.5 - view.width / 2.0) * view.tan_pixel,
+                   b = (view.height / 2.0 - r - 0.5) * view.tan_pixel;
+      for (int x = 0; x < 3; ++x) o[x] = view.eye[x], w[x] = cam.f[x] + a * cam.r[x] + b * cam.u[x];
+      len = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+      for (double& x : w) x /= len;
+      first = std::max(0.0, std::floor((view.eye_distance - R) / view.step - 0.5));
     }
+    t0 = (first + 0.5) * view.step + phase;
+    const int64_t count = int64_t(std::ceil(2 * (R + std::abs(phase)) / view.step)) + 3;
+    const double slab_lo = std::ldexp(double(view.slab_lo), -kFracBits),
+                 slab_hi = std::ldexp(double(view.slab_hi), -kFracBits);
+    double best = view.mode == Mode::MinIp ? 1e300 : -1e300, sum = 0;
+    int64_t n = 0;
+    for (int64_t j = 0; j < count; ++j) {
+      const double t = t0 + double(j) * view.step;
+      if (view.has_slab) {
+        const double along = view.perspective ? t / len - view.eye_distance : t;
+        if (along < slab_lo || along > slab_hi) continue;
+      }
+      double idx[3];
+      bool inside = true;
+      for (int a = 0; a < 3; ++a) {
+        idx[a] = (o[a] + t * w[a] + view.C[a]) / view.spacing[a];
+        inside = inside && idx[a] >= double(view.box.lo[a]) && idx[a] <= double(view.box.hi[a]);
+      }
+      if (!inside) continue;
+      const double v = value(idx);
+      best = view.mode == Mode::MinIp ? std::min(best, v) : std::max(best, v);
+      sum += v;
+      ++n;
+    }
+    if (n == 0) return;
+    out[size_t(r) * size_t(view.width) + size_t(c)] = view.mode == Mode::Aip ? sum / double(n) : best;
+  };
+  // Rows on the workers; each pixel is written by one of them only.
+  std::mutex progress_mutex;
+  size_t rows_done = 0;
+  parallel_chunks(0, size_t(view.height), 1, opt.threads > 0 ? opt.threads : tbb::info::default_concurrency(),
+                  [&](size_t lo, size_t hi) {
+                    for (size_t r = lo; r < hi; ++r)
+                      for (int c = 0; c < view.width; ++c) pixel(c, int(r));
+                    if (!opt.progress) return;
+                    const std::lock_guard<std::mutex> lock(progress_mutex);
+                    rows_done += hi - lo;
+                    opt.progress(double(rows_done) / double(view.height));
+                  });
   return out;
 }
 
