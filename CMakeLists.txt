@@ -102,10 +102,14 @@ else()
   set(MIPCAST_MPI_SOURCE src/cli/mpi_none.cpp)
   message(STATUS "MPI not found: mipcast --mpi is refused (install libopenmpi-dev)")
 endif()
-add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/progress.cpp src/cli/serve.cpp
-                               ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
+# mipcast compare draws its report with cairo and writes its JSON with nlohmann/json.
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+find_package(nlohmann_json 3 REQUIRED)
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/progress.cpp
+                               src/cli/serve.cpp ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB PkgConfig::TURBOJPEG)
+target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB PkgConfig::TURBOJPEG
+                                                                   PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 if(TARGET CLI11::CLI11)
   target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)
 endif()

@@ -14,6 +14,7 @@ add_executable(mipcast_tests
   test_modes.cpp
   test_trilinear.cpp
   test_brickfile.cpp
+  test_compare.cpp
   test_fuzz_inputs.cpp
   test_window.cpp
   test_api.cpp
@@ -31,7 +32,8 @@ if(NOT MIPCAST_GDCMCONV)
 endif()
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
 target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB
-                                            PkgConfig::XXHASH gdcmMSFF)
+                                            PkgConfig::XXHASH gdcmMSFF
+                                            PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"
   MIPCAST_EXE="$<TARGET_FILE:mipcast>"

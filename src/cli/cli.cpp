@@ -49,7 +49,7 @@ void add_engine(CLI::App* app, RenderOptions& r) {
   app->add_option("--simd", r.simd, "Force a SIMD target, e.g. AVX3, AVX2, SSE4 (default: the best available)");
 }
 
-void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
+void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth, bool with_sampling = true) {
   if (with_azimuth) app->add_option("--azimuth", r.azimuth, "Azimuth in degrees (rotation about z)");
   app->add_option("--elevation", r.elevation, "Elevation in degrees (-90: axial view from the feet)");
   app->add_option("--size", r.size, "Image size WxH (default: the largest volume dimension, square)");
@@ -68,10 +68,12 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth) {
   app->add_option("--perspective", r.perspective, "Perspective camera with this field of view in degrees");
   app->add_option("--distance", r.distance,
                   "Perspective: eye distance from the volume centre in mm (default: the volume fills the view)");
-  app->add_option("--sampling", r.sampling,
-                  "cell (default: on the voxel planes, bilinear) or trilinear (equidistant steps, docs/geometry.md)");
-  app->add_option("--oversample", r.oversample,
-                  "Trilinear sampling: samples per smallest voxel spacing, 1..64 (default 1)");
+  if (with_sampling) {
+    app->add_option("--sampling", r.sampling,
+                    "cell (default: on the voxel planes, bilinear) or trilinear (equidistant steps, docs/geometry.md)");
+    app->add_option("--oversample", r.oversample,
+                    "Trilinear sampling: samples per smallest voxel spacing, 1..64 (default 1)");
+  }
   add_engine(app, r);
 }
 
@@ -120,6 +122,17 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   bench->add_option("--csv", inv.csv, "CSV file of the block-size sweep (default block-sizes.csv)");
   add_mpi(bench, inv.mpi);
 
+  auto* compare = app.add_subcommand(
+      "compare",
+      "Quality report: cell-border sampling against trilinear sampling and a high-accuracy truth (docs/quality.md)");
+  add_input(compare, inv.in);
+  add_view(compare, inv.r, true, false);
+  compare->add_option("--against", inv.against, "The sampling to compare with: trilinear:N (default trilinear:4)");
+  compare->add_option("--truth-oversample", inv.truth_oversample,
+                      "Oversampling of the truth (trilinear in double precision), 1..64 (default 16)");
+  compare->add_option("-o,--output", inv.r.output, "Output PNG: the report picture")->required();
+  compare->add_option("--json", inv.json, "Also write the measurements as JSON");
+
   auto* exp = app.add_subcommand("export", "Write the volume, as mipcast reads it (canonical LPS, 16-bit), to NRRD");
   add_input(exp, inv.in);
   exp->add_option("-o,--output", inv.r.output, "Output .nrrd")->required();
@@ -143,7 +156,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
-  for (auto* sub : {info, render, rotate, bench, exp, brick, serve, demo}) add_quiet(sub, inv.quiet);
+  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -156,7 +169,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
     return 2;
   }
-  for (auto* sub : {info, render, rotate, bench, exp, brick, serve, demo})
+  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, demo})
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;

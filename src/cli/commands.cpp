@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -134,15 +135,28 @@ double parse_number(const std::string& opt, const std::string& s) {
   return v;
 }
 
+std::string json_string(const std::string& s) {
+  std::string o = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\')
+      o += '\\', o += c;
+    else if (uint8_t(c) < 0x20)
+      o += ' ';
+    else
+      o += c;
+  }
+  return o + "\"";
+}
+
 void check_frames(int frames, int max) {
   if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
 }
 
-namespace {
-
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
+
+namespace {
 
 /// --memory-limit, once parsed (for the loader and the renderer alike).
 size_t g_memory_limit = 0;
@@ -256,14 +270,14 @@ Loaded load(const InputOptions& in, const LoadOptions& opt) {
   return l;
 }
 
-namespace {
-
 void check_output_dir(const std::string& path) {
   fs::path dir = fs::path(path).parent_path();
   if (dir.empty()) dir = ".";
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
 }
+
+namespace {
 
 Window preset_window(const std::string& name) {
   try {
@@ -289,15 +303,14 @@ Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo
   return w;
 }
 
-namespace {
-
-/// Presets are in HU: a warning when the volume's values do not look like a CT's.
 void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol) {
   const double lo = vol.min_physical(), hi = vol.max_physical();
   if (!r.preset.empty() && !looks_like_hu(lo))
     std::cerr << "mipcast: warning: " << input << ": window preset '" << r.preset << "' is in HU, but the values ("
               << lo << " .. " << hi << ") do not look like a CT's\n";
 }
+
+namespace {
 
 void write_display(const std::string& path, const Image& img, const RenderOptions& r, const VolumeInfo& vol) {
   write_png(path, img.width, img.height, window_image(img, display_window(r, img, vol)));
@@ -315,21 +328,6 @@ void write_values(const std::string& path, const Image& img) {
   else
     write_nrrd(path, img);
 }
-
-/// Per-frame times in seconds.
-struct Timing {
-  std::vector<double> t;
-  void add(double s) { t.push_back(s); }
-  double min() const { return *std::min_element(t.begin(), t.end()); }
-  double max() const { return *std::max_element(t.begin(), t.end()); }
-  double avg() const { return std::accumulate(t.begin(), t.end(), 0.0) / double(t.size()); }
-  double median() const {
-    std::vector<double> s = t;
-    std::sort(s.begin(), s.end());
-    const size_t n = s.size();
-    return n % 2 ? s[n / 2] : (s[n / 2 - 1] + s[n / 2]) / 2;
-  }
-};
 
 double median_of(std::vector<double> v) {
   Timing t;
@@ -680,7 +678,14 @@ void check_options(const Invocation& inv) {
     double c, w;
     parse_window(r.window, c, w);
   }
-  if (inv.command == "render") {
+  if (inv.command == "compare") {
+    std::string ext = fs::path(r.output).extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    if (ext != ".png") throw Error(r.output + ": compare writes its report as a .png picture");
+    parse_against(inv.against);
+    if (inv.truth_oversample < 1 || inv.truth_oversample > kMaxOversample)
+      throw Error("--truth-oversample: must be in 1.." + std::to_string(kMaxOversample));
+  } else if (inv.command == "render") {
     if (r.output.empty()) throw Error("render: -o OUT.png is required");
     if (!r.values.empty()) check_values_name(r.values);
   } else if (inv.command == "rotate") {
@@ -727,6 +732,7 @@ int run_command(Invocation& inv) {
   if (inv.command == "bench")
     return cmd_bench(inv.in, inv.r, inv.frames, inv.repeats, inv.json, inv.block_sizes, inv.csv, inv.modes,
                      inv.elevations);
+  if (inv.command == "compare") return cmd_compare(inv.in, inv.r, inv.against, inv.truth_oversample, inv.json);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
   if (inv.command == "serve") return cmd_serve(inv.in, inv.r, inv.bind, inv.port);
   if (inv.command == "brick") return cmd_brick(inv.in, inv.r);
@@ -1056,8 +1062,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
             << " MB of 16-bit voxels); times below are per frame, render only\n";
   std::ostringstream js;
   js << std::fixed << std::setprecision(3);
-  js << "{\"input\": \"" << in.inputs.front() << "\", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1] << ", "
-     << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
+  js << "{\"input\": " << json_string(in.inputs.front()) << ", \"dims\": [" << vol.dims[0] << ", " << vol.dims[1]
+     << ", " << vol.dims[2] << "], \"image\": [" << first.width << ", " << first.height << "], \"frames\": " << frames
      << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd
      << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
   if (!modes.empty() || !elevations.empty()) {

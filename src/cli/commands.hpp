@@ -1,7 +1,10 @@
 #pragma once
+#include <algorithm>
 #include <array>
+#include <chrono>
 #include <functional>
 #include <memory>
+#include <numeric>
 #include <optional>
 #include <string>
 #include <vector>
@@ -38,7 +41,7 @@ struct RenderOptions {
 
 /// One parsed command line.
 struct Invocation {
-  std::string command;  // info, render, rotate, bench, demo
+  std::string command;  // info, render, rotate, bench, demo, compare, export, serve
   InputOptions in;
   RenderOptions r;
   int frames = 36;
@@ -47,11 +50,13 @@ struct Invocation {
   bool quiet = false;  // --quiet: no progress, no chatter on stderr
   std::string dir;     // rotate: output directory or movie file; demo: output directory
   std::string json, block_sizes, csv;
-  std::string modes;               // bench --modes: projection variants compared frame by frame
-  std::string elevations;          // bench --elevations: rotations at several elevations, frame by frame
-  int port = 8080;                 // serve
-  std::string bind = "127.0.0.1";  // serve
-  bool mpi = false;                // render, rotate, bench: every MPI rank renders its part (docs/distributed.md)
+  std::string modes;                    // bench --modes: projection variants compared frame by frame
+  std::string elevations;               // bench --elevations: rotations at several elevations, frame by frame
+  int port = 8080;                      // serve
+  std::string bind = "127.0.0.1";       // serve
+  bool mpi = false;                     // render, rotate, bench: every MPI rank renders its part (docs/distributed.md)
+  std::string against = "trilinear:4";  // compare: the sampling compared with cell-border sampling
+  int truth_oversample = 16;            // compare: oversampling of the high-accuracy truth
 };
 
 /// What render and rotate draw with: this process's renderer, or with --mpi the renderer of this rank's part of
@@ -90,8 +95,33 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
 /// fuzzer): the HTTP status (0: not tried, too slow), and the reply's body.
 int answer_request(const std::string& target, std::string& body);
 
+int cmd_compare(const InputOptions& in, const RenderOptions& r, const std::string& against, int truth_oversample,
+                const std::string& json);
+/// compare --against trilinear:N: the oversampling N (1..kMaxOversample); throws Error naming --against.
+int parse_against(const std::string& s);
+
+/// Render times in seconds.
+struct Timing {
+  std::vector<double> t;
+  void add(double s) { t.push_back(s); }
+  double min() const { return *std::min_element(t.begin(), t.end()); }
+  double max() const { return *std::max_element(t.begin(), t.end()); }
+  double avg() const { return std::accumulate(t.begin(), t.end(), 0.0) / double(t.size()); }
+  double median() const {
+    std::vector<double> s = t;
+    std::sort(s.begin(), s.end());
+    const size_t n = s.size();
+    return n % 2 ? s[n / 2] : (s[n / 2 - 1] + s[n / 2]) / 2;
+  }
+};
+double seconds_since(std::chrono::steady_clock::time_point t0);
+
 // Shared by the commands (throw Error naming the option).
 void check_frames(int frames, int max);
+/// Throws Error naming `path` when its directory does not exist.
+void check_output_dir(const std::string& path);
+/// A warning on stderr when a preset (HU) is asked for a volume whose values do not look like a CT's.
+void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol);
 /// The renderer's options from the engine options of `r` (checked).
 RendererOptions engine_options(const RenderOptions& r);
 /// Loads the input with a spinner, printing its warnings.
@@ -113,6 +143,9 @@ int cmd_brick(const InputOptions& in, const RenderOptions& r);
 Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say = true);
 /// The crop box of p against the volume's dims, with the option named.
 void check_crop(const ViewParams& p, const VolumeInfo& v);
+
+/// `s` as a JSON string (quotes and backslashes escaped, control characters as spaces).
+std::string json_string(const std::string& s);
 
 // Option parsing helpers (throw Error naming the option).
 /// A finite number, the whole of `s`.

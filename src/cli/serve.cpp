@@ -39,19 +39,6 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-std::string json_string(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\')
-      o += '\\', o += c;
-    else if (uint8_t(c) < 0x20)
-      o += ' ';
-    else
-      o += c;
-  }
-  return o + "\"";
-}
-
 /// An error for the client: the message without a command-line flag's dashes ("zoom: must be ...").
 std::string client_message(const Error& e) {
   std::string m = e.parameter().empty() ? e.what() : e.parameter() + ": " + e.detail();
