@@ -298,7 +298,9 @@ std::string render_picture(const Report& rep, const Layout& L, const std::string
                             ", y " + std::to_string(rep.crop.y) + ".." + std::to_string(rep.crop.y + rep.crop.size - 1);
   for (int i = 0; i < 2; ++i) {
     paint(cr, i ? sb.get() : sa.get(), rep.crop.x, rep.crop.y, rep.crop.size, rep.crop.size, L.left(i), L.top(1), zoom);
-    label(i, 1, m[i]->name + ", " + std::to_string(zoom) + "x: largest difference, " + where);
+    label(i, 1,
+          m[i]->name + ", " + std::to_string(zoom) +
+              "x: " + (rep.between.max_abs > 0 ? "largest difference, " : "no difference; the centre, ") + where);
   }
   // The measurements.
   label(2, 1, "truth: trilinear x" + std::to_string(rep.truth_oversample) + " in double precision");
