@@ -118,4 +118,7 @@ row "unknown --simd" render ok.nrrd --simd NEON -o out/o.png
 row "unknown --engine" render ok.nrrd --engine fast -o out/o.png
 row "missing output directory" render ok.nrrd -o nodir/o.png
 row "--values with another extension" render ok.nrrd -o out/o.png --values out/v.txt
+row "compare: bad --against" compare ok.nrrd --against cubic:4 -o out/o.png
+row "compare: bad --truth-oversample" compare ok.nrrd --truth-oversample 100 -o out/o.png
+row "compare: -o not a .png" compare ok.nrrd -o out/o.jpg
 row "unknown option" render ok.nrrd --colour red -o out/o.png
