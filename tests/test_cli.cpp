@@ -251,7 +251,15 @@ TEST_F(Cli, InterruptedMovieLeavesOnlyCompleteFrames) {
 }
 
 TEST_F(Cli, MemoryLimitIsConfigurable) {
-  expect_failure("render phantom:256 --memory-limit 16", "more than the memory limit of 16777216 bytes");
+  // 33 MB of voxels over a 16 MiB limit render out of core (docs/brickfile.md); info needs them whole.
+  const RunResult ooc = run("render phantom:256 --memory-limit 16 --size 64x64 -o " + (dir / "a.png").string(), dir);
+  EXPECT_EQ(ooc.status, 0) << ooc.err;
+  EXPECT_NE(ooc.err.find("rendering out of core"), std::string::npos) << ooc.err;
+  const RunResult info = run("info phantom:256 --memory-limit 16", dir);
+  EXPECT_NE(info.status, 0);
+  EXPECT_NE(info.err.find("more than the memory limit of 16777216 bytes"), std::string::npos) << info.err;
+  // Under 4 MiB not even one layer of blocks fits (256 x 256 x 49 voxels).
+  expect_failure("render phantom:256 --memory-limit 4", "more than the memory limit of 4194304 bytes");
   const RunResult r = run("info phantom:64 --memory-limit 16", dir);
   EXPECT_EQ(r.status, 0) << r.err;
 }
