@@ -18,6 +18,9 @@ printf 'NRRD0004\ntype: short\ndimension: 3\nsizes: 100 100 100\nendian: little\
 head -c 5000 /dev/zero >>big.nrrd
 "$exe" export phantom:40 -o ok.nrrd >/dev/null 2>&1
 "$exe" export phantom:20x20x2 -o thin.nrrd >/dev/null 2>&1
+"$exe" brick phantom:40 -o ok.mipc >/dev/null 2>&1
+python3 -c "import sys; b = bytearray(open('ok.mipc', 'rb').read()); b[-9000] ^= 4; open('bad.mipc', 'wb').write(b)"
+head -c 6000 ok.mipc >cut.mipc
 gzip -c ok.nrrd | head -c 3000 >cut.nii.gz
 printf 'ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n' >nan.mha
 python3 -c "import struct,sys; sys.stdout.buffer.write(struct.pack('<64f', *([float('nan')]*64)))" >>nan.mha
@@ -104,7 +107,10 @@ row "2-D image" render flat.nrrd -o out/o.png
 row "axis with 2 voxels is fine; 1 is not" render phantom:20x20x1 -o out/o.png
 row "dims whose byte count overflows" render short.raw --raw-dims 4000000000,4000000000,4000000000 --raw-type u16le --spacing 1,1,1 -o out/o.png
 row "dims beyond the memory limit" render phantom:100000x100000x1000 -o out/o.png
-row "volume over --memory-limit" render phantom:512 --memory-limit 100 -o out/o.png
+row "volume over --memory-limit, one layer of blocks too (else it renders out of core)" render phantom:512 --memory-limit 20 -o out/o.png
+row "brick file with one voxel changed" render bad.mipc -o out/o.png
+row "brick file cut short" render cut.mipc -o out/o.png
+row "brick: output not a .mipc" brick ok.nrrd -o out/o.png
 row "all voxels NaN" render nan.mha -o out/o.png
 row "unknown raw type" render short.raw --raw-dims 10,10,1 --raw-type u17 --spacing 1,1,1 -o out/o.png
 row "raw without spacing" render short.raw --raw-dims 10,10,1 --raw-type u8 -o out/o.png

@@ -234,17 +234,27 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
     // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
     // removed at once (its pages stay mapped until the renderer goes).
     const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
-    std::cerr << "mipcast: " << error_message(e) << ": rendering out of core, from a brick file in "
-              << tmp.parent_path().string() << "\n";
+    const std::string why = error_message(e);
     std::unique_ptr<Renderer> r;
-    ProgressBar bar("bricking out of core");
-    brick_input_to_file(
-        in.inputs, in.to_load_options(), o.block, tmp.string(), "source: " + in.inputs.front(),
-        [&](double f) { bar.update(f); },
-        [&](const std::string& written) {
-          bar.done();
-          r = mapped(written, in.inputs.front() + " out of core");
-        });
+    std::unique_ptr<ProgressBar> bar;
+    try {
+      brick_input_to_file(
+          in.inputs, in.to_load_options(), o.block, tmp.string(), "source: " + in.inputs.front(),
+          [&](double f) {
+            if (!bar) {  // the first layer is in: out of core works
+              std::cerr << "mipcast: " << why << ": rendering out of core, from a brick file in "
+                        << tmp.parent_path().string() << "\n";
+              bar = std::make_unique<ProgressBar>("bricking out of core");
+            }
+            bar->update(f);
+          },
+          [&](const std::string& written) {
+            bar.reset();
+            r = mapped(written, in.inputs.front() + " out of core");
+          });
+    } catch (const MemoryError& again) {
+      throw MemoryError(why + "; out of core, " + error_message(again));
+    }
     return r;
   }
 }
