@@ -73,7 +73,8 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
     writer = std::make_unique<BrickFileWriter>(path, result.volume, block, describe(description, l.info));
     for (size_t b = 0; b < bv.block_min.size(); ++b) writer->write_block(b, bv.block(b));
     writer->finish(
-        bv.block_min, bv.block_max, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); }, bv.data.data(), !written);
+        bv.block_min, bv.block_max, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); }, bv.data.data(),
+        !written);
   };
   if (!loads_in_parts(inputs, opt)) {
     whole(0);
