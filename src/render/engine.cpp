@@ -789,6 +789,29 @@ struct Traversal {
     }
   }
 
+  // The rows of an image column that have a sample on each of `count` planes (or trilinear samples) in turn: those
+  // of the footprint within the block's row range and, with a slab, the slab's. ra[i]..rb[i] come back relative to
+  // the first row with any sample, rmin; n counts the samples. Returns the number of rows from rmin to the last one
+  // with a sample (0: none).
+  int column_rows(const Place& pl, RowRange in_block, RowRange in_slab, size_t count, std::vector<int32_t>& ra,
+                  std::vector<int32_t>& rb, int64_t& rmin, int64_t& n) const {
+    ra.resize(count);
+    rb.resize(count);
+    int64_t rmax = pl.r0 - 1;
+    rmin = pl.r1 + 1, n = 0;
+    for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
+      int64_t a = pl.r0, b = pl.r1;
+      in_block.clamp(a, b);
+      if (view.has_slab) in_slab.clamp(a, b);
+      ra[i] = int32_t(a);
+      rb[i] = int32_t(b);
+      if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
+    }
+    if (rmin > rmax) return 0;
+    for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
+    return int(rmax - rmin + 1);
+  }
+
   // The tilted column path (principal axis x or y, any elevation): on each plane the rows of a column sample one
   // pair of z lines; which rows have samples on a plane (z within the block, slab) is an interval found exactly.
   void cast_tilted_columns(const Place& pl, const uint16_t* block, const int32_t* stride, uint16_t bound,
@@ -804,25 +827,15 @@ struct Traversal {
       int64_t ka, kb;
       if (!column_planes(pl, c, pf, job, ka, kb)) continue;
       const size_t count = size_t(kb - ka + 1);
-      ra.resize(count);
-      rb.resize(count);
-      int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1, n = 0;
-      RowRange in_block(view.E[1] + c * view.Ec[1] + ka * view.D[1], view.D[1], view.Er[1], pl.lo[1], pl.hi[1]);
-      RowRange in_slab(view.S.e + c * view.S.ec + ka * view.S.d, view.S.d, view.S.er, view.slab_lo, view.slab_hi);
-      for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
-        int64_t a = pl.r0, b = pl.r1;
-        in_block.clamp(a, b);
-        if (view.has_slab) in_slab.clamp(a, b);
-        ra[i] = int32_t(a);
-        rb[i] = int32_t(b);
-        if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
-      }
-      if (rmin > rmax) continue;
-      const int rows = int(rmax - rmin + 1);
+      int64_t rmin, n;
+      const int rows = column_rows(
+          pl, RowRange(view.E[1] + c * view.Ec[1] + ka * view.D[1], view.D[1], view.Er[1], pl.lo[1], pl.hi[1]),
+          RowRange(view.S.e + c * view.S.ec + ka * view.S.d, view.S.d, view.S.er, view.slab_lo, view.slab_hi), count,
+          ra, rb, rmin, n);
+      if (rows == 0) continue;
       Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
       if constexpr (R::kSkips)
         if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
-      for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
       job.ra = ra.data();
       job.rb = rb.data();
       job.rows = rows;
@@ -865,25 +878,14 @@ struct Traversal {
       job.prefetch_lines = int32_t(pf.remaining() / size_t(pl.c1 - c + 1) + 1);
       for (int64_t j0 = ja; j0 <= jb; j0 += kMaxSamples) {
         const size_t count = size_t(std::min(jb - j0 + 1, kMaxSamples));
-        ra.resize(count);
-        rb.resize(count);
-        int64_t rmin = pl.r1 + 1, rmax = pl.r0 - 1, n = 0;
-        RowRange in_block(Z.e + c * Z.ec + j0 * Z.d, Z.d, Z.er, pl.plo[2], pl.phi[2]);
-        RowRange in_slab(S.e + c * S.ec + j0 * S.d, S.d, S.er, view.slab_lo, view.slab_hi);
-        for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
-          int64_t a = pl.r0, b = pl.r1;
-          in_block.clamp(a, b);
-          if (view.has_slab) in_slab.clamp(a, b);
-          ra[i] = int32_t(a);
-          rb[i] = int32_t(b);
-          if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
-        }
-        if (rmin > rmax) continue;
-        const int rows = int(rmax - rmin + 1);
+        int64_t rmin, n;
+        const int rows = column_rows(pl, RowRange(Z.e + c * Z.ec + j0 * Z.d, Z.d, Z.er, pl.plo[2], pl.phi[2]),
+                                     RowRange(S.e + c * S.ec + j0 * S.d, S.d, S.er, view.slab_lo, view.slab_hi), count,
+                                     ra, rb, rmin, n);
+        if (rows == 0) continue;
         Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
         if constexpr (R::kSkips)
           if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
-        for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
         job.ra = ra.data();
         job.rb = rb.data();
         job.rows = rows;
