@@ -1,8 +1,9 @@
 // Google Benchmark microbenchmarks of the sampling kernels, per SIMD target this machine supports, with the
 // block in cache: samples per second for the column kernel (rotations about z), the gather kernel (tilted
 // and top views), the straight-ray kernel (views along z), the trilinear column and gather kernels, and their scalar
-// oracles.
+// oracles; and bricking: bytes of 16-bit volume per second into blocks, on one core and on all.
 #include <benchmark/benchmark.h>
+#include <tbb/global_control.h>
 
 #include <cmath>
 #include <string>
@@ -194,9 +195,43 @@ void tri_segment(benchmark::State& state, const std::string& target) {
   state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
+// Bricks the 512x512x376 phantom, on `threads` cores (0: all): from a volume kept (a copy of its voxels into
+// blocks, the blocks' pages requested first), or consumed (its pages given back as the bands are done).
+void brick(benchmark::State& state, int threads, bool consume) {
+  static const Volume v = make_phantom({512, 512, 376}, {0.7, 0.7, 1.0});
+  std::unique_ptr<tbb::global_control> limit;
+  if (threads > 0)
+    limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, size_t(threads));
+  for (auto _ : state) {
+    if (consume) {
+      state.PauseTiming();
+      Volume copy = v;
+      state.ResumeTiming();
+      BrickSource src;
+      src.data = copy.raw.data();
+      src.type = ScalarType::U16;
+      src.dims = copy.dims;
+      src.spacing = copy.spacing;
+      src.consume = &copy;
+      const BrickedVolume bv = BrickedVolume::build(src, kDefaultBlock, 0);
+      benchmark::DoNotOptimize(bv.block_max.data());
+    } else {
+      const BrickedVolume bv = BrickedVolume::build(v, kDefaultBlock);
+      benchmark::DoNotOptimize(bv.block_max.data());
+    }
+  }
+  state.SetBytesProcessed(int64_t(state.iterations()) * int64_t(v.raw.size() * 2));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  benchmark::RegisterBenchmark("brick/kept/1-thread", brick, 1, false)->UseRealTime()->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark("brick/kept/all-threads", brick, 0, false)->UseRealTime()->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark("brick/consumed/1-thread", brick, 1, true)->UseRealTime()->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark("brick/consumed/all-threads", brick, 0, true)
+      ->UseRealTime()
+      ->Unit(benchmark::kMillisecond);
   std::vector<std::string> targets = simd_targets();
   targets.push_back("scalar");
   for (const auto& t : targets) {

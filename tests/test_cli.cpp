@@ -264,6 +264,50 @@ TEST_F(Cli, MemoryLimitIsConfigurable) {
   EXPECT_EQ(r.status, 0) << r.err;
 }
 
+// Inputs that load in parts are bricked layer by layer; their images and values equal the whole load's (the
+// reference level loads whole): signed data with and without negative values, 8-bit and big-endian data, and a
+// floating-point NIfTI file, whose first layer cannot load alone, so it loads whole.
+TEST_F(Cli, LayerByLayerBrickingMatchesAWholeLoad) {
+  const int nx = 70, ny = 61, nz = 53;
+  std::string neg, pos, u8, be;
+  for (int i = 0; i < nx * ny * nz; ++i) {
+    const int v = (i * 7919) % 4001 - 1000;
+    const int16_t a = int16_t(v), b = int16_t(v + 1000);
+    neg.append(reinterpret_cast<const char*>(&a), 2);
+    pos.append(reinterpret_cast<const char*>(&b), 2);
+    u8.push_back(char(uint8_t(v)));
+    be.push_back(char(uint16_t(b) >> 8));
+    be.push_back(char(uint16_t(b) & 255));
+  }
+  write_bytes(dir / "neg.raw", neg);
+  write_bytes(dir / "pos.raw", pos);
+  write_bytes(dir / "u8.raw", u8);
+  write_bytes(dir / "be.raw", be);
+  const std::string dims = " --raw-dims " + std::to_string(nx) + "," + std::to_string(ny) + "," + std::to_string(nz) +
+                           " --spacing 0.7,0.8,1.5";
+  mipcast::test::write_itk(
+      mipcast::test::make_float_itk(30, 28, 26, [](int x, int y, int z) { return 0.25f * float(x * y - z); }),
+      (dir / "f.nii").string(), false);
+  const std::vector<std::string> inputs = {
+      (dir / "neg.raw").string() + dims + " --raw-type i16le", (dir / "pos.raw").string() + dims + " --raw-type i16le",
+      (dir / "u8.raw").string() + dims + " --raw-type u8", (dir / "be.raw").string() + dims + " --raw-type u16be",
+      (dir / "f.nii").string()};
+  for (const std::string& in : inputs)
+    for (const std::string& view : {std::string(" --azimuth 30 --elevation 20"), std::string(" --elevation 70")}) {
+      const std::string common = "render " + in + view + " --block 16 --size 96x80";
+      const RunResult layered =
+          run(common + " -o " + (dir / "a.png").string() + " --values " + (dir / "a.npy").string(), dir);
+      ASSERT_EQ(layered.status, 0) << layered.err;
+      EXPECT_EQ(layered.err.find("layers and bricked") != std::string::npos, in.find("f.nii") == std::string::npos)
+          << layered.err;
+      const RunResult whole = run(
+          common + " --engine simple -o " + (dir / "b.png").string() + " --values " + (dir / "b.npy").string(), dir);
+      ASSERT_EQ(whole.status, 0) << whole.err;
+      EXPECT_EQ(mipcast::test::slurp(dir / "a.npy"), mipcast::test::slurp(dir / "b.npy")) << in << view;
+      EXPECT_EQ(mipcast::test::slurp(dir / "a.png"), mipcast::test::slurp(dir / "b.png")) << in << view;
+    }
+}
+
 TEST_F(Cli, MissingFile) { expect_failure("render " + (dir / "nope.nii").string(), "no such file"); }
 
 TEST_F(Cli, EmptyDirectory) {
@@ -395,7 +439,7 @@ TEST_F(Cli, ProgressOnlyOnATerminal) {
   const std::string shown = mipcast::test::slurp(typescript);
   EXPECT_NE(shown.find("\rrotate ["), std::string::npos) << shown;
   EXPECT_NE(shown.find("100%  12/12"), std::string::npos) << shown;
-  EXPECT_NE(shown.find("\rbricking ["), std::string::npos) << shown;
+  EXPECT_NE(shown.find("\rloading and bricking ["), std::string::npos) << shown;  // layer by layer: one bar
   EXPECT_NE(shown.find("frames written to"), std::string::npos) << shown;
 
   const std::string quiet_tty = "script -qec '" + std::string(MIPCAST_EXE) + " " + args + " --quiet' /dev/null >" +

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <thread>
 
@@ -122,6 +123,100 @@ TEST(Engine, BricksHoldBlockMaxima) {
       }
   EXPECT_THROW(BrickedVolume::build(v, 2), Error);
   EXPECT_THROW(BrickedVolume::build(v, 300), Error);
+}
+
+// Every voxel of every block, against the volume, for each source type and block edges whose blocks are and are not
+// multiples of the copy's 8x8 tiles; and the same bricks filled part by part into a whole's storage.
+TEST(Engine, BricksHoldEveryVoxel) {
+  const std::array<int64_t, 3> dims{61, 37, 53};
+  const size_t n = size_t(dims[0] * dims[1] * dims[2]);
+  std::vector<uint16_t> u16(n);
+  std::vector<int16_t> i16(n);
+  std::vector<uint8_t> u8(n);
+  uint32_t seed = 12345;
+  for (size_t i = 0; i < n; ++i) {
+    seed = seed * 1664525u + 1013904223u;
+    u16[i] = uint16_t(seed >> 16);
+    i16[i] = int16_t(seed >> 16);
+    u8[i] = uint8_t(seed >> 24);
+  }
+  for (int B : {8, 15, 16, 48}) {
+    for (ScalarType t : {ScalarType::U16, ScalarType::I16, ScalarType::U8}) {
+      BrickSource src;
+      src.data = t == ScalarType::U16   ? static_cast<const void*>(u16.data())
+                 : t == ScalarType::I16 ? static_cast<const void*>(i16.data())
+                                        : static_cast<const void*>(u8.data());
+      src.type = t;
+      src.raw = false;
+      src.dims = dims;
+      auto raw = [&](size_t i) -> uint16_t {
+        return t == ScalarType::U16 ? u16[i] : t == ScalarType::I16 ? uint16_t(int32_t(i16[i]) + 32768) : u8[i];
+      };
+      const BrickedVolume b = BrickedVolume::build(src, B, 0);
+      const int64_t E = B + 1;
+      uint16_t lo = 65535, hi = 0;
+      int bad = 0;
+      for (int64_t bz = 0; bz < b.nblocks[2]; ++bz)
+        for (int64_t by = 0; by < b.nblocks[1]; ++by)
+          for (int64_t bx = 0; bx < b.nblocks[0]; ++bx) {
+            const size_t k = b.block_index(bx, by, bz);
+            uint16_t mn = 65535, mx = 0;
+            for (int64_t x = 0; x < E && bx * B + x < dims[0]; ++x)
+              for (int64_t y = 0; y < E && by * B + y < dims[1]; ++y)
+                for (int64_t z = 0; z < E && bz * B + z < dims[2]; ++z) {
+                  const uint16_t r = raw(size_t(((bz * B + z) * dims[1] + by * B + y) * dims[0] + bx * B + x));
+                  bad += b.block(k)[(x * E + y) * E + z] != r;
+                  mn = std::min(mn, r);
+                  mx = std::max(mx, r);
+                }
+            EXPECT_EQ(b.block_min[k], mn) << B;
+            EXPECT_EQ(b.block_max[k], mx) << B;
+            lo = std::min(lo, mn);
+            hi = std::max(hi, mx);
+          }
+      EXPECT_EQ(bad, 0) << "block " << B << " type " << int(t);
+      EXPECT_EQ(b.min_raw, lo);
+      EXPECT_EQ(b.max_raw, hi);
+
+      // Part by part (layers of blocks along z) into one whole storage: the same blocks.
+      BrickedVolume w = BrickedVolume::whole(dims, {1, 1, 1}, t, B, 0);
+      for (int64_t layer = 0; layer < b.nblocks[2]; ++layer) {
+        const int64_t z0 = layer * B, z1 = layer + 1 == b.nblocks[2] ? dims[2] - 1 : (layer + 1) * B;
+        BrickSource part = src;
+        const size_t plane = size_t(dims[0] * dims[1]) * (t == ScalarType::U8 ? 1 : 2);
+        part.data = static_cast<const char*>(src.data) + size_t(z0) * plane;
+        part.dims = {dims[0], dims[1], z1 - z0 + 1};
+        part.place.whole_dims = dims;
+        part.place.origin = {0, 0, z0};
+        w.fill(part);
+      }
+      EXPECT_EQ(w.min_raw, b.min_raw);
+      EXPECT_EQ(w.max_raw, b.max_raw);
+      EXPECT_EQ(w.block_max, b.block_max);
+      EXPECT_EQ(w.block_min, b.block_min);
+      EXPECT_EQ(std::memcmp(w.data.data(), b.data.data(), b.data.size() * 2), 0);
+    }
+  }
+  // Signed bricks without negative values become unsigned ones, as a volume does.
+  std::vector<int16_t> pos(n);
+  for (size_t i = 0; i < n; ++i) pos[i] = int16_t(u16[i] >> 2);
+  BrickSource s;
+  s.data = pos.data();
+  s.type = ScalarType::I16;
+  s.raw = false;
+  s.dims = dims;
+  BrickedVolume b = BrickedVolume::build(s, 16, 0);
+  b.make_unsigned();
+  std::vector<uint16_t> as_u16(pos.begin(), pos.end());
+  s.data = as_u16.data();
+  s.type = ScalarType::U16;
+  const BrickedVolume u = BrickedVolume::build(s, 16, 0);
+  EXPECT_EQ(b.bias, 0);
+  EXPECT_EQ(b.min_raw, u.min_raw);
+  EXPECT_EQ(b.max_raw, u.max_raw);
+  EXPECT_EQ(b.block_max, u.block_max);
+  EXPECT_EQ(std::memcmp(b.data.data(), u.data.data(), u.data.size() * 2), 0);
+  EXPECT_THROW(b.make_unsigned(), Error);
 }
 
 TEST(Engine, RealDatasetMatchesReference) {

@@ -38,6 +38,27 @@ struct Loaded {
   PartPlace place;  // whole_dims == volume.dims and origin 0 for a whole volume
 };
 
+/// Whether load_volume reads a part of `inputs` without reading the rest (phantom, raw, a DICOM series, NIfTI).
+bool loads_in_parts(const std::vector<std::string>& inputs, const LoadOptions& opt);
+
+/// Loads `inputs` one layer of blocks of edge `block` at a time (planes layer * block .. (layer + 1) * block, the
+/// last to the end), along the axis the file stores its slices on, for inputs that load in parts.
+class LayerLoader {
+ public:
+  LayerLoader(std::vector<std::string> inputs, LoadOptions opt, int block);
+  /// Loads the next layer into `out` and returns true, or returns false once all are loaded. Throws Error as
+  /// load_volume does.
+  bool next(Loaded& out);
+  /// The number of layers (1 before the first is loaded).
+  int64_t layers() const { return layers_; }
+
+ private:
+  std::vector<std::string> inputs_;
+  LoadOptions opt_;
+  int block_;
+  int64_t layer_ = 0, layers_ = 1;
+};
+
 /// What brick_input_to_file made.
 struct BrickedInput {
   VolumeInfo volume;      // the whole volume (its raw range included)

@@ -162,6 +162,13 @@ class Renderer {
   /// A renderer of a brick file, mapped instead of loaded and bricked, after checking every checksum (opt.progress
   /// gets the fraction checked). The file's block edge replaces opt's. Throws Error naming the file.
   static Renderer open_bricks(const std::string& path, const RendererOptions& opt = {});
+  /// Bricks a volume that comes one part at a time, so that it is never whole in memory: `next` fills `part` and
+  /// `place` with the next part and returns true, or returns false once all are given. Each part is a box of the
+  /// whole on opt's block grid (as from split_planes, neighbours sharing their boundary plane); the parts must cover
+  /// the whole. Signed parts without a negative value anywhere give
+  /// an unsigned volume, as a whole load does. Needs a bricked level; throws Error naming "part".
+  static Renderer from_parts(const std::function<bool(Volume& part, PartPlace& place)>& next,
+                             const RendererOptions& opt = {});
   /// The description saved with the brick file this renderer opened ("" otherwise).
   const std::string& description() const;
 

@@ -223,16 +223,10 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
     check(r->info());
     return r;
   };
-  if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
-  try {
-    Loaded l = load(in);
-    load_s = seconds_since(t0);
-    check(volume_info(l.volume));
-    return make_renderer(std::move(l.volume), o);
-  } catch (const MemoryError& e) {
-    if (brick_input(in) || o.level == EngineLevel::Simple) throw;
-    // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
-    // removed at once (its pages stay mapped until the renderer goes).
+  // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
+  // removed at once (its pages stay mapped until the renderer goes).
+  auto out_of_core = [&](const MemoryError& e) {
+    if (brick_input(in) || o.level == EngineLevel::Simple) throw e;
     const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
     const std::string why = error_message(e);
     std::unique_ptr<Renderer> r;
@@ -256,6 +250,68 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
       throw MemoryError(why + "; out of core, " + error_message(again));
     }
     return r;
+  };
+  if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
+  // Inputs that load in parts (not DICOM series, whose headers each part would read again) go layer by layer
+  // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot load
+  // alone (e.g. floating-point data), they load whole.
+  const LoadOptions lo = in.to_load_options();
+  std::error_code ec;
+  if (o.level != EngineLevel::Simple && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
+    LayerLoader layers(in.inputs, lo, o.block);
+    auto spinner = std::make_unique<Spinner>("loading " + in.inputs.front());
+    bool first = true, first_failed = false;
+    std::array<int64_t, 3> dims{};
+    auto next = [&](Volume& part, PartPlace& place) {
+      Loaded l;
+      if (first) {
+        try {
+          layers.next(l);
+        } catch (const MemoryError&) {
+          throw;
+        } catch (const Error&) {
+          first_failed = true;
+          throw;
+        }
+        first = false;
+        spinner.reset();
+        for (const auto& w : l.info.warnings)
+          std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+        dims = l.place.whole_dims;
+        VolumeInfo whole = volume_info(l.volume);
+        whole.dims = dims;
+        check(whole);
+      } else if (!layers.next(l)) {
+        return false;
+      }
+      part = std::move(l.volume);
+      place = l.place;
+      return true;
+    };
+    try {
+      auto r =
+          std::make_unique<Renderer>(Renderer::from_parts(next, with_bricking_progress(o, "loading and bricking")));
+      const double total = seconds_since(t0);
+      load_s = total - r->bricking_seconds();
+      chatter() << "loaded " << in.inputs.front() << " (" << dims[0] << "x" << dims[1] << "x" << dims[2] << ") in "
+                << layers.layers() << " layers and bricked it into " << o.block << "^3 blocks in " << std::fixed
+                << std::setprecision(2) << total << " s (" << load_s << " s reading, " << r->bricking_seconds()
+                << " s bricking); engine " << level_name(o.level) << ", " << r->threads() << " thread(s), SIMD "
+                << r->simd_target() << "\n";
+      return r;
+    } catch (const MemoryError& e) {
+      return out_of_core(e);
+    } catch (const Error&) {
+      if (!first_failed) throw;
+    }
+  }
+  try {
+    Loaded l = load(in);
+    load_s = seconds_since(t0);
+    check(volume_info(l.volume));
+    return make_renderer(std::move(l.volume), o);
+  } catch (const MemoryError& e) {
+    return out_of_core(e);
   }
 }
 

@@ -20,20 +20,6 @@ bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
-// Inputs whose readers load a part without reading the rest (load.hpp, LoadOptions::part).
-bool loads_in_parts(const std::vector<std::string>& inputs, const LoadOptions& opt) {
-  const std::string& in = inputs.front();
-  std::error_code ec;
-  return in.rfind("phantom:", 0) == 0 || opt.raw_dims || !opt.raw_type.empty() ||
-         (inputs.size() == 1 && fs::is_directory(in, ec)) || ends_with(in, ".nii");
-}
-
-// The planes of block layer `layer` along an axis of n planes (its boundary planes included).
-std::array<int64_t, 2> layer_planes(int64_t layer, int64_t n, int B) {
-  const int64_t layers = block_layers(n, B);
-  return {layer * B, layer + 1 == layers ? n - 1 : (layer + 1) * B};
-}
-
 // The caller's description, then what the reader said of the input.
 std::string describe(const std::string& description, const LoadInfo& info) {
   std::string d = description;
@@ -46,6 +32,42 @@ std::string describe(const std::string& description, const LoadInfo& info) {
 }
 
 }  // namespace
+
+bool loads_in_parts(const std::vector<std::string>& inputs, const LoadOptions& opt) {
+  const std::string& in = inputs.front();
+  std::error_code ec;
+  return in.rfind("phantom:", 0) == 0 || opt.raw_dims || !opt.raw_type.empty() ||
+         (inputs.size() == 1 && fs::is_directory(in, ec)) || ends_with(in, ".nii");
+}
+
+LayerLoader::LayerLoader(std::vector<std::string> inputs, LoadOptions opt, int block)
+    : inputs_(std::move(inputs)), opt_(std::move(opt)), block_(block) {
+  if (block < 4 || block > 255) throw Error("block", "block edge must be in 4..255");
+}
+
+bool LayerLoader::next(Loaded& out) {
+  if (layer_ == layers_) return false;
+  LoadOptions part = opt_;
+  const int64_t layer = layer_;
+  const int B = block_;
+  // The planes of block layer `layer` along an axis of n planes (its boundary planes included).
+  part.part = [layer, B](const std::array<int64_t, 3>& whole, int a) -> std::array<int64_t, 2> {
+    const int64_t n = whole[a];
+    return {layer * B, layer + 1 == block_layers(n, B) ? n - 1 : (layer + 1) * B};
+  };
+  out = load_volume(inputs_, part);
+  if (layer_ == 0) {
+    const auto& whole = out.place.whole_dims;
+    int axis = 2;
+    for (int a = 0; a < 3; ++a)
+      if (out.volume.dims[a] != whole[a] || out.place.origin[a] != 0) axis = a;
+    // A single layer: the part is the whole, along whichever axis the reader chose.
+    if (out.volume.dims == whole) axis = 2;
+    layers_ = block_layers(whole[axis], B);
+  }
+  ++layer_;
+  return true;
+}
 
 BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
                                  const std::string& path, const std::string& description,
@@ -80,21 +102,11 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
     whole(0);
   } else {
     result.streamed = true;
-    int axis = 2;
-    int64_t layers = 1;
-    for (int64_t layer = 0; layer < layers; ++layer) {
-      LoadOptions part = opt;
-      part.part = [layer, block](const std::array<int64_t, 3>& whole, int a) {
-        return layer_planes(layer, whole[a], block);
-      };
-      Loaded l = load_volume(inputs, part);
-      if (layer == 0) {
+    LayerLoader layers(inputs, opt, block);
+    int64_t done = 0;
+    for (Loaded l; layers.next(l);) {
+      if (!writer) {
         const auto& whole = l.place.whole_dims;
-        for (int a = 0; a < 3; ++a)
-          if (l.volume.dims[a] != whole[a] || l.place.origin[a] != 0) axis = a;
-        // A single layer: the part is the whole, along whichever axis the reader chose.
-        if (l.volume.dims == whole) axis = 2;
-        layers = block_layers(whole[axis], block);
         result.load = l.info;
         result.volume = volume_info(l.volume);
         result.volume.dims = whole;
@@ -107,8 +119,6 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
         bmin.assign(nb, 0);
         bmax.assign(nb, 0);
       }
-      PartOf of;
-      of.place = l.place;
       BrickSource src;
       src.data = l.volume.raw.data();
       src.type = l.volume.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
@@ -124,7 +134,7 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
       }
       mn = std::min(mn, bv.min_raw);
       mx = std::max(mx, bv.max_raw);
-      say(0.9 * double(layer + 1) / double(layers));
+      say(0.9 * double(++done) / double(layers.layers()));
     }
     if (signed_parts && mn >= 32768) {
       // Signed data without a negative value: a whole load stores it as uint16, which parts (int16) cannot know

@@ -81,6 +81,16 @@ struct BrickedVolume {
   static BrickedVolume build(const BrickSource& src, int B, size_t memory_limit,
                              const std::function<void(double)>& progress = {});
   static BrickedVolume build(const Volume& v, int B, const std::function<void(double)>& progress = {});
+  /// Storage for all blocks of a volume of `dims`, none filled yet (min_raw 65535, max_raw 0): fill() adds parts.
+  static BrickedVolume whole(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, ScalarType type,
+                             int B, size_t memory_limit);
+  /// Bricks `src` (the whole volume, or a part of it whose blocks are stored here) into this storage, widening the
+  /// raw range; `progress` as for build.
+  void fill(const BrickSource& src, const std::function<void(double)>& progress = {});
+  /// The blocks of this volume that `src` (a part of it) fills (Error "part" when off the block grid).
+  std::vector<size_t> part_block_indices(const BrickSource& src) const;
+  /// Stores signed bricks whose values are all >= 0 as unsigned ones (raw = value), as make_unsigned does a volume.
+  void make_unsigned();
   size_t block_index(int64_t bx, int64_t by, int64_t bz) const {
     return size_t((bz * nblocks[1] + by) * nblocks[0] + bx);
   }
@@ -90,6 +100,9 @@ struct BrickedVolume {
   uint16_t* block(size_t b) { return data.data() + slot(b) * block_elems; }
 
  private:
+  static BrickedVolume allocate(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
+                                ScalarType type, int B, const std::array<int64_t, 3>& first,
+                                const std::array<int64_t, 3>& count, size_t limit);
   size_t slot(size_t b) const {  // storage position of stored block b
     const int64_t bx = int64_t(b) % nblocks[0], by = (int64_t(b) / nblocks[0]) % nblocks[1],
                   bz = int64_t(b) / (nblocks[0] * nblocks[1]);
@@ -133,6 +146,7 @@ class Engine {
   const VolumeInfo& info() const { return info_; }
   SimdTarget target() const { return target_; }
   double bricking_seconds() const { return brick_seconds_; }
+  void set_bricking_seconds(double s) { brick_seconds_ = s; }
   /// The bricked volume (a bricked level only).
   const BrickedVolume& bricks() const { return bricks_; }
   int threads() const;

@@ -41,6 +41,69 @@ Renderer Renderer::open_bricks(const std::string& path, const RendererOptions& o
   return Renderer(std::move(impl));
 }
 
+Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& place)>& next,
+                              const RendererOptions& opt) {
+  if (opt.level == EngineLevel::Simple) throw Error("part", "parts need a bricked level");
+  BrickedVolume whole;
+  VolumeInfo info;
+  size_t parts = 0, blocks = 0, total = 0;
+  std::vector<char> filled;
+  double seconds = 0;
+  Volume part;
+  PartPlace place;
+  while (next(part, place)) {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (place.whole_dims[0] == 0) place = PartPlace{part.dims, {0, 0, 0}};
+    if (parts++ == 0) {
+      info = volume_info(part);
+      info.dims = place.whole_dims;
+      whole =
+          BrickedVolume::whole(info.dims, part.spacing, part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16,
+                               opt.block, opt.memory_limit);
+      total = whole.block_min.size();
+      filled.assign(total, 0);
+    } else if (place.whole_dims != info.dims || part.spacing != info.spacing || part.type != info.type ||
+               part.map.slope != info.map.slope || part.map.intercept != info.map.intercept) {
+      throw Error("part", "part " + std::to_string(parts) + " differs from the first in dims, spacing or values");
+    }
+    if (part.raw.size() != part.voxel_count()) throw Error("part", "holds fewer voxels than its dims need");
+    BrickSource src;
+    src.data = part.raw.data();
+    src.type = part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+    src.dims = part.dims;
+    src.spacing = part.spacing;
+    src.place = place;
+    // Only the part that ends at the whole's far corner (the last layer) gives its pages back as it is bricked:
+    // the others' memory serves the next part, and fresh pages cost more than reused ones.
+    bool last = true;
+    for (int a = 0; a < 3; ++a) last = last && place.origin[a] + part.dims[a] == place.whole_dims[a];
+    if (last) src.consume = &part;
+    const std::vector<size_t> mine = whole.part_block_indices(src);
+    for (size_t b : mine)
+      if (filled[b]++) throw Error("part", "part " + std::to_string(parts) + " overlaps an earlier part");
+    const size_t n = mine.size();
+    whole.fill(src, [&](double f) {
+      if (opt.progress) opt.progress((double(blocks) + f * double(n)) / double(total));
+    });
+    blocks += n;
+    part = Volume();
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+  if (parts == 0) throw Error("part", "no part given");
+  if (blocks != total)
+    throw Error("part",
+                "the parts hold " + std::to_string(blocks) + " of the volume's " + std::to_string(total) + " blocks");
+  if (info.type == ValueType::I16 && whole.min_raw >= 32768) {  // as a whole load stores such values
+    whole.make_unsigned();
+    info.type = ValueType::U16;
+  }
+  info.min_raw = whole.min_raw;
+  info.max_raw = whole.max_raw;
+  auto impl = std::make_unique<Impl>(std::move(whole), info, opt);
+  impl->engine.set_bricking_seconds(seconds);
+  return Renderer(std::move(impl));
+}
+
 const std::string& Renderer::description() const { return impl_->description; }
 
 Volume read_brick_file(const std::string& path, BrickFileInfo* info, const std::function<void(double)>& progress) {
