@@ -10,6 +10,8 @@
 //              per-ray loop and kernel with the scratch's strides (x neighbours adjacent: two 32-bit gathers).
 //   runs       (c) per ray, SIMD over planes in the native block without gathers: one pass per distinct cell of a
 //              vector of 16 planes, loading its four z lines contiguously (CastRuns).
+//   YZ+tilt    azimuth 0 or 180 exactly (an image column keeps its x on every plane): y and z swapped per block,
+//              then the engine's tilted column kernel (cast_tilt_simd), gather-free.
 //   T+sweep2   (a) + plane sweep: per z plane, SIMD across the pixels of each image row of the block's footprint,
 //              two 32-bit gathers of x pairs per vector from the L1-resident plane, the unrounded max in a float
 //              tile per block, rounded once at the end.
@@ -21,9 +23,12 @@
 //   sweep4s, sweep1s   T+sweep4s and R+sweep1s with the scratch made beforehand (what a z-slowest copy of the
 //              volume kept beside the bricks would give): the sampling alone.
 //   noload     sweep1s without any voxel load (wrong values, not checked): the floor of the sweep's arithmetic.
+//   T+rows2, R+rows1, R+rows1s, rows1s, rows2   the sweeps with image rows outermost (SweepRows): each row takes its
+//              planes in turn with exact integer c ranges (CRange), no per-lane membership masks.
 // Every other variant's time includes its scratch (transpose, quad slices) per block, and the tile.
 //
-// Plain timing loop: median (min..max) of repeated runs of the whole block job, one core, the block in cache (L2).
+// Plain timing loop: median (min..max) of repeated runs of the whole block job in thread CPU time, one core, the
+// block in cache (L2).
 // Usage: mipcast_steep_proto [REPS [INNER [VARIANT]]].
 #undef HWY_TARGET_INCLUDE
 #define HWY_TARGET_INCLUDE "bench/steep_proto.cpp"
@@ -36,6 +41,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <string>
 #include <vector>
 
@@ -55,7 +61,8 @@ constexpr int kPS = kE * kRS;                     // scratch plane stride: rows 
 constexpr int kQS = 48;                           // quad slice row stride (u64): cells x 0..47
 constexpr int kRS2 = 104;        // row-pair scratch row stride (u16): 2 x 49 values (a power of 2 slows the transpose)
 constexpr int kPS2 = kB * kRS2;  // row-pair scratch plane stride: rows y 0..47
-constexpr int kPad = 64;         // elements past the end of buffers that vector loads may touch
+constexpr int kSY = 56, kXS = kB * kSY;  // y-fastest scratch for azimuths 0 and 180: z stride, x stride
+constexpr int kPad = 64;                 // elements past the end of buffers that vector loads may touch
 
 // One block's job for a view: everything is block-local. Sample (c, r, kl) (kl = local plane 0..kB-1) sits at the
 // fixed-point position P_s = eb[s] + c ec[s] + r er[s] + kl d[s] along x (s = 0) and y (s = 1); it is the block's
@@ -105,11 +112,11 @@ HWY_INLINE void StoreBlock(D d, V v, size_t b, uint16_t* p) {
 // 8x8 transposes of 16-bit values within each 128-bit block (three rounds of interleaves): r[i] holds the z line
 // x0 + i from zc on; c[j], block b, gets x0..x0+7 at z = zc + 8 b + j.
 template <class D16>
-HWY_INLINE void Transpose8(D16 d16, const uint16_t* src, size_t zc, hn::Vec<D16>* c) {
+HWY_INLINE void Transpose8(D16 d16, const uint16_t* src, size_t zc, hn::Vec<D16>* c, size_t line = size_t(kE) * kE) {
   const hn::Repartition<uint32_t, D16> d32;
   const hn::Repartition<uint64_t, D16> d64;
   hn::Vec<D16> r[8];
-  for (int i = 0; i < 8; ++i) r[i] = hn::LoadU(d16, src + size_t(i) * kE * kE + zc);
+  for (int i = 0; i < 8; ++i) r[i] = hn::LoadU(d16, src + size_t(i) * line + zc);
   const auto a0 = hn::BitCast(d32, hn::InterleaveLower(d16, r[0], r[1]));
   const auto a1 = hn::BitCast(d32, hn::InterleaveUpper(d16, r[0], r[1]));
   const auto a2 = hn::BitCast(d32, hn::InterleaveLower(d16, r[2], r[3]));
@@ -156,6 +163,25 @@ void Transpose(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT t) {
         for (size_t b = 0; b < NB; ++b) {
           if (zc + 8 * b >= size_t(kB)) break;
           for (int j = 0; j < 8; ++j) StoreBlock(d16, c[j], b, dst + (zc + 8 * b + size_t(j)) * kPS);
+        }
+      }
+}
+
+// The block into s[x][z][y] (y fastest; strides kXS, kSY, 1) for planes z = 0..kB-1: y and z swapped within each x
+// slice, so that the y lines at a fixed x and z are contiguous (the tilted column kernel's z lines).
+void TransposeYZ(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT t) {
+  const hn::ScalableTag<uint16_t> d16;
+  const size_t N = hn::Lanes(d16), NB = N / 8;
+  for (int x = 0; x < kE; ++x)
+    for (size_t zc = 0; zc < size_t(kB); zc += N)
+      for (int g = 0; g < kGroups; ++g) {
+        const int y0 = kX0[g];
+        hn::Vec<decltype(d16)> c[8];
+        Transpose8(d16, v + (size_t(x) * kE + size_t(y0)) * kE, zc, c, size_t(kE));
+        uint16_t* dst = t + size_t(x) * kXS + size_t(y0);
+        for (size_t b = 0; b < NB; ++b) {
+          if (zc + 8 * b >= size_t(kB)) break;
+          for (int j = 0; j < 8; ++j) StoreBlock(d16, c[j], b, dst + (zc + 8 * b + size_t(j)) * kSY);
         }
       }
 }
@@ -256,7 +282,7 @@ void BuildAllQuads(const uint16_t* t, uint64_t* q) {
 struct Widen {
   bool flat;
   int64_t b, er, hi;
-  double t1, t2, s1, s2;  // c bounds of the current row and their steps per row
+  double t1 = 0, t2 = 0, s1 = 0, s2 = 0;  // c bounds of the current row and their steps per row
   Widen(int64_t base, int64_t ec, int64_t er_, int64_t hi_) : flat(ec == 0), b(base), er(er_), hi(hi_) {
     if (flat) return;
     const double inv = 1.0 / double(ec);
@@ -412,6 +438,155 @@ void Sweep(const SweepJob& j) {
     }
   }
 }
+// The c of a row whose position base + k dk + c dc lies in [lo, hi], plane after plane, exactly: the engine's RowRange
+// (src/render/engine.cpp), with quotient and remainder advanced by the plane step.
+class CRange {
+ public:
+  CRange(int64_t base, int64_t dk, int64_t dc, int64_t lo, int64_t hi) {
+    flat_ = dc == 0;
+    if (flat_) {
+      base_ = base, dk_ = dk, lo_ = lo, hi_ = hi;
+      return;
+    }
+    d_ = dc > 0 ? dc : -dc;
+    divide(dc > 0 ? lo - base : base - hi, qa_, ra_);
+    divide(dc > 0 ? hi - base : base - lo, qb_, rb_);
+    divide(dc > 0 ? -dk : dk, sq_, sr_);
+  }
+  void clamp(int& a, int& b) const {
+    if (flat_) {
+      if (base_ < lo_ || base_ > hi_) b = a - 1;
+      return;
+    }
+    a = int(std::max<int64_t>(a, qa_ + (ra_ > 0 ? 1 : 0)));
+    b = int(std::min<int64_t>(b, qb_));
+  }
+  void next() {
+    if (flat_) {
+      base_ += dk_;
+      return;
+    }
+    step(qa_, ra_);
+    step(qb_, rb_);
+  }
+
+ private:
+  void divide(int64_t n, int64_t& q, int64_t& r) const {
+    q = n / d_;
+    r = n - q * d_;
+    if (r < 0) r += d_, --q;
+  }
+  void step(int64_t& q, int64_t& r) const {
+    q += sq_;
+    r += sr_;
+    if (r >= d_) r -= d_, ++q;
+  }
+  bool flat_ = false;
+  int64_t d_ = 1, qa_ = 0, ra_ = 0, qb_ = 0, rb_ = 0, sq_ = 0, sr_ = 0;
+  int64_t base_ = 0, dk_ = 0, lo_ = 0, hi_ = 0;
+};
+
+// The sweep with rows outermost: each image row of the footprint takes its samples plane after plane, its exact c
+// range per plane from CRange (a few integer additions), so the row's tile stays in L1 and nothing is widened or
+// checked per lane. Scratch: the transposed block (Pairs: two 32-bit gathers) or the row-pair scratch (RowPairs:
+// one 64-bit load per sample, scalar loads when kSoft).
+template <Kind kKind, bool kSoft>
+void SweepRows(const SweepJob& j) {
+  const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<uint32_t> du;
+  const hn::Repartition<uint64_t, decltype(df)> d64;
+  const hn::Repartition<int64_t, decltype(df)> di64;
+  const hn::Half<decltype(di)> dhalf;
+  const int32_t N = int32_t(hn::Lanes(df));
+  constexpr int kShift = kFracBits - kWeightBits;  // 8
+  const auto ju = hn::BitCast(du, hn::Iota(di, 0));
+  const auto jhi0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] >> kShift)));
+  const auto jlo0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] & 255)));
+  const auto jhi1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] >> kShift)));
+  const auto jlo1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] & 255)));
+  const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
+  const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
+  const auto low16 = hn::Set(du, 0xFFFFu);
+  const int32_t* t32 = reinterpret_cast<const int32_t*>(j.t);
+  const uint64_t* t64 = reinterpret_cast<const uint64_t*>(j.t);
+  const auto row_off = hn::Set(di, 2 * kRS);
+  const auto rs2 = hn::Set(di, 2 * kRS2);
+  for (int r = j.r0; r <= j.r1; ++r) {
+    const int64_t B0 = j.eb[0] + r * j.er[0], B1 = j.eb[1] + r * j.er[1];
+    CRange x(B0, j.d[0], j.ec[0], 0, j.hi), y(B1, j.d[1], j.ec[1], 0, j.hi);
+    float* acc_row = j.tile + size_t(r - j.r0) * size_t(j.tile_stride) - j.c0;
+    for (int kl = 0; kl < kB; ++kl, x.next(), y.next()) {
+      int ca = j.c0, cb = j.c1;
+      x.clamp(ca, cb);
+      y.clamp(ca, cb);
+      if (ca > cb) continue;
+      const int64_t b0 = B0 + kl * j.d[0], b1 = B1 + kl * j.d[1];
+      const char* plane = reinterpret_cast<const char*>(j.t) + size_t(2) * kl * (kKind == Kind::Pairs ? kPS : kPS2);
+      for (int c = ca; c <= cb; c += N) {
+        const int n = cb - c + 1;
+        const bool full = n >= N;
+        const auto tail = hn::FirstN(di, size_t(std::min(n, N)));
+        const int64_t p0 = b0 + c * j.ec[0], p1 = b1 + c * j.ec[1];
+        const auto q0 = hn::Add(hn::Add(hn::Set(du, uint32_t(p0 >> kShift)), jhi0),
+                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p0 & 255)), jlo0)));
+        const auto q1 = hn::Add(hn::Add(hn::Set(du, uint32_t(p1 >> kShift)), jhi1),
+                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p1 & 255)), jlo1)));
+        const auto ix = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q0));
+        const auto iy = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q1));
+        hn::Vec<decltype(df)> f00, f10, f01, f11;
+        if constexpr (kKind == Kind::Pairs) {
+          auto idx = hn::Add(hn::ShiftLeft<kRSShift>(iy), ix);
+          if (!full) idx = hn::IfThenElseZero(tail, idx);
+          const auto off = hn::Add(idx, idx);
+          const int32_t* base = reinterpret_cast<const int32_t*>(plane);
+          const auto v0 = hn::BitCast(du, hn::GatherOffset(di, base, off));
+          const auto v1 = hn::BitCast(du, hn::GatherOffset(di, base, hn::Add(off, row_off)));
+          f00 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v0, low16)));
+          f10 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v0)));
+          f01 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v1, low16)));
+          f11 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v1)));
+          (void)t32;
+        } else {
+          auto idx = hn::Add(hn::Mul(iy, rs2), hn::ShiftLeft<2>(ix));  // bytes
+          if (!full) idx = hn::IfThenElseZero(tail, idx);
+          hn::Vec<decltype(d64)> g0, g1;
+          if constexpr (kSoft) {
+            HWY_ALIGN int32_t ib[hn::MaxLanes(di)];
+            HWY_ALIGN uint64_t gb[hn::MaxLanes(di)];
+            hn::Store(idx, di, ib);
+            for (int l = 0; l < N; ++l) std::memcpy(&gb[l], plane + ib[l], 8);
+            g0 = hn::Load(d64, gb);
+            g1 = hn::Load(d64, gb + N / 2);
+          } else {
+            const uint64_t* base = reinterpret_cast<const uint64_t*>(plane);
+            g0 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::LowerHalf(dhalf, idx)));
+            g1 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::UpperHalf(dhalf, idx)));
+          }
+          const auto v0 = hn::ConcatEven(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
+          const auto v1 = hn::ConcatOdd(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
+          f00 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v0, low16)));
+          f01 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v0)));
+          f10 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v1, low16)));
+          f11 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v1)));
+          (void)t64;
+        }
+        const auto wu = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q0, frac_mask))), scale);
+        const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q1, frac_mask))), scale);
+        const auto smp = Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv);
+        const auto acc = hn::LoadU(df, acc_row + c);
+        if (full)
+          hn::StoreU(hn::Max(acc, smp), df, acc_row + c);
+        else
+          hn::StoreU(hn::IfThenElse(hn::RebindMask(df, tail), hn::Max(acc, smp), acc), df, acc_row + c);
+      }
+    }
+  }
+}
+void Rows2(const SweepJob& j) { SweepRows<Kind::Pairs, false>(j); }
+void Rows1(const SweepJob& j) { SweepRows<Kind::RowPairs, false>(j); }
+void Rows1Soft(const SweepJob& j) { SweepRows<Kind::RowPairs, true>(j); }
+
 // (c) One ray's segment (as cast_simd takes it), SIMD over planes in the native block (z fastest), without
 // gathers: the lanes (planes) whose cell (floor x, floor y) is the same form a run, whose four z lines are loaded
 // contiguously (16 planes at once) and blended into the lanes of the run; one pass per distinct cell of the vector.
@@ -515,9 +690,13 @@ void Sweep1(const SweepJob&) {}
 void Sweep4Soft(const SweepJob&) {}
 void Sweep1Soft(const SweepJob&) {}
 void Sweep1NoLoad(const SweepJob&) {}
+void Rows2(const SweepJob&) {}
+void Rows1(const SweepJob&) {}
+void Rows1Soft(const SweepJob&) {}
 uint16_t CastRuns(const Segment&) { return 0; }
 void GatherSpeed(const uint16_t*, int, double*) {}
 void TransposeRowPairs(const uint16_t*, uint16_t*) {}
+void TransposeYZ(const uint16_t*, uint16_t*) {}
 #endif
 
 // The tile's unrounded maxima, rounded once (sampling.hpp's int(s + 0.5f)), into 16-bit pixels.
@@ -543,6 +722,10 @@ HWY_EXPORT(BuildAllQuads);
 HWY_EXPORT(Sweep2);
 HWY_EXPORT(Sweep4);
 HWY_EXPORT(Sweep1);
+HWY_EXPORT(TransposeYZ);
+HWY_EXPORT(Rows2);
+HWY_EXPORT(Rows1);
+HWY_EXPORT(Rows1Soft);
 HWY_EXPORT(Sweep1NoLoad);
 HWY_EXPORT(CastRuns);
 HWY_EXPORT(Sweep4Soft);
@@ -661,21 +844,28 @@ SweepJob sweep_job(const Case& cs, const uint16_t* t, uint64_t* quads, std::vect
 struct Timing {
   double med, min, max;
 };
+// This thread's CPU time in seconds (other developers share the cores: wall time would count their time slices).
+double thread_seconds() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
+
 template <class F>
 Timing time_it(const F& f, int reps, int inner) {
   std::vector<double> t;
   for (int i = 0; i < 3; ++i) f();
   for (int i = 0; i < reps; ++i) {
-    const auto a = std::chrono::steady_clock::now();
+    const double a = thread_seconds();
     for (int k = 0; k < inner; ++k) f();
-    const auto b = std::chrono::steady_clock::now();
-    t.push_back(std::chrono::duration<double>(b - a).count() / inner);
+    t.push_back((thread_seconds() - a) / inner);
   }
   std::sort(t.begin(), t.end());
   return {t[t.size() / 2], t.front(), t.back()};
 }
 
 int main_impl(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
   int reps = 15, inner = 20;
   if (argc > 1) reps = std::max(3, std::atoi(argv[1]));
   if (argc > 2) inner = std::max(1, std::atoi(argv[2]));
@@ -695,6 +885,7 @@ int main_impl(int argc, char** argv) {
   std::vector<uint16_t> tr(size_t(kB) * kPS + kPad, 0);
   std::vector<uint64_t> quads(size_t(kB) * kQS + kPad, 0);
   std::vector<uint16_t> rowpairs(size_t(kB) * kPS2 + kPad, 0);
+  std::vector<uint16_t> yz(size_t(kE) * kXS + kPad, 0);
   const int32_t native[3] = {kE * kE, kE, 1}, transposed[3] = {1, kRS, kPS};
 
   std::vector<std::pair<std::string, size_t>> targets;  // name, index into this file's tables
@@ -714,8 +905,12 @@ int main_impl(int argc, char** argv) {
         tp.min * 1e6, tp.max * 1e6);
   }
   for (const auto& [name, ti] : targets) {
-    double g[3];
-    PROTO_CALL(ti, GatherSpeed)(rowpairs.data(), 2000, g);
+    double g[3] = {1e9, 1e9, 0};  // the best of 5 trials (wall time: other developers share the cores)
+    for (int trial = 0; trial < 5; ++trial) {
+      double t[3];
+      PROTO_CALL(ti, GatherSpeed)(rowpairs.data(), 2000, t);
+      g[0] = std::min(g[0], t[0]), g[1] = std::min(g[1], t[1]), g[2] += t[2];
+    }
     std::printf(
         "%s gather alone (L1, random): %.2f ns per 32-bit gather of a full vector, %.2f ns per 64-bit gather%s\n",
         name.c_str(), g[0], g[1], g[2] == 0.12345 ? " " : "");
@@ -796,15 +991,67 @@ int main_impl(int argc, char** argv) {
         runs();
         ok = img == cs.oracle;
         if (wanted("runs")) report("runs", time_it(runs, reps, inner), ok);
+        // Azimuth 0 or 180 exactly: an image column keeps its x on every plane (Ec_y, Er_x and D_x are exactly 0),
+        // so its rows take y neighbours from one pair of contiguous y lines per plane (x = ix, ix + 1, the column's
+        // one x weight): the engine's tilted column kernel (cast_tilt_simd) on the y-fastest scratch s[x][z][y].
+        if (cs.view.Ec[1] == 0 && cs.view.Er[0] == 0 && cs.view.D[0] == 0) {
+          const int rows = h;
+          const int32_t group = rows_per_tilt_group(kt, cs.view.Er[1]);
+          std::vector<uint16_t> cols(size_t(w) * size_t(rows));
+          std::vector<int32_t> ra(kB), rb(kB);
+          auto column = [&] {
+            PROTO_CALL(ti, TransposeYZ)(blk.data(), yz.data());
+            std::fill(cols.begin(), cols.end(), 0);
+            const int64_t hi = (int64_t(kB) << kFracBits) - 1;
+            TiltJob job{};
+            job.block = yz.data();
+            job.su = kXS;
+            job.sm = kSY;
+            job.du = 0;
+            job.k0 = 0;
+            job.count = kB;
+            job.rows = rows;
+            job.dv_row = cs.view.Er[1];
+            job.dv_plane = cs.view.D[1];
+            job.group = group;
+            job.ra = ra.data();
+            job.rb = rb.data();
+            const int64_t ebx = cs.view.E[0] - (cs.o[0] << kFracBits);
+            const int64_t eby = cs.view.E[1] + cs.o[2] * cs.view.D[1] - (cs.o[1] << kFracBits);
+            for (int k = 0; k < kB; ++k) {  // rows with their y in the block on plane k (exact)
+              int64_t a = 0, b = rows - 1;
+              clip(eby + cs.r0 * cs.view.Er[1] + k * cs.view.D[1], cs.view.Er[1], 0, hi, a, b);
+              ra[size_t(k)] = int32_t(a), rb[size_t(k)] = int32_t(b);
+            }
+            for (int c = cs.c0; c <= cs.c1; ++c) {
+              const int64_t px = ebx + c * cs.view.Ec[0];
+              if (px < 0 || px > hi) continue;
+              job.pu = px;
+              job.pv = eby + cs.r0 * cs.view.Er[1];
+              job.pixels = cols.data() + size_t(c - cs.c0) * size_t(rows);
+              cast_tilt_simd(kt, job, Op::Max);
+            }
+            for (int r = 0; r < rows; ++r)
+              for (int c = 0; c < w; ++c)
+                img[size_t(r) * size_t(w) + size_t(c)] = cols[size_t(c) * size_t(rows) + size_t(r)];
+          };
+          column();
+          ok = img == cs.oracle;
+          all_exact = all_exact && ok;
+          if (wanted("YZ+tilt")) report("YZ+tilt", time_it(column, reps, inner), ok);
+        }
         // plane sweeps
         // Kinds 5 and 6: kinds 3 and 4 with the scratch made beforehand (a z-slowest copy of the volume kept
         // beside the bricks instead of a transpose per block and frame).
         PROTO_CALL(ti, Transpose)(blk.data(), tr.data());
         PROTO_CALL(ti, TransposeRowPairs)(blk.data(), rowpairs.data());
-        for (int kind = 0; kind < 8; ++kind) {
+        for (int kind = 0; kind < 13; ++kind) {
+          static const char* const names[] = {"T+sweep2", "T+sweep4", "R+sweep1", "T+sweep4s", "R+sweep1s",
+                                              "sweep4s",  "sweep1s",  "noload",   "T+rows2",   "R+rows1",
+                                              "R+rows1s", "rows1s",   "rows2"};
           auto sweep = [&] {
-            const bool rp = kind == 2 || kind == 4 || kind >= 6;
-            if (kind < 5) {
+            const bool rp = kind == 2 || kind == 4 || kind == 6 || kind == 7 || kind == 9 || kind == 10 || kind == 11;
+            if (kind < 5 || (kind >= 8 && kind <= 10)) {
               if (!rp)
                 PROTO_CALL(ti, Transpose)(blk.data(), tr.data());
               else
@@ -828,6 +1075,17 @@ int main_impl(int argc, char** argv) {
               case 7:
                 PROTO_CALL(ti, Sweep1NoLoad)(j);
                 break;
+              case 8:
+              case 12:
+                PROTO_CALL(ti, Rows2)(j);
+                break;
+              case 9:
+                PROTO_CALL(ti, Rows1)(j);
+                break;
+              case 10:
+              case 11:
+                PROTO_CALL(ti, Rows1Soft)(j);
+                break;
               default:
                 PROTO_CALL(ti, Sweep1Soft)(j);
                 break;
@@ -841,13 +1099,13 @@ int main_impl(int argc, char** argv) {
             int bad = 0;
             for (size_t i = 0; i < img.size() && bad < 5; ++i)
               if (img[i] != cs.oracle[i]) {
-                std::printf("  mismatch at r %d c %d: %u vs oracle %u\n", int(i / w) + cs.r0, int(i % w) + cs.c0,
-                            img[i], cs.oracle[i]);
+                std::printf("  %s: mismatch at r %d c %d: %u vs oracle %u\n", names[kind], int(i / w) + cs.r0,
+                            int(i % w) + cs.c0, img[i], cs.oracle[i]);
                 ++bad;
               }
           }
-          static const char* const names[] = {"T+sweep2",  "T+sweep4", "R+sweep1", "T+sweep4s",
-                                              "R+sweep1s", "sweep4s",  "sweep1s",  "noload"};
+
+          all_exact = all_exact && ok;
           if (wanted(names[kind])) report(names[kind], time_it(sweep, reps, inner), ok);
         }
       }
