@@ -196,14 +196,23 @@ void tri_segment(benchmark::State& state, const std::string& target) {
 }
 
 // Bricks the 512x512x376 phantom, on `threads` cores (0: all): from a volume kept (a copy of its voxels into
-// blocks, the blocks' pages requested first), or consumed (its pages given back as the bands are done).
-void brick(benchmark::State& state, int threads, bool consume) {
+// blocks, the blocks' pages requested first), or consumed (its pages given back as the bands are done), or into
+// storage already written once (the copy alone, without the system's cost of fresh pages).
+void brick(benchmark::State& state, int threads, bool consume, bool warm) {
   static const Volume v = make_phantom({512, 512, 376}, {0.7, 0.7, 1.0});
   std::unique_ptr<tbb::global_control> limit;
   if (threads > 0)
     limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, size_t(threads));
+  BrickedVolume storage;
+  if (warm) {
+    storage = BrickedVolume::whole(v.dims, v.spacing, ScalarType::I16, kDefaultBlock, 0);
+    storage.fill(BrickSource{v.raw.data(), ScalarType::I16, true, v.dims, v.spacing, nullptr, {}});
+  }
   for (auto _ : state) {
-    if (consume) {
+    if (warm) {
+      storage.fill(BrickSource{v.raw.data(), ScalarType::I16, true, v.dims, v.spacing, nullptr, {}});
+      benchmark::DoNotOptimize(storage.block_max.data());
+    } else if (consume) {
       state.PauseTiming();
       Volume copy = v;
       state.ResumeTiming();
@@ -226,12 +235,18 @@ void brick(benchmark::State& state, int threads, bool consume) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  benchmark::RegisterBenchmark("brick/kept/1-thread", brick, 1, false)->UseRealTime()->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark("brick/kept/all-threads", brick, 0, false)->UseRealTime()->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark("brick/consumed/1-thread", brick, 1, true)->UseRealTime()->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark("brick/consumed/all-threads", brick, 0, true)
-      ->UseRealTime()
-      ->Unit(benchmark::kMillisecond);
+  for (int threads : {1, 0}) {
+    const std::string t = threads ? "/1-thread" : "/all-threads";
+    benchmark::RegisterBenchmark(("brick/kept" + t).c_str(), brick, threads, false, false)
+        ->UseRealTime()
+        ->Unit(benchmark::kMillisecond);
+    benchmark::RegisterBenchmark(("brick/consumed" + t).c_str(), brick, threads, true, false)
+        ->UseRealTime()
+        ->Unit(benchmark::kMillisecond);
+    benchmark::RegisterBenchmark(("brick/written-storage" + t).c_str(), brick, threads, false, true)
+        ->UseRealTime()
+        ->Unit(benchmark::kMillisecond);
+  }
   std::vector<std::string> targets = simd_targets();
   targets.push_back("scalar");
   for (const auto& t : targets) {
