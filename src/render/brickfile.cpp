@@ -244,7 +244,7 @@ void write_brick_file(const std::string& path, const BrickedVolume& bv, const Vo
       bv.block_min, bv.block_max, [&](double f) { half(1 + f); }, bv.data.data(), true);
 }
 
-BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress) {
+BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress, size_t memory_limit) {
   auto fail = [&](const std::string& what) { return Error(path + ": not a valid brick file: " + what); };
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw Error(path + ": " + (errno == ENOENT ? "no such file or directory" : std::strerror(errno)));
@@ -330,7 +330,8 @@ BrickFile open_brick_file(const std::string& path, const std::function<void(doub
   if (get<uint64_t>(h.data(), kSumDataAt) != file_sum(fd, data_at, elems * 2, progress, path))
     throw fail("voxel data checksum mismatch");
   // Pages in at once when the file fits in memory with room to spare; else (out of core) as the renderer touches them.
-  bv.data = ZeroBuffer::map_file(fd, data_at, elems, path, elems * 2 < available_memory() / 2);
+  bv.data = ZeroBuffer::map_file(fd, data_at, elems, path,
+                                 elems * 2 < (memory_limit ? memory_limit : available_memory()) / 2);
   return f;
 }
 

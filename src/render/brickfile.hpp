@@ -47,6 +47,9 @@ class BrickFileWriter {
 void write_brick_file(const std::string& path, const BrickedVolume& bv, const VolumeInfo& info,
                       const std::string& description, const std::function<void(double)>& progress = {});
 /// Maps and checks a brick file (header, layout, block bounds and every checksum); throws Error naming the file.
-BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress = {});
+/// `memory_limit` (0: the available memory): the file's pages come in at once when it fits in half of it, else as the
+/// renderer touches them.
+BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress = {},
+                          size_t memory_limit = 0);
 
 }  // namespace mipcast

@@ -75,6 +75,7 @@ ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::
   if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(elems * 2) + " bytes");
   b.p_ = static_cast<uint16_t*>(p);
   b.n_ = elems;
+  b.mapped_ = true;
   return b;
 }
 
@@ -430,6 +431,30 @@ struct Engine::Scratch {
   }
 };
 
+// Out of core (bricks mapped from a file larger than half the memory limit): the blocks cast since the last release;
+// once they pass the budget, their pages leave this process's mapping in one call (the page cache keeps them, and a
+// later touch maps them again), so resident memory stays near the budget however large the file.
+struct Engine::Residency {
+  size_t budget;
+  std::mutex m;
+  std::vector<size_t> cast;
+  size_t bytes = 0;
+  void note(const BrickedVolume& bv, size_t b) {
+    std::vector<size_t> go;
+    {
+      std::lock_guard<std::mutex> lock(m);
+      cast.push_back(b);
+      bytes += bv.block_elems * sizeof(uint16_t);
+      if (bytes <= budget) return;
+      go.swap(cast);
+      bytes = 0;
+    }
+    std::vector<std::pair<const uint16_t*, const uint16_t*>> ranges;
+    for (size_t k : go) ranges.emplace_back(bv.block(k), bv.block(k) + bv.block_elems);
+    release_pages(ranges);
+  }
+};
+
 namespace {
 
 void check_volume(const Volume& v) {
@@ -529,6 +554,11 @@ Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptio
   }
   bricks_ = std::move(bricks);
   order_blocks();
+  const size_t limit = opt.memory_limit ? opt.memory_limit : available_memory();
+  if (bricks_.data.mapped() && bricks_.data.size() * sizeof(uint16_t) > limit / 2) {
+    residency_ = std::make_unique<Residency>();
+    residency_->budget = limit / 2;
+  }
 }
 
 Volume volume_from_bricks(const BrickedVolume& bv, const VolumeInfo& info) {
@@ -1289,10 +1319,12 @@ struct Render {
         n = next.fetch_add(1);
         if (n < nb) next_pl = t.place(order[n]);
         const bool next_may = n < nb && t.prefetch(order[n], next_pl, mine, pf);
-        if (may && t.cast_block(order[i], pl, mine, pf, samples))
+        if (may && t.cast_block(order[i], pl, mine, pf, samples)) {
           ++cast;
-        else
+          if (e.residency_) e.residency_->note(bv, order[i]);
+        } else {
           ++skipped;
+        }
         pf.finish();
         may = next_may;
         if (cancel && cancel->load(std::memory_order_relaxed)) {

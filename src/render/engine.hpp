@@ -42,14 +42,17 @@ class ZeroBuffer {
   uint16_t* data() { return p_; }
   const uint16_t* data() const { return p_; }
   size_t size() const { return n_; }
+  bool mapped() const { return mapped_; }  // a file's pages (map_file)
 
  private:
   void swap(ZeroBuffer& o) noexcept {
     std::swap(p_, o.p_);
     std::swap(n_, o.n_);
+    std::swap(mapped_, o.mapped_);
   }
   uint16_t* p_ = nullptr;
   size_t n_ = 0;
+  bool mapped_ = false;
 };
 
 /// Voxels to brick: a Volume's raw values, or a caller's buffer converted on the fly.
@@ -152,7 +155,8 @@ class Engine {
   int threads() const;
 
  private:
-  struct Scratch;  // workers' images kept between renders
+  struct Scratch;    // workers' images kept between renders
+  struct Residency;  // out of core: the mapped blocks cast lately, given back past a budget
   template <class R>
   friend struct Render;
   EngineOptions opt_;
@@ -165,6 +169,7 @@ class Engine {
   std::vector<size_t> order_plain_;            // storage order
   double brick_seconds_ = 0;
   std::unique_ptr<Scratch> scratch_;
+  std::unique_ptr<Residency> residency_;
   Engine(Volume& vol, const EngineOptions& opt, bool consume,
          const PartOf* part = nullptr);  // consume: give vol's memory back
   void check_options();

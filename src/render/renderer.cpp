@@ -35,7 +35,7 @@ void Renderer::save_bricks(const std::string& path, const std::string& descripti
 }
 
 Renderer Renderer::open_bricks(const std::string& path, const RendererOptions& opt) {
-  BrickFile f = open_brick_file(path, opt.progress);
+  BrickFile f = open_brick_file(path, opt.progress, opt.memory_limit);
   auto impl = std::make_unique<Impl>(std::move(f.bricks), f.info, opt);
   impl->description = std::move(f.description);
   return Renderer(std::move(impl));
