@@ -39,7 +39,8 @@ void add_input(CLI::App* app, InputOptions& in) {
   app->add_option("--spacing", in.spacing, "Voxel spacing SX,SY,SZ in mm (required for raw, overrides files)");
   app->add_option("--series", in.series, "DICOM SeriesInstanceUID to read from a directory of several series");
   app->add_option("--memory-limit", in.memory_limit,
-                  "Refuse volumes needing more than this many MiB (default: the memory available)");
+                  "Memory budget in MiB: bricks larger than it render out of core from a brick file in $TMPDIR, "
+                  "keeping about half of it resident (default: the memory available)");
 }
 
 void add_engine(CLI::App* app, RenderOptions& r) {
