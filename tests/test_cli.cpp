@@ -264,10 +264,10 @@ TEST_F(Cli, MemoryLimitIsConfigurable) {
   EXPECT_EQ(r.status, 0) << r.err;
 }
 
-// Inputs that load in parts are bricked layer by layer; their images and values equal the whole load's (the
+// Raw files mapped and bricked from the file, or bricked layer by layer, give the whole load's images and values (the
 // reference level loads whole): signed data with and without negative values, 8-bit and big-endian data, and a
 // floating-point NIfTI file, whose first layer cannot load alone, so it loads whole.
-TEST_F(Cli, LayerByLayerBrickingMatchesAWholeLoad) {
+TEST_F(Cli, MappedAndLayeredBrickingMatchAWholeLoad) {
   const int nx = 70, ny = 61, nz = 53;
   std::string neg, pos, u8, be;
   for (int i = 0; i < nx * ny * nz; ++i) {
@@ -298,7 +298,11 @@ TEST_F(Cli, LayerByLayerBrickingMatchesAWholeLoad) {
       const RunResult layered =
           run(common + " -o " + (dir / "a.png").string() + " --values " + (dir / "a.npy").string(), dir);
       ASSERT_EQ(layered.status, 0) << layered.err;
-      EXPECT_EQ(layered.err.find("layers and bricked") != std::string::npos, in.find("f.nii") == std::string::npos)
+      // 8-bit and little-endian 16-bit raw files are mapped, other raw files and NIfTI go by layers.
+      const bool mapped = in.find("be.raw") == std::string::npos && in.find("f.nii") == std::string::npos;
+      EXPECT_EQ(layered.err.find("\nmapped ") != std::string::npos || layered.err.rfind("mapped ", 0) == 0, mapped)
+          << layered.err;
+      EXPECT_EQ(layered.err.find("layers and bricked") != std::string::npos, in.find("be.raw") != std::string::npos)
           << layered.err;
       const RunResult whole = run(
           common + " --engine simple -o " + (dir / "b.png").string() + " --values " + (dir / "b.npy").string(), dir);

@@ -2,11 +2,13 @@
 // Reading volumes (DICOM series, NIfTI, NRRD, MetaImage, raw, built-in phantom) into the canonical LPS frame.
 #include <array>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "mipcast/convert.hpp"
+#include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
@@ -58,6 +60,25 @@ class LayerLoader {
   int block_;
   int64_t layer_ = 0, layers_ = 1;
 };
+
+/// An input's voxels mapped read-only from its file, to brick straight from (Renderer::from_parts); unmapped when
+/// destroyed.
+class MappedInput {
+ public:
+  MappedInput(void* base, size_t length) : base_(base), length_(length) {}
+  ~MappedInput();
+  MappedInput(const MappedInput&) = delete;
+  MappedInput& operator=(const MappedInput&) = delete;
+  VolumeBuffer buffer;  // the voxels in the canonical frame (the whole volume)
+  LoadInfo info;
+
+ private:
+  void* base_;
+  size_t length_;
+};
+/// A single raw file of 8-bit or little-endian 16-bit voxels, checked as load_volume checks it and mapped instead
+/// of read (no copy of the file into memory); nullptr for every other input (those are read).
+std::unique_ptr<MappedInput> map_input(const std::vector<std::string>& inputs, const LoadOptions& opt);
 
 /// What brick_input_to_file made.
 struct BrickedInput {

@@ -43,6 +43,15 @@ void check_buffer(const VolumeBuffer& buf);
 /// A copy of a buffer as a Volume (for the reference renderer, or to keep the voxels); memory_limit 0: available.
 Volume to_volume(const VolumeBuffer& buf, size_t memory_limit = 0);
 
+/// A caller's buffer as one part of a volume (Renderer::from_parts).
+struct BufferPart {
+  VolumeBuffer buffer;
+  PartPlace place;  // whole_dims 0: the whole volume
+  /// The buffer is a read-only private mapping of a file: its pages may leave the mapping as they are bricked
+  /// (a later read maps them again), so they do not stay resident beside the bricks.
+  bool file_mapping = false;
+};
+
 struct RendererOptions {
   RendererOptions() = default;
   RendererOptions(EngineLevel l, int block_edge = kDefaultBlock, int workers = 0)
@@ -169,6 +178,8 @@ class Renderer {
   /// an unsigned volume, as a whole load does. Needs a bricked level; throws Error naming "part".
   static Renderer from_parts(const std::function<bool(Volume& part, PartPlace& place)>& next,
                              const RendererOptions& opt = {});
+  /// The same from caller's buffers (each must stay valid until `next` is called again).
+  static Renderer from_parts(const std::function<bool(BufferPart& part)>& next, const RendererOptions& opt = {});
   /// The description saved with the brick file this renderer opened ("" otherwise).
   const std::string& description() const;
 

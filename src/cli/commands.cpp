@@ -252,10 +252,44 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
     return r;
   };
   if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
+  const LoadOptions lo = in.to_load_options();
+  // A raw file of 8-bit or little-endian 16-bit voxels is mapped and bricked straight from the file's pages.
+  if (o.level != EngineLevel::Simple) {
+    if (std::unique_ptr<MappedInput> m = map_input(in.inputs, lo)) {
+      for (const auto& w : m->info.warnings)
+        std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+      VolumeInfo whole;
+      whole.dims = m->buffer.dims;
+      whole.spacing = m->buffer.spacing;
+      check(whole);
+      const double map_s = seconds_since(t0);
+      try {
+        bool given = false;
+        auto r = std::make_unique<Renderer>(Renderer::from_parts(
+            [&](BufferPart& part) {
+              if (given) return false;
+              given = true;
+              part.buffer = m->buffer;
+              part.file_mapping = true;
+              return true;
+            },
+            with_bricking_progress(o, "bricking")));
+        load_s = seconds_since(t0) - r->bricking_seconds();
+        const auto& d = whole.dims;
+        chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ") in "
+                  << std::fixed << std::setprecision(2) << map_s << " s and bricked it into " << o.block
+                  << "^3 blocks in " << r->bricking_seconds() << " s; engine " << level_name(o.level) << ", "
+                  << r->threads() << " thread(s), SIMD " << r->simd_target() << "\n";
+        return r;
+      } catch (const MemoryError& e) {
+        m.reset();
+        return out_of_core(e);
+      }
+    }
+  }
   // Inputs that load in parts (not DICOM series, whose headers each part would read again) go layer by layer
   // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot load
   // alone (e.g. floating-point data), they load whole.
-  const LoadOptions lo = in.to_load_options();
   std::error_code ec;
   if (o.level != EngineLevel::Simple && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
     LayerLoader layers(in.inputs, lo, o.block);

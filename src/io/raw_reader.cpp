@@ -1,5 +1,11 @@
 // Headerless raw volumes: one file or a set of per-slice files, with dims, type and spacing given.
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -83,6 +89,48 @@ std::vector<std::string> natural_sorted_files(const std::string& dir) {
   if (ec) throw Error(dir + ": cannot list directory: " + ec.message());
   std::sort(files.begin(), files.end(), natural_less);
   return files;
+}
+
+MappedInput::~MappedInput() {
+  if (base_) munmap(base_, length_);
+}
+
+std::unique_ptr<MappedInput> map_input(const std::vector<std::string>& inputs, const LoadOptions& opt) {
+  if (inputs.size() != 1 || !opt.raw_dims || opt.raw_type.empty() || !opt.spacing || opt.part) return nullptr;
+  const std::string& name = inputs.front();
+  std::error_code ec;
+  if (!fs::is_regular_file(name, ec)) return nullptr;
+  const RawType t = parse_raw_type(opt.raw_type);
+  if (t.kind == 'f' || (t.bytes == 2 && t.big_endian) || t.bytes > 2 || (t.bytes == 1 && t.kind == 'i')) return nullptr;
+  for (double s : *opt.spacing)
+    if (!(s > 0) || !std::isfinite(s) || s > 1e6) throw Error("spacing", "each value must be > 0 mm");
+  const auto dims = *opt.raw_dims;
+  check_dims(name, dims, 0);
+  const size_t bytes = size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]) * size_t(t.bytes);
+  check_size(name, bytes);
+  const int fd = ::open(name.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw Error(name + ": cannot open: " + std::strerror(errno));
+  // Every page at once (one call instead of a fault per page): they are the file's page cache, no fresh memory.
+  void* p = mmap(nullptr, bytes, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+  ::close(fd);
+  if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(bytes) + " bytes");
+  auto m = std::make_unique<MappedInput>(p, bytes);
+  VolumeBuffer& b = m->buffer;
+  b.data = p;
+  b.type = t.bytes == 1 ? ScalarType::U8 : t.kind == 'i' ? ScalarType::I16 : ScalarType::U16;
+  b.dims = dims;
+  b.spacing = *opt.spacing;
+  b.bytes = bytes;
+  LoadInfo& info = m->info;
+  info.format = "raw";
+  info.has_orientation = false;
+  info.slice_count = int(dims[2]);
+  info.dims_as_read = dims;
+  info.spacing_as_read = *opt.spacing;
+  info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  info.stored_type = opt.raw_type;
+  snap_orientation(info);
+  return m;
 }
 
 Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) {

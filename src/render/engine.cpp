@@ -89,7 +89,7 @@ namespace {
 // stays allocated and is freed as usual. One process_madvise call takes all the ranges with one TLB flush, where a
 // madvise call per range flushes each time (an interrupt to every core running this process). Kernels without it
 // (before Linux 5.10, or refusing MADV_DONTNEED there) get one madvise per range.
-void release_pages(const std::vector<std::pair<const uint16_t*, const uint16_t*>>& ranges) {
+void release_pages(const std::vector<std::pair<const void*, const void*>>& ranges) {
   const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
   std::vector<iovec> iov;
   for (const auto& [begin, end] : ranges) {
@@ -327,7 +327,11 @@ void BrickedVolume::fill(const BrickSource& src, const std::function<void(double
       throw Error("part", "its blocks on axis " + std::to_string(a) + " are not stored here");
   const int64_t E = B + 1;
   const size_t plane = size_t(src.dims[0] * src.dims[1]);
-  uint16_t* consumed = src.consume ? src.consume->raw.data() : nullptr;
+  // The source's pages to give back as bands are done: a consumed volume's, or a mapping's (src.give_back).
+  const size_t elem = src.raw || src.type != ScalarType::U8 ? 2 : 1;
+  const char* consumed = src.consume     ? reinterpret_cast<const char*>(src.consume->raw.data())
+                         : src.give_back ? static_cast<const char*>(src.data)
+                                         : nullptr;
   uint16_t mn = min_raw, mx = max_raw;
   // Band by band (z slab, then y): a consumed volume gives back each band's rows once no later band reads
   // them, so the blocks and the rest of the volume never add up to much more than one volume. o: the block's
@@ -362,9 +366,10 @@ void BrickedVolume::fill(const BrickSource& src, const std::function<void(double
       const int64_t z_end = bz + 1 < pf[2] + pc[2] ? z0 + B : src.dims[2];
       // From the start of each plane, so that a page straddling two bands goes once both are done.
       const int64_t y_end = by + 1 < pf[1] + pc[1] ? y0 + B : src.dims[1];
-      std::vector<std::pair<const uint16_t*, const uint16_t*>> ranges;
+      std::vector<std::pair<const void*, const void*>> ranges;
       for (int64_t z = z0; z < z_end; ++z)
-        ranges.emplace_back(consumed + size_t(z) * plane, consumed + size_t(z) * plane + size_t(y_end * src.dims[0]));
+        ranges.emplace_back(consumed + size_t(z) * plane * elem,
+                            consumed + (size_t(z) * plane + size_t(y_end * src.dims[0])) * elem);
       release_pages(ranges);
     }
   min_raw = mn;
@@ -449,7 +454,7 @@ struct Engine::Residency {
       go.swap(cast);
       bytes = 0;
     }
-    std::vector<std::pair<const uint16_t*, const uint16_t*>> ranges;
+    std::vector<std::pair<const void*, const void*>> ranges;
     for (size_t k : go) ranges.emplace_back(bv.block(k), bv.block(k) + bv.block_elems);
     release_pages(ranges);
   }

@@ -65,6 +65,7 @@ struct BrickSource {
   Volume* consume = nullptr;  // a volume whose pages are given back while bricking
   /// A part of a larger volume: its place (whole_dims 0: the voxels are the whole volume).
   PartPlace place;
+  bool give_back = false;  // data's own pages may be given back while bricking (a read-only file mapping)
 };
 
 /// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's min and max.

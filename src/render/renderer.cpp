@@ -41,43 +41,46 @@ Renderer Renderer::open_bricks(const std::string& path, const RendererOptions& o
   return Renderer(std::move(impl));
 }
 
-Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& place)>& next,
-                              const RendererOptions& opt) {
-  if (opt.level == EngineLevel::Simple) throw Error("part", "parts need a bricked level");
-  BrickedVolume whole;
+namespace {
+
+// A part to brick: its voxels as a source (placed), and the values they hold.
+struct PartSource {
+  BrickSource src;
+  ValueType type = ValueType::U16;
+  ValueMap map;
+};
+
+struct BuiltParts {
+  BrickedVolume bricks;
   VolumeInfo info;
+  double seconds = 0;
+};
+
+// The parts `next` gives, bricked into one whole storage (Renderer::from_parts).
+BuiltParts brick_parts(const std::function<bool(PartSource&)>& next, const RendererOptions& opt) {
+  if (opt.level == EngineLevel::Simple) throw Error("part", "parts need a bricked level");
+  BuiltParts out;
+  BrickedVolume& whole = out.bricks;
+  VolumeInfo& info = out.info;
   size_t parts = 0, blocks = 0, total = 0;
   std::vector<char> filled;
-  double seconds = 0;
-  Volume part;
-  PartPlace place;
-  while (next(part, place)) {
+  for (PartSource p; next(p); p = PartSource()) {
     const auto t0 = std::chrono::steady_clock::now();
-    if (place.whole_dims[0] == 0) place = PartPlace{part.dims, {0, 0, 0}};
+    BrickSource& src = p.src;
+    if (src.place.whole_dims[0] == 0) src.place = PartPlace{src.dims, {0, 0, 0}};
     if (parts++ == 0) {
-      info = volume_info(part);
-      info.dims = place.whole_dims;
-      whole =
-          BrickedVolume::whole(info.dims, part.spacing, part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16,
-                               opt.block, opt.memory_limit);
+      info.dims = src.place.whole_dims;
+      info.spacing = src.spacing;
+      info.type = p.type;
+      info.map = p.map;
+      whole = BrickedVolume::whole(info.dims, src.spacing, p.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16,
+                                   opt.block, opt.memory_limit);
       total = whole.block_min.size();
       filled.assign(total, 0);
-    } else if (place.whole_dims != info.dims || part.spacing != info.spacing || part.type != info.type ||
-               part.map.slope != info.map.slope || part.map.intercept != info.map.intercept) {
+    } else if (src.place.whole_dims != info.dims || src.spacing != info.spacing || p.type != info.type ||
+               p.map.slope != info.map.slope || p.map.intercept != info.map.intercept) {
       throw Error("part", "part " + std::to_string(parts) + " differs from the first in dims, spacing or values");
     }
-    if (part.raw.size() != part.voxel_count()) throw Error("part", "holds fewer voxels than its dims need");
-    BrickSource src;
-    src.data = part.raw.data();
-    src.type = part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
-    src.dims = part.dims;
-    src.spacing = part.spacing;
-    src.place = place;
-    // Only the part that ends at the whole's far corner (the last layer) gives its pages back as it is bricked:
-    // the others' memory serves the next part, and fresh pages cost more than reused ones.
-    bool last = true;
-    for (int a = 0; a < 3; ++a) last = last && place.origin[a] + part.dims[a] == place.whole_dims[a];
-    if (last) src.consume = &part;
     const std::vector<size_t> mine = whole.part_block_indices(src);
     for (size_t b : mine)
       if (filled[b]++) throw Error("part", "part " + std::to_string(parts) + " overlaps an earlier part");
@@ -86,8 +89,7 @@ Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& 
       if (opt.progress) opt.progress((double(blocks) + f * double(n)) / double(total));
     });
     blocks += n;
-    part = Volume();
-    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    out.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
   if (parts == 0) throw Error("part", "no part given");
   if (blocks != total)
@@ -99,8 +101,64 @@ Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& 
   }
   info.min_raw = whole.min_raw;
   info.max_raw = whole.max_raw;
-  auto impl = std::make_unique<Impl>(std::move(whole), info, opt);
-  impl->engine.set_bricking_seconds(seconds);
+  return out;
+}
+
+}  // namespace
+
+Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& place)>& next,
+                              const RendererOptions& opt) {
+  Volume part;
+  BuiltParts b = brick_parts(
+      [&](PartSource& p) {
+        part = Volume();
+        PartPlace place;
+        if (!next(part, place)) return false;
+        if (part.raw.size() != part.voxel_count()) throw Error("part", "holds fewer voxels than its dims need");
+        p.src.data = part.raw.data();
+        p.src.type = part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
+        p.src.dims = part.dims;
+        p.src.spacing = part.spacing;
+        p.src.place = place;
+        // Only the part that ends at the whole's far corner (the last layer) gives its pages back as it is
+        // bricked: the others' memory serves the next part, and fresh pages cost more than reused ones.
+        bool last = place.whole_dims[0] == 0;
+        if (!last) {
+          last = true;
+          for (int a = 0; a < 3; ++a) last = last && place.origin[a] + part.dims[a] == place.whole_dims[a];
+        }
+        if (last) p.src.consume = &part;
+        p.type = part.type;
+        p.map = part.map;
+        return true;
+      },
+      opt);
+  auto impl = std::make_unique<Impl>(std::move(b.bricks), b.info, opt);
+  impl->engine.set_bricking_seconds(b.seconds);
+  return Renderer(std::move(impl));
+}
+
+Renderer Renderer::from_parts(const std::function<bool(BufferPart& part)>& next, const RendererOptions& opt) {
+  BuiltParts b = brick_parts(
+      [&](PartSource& p) {
+        BufferPart part;
+        if (!next(part)) return false;
+        const VolumeBuffer& buf = part.buffer;
+        check_buffer(buf);
+        p.src.data = buf.data;
+        p.src.type = buf.type;
+        p.src.raw = false;
+        p.src.dims = buf.dims;
+        p.src.spacing = buf.spacing;
+        p.src.place = part.place;
+        p.src.give_back = part.file_mapping;
+        p.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
+        p.map = buf.map;
+        return true;
+      },
+      opt);
+  auto impl = std::make_unique<Impl>(std::move(b.bricks), b.info, opt);
+  impl->engine.set_bricking_seconds(b.seconds);
   return Renderer(std::move(impl));
 }
 
