@@ -65,6 +65,9 @@ ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
   void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
   if (p == MAP_FAILED) throw MemoryError("bricked volume: cannot map " + std::to_string(elems * 2) + " bytes");
   p_ = static_cast<uint16_t*>(p);
+  // Huge pages where the system allows them: on a virtual machine a fresh page's first write costs far more than
+  // the copy into it, and a huge page takes one such cost for 512 small ones (docs/performance.md, "Bricking").
+  madvise(p, elems * sizeof(uint16_t), MADV_HUGEPAGE);
 }
 
 ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate) {
