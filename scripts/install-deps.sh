@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs every build, test, fuzzing and benchmark dependency of mipcast from Debian packages.
 #   scripts/install-deps.sh          build, tests, sanitizers, fuzzers
-#   scripts/install-deps.sh --extras also the optional tools: VTK comparison (python3-vtk9, xvfb), plots
+#   scripts/install-deps.sh --extras also the optional tools: VTK comparison (python3-vtk9, xvfb), plots (matplotlib), dcm2niix (the DICOM load comparison)
 # Idempotent: does nothing when all packages are present.
 set -euo pipefail
 PKGS=(
@@ -27,7 +27,7 @@ PKGS=(
   chromium fonts-liberation nodejs    # the viewer's browser test (tests/browser: headless Chromium, puppeteer-core)
 )
 if [ "${1:-}" = "--extras" ]; then
-  PKGS+=(python3-vtk9 xvfb python3-matplotlib)
+  PKGS+=(python3-vtk9 xvfb python3-matplotlib dcm2niix)
 fi
 missing=()
 for p in "${PKGS[@]}"; do
