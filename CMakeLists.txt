@@ -71,6 +71,7 @@ add_library(mipcast_io SHARED
   src/io/header_checks.cpp
   src/io/dicom.cpp
   src/io/raw_reader.cpp
+  src/io/dicom_native.cpp
   src/io/itk_readers.cpp
   src/io/movie.cpp
   src/io/brick_stream.cpp

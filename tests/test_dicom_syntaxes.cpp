@@ -16,6 +16,7 @@
 #include <numeric>
 
 #include "cli_util.hpp"
+#include "io/readers.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "sample_files.hpp"
@@ -195,7 +196,7 @@ void write_series(const fs::path& dir, const Series& s) {
       put(ds, 0x0028, 0x1052, gdcm::VR::DS, ds_list({s.intercept}));
       put(ds, 0x0028, 0x1053, gdcm::VR::DS, ds_list({s.slope}));
     }
-    write_file(dir / ("s" + std::to_string(s.nz - k) + ".dcm"), ds, s.pixel_bytes(k), s.bits_allocated);
+    write_file(dir / (std::string("s") += std::to_string(s.nz - k) + ".dcm"), ds, s.pixel_bytes(k), s.bits_allocated);
   }
 }
 
@@ -673,4 +674,145 @@ TEST(DicomMultiframe, FramesThatDoNotFormOneStackAreRefused) {
     }
   }
   fs::remove_all(work);
+}
+
+// ---- mipcast's own reader of native series (src/io/dicom_native.cpp) against the GDCM path it stands in for ----
+
+namespace {
+
+// The GDCM path (in this process), as load_volume took it for every series before the native reader.
+Loaded load_through_gdcm(const fs::path& dir, const LoadOptions& opt = {}) {
+  return read_dicom_dir(dir.string(), check_dicom_dir(dir.string()), opt);
+}
+bool read_natively(const fs::path& dir, const LoadOptions& opt = {}) {
+  return read_native_dicom_dir(dir.string(), check_dicom_dir(dir.string()), opt).has_value();
+}
+
+// Everything load_volume gives, bit for bit.
+void expect_identical(const Loaded& a, const Loaded& b, const std::string& what) {
+  expect_same_volume(a, b, what);
+  EXPECT_EQ(a.info.stored_type, b.info.stored_type) << what;
+  EXPECT_EQ(a.info.spacing_as_read, b.info.spacing_as_read) << what;
+  EXPECT_EQ(a.info.direction, b.info.direction) << what;
+  EXPECT_EQ(a.info.obliquity_deg, b.info.obliquity_deg) << what;
+  EXPECT_EQ(a.info.series_uid, b.info.series_uid) << what;
+  EXPECT_EQ(a.info.series_count, b.info.series_count) << what;
+  EXPECT_EQ(a.info.format, b.info.format) << what;
+  EXPECT_EQ(a.info.warnings, b.info.warnings) << what;
+  EXPECT_EQ(a.place.whole_dims, b.place.whole_dims) << what;
+  EXPECT_EQ(a.place.origin, b.place.origin) << what;
+}
+
+void expect_native_like_gdcm(const fs::path& dir, const std::string& what, const LoadOptions& opt = {}) {
+  SCOPED_TRACE(what);
+  EXPECT_TRUE(read_natively(dir, opt)) << what << ": not read by the native reader";
+  expect_identical(load_through_gdcm(dir, opt), load_volume({dir.string()}, opt), what);
+}
+
+}  // namespace
+
+TEST(DicomNative, SeriesLoadAsThroughGdcm) {
+  const auto work = test::temp_dir("dicom_native");
+  auto series = sample_series();
+  Series s16 = series[0].second, u8 = series[2].second;
+  // The stored types and rescales that give each of GDCM's output types: none (int16, uint8), an integer
+  // rescale within 16 bits (MR uint8 * 2 + 5), one beyond (uint16 - 1024: int32, mapped linearly), and a
+  // fractional one (float64).
+  Series mr = u8;
+  mr.slope = 2, mr.intercept = 5;
+  mr.series_uid += ".1";
+  Series u16 = s16;
+  u16.is_signed = false;
+  u16.intercept = -1024;
+  u16.series_uid += ".2";
+  Series frac = s16;
+  frac.slope = 0.25, frac.intercept = -3.5;
+  frac.noisy = false;
+  frac.series_uid += ".3";
+  Series oblique = s16;  // a tilt of the slice plane: the snapping warning, and rows and columns made orthogonal
+  const double c = std::cos(0.2), sn = std::sin(0.2);
+  oblique.row = {c, 0, sn};
+  oblique.col = {0, 1, 0};
+  oblique.series_uid += ".4";
+  for (const auto& [name, s] :
+       {std::pair{"int16 coronal", s16}, std::pair{"uint8 MR sagittal", u8}, std::pair{"MR rescaled", mr},
+        std::pair{"uint16 - 1024", u16}, std::pair{"fractional rescale", frac}, std::pair{"oblique", oblique}}) {
+    write_series(work / name, s);
+    expect_native_like_gdcm(work / name, name);
+  }
+  // Uneven gaps and a gantry tilt: the series' warnings.
+  {
+    const fs::path dir = work / "uneven";
+    write_series(dir, s16);
+    fs::remove(dir / "s2.dcm");
+    expect_native_like_gdcm(dir, "a slice missing");
+  }
+  // Two series: the larger one, or the one asked for; an unknown one is the same error.
+  {
+    const fs::path dir = work / "two";
+    write_series(dir, s16);
+    Series other = s16;
+    other.nz = 3;
+    other.series_uid = "1.2.826.0.1.3680043.9.9999.119";
+    write_series(work / "other", other);
+    for (const auto& e : fs::directory_iterator(work / "other"))
+      fs::copy_file(e.path(), dir / ("o" + e.path().filename().string()));
+    expect_native_like_gdcm(dir, "two series");
+    LoadOptions opt;
+    opt.series_uid = other.series_uid;
+    expect_native_like_gdcm(dir, "two series, the smaller asked for", opt);
+    opt.series_uid = "1.2.3";
+    std::string gdcm_error, native_error;
+    try {
+      load_through_gdcm(dir, opt);
+    } catch (const Error& e) {
+      gdcm_error = e.what();
+    }
+    try {
+      load_volume({dir.string()}, opt);
+    } catch (const Error& e) {
+      native_error = e.what();
+    }
+    EXPECT_FALSE(native_error.empty());
+    EXPECT_EQ(native_error, gdcm_error);
+  }
+  // Parts of the series (bricking layer by layer), as the GDCM path reads them.
+  for (const auto& [first, last] : {std::pair{0, 1}, std::pair{1, 3}, std::pair{3, 4}}) {
+    LoadOptions opt;
+    opt.part = [first, last](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{first, last}; };
+    expect_native_like_gdcm(work / "int16 coronal", "part " + std::to_string(first) + ".." + std::to_string(last), opt);
+    expect_native_like_gdcm(work / "uint8 MR sagittal", "MR part", opt);
+  }
+  fs::remove_all(work);
+}
+
+// What the native reader leaves to GDCM: the directory is read as before.
+TEST(DicomNative, OtherSeriesGoThroughGdcm) {
+  const auto work = test::temp_dir("dicom_native_other");
+  const auto series = sample_series();
+  Series u12 = series[1].second;  // 12 of 16 bits stored: GDCM's handling of the unused bits
+  write_series(work / "uint12", u12);
+  EXPECT_FALSE(read_natively(work / "uint12"));
+  expect_identical(load_through_gdcm(work / "uint12"), load_volume({(work / "uint12").string()}, {}), "12 bits");
+  // Two slices at one position: the order of the stack is GDCM's.
+  Series s16 = series[0].second;
+  write_series(work / "dup", s16);
+  Series same = s16;
+  same.series_uid = s16.series_uid;
+  fs::copy_file(work / "dup" / "s1.dcm", work / "dup" / "s1copy.dcm");
+  EXPECT_FALSE(read_natively(work / "dup"));
+  expect_identical(load_through_gdcm(work / "dup"), load_volume({(work / "dup").string()}, {}), "duplicate");
+  fs::remove_all(work);
+}
+
+// The real CT series, whole and in parts.
+TEST(DicomNative, RealSeriesLoadsAsThroughGdcm) {
+  const std::string data = test::datasets_dir();
+  if (data.empty()) GTEST_SKIP() << "no ../shared/datasets";
+  const fs::path lidc = fs::path(data) / "lidc-idri-0001-ct-contrast/dicom";
+  if (!fs::is_directory(lidc)) GTEST_SKIP() << "no " << lidc;
+  expect_native_like_gdcm(lidc, "LIDC-IDRI-0001");
+  LoadOptions opt;
+  opt.part = [](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{40, 87}; };
+  expect_native_like_gdcm(lidc, "LIDC-IDRI-0001 part", opt);
 }

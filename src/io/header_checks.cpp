@@ -2,11 +2,18 @@
 // DICOM: a walk over the data elements that checks every declared length against the bytes that are
 // there (GDCM allocates what a length claims, gigabytes for a corrupt one) and the element headers GDCM
 // asserts on. MetaImage: the header fields ITK's MetaIO reads past or trusts for an allocation.
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <memory>
 #include <sstream>
+#include <string_view>
 
 #include "mipcast/error.hpp"
 #include "readers.hpp"
@@ -17,11 +24,12 @@ namespace {
 
 class Walker {
  public:
-  Walker(const std::string& path, std::string bytes) : path_(path), b_(std::move(bytes)) {}
+  Walker(const std::string& path, std::string_view bytes) : path_(path), b_(bytes) {}
 
   // A Part 10 file: preamble, "DICM", file meta information, then the data set.
   DicomHeader run() {
     size_t pos = 132;
+    header_.preamble = true;
     std::string& ts = header_.syntax;
     // File meta information: group 0002, explicit VR little endian.
     int prev = -1;
@@ -77,9 +85,9 @@ class Walker {
     return little ? uint32_t(u16(p, true)) | uint32_t(u16(p + 2, true)) << 16
                   : uint32_t(u16(p, false)) << 16 | uint32_t(u16(p + 2, false));
   }
-  static std::string trim(std::string s) {
-    while (!s.empty() && (s.back() == '\0' || s.back() == ' ')) s.pop_back();
-    return s;
+  static std::string trim(std::string_view s) {
+    while (!s.empty() && (s.back() == '\0' || s.back() == ' ')) s.remove_suffix(1);
+    return std::string(s);
   }
 
   [[noreturn]] void fail(const Element& e, const std::string& what) const {
@@ -157,15 +165,17 @@ class Walker {
       }
       const bool sq = explicit_vr && std::memcmp(e.vr, "SQ", 2) == 0;
       if (e.len == kUndefined) {
-        if (e.group == 0x7FE0 && e.elem == 0x0010) return fragments(e.value, little);  // encapsulated pixels
+        if (e.group == 0x7FE0 && e.elem == 0x0010) {  // encapsulated pixels
+          if (depth == 0) header_.pixel_data = true;
+          return fragments(e.value, little);
+        }
         pos = dataset(e.value, end, explicit_vr, little, depth + 1);  // sequence (or UN) up to its delimiter
         continue;
       }
       need(e, e.len);
       if (e.group == 0x0028 && e.elem == 0x0002 && e.len == 2 && u16(e.value, little) > 4)
         fail(e, "(samples per pixel) is " + std::to_string(u16(e.value, little)) + ", more than 4");
-      if (depth == 0 && e.group == 0x0028) image_element(e, little);
-      if (depth == 0 && e.group == 0x0020 && e.elem == 0x000E) header_.series_uid = trim(b_.substr(e.value, e.len));
+      if (depth == 0) top_level_element(e, little);
       if (depth == 0 && e.group == 0x7FE0 && e.elem == 0x0010) check_pixel_length(e);
       if (sq) dataset(e.value, e.value + e.len, explicit_vr, little, depth + 1);
       pos = e.value + e.len;
@@ -173,15 +183,41 @@ class Walker {
     return pos;
   }
 
-  // The image's size from its header: rows, columns, bits allocated, samples per pixel, number of frames.
-  void image_element(const Element& e, bool little) {
-    if (e.elem == 0x0008) frames_ = std::max(1L, std::atol(trim(b_.substr(e.value, e.len)).c_str()));
+  // What the readers take from the top-level data set: the series, the image's size and pixel format (also for the
+  // pixel data check below), its plane and rescale, and where native pixel data are.
+  void top_level_element(const Element& e, bool little) {
+    DicomHeader& h = header_;
+    const auto text = [&] { return trim(b_.substr(e.value, e.len)); };
+    if (e.group == 0x0008 && e.elem == 0x0016) h.sop_class = text();
+    if (e.group == 0x0020 && e.elem == 0x000E) h.series_uid = text();
+    if (e.group == 0x0020 && e.elem == 0x0032) h.position = text();
+    if (e.group == 0x0020 && e.elem == 0x0037) h.orientation = text();
+    if (e.group >= 0x6000 && e.group <= 0x60FF && e.group % 2 == 0) h.other_image_elements = true;  // overlays
+    if (e.group == 0x7FE0 && e.elem == 0x0010) {
+      h.pixel_data = true;
+      h.pixel_offset = e.value;
+      h.pixel_bytes = e.len;
+    }
+    if (e.group != 0x0028) return;
+    if (e.elem == 0x0004) h.photometric = text();
+    if (e.elem == 0x0008) {
+      h.frames = text();
+      frames_ = std::max(1L, std::atol(h.frames.c_str()));
+    }
+    if (e.elem == 0x0030) h.pixel_spacing = text();
+    if (e.elem == 0x1052) h.intercept = text();
+    if (e.elem == 0x1053) h.slope = text();
+    if (e.elem == 0x2110) h.lossy = text();
+    if (e.elem == 0x3000 || e.elem == 0x3010 || e.elem == 0x1040 || e.elem == 0x1041) h.other_image_elements = true;
     if (e.len != 2) return;
     const uint64_t v = u16(e.value, little);
-    if (e.elem == 0x0010) rows_ = v;
-    if (e.elem == 0x0011) cols_ = v;
-    if (e.elem == 0x0100) bits_ = v;
-    if (e.elem == 0x0002) samples_ = v;
+    if (e.elem == 0x0010) rows_ = h.rows = v;
+    if (e.elem == 0x0011) cols_ = h.cols = v;
+    if (e.elem == 0x0100) bits_ = h.bits_allocated = v;
+    if (e.elem == 0x0101) h.bits_stored = v;
+    if (e.elem == 0x0102) h.high_bit = v;
+    if (e.elem == 0x0103) h.pixel_representation = v;
+    if (e.elem == 0x0002) samples_ = h.samples = v;
   }
   // Native pixel data must hold the pixels the header declares (GDCM reads a short one without a word).
   void check_pixel_length(const Element& e) const {
@@ -207,8 +243,13 @@ class Walker {
   }
 
   std::string path_;
-  std::string b_;
-  DicomHeader header_{true, "", ""};
+  std::string_view b_;
+  DicomHeader header_ = dicom_header();
+  static DicomHeader dicom_header() {
+    DicomHeader h;
+    h.dicom = true;
+    return h;
+  }
   uint64_t rows_ = 0, cols_ = 0, bits_ = 0, samples_ = 1;
   long frames_ = 1;
 };
@@ -216,13 +257,39 @@ class Walker {
 }  // namespace
 
 DicomHeader check_dicom_file(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return {};  // unreadable files are reported by the reader
-  std::string bytes((std::istreambuf_iterator<char>(f)), {});
-  if (bytes.size() >= 132 && bytes.compare(128, 4, "DICM") == 0) return Walker(path, std::move(bytes)).run();
+  // The whole file in one read (it is walked to its end), into a buffer each thread keeps for the next file, unless
+  // it is large.
+  thread_local std::unique_ptr<char[]> buffer;
+  thread_local size_t capacity = 0;
+  size_t size = 0;
+  {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return {};  // unreadable files are reported by the reader
+    struct stat st {};
+    if (::fstat(fd, &st) == 0 && st.st_size > 0) {
+      if (size_t(st.st_size) > capacity) {
+        buffer.reset();
+        buffer.reset(new char[size_t(st.st_size)]);
+        capacity = size_t(st.st_size);
+      }
+      while (size < size_t(st.st_size)) {  // a file that grows meanwhile is read as it was
+        const ssize_t n = ::read(fd, buffer.get() + size, size_t(st.st_size) - size);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) break;
+        size += size_t(n);
+      }
+    }
+    ::close(fd);
+  }
+  struct Release {  // a large buffer is not kept
+    ~Release() {
+      if (capacity > (size_t(16) << 20)) buffer.reset(), capacity = 0;
+    }
+  } release;
+  const std::string_view bytes(buffer.get(), size);
+  if (bytes.size() >= 132 && bytes.compare(128, 4, "DICM") == 0) return Walker(path, bytes).run();
   // Without a preamble GDCM still reads a data set that starts with a plausible group (0002 or 0008).
-  if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8))
-    return Walker(path, std::move(bytes)).run_bare();
+  if (bytes.size() >= 8 && bytes[1] == 0 && (bytes[0] == 2 || bytes[0] == 8)) return Walker(path, bytes).run_bare();
   return {};
 }
 

@@ -20,6 +20,7 @@
 #include <regex>
 #include <sstream>
 
+#include "itk_types.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
@@ -64,37 +65,6 @@ size_t component_bytes(IOComponent c) {
       return 8;
     default:
       return 0;
-  }
-}
-
-/// Calls f(T{}) with the C++ type of an ITK component type.
-template <class F>
-void with_component_type(IOComponent c, const std::string& path, F&& f) {
-  switch (c) {
-    case IOComponent::UCHAR:
-      return f(uint8_t{});
-    case IOComponent::CHAR:
-      return f(int8_t{});
-    case IOComponent::USHORT:
-      return f(uint16_t{});
-    case IOComponent::SHORT:
-      return f(int16_t{});
-    case IOComponent::UINT:
-      return f(uint32_t{});
-    case IOComponent::INT:
-      return f(int32_t{});
-    case IOComponent::ULONG:
-    case IOComponent::ULONGLONG:
-      return f(uint64_t{});
-    case IOComponent::LONG:
-    case IOComponent::LONGLONG:
-      return f(int64_t{});
-    case IOComponent::FLOAT:
-      return f(float{});
-    case IOComponent::DOUBLE:
-      return f(double{});
-    default:
-      throw Error(path + ": unsupported voxel type");
   }
 }
 
@@ -344,7 +314,7 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
   return out;
 }
 
-Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
+Loaded read_dicom_dir(const std::string& dir, const DicomFiles& checked, const LoadOptions& opt) {
   quiet_itk();
   Loaded out;
   LoadInfo& info = out.info;
@@ -356,15 +326,9 @@ Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt) {
     // they belong to the series to be read, else left out with a warning.
     std::map<std::string, DicomHeader> headers;  // by lexically normal path
     std::vector<std::pair<std::string, DicomHeader>> unsupported;
-    {
-      std::error_code ec;
-      for (const auto& e : fs::directory_iterator(dir, ec)) {
-        if (!e.is_regular_file(ec)) continue;
-        DicomHeader h = check_dicom_file(e.path().string());
-        if (!h.dicom) continue;
-        if (!transfer_syntax_supported(h.syntax)) unsupported.emplace_back(e.path().string(), h);
-        headers[e.path().lexically_normal().string()] = std::move(h);
-      }
+    for (const auto& [path, h] : checked) {
+      if (!transfer_syntax_supported(h.syntax)) unsupported.emplace_back(path, h);
+      headers[fs::path(path).lexically_normal().string()] = h;
     }
     std::sort(unsupported.begin(), unsupported.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     const auto refuse_series = [&](const std::string& series) {

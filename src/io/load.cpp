@@ -84,7 +84,13 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
   } else if (fs::is_directory(in)) {
     std::error_code ec;
     if (fs::is_empty(in, ec)) throw Error(in + ": directory is empty");
-    out = run_isolated(in, "DICOM", opt, [&] { return read_dicom_dir(in, opt); });
+    // Every file's header is checked first (mipcast's own code, on all cores). A series of native slices is then
+    // read here, by mipcast too; any other goes through GDCM in the reader child.
+    const DicomFiles headers = check_dicom_dir(in);
+    if (auto native = read_native_dicom_dir(in, headers, opt))
+      out = std::move(*native);
+    else
+      out = run_isolated(in, "DICOM", opt, [&] { return read_dicom_dir(in, headers, opt); });
   } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
     out = run_isolated(in, "NIfTI", opt, [&] { return read_itk_file(in, "NIfTI", opt); });
   } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {

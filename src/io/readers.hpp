@@ -20,7 +20,6 @@ struct SliceRange {
 SliceRange choose_slices(const std::string& name, const std::array<int64_t, 3>& dims, size_t bytes,
                          const LoadInfo& info, const LoadOptions& opt);
 Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt);
-Loaded read_dicom_dir(const std::string& dir, const LoadOptions& opt);
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
 Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
@@ -29,10 +28,29 @@ struct DicomHeader {
   bool dicom = false;      // false: not a DICOM file (left to the parser)
   std::string syntax;      // transfer syntax UID ("" when the file meta information has none)
   std::string series_uid;  // Series Instance UID ("" when absent, or inside a deflated data set)
+  // The top-level image elements the native reader needs (src/io/dicom_native.cpp), as stored, with trailing spaces
+  // and NULs removed; empty when absent. Not filled for deflated data sets or syntaxes mipcast does not read.
+  bool preamble = false;  // a Part 10 file (else a bare data set)
+  std::string sop_class, photometric, frames, position, orientation, pixel_spacing, intercept, slope, lossy;
+  uint64_t rows = 0, cols = 0, bits_allocated = 0, bits_stored = 0, high_bit = 0, pixel_representation = 0;
+  uint64_t samples = 0;               // 0: absent
+  bool other_image_elements = false;  // overlays (60xx), a modality or VOI LUT sequence, pixel padding range...
+  uint64_t pixel_offset = 0, pixel_bytes = 0;  // native Pixel Data: where its value starts, its length
+  bool pixel_data = false;                     // a top-level Pixel Data element (native or encapsulated)
 };
 /// Checks every data element length of a DICOM Part 10 file against its size (other files are left alone);
 /// throws Error naming the file, the element and the byte offset.
 DicomHeader check_dicom_file(const std::string& path);
+/// check_dicom_file of every regular file of `dir`, on all cores: the DICOM files, as (path, header) in directory
+/// order. Throws the Error of the first file in that order that fails, as a loop over them would.
+using DicomFiles = std::vector<std::pair<std::string, DicomHeader>>;
+DicomFiles check_dicom_dir(const std::string& dir);
+/// A DICOM series through GDCM (in the reader child), from the headers of check_dicom_dir(dir).
+Loaded read_dicom_dir(const std::string& dir, const DicomFiles& headers, const LoadOptions& opt);
+/// A DICOM series of native CT or MR slices read by mipcast's own code (src/io/dicom_native.cpp), on all cores, with
+/// the volume, geometry, warnings and errors read_dicom_dir gives; none when the directory holds other DICOM files
+/// (read_dicom_dir reads those).
+std::optional<Loaded> read_native_dicom_dir(const std::string& dir, const DicomFiles& headers, const LoadOptions& opt);
 
 // src/io/dicom.cpp: transfer syntaxes, lossy pixel data and the frames of enhanced multi-frame objects.
 

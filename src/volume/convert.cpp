@@ -8,6 +8,7 @@
 #include <type_traits>
 
 #include "mipcast/error.hpp"
+#include "src/util/std_threads.hpp"
 #include "src/volume/part.hpp"
 
 namespace mipcast {
@@ -44,7 +45,8 @@ void snap_orientation(LoadInfo& info) {
 
 template <class T>
 void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
-                    const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit, bool part) {
+                    const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit, bool part,
+                    int threads) {
   const size_t per = size_t(dims[0]) * size_t(dims[1]), n = per * size_t(dims[2]);
   std::array<int64_t, 3> cdims;
   for (int a = 0; a < 3; ++a) {
@@ -74,28 +76,51 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
       for (int64_t x = 0; x < dims[0]; ++x, ++i, o += step[0]) put(o, src[i]);
     }
   };
-  std::vector<T> scratch(per);
+  // Each worker reads its slices into a scratch of its own; every slice goes to voxels of its own.
+  threads = std::max(1, std::min<int>(threads, int(dims[2])));
+  std::vector<std::vector<T>> scratch(static_cast<size_t>(threads), std::vector<T>(per));
+  const auto each_slice = [&](auto&& f) {
+    if (threads == 1) {
+      for (int64_t z = 0; z < dims[2]; ++z) f(z, 0);
+    } else {
+      for_each_index(size_t(dims[2]), threads, [&](size_t z, int w) { f(int64_t(z), w); });
+    }
+  };
 
   // Pass 1: range, and whether every value is an integer. Integers are stored at once as
   // (v + 32768) mod 65536, which is exact for either 16-bit type the range may call for: for int16 it is the
   // biased value, for uint16 (0 <= v <= 65535) the value with its top bit flipped.
-  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
-  bool integral = true;
-  size_t nonfinite = 0;
-  for (int64_t z = 0; z < dims[2]; ++z)
-    place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+  struct Seen {
+    double lo = std::numeric_limits<double>::infinity(), hi = -std::numeric_limits<double>::infinity();
+    bool integral = true;
+    size_t nonfinite = 0;
+  };
+  std::vector<Seen> seen(static_cast<size_t>(threads));
+  each_slice([&](int64_t z, int w) {
+    Seen& s = seen[size_t(w)];
+    place(z, slice(z, scratch[size_t(w)].data()), [&](int64_t o, T t) {
       const double v = double(t);
       if constexpr (std::is_floating_point_v<T>) {
         if (!std::isfinite(v)) {
-          ++nonfinite;
+          ++s.nonfinite;
           return;
         }
-        if (integral && v != std::floor(v)) integral = false;
+        if (s.integral && v != std::floor(v)) s.integral = false;
       }
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
-      if (integral && v >= -32768 && v <= 65535) dst[o] = uint16_t(uint64_t(int64_t(v) + 32768));
+      s.lo = std::min(s.lo, v);
+      s.hi = std::max(s.hi, v);
+      if (s.integral && v >= -32768 && v <= 65535) dst[o] = uint16_t(uint64_t(int64_t(v) + 32768));
     });
+  });
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  bool integral = true;
+  size_t nonfinite = 0;
+  for (const Seen& s : seen) {
+    lo = std::min(lo, s.lo);
+    hi = std::max(hi, s.hi);
+    integral = integral && s.integral;
+    nonfinite += s.nonfinite;
+  }
   if (nonfinite == n) throw Error("volume: no finite voxel value");
   if (nonfinite) info.warnings.push_back(std::to_string(nonfinite) + " non-finite voxels set to the minimum");
 
@@ -124,17 +149,18 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
     // Non-finite voxels (never stored) take the minimum.
     const uint16_t low = uint16_t(uint64_t(int64_t(lo) + 32768));
     if (nonfinite)
-      for (int64_t z = 0; z < dims[2]; ++z)
-        place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+      each_slice([&](int64_t z, int w) {
+        place(z, slice(z, scratch[size_t(w)].data()), [&](int64_t o, T t) {
           if (!std::isfinite(double(t))) dst[o] = low;
         });
+      });
     if (out.type == ValueType::U16)
       for (size_t i = 0; i < n; ++i) dst[i] ^= 0x8000;
   } else {
     // Pass 2, now that the range is known (the slices are read again).
     const int32_t bias = out.bias();
-    for (int64_t z = 0; z < dims[2]; ++z)
-      place(z, slice(z, scratch.data()), [&](int64_t o, T t) {
+    each_slice([&](int64_t z, int w) {
+      place(z, slice(z, scratch[size_t(w)].data()), [&](int64_t o, T t) {
         const double v = double(t);
         if (!map.exact) {
           const double r = std::isfinite(v) ? (v - lo) / map.slope : 0.0;
@@ -143,6 +169,7 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
           dst[o] = uint16_t(int32_t(std::isfinite(v) ? v : lo) + bias);
         }
       });
+    });
   }
   out.update_range();
 }
@@ -166,7 +193,7 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
   template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
                                     const std::array<double, 3>&, LoadInfo&, Volume&, size_t);                         \
   template void convert_slices<T>(const SliceSource<T>&, const std::array<int64_t, 3>&, const std::array<double, 3>&,  \
-                                  LoadInfo&, Volume&, size_t, bool);
+                                  LoadInfo&, Volume&, size_t, bool, int);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

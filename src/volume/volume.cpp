@@ -1,5 +1,6 @@
 #include "mipcast/volume.hpp"
 
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -62,7 +63,18 @@ void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t
 
 void Volume::allocate(const std::string& name, size_t memory_limit) {
   check_dims(name, dims, sizeof(uint16_t), memory_limit);
-  raw.assign(voxel_count(), 0);
+  // Reserved first, so that its pages can be asked for at once before they are first touched: one system call, not
+  // a page fault per page, which costs more on a virtual machine. (A kernel before Linux 5.14 refuses it, and the
+  // pages fault in as before.)
+  raw = std::vector<uint16_t>();
+  raw.reserve(voxel_count());
+#ifdef MADV_POPULATE_WRITE
+  const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
+  const uintptr_t a = reinterpret_cast<uintptr_t>(raw.data()) / page * page;
+  const uintptr_t b = (reinterpret_cast<uintptr_t>(raw.data() + voxel_count()) + page - 1) / page * page;
+  madvise(reinterpret_cast<void*>(a), b - a, MADV_POPULATE_WRITE);
+#endif
+  raw.resize(voxel_count());
 }
 
 void Volume::update_range() {

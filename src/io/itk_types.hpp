@@ -1,0 +1,43 @@
+#pragma once
+// Internal: ITK's voxel component types as C++ types, for the readers that read through ITK or stand in for it.
+#include <itkImageIOBase.h>
+
+#include <cstdint>
+#include <string>
+
+#include "mipcast/error.hpp"
+
+namespace mipcast {
+
+/// Calls f(T{}) with the C++ type of an ITK component type.
+template <class F>
+void with_component_type(itk::IOComponentEnum c, const std::string& path, F&& f) {
+  switch (c) {
+    case itk::IOComponentEnum::UCHAR:
+      return f(uint8_t{});
+    case itk::IOComponentEnum::CHAR:
+      return f(int8_t{});
+    case itk::IOComponentEnum::USHORT:
+      return f(uint16_t{});
+    case itk::IOComponentEnum::SHORT:
+      return f(int16_t{});
+    case itk::IOComponentEnum::UINT:
+      return f(uint32_t{});
+    case itk::IOComponentEnum::INT:
+      return f(int32_t{});
+    case itk::IOComponentEnum::ULONG:
+    case itk::IOComponentEnum::ULONGLONG:
+      return f(uint64_t{});
+    case itk::IOComponentEnum::LONG:
+    case itk::IOComponentEnum::LONGLONG:
+      return f(int64_t{});
+    case itk::IOComponentEnum::FLOAT:
+      return f(float{});
+    case itk::IOComponentEnum::DOUBLE:
+      return f(double{});
+    default:
+      throw Error(path + ": unsupported voxel type");
+  }
+}
+
+}  // namespace mipcast
