@@ -13,6 +13,7 @@
 #include <fstream>
 
 #include "io/isolate.hpp"
+#include "io/readers.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "sample_files.hpp"
@@ -509,6 +510,90 @@ TEST(Readers, DicomPixelDataShorterThanItsHeaderSaysIsRefused) {
         << e.what();
     EXPECT_NE(std::string(e.what()).find("holds 20 bytes, but 4x5 pixels of 16 bits need 40"), std::string::npos)
         << e.what();
+  }
+  fs::remove_all(dir);
+}
+
+// The voxels of uncompressed NIfTI, NRRD and MetaImage files, read by mipcast itself (read_voxel_plan), against ITK's
+// reading of them: the same volume and description, bit for bit, whole and in parts, in each byte order.
+TEST(Readers, PlainVoxelsReadByMipcastAsByItk) {
+  const auto dir = test::temp_dir("plain_voxels");
+  auto img = make_itk(7, 5, 6, {0.5, 0.75, 2.0});
+  auto flt = test::make_float_itk(7, 5, 6, [](int x, int y, int z) { return 0.25f * float(x * y - z); });
+  std::vector<std::string> files;
+  for (const std::string f : {"a.mha", "b.mhd", "c.nrrd", "d.nhdr", "e.nii"}) {
+    write_itk(img, (dir / f).string(), false);
+    write_itk(flt, (dir / ("float_" + f)).string(), false);
+    files.push_back(f);
+    files.push_back("float_" + f);
+  }
+  // Big-endian data: a MetaImage and a NRRD header over the same bytes swapped.
+  {
+    std::string raw;
+    for (int z = 0; z < 6; ++z)
+      for (int y = 0; y < 5; ++y)
+        for (int x = 0; x < 7; ++x) {
+          const uint16_t v = uint16_t(pattern(x, y, z));
+          raw += char(v >> 8), raw += char(v & 0xff);
+        }
+    std::ofstream(dir / "be.raw", std::ios::binary) << raw;
+    std::ofstream(dir / "be.mhd") << "ObjectType = Image\nNDims = 3\nDimSize = 7 5 6\nElementSpacing = 1 1 2\n"
+                                     "ElementType = MET_SHORT\nElementByteOrderMSB = True\nElementDataFile = be.raw\n";
+    std::ofstream(dir / "be.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 7 5 6\nspacings: 1 1 2\n"
+                                      "endian: big\nencoding: raw\ndata file: be.raw\n";
+    files.push_back("be.mhd");
+    files.push_back("be.nhdr");
+  }
+  const auto format = [](const std::string& f) {
+    if (f.find(".nii") != std::string::npos) return "NIfTI";
+    if (f.find(".nrrd") != std::string::npos || f.find(".nhdr") != std::string::npos) return "NRRD";
+    return "MetaImage";
+  };
+  for (const auto& f : files) {
+    const std::string path = (dir / f).string();
+    for (int part = 0; part < 3; ++part) {
+      SCOPED_TRACE(f + " part " + std::to_string(part));
+      LoadOptions opt;
+      if (part == 1) opt.part = [](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{0, 2}; };
+      if (part == 2) opt.part = [](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{3, 5}; };
+      if (part && f.rfind("float_", 0) == 0) continue;  // parts need integer data
+      VoxelPlan plan;
+      Loaded planned = read_itk_file(path, format(f), opt, &plan);
+      ASSERT_FALSE(plan.file.empty()) << "ITK read the voxels";
+      read_voxel_plan(plan, planned, opt);
+      const Loaded itk = read_itk_file(path, format(f), opt);
+      const Loaded loaded = load1(path, opt);
+      for (const Loaded* l : std::initializer_list<const Loaded*>{&planned, &loaded}) {
+        EXPECT_EQ(l->volume.raw, itk.volume.raw);
+        EXPECT_EQ(l->volume.dims, itk.volume.dims);
+        EXPECT_EQ(l->volume.spacing, itk.volume.spacing);
+        EXPECT_EQ(l->volume.type, itk.volume.type);
+        EXPECT_EQ(l->volume.map.slope, itk.volume.map.slope);
+        EXPECT_EQ(l->volume.map.intercept, itk.volume.map.intercept);
+        EXPECT_EQ(l->volume.map.exact, itk.volume.map.exact);
+        EXPECT_EQ(l->volume.min_raw, itk.volume.min_raw);
+        EXPECT_EQ(l->volume.max_raw, itk.volume.max_raw);
+        EXPECT_EQ(l->info.warnings, itk.info.warnings);
+        EXPECT_EQ(l->info.stored_type, itk.info.stored_type);
+        EXPECT_EQ(l->info.direction, itk.info.direction);
+        EXPECT_EQ(l->place.origin, itk.place.origin);
+        EXPECT_EQ(l->place.whole_dims, itk.place.whole_dims);
+      }
+    }
+  }
+  // A rescaled NIfTI is left to ITK (its values are not the stored ones).
+  {
+    const std::string path = (dir / "e.nii").string();
+    std::fstream nii(path, std::ios::in | std::ios::out | std::ios::binary);
+    const float slope = 2, inter = 1;
+    nii.seekp(112);
+    nii.write(reinterpret_cast<const char*>(&slope), 4);
+    nii.write(reinterpret_cast<const char*>(&inter), 4);
+    nii.close();
+    VoxelPlan plan;
+    const Loaded l = read_itk_file(path, "NIfTI", {}, &plan);
+    EXPECT_TRUE(plan.file.empty());
+    EXPECT_EQ(l.volume.value(l.volume.at(3, 2, 1)), 2 * pattern(3, 2, 1) + 1);
   }
   fs::remove_all(dir);
 }

@@ -3,9 +3,12 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdlib>
@@ -13,8 +16,10 @@
 #include <exception>
 #include <filesystem>
 #include <type_traits>
+#include <vector>
 
 #include "mipcast/error.hpp"
+#include "readers.hpp"
 
 namespace mipcast {
 
@@ -82,13 +87,35 @@ void fields(A& a, L& l) {
 }
 
 // The message: a status byte ('V' volume, 'E' error text), a 64-bit length and that many bytes (the encoded
-// fields, or the text); after a 'V' message the voxels follow as they are, straight into the parent's volume.
+// fields, or the text). The voxels of a 'V' message are in the shared memory file the parent made before the fork
+// (written there before the message is sent), or, without one, follow the message in the pipe.
 std::string message(char status, const std::string& body) {
   Out o;
   o.s.push_back(status);
   o.pod(uint64_t(body.size()));
   o.s += body;
   return o.s;
+}
+
+std::string encode(const VoxelPlan& p) {
+  Out o;
+  o.str(p.file);
+  o.pod(p.offset);
+  o.str(p.type);
+  o.pod(p.first);
+  o.pod(p.dims);
+  o.pod(p.spacing);
+  return o.s;
+}
+
+void decode(In& in, VoxelPlan& p) {
+  in.str(p.file);
+  in.pod(p.offset);
+  in.str(p.type);
+  in.pod(p.first);
+  in.pod(p.dims);
+  in.pod(p.spacing);
+  if (p.file.empty()) throw Error("reader child: inconsistent message");
 }
 
 std::string encode(const Loaded& l) {
@@ -100,8 +127,7 @@ std::string encode(const Loaded& l) {
   return o.s;
 }
 
-Loaded decode(const std::string& s) {
-  In in{s};
+Loaded decode(In& in) {
   Loaded l;
   fields(in, l);
   uint64_t nw = 0, n = 0;
@@ -158,17 +184,78 @@ int idle_timeout_ms(const std::string& path) {
   return int(std::min<uintmax_t>(60000 + bytes / 20000, 3600000));
 }
 
+// Chunks of the voxels go through the shared memory file: the child releases the pages of each chunk of its
+// volume once written, the parent the file's pages of each chunk once read into its own, so that the two hold
+// about one volume between them.
+constexpr size_t kChunk = size_t(8) << 20;
+
+// Releases the pages wholly inside [p, p + size) of the child's volume (it is not read again).
+void release(char* p, size_t size) {
+  const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
+  const uintptr_t a = (uintptr_t(p) + page - 1) / page * page, b = (uintptr_t(p) + size) / page * page;
+  if (b > a) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
+}
+
+bool write_shared(int fd, char* p, size_t size) {
+  for (size_t done = 0; done < size;) {
+    const size_t n = std::min(kChunk, size - done);
+    for (size_t k = 0; k < n;) {
+      const ssize_t w = ::pwrite(fd, p + done + k, n - k, off_t(done + k));
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) return false;
+      k += size_t(w);
+    }
+    release(p + done, n);
+    done += n;
+  }
+  return true;
+}
+
+// The voxels of `raw` (its size given, its storage reserved but not yet touched), a chunk at a time: the chunk's
+// pages come in as it is read, and the file's go.
+bool read_shared(int fd, std::vector<uint16_t>& raw, size_t voxels) {
+  const size_t size = voxels * sizeof(uint16_t);
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || uint64_t(st.st_size) != size) return false;
+  for (size_t done = 0; done < size;) {
+    const size_t n = std::min(kChunk, size - done);
+    raw.resize((done + n) / sizeof(uint16_t));  // within the reserved storage: it does not move
+    char* p = reinterpret_cast<char*>(raw.data());
+    for (size_t k = 0; k < n;) {
+      const ssize_t r = ::pread(fd, p + done + k, n - k, off_t(done + k));
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) return false;
+      k += size_t(r);
+    }
+    ::fallocate(fd, FALLOC_FL_PUNCH_HOLE | FALLOC_FL_KEEP_SIZE, off_t(done), off_t(n));
+    done += n;
+  }
+  return true;
+}
+
 }  // namespace
 
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
                     const std::function<Loaded()>& read) {
-  if (!opt.isolate) return read();
+  return run_isolated(path, what, opt, [&](VoxelPlan&) { return read(); });
+}
+
+Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
+                    const std::function<Loaded(VoxelPlan&)>& read) {
+  VoxelPlan plan;
+  if (!opt.isolate) {
+    Loaded l = read(plan);
+    if (!plan.file.empty()) read_voxel_plan(plan, l, opt);
+    return l;
+  }
   int fds[2];
   if (::pipe(fds) != 0) throw Error(path + ": cannot start the reader: " + std::strerror(errno));
+  const int shared = ::memfd_create("mipcast-volume", MFD_CLOEXEC);  // -1: the voxels come through the pipe
   const pid_t pid = ::fork();
   if (pid < 0) {
     ::close(fds[0]);
     ::close(fds[1]);
+    if (shared >= 0) ::close(shared);
     throw Error(path + ": cannot start the reader: " + std::strerror(errno));
   }
   if (pid == 0) {  // child
@@ -180,8 +267,11 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
     std::string msg;
     Loaded l;
     try {
-      l = read();
-      msg = message('V', encode(l));
+      l = read(plan);
+      msg = plan.file.empty() ? message('V', encode(l)) : message('P', encode(l) + encode(plan));
+      if (shared >= 0 && plan.file.empty() &&
+          !write_shared(shared, reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * sizeof(uint16_t)))
+        msg = message('E', path + ": cannot hand the volume over: " + std::strerror(errno));
     } catch (const Error& e) {
       msg = message('E', e.what());
     } catch (const std::bad_alloc&) {
@@ -190,7 +280,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
       msg = message('E', path + ": " + e.what());
     }
     bool ok = write_all(fds[1], msg.data(), msg.size());
-    if (ok && msg[0] == 'V')
+    if (ok && msg[0] == 'V' && shared < 0)
       ok = write_all(fds[1], reinterpret_cast<const char*>(l.volume.raw.data()), l.volume.raw.size() * 2);
     ::_exit(ok ? 0 : 3);
   }
@@ -208,18 +298,35 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
     complete = len < (uint64_t(1) << 24) && (body.resize(len), read_all(fds[0], body.data(), len, idle_ms, timed_out));
   }
   std::string decode_error;
+  if (complete && head[0] == 'P') {
+    try {
+      In in{body};
+      l = decode(in);
+      decode(in, plan);
+    } catch (const Error& e) {
+      decode_error = e.what();
+    }
+  }
   if (complete && head[0] == 'V') {
     try {
-      l = decode(body);
-      l.volume.allocate(path, opt.memory_limit);
-      complete =
-          read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2, idle_ms, timed_out);
+      In in{body};
+      l = decode(in);
+      if (shared >= 0) {
+        check_dims(path, l.volume.dims, sizeof(uint16_t), opt.memory_limit);
+        l.volume.raw.reserve(l.volume.voxel_count());
+        complete = read_shared(shared, l.volume.raw, l.volume.voxel_count());
+      } else {
+        l.volume.allocate(path, opt.memory_limit);
+        complete =
+            read_all(fds[0], reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * 2, idle_ms, timed_out);
+      }
     } catch (const Error& e) {
       decode_error = e.what();
     }
   }
   if (timed_out) ::kill(pid, SIGKILL);
   ::close(fds[0]);
+  if (shared >= 0) ::close(shared);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
@@ -233,6 +340,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
   if (!complete || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
     throw Error(path + ": malformed file: the " + what + " parser failed");
   if (head[0] == 'E') throw Error(body);
+  if (head[0] == 'P') read_voxel_plan(plan, l, opt);  // mipcast's own code reads the voxels, here
   return l;
 }
 

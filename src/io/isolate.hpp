@@ -14,5 +14,10 @@ namespace mipcast {
 /// switched off (opt.isolate false, as the fuzzers do to see coverage) `read` runs in-process.
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
                     const std::function<Loaded()>& read);
+/// The same for a reader that may leave the voxels to mipcast's own code (a VoxelPlan, src/io/readers.hpp): they are
+/// then read here, in the parent, with no copy through the child.
+struct VoxelPlan;
+Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
+                    const std::function<Loaded(VoxelPlan&)>& read);
 
 }  // namespace mipcast

@@ -102,6 +102,12 @@ struct DataExtent {
   std::string file;
   uint64_t offset = 0;
   uint64_t voxel_bytes = 0;  // as stored (NIfTI's bitpix; ITK's type may be the rescaled one); 0: ITK's type
+  // Whether the voxels ITK gives are the stored ones, one slice after the other from `offset` (no rescale, no skip
+  // whose meaning varies), so that the parent may read them itself; for NIfTI-1, also the stored type (ITK's
+  // component type it gives without a rescale); for NIfTI-1 and MetaImage the byte order.
+  bool plain = false;
+  IOComponent nifti_type = IOComponent::UNKNOWNCOMPONENTTYPE;
+  bool big_endian = false;
 };
 
 DataExtent data_extent(const std::string& path, const std::string& format) {
@@ -121,12 +127,26 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     if (swap) bitpix = __builtin_bswap16(bitpix);
     if (bitpix % 8 != 0 || bitpix == 0) return {};
     if (n == 348) {
-      uint32_t bits;
-      std::memcpy(&bits, h + 108, 4);
-      if (swap) bits = __builtin_bswap32(bits);
-      float vox;
-      std::memcpy(&vox, &bits, 4);
-      return {path, uint64_t(std::max(352.0f, std::isfinite(vox) ? vox : 0.0f)), bitpix / 8u};
+      const auto f32 = [&](int at) {
+        uint32_t bits;
+        std::memcpy(&bits, h + at, 4);
+        if (swap) bits = __builtin_bswap32(bits);
+        float v;
+        std::memcpy(&v, &bits, 4);
+        return v;
+      };
+      const float vox = f32(108), slope = f32(112), inter = f32(116);
+      DataExtent d{path, uint64_t(std::max(352.0f, std::isfinite(vox) ? vox : 0.0f)), bitpix / 8u};
+      int16_t datatype;
+      std::memcpy(&datatype, h + 70, 2);
+      if (swap) datatype = int16_t(__builtin_bswap16(uint16_t(datatype)));
+      static const std::map<int, IOComponent> types = {
+          {2, IOComponent::UCHAR},   {4, IOComponent::SHORT},  {8, IOComponent::INT},      {16, IOComponent::FLOAT},
+          {64, IOComponent::DOUBLE}, {256, IOComponent::CHAR}, {512, IOComponent::USHORT}, {768, IOComponent::UINT}};
+      if (const auto t = types.find(datatype); t != types.end()) d.nifti_type = t->second;
+      d.plain = vox >= 352 && vox == std::floor(vox) && (slope == 0 || slope == 1) && inter == 0;
+      d.big_endian = swap;  // mipcast runs on little-endian machines
+      return d;
     }
     if (n == 540) {
       uint64_t vox;
@@ -139,6 +159,7 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
   std::string line, data;
   int64_t skip = 0;
   bool raw = format == "MetaImage";
+  int msb = -1;  // MetaImage: the byte order its two keys give (-2: they disagree)
   while (std::getline(f, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     const size_t sep = line.find(format == "NRRD" ? ':' : '=');
@@ -158,6 +179,10 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     } else {
       if (key == "CompressedData") raw = value != "True" && value != "true";
       if (key == "HeaderSize") skip = std::atoll(value.c_str());
+      if (key == "BinaryDataByteOrderMSB" || key == "ElementByteOrderMSB") {
+        const int m = value == "True" || value == "true" ? 1 : 0;
+        msb = msb == -1 || msb == m ? m : -2;
+      }
       if (key == "ElementDataFile") {
         data = value;
         break;
@@ -168,9 +193,41 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
   if (data.empty() || data == "LOCAL") {
     if (format == "MetaImage" && data.empty()) return {};
     const auto at = f.tellg();
-    return at < 0 ? DataExtent{} : DataExtent{path, uint64_t(at) + uint64_t(skip)};
+    if (at < 0) return {};
+    DataExtent d{path, uint64_t(at) + uint64_t(skip)};
+    d.plain = skip == 0 && msb != -2;
+    d.big_endian = msb == 1;
+    return d;
   }
-  return {beside(data), uint64_t(skip)};
+  DataExtent d{beside(data), uint64_t(skip)};
+  d.plain = skip == 0 && msb != -2;
+  d.big_endian = msb == 1;
+  return d;
+}
+
+/// The raw type (read_voxel_plan) of an ITK component type stored in that byte order; "" for none.
+std::string raw_type_name(IOComponent c, bool big_endian) {
+  const char* end = big_endian ? "be" : "le";
+  switch (c) {
+    case IOComponent::UCHAR:
+      return "u8";
+    case IOComponent::CHAR:
+      return "i8";
+    case IOComponent::USHORT:
+      return std::string("u16") + end;
+    case IOComponent::SHORT:
+      return std::string("i16") + end;
+    case IOComponent::UINT:
+      return std::string("u32") + end;
+    case IOComponent::INT:
+      return std::string("i32") + end;
+    case IOComponent::FLOAT:
+      return std::string("f32") + end;
+    case IOComponent::DOUBLE:
+      return std::string("f64") + end;
+    default:
+      return "";
+  }
 }
 
 /// " (transfer syntax UID (name))", for errors of DICOM files; "" without a syntax.
@@ -189,7 +246,7 @@ void quiet_itk() {
 
 }  // namespace
 
-Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt) {
+Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt, VoxelPlan* plan) {
   quiet_itk();
   itk::ImageIOBase::Pointer io;
   const bool dicom = format.rfind("DICOM", 0) == 0;
@@ -284,6 +341,13 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
                     std::to_string(need) +
                     (d.file == path ? ", but the file holds " : " of its data file " + d.file + ", which holds ") +
                     std::to_string(ec ? 0 : have) + " bytes");
+      // Plain voxels: the parent reads them itself, the part's slices only.
+      const bool big = format == "NRRD" ? io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian : d.big_endian;
+      const std::string type = raw_type_name(ct, big);
+      if (plan && !dicom && d.plain && (format != "NIfTI" || d.nifti_type == ct) && !type.empty()) {
+        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing};
+        return out;
+      }
     }
     with_component_type(ct, path, [&](auto tag) {
       using T = decltype(tag);

@@ -92,11 +92,12 @@ Loaded read_file(const std::vector<std::string>& inputs, const LoadOptions& opt)
     else
       out = run_isolated(in, "DICOM", opt, [&] { return read_dicom_dir(in, headers, opt); });
   } else if (ends_with(in, ".nii") || ends_with(in, ".nii.gz")) {
-    out = run_isolated(in, "NIfTI", opt, [&] { return read_itk_file(in, "NIfTI", opt); });
+    out = run_isolated(in, "NIfTI", opt, [&](VoxelPlan& plan) { return read_itk_file(in, "NIfTI", opt, &plan); });
   } else if (ends_with(in, ".nrrd") || ends_with(in, ".nhdr")) {
-    out = run_isolated(in, "NRRD", opt, [&] { return read_itk_file(in, "NRRD", opt); });
+    out = run_isolated(in, "NRRD", opt, [&](VoxelPlan& plan) { return read_itk_file(in, "NRRD", opt, &plan); });
   } else if (ends_with(in, ".mha") || ends_with(in, ".mhd")) {
-    out = run_isolated(in, "MetaImage", opt, [&] { return read_itk_file(in, "MetaImage", opt); });
+    out =
+        run_isolated(in, "MetaImage", opt, [&](VoxelPlan& plan) { return read_itk_file(in, "MetaImage", opt, &plan); });
   } else if (ends_with(in, ".dcm")) {
     out = run_isolated(in, "DICOM", opt, [&] { return read_itk_file(in, "DICOM", opt); });
   } else {

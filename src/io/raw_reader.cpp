@@ -14,6 +14,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
+#include "src/util/std_threads.hpp"
 #include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
@@ -65,6 +66,60 @@ bool natural_less(const std::string& a, const std::string& b) {
     }
   }
   return a.size() - i < b.size() - j;
+}
+
+/// Calls f(T{}) with the C++ type of a raw type.
+template <class F>
+void with_raw_type(const RawType& t, F&& f) {
+  switch (t.kind) {
+    case 'u':
+      if (t.bytes == 1) return f(uint8_t{});
+      if (t.bytes == 2) return f(uint16_t{});
+      return f(uint32_t{});
+    case 'i':
+      if (t.bytes == 1) return f(int8_t{});
+      if (t.bytes == 2) return f(int16_t{});
+      return f(int32_t{});
+    default:
+      if (t.bytes == 4) return f(float{});
+      return f(double{});
+  }
+}
+
+void swap_bytes(void* p, size_t count, int bytes) {
+  unsigned char* b = static_cast<unsigned char*>(p);
+  for (size_t i = 0; i < count; ++i, b += bytes) std::reverse(b, b + bytes);
+}
+
+/// Slices first .. first + dims[2] - 1 of a volume stored slice after slice from byte `offset` of `file`, read
+/// on all cores with one read per slice (pread on one descriptor), converted into `out`.
+void read_stored_slices(const std::string& file, uint64_t offset, const RawType& t, int64_t first,
+                        const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, LoadInfo& info,
+                        Volume& out, const LoadOptions& opt) {
+  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw Error(file + ": cannot open: " + std::strerror(errno));
+  struct Close {
+    int fd;
+    ~Close() { ::close(fd); }
+  } close_fd{fd};
+  const size_t slice = size_t(dims[0]) * size_t(dims[1]) * size_t(t.bytes);
+  with_raw_type(t, [&](auto tag) {
+    using T = decltype(tag);
+    auto read_slice = [&](int64_t z, T* scratch) -> const T* {
+      const uint64_t at = offset + uint64_t(slice) * uint64_t(first + z);
+      char* p = reinterpret_cast<char*>(scratch);
+      for (size_t done = 0; done < slice;) {
+        const ssize_t n = ::pread(fd, p + done, slice - done, off_t(at + done));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) throw Error(file + ": cannot read" + (n < 0 ? std::string(": ") + std::strerror(errno) : ""));
+        done += size_t(n);
+      }
+      if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
+      return scratch;
+    };
+    convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part),
+                      reader_threads(size_t(dims[2])));
+  });
 }
 
 void check_size(const std::string& path, size_t bytes) {
@@ -173,57 +228,32 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
   info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
   info.stored_type = opt.raw_type;
   snap_orientation(info);
-  // Slice by slice into the volume (one slice of memory besides it): each read into the conversion's scratch.
-  // A single file stays open; per-slice files are opened in turn.
-  const bool single = files.size() == 1;
+  // Slice by slice into the volume (a slice of memory per core besides it): each read into the conversion's
+  // scratch. A single file on all cores; per-slice files are opened in turn.
+  if (files.size() == 1) {
+    read_stored_slices(files[0], 0, t, r.first, r.dims, *opt.spacing, info, out.volume, opt);
+    return out;
+  }
   std::ifstream in;
-  if (single) in.open(files[0], std::ios::binary);
-  auto run = [&](auto tag) {
+  with_raw_type(t, [&](auto tag) {
     using T = decltype(tag);
     auto read_slice = [&](int64_t z, T* scratch) -> const T* {
-      const size_t k = size_t(r.first + z);
-      const std::string& f = files[single ? 0 : k];
-      if (!single) {
-        in.close();
-        in.clear();
-        in.open(f, std::ios::binary);
-      }
-      if (!in || !in.seekg(std::streamoff(single ? slice * k : 0)) ||
-          !in.read(reinterpret_cast<char*>(scratch), std::streamsize(slice)))
-        throw Error(f + ": cannot read");
-      if (t.big_endian && sizeof(T) > 1)
-        for (size_t i = 0; i < slice / sizeof(T); ++i) {
-          unsigned char* p = reinterpret_cast<unsigned char*>(scratch + i);
-          std::reverse(p, p + sizeof(T));
-        }
+      const std::string& f = files[size_t(r.first + z)];
+      in.close();
+      in.clear();
+      in.open(f, std::ios::binary);
+      if (!in || !in.read(reinterpret_cast<char*>(scratch), std::streamsize(slice))) throw Error(f + ": cannot read");
+      if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
       return scratch;
     };
     convert_slices<T>(read_slice, r.dims, *opt.spacing, info, out.volume, opt.memory_limit, bool(opt.part));
-  };
-  switch (t.kind) {
-    case 'u':
-      if (t.bytes == 1)
-        run(uint8_t{});
-      else if (t.bytes == 2)
-        run(uint16_t{});
-      else
-        run(uint32_t{});
-      break;
-    case 'i':
-      if (t.bytes == 1)
-        run(int8_t{});
-      else if (t.bytes == 2)
-        run(int16_t{});
-      else
-        run(int32_t{});
-      break;
-    default:
-      if (t.bytes == 4)
-        run(float{});
-      else
-        run(double{});
-  }
+  });
   return out;
+}
+
+void read_voxel_plan(const VoxelPlan& plan, Loaded& l, const LoadOptions& opt) {
+  read_stored_slices(plan.file, plan.offset, parse_raw_type(plan.type), plan.first, plan.dims, plan.spacing, l.info,
+                     l.volume, opt);
 }
 
 }  // namespace mipcast

@@ -20,8 +20,23 @@ struct SliceRange {
 SliceRange choose_slices(const std::string& name, const std::array<int64_t, 3>& dims, size_t bytes,
                          const LoadInfo& info, const LoadOptions& opt);
 Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt);
-/// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format.
-Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt);
+/// Voxels a reader leaves to mipcast's own code: file slices first .. first + dims[2] - 1 of a volume stored
+/// slice after slice from byte `offset` of `file`, in raw type `type` (u8, i16le, f32be, ...).
+struct VoxelPlan {
+  std::string file;
+  uint64_t offset = 0;
+  std::string type;
+  int64_t first = 0;
+  std::array<int64_t, 3> dims{};    // file dims of the slices to read
+  std::array<double, 3> spacing{};  // mm, along the file axes
+};
+/// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format. With `plan`, the voxels of
+/// an uncompressed file whose values ITK gives as stored are not read: `plan` says where they are, and the
+/// Loaded has the description without the volume (read_voxel_plan reads it).
+Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt,
+                     VoxelPlan* plan = nullptr);
+/// Reads the voxels of `plan` into `l` (whose info the reader filled), on all cores, with large reads.
+void read_voxel_plan(const VoxelPlan& plan, Loaded& l, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
 /// What check_dicom_file saw of a DICOM file.
 struct DicomHeader {
