@@ -9,6 +9,7 @@
 #include <gdcmPixelFormat.h>
 #include <gdcmRescaler.h>
 #include <itkImageIOBase.h>
+#include <malloc.h>
 #include <unistd.h>
 #include <vnl/vnl_cross.h>
 #include <vnl/vnl_vector.h>
@@ -271,7 +272,9 @@ DicomFiles check_dicom_dir(const std::string& dir) {
 
 std::optional<Loaded> read_native_dicom_dir(const std::string& dir, const DicomFiles& headers, const LoadOptions& opt) {
   try {
-    return native_dicom_dir(dir, headers, opt);
+    auto out = native_dicom_dir(dir, headers, opt);
+    malloc_trim(0);  // the workers' buffers and scratch, before the volume is bricked
+    return out;
   } catch (const std::bad_alloc&) {
     throw Error(dir + ": out of memory while reading");
   }

@@ -63,16 +63,18 @@ void check_dims(const std::string& name, const std::array<int64_t, 3>& d, size_t
 
 void Volume::allocate(const std::string& name, size_t memory_limit) {
   check_dims(name, dims, sizeof(uint16_t), memory_limit);
-  // Reserved first, so that its pages can be asked for at once before they are first touched: one system call, not
-  // a page fault per page, which costs more on a virtual machine. (A kernel before Linux 5.14 refuses it, and the
-  // pages fault in as before.)
+  // Reserved first, so that its pages can be asked for before they are first touched: as huge pages where the
+  // system gives them, and all at once (one system call, not a page fault per page, which costs more on a virtual
+  // machine; a kernel before Linux 5.14 refuses it, and the pages fault in as before).
   raw = std::vector<uint16_t>();
   raw.reserve(voxel_count());
+  const uintptr_t begin = reinterpret_cast<uintptr_t>(raw.data()), end = begin + voxel_count() * sizeof(uint16_t);
+  const uintptr_t huge = uintptr_t(2) << 20, a = (begin + huge - 1) / huge * huge, b = end / huge * huge;
+  if (b > a) madvise(reinterpret_cast<void*>(a), b - a, MADV_HUGEPAGE);
 #ifdef MADV_POPULATE_WRITE
   const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
-  const uintptr_t a = reinterpret_cast<uintptr_t>(raw.data()) / page * page;
-  const uintptr_t b = (reinterpret_cast<uintptr_t>(raw.data() + voxel_count()) + page - 1) / page * page;
-  madvise(reinterpret_cast<void*>(a), b - a, MADV_POPULATE_WRITE);
+  madvise(reinterpret_cast<void*>(begin / page * page), (end + page - 1) / page * page - begin / page * page,
+          MADV_POPULATE_WRITE);
 #endif
   raw.resize(voxel_count());
 }
