@@ -23,8 +23,9 @@ struct LoadOptions {
   std::string raw_type;                            // raw files: u16be, i16le, f32le, ...
   std::optional<std::array<double, 3>> spacing;    // mm: required for raw, overrides the file's otherwise
   std::string series_uid;                          // a DICOM directory's series (default: the one with most slices)
-  /// Parse DICOM, NIfTI, NRRD and MetaImage files in a child process, so that a parser abort or memory fault on a
-  /// hostile file becomes an Error (the fuzzers switch it off to see the parsers' coverage).
+  /// Parse DICOM, NIfTI, NRRD and MetaImage files with their third-party parsers in a child process, so that a parser
+  /// abort or memory fault on a hostile file becomes an Error (the fuzzers switch it off to see the parsers'
+  /// coverage). What mipcast's own code reads (series of native DICOM slices, uncompressed voxels) is read here.
   bool isolate = true;
   size_t memory_limit = 0;  // most bytes of the loaded volume; 0: the machine's available memory
   /// Empty: the whole volume. Else only the chosen planes are read (phantom, raw, DICOM series, NIfTI and
