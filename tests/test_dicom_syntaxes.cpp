@@ -106,7 +106,8 @@ struct Series {
   double dz = 1.25;
   int bits_allocated = 16, bits_stored = 16;
   bool is_signed = true;
-  bool noisy = true;  // a quarter of the pixels random over the whole range (the codecs' worst case)
+  bool noisy = true;             // a quarter of the pixels random over the whole range (the codecs' worst case)
+  bool unused_bits_set = false;  // the bits above Bits Stored of some pixels set, as some scanners leave them
   double slope = 1, intercept = 0;
   std::string modality = "CT";
   std::string series_uid = "1.2.826.0.1.3680043.9.9999.100";
@@ -134,7 +135,9 @@ struct Series {
     std::string b;
     for (int y = 0; y < ny; ++y)
       for (int x = 0; x < nx; ++x) {
-        const int v = stored(x, y, k);
+        int v = stored(x, y, k);
+        if (unused_bits_set && bits_stored < bits_allocated && (x + y + k) % 3 == 0)
+          v = (v & ((1 << bits_stored) - 1)) | (0x5a5a << bits_stored);
         b += char(v & 0xff);
         if (bits_allocated == 16) b += char((v >> 8) & 0xff);
       }
@@ -729,6 +732,14 @@ TEST(DicomNative, SeriesLoadAsThroughGdcm) {
   frac.slope = 0.25, frac.intercept = -3.5;
   frac.noisy = false;
   frac.series_uid += ".3";
+  // 12 of 16 bits stored (rescaled, and not), some pixels with the unused bits set: GDCM clears them or extends
+  // the sign into them.
+  Series u12 = series[1].second;
+  u12.unused_bits_set = true;
+  Series s12 = u12;
+  s12.is_signed = true;
+  s12.intercept = 0;
+  s12.series_uid += ".5";
   Series oblique = s16;  // a tilt of the slice plane: the snapping warning, and rows and columns made orthogonal
   const double c = std::cos(0.2), sn = std::sin(0.2);
   oblique.row = {c, 0, sn};
@@ -736,7 +747,8 @@ TEST(DicomNative, SeriesLoadAsThroughGdcm) {
   oblique.series_uid += ".4";
   for (const auto& [name, s] :
        {std::pair{"int16 coronal", s16}, std::pair{"uint8 MR sagittal", u8}, std::pair{"MR rescaled", mr},
-        std::pair{"uint16 - 1024", u16}, std::pair{"fractional rescale", frac}, std::pair{"oblique", oblique}}) {
+        std::pair{"uint16 - 1024", u16}, std::pair{"fractional rescale", frac}, std::pair{"oblique", oblique},
+        std::pair{"uint12 - 1024", u12}, std::pair{"int12", s12}}) {
     write_series(work / name, s);
     expect_native_like_gdcm(work / name, name);
   }
@@ -790,15 +802,9 @@ TEST(DicomNative, SeriesLoadAsThroughGdcm) {
 TEST(DicomNative, OtherSeriesGoThroughGdcm) {
   const auto work = test::temp_dir("dicom_native_other");
   const auto series = sample_series();
-  Series u12 = series[1].second;  // 12 of 16 bits stored: GDCM's handling of the unused bits
-  write_series(work / "uint12", u12);
-  EXPECT_FALSE(read_natively(work / "uint12"));
-  expect_identical(load_through_gdcm(work / "uint12"), load_volume({(work / "uint12").string()}, {}), "12 bits");
   // Two slices at one position: the order of the stack is GDCM's.
   Series s16 = series[0].second;
   write_series(work / "dup", s16);
-  Series same = s16;
-  same.series_uid = s16.series_uid;
   fs::copy_file(work / "dup" / "s1.dcm", work / "dup" / "s1copy.dcm");
   EXPECT_FALSE(read_natively(work / "dup"));
   expect_identical(load_through_gdcm(work / "dup"), load_volume({(work / "dup").string()}, {}), "duplicate");

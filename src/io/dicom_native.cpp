@@ -22,6 +22,7 @@
 #include <filesystem>
 #include <map>
 #include <optional>
+#include <type_traits>
 
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
@@ -64,14 +65,15 @@ struct NativeSlice {
 
 // The pixel format, plane and rescale of a slice this reader reads exactly as GDCM and ITK do: a native little-endian
 // Part 10 file of a CT or MR image (whose Pixel Spacing, position and orientation GDCM takes as they are), one
-// grey sample of 8 or 16 bits with no unused bits, MONOCHROME2, one frame, no overlays or lookup tables, and an
-// orientation GDCM takes without change. Else none.
+// grey sample of 8 or 16 bits (stored in the low bits: GDCM clears the bits above them, or extends the sign into
+// them), MONOCHROME2, one frame, no overlays or lookup tables, and an orientation GDCM takes without change. Else
+// none.
 std::optional<NativeSlice> native_slice(const std::string& file, const DicomHeader& h) {
   if (!h.preamble || (h.syntax != "1.2.840.10008.1.2" && h.syntax != "1.2.840.10008.1.2.1")) return std::nullopt;
   if (h.sop_class != "1.2.840.10008.5.1.4.1.1.2" && h.sop_class != "1.2.840.10008.5.1.4.1.1.4") return std::nullopt;
   if (h.samples != 1 || h.photometric != "MONOCHROME2" || h.other_image_elements || !h.pixel_data) return std::nullopt;
   if (!h.frames.empty() && h.frames != "1") return std::nullopt;
-  if ((h.bits_allocated != 8 && h.bits_allocated != 16) || h.bits_stored != h.bits_allocated ||
+  if ((h.bits_allocated != 8 && h.bits_allocated != 16) || h.bits_stored < 2 || h.bits_stored > h.bits_allocated ||
       h.high_bit + 1 != h.bits_stored || h.pixel_representation > 1 || h.rows < 2 || h.cols < 2)
     return std::nullopt;
   if (h.pixel_bytes < h.rows * h.cols * (h.bits_allocated / 8)) return std::nullopt;
@@ -124,6 +126,29 @@ IOComponent component_type(const DicomHeader& h, const NativeSlice& s) {
     default:
       return IOComponent::UNKNOWNCOMPONENTTYPE;
   }
+}
+
+// The stored values of `count` pixels as GDCM gives them: the bits above Bits Stored cleared (unsigned) or the sign
+// extended into them (signed).
+template <class S>
+void clear_unused_bits(S* p, size_t count, int bits_stored, bool is_signed) {
+  constexpr int bits = int(sizeof(S) * 8);
+  if (bits_stored >= bits) return;
+  using U = std::make_unsigned_t<S>;
+  const U mask = U((1u << bits_stored) - 1), sign = U(1u << (bits_stored - 1));
+  for (size_t i = 0; i < count; ++i) {
+    U v = U(U(p[i]) & mask);
+    if (is_signed && (v & sign)) v = U(v | U(~mask));
+    p[i] = S(v);
+  }
+}
+
+void clear_unused_bits(char* p, size_t count, const DicomHeader& h) {
+  const int bs = int(h.bits_stored);
+  if (h.bits_allocated == 16)
+    clear_unused_bits(reinterpret_cast<uint16_t*>(p), count, bs, h.pixel_representation == 1);
+  else
+    clear_unused_bits(reinterpret_cast<uint8_t*>(p), count, bs, h.pixel_representation == 1);
 }
 
 void read_at(const std::string& file, uint64_t offset, char* dst, size_t bytes) {
@@ -184,8 +209,8 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
   size_t lossy = 0;
   for (const auto& [file, h] : files) {
     if (h->rows != h0.rows || h->cols != h0.cols || h->bits_allocated != h0.bits_allocated ||
-        h->pixel_representation != h0.pixel_representation || h->orientation != h0.orientation ||
-        h->pixel_spacing != h0.pixel_spacing)
+        h->bits_stored != h0.bits_stored || h->pixel_representation != h0.pixel_representation ||
+        h->orientation != h0.orientation || h->pixel_spacing != h0.pixel_spacing)
       return std::nullopt;
     slices.push_back(*native_slice(file, *h));
     const IOComponent c = component_type(*h, slices.back());
@@ -237,11 +262,13 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
       const NativeSlice& s = slices[stack.order[size_t(range.first + part_z)]];
       if (s.slope == 1 && s.intercept == 0 && sizeof(T) * per == stored) {  // no rescale: read as stored
         read_at(s.file, s.offset, reinterpret_cast<char*>(scratch), stored);
+        clear_unused_bits(reinterpret_cast<char*>(scratch), per, h0);
         return scratch;
       }
       thread_local std::vector<char> raw;
       raw.resize(stored);
       read_at(s.file, s.offset, raw.data(), stored);
+      clear_unused_bits(raw.data(), per, h0);
       gdcm::Rescaler rescale;
       rescale.SetIntercept(s.intercept);
       rescale.SetSlope(s.slope);
