@@ -193,6 +193,15 @@ RendererOptions with_bricking_progress(RendererOptions o, const std::string& lab
   return o;
 }
 
+namespace {
+
+/// The reader's warnings about the data (uneven slice gaps, gantry tilt...), one line each: kept under --quiet.
+void print_warnings(const InputOptions& in, const LoadInfo& info) {
+  for (const auto& w : info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+}
+
+}  // namespace
+
 /// Builds the renderer, which takes over the volume (bricking gives its memory back as it goes).
 std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) {
   auto e = std::make_unique<Renderer>(std::move(vol), with_bricking_progress(o, "bricking"));
@@ -256,8 +265,7 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
   // A raw file of 8-bit or little-endian 16-bit voxels is mapped and bricked straight from the file's pages.
   if (o.level != EngineLevel::Simple) {
     if (std::unique_ptr<MappedInput> m = map_input(in.inputs, lo)) {
-      for (const auto& w : m->info.warnings)
-        std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+      print_warnings(in, m->info);
       VolumeInfo whole;
       whole.dims = m->buffer.dims;
       whole.spacing = m->buffer.spacing;
@@ -309,8 +317,7 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
         }
         first = false;
         spinner.reset();
-        for (const auto& w : l.info.warnings)
-          std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+        print_warnings(in, l.info);
         dims = l.place.whole_dims;
         VolumeInfo whole = volume_info(l.volume);
         whole.dims = dims;
@@ -358,8 +365,7 @@ Loaded load(const InputOptions& in, const LoadOptions& opt) {
     const Spinner spinner("loading " + in.inputs.front());
     l = load_volume(in.inputs, opt);
   }
-  // Warnings are about the data (uneven slice gaps, gantry tilt...): kept under --quiet.
-  for (const auto& w : l.info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+  print_warnings(in, l.info);
   const auto& d = l.volume.dims;
   chatter() << "loaded " << (opt.part ? "a part of " : "") << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x"
             << d[2]
@@ -814,7 +820,7 @@ int cmd_brick(const InputOptions& in, const RenderOptions& r) {
     b = brick_input_to_file(in.inputs, in.to_load_options(), o.block, r.output, "source: " + in.inputs.front(),
                             [&](double f) { bar.update(f); });
   }
-  for (const auto& w : b.load.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
+  print_warnings(in, b.load);
   const auto& d = b.volume.dims;
   chatter() << "bricked " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", " << o.block
             << "^3 blocks, " << (b.streamed ? "layer by layer" : "loaded whole") << ") in " << std::fixed

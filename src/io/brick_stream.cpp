@@ -119,11 +119,7 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
         bmin.assign(nb, 0);
         bmax.assign(nb, 0);
       }
-      BrickSource src;
-      src.data = l.volume.raw.data();
-      src.type = l.volume.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
-      src.dims = l.volume.dims;
-      src.spacing = l.volume.spacing;
+      BrickSource src = source_of(l.volume);
       src.consume = &l.volume;
       src.place = l.place;
       const BrickedVolume bv = BrickedVolume::build(src, block, opt.memory_limit);

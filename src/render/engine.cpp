@@ -220,7 +220,8 @@ std::pair<uint16_t, uint16_t> copy_block(const T* src, const std::array<int64_t,
   return mm.get(mn, mx);
 }
 
-/// A volume's raw values as a source of bricks.
+}  // namespace
+
 BrickSource source_of(const Volume& v) {
   BrickSource s;
   s.data = v.raw.data();
@@ -230,7 +231,15 @@ BrickSource source_of(const Volume& v) {
   return s;
 }
 
-}  // namespace
+BrickSource source_of(const VolumeBuffer& buf) {
+  BrickSource s;
+  s.data = buf.data;
+  s.type = buf.type;
+  s.raw = false;
+  s.dims = buf.dims;
+  s.spacing = buf.spacing;
+  return s;
+}
 
 BrickedVolume BrickedVolume::build(const Volume& v, int B, const std::function<void(double)>& progress) {
   return build(source_of(v), B, 0, progress);
@@ -527,13 +536,7 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
     info_ = volume_info(*plain_);
     return;
   }
-  BrickSource src;
-  src.data = buf.data;
-  src.type = buf.type;
-  src.raw = false;
-  src.dims = buf.dims;
-  src.spacing = buf.spacing;
-  build(src);
+  build(source_of(buf));
   info_.dims = buf.dims;
   info_.spacing = buf.spacing;
   info_.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;

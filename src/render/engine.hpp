@@ -68,6 +68,11 @@ struct BrickSource {
   bool give_back = false;  // data's own pages may be given back while bricking (a read-only file mapping)
 };
 
+/// A volume's raw values as a source of bricks.
+BrickSource source_of(const Volume& v);
+/// A caller's buffer as a source of bricks (converted to raw values as it is bricked).
+BrickSource source_of(const VolumeBuffer& buf);
+
 /// The volume stored as contiguous blocks of (B+1)^3 voxels (one voxel of overlap), with each block's min and max.
 /// Inside a block z is the fastest axis, then y, then x (z lines are contiguous: see docs/performance.md).
 struct BrickedVolume {

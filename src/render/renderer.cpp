@@ -115,10 +115,7 @@ Renderer Renderer::from_parts(const std::function<bool(Volume& part, PartPlace& 
         PartPlace place;
         if (!next(part, place)) return false;
         if (part.raw.size() != part.voxel_count()) throw Error("part", "holds fewer voxels than its dims need");
-        p.src.data = part.raw.data();
-        p.src.type = part.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16;
-        p.src.dims = part.dims;
-        p.src.spacing = part.spacing;
+        p.src = source_of(part);
         p.src.place = place;
         // Only the part that ends at the whole's far corner (the last layer) gives its pages back as it is
         // bricked: the others' memory serves the next part, and fresh pages cost more than reused ones.
@@ -145,11 +142,7 @@ Renderer Renderer::from_parts(const std::function<bool(BufferPart& part)>& next,
         if (!next(part)) return false;
         const VolumeBuffer& buf = part.buffer;
         check_buffer(buf);
-        p.src.data = buf.data;
-        p.src.type = buf.type;
-        p.src.raw = false;
-        p.src.dims = buf.dims;
-        p.src.spacing = buf.spacing;
+        p.src = source_of(buf);
         p.src.place = part.place;
         p.src.give_back = part.file_mapping;
         p.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
