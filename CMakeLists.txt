@@ -72,16 +72,32 @@ add_library(mipcast_io SHARED
   src/io/dicom.cpp
   src/io/raw_reader.cpp
   src/io/dicom_native.cpp
-  src/io/itk_readers.cpp
+  src/io/itk_module.cpp
   src/io/movie.cpp
+  src/io/module.cpp
   src/io/brick_stream.cpp
 )
+# mipcast_io itself uses only ITK's light base libraries (component types, vnl); GDCM, the ITK IO modules and the
+# movie libraries are in its modules, loaded on first use (src/io/module.hpp), beside it in the build tree and when
+# installed.
 mipcast_use_itk(mipcast_io PRIVATE)
-target_include_directories(mipcast_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
 target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ${ITK_LIBRARIES} gdcmMSFF gdcmCommon PkgConfig::FFMPEG
-                                                         PkgConfig::WEBP GIF::GIF)
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ITKIOImageBase ITKCommon itkvnl ${CMAKE_DL_LIBS})
+target_link_options(mipcast_io PRIVATE -Wl,--no-undefined)
+target_compile_definitions(mipcast_io PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VERSION} SOVERSION 0)
+add_library(mipcast_itk MODULE src/io/itk_readers.cpp src/io/dicom_gdcm.cpp)
+mipcast_use_itk(mipcast_itk PRIVATE)
+target_include_directories(mipcast_itk SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
+target_include_directories(mipcast_itk PRIVATE ${CMAKE_SOURCE_DIR})
+target_link_libraries(mipcast_itk PRIVATE mipcast_io mipcast_core ${ITK_LIBRARIES} gdcmMSFF gdcmCommon)
+target_compile_definitions(mipcast_itk PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
+
+add_library(mipcast_movie MODULE src/io/movie_codecs.cpp)
+target_include_directories(mipcast_movie PRIVATE ${CMAKE_SOURCE_DIR})
+target_link_libraries(mipcast_movie PRIVATE mipcast_core PkgConfig::FFMPEG PkgConfig::WEBP GIF::GIF)
+target_compile_definitions(mipcast_movie PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
+
 add_library(mipcast::core ALIAS mipcast_core)
 add_library(mipcast::io ALIAS mipcast_io)
 
@@ -119,6 +135,7 @@ if(MPI_C_FOUND)
 endif()
 add_executable(mipcast src/cli/main.cpp)
 target_link_libraries(mipcast PRIVATE mipcast_cli)
+add_dependencies(mipcast mipcast_itk mipcast_movie)
 
 option(MIPCAST_BUILD_EXAMPLES "Build the examples of docs/api.md" ON)
 if(MIPCAST_BUILD_EXAMPLES)
@@ -131,6 +148,7 @@ install(TARGETS mipcast RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS mipcast_core mipcast_io EXPORT mipcastTargets
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
         INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS mipcast_movie mipcast_itk LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/mipcast DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 set(MIPCAST_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/mipcast)
 install(EXPORT mipcastTargets NAMESPACE mipcast:: DESTINATION ${MIPCAST_CMAKE_DIR})

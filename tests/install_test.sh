@@ -10,6 +10,17 @@ trap 'rm -rf "$work"' EXIT
 cmake --install "$build" --prefix "$work/prefix" >/dev/null
 test -x "$work/prefix/bin/mipcast"
 "$work/prefix/bin/mipcast" --version >/dev/null
+# The modules (ITK readers, movies) load from the prefix, beside the installed libmipcast_io.
+"$work/prefix/bin/mipcast" export phantom:24 -o "$work/v.nrrd" -q >/dev/null
+LD_DEBUG=files "$work/prefix/bin/mipcast" rotate "$work/v.nrrd" --size 32x32 --frames 2 -o "$work/v.gif" -q \
+  2>"$work/ld.txt" >/dev/null
+for module in itk movie; do
+  if ! grep -q "file=$work/prefix/[^ ]*/libmipcast_$module.so .*dynamically loaded" "$work/ld.txt"; then
+    echo "install test: libmipcast_$module.so not loaded from the prefix" >&2
+    exit 1
+  fi
+done
+test "$(head -c 3 "$work/v.gif")" = "GIF"
 cmake -S "$src/examples" -B "$work/consumer" -DCMAKE_PREFIX_PATH="$work/prefix" -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build "$work/consumer" -j2 >/dev/null
 # The consumer's binaries find the installed libraries through their RUNPATH, not the build tree.

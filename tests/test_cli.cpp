@@ -479,3 +479,29 @@ TEST_F(Cli, QuietLeavesStderrToErrors) {
   EXPECT_NE(bad.status, 0);
   EXPECT_EQ(error_lines(bad.err), 1) << bad.err;
 }
+
+// The libraries' modules (src/io/module.hpp) load on first use from beside libmipcast_io; when one is missing, the
+// command that needs it fails with one line naming it and leaves no output, and the others still work.
+TEST_F(Cli, MissingModuleIsOneLineError) {
+  const fs::path work = dir;
+  const fs::path build = fs::path(MIPCAST_EXE).parent_path();
+  for (const char* lib : {"libmipcast_core.so.0", "libmipcast_io.so.0"}) fs::copy_file(build / lib, work / lib);
+  const std::string env = "LD_LIBRARY_PATH=" + work.string() + " ";
+  RunResult r = run("render phantom:24 --size 32x32 -o " + (work / "ok.png").string(), work, env);
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(fs::exists(work / "ok.png"));
+  r = run("rotate phantom:24 --size 32x32 --frames 2 -o " + (work / "m.gif").string(), work, env);
+  EXPECT_NE(r.status, 0);
+  EXPECT_EQ(error_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find((work / "libmipcast_movie.so").string()), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(work / "m.gif"));
+  ASSERT_EQ(run("export phantom:24 -o " + (work / "v.nrrd").string(), work).status, 0);
+  r = run("render " + (work / "v.nrrd").string() + " --size 32x32 -o " + (work / "v.png").string(), work, env);
+  EXPECT_NE(r.status, 0);
+  EXPECT_EQ(error_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find((work / "libmipcast_itk.so").string()), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(work / "v.png"));
+  // With the modules beside the libraries, the same commands work.
+  ASSERT_EQ(run("render " + (work / "v.nrrd").string() + " --size 32x32 -o " + (work / "v.png").string(), work).status,
+            0);
+}

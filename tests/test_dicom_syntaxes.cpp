@@ -6,16 +6,19 @@
 #include <gdcmImageReader.h>
 #include <gdcmImageWriter.h>
 #include <gdcmReader.h>
+#include <gdcmRescaler.h>
 #include <gdcmSequenceOfItems.h>
 #include <gdcmWriter.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <numeric>
 
 #include "cli_util.hpp"
+#include "io/itk_types.hpp"
 #include "io/readers.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
@@ -821,4 +824,85 @@ TEST(DicomNative, RealSeriesLoadsAsThroughGdcm) {
   LoadOptions opt;
   opt.part = [](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{40, 87}; };
   expect_native_like_gdcm(lidc, "LIDC-IDRI-0001 part", opt);
+}
+
+// The native reader's rescale (src/io/dicom_native.cpp, without GDCM) against gdcm::Rescaler: the type for every
+// pixel format and rescale it takes, and the values over the whole stored range.
+TEST(DicomNative, RescaleAsGdcm) {
+  const double intercepts[] = {0, -1024, 1024, -32768, 32767, 65535, -1000, 0.5, -1000.5, 1e6, -1e6, 2147483647.0};
+  const double slopes[] = {1, 2, 3, -1, -2, 1000, 65536, 0.5, 1e-3, 2.5};
+  int compared = 0, integers = 0;
+  for (const uint64_t allocated : {8, 16})
+    for (uint64_t stored = 2; stored <= allocated; ++stored)
+      for (const bool is_signed : {false, true})
+        for (const double intercept : intercepts)
+          for (const double slope : slopes) {
+            const auto ours = rescaled_component(allocated, stored, is_signed, intercept, slope);
+            if (ours == itk::IOComponentEnum::UNKNOWNCOMPONENTTYPE) continue;
+            gdcm::Rescaler r;
+            r.SetIntercept(intercept);
+            r.SetSlope(slope);
+            r.SetPixelFormat(
+                gdcm::PixelFormat(1, uint16_t(allocated), uint16_t(stored), uint16_t(stored - 1), uint16_t(is_signed)));
+            const char* expected = "?";
+            switch (r.ComputeInterceptSlopePixelType()) {
+              case gdcm::PixelFormat::UINT8:
+                expected = "unsigned_char";
+                break;
+              case gdcm::PixelFormat::INT8:
+                expected = "char";
+                break;
+              case gdcm::PixelFormat::UINT16:
+                expected = "unsigned_short";
+                break;
+              case gdcm::PixelFormat::INT16:
+                expected = "short";
+                break;
+              case gdcm::PixelFormat::UINT32:
+                expected = "unsigned_int";
+                break;
+              case gdcm::PixelFormat::INT32:
+                expected = "int";
+                break;
+              case gdcm::PixelFormat::FLOAT32:
+                expected = "float";
+                break;
+              case gdcm::PixelFormat::FLOAT64:
+                expected = "double";
+                break;
+              default:
+                break;
+            }
+            const std::string what = std::to_string(allocated) + "/" + std::to_string(stored) +
+                                     (is_signed ? " signed" : " unsigned") + ", intercept " +
+                                     std::to_string(intercept) + ", slope " + std::to_string(slope);
+            ASSERT_EQ(itk::ImageIOBase::GetComponentTypeAsString(ours), expected) << what;
+            ++compared;
+            integers += ours != itk::IOComponentEnum::DOUBLE;
+            // Every stored value, rescaled by both.
+            const size_t count = size_t(1) << stored, bytes = count * allocated / 8;
+            std::vector<char> raw(bytes);
+            for (size_t i = 0; i < count; ++i) {
+              const int64_t v = is_signed ? int64_t(i) - int64_t(count / 2) : int64_t(i);
+              if (allocated == 16)
+                reinterpret_cast<int16_t*>(raw.data())[i] = int16_t(v);
+              else
+                raw[i] = char(int8_t(v));
+            }
+            with_component_type(ours, what, [&](auto tag) {
+              using T = decltype(tag);
+              // Unrescaled values GDCM copies as stored, whatever their type (the native reader leaves those to it).
+              if (slope == 1 && intercept == 0 && sizeof(T) * 8 != allocated) return;
+              std::vector<T> a(count), b(count);
+              rescale_stored(raw.data(), allocated, is_signed, count, intercept, slope, a.data());
+              r.Rescale(reinterpret_cast<char*>(b.data()), raw.data(), bytes);
+              ASSERT_EQ(0, std::memcmp(a.data(), b.data(), count * sizeof(T))) << what;
+            });
+          }
+  // The common CT and MR rescales are among those the native reader takes.
+  EXPECT_NE(rescaled_component(16, 12, false, -1024, 1), itk::IOComponentEnum::UNKNOWNCOMPONENTTYPE);
+  EXPECT_NE(rescaled_component(16, 16, true, 0, 1), itk::IOComponentEnum::UNKNOWNCOMPONENTTYPE);
+  EXPECT_NE(rescaled_component(16, 12, false, 0, 2.5), itk::IOComponentEnum::UNKNOWNCOMPONENTTYPE);
+  EXPECT_GT(integers, 500);
+  EXPECT_GT(compared, integers);
 }

@@ -5,9 +5,6 @@
 // this reader takes are those whose result it can give exactly (see native_slice), and for anything else it
 // returns nothing and the GDCM path reads the directory.
 #include <fcntl.h>
-#include <gdcmDirectionCosines.h>
-#include <gdcmPixelFormat.h>
-#include <gdcmRescaler.h>
 #include <itkImageIOBase.h>
 #include <malloc.h>
 #include <unistd.h>
@@ -55,6 +52,14 @@ std::optional<std::vector<double>> decimals(const std::string& s) {
   }
 }
 
+// Whether GDCM takes Image Orientation (Patient) as it is: both direction cosines of unit length and orthogonal
+// to each other, within 1e-3.
+bool orthonormal(const std::vector<double>& o) {
+  const double rr = o[0] * o[0] + o[1] * o[1] + o[2] * o[2], cc = o[3] * o[3] + o[4] * o[4] + o[5] * o[5];
+  const double rc = o[0] * o[3] + o[1] * o[4] + o[2] * o[5];
+  return std::fabs(rr - 1) < 1e-3 && std::fabs(cc - 1) < 1e-3 && std::fabs(rc) < 1e-3;
+}
+
 // One slice as this reader reads it, from its header.
 struct NativeSlice {
   std::string file;
@@ -83,7 +88,7 @@ std::optional<NativeSlice> native_slice(const std::string& file, const DicomHead
   const auto pos = decimals(h.position), ori = decimals(h.orientation), sp = decimals(h.pixel_spacing);
   if (!pos || pos->size() != 3 || !ori || ori->size() != 6 || !sp || sp->size() != 2) return std::nullopt;
   if (!((*sp)[0] > 0) || !((*sp)[1] > 0)) return std::nullopt;
-  if (!gdcm::DirectionCosines(ori->data()).IsValid()) return std::nullopt;  // GDCM would normalise it
+  if (!orthonormal(*ori)) return std::nullopt;  // GDCM would normalise it
   s.position = {(*pos)[0], (*pos)[1], (*pos)[2]};
   for (const auto& [text, value] : {std::pair{&h.intercept, &s.intercept}, std::pair{&h.slope, &s.slope}}) {
     if (text->empty()) continue;
@@ -95,37 +100,14 @@ std::optional<NativeSlice> native_slice(const std::string& file, const DicomHead
   return s;
 }
 
-gdcm::PixelFormat pixel_format(const DicomHeader& h) {
-  return gdcm::PixelFormat(1, uint16_t(h.bits_allocated), uint16_t(h.bits_stored), uint16_t(h.high_bit),
-                           uint16_t(h.pixel_representation));
-}
-
-// The type ITK's GDCM reader gives a slice: GDCM's best fit for the rescaled values.
+// The type ITK's GDCM reader gives a slice: GDCM's best fit for the rescaled values. Unrescaled values whose best
+// fit is narrower than the stored pixels (8 bits stored in 16) are left to GDCM, which copies them as they are.
 IOComponent component_type(const DicomHeader& h, const NativeSlice& s) {
-  gdcm::Rescaler r;
-  r.SetIntercept(s.intercept);
-  r.SetSlope(s.slope);
-  r.SetPixelFormat(pixel_format(h));
-  switch (r.ComputeInterceptSlopePixelType()) {
-    case gdcm::PixelFormat::INT8:
-      return IOComponent::CHAR;
-    case gdcm::PixelFormat::UINT8:
-      return IOComponent::UCHAR;
-    case gdcm::PixelFormat::INT16:
-      return IOComponent::SHORT;
-    case gdcm::PixelFormat::UINT16:
-      return IOComponent::USHORT;
-    case gdcm::PixelFormat::INT32:
-      return IOComponent::INT;
-    case gdcm::PixelFormat::UINT32:
-      return IOComponent::UINT;
-    case gdcm::PixelFormat::FLOAT32:
-      return IOComponent::FLOAT;
-    case gdcm::PixelFormat::FLOAT64:
-      return IOComponent::DOUBLE;
-    default:
-      return IOComponent::UNKNOWNCOMPONENTTYPE;
-  }
+  const IOComponent c =
+      rescaled_component(h.bits_allocated, h.bits_stored, h.pixel_representation == 1, s.intercept, s.slope);
+  if (s.slope == 1 && s.intercept == 0 && (c == IOComponent::UCHAR || c == IOComponent::CHAR) && h.bits_allocated != 8)
+    return IOComponent::UNKNOWNCOMPONENTTYPE;
+  return c;
 }
 
 // The stored values of `count` pixels as GDCM gives them: the bits above Bits Stored cleared (unsigned) or the sign
@@ -255,7 +237,6 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
   // The slices on all cores: each read at its offset into a buffer of the worker's, rescaled as GDCM rescales.
   const size_t per = size_t(nx) * size_t(ny), stored = per * (h0.bits_allocated / 8);
   const int threads = reader_threads(size_t(range.dims[2]));
-  const gdcm::PixelFormat pf = pixel_format(h0);
   with_component_type(ct, dir, [&](auto tag) {
     using T = decltype(tag);
     auto read_slice = [&](int64_t part_z, T* scratch) -> const T* {
@@ -269,11 +250,7 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
       raw.resize(stored);
       read_at(s.file, s.offset, raw.data(), stored);
       clear_unused_bits(raw.data(), per, h0);
-      gdcm::Rescaler rescale;
-      rescale.SetIntercept(s.intercept);
-      rescale.SetSlope(s.slope);
-      rescale.SetPixelFormat(pf);
-      rescale.Rescale(reinterpret_cast<char*>(scratch), raw.data(), stored);
+      rescale_stored(raw.data(), h0.bits_allocated, h0.pixel_representation == 1, per, s.intercept, s.slope, scratch);
       return scratch;
     };
     convert_slices<T>(read_slice, range.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads);
@@ -282,6 +259,58 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
 }
 
 }  // namespace
+
+IOComponent rescaled_component(uint64_t bits_allocated, uint64_t bits_stored, bool is_signed, double intercept,
+                               double slope) {
+  if ((bits_allocated != 8 && bits_allocated != 16) || bits_stored < 1 || bits_stored > bits_allocated)
+    return IOComponent::UNKNOWNCOMPONENTTYPE;
+  if (!std::isfinite(intercept) || !std::isfinite(slope) || std::fabs(intercept) > 2147483647.0 ||
+      std::fabs(slope) > 2147483647.0 || slope == 0)
+    return IOComponent::UNKNOWNCOMPONENTTYPE;
+  if (slope != std::trunc(slope) || intercept != std::trunc(intercept)) return IOComponent::DOUBLE;
+  const double top = double((uint64_t(1) << bits_stored) - 1);
+  const double stored_min = is_signed ? -std::ldexp(1.0, int(bits_stored) - 1) : 0;
+  const double stored_max = is_signed ? std::ldexp(1.0, int(bits_stored) - 1) - 1 : top;
+  const double a = slope * stored_min + intercept, b = slope * stored_max + intercept;
+  const double lo = std::min(a, b), hi = std::max(a, b);
+  if (lo >= 0) {
+    if (hi <= 255) return IOComponent::UCHAR;
+    if (hi <= 65535) return IOComponent::USHORT;
+    if (hi <= 4294967295.0) return IOComponent::UINT;
+  } else {
+    if (lo >= -128 && hi <= 127) return IOComponent::CHAR;
+    if (lo >= -32768 && hi <= 32767) return IOComponent::SHORT;
+    if (lo >= -2147483648.0 && hi <= 2147483647.0) return IOComponent::INT;
+  }
+  return IOComponent::UNKNOWNCOMPONENTTYPE;
+}
+
+template <class T>
+void rescale_stored(const char* stored, uint64_t bits_allocated, bool is_signed, size_t count, double intercept,
+                    double slope, T* out) {
+  const auto run = [&](auto tag) {
+    using S = decltype(tag);
+    const S* in = reinterpret_cast<const S*>(stored);
+    for (size_t i = 0; i < count; ++i) out[i] = T(slope * double(in[i]) + intercept);
+  };
+  if (bits_allocated == 16)
+    is_signed ? run(int16_t{}) : run(uint16_t{});
+  else
+    is_signed ? run(int8_t{}) : run(uint8_t{});
+}
+#define MIPCAST_RESCALE_STORED(T) \
+  template void rescale_stored<T>(const char*, uint64_t, bool, size_t, double, double, T*);
+MIPCAST_RESCALE_STORED(uint8_t)
+MIPCAST_RESCALE_STORED(int8_t)
+MIPCAST_RESCALE_STORED(uint16_t)
+MIPCAST_RESCALE_STORED(int16_t)
+MIPCAST_RESCALE_STORED(uint32_t)
+MIPCAST_RESCALE_STORED(int32_t)
+MIPCAST_RESCALE_STORED(uint64_t)
+MIPCAST_RESCALE_STORED(int64_t)
+MIPCAST_RESCALE_STORED(float)
+MIPCAST_RESCALE_STORED(double)
+#undef MIPCAST_RESCALE_STORED
 
 DicomFiles check_dicom_dir(const std::string& dir) {
   std::vector<std::string> files;

@@ -18,6 +18,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "itk_module.hpp"
 #include "mipcast/error.hpp"
 #include "readers.hpp"
 
@@ -242,6 +243,8 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
 
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
                     const std::function<Loaded(VoxelPlan&)>& read) {
+  // The readers run here read through the ITK module: it is loaded before the fork, not in the child.
+  itk_module(path);
   VoxelPlan plan;
   if (!opt.isolate) {
     Loaded l = read(plan);

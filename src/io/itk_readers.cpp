@@ -20,6 +20,7 @@
 #include <regex>
 #include <sstream>
 
+#include "itk_module.hpp"
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
@@ -232,7 +233,7 @@ std::string raw_type_name(IOComponent c, bool big_endian) {
 
 /// " (transfer syntax UID (name))", for errors of DICOM files; "" without a syntax.
 std::string in_syntax(const std::string& uid) {
-  return uid.empty() ? "" : " (transfer syntax " + syntax_label(uid) + ")";
+  return uid.empty() ? "" : " (transfer syntax " + gdcm_syntax_label(uid) + ")";
 }
 
 void quiet_itk() {
@@ -246,7 +247,7 @@ void quiet_itk() {
 
 }  // namespace
 
-Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt, VoxelPlan* plan) {
+Loaded itk_read_file(const std::string& path, const std::string& format, const LoadOptions& opt, VoxelPlan* plan) {
   quiet_itk();
   itk::ImageIOBase::Pointer io;
   const bool dicom = format.rfind("DICOM", 0) == 0;
@@ -378,7 +379,7 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
   return out;
 }
 
-Loaded read_dicom_dir(const std::string& dir, const DicomFiles& checked, const LoadOptions& opt) {
+Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, const LoadOptions& opt) {
   quiet_itk();
   Loaded out;
   LoadInfo& info = out.info;
@@ -429,7 +430,7 @@ Loaded read_dicom_dir(const std::string& dir, const DicomFiles& checked, const L
     refuse_series(uid);
     if (!unsupported.empty())
       info.warnings.push_back(std::to_string(unsupported.size()) + " files of other series left out: transfer syntax " +
-                              syntax_label(unsupported.front().second.syntax) + " is not supported");
+                              gdcm_syntax_label(unsupported.front().second.syntax) + " is not supported");
     info.series_uid = uid;
     const std::vector<std::string> files = names->GetFileNames(uid);
     // The series scan keeps every file it read, pixel data included: give that memory back to the system
@@ -464,7 +465,7 @@ Loaded read_dicom_dir(const std::string& dir, const DicomFiles& checked, const L
         throw Error(f + ": multi-frame file inside a series of several files is not supported");
       if (frames > 1) {
         // A single multi-frame file: ITK gives the volume, its functional groups the order of the frames.
-        Loaded one = read_itk_file(f, "DICOM-multiframe", opt);
+        Loaded one = itk_read_file(f, "DICOM-multiframe", opt, nullptr);
         one.info.series_uid = uid;
         one.info.series_count = info.series_count;
         one.info.warnings.insert(one.info.warnings.begin(), info.warnings.begin(), info.warnings.end());
@@ -546,3 +547,9 @@ Loaded read_dicom_dir(const std::string& dir, const DicomFiles& checked, const L
 }
 
 }  // namespace mipcast
+
+extern "C" const mipcast::ModuleHeader* mipcast_module_itk() {
+  static const mipcast::ItkModule module{
+      {MIPCAST_VERSION}, &mipcast::itk_read_file, &mipcast::gdcm_read_dicom_dir, &mipcast::gdcm_syntax_label};
+  return &module.header;
+}

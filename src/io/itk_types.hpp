@@ -40,4 +40,15 @@ void with_component_type(itk::IOComponentEnum c, const std::string& path, F&& f)
   }
 }
 
+/// The type GDCM rescales DICOM pixel data into (its best fit for the rescaled values) for one grey sample of
+/// `bits_allocated` (8 or 16) and `bits_stored` bits, signed or not, and Rescale Intercept and Slope; none
+/// (UNKNOWNCOMPONENTTYPE) where mipcast leaves the series to GDCM (src/io/dicom_native.cpp).
+itk::IOComponentEnum rescaled_component(uint64_t bits_allocated, uint64_t bits_stored, bool is_signed, double intercept,
+                                        double slope);
+/// `count` stored values (bits above Bits Stored already cleared or sign-extended) rescaled as GDCM rescales them
+/// into T: T(slope * value + intercept).
+template <class T>
+void rescale_stored(const char* stored, uint64_t bits_allocated, bool is_signed, size_t count, double intercept,
+                    double slope, T* out);
+
 }  // namespace mipcast
