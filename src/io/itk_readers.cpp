@@ -12,10 +12,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <mutex>
 #include <numeric>
 #include <regex>
 #include <sstream>
@@ -25,6 +27,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
+#include "src/util/std_threads.hpp"
 #include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
@@ -438,32 +441,73 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
     names = nullptr;
     malloc_trim(0);
 
-    // Header of every slice: position, orientation, size, lossy compression.
+    // Header of every slice: position, orientation, size, lossy compression. The headers are read on all cores, each
+    // worker with an image IO of its own; then they are taken in order, so that the error is that of a serial loop.
+    struct SliceHeader {
+      std::exception_ptr error;
+      std::string syntax;
+      int64_t fx = 0, fy = 0, frames = 1;
+      bool colour = false, lossy = false;
+      double sx = 0, sy = 0;
+      IOComponent ct = IOComponent::UNKNOWNCOMPONENTTYPE;
+      std::array<double, 3> row{}, col{}, origin{};
+    };
+    std::vector<SliceHeader> slice_headers(files.size());
+    const int header_threads = reader_threads(files.size());
+    std::vector<itk::GDCMImageIO::Pointer> ios;
+    for (int t = 0; t < header_threads; ++t) ios.push_back(itk::GDCMImageIO::New());
+    for_each_index(files.size(), header_threads, [&](size_t i, int w) {
+      SliceHeader& sh = slice_headers[i];
+      const std::string& f = files[i];
+      try {
+        const auto h = headers.find(fs::path(f).lexically_normal().string());
+        sh.syntax = h != headers.end() ? h->second.syntax : check_dicom_file(f).syntax;
+        if (!transfer_syntax_supported(sh.syntax)) return;  // refused in order below
+        itk::GDCMImageIO* hio = ios[size_t(w)];
+        hio->SetFileName(f);
+        try {
+          hio->ReadImageInformation();
+        } catch (const itk::ExceptionObject& e) {
+          throw Error(f + ": cannot read DICOM header: " + one_line(e));
+        }
+        sh.colour = hio->GetNumberOfComponents() != 1;
+        if (sh.colour) return;
+        sh.fx = int64_t(hio->GetDimensions(0));
+        sh.fy = int64_t(hio->GetDimensions(1));
+        sh.frames = hio->GetNumberOfDimensions() > 2 ? int64_t(hio->GetDimensions(2)) : 1;
+        if (sh.frames > 1) return;
+        sh.sx = hio->GetSpacing(0);
+        sh.sy = hio->GetSpacing(1);
+        sh.ct = hio->GetComponentType();
+        const auto r = hio->GetDirection(0), c = hio->GetDirection(1);
+        sh.row = {r[0], r[1], r[2]};
+        sh.col = {c[0], c[1], c[2]};
+        sh.origin = {hio->GetOrigin(0), hio->GetOrigin(1), hio->GetOrigin(2)};
+        std::string flag;
+        itk::ExposeMetaData<std::string>(hio->GetMetaDataDictionary(), "0028|2110", flag);
+        sh.lossy = lossy_pixel_data(f, sh.syntax, flag);
+      } catch (...) {
+        sh.error = std::current_exception();
+      }
+    });
+    auto io = ios.front();
     std::vector<std::string> slice_files, slice_syntaxes;
     std::vector<std::array<double, 3>> positions;
-    auto io = itk::GDCMImageIO::New();
     std::array<double, 3> row{}, col{};
     int64_t nx = 0, ny = 0;
     double sx = 0, sy = 0;
     IOComponent ct = IOComponent::UNKNOWNCOMPONENTTYPE;
     size_t lossy = 0;
     std::string lossy_syntax;
-    for (const auto& f : files) {
-      const auto h = headers.find(fs::path(f).lexically_normal().string());
-      const std::string syntax = h != headers.end() ? h->second.syntax : check_dicom_file(f).syntax;
-      if (!transfer_syntax_supported(syntax)) refuse_transfer_syntax(f, syntax);
-      io->SetFileName(f);
-      try {
-        io->ReadImageInformation();
-      } catch (const itk::ExceptionObject& e) {
-        throw Error(f + ": cannot read DICOM header: " + one_line(e));
-      }
-      if (io->GetNumberOfComponents() != 1) throw Error(f + ": colour DICOM is not supported");
-      const int64_t fx = int64_t(io->GetDimensions(0)), fy = int64_t(io->GetDimensions(1));
-      const int64_t frames = io->GetNumberOfDimensions() > 2 ? int64_t(io->GetDimensions(2)) : 1;
-      if (frames > 1 && files.size() > 1)
+    for (size_t i = 0; i < files.size(); ++i) {
+      const std::string& f = files[i];
+      const SliceHeader& sh = slice_headers[i];
+      if (sh.error) std::rethrow_exception(sh.error);
+      if (!transfer_syntax_supported(sh.syntax)) refuse_transfer_syntax(f, sh.syntax);
+      if (sh.colour) throw Error(f + ": colour DICOM is not supported");
+      if (sh.frames > 1 && files.size() > 1)
         throw Error(f + ": multi-frame file inside a series of several files is not supported");
-      if (frames > 1) {
+      if (sh.frames > 1) {
         // A single multi-frame file: ITK gives the volume, its functional groups the order of the frames.
         Loaded one = itk_read_file(f, "DICOM-multiframe", opt, nullptr);
         one.info.series_uid = uid;
@@ -472,26 +516,23 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
         return one;
       }
       if (slice_files.empty()) {
-        nx = fx;
-        ny = fy;
-        sx = io->GetSpacing(0);
-        sy = io->GetSpacing(1);
-        ct = io->GetComponentType();
-        const auto r = io->GetDirection(0), c = io->GetDirection(1);
-        row = {r[0], r[1], r[2]};
-        col = {c[0], c[1], c[2]};
-      } else if (fx != nx || fy != ny) {
-        throw Error(f + ": slice size " + std::to_string(fx) + "x" + std::to_string(fy) + " differs from " +
+        nx = sh.fx;
+        ny = sh.fy;
+        sx = sh.sx;
+        sy = sh.sy;
+        ct = sh.ct;
+        row = sh.row;
+        col = sh.col;
+      } else if (sh.fx != nx || sh.fy != ny) {
+        throw Error(f + ": slice size " + std::to_string(sh.fx) + "x" + std::to_string(sh.fy) + " differs from " +
                     std::to_string(nx) + "x" + std::to_string(ny));
-      } else if (io->GetComponentType() != ct) {
+      } else if (sh.ct != ct) {
         throw Error(f + ": pixel type differs from the other slices of the series");
       }
-      std::string flag;
-      itk::ExposeMetaData<std::string>(io->GetMetaDataDictionary(), "0028|2110", flag);
-      if (lossy_pixel_data(f, syntax, flag) && lossy++ == 0) lossy_syntax = syntax;
+      if (sh.lossy && lossy++ == 0) lossy_syntax = sh.syntax;
       slice_files.push_back(f);
-      slice_syntaxes.push_back(syntax);
-      positions.push_back({io->GetOrigin(0), io->GetOrigin(1), io->GetOrigin(2)});
+      slice_syntaxes.push_back(sh.syntax);
+      positions.push_back(sh.origin);
     }
     const int64_t nz = int64_t(slice_files.size());
     if (nz < 2) throw Error(dir + ": series " + uid + " has only one slice; a volume needs at least 2");
@@ -515,24 +556,43 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
     const SliceRange r = choose_slices(dir, dims, 4, info, opt);
     out.place = r.place;
     // Slice by slice into the volume, the part's slices only: the series in its stored type (often 32-bit after
-    // rescaling) is never held whole.
+    // rescaling) is never held whole. The slices are decoded on all cores, each by an image IO of its own.
+    const int threads = reader_threads(size_t(r.dims[2]));
+    std::vector<itk::GDCMImageIO::Pointer> idle = ios;
+    for (int t = header_threads; t < threads; ++t) idle.push_back(itk::GDCMImageIO::New());
+    std::mutex idle_mutex;
     with_component_type(ct, dir, [&](auto tag) {
       using T = decltype(tag);
       auto read_slice = [&](int64_t part_z, T* scratch) -> const T* {
         const size_t k = stack.order[size_t(r.first + part_z)];
         const std::string& file = slice_files[k];
-        io->SetFileName(file);
-        try {
-          io->ReadImageInformation();
-          if (io->GetComponentType() != ct)
-            throw Error(file + ": pixel type differs from the other slices of the series");
-          read_whole(io, scratch);
-        } catch (const itk::ExceptionObject& e) {
-          throw Error(file + ": cannot read DICOM pixel data" + in_syntax(slice_syntaxes[k]) + ": " + one_line(e));
+        itk::GDCMImageIO::Pointer sio;
+        {
+          const std::lock_guard lock(idle_mutex);
+          sio = idle.back();
+          idle.pop_back();
         }
+        const auto give_back = [&] {
+          const std::lock_guard lock(idle_mutex);
+          idle.push_back(sio);
+        };
+        try {
+          sio->SetFileName(file);
+          sio->ReadImageInformation();
+          if (sio->GetComponentType() != ct)
+            throw Error(file + ": pixel type differs from the other slices of the series");
+          read_whole(sio, scratch);
+        } catch (const itk::ExceptionObject& e) {
+          give_back();
+          throw Error(file + ": cannot read DICOM pixel data" + in_syntax(slice_syntaxes[k]) + ": " + one_line(e));
+        } catch (...) {
+          give_back();
+          throw;
+        }
+        give_back();
         return scratch;
       };
-      convert_slices<T>(read_slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part));
+      convert_slices<T>(read_slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads);
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));
