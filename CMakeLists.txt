@@ -20,6 +20,7 @@ find_package(ITK 5 REQUIRED COMPONENTS ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta 
 find_package(TBB REQUIRED)
 find_package(hwy REQUIRED)
 find_package(PNG REQUIRED)
+find_package(ZLIB REQUIRED)  # gzip NIfTI voxels, decompressed in one stream
 find_package(GDCM REQUIRED)  # ITK's DICOM IO is built on it; used directly for warnings, syntaxes and frames
 # Targets that include ITK headers call this (clang needs cmake/clang-itk/itk_clang_prelude.h).
 function(mipcast_use_itk target scope)
@@ -82,7 +83,7 @@ add_library(mipcast_io SHARED
 # installed.
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ITKIOImageBase ITKCommon itkvnl ${CMAKE_DL_LIBS})
+target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ITKIOImageBase ITKCommon itkvnl ZLIB::ZLIB ${CMAKE_DL_LIBS})
 target_link_options(mipcast_io PRIVATE -Wl,--no-undefined)
 target_compile_definitions(mipcast_io PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VERSION} SOVERSION 0)
@@ -90,7 +91,7 @@ add_library(mipcast_itk MODULE src/io/itk_readers.cpp src/io/dicom_gdcm.cpp)
 mipcast_use_itk(mipcast_itk PRIVATE)
 target_include_directories(mipcast_itk SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
 target_include_directories(mipcast_itk PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_itk PRIVATE mipcast_io mipcast_core ${ITK_LIBRARIES} gdcmMSFF gdcmCommon)
+target_link_libraries(mipcast_itk PRIVATE mipcast_io mipcast_core ${ITK_LIBRARIES} gdcmMSFF gdcmCommon ZLIB::ZLIB)
 target_compile_definitions(mipcast_itk PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 
 add_library(mipcast_movie MODULE src/io/movie_codecs.cpp)

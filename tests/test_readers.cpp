@@ -597,3 +597,58 @@ TEST(Readers, PlainVoxelsReadByMipcastAsByItk) {
   }
   fs::remove_all(dir);
 }
+
+// A whole gzip NIfTI of plain voxels: the parent decompresses it in one stream into place, with the volume, geometry
+// and warnings ITK gives; a short or corrupt stream is an error naming the file.
+TEST(Readers, GzipNiftiStreamedAsByItk) {
+  const auto dir = test::temp_dir("gzip_nifti");
+  write_itk(make_itk(7, 5, 6, {0.5, 0.75, 2.0}), (dir / "a.nii.gz").string(), true);
+  write_itk(test::make_float_itk(7, 5, 6, [](int x, int y, int z) { return 0.25f * float(x * y - z); }),
+            (dir / "f.nii.gz").string(), true);
+  for (const std::string f : {"a.nii.gz", "f.nii.gz"}) {
+    SCOPED_TRACE(f);
+    const std::string path = (dir / f).string();
+    VoxelPlan plan;
+    Loaded planned = read_itk_file(path, "NIfTI", {}, &plan);
+    ASSERT_TRUE(plan.gzip) << "ITK read the voxels";
+    read_voxel_plan(plan, planned, {});
+    const Loaded itk = read_itk_file(path, "NIfTI", {});
+    const Loaded loaded = load1(path);
+    for (const Loaded* l : std::initializer_list<const Loaded*>{&planned, &loaded}) {
+      EXPECT_EQ(l->volume.raw, itk.volume.raw);
+      EXPECT_EQ(l->volume.dims, itk.volume.dims);
+      EXPECT_EQ(l->volume.spacing, itk.volume.spacing);
+      EXPECT_EQ(l->volume.type, itk.volume.type);
+      EXPECT_EQ(l->volume.map.slope, itk.volume.map.slope);
+      EXPECT_EQ(l->volume.map.intercept, itk.volume.map.intercept);
+      EXPECT_EQ(l->info.warnings, itk.info.warnings);
+      EXPECT_EQ(l->info.stored_type, itk.info.stored_type);
+      EXPECT_EQ(l->info.direction, itk.info.direction);
+    }
+  }
+  // A part is read through ITK.
+  LoadOptions part;
+  part.part = [](const std::array<int64_t, 3>&, int) { return std::array<int64_t, 2>{1, 3}; };
+  VoxelPlan plan;
+  read_itk_file((dir / "a.nii.gz").string(), "NIfTI", part, &plan);
+  EXPECT_TRUE(plan.file.empty());
+  // Cut within the voxels, and one byte of the stored CRC changed (a volume larger than ITK's header read).
+  write_itk(make_itk(64, 64, 64, {1, 1, 1}), (dir / "big.nii.gz").string(), true);
+  const std::string bytes = test::slurp(dir / "big.nii.gz");
+  std::ofstream(dir / "cut.nii.gz", std::ios::binary) << bytes.substr(0, bytes.size() - 60);
+  std::string crc = bytes;
+  crc[crc.size() - 6] = char(crc[crc.size() - 6] ^ 1);
+  std::ofstream(dir / "crc.nii.gz", std::ios::binary) << crc;
+  for (const auto& [f, needle] : {std::pair<std::string, std::string>{"cut.nii.gz", "cut short"},
+                                  std::pair<std::string, std::string>{"crc.nii.gz", "corrupt gzip data"}}) {
+    const std::string path = (dir / f).string();
+    try {
+      load1(path);
+      ADD_FAILURE() << f << " loaded";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(path + ": "), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  }
+  fs::remove_all(dir);
+}

@@ -106,6 +106,7 @@ std::string encode(const VoxelPlan& p) {
   o.pod(p.first);
   o.pod(p.dims);
   o.pod(p.spacing);
+  o.pod(p.gzip);
   return o.s;
 }
 
@@ -116,6 +117,7 @@ void decode(In& in, VoxelPlan& p) {
   in.pod(p.first);
   in.pod(p.dims);
   in.pod(p.spacing);
+  in.pod(p.gzip);
   if (p.file.empty()) throw Error("reader child: inconsistent message");
 }
 

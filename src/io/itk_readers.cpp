@@ -8,6 +8,7 @@
 #include <itkNrrdImageIO.h>
 #include <itkObject.h>
 #include <malloc.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
@@ -112,6 +113,7 @@ struct DataExtent {
   bool plain = false;
   IOComponent nifti_type = IOComponent::UNKNOWNCOMPONENTTYPE;
   bool big_endian = false;
+  bool gzip = false;  // a .nii.gz: `offset` is in the decompressed stream, whose length only reading it tells
 };
 
 DataExtent data_extent(const std::string& path, const std::string& format) {
@@ -119,9 +121,18 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
   if (!f) return {};
   const auto beside = [&](const std::string& name) { return (fs::path(path).parent_path() / name).string(); };
   if (format == "NIfTI") {
-    if (path.size() < 4 || path.compare(path.size() - 4, 4, ".nii") != 0) return {};
+    const bool gz = path.size() >= 7 && path.compare(path.size() - 7, 7, ".nii.gz") == 0;
+    if (!gz && (path.size() < 4 || path.compare(path.size() - 4, 4, ".nii") != 0)) return {};
     char h[176] = {};
-    f.read(h, sizeof h);
+    if (gz) {
+      gzFile z = gzopen(path.c_str(), "rb");
+      if (!z) return {};
+      const int n = gzread(z, h, sizeof h);
+      gzclose(z);
+      if (n != int(sizeof h)) return {};
+    } else {
+      f.read(h, sizeof h);
+    }
     int32_t n;
     std::memcpy(&n, h, 4);
     const bool swap = n != 348 && n != 540;
@@ -150,8 +161,10 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
       if (const auto t = types.find(datatype); t != types.end()) d.nifti_type = t->second;
       d.plain = vox >= 352 && vox == std::floor(vox) && (slope == 0 || slope == 1) && inter == 0;
       d.big_endian = swap;  // mipcast runs on little-endian machines
+      d.gzip = gz;
       return d;
     }
+    if (gz) return {};
     if (n == 540) {
       uint64_t vox;
       std::memcpy(&vox, h + 168, 8);
@@ -334,7 +347,15 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
     if (!region.IsInside(want)) throw Error(path + ": cannot read " + format + ": unexpected region to read");
     const std::array<int64_t, 3> read_dims{dims[0], dims[1], int64_t(region.GetSize(2))};
     if (read_dims != r.dims) check_dims(path, read_dims, bytes, opt.memory_limit);
-    if (const DataExtent d = data_extent(path, format); !d.file.empty()) {
+    if (const DataExtent d = data_extent(path, format); !d.file.empty() && d.gzip) {
+      // A whole gzip NIfTI of plain voxels is decompressed by the parent in one stream, into place slice by slice
+      // (the stream's length and checksum checked as it goes); anything else through ITK below.
+      const std::string type = raw_type_name(ct, d.big_endian);
+      if (plan && d.plain && d.nifti_type == ct && !type.empty() && !opt.part) {
+        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing, true};
+        return out;
+      }
+    } else if (!d.file.empty()) {
       std::error_code ec;
       const uint64_t have = fs::file_size(d.file, ec),
                      slice = uint64_t(dims[0] * dims[1]) * (d.voxel_bytes ? d.voxel_bytes : bytes);

@@ -29,6 +29,7 @@ struct VoxelPlan {
   int64_t first = 0;
   std::array<int64_t, 3> dims{};    // file dims of the slices to read
   std::array<double, 3> spacing{};  // mm, along the file axes
+  bool gzip = false;                // `offset` is in the gzip-decompressed stream of `file`
 };
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format. With `plan`, the voxels of
 /// an uncompressed file whose values ITK gives as stored are not read: `plan` says where they are, and the
