@@ -1,6 +1,7 @@
 // Loading part of a volume (LoadOptions::part): every reader gives the crop of its whole load.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "mipcast/error.hpp"
@@ -235,4 +236,50 @@ TEST(LoadPart, MemoryLimitAppliesToThePart) {
   const std::string nrrd = (dir / "v.nrrd").string();
   test::write_itk(img, nrrd, false);
   EXPECT_NE(part_error({nrrd}, o, [](auto&&, int) { return Range{10, 13}; }).find("memory limit"), std::string::npos);
+}
+
+// LoadOptions::progress: every reader reports the fraction of slices read, rising to 1, in the process itself and
+// from the reader child (compressed MetaImage and NRRD), whole and in parts.
+TEST(LoadProgress, EveryReaderReportsUpToOne) {
+  const auto dir = test::temp_dir("load_progress");
+  auto img = make_itk(6, 5, 7, {0.5, 0.75, 2.0});
+  std::vector<std::pair<std::vector<std::string>, LoadOptions>> inputs;
+  for (int i = 0; i < 6; ++i) {
+    const std::string files[] = {"a.mha", "b.mha", "d.nrrd", "e.nhdr", "f.nii", "g.nii.gz"};
+    const std::string path = (dir / files[i]).string();
+    test::write_itk(img, path, i == 1 || i == 3 || i == 5);
+    inputs.push_back({{path}, {}});
+  }
+  fs::create_directories(dir / "dicom");
+  test::write_dicom_series(dir / "dicom", 7, 2.5, "1.2.826.0.1.3680043.9.9999.31");
+  inputs.push_back({{(dir / "dicom").string()}, {}});
+  {
+    std::string all;
+    for (int z = 0; z < 7; ++z)
+      for (int y = 0; y < 3; ++y)
+        for (int x = 0; x < 4; ++x) {
+          const int16_t v = pattern(x, y, z);
+          all.append(reinterpret_cast<const char*>(&v), 2);
+        }
+    std::ofstream(dir / "v.raw", std::ios::binary) << all;
+    LoadOptions o;
+    o.raw_dims = std::array<int64_t, 3>{4, 3, 7};
+    o.raw_type = "i16le";
+    o.spacing = std::array<double, 3>{1, 1, 2};
+    inputs.push_back({{(dir / "v.raw").string()}, o});
+  }
+  for (auto [files, opt] : inputs) {
+    for (const bool part : {false, true}) {
+      SCOPED_TRACE(files.front() + (part ? " part" : ""));
+      if (part) opt.part = [](const std::array<int64_t, 3>&, int) { return Range{2, 4}; };
+      std::vector<double> seen;
+      opt.progress = [&](double f) { seen.push_back(f); };
+      load_volume(files, opt);
+      ASSERT_FALSE(seen.empty());
+      EXPECT_TRUE(std::is_sorted(seen.begin(), seen.end()));
+      EXPECT_GT(seen.front(), 0);
+      EXPECT_EQ(seen.back(), 1);
+    }
+  }
+  fs::remove_all(dir);
 }

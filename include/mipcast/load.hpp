@@ -33,6 +33,10 @@ struct LoadOptions {
   /// the values the whole load gives there. That needs integer data that fits 16 bits (a mapping from the data's
   /// range would differ between parts); a part of a signed type is always int16.
   PartChooser part;
+  /// Called with the fraction (0..1) of the volume's slices read so far, as the voxels are read, one call at a time
+  /// (from the loading thread or one of the reader's threads; for an isolated reader from the loading thread, as
+  /// the child reports). Empty: no reports.
+  std::function<void(double)> progress;
 };
 
 struct Loaded {

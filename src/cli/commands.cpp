@@ -362,8 +362,18 @@ Loaded load(const InputOptions& in, const LoadOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
   Loaded l;
   {
-    const Spinner spinner("loading " + in.inputs.front());
-    l = load_volume(in.inputs, opt);
+    // Elapsed time until the reader reports its first slices (headers, a series scan), then a bar of them.
+    const std::string label = "loading " + in.inputs.front();
+    auto spinner = std::make_unique<Spinner>(label);
+    ProgressBar bar(label);
+    LoadOptions with_bar = opt;
+    with_bar.progress = [&](double f) {
+      spinner.reset();
+      bar.update(f);
+    };
+    l = load_volume(in.inputs, with_bar);
+    spinner.reset();
+    bar.done();
   }
   print_warnings(in, l.info);
   const auto& d = l.volume.dims;

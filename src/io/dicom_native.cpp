@@ -21,6 +21,7 @@
 #include <optional>
 #include <type_traits>
 
+#include "isolate.hpp"
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
 #include "readers.hpp"
@@ -253,7 +254,8 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
       rescale_stored(raw.data(), h0.bits_allocated, h0.pixel_representation == 1, per, s.intercept, s.slope, scratch);
       return scratch;
     };
-    convert_slices<T>(read_slice, range.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads);
+    convert_slices<T>(read_slice, range.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads,
+                      reader_progress(opt));
   });
   return out;
 }

@@ -15,6 +15,8 @@
 #include <cstring>
 #include <exception>
 #include <filesystem>
+#include <functional>
+#include <new>
 #include <type_traits>
 #include <vector>
 
@@ -155,14 +157,24 @@ bool write_all(int fd, const char* p, size_t size) {
 }
 
 // All `size` bytes from fd; false on EOF, error, or when nothing arrives for `idle_ms`.
-bool read_all(int fd, char* p, size_t size, int idle_ms, bool& timed_out) {
+// Reads all of p[0 .. size-1]; false (timed_out set) when nothing comes for idle_ms. `tick`, when given, is called
+// about every 100 ms while waiting.
+bool read_all(int fd, char* p, size_t size, int idle_ms, bool& timed_out, const std::function<void()>& tick = {}) {
   size_t done = 0;
+  int waited = 0;
   while (done < size) {
     pollfd pfd{fd, POLLIN, 0};
-    const int r = ::poll(&pfd, 1, idle_ms);
+    const int slice = tick ? std::min(100, idle_ms - waited) : idle_ms;
+    const int r = ::poll(&pfd, 1, std::max(slice, 0));
     if (r < 0 && errno == EINTR) continue;
+    if (r == 0 && tick && waited + slice < idle_ms) {
+      waited += slice;
+      tick();
+      continue;
+    }
     if (r == 0) timed_out = true;
     if (r <= 0) return false;
+    waited = 0;
     const ssize_t n = ::read(fd, p + done, size - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) return false;
@@ -243,6 +255,19 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
   return run_isolated(path, what, opt, [&](VoxelPlan&) { return read(); });
 }
 
+namespace {
+// In a reader child only (a process of its own, which exits once the reader is done): the shared word its reports go
+// to, in millionths.
+std::atomic<uint32_t>* child_progress = nullptr;
+}  // namespace
+
+const std::function<void(double)>& reader_progress(const LoadOptions& opt) {
+  static const std::function<void(double)> to_parent = [](double f) {
+    if (child_progress) child_progress->store(uint32_t(std::clamp(f, 0.0, 1.0) * 1e6), std::memory_order_relaxed);
+  };
+  return child_progress ? to_parent : opt.progress;
+}
+
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
                     const std::function<Loaded(VoxelPlan&)>& read) {
   // The readers run here read through the ITK module: it is loaded before the fork, not in the child.
@@ -256,6 +281,17 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
   int fds[2];
   if (::pipe(fds) != 0) throw Error(path + ": cannot start the reader: " + std::strerror(errno));
   const int shared = ::memfd_create("mipcast-volume", MFD_CLOEXEC);  // -1: the voxels come through the pipe
+  // The child's reports of its progress, read here while waiting.
+  void* word = opt.progress ? ::mmap(nullptr, sizeof(std::atomic<uint32_t>), PROT_READ | PROT_WRITE,
+                                     MAP_SHARED | MAP_ANONYMOUS, -1, 0)
+                            : MAP_FAILED;
+  auto* progress = word == MAP_FAILED ? nullptr : new (word) std::atomic<uint32_t>(0);
+  struct Unmap {
+    void* p;
+    ~Unmap() {
+      if (p != MAP_FAILED) ::munmap(p, sizeof(std::atomic<uint32_t>));
+    }
+  } unmap_word{word};
   const pid_t pid = ::fork();
   if (pid < 0) {
     ::close(fds[0]);
@@ -264,6 +300,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
     throw Error(path + ": cannot start the reader: " + std::strerror(errno));
   }
   if (pid == 0) {  // child
+    child_progress = progress;
     ::close(fds[0]);
     ::signal(SIGPIPE, SIG_IGN);
     // What a parser prints on its way down (an assertion message) is not for the user: the parent reports.
@@ -296,7 +333,13 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
   char head[9];
   std::string body;
   Loaded l;
-  bool complete = read_all(fds[0], head, sizeof head, idle_ms, timed_out);
+  uint32_t reported = 0;
+  const auto tick = [&] {
+    const uint32_t now = progress ? progress->load(std::memory_order_relaxed) : 0;
+    if (now != reported) opt.progress(double(reported = now) / 1e6);
+  };
+  bool complete = read_all(fds[0], head, sizeof head, idle_ms, timed_out, progress ? tick : std::function<void()>());
+  if (progress) tick();  // the child's last report
   uint64_t len = 0;
   if (complete) {
     std::memcpy(&len, head + 1, sizeof len);

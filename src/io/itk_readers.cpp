@@ -23,6 +23,7 @@
 #include <regex>
 #include <sstream>
 
+#include "isolate.hpp"
 #include "itk_module.hpp"
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
@@ -389,7 +390,8 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         const size_t k = skip + size_t(z);
         return buf.data() + per * (frames ? frames->order[k] : k);
       };
-      convert_slices<T>(slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part));
+      convert_slices<T>(slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), 1,
+                        reader_progress(opt));
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(path + ": cannot read " + format + (dicom ? in_syntax(header.syntax) : "") + ": " + one_line(e));
@@ -613,7 +615,8 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
         give_back();
         return scratch;
       };
-      convert_slices<T>(read_slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads);
+      convert_slices<T>(read_slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads,
+                        reader_progress(opt));
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));

@@ -12,6 +12,7 @@
 #include <fstream>
 #include <regex>
 
+#include "isolate.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
@@ -119,7 +120,7 @@ void read_stored_slices(const std::string& file, uint64_t offset, const RawType&
       return scratch;
     };
     convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part),
-                      reader_threads(size_t(dims[2])));
+                      reader_threads(size_t(dims[2])), reader_progress(opt));
   });
 }
 
@@ -181,7 +182,7 @@ void read_gzip_slices(const std::string& file, uint64_t offset, const RawType& t
       return scratch;
     };
     // One thread: the stream is read in order.
-    convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part), 1);
+    convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part), 1, reader_progress(opt));
   });
   // The rest of the stream, to its end: gzip checks the length and CRC there.
   char rest[65536];
@@ -318,7 +319,8 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
       if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
       return scratch;
     };
-    convert_slices<T>(read_slice, r.dims, *opt.spacing, info, out.volume, opt.memory_limit, bool(opt.part));
+    convert_slices<T>(read_slice, r.dims, *opt.spacing, info, out.volume, opt.memory_limit, bool(opt.part), 1,
+                      reader_progress(opt));
   });
   return out;
 }

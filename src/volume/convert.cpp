@@ -2,8 +2,10 @@
 #include "mipcast/convert.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
+#include <mutex>
 #include <sstream>
 #include <type_traits>
 
@@ -46,7 +48,7 @@ void snap_orientation(LoadInfo& info) {
 template <class T>
 void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
                     const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit, bool part,
-                    int threads) {
+                    int threads, const std::function<void(double)>& progress) {
   const size_t per = size_t(dims[0]) * size_t(dims[1]), n = per * size_t(dims[2]);
   std::array<int64_t, 3> cdims;
   for (int a = 0; a < 3; ++a) {
@@ -96,8 +98,17 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
     size_t nonfinite = 0;
   };
   std::vector<Seen> seen(static_cast<size_t>(threads));
+  std::atomic<int64_t> read{0};
+  std::mutex reporting;
   each_slice([&](int64_t z, int w) {
     Seen& s = seen[size_t(w)];
+    const auto report = [&] {
+      const int64_t done = ++read;
+      if (progress && reporting.try_lock()) {
+        progress(double(done) / double(dims[2]));
+        reporting.unlock();
+      }
+    };
     place(z, slice(z, scratch[size_t(w)].data()), [&](int64_t o, T t) {
       const double v = double(t);
       if constexpr (std::is_floating_point_v<T>) {
@@ -111,6 +122,7 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
       s.hi = std::max(s.hi, v);
       if (s.integral && v >= -32768 && v <= 65535) dst[o] = uint16_t(uint64_t(int64_t(v) + 32768));
     });
+    report();
   });
   double lo = std::numeric_limits<double>::infinity(), hi = -lo;
   bool integral = true;
@@ -193,7 +205,7 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
   template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
                                     const std::array<double, 3>&, LoadInfo&, Volume&, size_t);                         \
   template void convert_slices<T>(const SliceSource<T>&, const std::array<int64_t, 3>&, const std::array<double, 3>&,  \
-                                  LoadInfo&, Volume&, size_t, bool, int);
+                                  LoadInfo&, Volume&, size_t, bool, int, const std::function<void(double)>&);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

@@ -3,6 +3,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 
 #include "mipcast/convert.hpp"
 #include "mipcast/volume.hpp"
@@ -14,10 +15,11 @@ namespace mipcast {
 /// signed and uint16 otherwise; anything else throws Error("volume: loading a part needs ...").
 /// With `threads` > 1 the slices are read and placed on that many threads at once (std::thread): `slice` is then
 /// called concurrently, each call with a scratch of its own; the result is the same.
+/// `progress` (when not empty) is told the fraction of the slices read in the first pass, one call at a time.
 template <class T>
 void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
                     const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit, bool part,
-                    int threads = 1);
+                    int threads = 1, const std::function<void(double)>& progress = {});
 
 /// Planes planes[0] .. planes[1] (inclusive, along z) of make_phantom(dims, spacing), without the others.
 Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
