@@ -84,7 +84,9 @@ add_library(mipcast_io SHARED
 mipcast_use_itk(mipcast_io PRIVATE)
 target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ITKIOImageBase ITKCommon itkvnl ZLIB::ZLIB ${CMAKE_DL_LIBS})
-target_link_options(mipcast_io PRIVATE -Wl,--no-undefined)
+if(NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")  # clang's sanitizer runtimes come with the executable
+  target_link_options(mipcast_io PRIVATE -Wl,--no-undefined)
+endif()
 target_compile_definitions(mipcast_io PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VERSION} SOVERSION 0)
 add_library(mipcast_itk MODULE src/io/itk_readers.cpp src/io/dicom_gdcm.cpp)
