@@ -1,10 +1,12 @@
 // Google Benchmark microbenchmarks of the sampling kernels, per SIMD target this machine supports, with the
 // block in cache: samples per second for the column kernel (rotations about z), the gather kernel (tilted
-// and top views), the straight-ray kernel (views along z), the trilinear column and gather kernels, and their scalar
-// oracles; and bricking: bytes of 16-bit volume per second into blocks, on one core and on all.
+// and top views), the straight-ray kernel (views along z), the steep kernel (block jobs of steep views), the trilinear
+// column and gather kernels, and their scalar oracles; and bricking: bytes of 16-bit volume per second into blocks, on
+// one core and on all.
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -133,6 +135,57 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
   state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
 
+// A block job of a steep view (principal axis z) like one of a 512x512 frame of the 512x512x376 phantom at
+// elevation 60, azimuth 20 (zoom 1): rows 1.8 voxels apart along y (0.4 along x), columns 1.7 voxels apart
+// along x (-0.6 along y), positions moving (0.2, 0.55) voxels per plane; each row's columns in the block on
+// each plane.
+void steep(benchmark::State& state, const std::string& target) {
+  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  auto fixed = [](double v) { return int64_t(v * 4294967296.0); };
+  const int rows = 40, cols = 40, count = kB;
+  const int64_t hi = (int64_t(kB) << 32) - 1, ec[2] = {fixed(1.7), fixed(-0.6)}, d[2] = {fixed(0.2), fixed(0.55)};
+  std::vector<int64_t> base(2 * rows);
+  std::vector<int32_t> ca(size_t(rows) * count, 0), cb(size_t(rows) * count, -1);
+  std::vector<std::vector<uint16_t>> px(rows, std::vector<uint16_t>(cols, 0));
+  std::vector<uint16_t*> pixels;
+  int64_t per_job = 0;
+  for (int i = 0; i < rows; ++i) {
+    base[2 * i] = fixed(-6.0 + 0.4 * i);
+    base[2 * i + 1] = fixed(8.0 + 1.8 * i - 10.0);
+    pixels.push_back(px[size_t(i)].data());
+    for (int k = 0; k < count; ++k)
+      for (int c = 0; c < cols; ++c) {
+        const int64_t u = base[2 * i] + c * ec[0] + k * d[0], v = base[2 * i + 1] + c * ec[1] + k * d[1];
+        if (u < 0 || u > hi || v < 0 || v > hi) continue;
+        int32_t& a = ca[size_t(i) * count + k];
+        int32_t& b = cb[size_t(i) * count + k];
+        if (a > b) a = c;
+        b = c;
+        ++per_job;
+      }
+  }
+  SteepJob job{};
+  job.block = bricks().data.data();
+  job.edge = kE;
+  job.k0 = 0;
+  job.count = count;
+  job.rows = rows;
+  job.cols = cols;
+  job.ec[0] = ec[0], job.ec[1] = ec[1], job.d[0] = d[0], job.d[1] = d[1];
+  job.base = base.data();
+  job.ca = ca.data();
+  job.cb = cb.data();
+  job.pixels = pixels.data();
+  int64_t samples = 0;
+  for (auto _ : state) {
+    target == "scalar" ? cast_steep_scalar<MaxReducer>(job) : cast_steep_simd(t, job, Op::Max);
+    benchmark::DoNotOptimize(px[0].data());
+    samples += per_job;
+  }
+  state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
+  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+}
+
 // Trilinear column jobs as a rotation about z at 30 degrees and elevation 30 makes them at oversample 1: 56 samples
 // 0.87 voxel apart in x and 0.5 in y, 30 rows 1.15 z voxels apart, z moving 0.5 voxels per sample.
 void tri_column(benchmark::State& state, const std::string& target) {
@@ -255,6 +308,7 @@ int main(int argc, char** argv) {
     benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false, false);
     benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true, false);
     benchmark::RegisterBenchmark(("straight-top/" + t).c_str(), segment, t, true, true);
+    benchmark::RegisterBenchmark(("steep/" + t).c_str(), steep, t);
     benchmark::RegisterBenchmark(("trilinear-column/" + t).c_str(), tri_column, t);
     benchmark::RegisterBenchmark(("trilinear-gather/" + t).c_str(), tri_segment, t);
   }

@@ -48,6 +48,7 @@
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/reducer.hpp"
+#include "src/render/row_pairs-inl.h"
 #include "src/render/segment.hpp"
 
 #ifndef MIPCAST_STEEP_PROTO_SHARED
@@ -60,7 +61,7 @@ constexpr int kRSShift = 6, kRS = 1 << kRSShift;  // scratch row stride (u16): x
 constexpr int kPS = kE * kRS;                     // scratch plane stride: rows y 0..48
 constexpr int kQS = 48;                           // quad slice row stride (u64): cells x 0..47
 constexpr int kRS2 = 104;        // row-pair scratch row stride (u16): 2 x 49 values (a power of 2 slows the transpose)
-constexpr int kPS2 = kB * kRS2;  // row-pair scratch plane stride: rows y 0..47
+constexpr int kPS2 = kE * kRS2;  // row-pair scratch plane stride: rows y 0..48
 constexpr int kSY = 56, kXS = kB * kSY;  // y-fastest scratch for azimuths 0 and 180: z stride, x stride
 constexpr int kPad = 64;                 // elements past the end of buffers that vector loads may touch
 
@@ -93,55 +94,11 @@ V Lerp(V a, V b, V w) {
   return hn::Add(a, hn::Mul(hn::Sub(b, a), w));
 }
 
-// Stores 128-bit block b of v (u16 lanes) at p.
-template <class D, class V>
-HWY_INLINE void StoreBlock(D d, V v, size_t b, uint16_t* p) {
-  if constexpr (hn::MaxLanes(D()) * sizeof(hn::TFromD<D>) <= 16) {
-    (void)b;
-    hn::StoreU(v, d, p);
-  } else {
-    const hn::Half<D> dh;
-    constexpr size_t hb = hn::MaxLanes(hn::Half<D>()) * sizeof(hn::TFromD<D>) / 16;
-    if (b < hb)
-      StoreBlock(dh, hn::LowerHalf(dh, v), b, p);
-    else
-      StoreBlock(dh, hn::UpperHalf(dh, v), b - hb, p);
-  }
-}
-
-// 8x8 transposes of 16-bit values within each 128-bit block (three rounds of interleaves): r[i] holds the z line
-// x0 + i from zc on; c[j], block b, gets x0..x0+7 at z = zc + 8 b + j.
-template <class D16>
-HWY_INLINE void Transpose8(D16 d16, const uint16_t* src, size_t zc, hn::Vec<D16>* c, size_t line = size_t(kE) * kE) {
-  const hn::Repartition<uint32_t, D16> d32;
-  const hn::Repartition<uint64_t, D16> d64;
-  hn::Vec<D16> r[8];
-  for (int i = 0; i < 8; ++i) r[i] = hn::LoadU(d16, src + size_t(i) * line + zc);
-  const auto a0 = hn::BitCast(d32, hn::InterleaveLower(d16, r[0], r[1]));
-  const auto a1 = hn::BitCast(d32, hn::InterleaveUpper(d16, r[0], r[1]));
-  const auto a2 = hn::BitCast(d32, hn::InterleaveLower(d16, r[2], r[3]));
-  const auto a3 = hn::BitCast(d32, hn::InterleaveUpper(d16, r[2], r[3]));
-  const auto a4 = hn::BitCast(d32, hn::InterleaveLower(d16, r[4], r[5]));
-  const auto a5 = hn::BitCast(d32, hn::InterleaveUpper(d16, r[4], r[5]));
-  const auto a6 = hn::BitCast(d32, hn::InterleaveLower(d16, r[6], r[7]));
-  const auto a7 = hn::BitCast(d32, hn::InterleaveUpper(d16, r[6], r[7]));
-  const auto b0 = hn::BitCast(d64, hn::InterleaveLower(d32, a0, a2));
-  const auto b1 = hn::BitCast(d64, hn::InterleaveUpper(d32, a0, a2));
-  const auto b2 = hn::BitCast(d64, hn::InterleaveLower(d32, a1, a3));
-  const auto b3 = hn::BitCast(d64, hn::InterleaveUpper(d32, a1, a3));
-  const auto b4 = hn::BitCast(d64, hn::InterleaveLower(d32, a4, a6));
-  const auto b5 = hn::BitCast(d64, hn::InterleaveUpper(d32, a4, a6));
-  const auto b6 = hn::BitCast(d64, hn::InterleaveLower(d32, a5, a7));
-  const auto b7 = hn::BitCast(d64, hn::InterleaveUpper(d32, a5, a7));
-  c[0] = hn::BitCast(d16, hn::InterleaveLower(d64, b0, b4));
-  c[1] = hn::BitCast(d16, hn::InterleaveUpper(d64, b0, b4));
-  c[2] = hn::BitCast(d16, hn::InterleaveLower(d64, b1, b5));
-  c[3] = hn::BitCast(d16, hn::InterleaveUpper(d64, b1, b5));
-  c[4] = hn::BitCast(d16, hn::InterleaveLower(d64, b2, b6));
-  c[5] = hn::BitCast(d16, hn::InterleaveUpper(d64, b2, b6));
-  c[6] = hn::BitCast(d16, hn::InterleaveLower(d64, b3, b7));
-  c[7] = hn::BitCast(d16, hn::InterleaveUpper(d64, b3, b7));
-}
+using mipcast::HWY_NAMESPACE::LaneSteps;
+using mipcast::HWY_NAMESPACE::LoadCells;
+using mipcast::HWY_NAMESPACE::RowPairs;
+using mipcast::HWY_NAMESPACE::StoreBlock;
+using mipcast::HWY_NAMESPACE::Transpose8;
 
 // The groups of 8 x lines: the last is 41..48 (overlapping 41..47).
 constexpr int kGroups = 7;
@@ -158,7 +115,7 @@ void Transpose(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT t) {
       for (int g = 0; g < kGroups; ++g) {
         const int x0 = kX0[g];
         hn::Vec<decltype(d16)> c[8];
-        Transpose8(d16, v + (size_t(x0) * kE + size_t(y)) * kE, zc, c);
+        Transpose8(d16, v + (size_t(x0) * kE + size_t(y)) * kE + zc, size_t(kE) * kE, c);
         uint16_t* dst = t + size_t(y) * kRS + size_t(x0);
         for (size_t b = 0; b < NB; ++b) {
           if (zc + 8 * b >= size_t(kB)) break;
@@ -177,7 +134,7 @@ void TransposeYZ(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT t) {
       for (int g = 0; g < kGroups; ++g) {
         const int y0 = kX0[g];
         hn::Vec<decltype(d16)> c[8];
-        Transpose8(d16, v + (size_t(x) * kE + size_t(y0)) * kE, zc, c, size_t(kE));
+        Transpose8(d16, v + (size_t(x) * kE + size_t(y0)) * kE + zc, size_t(kE), c);
         uint16_t* dst = t + size_t(x) * kXS + size_t(y0);
         for (size_t b = 0; b < NB; ++b) {
           if (zc + 8 * b >= size_t(kB)) break;
@@ -190,29 +147,7 @@ void TransposeYZ(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT t) {
 // unaligned 64-bit load at u + z kPS2 + y kRS2 + 2x is the cell's four corners v(x,y), v(x,y+1), v(x+1,y),
 // v(x+1,y+1). The transposed rows y - 1 and y are interleaved (within 128-bit blocks, which hold 8 x each).
 void TransposeRowPairs(const uint16_t* HWY_RESTRICT v, uint16_t* HWY_RESTRICT u) {
-  const hn::ScalableTag<uint16_t> d16;
-  const size_t N = hn::Lanes(d16), NB = N / 8;
-  hn::Vec<decltype(d16)> prev[kGroups][8];
-  for (size_t zc = 0; zc < size_t(kB); zc += N)
-    for (int y = 0; y < kE; ++y)
-      for (int g = 0; g < kGroups; ++g) {
-        const int x0 = kX0[g];
-        hn::Vec<decltype(d16)> c[8];
-        Transpose8(d16, v + (size_t(x0) * kE + size_t(y)) * kE, zc, c);
-        if (y > 0) {
-          uint16_t* dst = u + size_t(y - 1) * kRS2 + 2 * size_t(x0);
-          for (int j = 0; j < 8; ++j) {
-            const auto lo = hn::InterleaveLower(d16, prev[g][j], c[j]), hi = hn::InterleaveUpper(d16, prev[g][j], c[j]);
-            for (size_t b = 0; b < NB; ++b) {
-              if (zc + 8 * b >= size_t(kB)) break;
-              uint16_t* row = dst + (zc + 8 * b + size_t(j)) * kPS2;
-              StoreBlock(d16, lo, b, row);
-              StoreBlock(d16, hi, b, row + 8);
-            }
-          }
-        }
-        for (int j = 0; j < 8; ++j) prev[g][j] = c[j];
-      }
+  RowPairs(v, kE, 0, kB, u, kRS2, kPS2);
 }
 
 // Quad slice of plane p (t + kl kPS): q[y kQS + x] = v(x,y) | v(x+1,y) << 16 | v(x,y+1) << 32 | v(x+1,y+1) << 48
@@ -315,13 +250,8 @@ void Sweep(const SweepJob& j) {
   const hn::ScalableTag<int32_t> di;
   const hn::ScalableTag<uint32_t> du;
   const int32_t N = int32_t(hn::Lanes(df));
-  constexpr int kShift = kFracBits - kWeightBits;  // 8
   // Lane l's position P0 + l ec, exact in 32 bits: (P0 >> 8) + l (ec >> 8) + (((P0 & 255) + l (ec & 255)) >> 8).
-  const auto ju = hn::BitCast(du, hn::Iota(di, 0));
-  const auto jhi0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] >> kShift)));
-  const auto jlo0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] & 255)));
-  const auto jhi1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] >> kShift)));
-  const auto jlo1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] & 255)));
+  const LaneSteps<decltype(du)> step0(du, j.ec[0]), step1(du, j.ec[1]);
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
   const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
   const auto low16 = hn::Set(du, 0xFFFFu);
@@ -368,10 +298,7 @@ void Sweep(const SweepJob& j) {
         const bool full = n >= N;
         const auto tail = hn::FirstN(di, size_t(std::min(n, N)));
         const int64_t p0 = b0 + c * j.ec[0], p1 = b1 + c * j.ec[1];
-        const auto q0 = hn::Add(hn::Add(hn::Set(du, uint32_t(p0 >> kShift)), jhi0),
-                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p0 & 255)), jlo0)));
-        const auto q1 = hn::Add(hn::Add(hn::Set(du, uint32_t(p1 >> kShift)), jhi1),
-                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p1 & 255)), jlo1)));
+        const auto q0 = step0.At(du, p0), q1 = step1.At(du, p1);
         const auto ix = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q0));
         const auto iy = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q1));
         hn::Vec<decltype(du)> v0, v1;  // Pairs, Quads: x pairs of rows y and y + 1; RowPairs: y pairs at x, x + 1
@@ -499,12 +426,7 @@ void SweepRows(const SweepJob& j) {
   const hn::Repartition<int64_t, decltype(df)> di64;
   const hn::Half<decltype(di)> dhalf;
   const int32_t N = int32_t(hn::Lanes(df));
-  constexpr int kShift = kFracBits - kWeightBits;  // 8
-  const auto ju = hn::BitCast(du, hn::Iota(di, 0));
-  const auto jhi0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] >> kShift)));
-  const auto jlo0 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[0] & 255)));
-  const auto jhi1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] >> kShift)));
-  const auto jlo1 = hn::Mul(ju, hn::Set(du, uint32_t(j.ec[1] & 255)));
+  const LaneSteps<decltype(du)> step0(du, j.ec[0]), step1(du, j.ec[1]);
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
   const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
   const auto low16 = hn::Set(du, 0xFFFFu);
@@ -528,10 +450,7 @@ void SweepRows(const SweepJob& j) {
         const bool full = n >= N;
         const auto tail = hn::FirstN(di, size_t(std::min(n, N)));
         const int64_t p0 = b0 + c * j.ec[0], p1 = b1 + c * j.ec[1];
-        const auto q0 = hn::Add(hn::Add(hn::Set(du, uint32_t(p0 >> kShift)), jhi0),
-                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p0 & 255)), jlo0)));
-        const auto q1 = hn::Add(hn::Add(hn::Set(du, uint32_t(p1 >> kShift)), jhi1),
-                                hn::ShiftRight<kShift>(hn::Add(hn::Set(du, uint32_t(p1 & 255)), jlo1)));
+        const auto q0 = step0.At(du, p0), q1 = step1.At(du, p1);
         const auto ix = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q0));
         const auto iy = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q1));
         hn::Vec<decltype(df)> f00, f10, f01, f11;
@@ -550,25 +469,19 @@ void SweepRows(const SweepJob& j) {
         } else {
           auto idx = hn::Add(hn::Mul(iy, rs2), hn::ShiftLeft<2>(ix));  // bytes
           if (!full) idx = hn::IfThenElseZero(tail, idx);
-          hn::Vec<decltype(d64)> g0, g1;
           if constexpr (kSoft) {
-            HWY_ALIGN int32_t ib[hn::MaxLanes(di)];
-            HWY_ALIGN uint64_t gb[hn::MaxLanes(di)];
-            hn::Store(idx, di, ib);
-            for (int l = 0; l < N; ++l) std::memcpy(&gb[l], plane + ib[l], 8);
-            g0 = hn::Load(d64, gb);
-            g1 = hn::Load(d64, gb + N / 2);
+            LoadCells(df, plane, idx, f00, f10, f01, f11);
           } else {
             const uint64_t* base = reinterpret_cast<const uint64_t*>(plane);
-            g0 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::LowerHalf(dhalf, idx)));
-            g1 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::UpperHalf(dhalf, idx)));
+            const auto g0 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::LowerHalf(dhalf, idx)));
+            const auto g1 = hn::GatherOffset(d64, base, hn::PromoteTo(di64, hn::UpperHalf(dhalf, idx)));
+            const auto v0 = hn::ConcatEven(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
+            const auto v1 = hn::ConcatOdd(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
+            f00 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v0, low16)));
+            f01 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v0)));
+            f10 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v1, low16)));
+            f11 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v1)));
           }
-          const auto v0 = hn::ConcatEven(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
-          const auto v1 = hn::ConcatOdd(du, hn::BitCast(du, g1), hn::BitCast(du, g0));
-          f00 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v0, low16)));
-          f01 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v0)));
-          f10 = hn::ConvertTo(df, hn::BitCast(di, hn::And(v1, low16)));
-          f11 = hn::ConvertTo(df, hn::BitCast(di, hn::ShiftRight<16>(v1)));
           (void)t64;
         }
         const auto wu = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q0, frac_mask))), scale);

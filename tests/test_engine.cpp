@@ -29,6 +29,26 @@ std::vector<ViewParams> random_views(int n, uint32_t seed) {
   return views;
 }
 
+// The elevation (degrees) from which the principal axis of views at azimuth `az` is z:
+// |sin e| / s_z = |cos e| max(|sin t| / s_x, |cos t| / s_y).
+double elevation_of_z_switch(const Volume& v, double az) {
+  const double t = az * M_PI / 180;
+  return std::atan(v.spacing[2] *
+                   std::max(std::abs(std::sin(t)) / v.spacing[0], std::abs(std::cos(t)) / v.spacing[1])) *
+         180 / M_PI;
+}
+
+// A view of 57x83 pixels for the tests of paths and their edges.
+ViewParams edge_view(double az, double el, double zoom) {
+  ViewParams p;
+  p.azimuth = az;
+  p.elevation = el;
+  p.zoom = zoom;
+  p.width = 57;
+  p.height = 83;
+  return p;
+}
+
 const EngineLevel kLevels[] = {EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
                                EngineLevel::Parallel};
 
@@ -245,20 +265,10 @@ TEST(Engine, TiltedColumnsAndAxisSwitchesMatchReference) {
   const Volume v = make_phantom({45, 38, 41}, {0.7, 0.9, 1.3});
   std::vector<ViewParams> views;
   for (double az : {0.0, 1e-9, 30.0, 45.0 - 1e-9, 45.0, 45.0 + 1e-9, 137.0, 270.0 - 1e-9}) {
-    const double t = az * M_PI / 180;
-    // Principal axis z from this elevation on: |sin e| / s_z = |cos e| max(|sin t| / s_x, |cos t| / s_y).
-    const double e_switch =
-        std::atan(v.spacing[2] * std::max(std::abs(std::sin(t)) / v.spacing[0], std::abs(std::cos(t)) / v.spacing[1])) *
-        180 / M_PI;
+    const double e_switch = elevation_of_z_switch(v, az);
     for (double el : {1e-9, -1e-9, 7.0, -33.0, e_switch - 1e-6, e_switch + 1e-6, -e_switch + 1e-7, 90.0 - 1e-9})
       for (double zoom : {0.07, 0.6, 1.0, 2.3, 9.0, 40.0}) {
-        ViewParams p;
-        p.azimuth = az;
-        p.elevation = el;
-        p.zoom = zoom;
-        p.width = 57;
-        p.height = 83;
-        views.push_back(p);
+        views.push_back(edge_view(az, el, zoom));
       }
   }
   Engine one(v, {EngineLevel::Skipping, 16, 1}), two(v, {EngineLevel::Parallel, 7, 2});
@@ -271,4 +281,56 @@ TEST(Engine, TiltedColumnsAndAxisSwitchesMatchReference) {
     expect_same(two.render(view), ref, "parallel " + what.str());
   }
   EXPECT_EQ(views.size(), 8u * 8u * 6u);
+}
+
+TEST(Engine, SteepViewsMatchReferenceOnEveryTarget) {
+  // Views whose principal axis is z (the steep path): elevations from just past the switch to z up to 90 degrees,
+  // azimuths exactly on and near the axes, tiny and huge zooms, every mode, slabs and crop boxes, anisotropic
+  // spacing, blocks of edge 7 (the smallest the path takes), 16 and the default, one and two threads.
+  const Volume v = make_phantom({45, 38, 41}, {0.7, 0.9, 1.3});
+  const Mode kModes[] = {Mode::Mip, Mode::MinIp, Mode::Aip};
+  std::vector<ViewParams> views;
+  int i = 0;
+  for (double az : {0.0, 1e-9, 45.0, 90.0, 137.3, 180.0, 270.0 - 1e-9, -30.0}) {
+    const double e_switch = elevation_of_z_switch(v, az);
+    for (double el : {e_switch + 1e-6, e_switch + 2.5, 63.7, 80.0, 89.0, 90.0 - 1e-9, 90.0, -75.0})
+      for (double zoom : {0.07, 1.0, 9.0, 40.0}) {
+        ViewParams p = edge_view(az, el, zoom);
+        p.mode = kModes[i % 3];
+        if (i % 4 == 1) {
+          p.slab = 6 + i % 7;
+          p.slab_offset = (i % 5) - 2.0;
+        }
+        if (i % 5 == 2) {
+          p.crop = true;
+          p.crop_box.lo = {3, 1 + i % 9, 4};
+          p.crop_box.hi = {40 - i % 11, 30, 37};
+        }
+        views.push_back(p);
+        ++i;
+      }
+  }
+  int renders = 0;
+  for (const std::string& target : simd_targets()) {
+    std::vector<std::unique_ptr<Engine>> engines;
+    for (const EngineOptions& base :
+         {EngineOptions{EngineLevel::Skipping, 16, 1}, EngineOptions{EngineLevel::Parallel, 7, 2},
+          EngineOptions{EngineLevel::Parallel, kDefaultBlock, 2}}) {
+      EngineOptions o = base;
+      o.simd_target = target;
+      engines.push_back(std::make_unique<Engine>(v, o));
+    }
+    for (const ViewParams& p : views) {
+      const ViewSetup view = make_view(v.dims, v.spacing, p);
+      ASSERT_EQ(view.m, 2) << test::describe(p);
+      const Image ref = render_reference(v, view);
+      for (const auto& e : engines) {
+        expect_same(e->render(view), ref,
+                    target + " B=" + std::to_string(e->options().block) + " " + test::describe(p));
+        ++renders;
+      }
+    }
+  }
+  EXPECT_EQ(views.size(), 8u * 8u * 4u);
+  EXPECT_GE(renders, 3 * 256);
 }

@@ -748,12 +748,13 @@ struct Traversal {
   bool column;         // image stored by columns: the column path (ColumnJob) or the tilted column path (TiltJob)
   int32_t tilt_group;  // > 0: the tilted column path (TiltJob), with this many rows per group
   bool tri;            // trilinear sampling (cast_trilinear)
+  bool steep;          // the steep path (cast_steep)
   VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip, tri_clip[3], tri_slab_clip;
 
   Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, SimdTarget target_, bool column_,
-            int32_t tilt_group_)
+            int32_t tilt_group_, bool steep_)
       : bv(b),
         view(v),
         skip(skip_ && R::kSkips),
@@ -762,6 +763,7 @@ struct Traversal {
         column(column_ || tilt_group_ > 0),
         tilt_group(tilt_group_),
         tri(v.sampling == Sampling::Trilinear),
+        steep(steep_),
         range{b.min_raw, b.max_raw, b.bias},
         clip{Clip(v.D[0]), Clip(v.D[1])},
         slab_clip(v.S.d),
@@ -1174,6 +1176,8 @@ struct Traversal {
       cast_columns(pl, blk, stride, bound, img, pf, samples);
     else if (view.perspective)
       cast_rays(pl, blk, stride, bound, img, pf, samples);
+    else if (steep)
+      cast_steep(pl, blk, bound, img, pf, samples);
     else
       cast_planar(pl, blk, stride, bound, img, pf, samples);
     return true;
@@ -1213,6 +1217,76 @@ struct Traversal {
         R::merge(px, cast_tri_segment<R>(seg, simd, target));
       }
     });
+  }
+
+  // Parallel views whose principal axis is z: the block's planes swept row by row (SteepJob). On each plane an
+  // image row's samples in the block (its in-plane bounds and the slab) are the columns of an interval, found
+  // exactly (RowRange over the columns), within the row's run of pixels that samples within `bound` may change.
+  void cast_steep(const Place& pl, const uint16_t* blk, uint16_t bound, std::vector<Acc>& img, Prefetcher& pf,
+                  uint64_t& samples) const {
+    thread_local std::vector<int32_t> ca, cb;
+    thread_local std::vector<int64_t> base;
+    thread_local std::vector<Acc*> pixels;
+    const int cols = pl.c1 - pl.c0 + 1;
+    const size_t count = size_t(pl.k_hi - pl.k_lo + 1);
+    const size_t most = size_t(pl.r1 - pl.r0 + 1);
+    ca.resize(most * count);
+    cb.resize(most * count);
+    base.resize(2 * most);
+    pixels.resize(most);
+    int32_t rows = 0;
+    for (int r = pl.r0; r <= pl.r1; ++r) {
+      Acc* row = img.data() + pix(r, pl.c0);
+      // The row's columns from the first to the last pixel that samples within `bound` may change.
+      int first = 0, last = cols - 1;
+      if constexpr (R::kSkips)
+        if (skip) {
+          while (first <= last && !R::may_change(bound, row[first])) ++first;
+          while (last >= first && !R::may_change(bound, row[last])) --last;
+          if (first > last) continue;
+        }
+      int64_t at[2];
+      for (int s = 0; s < 2; ++s) at[s] = view.pos(s, pl.c0, r, pl.k_lo);
+      RowRange in_u(at[0], view.D[0], view.Ec[0], pl.lo[0], pl.hi[0]);
+      RowRange in_v(at[1], view.D[1], view.Ec[1], pl.lo[1], pl.hi[1]);
+      RowRange in_slab(view.S.at(pl.c0, r, pl.k_lo), view.S.d, view.S.ec, view.slab_lo, view.slab_hi);
+      int32_t* a = ca.data() + size_t(rows) * count;
+      int32_t* b = cb.data() + size_t(rows) * count;
+      int64_t n = 0;
+      for (size_t k = 0; k < count; ++k, in_u.next(), in_v.next(), in_slab.next()) {
+        int64_t lo = first, hi = last;
+        in_u.clamp(lo, hi);
+        in_v.clamp(lo, hi);
+        if (view.has_slab) in_slab.clamp(lo, hi);
+        if (lo > hi) lo = 0, hi = -1;  // (bounds past the footprint do not fit 32 bits)
+        a[k] = int32_t(lo);
+        b[k] = int32_t(hi);
+        n += hi - lo + 1;
+      }
+      if (n == 0) continue;
+      samples += uint64_t(n);
+      for (int s = 0; s < 2; ++s) base[2 * size_t(rows) + size_t(s)] = at[s] - (pl.o[s] << kFracBits);
+      pixels[size_t(rows)] = row;
+      ++rows;
+    }
+    if (rows == 0) return;
+    SteepJobT<Acc> job;
+    job.block = blk;
+    job.edge = bv.B + 1;
+    job.k0 = int32_t(pl.k_lo - pl.o[2]);
+    job.count = int32_t(count);
+    job.rows = rows;
+    job.cols = cols;
+    for (int s = 0; s < 2; ++s) job.ec[s] = view.Ec[s], job.d[s] = view.D[s];
+    job.base = base.data();
+    job.ca = ca.data();
+    job.cb = cb.data();
+    job.pixels = pixels.data();
+    job.prefetch = &pf;
+    if constexpr (R::kOp == Op::Sum)
+      cast_steep_simd(target, job);
+    else
+      cast_steep_simd(target, job, R::kOp);
   }
 
   // Any other parallel view: each ray's segment through the block.
@@ -1280,7 +1354,10 @@ struct Render {
       const int32_t g = rows_per_tilt_group(e.target_, view.tri[2].er);
       if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
     }
-    const Traversal<R> t(bv, view, sc.skipping, sc.simd, e.target_, column, tilt_group);
+    // Any other parallel view whose principal axis is z: the steep path, where the target has its kernel.
+    const bool steep =
+        cell && sc.simd && !view.perspective && view.m == 2 && bv.B >= 7 && steep_simd_supported(e.target_);
+    const Traversal<R> t(bv, view, sc.skipping, sc.simd, e.target_, column, tilt_group, steep);
     const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
     const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
     auto& pool = e.scratch_->pool<Acc>();

@@ -8,12 +8,14 @@
 
 #include <algorithm>
 #include <climits>
+#include <cstring>
 #include <type_traits>
 #include <vector>
 
 #include "mipcast/error.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
+#include "src/render/row_pairs-inl.h"
 #include "src/render/segment.hpp"
 
 HWY_BEFORE_NAMESPACE();
@@ -544,6 +546,111 @@ void CastTiltMax(const TiltJob& j) { CastTiltT<MaxReducer>(j); }
 void CastTiltMin(const TiltJob& j) { CastTiltT<MinReducer>(j); }
 void CastTiltSum(const SumTiltJob& j) { CastTiltT<MeanReducer>(j); }
 
+#if HWY_TARGET != HWY_SCALAR
+// The steep kernel (see SteepJob): the block's planes go in chunks of RowPairs' vector of 16-bit lanes into the
+// row-pair scratch; each row of the job then takes its columns on each plane of the chunk, SIMD across columns, one
+// 64-bit load per sample, into a tile of per-pixel accumulators: unrounded best samples (Max, Min: started from the
+// pixels, rounded once at the end), or sums of rounded samples and counts (Sum).
+template <class R>
+void CastSteepT(const SteepJobT<typename R::Acc>& j) {
+  const hn::ScalableTag<float> df;
+  const hn::ScalableTag<int32_t> di;
+  const hn::ScalableTag<uint32_t> du;
+  const int32_t N = int32_t(hn::Lanes(df));
+  const int32_t Z = int32_t(hn::Lanes(RowPairTag()));  // planes per chunk
+  constexpr bool kSum = R::kOp == Op::Sum;
+  const int32_t E = j.edge;
+  // Scratch rows hold 2 E values and the two of x = E (read with weight 0, kept 0); not a multiple of 64 elements
+  // (rows at a power-of-two stride share cache sets).
+  size_t rs = (2 * size_t(E) + 2 + 7) / 8 * 8;
+  if (rs % 64 == 0) rs += 8;
+  const size_t ps = size_t(E) * rs;
+  thread_local std::vector<uint16_t> scratch;
+  thread_local size_t scratch_rs = 0;
+  if (scratch_rs != rs || scratch.size() < size_t(Z) * ps + 8) {
+    scratch.assign(size_t(Z) * ps + 8, 0);
+    scratch_rs = rs;
+  }
+  const size_t ts = size_t(j.cols) + size_t(N);  // tile row stride
+  thread_local std::vector<float> best;
+  thread_local std::vector<int32_t> sums, counts;
+  if constexpr (kSum) {
+    sums.assign(size_t(j.rows) * ts, 0);
+    counts.assign(size_t(j.rows) * ts, 0);
+  } else {
+    best.resize(size_t(j.rows) * ts);
+    for (int32_t i = 0; i < j.rows; ++i)
+      for (int32_t c = 0; c < j.cols; ++c) best[size_t(i) * ts + size_t(c)] = float(j.pixels[i][c]);
+  }
+  const LaneSteps<decltype(du)> step0(du, j.ec[0]), step1(du, j.ec[1]);
+  const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
+  const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
+  const auto row_bytes = hn::Set(di, int32_t(2 * rs));
+  const auto one = hn::Set(di, 1);
+  const int32_t chunks = (j.count + Z - 1) / Z;
+  const size_t lines = j.prefetch ? j.prefetch->remaining() / size_t(chunks * j.rows + 1) + 1 : 0;
+  for (int32_t z = 0; z < j.count; z += Z) {
+    const int32_t nz = std::min(Z, j.count - z);
+    RowPairs(j.block, E, j.k0 + z, nz, scratch.data(), rs, ps);
+    for (int32_t i = 0; i < j.rows; ++i) {
+      if (j.prefetch) j.prefetch->step(lines);
+      const int32_t* ca = j.ca + size_t(i) * size_t(j.count);
+      const int32_t* cb = j.cb + size_t(i) * size_t(j.count);
+      float* brow = kSum ? nullptr : best.data() + size_t(i) * ts;
+      int32_t* srow = kSum ? sums.data() + size_t(i) * ts : nullptr;
+      int32_t* nrow = kSum ? counts.data() + size_t(i) * ts : nullptr;
+      for (int32_t k = z; k < z + nz; ++k) {
+        if (ca[k] > cb[k]) continue;
+        const char* plane = reinterpret_cast<const char*>(scratch.data() + size_t(k - z) * ps);
+        const int64_t b0 = j.base[2 * i] + k * j.d[0], b1 = j.base[2 * i + 1] + k * j.d[1];
+        for (int32_t c = ca[k]; c <= cb[k]; c += N) {
+          const int32_t n = cb[k] - c + 1;
+          const auto tail = hn::FirstN(di, size_t(std::min(n, N)));
+          const int64_t p0 = b0 + c * j.ec[0], p1 = b1 + c * j.ec[1];
+          const auto q0 = step0.At(du, p0), q1 = step1.At(du, p1);
+          const auto ix = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q0));
+          const auto iy = hn::BitCast(di, hn::ShiftRight<kWeightBits>(q1));
+          // Byte offsets of the cells in the plane; lanes past the row's end read the plane's first cell.
+          const auto at = hn::IfThenElseZero(tail, hn::Add(hn::Mul(iy, row_bytes), hn::ShiftLeft<2>(ix)));
+          hn::Vec<decltype(df)> f00, f10, f01, f11;
+          LoadCells(df, plane, at, f00, f10, f01, f11);
+          const auto wu = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q0, frac_mask))), scale);
+          const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q1, frac_mask))), scale);
+          const auto smp = Lerp(Lerp(f00, f10, wu), Lerp(f01, f11, wu), wv);
+          if constexpr (kSum) {
+            hn::StoreU(hn::Add(hn::LoadU(di, srow + c), hn::IfThenElseZero(tail, Round(df, smp))), di, srow + c);
+            hn::StoreU(hn::Add(hn::LoadU(di, nrow + c), hn::IfThenElseZero(tail, one)), di, nrow + c);
+          } else {
+            const auto acc = hn::LoadU(df, brow + c);
+            hn::StoreU(hn::IfThenElse(hn::RebindMask(df, tail), Combine<R::kOp>(acc, smp), acc), df, brow + c);
+          }
+        }
+      }
+    }
+  }
+  for (int32_t i = 0; i < j.rows; ++i)
+    for (int32_t c = 0; c < j.cols; ++c) {
+      const size_t t = size_t(i) * ts + size_t(c);
+      if constexpr (kSum) {
+        j.pixels[i][c].sum += uint32_t(sums[t]);
+        j.pixels[i][c].count += uint32_t(counts[t]);
+      } else {
+        j.pixels[i][c] = uint16_t(int32_t(best[t] + 0.5f));
+      }
+    }
+}
+bool SteepSupported() { return true; }
+#else
+template <class R>
+void CastSteepT(const SteepJobT<typename R::Acc>& j) {
+  cast_steep_scalar<R>(j);
+}
+bool SteepSupported() { return false; }
+#endif
+void CastSteepMax(const SteepJob& j) { CastSteepT<MaxReducer>(j); }
+void CastSteepMin(const SteepJob& j) { CastSteepT<MinReducer>(j); }
+void CastSteepSum(const SumSteepJob& j) { CastSteepT<MeanReducer>(j); }
+
 // out[i] = max(out[i], src[i]) (or min): one streaming pass, the floor a MIP frame is compared with.
 template <Op kOp>
 void ComposeInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
@@ -588,6 +695,10 @@ HWY_EXPORT(RowsPerTiltGroup);
 HWY_EXPORT(MaxInto);
 HWY_EXPORT(MinInto);
 HWY_EXPORT(TargetName);
+HWY_EXPORT(CastSteepMax);
+HWY_EXPORT(CastSteepMin);
+HWY_EXPORT(CastSteepSum);
+HWY_EXPORT(SteepSupported);
 
 namespace {
 // The dispatch table index of a target bit set (as ChosenTarget::GetIndex computes it for this file's tables).
@@ -634,6 +745,11 @@ int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) { return MIPCAST_CALL(
 int32_t column_lanes(SimdTarget t) { return MIPCAST_CALL(t, ColumnLanes)(); }
 void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MaxInto)(src, out, n); }
 void min_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MinInto)(src, out, n); }
+void cast_steep_simd(SimdTarget t, const SteepJob& j, Op op) {
+  op == Op::Min ? MIPCAST_CALL(t, CastSteepMin)(j) : MIPCAST_CALL(t, CastSteepMax)(j);
+}
+void cast_steep_simd(SimdTarget t, const SumSteepJob& j) { MIPCAST_CALL(t, CastSteepSum)(j); }
+bool steep_simd_supported(SimdTarget t) { return MIPCAST_CALL(t, SteepSupported)(); }
 std::string simd_target_name(SimdTarget t) { return MIPCAST_CALL(t, TargetName)(); }
 #undef MIPCAST_CALL
 }  // namespace mipcast

@@ -210,6 +210,40 @@ void cast_column_scalar(const ColumnJobT<typename R::Acc>& j) {
   }
 }
 
+/// Views whose principal axis is z (steep views), one block at a time: the samples of image row i lie on planes
+/// k0 + j, j = 0..count-1, at the local fixed-point positions base[2 i + s] + c ec[s] + j d[s] along x (s = 0) and
+/// y (s = 1) for the columns ca[i count + j] <= c <= cb[i count + j] (counted from the footprint's first column;
+/// none when ca > cb), each within the block's stored voxels. Row i's accumulators are pixels[i][0..cols-1].
+template <class Acc>
+struct SteepJobT {
+  const uint16_t* block;
+  int32_t edge;       // B + 1: the element strides of x, y and z are edge^2, edge and 1
+  int32_t k0, count;  // local planes
+  int32_t rows, cols;
+  int64_t ec[2], d[2];
+  const int64_t* base;
+  const int32_t* ca;
+  const int32_t* cb;
+  Acc* const* pixels;
+  Prefetcher* prefetch = nullptr;  // the next block's lines, spread over the job
+};
+using SteepJob = SteepJobT<uint16_t>;
+using SumSteepJob = SteepJobT<SumCount>;
+
+/// A steep job with reducer R: plain scalar loop.
+template <class R>
+void cast_steep_scalar(const SteepJobT<typename R::Acc>& j) {
+  const int64_t E = j.edge;
+  for (int32_t i = 0; i < j.rows; ++i)
+    for (int32_t k = 0; k < j.count; ++k)
+      for (int32_t c = j.ca[size_t(i) * size_t(j.count) + size_t(k)];
+           c <= j.cb[size_t(i) * size_t(j.count) + size_t(k)]; ++c) {
+        const int64_t pu = j.base[2 * i] + c * j.ec[0] + k * j.d[0], pv = j.base[2 * i + 1] + c * j.ec[1] + k * j.d[1];
+        const uint16_t* p = j.block + ((pu >> kFracBits) * E + (pv >> kFracBits)) * E + (j.k0 + k);
+        R::add(j.pixels[i][c], bilinear(p[0], p[E * E], p[E], p[E * E + E], weight_of(pu), weight_of(pv)));
+      }
+}
+
 /// A SIMD target of the kernels (an index into the dispatch tables), chosen per engine: no process-wide state.
 struct SimdTarget {
   size_t index = 0;
@@ -232,6 +266,10 @@ void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op);
 void cast_tri_column_simd(SimdTarget t, const TriColumnJob& j, Op op);
 void cast_tri_column_simd(SimdTarget t, const SumTriColumnJob& j);
 void cast_tilt_simd(SimdTarget t, const SumTiltJob& j);
+/// Steep jobs (their kernels need blocks of edge 7 or more; steep_simd_supported says whether the target has them).
+void cast_steep_simd(SimdTarget t, const SteepJob& j, Op op);
+void cast_steep_simd(SimdTarget t, const SumSteepJob& j);
+bool steep_simd_supported(SimdTarget t);
 /// The most rows of a tilted column group whose z positions, dv_row apart, fit the kernel's window on every plane.
 int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row);
 /// The float lanes of the target's column kernels.
