@@ -514,6 +514,28 @@ TEST(Readers, DicomPixelDataShorterThanItsHeaderSaysIsRefused) {
   fs::remove_all(dir);
 }
 
+namespace {
+
+// What a reader of mipcast's own gives against ITK's reading of the same file: the same volume and description.
+void expect_same_load(const Loaded& l, const Loaded& itk) {
+  EXPECT_EQ(l.volume.raw, itk.volume.raw);
+  EXPECT_EQ(l.volume.dims, itk.volume.dims);
+  EXPECT_EQ(l.volume.spacing, itk.volume.spacing);
+  EXPECT_EQ(l.volume.type, itk.volume.type);
+  EXPECT_EQ(l.volume.map.slope, itk.volume.map.slope);
+  EXPECT_EQ(l.volume.map.intercept, itk.volume.map.intercept);
+  EXPECT_EQ(l.volume.map.exact, itk.volume.map.exact);
+  EXPECT_EQ(l.volume.min_raw, itk.volume.min_raw);
+  EXPECT_EQ(l.volume.max_raw, itk.volume.max_raw);
+  EXPECT_EQ(l.info.warnings, itk.info.warnings);
+  EXPECT_EQ(l.info.stored_type, itk.info.stored_type);
+  EXPECT_EQ(l.info.direction, itk.info.direction);
+  EXPECT_EQ(l.place.origin, itk.place.origin);
+  EXPECT_EQ(l.place.whole_dims, itk.place.whole_dims);
+}
+
+}  // namespace
+
 // The voxels of uncompressed NIfTI, NRRD and MetaImage files, read by mipcast itself (read_voxel_plan), against ITK's
 // reading of them: the same volume and description, bit for bit, whole and in parts, in each byte order.
 TEST(Readers, PlainVoxelsReadByMipcastAsByItk) {
@@ -563,22 +585,8 @@ TEST(Readers, PlainVoxelsReadByMipcastAsByItk) {
       read_voxel_plan(plan, planned, opt);
       const Loaded itk = read_itk_file(path, format(f), opt);
       const Loaded loaded = load1(path, opt);
-      for (const Loaded* l : std::initializer_list<const Loaded*>{&planned, &loaded}) {
-        EXPECT_EQ(l->volume.raw, itk.volume.raw);
-        EXPECT_EQ(l->volume.dims, itk.volume.dims);
-        EXPECT_EQ(l->volume.spacing, itk.volume.spacing);
-        EXPECT_EQ(l->volume.type, itk.volume.type);
-        EXPECT_EQ(l->volume.map.slope, itk.volume.map.slope);
-        EXPECT_EQ(l->volume.map.intercept, itk.volume.map.intercept);
-        EXPECT_EQ(l->volume.map.exact, itk.volume.map.exact);
-        EXPECT_EQ(l->volume.min_raw, itk.volume.min_raw);
-        EXPECT_EQ(l->volume.max_raw, itk.volume.max_raw);
-        EXPECT_EQ(l->info.warnings, itk.info.warnings);
-        EXPECT_EQ(l->info.stored_type, itk.info.stored_type);
-        EXPECT_EQ(l->info.direction, itk.info.direction);
-        EXPECT_EQ(l->place.origin, itk.place.origin);
-        EXPECT_EQ(l->place.whole_dims, itk.place.whole_dims);
-      }
+      expect_same_load(planned, itk);
+      expect_same_load(loaded, itk);
     }
   }
   // A rescaled NIfTI is left to ITK (its values are not the stored ones).
@@ -614,17 +622,8 @@ TEST(Readers, GzipNiftiStreamedAsByItk) {
     read_voxel_plan(plan, planned, {});
     const Loaded itk = read_itk_file(path, "NIfTI", {});
     const Loaded loaded = load1(path);
-    for (const Loaded* l : std::initializer_list<const Loaded*>{&planned, &loaded}) {
-      EXPECT_EQ(l->volume.raw, itk.volume.raw);
-      EXPECT_EQ(l->volume.dims, itk.volume.dims);
-      EXPECT_EQ(l->volume.spacing, itk.volume.spacing);
-      EXPECT_EQ(l->volume.type, itk.volume.type);
-      EXPECT_EQ(l->volume.map.slope, itk.volume.map.slope);
-      EXPECT_EQ(l->volume.map.intercept, itk.volume.map.intercept);
-      EXPECT_EQ(l->info.warnings, itk.info.warnings);
-      EXPECT_EQ(l->info.stored_type, itk.info.stored_type);
-      EXPECT_EQ(l->info.direction, itk.info.direction);
-    }
+    expect_same_load(planned, itk);
+    expect_same_load(loaded, itk);
   }
   // A part is read through ITK.
   LoadOptions part;
