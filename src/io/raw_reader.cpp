@@ -185,14 +185,13 @@ void read_gzip_slices(const std::string& file, uint64_t offset, const RawType& t
     convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part), 1, reader_progress(opt));
   });
   // The rest of the stream, to its end: gzip checks the length and CRC there.
-  char rest[65536];
+  skip_buf.resize(1 << 20);
   int got;
-  while ((got = gzread(gz, rest, sizeof rest)) > 0) {
+  while ((got = gzread(gz, skip_buf.data(), unsigned(skip_buf.size()))) > 0) {
   }
-  if (got < 0) fail("corrupt gzip data");
   int code = Z_OK;
   gzerror(gz, &code);
-  if (code != Z_OK) fail("corrupt gzip data");
+  if (got < 0 || code != Z_OK) fail("corrupt gzip data");
 }
 
 void check_size(const std::string& path, size_t bytes) {
