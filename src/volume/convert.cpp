@@ -98,17 +98,23 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
     size_t nonfinite = 0;
   };
   std::vector<Seen> seen(static_cast<size_t>(threads));
+  // Slices read, and the count last reported: reports rise, one at a time (a worker that finds another reporting
+  // goes on), and the last is of all of them.
   std::atomic<int64_t> read{0};
+  int64_t reported = 0;
   std::mutex reporting;
+  const auto report = [&](bool last) {
+    if (!progress) return;
+    std::unique_lock lock(reporting, std::defer_lock);
+    if (last)
+      lock.lock();
+    else if (!lock.try_lock())
+      return;
+    const int64_t done = read.load();
+    if (done > reported) progress(double(reported = done) / double(dims[2]));
+  };
   each_slice([&](int64_t z, int w) {
     Seen& s = seen[size_t(w)];
-    const auto report = [&] {
-      const int64_t done = ++read;
-      if (progress && reporting.try_lock()) {
-        progress(double(done) / double(dims[2]));
-        reporting.unlock();
-      }
-    };
     place(z, slice(z, scratch[size_t(w)].data()), [&](int64_t o, T t) {
       const double v = double(t);
       if constexpr (std::is_floating_point_v<T>) {
@@ -122,8 +128,10 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
       s.hi = std::max(s.hi, v);
       if (s.integral && v >= -32768 && v <= 65535) dst[o] = uint16_t(uint64_t(int64_t(v) + 32768));
     });
-    report();
+    ++read;
+    report(false);
   });
+  report(true);
   double lo = std::numeric_limits<double>::infinity(), hi = -lo;
   bool integral = true;
   size_t nonfinite = 0;
