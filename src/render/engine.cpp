@@ -1354,9 +1354,11 @@ struct Render {
       const int32_t g = rows_per_tilt_group(e.target_, view.tri[2].er);
       if (g >= std::max(2, column_lanes(e.target_) / 4)) tilt_group = g;
     }
-    // Any other parallel view whose principal axis is z: the steep path, where the target has its kernel.
+    // Any other parallel view whose principal axis is z: the steep path, where the target has its kernel. Views
+    // along z (no in-plane step from plane to plane) keep the straight-ray kernel's contiguous z loads.
+    const bool along_z = view.D[0] == 0 && view.D[1] == 0;
     const bool steep =
-        cell && sc.simd && !view.perspective && view.m == 2 && bv.B >= 7 && steep_simd_supported(e.target_);
+        cell && sc.simd && !view.perspective && view.m == 2 && !along_z && bv.B >= 7 && steep_simd_supported(e.target_);
     const Traversal<R> t(bv, view, sc.skipping, sc.simd, e.target_, column, tilt_group, steep);
     const std::vector<size_t>& order = !t.skip ? e.order_plain_ : R::kOp == Op::Min ? e.order_min_ : e.order_max_;
     const size_t nb = order.size(), npix = size_t(view.width) * size_t(view.height);
