@@ -445,6 +445,9 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   svr.set_payload_max_length(1 << 16);
   svr.set_read_timeout(10, 0);
   svr.set_keep_alive_timeout(5);
+  // A response goes out in several writes (headers, body): without TCP_NODELAY, Nagle's algorithm holds the last
+  // one back until the client's delayed acknowledgement of the first.
+  svr.set_tcp_nodelay(true);
   const int bound = port == 0 ? svr.bind_to_any_port(bind) : (svr.bind_to_port(bind, port) ? port : -1);
   if (bound < 0) throw Error("--port: cannot listen on " + bind + ":" + std::to_string(port));
   if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
