@@ -1,6 +1,7 @@
 // mipcast viewer (docs/viewer.md): one page, plain ES2020, talking to `mipcast serve`'s API.
 // Rendering is coalesced: at most one render request is in flight; view changes meanwhile only update the
-// wanted view, and each reply triggers a request for the newest wanted view. A moving view is requested as
+// wanted view, and each reply (once its body has arrived, while it is decoded) triggers a request for the newest
+// wanted view. A moving view is requested as
 // JPEG; once it rests (the drag or slider is let go, or REST_MS without a change) the lossless PNG of the same
 // view is requested and shown.
 
@@ -106,6 +107,9 @@ let moving = false;  // a movement is going on (see rest())
 let restTimer = 0;
 let changedAt = 0;      // time of the last view change (for latency)
 let inFlight = null;    // the render request out, if any
+let decoding = null;    // the newest image received and not yet shown: {query, format, key, seq}
+let received = 0;       // images received, in order (seq)
+let shownSeq = 0;       // seq of the image shown
 let active = 0;         // render fetches not yet finished (the test hook checks it never exceeds 1)
 let shown = null;       // what the image shows: {query, format, key, window, size, blob}
 let failedKey = null;   // a request that answered 400: not repeated until the view changes
@@ -159,11 +163,13 @@ function change(patch, continuous = true) {
   pump();
 }
 
-// The view comes to rest: REST_MS after its last change, or at once when a drag or a slider is let go.
+// The view comes to rest: REST_MS after its last change, or at once when a drag or a slider is let go. A moving
+// frame still out is given up (its render is superseded on the server), so the lossless frame goes out at once.
 function rest() {
   clearTimeout(restTimer);
   if (!moving) return;
   moving = false;
+  if (inFlight && inFlight.format === 'jpeg') inFlight.abort.abort();  // its end pumps (finally)
   pump();
 }
 
@@ -174,23 +180,35 @@ function pump() {
   const query = viewQuery(view);
   const format = moving ? 'jpeg' : 'png';
   const key = `${query}&format=${format}`;
-  if (key === failedKey || (shown && (shown.key === key || (format === 'jpeg' && shown.query === query)))) return;
+  const have = decoding || shown;  // the newest image received (being decoded) or shown
+  if (key === failedKey || (have && (have.key === key || (format === 'jpeg' && have.query === query)))) return;
   send(query, format, key);
 }
 
+// One render request. The next one goes out as soon as this one's body has arrived, so that the server renders
+// while the page decodes; an image decoded after a newer one was shown is dropped.
 async function send(query, format, key) {
   const url = `/api/render?${query}&format=${format}${format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : ''}` +
       `&client=${clientId}`;
   const t0 = performance.now(), since = changedAt;
-  inFlight = {query, format, t0};
+  const mine = {query, format, t0, abort: new AbortController()};
+  inFlight = mine;
   stats.requests++;
   stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
   // t: sent, since: the view's last change; later net: ms until the body arrived, ms: until shown.
   const entry = {query, format, t: t0, since};
   stats.sent.push(entry);
   if (stats.sent.length > 2000) stats.sent.shift();
+  let fetched = false;
+  const release = () => {  // the request is over: the next may go out
+    if (fetched) return;
+    fetched = true;
+    active--;
+    if (inFlight === mine) inFlight = null;
+  };
+  let arrived = null;
   try {
-    const res = await fetch(url, {cache: 'no-store'});
+    const res = await fetch(url, {cache: 'no-store', signal: mine.abort.signal});
     if (res.status === 409) return;  // superseded on the server (another tab with our id): ask again
     if (!res.ok) {
       failedKey = key;
@@ -199,8 +217,17 @@ async function send(query, format, key) {
     }
     const blob = await res.blob();
     entry.net = performance.now() - t0;
+    const seq = ++received;
+    arrived = decoding = {query, format, key, seq};
+    release();
+    pump();
     // Decoded off the main thread, then handed to the canvas without a copy.
     const bitmap = await createImageBitmap(blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
+    if (seq < shownSeq) {  // a newer image is already on the canvas
+      bitmap.close();
+      return;
+    }
+    shownSeq = seq;
     [el.image.width, el.image.height] = [bitmap.width, bitmap.height];
     el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
     el.image.classList.add('ready');
@@ -226,6 +253,7 @@ async function send(query, format, key) {
     setStatus('');
     updateReadouts();
   } catch (err) {
+    if (err.name === 'AbortError') return;  // given up at rest (rest())
     failedKey = key;
     setStatus(`render: ${err.message || err}`);
     setTimeout(() => {
@@ -233,8 +261,8 @@ async function send(query, format, key) {
       pump();
     }, 1000);
   } finally {
-    active--;
-    inFlight = null;
+    release();
+    if (arrived && decoding === arrived) decoding = null;
     pump();
   }
   if (shown && shown.key === key && format === 'png' && probeAt) probe();  // the value under a resting cursor
@@ -586,7 +614,7 @@ window.mipcastViewer = {
   },
   // At rest: no movement, nothing in flight, and the image shows the wanted view losslessly.
   get settled() {
-    return !!shown && !moving && !inFlight && shown.format === 'png' && shown.query === viewQuery(view);
+    return !!shown && !moving && !inFlight && !decoding && shown.format === 'png' && shown.query === viewQuery(view);
   },
   // The bytes of the image shown, base64.
   shownBytes: async () => {
