@@ -1005,16 +1005,31 @@ struct Traversal {
                   std::vector<int32_t>& rb, int64_t& rmin, int64_t& n) const {
     ra.resize(count);
     rb.resize(count);
+    int32_t* a = ra.data();
+    int32_t* b = rb.data();
+    // The intervals first, then their extent and size (kept out of the stepping loop, whose state then stays in
+    // registers).
+    if (view.has_slab) {
+      for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
+        int64_t lo = pl.r0, hi = pl.r1;
+        in_block.clamp(lo, hi);
+        in_slab.clamp(lo, hi);
+        a[i] = int32_t(lo);
+        b[i] = int32_t(hi);
+      }
+    } else {
+      for (size_t i = 0; i < count; ++i, in_block.next()) {
+        int64_t lo = pl.r0, hi = pl.r1;
+        in_block.clamp(lo, hi);
+        a[i] = int32_t(lo);
+        b[i] = int32_t(hi);
+      }
+    }
     int64_t rmax = pl.r0 - 1;
     rmin = pl.r1 + 1, n = 0;
-    for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
-      int64_t a = pl.r0, b = pl.r1;
-      in_block.clamp(a, b);
-      if (view.has_slab) in_slab.clamp(a, b);
-      ra[i] = int32_t(a);
-      rb[i] = int32_t(b);
-      if (a <= b) rmin = std::min(rmin, a), rmax = std::max(rmax, b), n += b - a + 1;
-    }
+    for (size_t i = 0; i < count; ++i)
+      if (a[i] <= b[i])
+        rmin = std::min<int64_t>(rmin, a[i]), rmax = std::max<int64_t>(rmax, b[i]), n += b[i] - a[i] + 1;
     if (rmin > rmax) return 0;
     for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
     return int(rmax - rmin + 1);

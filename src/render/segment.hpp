@@ -32,8 +32,12 @@ class Prefetcher {
   }
   void step(size_t lines) {
     while (lines > 0 && runs_left_ > 0) {
-      for (; lines > 0 && p_ < end_; --lines, p_ += 64) __builtin_prefetch(p_, 0, 2);
-      if (p_ >= end_ && --runs_left_ > 0) {
+      // Local copies: the kernels call this per plane, and the members would be stored at every line.
+      const char* p = p_;
+      const char* const end = end_;
+      for (; lines > 0 && p < end; --lines, p += 64) __builtin_prefetch(p, 0, 2);
+      p_ = p;
+      if (p >= end && --runs_left_ > 0) {
         base_ += stride_bytes_;
         p_ = base_;
         end_ = base_ + run_bytes_;
