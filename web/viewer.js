@@ -1,9 +1,8 @@
 // mipcast viewer (docs/viewer.md): one page, plain ES2020, talking to `mipcast serve`'s API.
 // Rendering is coalesced: at most one render request is in flight; view changes meanwhile only update the
 // wanted view, and each reply (once its body has arrived, while it is decoded) triggers a request for the newest
-// wanted view. A moving view is requested as
-// JPEG; once it rests (the drag or slider is let go, or REST_MS without a change) the lossless PNG of the same
-// view is requested and shown.
+// wanted view. A moving view is requested as JPEG; once it rests (the drag or slider is let go, or REST_MS without
+// a change) the lossless PNG of the same view is requested and shown.
 
 const REST_MS = 150;
 const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
