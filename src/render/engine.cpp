@@ -1009,21 +1009,12 @@ struct Traversal {
     int32_t* b = rb.data();
     // The intervals first, then their extent and size (kept out of the stepping loop, whose state then stays in
     // registers).
-    if (view.has_slab) {
-      for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
-        int64_t lo = pl.r0, hi = pl.r1;
-        in_block.clamp(lo, hi);
-        in_slab.clamp(lo, hi);
-        a[i] = int32_t(lo);
-        b[i] = int32_t(hi);
-      }
-    } else {
-      for (size_t i = 0; i < count; ++i, in_block.next()) {
-        int64_t lo = pl.r0, hi = pl.r1;
-        in_block.clamp(lo, hi);
-        a[i] = int32_t(lo);
-        b[i] = int32_t(hi);
-      }
+    for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
+      int64_t lo = pl.r0, hi = pl.r1;
+      in_block.clamp(lo, hi);
+      if (view.has_slab) in_slab.clamp(lo, hi);
+      a[i] = int32_t(lo);
+      b[i] = int32_t(hi);
     }
     int64_t rmax = pl.r0 - 1;
     rmin = pl.r1 + 1, n = 0;
