@@ -104,8 +104,9 @@ target_compile_definitions(mipcast_movie PRIVATE MIPCAST_VERSION="${PROJECT_VERS
 add_library(mipcast::core ALIAS mipcast_core)
 add_library(mipcast::io ALIAS mipcast_io)
 
-# mipcast serve: cpp-httplib (HTTP server), libjpeg-turbo (quick frames while the view moves); the page's files
-# (web/) are embedded into the binary.
+# mipcast serve: cpp-httplib (HTTP server), Boost.Beast (header-only; WebSocket frames), libjpeg-turbo (quick
+# frames while the view moves); the page's files (web/) are embedded into the binary.
+find_package(Boost 1.74 REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 set(MIPCAST_WEB ${CMAKE_SOURCE_DIR}/web/index.html ${CMAKE_SOURCE_DIR}/web/viewer.js ${CMAKE_SOURCE_DIR}/web/viewer.css)
@@ -126,9 +127,9 @@ endif()
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 find_package(nlohmann_json 3 REQUIRED)
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/progress.cpp
-                               src/cli/serve.cpp ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
+                               src/cli/serve.cpp src/cli/ws.cpp ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
-target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB PkgConfig::TURBOJPEG
+target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB Boost::headers PkgConfig::TURBOJPEG
                                                                    PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 if(TARGET CLI11::CLI11)
   target_link_libraries(mipcast_cli PRIVATE CLI11::CLI11)

@@ -245,6 +245,16 @@ void run_cli(const uint8_t* data, size_t size) {
 
 void run_request(const uint8_t* data, size_t size) {
   if (size > 4096) return;
+  if (size > 0 && data[0] != '/') {  // a WebSocket request message: one line of JSON, a newline, the image if 200
+    const std::string m(reinterpret_cast<const char*>(data), size);
+    const std::string reply = cli::answer_message(m, data[0] != 'B');
+    const size_t nl = reply.find('\n');
+    if (nl == std::string::npos || reply.compare(0, 7, "{\"id\": ") != 0 || reply[nl - 1] != '}') __builtin_trap();
+    const bool ok = reply.find("\"status\": 200,") != std::string::npos;
+    if (!ok && (reply.find("\"status\": 400,") == std::string::npos || nl + 1 != reply.size())) __builtin_trap();
+    if (ok && nl + 1 == reply.size()) __builtin_trap();
+    return;
+  }
   std::string body;
   const int status = cli::answer_request(std::string(reinterpret_cast<const char*>(data), size), body);
   if (status == 0 || status == 200 || status == 404) return;

@@ -101,6 +101,9 @@ int write_seeds(const fs::path& out) {
         "/api/render?crop=1,8,0,9,2,6&preset=bone&format=jpeg&quality=50&client=a", "/api/probe?c=3&r=4&zoom=2",
         "/api/movie?frames=3&format=gif&size=8x8", "/api/info", "/api/render?perspective=40&distance=30&window=0,100"})
     seeds[Kind::Request].emplace_back(target);
+  for (const char* message : {"azimuth=30&elevation=20&size=16x12&format=jpeg&quality=70&id=1",
+                              "mode=minip&slab=3&slab-offset=1&format=npy&id=x", "zoom=2&window=0,100&id=2"})
+    seeds[Kind::Request].emplace_back(message);  // WebSocket messages (one starting with 'B' is sent as binary)
 
   int n = 0;
   for (const auto& [kind, list] : seeds) {

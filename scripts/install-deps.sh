@@ -15,7 +15,7 @@ PKGS=(
   libxxhash-dev                       # XXH3 checksums of .mipc brick files
   pkgconf libavcodec-dev libavformat-dev libavutil-dev  # FFmpeg: MP4 (H.264) and WebM (VP9) movies
   libgif-dev libwebp-dev              # looping GIF (giflib) and animated WebP (WebPAnimEncoder) movies
-  libcpp-httplib-dev libturbojpeg0-dev  # mipcast serve: HTTP server, quick JPEG frames while the view moves
+  libcpp-httplib-dev libboost-dev libturbojpeg0-dev  # mipcast serve: HTTP and WebSocket servers, quick JPEG frames while moving
   libcairo2-dev fonts-dejavu-core     # mipcast compare: the report picture and its labels
   nlohmann-json3-dev                  # mipcast compare's JSON (and the tests read it)
   libopenmpi-dev openmpi-bin          # mipcast --mpi: Open MPI (docs/distributed.md)

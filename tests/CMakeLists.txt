@@ -31,7 +31,7 @@ if(NOT MIPCAST_GDCMCONV)
   message(STATUS "DicomSyntaxes, DicomMultiframe: will be skipped: gdcmconv not found (scripts/install-deps.sh)")
 endif()
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
-target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB
+target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB Boost::headers
                                             PkgConfig::XXHASH gdcmMSFF
                                             PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 target_compile_definitions(mipcast_tests PRIVATE

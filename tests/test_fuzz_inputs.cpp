@@ -40,6 +40,11 @@ TEST(FuzzInputs, EverySeedIsValid) {
       SCOPED_TRACE(s.string());
       const std::string bytes = test::slurp(s);
       const auto* data = reinterpret_cast<const uint8_t*>(bytes.data());
+      if (k == fuzz::Kind::Request && !bytes.empty() && bytes[0] != '/') {  // a WebSocket message
+        const std::string reply = cli::answer_message(bytes, true);
+        EXPECT_NE(reply.find("\"status\": 200,"), std::string::npos) << reply.substr(0, reply.find('\n'));
+        continue;
+      }
       if (k == fuzz::Kind::Request) {
         std::string body;
         EXPECT_EQ(cli::answer_request(bytes, body), 200) << body;

@@ -1,5 +1,5 @@
-// mipcast serve: the API answers what `mipcast render` writes, errors name the parameter, nothing but the page
-// and the API is served, and a newer request of a client cancels its older render.
+// mipcast serve: the API answers what `mipcast render` writes, over HTTP and as WebSocket messages; errors name
+// the parameter; nothing but the page and the API is served; a newer request of a client cancels its older render.
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -9,8 +9,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/websocket.hpp>
 #include <chrono>
 #include <future>
+#include <nlohmann/json.hpp>
 #include <thread>
 
 #include "cli_util.hpp"
@@ -68,6 +73,12 @@ class Served {
     return c;
   }
   const std::string& host() const { return host_; }
+  /// The WebSocket listener's port, from /api/info.
+  int ws_port() const {
+    auto c = client();
+    const auto info = c.Get("/api/info");
+    return info ? nlohmann::json::parse(info->body).value("websocket", 0) : 0;
+  }
   const fs::path& dir() const { return dir_; }
 
  private:
@@ -304,6 +315,204 @@ TEST(Serve, BadOptionsAndInputsExitWithOneLine) {
     EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
     EXPECT_NE(r.err.find(what), std::string::npos) << r.err;
   }
+}
+
+// ---- the WebSocket ----------------------------------------------------------------------------------------
+
+namespace beast = boost::beast;
+namespace websocket = beast::websocket;
+namespace asio = boost::asio;
+
+/// A WebSocket connection to the server's /ws, with an Origin header if `origin` is given.
+class WsClient {
+ public:
+  explicit WsClient(int port, const std::string& origin = "") {
+    ws_.next_layer().connect({asio::ip::make_address("127.0.0.1"), uint16_t(port)});
+    if (!origin.empty())
+      ws_.set_option(websocket::stream_base::decorator(
+          [origin](websocket::request_type& r) { r.set(beast::http::field::origin, origin); }));
+    ws_.handshake("127.0.0.1:" + std::to_string(port), "/ws");
+  }
+  void send(const std::string& message, bool text = true) {
+    ws_.text(text);
+    ws_.write(asio::buffer(message));
+  }
+  struct Reply {
+    nlohmann::json head;
+    std::string body;
+  };
+  /// The next reply; throws when the connection ends.
+  Reply receive() {
+    beast::flat_buffer b;
+    ws_.read(b);
+    const std::string m = beast::buffers_to_string(b.data());
+    const size_t nl = m.find('\n');
+    EXPECT_NE(nl, std::string::npos) << m.substr(0, 100);
+    return {nlohmann::json::parse(m.substr(0, nl)), nl == std::string::npos ? "" : m.substr(nl + 1)};
+  }
+  websocket::stream<asio::ip::tcp::socket>& stream() { return ws_; }
+
+ private:
+  asio::io_context ioc_;
+  websocket::stream<asio::ip::tcp::socket> ws_{ioc_};
+};
+
+TEST(ServeWs, FramesAreTheImagesOfTheHttpApi) {
+  const Served s("phantom:48");
+  const int port = s.ws_port();
+  ASSERT_GT(port, 0);
+  WsClient ws(port);
+  auto c = s.client();
+  for (const std::string q : {"azimuth=30&elevation=20&size=64x48&format=png", "elevation=-70&mode=aip&format=npy",
+                              "azimuth=10&slab=6&preset=bone&format=jpeg&quality=60", "size=20x30&window=0,100"}) {
+    ws.send(q + "&id=r" + std::to_string(q.size()));
+    const auto r = ws.receive();
+    ASSERT_EQ(r.head.value("status", 0), 200) << q << ": " << r.head.dump();
+    EXPECT_EQ(r.head.value("id", ""), "r" + std::to_string(q.size()));
+    const auto http = c.Get("/api/render?" + q);
+    ASSERT_TRUE(http);
+    EXPECT_EQ(r.head.value("type", ""), http->get_header_value("Content-Type")) << q;
+    EXPECT_EQ(r.head["headers"].value("X-Image-Size", ""), http->get_header_value("X-Image-Size")) << q;
+    EXPECT_EQ(r.head["headers"].value("X-Window", ""), http->get_header_value("X-Window")) << q;
+    EXPECT_TRUE(r.body == http->body) << q;
+  }
+}
+
+TEST(ServeWs, BadMessagesGetAnErrorReplyAndTheConnectionStays) {
+  const Served s("phantom:48");
+  const int port = s.ws_port();
+  WsClient ws(port);
+  for (const auto& [message, what] :
+       std::vector<std::pair<std::string, std::string>>{{"zoom=-1&id=a", "zoom"},
+                                                        {"bogus=1&id=b", "unknown parameter 'bogus'"},
+                                                        {"format=gif&id=c", "format"},
+                                                        {"size=100000x2&id=d", "size"},
+                                                        {"client=x&id=e", "unknown parameter 'client'"},
+                                                        {"azimuth=%zz&id=f", "azimuth"},
+                                                        {"window=1,2&preset=bone&id=g", "mutually exclusive"},
+                                                        {std::string("\x01\x02=\x03&id=h", 9), "unknown parameter"}}) {
+    ws.send(message);
+    const auto r = ws.receive();
+    EXPECT_EQ(r.head.value("status", 0), 400) << message;
+    EXPECT_EQ(r.head.value("id", ""), message.substr(message.rfind('=') + 1)) << message;
+    EXPECT_NE(r.head.value("error", "").find(what), std::string::npos) << message << ": " << r.head.dump();
+    EXPECT_TRUE(r.body.empty());
+  }
+  ws.send("size=8x8", false);  // binary
+  auto r = ws.receive();
+  EXPECT_EQ(r.head.value("status", 0), 400);
+  EXPECT_NE(r.head.value("error", "").find("text message"), std::string::npos) << r.head.dump();
+  ws.send("size=8x8&id=ok");
+  r = ws.receive();
+  EXPECT_EQ(r.head.value("status", 0), 200) << r.head.dump();
+  // A message over the limit ends the connection (close code 1009); the server serves on.
+  ws.send(std::string(70000, 'a'));
+  EXPECT_THROW(ws.receive(), beast::system_error);
+  WsClient again(port);
+  again.send("size=8x8&id=next");
+  EXPECT_EQ(again.receive().head.value("status", 0), 200);
+}
+
+TEST(ServeWs, UpgradesOnlyGetOfWsFromTheViewersPage) {
+  const Served s("phantom:16");
+  const int port = s.ws_port();
+  const std::string upgrade =
+      "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+      "Sec-WebSocket-Version: 13\r\n";
+  const std::string page = "http://127.0.0.1:" + std::to_string(s.port());
+  auto status = [&](const std::string& request) {
+    const std::string reply = raw_exchange(port, request);
+    return reply.substr(0, reply.find("\r\n"));
+  };
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "Origin: " + page + "\r\n\r\n"),
+            "HTTP/1.1 101 Switching Protocols");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "\r\n"), "HTTP/1.1 101 Switching Protocols");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade +
+                   "Origin: http://evil.example:" + std::to_string(s.port()) + "\r\n\r\n"),
+            "HTTP/1.1 403 Forbidden");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "Origin: http://127.0.0.1:1\r\n\r\n"),
+            "HTTP/1.1 403 Forbidden");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"), "HTTP/1.1 426 Upgrade Required");
+  EXPECT_EQ(status("GET /../etc/passwd HTTP/1.1\r\nHost: x\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
+  EXPECT_EQ(status("GET /ws?x=1 HTTP/1.1\r\nHost: x\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
+  EXPECT_EQ(status("GARBAGE\r\n\r\n"), "HTTP/1.1 400 Bad Request");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\n" + std::string(20000, 'x') + "\r\n\r\n"), "HTTP/1.1 400 Bad Request");
+  WsClient still(port);
+  still.send("size=8x8");
+  EXPECT_EQ(still.receive().head.value("status", 0), 200);
+}
+
+TEST(ServeWs, TheNewestRequestWinsAndAVanishedClientCostsNothing) {
+  Served s("phantom:128 --engine superscalar");  // one thread, no skipping: long renders
+  const int port = s.ws_port();
+  {
+    WsClient ws(port);
+    for (int i = 1; i <= 5; ++i)
+      ws.send("size=1500x1500&zoom=2&format=npy&azimuth=" + std::to_string(i) + "&id=" + std::to_string(i));
+    ws.send("size=16x16&id=last");
+    std::vector<std::string> ids;
+    while (ids.empty() || ids.back() != "last") ids.push_back(ws.receive().head.value("id", ""));
+    // The first may finish before the others arrive; those in between are superseded and get no reply.
+    EXPECT_LE(ids.size(), 2u) << testing::PrintToString(ids);
+    if (ids.size() == 2) {
+      EXPECT_EQ(ids.front(), "1");
+    }
+  }
+  {
+    // A moving frame being rendered finishes when the next moving frame is asked for; the one pending between
+    // them is superseded; a lossless request supersedes a moving frame being rendered.
+    WsClient ws(port);
+    const std::string heavy = "size=4000x4000&zoom=3&elevation=30&format=jpeg&quality=50&azimuth=";
+    ws.send(heavy + "1&id=1");
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    ws.send(heavy + "2&id=2");
+    ws.send(heavy + "3&id=3");
+    EXPECT_EQ(ws.receive().head.value("id", ""), "1");
+    EXPECT_EQ(ws.receive().head.value("id", ""), "3");
+    ws.send(heavy + "4&id=4");
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    ws.send("size=16x16&format=png&id=5");
+    EXPECT_EQ(ws.receive().head.value("id", ""), "5");
+  }
+  // Clients that ask for a long render and go away: their renders are cancelled.
+  for (int i = 0; i < 3; ++i) {
+    WsClient gone(port);
+    gone.send("size=3000x3000&zoom=4&format=npy");
+    gone.stream().next_layer().close();
+  }
+  auto c = s.client();
+  const auto ok = c.Get("/api/render?size=16x16");
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+  EXPECT_EQ(s.stop(), 0);
+}
+
+TEST(ServeWs, BoundedConnectionsAndACleanStopWithThemOpen) {
+  Served s("phantom:16");
+  const int port = s.ws_port();
+  std::vector<std::unique_ptr<WsClient>> open;
+  for (int i = 0; i < 8; ++i) open.push_back(std::make_unique<WsClient>(port));
+  EXPECT_THROW(WsClient{port}, beast::system_error);  // answered 503
+  const std::string reply =
+      raw_exchange(port,
+                   "GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
+  EXPECT_EQ(reply.substr(0, reply.find("\r\n")), "HTTP/1.1 503 Service Unavailable");
+  open.front()->stream().close(websocket::close_code::normal);
+  open.erase(open.begin());
+  bool in = false;  // the closed connection's place is free once the server has ended it
+  for (int i = 0; i < 40 && !in; ++i) {
+    try {
+      open.push_back(std::make_unique<WsClient>(port));
+      in = true;
+    } catch (const beast::system_error&) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  }
+  EXPECT_TRUE(in);
+  open.back()->send("size=8x8");
+  EXPECT_EQ(open.back()->receive().head.value("status", 0), 200);
+  EXPECT_EQ(s.stop(), 0);
 }
 
 }  // namespace

@@ -1,8 +1,9 @@
 // mipcast viewer (docs/viewer.md): one page, plain ES2020, talking to `mipcast serve`'s API.
-// Rendering is coalesced: at most one render request is in flight; view changes meanwhile only update the
-// wanted view, and each reply (once its body has arrived, while it is decoded) triggers a request for the newest
-// wanted view. A moving view is requested as JPEG; once it rests (the drag or slider is let go, or REST_MS without
-// a change) the lossless PNG of the same view is requested and shown.
+// A moving view is requested as JPEG; once it rests (the drag or slider is let go, or REST_MS without a change)
+// the lossless PNG of the same view is requested and shown. Rendering is coalesced, so a drag never queues stale
+// frames: over the server's WebSocket each change of the view is sent and the server renders the newest when it
+// is free; over HTTP (before the socket opens, or ?transport=http) one request is in flight, and each reply
+// triggers a request for the newest wanted view.
 
 const REST_MS = 150;
 const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
@@ -114,7 +115,9 @@ let shown = null;       // what the image shows: {query, format, key, window, si
 let failedKey = null;   // a request that answered 400: not repeated until the view changes
 let lastWindow = null;  // [C, W] the server used for the image shown
 const stats = {
+  transport: 'http',  // of the last render request
   requests: 0,
+  replies: 0,  // messages received on the WebSocket
   maxInFlight: 0,
   sent: [],
   frames: [],
@@ -163,7 +166,8 @@ function change(patch, continuous = true) {
 }
 
 // The view comes to rest: REST_MS after its last change, or at once when a drag or a slider is let go. A moving
-// frame still out is given up (its render is superseded on the server), so the lossless frame goes out at once.
+// frame still out over HTTP is given up (its render is superseded on the server), so the lossless frame goes out at
+// once; on the WebSocket the lossless request itself supersedes it.
 function rest() {
   clearTimeout(restTimer);
   if (!moving) return;
@@ -174,30 +178,133 @@ function rest() {
 
 // ---- rendering ---------------------------------------------------------------------------------------------
 
+// Two ways to the server, the same images:
+// - The WebSocket, once open: each change of the wanted view goes out at once as a request message, and the
+//   server renders the newest when it is free (a moving frame being rendered finishes; anything else is
+//   superseded and gets no reply). A drag streams frames at the render rate with no round trip between them.
+// - HTTP, before it opens, if it closes, or with ?transport=http: one request in flight; the next goes out as
+//   soon as the reply's body has arrived, and the image is decoded meanwhile.
+let socket = null;        // the open WebSocket
+let socketIds = 0;
+let lastSent = null;      // WebSocket: the newest request sent: {id, query, format, key, entry}
+const awaited = new Map();  // WebSocket: id -> request, those sent and not yet answered nor superseded
+let nextFrame = null;     // WebSocket: the newest image received while another was being decoded
+
+function openSocket() {
+  if (!info.websocket || new URLSearchParams(location.search).get('transport') === 'http') return;
+  const ws = new WebSocket(`ws://${location.hostname}:${info.websocket}/ws`);
+  ws.binaryType = 'arraybuffer';
+  ws.onopen = () => {
+    socket = ws;
+    pump();
+  };
+  ws.onmessage = (e) => received_(new Uint8Array(e.data));
+  ws.onclose = () => {  // the server stopped or the connection broke: on by HTTP
+    if (socket !== ws) return;
+    socket = null;
+    lastSent = null;
+    awaited.clear();
+    pump();
+  };
+}
+
+const socketAwaits = () => !!lastSent && awaited.has(lastSent.id);
+
 function pump() {
-  if (inFlight || !view.size || !info) return;
+  if (!view.size || !info) return;
   const query = viewQuery(view);
   const format = moving ? 'jpeg' : 'png';
   const key = `${query}&format=${format}`;
   const have = decoding || shown;  // the newest image received (being decoded) or shown
-  if (key === failedKey || (have && (have.key === key || (format === 'jpeg' && have.query === query)))) return;
-  send(query, format, key);
+  if (key === failedKey || (format === 'jpeg' && have && have.query === query)) return;
+  if (socket) {
+    if (lastSent ? lastSent.key === key : have && have.key === key) return;
+    sendMessage(query, format, key);
+  } else if (!inFlight && !(have && have.key === key)) {
+    send(query, format, key);
+  }
 }
 
-// One render request. The next one goes out as soon as this one's body has arrived, so that the server renders
-// while the page decodes; an image decoded after a newer one was shown is dropped.
-async function send(query, format, key) {
-  const url = `/api/render?${query}&format=${format}${format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : ''}` +
-      `&client=${clientId}`;
-  const t0 = performance.now(), since = changedAt;
-  const mine = {query, format, t0, abort: new AbortController()};
-  inFlight = mine;
+function record(query, format, via) {
   stats.requests++;
-  stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
-  // t: sent, since: the view's last change; later net: ms until the body arrived, ms: until shown.
-  const entry = {query, format, t: t0, since};
+  stats.transport = via;
+  // t: sent, since: the view's last change; later net: ms until the reply arrived, ms: until shown.
+  const entry = {query, format, via, t: performance.now(), since: changedAt};
   stats.sent.push(entry);
   if (stats.sent.length > 2000) stats.sent.shift();
+  return entry;
+}
+
+const jpegQuality = (format) => (format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : '');
+
+function sendMessage(query, format, key) {
+  const id = String(++socketIds);
+  lastSent = {id, query, format, key, entry: record(query, format, 'websocket')};
+  awaited.set(id, lastSent);
+  socket.send(`${query}&format=${format}${jpegQuality(format)}&id=${id}`);
+}
+
+// A reply on the WebSocket: one line of JSON ({id, status, error} or {id, status, type, headers}), a newline,
+// the image. Requests older than the one answered will not be answered.
+function received_(bytes) {
+  stats.replies++;
+  const nl = bytes.indexOf(10);
+  const head = JSON.parse(new TextDecoder().decode(bytes.subarray(0, nl)));
+  const req = awaited.get(head.id);
+  if (!req) return;
+  for (const id of awaited.keys()) {
+    awaited.delete(id);
+    if (id === head.id) break;
+  }
+  req.entry.net = performance.now() - req.entry.t;
+  if (head.headers) req.entry.renderMs = Number(head.headers['X-Render-Ms']) || 0;
+  if (head.status !== 200) {
+    if (req === lastSent) {
+      failedKey = req.key;
+      setStatus(`render: ${head.error || head.status}`);
+    }
+    return;
+  }
+  const headers = head.headers || {};
+  const frame = {
+    query: req.query,
+    format: req.format,
+    key: req.key,
+    seq: ++received,
+    entry: req.entry,
+    blob: new Blob([bytes.subarray(nl + 1)], {type: head.type}),
+    header: (name) => (name in headers ? headers[name] : null),
+  };
+  if (displaying) {
+    nextFrame = decoding = frame;  // shown after the one being decoded, unless a newer one comes first
+    return;
+  }
+  displayLoop(frame);
+}
+
+let displaying = false;
+async function displayLoop(frame) {
+  displaying = true;
+  for (let f = frame; f; f = nextFrame, nextFrame = null) {
+    decoding = f;
+    try {
+      await display(f);
+    } catch (err) {
+      setStatus(`render: ${err.message || err}`);
+    }
+  }
+  displaying = false;
+  decoding = null;
+  pump();
+}
+
+// One render request over HTTP. The next one goes out as soon as this one's body has arrived, so that the server
+// renders while the page decodes; an image decoded after a newer one was shown is dropped.
+async function send(query, format, key) {
+  const mine = {query, format, abort: new AbortController()};
+  inFlight = mine;
+  const entry = record(query, format, 'http');
+  stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
   let fetched = false;
   const release = () => {  // the request is over: the next may go out
     if (fetched) return;
@@ -207,7 +314,8 @@ async function send(query, format, key) {
   };
   let arrived = null;
   try {
-    const res = await fetch(url, {cache: 'no-store', signal: mine.abort.signal});
+    const res = await fetch(`/api/render?${query}&format=${format}${jpegQuality(format)}&client=${clientId}`,
+                            {cache: 'no-store', signal: mine.abort.signal});
     if (res.status === 409) return;  // superseded on the server (another tab with our id): ask again
     if (!res.ok) {
       failedKey = key;
@@ -215,42 +323,11 @@ async function send(query, format, key) {
       return;
     }
     const blob = await res.blob();
-    entry.net = performance.now() - t0;
-    const seq = ++received;
-    arrived = decoding = {query, format, key, seq};
+    entry.net = performance.now() - entry.t;
+    arrived = decoding = {query, format, key, seq: ++received};
     release();
     pump();
-    // Decoded off the main thread, then handed to the canvas without a copy.
-    const bitmap = await createImageBitmap(blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
-    if (seq < shownSeq) {  // a newer image is already on the canvas
-      bitmap.close();
-      return;
-    }
-    shownSeq = seq;
-    [el.image.width, el.image.height] = [bitmap.width, bitmap.height];
-    el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
-    el.image.classList.add('ready');
-    const now = performance.now();
-    entry.ms = now - t0;
-    const win = (res.headers.get('X-Window') || '').split(',').map(Number);
-    if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
-    shown = {query, format, key, window: lastWindow, size: parseSize(res.headers.get('X-Image-Size')), blob};
-    if (stats.probe && stats.probe.query !== query) {  // the readout was about another image
-      stats.probe = null;
-      el.probe.textContent = '';
-    }
-    failedKey = null;
-    entry.renderMs = stats.renderMs = Number(res.headers.get('X-Render-Ms')) || 0;
-    entry.encodeMs = stats.encodeMs = Number(res.headers.get('X-Encode-Ms')) || 0;
-    if (format === 'jpeg') {  // frames per second while moving, over the last second
-      stats.frames.push(now);
-      while (stats.frames[0] < now - 1000) stats.frames.shift();
-      if (stats.frames.length > 1) stats.fps = ((stats.frames.length - 1) * 1000) / (now - stats.frames[0]);
-    }
-    stats.latencies.push(now - since);
-    if (stats.latencies.length > 2000) stats.latencies.shift();
-    setStatus('');
-    updateReadouts();
+    await display({...arrived, entry, blob, header: (name) => res.headers.get(name)});
   } catch (err) {
     if (err.name === 'AbortError') return;  // given up at rest (rest())
     failedKey = key;
@@ -264,7 +341,43 @@ async function send(query, format, key) {
     if (arrived && decoding === arrived) decoding = null;
     pump();
   }
-  if (shown && shown.key === key && format === 'png' && probeAt) probe();  // the value under a resting cursor
+}
+
+// Shows a received image, unless a newer one is already shown.
+async function display(f) {
+  // Decoded off the main thread, then handed to the canvas without a copy.
+  const bitmap = await createImageBitmap(f.blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
+  if (f.seq < shownSeq) {
+    bitmap.close();
+    return;
+  }
+  shownSeq = f.seq;
+  [el.image.width, el.image.height] = [bitmap.width, bitmap.height];
+  el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
+  el.image.classList.add('ready');
+  const now = performance.now();
+  f.entry.ms = now - f.entry.t;
+  const win = (f.header('X-Window') || '').split(',').map(Number);
+  if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
+  shown = {query: f.query, format: f.format, key: f.key, window: lastWindow, size: parseSize(f.header('X-Image-Size')),
+           blob: f.blob};
+  if (stats.probe && stats.probe.query !== f.query) {  // the readout was about another image
+    stats.probe = null;
+    el.probe.textContent = '';
+  }
+  if (failedKey === f.key) failedKey = null;
+  f.entry.renderMs = stats.renderMs = Number(f.header('X-Render-Ms')) || 0;
+  f.entry.encodeMs = stats.encodeMs = Number(f.header('X-Encode-Ms')) || 0;
+  if (f.format === 'jpeg') {  // frames per second while moving, over the last second
+    stats.frames.push(now);
+    while (stats.frames[0] < now - 1000) stats.frames.shift();
+    if (stats.frames.length > 1) stats.fps = ((stats.frames.length - 1) * 1000) / (now - stats.frames[0]);
+  }
+  stats.latencies.push(now - f.entry.since);
+  if (stats.latencies.length > 2000) stats.latencies.shift();
+  if (!failedKey) setStatus('');
+  updateReadouts();
+  if (f.format === 'png' && probeAt && shown.query === viewQuery(view)) probe();  // the value under a resting cursor
 }
 
 function parseSize(s) {
@@ -553,6 +666,7 @@ async function start() {
   $('dims').textContent = `${info.dims.join(' × ')} voxels · ${info.spacing.map((s) => num(s)).join(' × ')} mm · ` +
       `${info.type} · ${num(info.range[0])} … ${num(info.range[1])}${info.units ? ` ${info.units}` : ''}`;
   buildControls();
+  openSocket();
   new ResizeObserver(measure).observe(el.view);
   measure();
 }
@@ -576,10 +690,19 @@ window.mipcastViewer = {
     return moving;
   },
   get inFlight() {
-    return inFlight ? 1 : 0;
+    return inFlight || socketAwaits() ? 1 : 0;
   },
   get requests() {
     return stats.requests;
+  },
+  get replies() {
+    return stats.replies;
+  },
+  get transport() {
+    return stats.transport;
+  },
+  get socketOpen() {
+    return !!socket;
   },
   get maxInFlight() {
     return stats.maxInFlight;
@@ -613,7 +736,8 @@ window.mipcastViewer = {
   },
   // At rest: no movement, nothing in flight, and the image shows the wanted view losslessly.
   get settled() {
-    return !!shown && !moving && !inFlight && !decoding && shown.format === 'png' && shown.query === viewQuery(view);
+    return !!shown && !moving && !inFlight && !socketAwaits() && !decoding && shown.format === 'png' &&
+        shown.query === viewQuery(view);
   },
   // The bytes of the image shown, base64.
   shownBytes: async () => {

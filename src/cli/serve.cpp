@@ -1,6 +1,6 @@
-// mipcast serve: one volume, one page and a small HTTP API (docs/viewer.md), over cpp-httplib. Frames travel
-// as HTTP replies; the page keeps one request in flight, and a newer request from the same page cancels the
-// older render, so a fast drag never queues stale frames.
+// mipcast serve: one volume, one page and a small HTTP API (docs/viewer.md), over cpp-httplib, and frames as
+// WebSocket messages (ws.hpp). The page keeps one request in flight, and a newer request from the same page
+// cancels the older render, so a fast drag never queues stale frames.
 #include <httplib.h>
 #include <pthread.h>
 #include <signal.h>
@@ -30,6 +30,7 @@
 #include "mipcast/window.hpp"
 #include "progress.hpp"
 #include "src/cli/web_assets.hpp"
+#include "src/cli/ws.hpp"
 
 namespace mipcast::cli {
 
@@ -152,10 +153,37 @@ class BoundedQueue : public httplib::TaskQueue {
   size_t taken_ = 0;
 };
 
-class Server {
+class Server : public WsHandler {
  public:
   Server(std::unique_ptr<Renderer> renderer, const std::string& input, const RenderOptions& base)
       : renderer_(std::move(renderer)), input_(input), base_(base) {}
+
+  /// The port of the WebSocket listener, announced by /api/info (0: none).
+  void set_ws_port(int port) { ws_port_ = port; }
+
+  /// A WebSocket request: its reply is one line of JSON (the request's id, the status and either the error or
+  /// the image's type and headers), a newline, and the image.
+  std::string answer(const std::string& message, bool text, const std::atomic<bool>& cancel) override {
+    httplib::Request q;
+    if (text) httplib::detail::parse_query_text(message, q.params);
+    Frame f;
+    std::string error;
+    const int status = guarded(error, [&] {
+      if (!text) throw Error("a request is a text message: the query of /api/render");
+      f = frame(q, "", &cancel);
+    });
+    if (status == 409) return "";
+    std::string head = "{\"id\": " + json_string(q.get_param_value("id")) + ", \"status\": " + std::to_string(status);
+    if (status != 200) {
+      head += ", \"error\": " + json_string(error);
+    } else {
+      head += ", \"type\": " + json_string(f.type) + ", \"headers\": {";
+      for (size_t i = 0; i < f.headers.size(); ++i)
+        head += (i ? ", " : "") + json_string(f.headers[i].first) + ": " + json_string(f.headers[i].second);
+      head += "}";
+    }
+    return head + "}\n" + f.body;
+  }
 
   /// Answers a GET of one API path (the routes' handlers, also used without a socket by answer_request).
   bool answer(const std::string& path, const httplib::Request& q, httplib::Response& res) {
@@ -183,23 +211,34 @@ class Server {
   }
 
  private:
+  /// Runs `f`; an exception becomes a status and a one-line message (409: superseded by a newer request).
   template <class F>
-  static void guarded(httplib::Response& res, const F& f) {
+  static int guarded(std::string& message, const F& f) {
     try {
       f();
+      return 200;
     } catch (const CancelledError&) {
-      res.status = 409;
-      res.set_content("superseded by a newer request of this client\n", "text/plain");
+      message = "superseded by a newer request of this client";
+      return 409;
     } catch (const MemoryError& e) {
-      res.status = 503;
-      res.set_content(client_message(e) + "\n", "text/plain");
+      message = client_message(e);
+      return 503;
     } catch (const Error& e) {
-      res.status = 400;
-      res.set_content(client_message(e) + "\n", "text/plain");
+      message = client_message(e);
+      return 400;
     } catch (const std::exception& e) {
-      res.status = 500;
-      res.set_content(std::string("internal error: ") + e.what() + "\n", "text/plain");
+      message = std::string("internal error: ") + e.what();
+      return 500;
     }
+  }
+
+  template <class F>
+  static void guarded(httplib::Response& res, const F& f) {
+    std::string message;
+    const int status = guarded(message, f);
+    if (status == 200) return;
+    res.status = status;
+    res.set_content(message + "\n", "text/plain");
   }
 
   std::string info_json() const {
@@ -219,7 +258,12 @@ class Server {
     const int64_t largest = std::max({v.dims[0], v.dims[1], v.dims[2]});
     o << "], \"modes\": [\"mip\", \"minip\", \"aip\"], \"frame\": \"LPS\", \"default_size\": [" << largest << ", "
       << largest << "], \"simd\": " << json_string(renderer_->simd_target())
-      << ", \"threads\": " << renderer_->threads() << "}";
+      << ", \"threads\": " << renderer_->threads() << ", \"websocket\": ";
+    if (ws_port_)
+      o << ws_port_;
+    else
+      o << "null";
+    o << "}";
     return o.str();
   }
 
@@ -233,10 +277,10 @@ class Server {
     return v;
   }
 
-  /// Renders for `client` (cancelling that client's previous render still running) and keeps the image for
-  /// probes of the same view.
+  /// Renders for `client` (cancelling that client's previous render still running), or until `outside` is set,
+  /// and keeps the image for probes of the same view.
   std::shared_ptr<const Image> render_image(const View& view, const std::string& key, const std::string& client,
-                                            double& ms) {
+                                            double& ms, const std::atomic<bool>* outside = nullptr) {
     auto cancel = std::make_shared<std::atomic<bool>>(false);
     if (!client.empty()) {
       const std::lock_guard lock(mu_);
@@ -245,7 +289,7 @@ class Server {
       slot = cancel;
     }
     RenderControl c;
-    c.cancel = cancel.get();
+    c.cancel = outside ? outside : cancel.get();
     auto release = [&] {
       if (client.empty()) return;
       const std::lock_guard lock(mu_);
@@ -268,8 +312,16 @@ class Server {
     return img;
   }
 
-  void render(const httplib::Request& q, httplib::Response& res) {
-    const RenderOptions r = request_options(q, base_, {"format", "quality", "client"});
+  /// A rendered, encoded image and its headers (the same for an HTTP reply and a WebSocket message).
+  struct Frame {
+    std::string body, type;
+    std::vector<std::pair<std::string, std::string>> headers;
+  };
+
+  /// The image of a render request. `extra`: the parameters besides the view's, format and quality; `cancel`,
+  /// if given, stops the render (else a newer request with the same `client` does).
+  Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel) {
+    const RenderOptions r = request_options(q, base_, {"format", "quality", cancel ? "id" : "client"});
     const std::string format = q.has_param("format") ? q.get_param_value("format") : "png";
     if (format != "png" && format != "npy" && format != "jpeg")
       throw Error("format: unknown '" + format + "' (png, npy, jpeg)");
@@ -281,30 +333,37 @@ class Server {
     }
     const View view = view_of(r);
     double render_ms = 0;
-    const auto img = render_image(view, view_key(q), q.get_param_value("client"), render_ms);
+    const auto img = render_image(view, view_key(q), client, render_ms, cancel);
     const auto t0 = std::chrono::steady_clock::now();
-    std::string body;
+    Frame f;
     Window w;
     if (format == "npy") {
-      body = encode_npy(*img);
+      f.body = encode_npy(*img);
     } else {
       w = display_window(r, *img, renderer_->info(), false);
       const std::vector<uint8_t> gray = window_image(*img, w);
-      body = format == "png" ? encode_png(img->width, img->height, gray)
-                             : encode_jpeg(img->width, img->height, gray, quality);
+      f.body = format == "png" ? encode_png(img->width, img->height, gray)
+                               : encode_jpeg(img->width, img->height, gray, quality);
     }
+    f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
     std::ostringstream win, ms1, ms2;
     win << std::setprecision(10) << w.center << "," << w.width;
     ms1 << std::fixed << std::setprecision(3) << render_ms;
     ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
-    res.set_header("X-Render-Ms", ms1.str());
-    res.set_header("X-Encode-Ms", ms2.str());
-    if (format != "npy") res.set_header("X-Window", win.str());
-    res.set_header("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
+    f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}};
+    if (format != "npy") f.headers.emplace_back("X-Window", win.str());
+    f.headers.emplace_back("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
+    return f;
+  }
+
+  void render(const httplib::Request& q, httplib::Response& res) {
+    Frame f = frame(q, q.get_param_value("client"), nullptr);
+    for (const auto& [name, value] : f.headers) res.set_header(name, value);
     res.set_header("Access-Control-Expose-Headers", "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size");
     res.set_header("Cache-Control", "no-store");
-    if (format == "npy") res.set_header("Content-Disposition", "attachment; filename=\"mipcast-view.npy\"");
-    res.set_content(body, format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream");
+    if (f.type == "application/octet-stream")
+      res.set_header("Content-Disposition", "attachment; filename=\"mipcast-view.npy\"");
+    res.set_content(std::move(f.body), f.type);
   }
 
   void probe(const httplib::Request& q, httplib::Response& res) {
@@ -386,14 +445,29 @@ class Server {
   std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;      // each client's render in flight
   std::list<std::pair<std::string, std::shared_ptr<const Image>>> cache_;  // recent images, newest first
   std::atomic<int> counter_{0};
+  int ws_port_ = 0;
 };
 
 }  // namespace
 
-int answer_request(const std::string& target, std::string& body) {
+namespace {
+
+Server& small_server() {
   static Server server(
       std::make_unique<Renderer>(make_phantom({12, 10, 8}), RendererOptions{EngineLevel::Parallel, 4, 2}),
       "phantom:12x10x8", RenderOptions{});
+  return server;
+}
+
+}  // namespace
+
+std::string answer_message(const std::string& message, bool text) {
+  const std::atomic<bool> never{false};
+  return small_server().answer(message, text, never);
+}
+
+int answer_request(const std::string& target, std::string& body) {
+  Server& server = small_server();
   httplib::Request q;
   httplib::Response res;
   const size_t mark = target.find('?');
@@ -452,10 +526,16 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   if (bound < 0) throw Error("--port: cannot listen on " + bind + ":" + std::to_string(port));
   if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
     std::cerr << "mipcast: warning: serving on " << bind << ": the volume can be viewed from the network\n";
-  std::cout << "mipcast serve: http://" << (bind.find(':') != std::string::npos ? "[" + bind + "]" : bind) << ":"
-            << bound << "/" << std::endl;
+  // Frames also travel as WebSocket messages, on a port of their own (cpp-httplib has no WebSocket support).
+  WsServer ws(server, bind, bound);
+  server.set_ws_port(ws.port());
+  const std::string host = bind.find(':') != std::string::npos ? "[" + bind + "]" : bind;
+  std::cout << "mipcast serve: http://" << host << ":" << bound << "/" << std::endl;
+  chatter() << "mipcast serve: frames also on ws://" << host << ":" << ws.port() << "/ws\n";
   listening = true;
+  ws.start();
   svr.listen_after_bind();
+  ws.stop();
   chatter() << "mipcast serve: stopped\n";
   return 0;
 }

@@ -1,12 +1,13 @@
 // Interaction figures of the viewer (docs/performance.md), not a pass/fail test: the machine is shared.
 //   MIPCAST_EXE=build/release/mipcast node tests/browser/perf.mjs [INPUT (phantom:512x512x376)] [SIDE (512)]
+//     [TRANSPORT (websocket; http: the page's ?transport=http)]
 // Drags like a hand for 6 s (a pointer move every 16 ms, sweeping azimuth and elevation over [-90, 90]),
 // then lets go, and prints JSON: frames per second while dragging, input-to-image latency (for each move, until
 // an image that includes it is shown), the lossless frame's delay after letting go, and the server's times.
 import {spawn} from 'node:child_process';
 import puppeteer from 'puppeteer-core';
 
-const [input = 'phantom:512x512x376', side = '512'] = process.argv.slice(2);
+const [input = 'phantom:512x512x376', side = '512', transport = 'websocket'] = process.argv.slice(2);
 const server = spawn(process.env.MIPCAST_EXE, ['serve', input, '--port', '0'], {stdio: ['ignore', 'pipe', 'inherit']});
 const url = await new Promise((resolve) => {
   let text = '';
@@ -21,7 +22,7 @@ const browser = await puppeteer.launch({executablePath: process.env.CHROMIUM || 
 try {
   const page = await browser.newPage();
   await page.setViewport({width: Number(side) + 290, height: Number(side)});  // the panel is 290 px wide
-  await page.goto(url);
+  await page.goto(transport === 'http' ? `${url}?transport=http` : url);
   await page.waitForFunction('window.mipcastViewer && mipcastViewer.settled', {timeout: 120000});
   await page.evaluate(() => {
     window.moves = [];
@@ -69,9 +70,10 @@ try {
       },
       lossless_after_release_ms: png.t + png.ms - up,
       png_request_ms: png.ms,
+      via: [...new Set(drag.map((s) => s.via))],
     };
   }, n0, up);
-  console.log(JSON.stringify({input, ...r}, (k, v) => (typeof v === 'number' ? Math.round(v * 10) / 10 : v)));
+  console.log(JSON.stringify({input, transport, ...r}, (k, v) => (typeof v === 'number' ? Math.round(v * 10) / 10 : v)));
 } finally {
   await browser.close();
   server.kill('SIGTERM');

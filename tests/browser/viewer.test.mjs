@@ -14,7 +14,9 @@ const out = process.env.MIPCAST_BROWSER_OUT || process.cwd();
 const INPUT = 'phantom:96';
 let server, browser, page, base, origin;
 const external = [];  // requests to anything but the server
-const net = {renders: 0};  // /api/render requests as the network sees them
+// Render requests (HTTP or WebSocket messages) and WebSocket messages received, as the network sees them.
+const net = {renders: 0, frames: 0};
+const sockets = [];        // the URLs of the WebSockets the page opened
 
 // ---- helpers -----------------------------------------------------------------------------------------------
 
@@ -71,6 +73,53 @@ async function viewBox() {
   return {...b, cx: b.x + b.width / 2, cy: b.y + b.height / 2};
 }
 
+// A fast drag of 150 pointer moves on page `p` and its checks common to both transports; the requests sent.
+// `counter.renders`: the render requests the network saw (HTTP requests or WebSocket messages).
+async function drag(p, transport, counter) {
+  const call = (expr) => p.evaluate(`window.mipcastViewer.${expr}`);
+  const before = await call('view');
+  const bytes0 = Buffer.from(await call('shownBytes()'), 'base64');
+  const sent0 = await call('requests'), renders0 = counter.renders;
+  const b = await (await p.$('#view')).boundingBox();
+  const [cx, cy] = [b.x + b.width / 2, b.y + b.height / 2];
+  const moves = 150;
+  await p.evaluate(() => {
+    window.moveTimes = [];
+    document.getElementById('view').addEventListener('pointermove', () => moveTimes.push(performance.now()));
+  });
+  await p.mouse.move(cx + 150, cy);
+  await p.mouse.down();
+  for (let i = 1; i <= moves; i++) await p.mouse.move(cx + 150 - 2 * i, cy + (i % 2));
+  const during = (await call('sent')).slice(sent0);
+  const moveTimes = await p.evaluate('moveTimes');
+  await p.mouse.up();
+  await p.waitForFunction('window.mipcastViewer.settled', {timeout: 30000});
+  const sent = (await call('sent')).slice(sent0);
+  const view = await call('view');
+  console.log(
+      `drag (${transport}): ${moves} moves, ${during.length} requests while moving, ${sent.length} in all, ` +
+      `${sent.filter((s) => s.net !== undefined).length} answered, fps ${(await call('fps')).toFixed(1)}, ` +
+      `request to image ms ${during.map((s) => `${Math.round(s.net)}/${Math.round(s.ms)}`).join(' ')}`);
+  assert.ok(view.azimuth > before.azimuth + 100, `azimuth turned: ${view.azimuth}`);
+  // The page's count is exact; the network's events arrive in no set order, so the network is checked for
+  // requests the page did not count.
+  assert.equal(counter.renders - renders0, (await call('requests')) - sent0, 'network: only the page\'s requests');
+  // JPEG while moving; a PNG only after the pointer paused 150 ms (a loaded machine can stall a move).
+  const paused = (t) => !moveTimes.some((m) => m < t && m > t - 150);
+  const png = during.filter((s) => s.format !== 'jpeg');
+  assert.ok(png.every((s) => paused(s.t)), `jpeg while moving: ${during.map((s) => s.format)}`);
+  assert.ok(png.length <= during.length / 4, 'mostly jpeg');
+  // Each request is the newest view when sent: azimuths only grow during a one-way drag.
+  const az = sent.map((s) => Number(params(s.query).azimuth));
+  assert.ok(az.every((a, i) => i === 0 || a >= az[i - 1]), `azimuths in order: ${az}`);
+  const last = sent[sent.length - 1];
+  assert.equal(last.format, 'png', 'lossless at rest');
+  assert.equal(last.query, await call('query'), 'the last request is the newest view');
+  assert.equal((await call('shown')).format, 'png');
+  assert.ok(!bytes0.equals(Buffer.from(await call('shownBytes()'), 'base64')), 'the image changed');
+  return {sent, during};
+}
+
 // ---- setup -------------------------------------------------------------------------------------------------
 
 before(async () => {
@@ -100,6 +149,12 @@ before(async () => {
     else if (new URL(u).pathname === '/api/render')
       net.renders++;
   });
+  // WebSocket messages are not requests: Chromium's DevTools protocol reports them.
+  const cdp = await page.target().createCDPSession();
+  await cdp.send('Network.enable');
+  cdp.on('Network.webSocketCreated', (e) => sockets.push(e.url));
+  cdp.on('Network.webSocketFrameSent', (e) => /(^|&)azimuth=/.test(e.response.payloadData) && net.renders++);
+  cdp.on('Network.webSocketFrameReceived', () => net.frames++);
   page.on('pageerror', (e) => console.error('page error:', e.message));
   await page.goto(base, {waitUntil: 'load'});
   await settle();
@@ -140,54 +195,51 @@ describe('viewer', () => {
     assert.match(await page.$eval('#input', (e) => e.textContent), /phantom:96/);
   });
 
-  it('coalesces a fast drag: few requests, one in flight, newest view last, lossless at rest', async () => {
-    const before = await viewer('view');
-    const bytes0 = await shownBytes();
-    const sent0 = await viewer('requests'), renders0 = net.renders;
-    const box = await viewBox();
-    const moves = 150;
-    await page.evaluate(() => {
-      window.moveTimes = [];
-      document.getElementById('view').addEventListener('pointermove', () => moveTimes.push(performance.now()));
-    });
-    await page.mouse.move(box.cx + 150, box.cy);
-    await page.mouse.down();
-    for (let i = 1; i <= moves; i++) await page.mouse.move(box.cx + 150 - 2 * i, box.cy + (i % 2));
-    const during = (await viewer('sent')).slice(sent0);
-    const moveTimes = await page.evaluate('moveTimes');
-    await page.mouse.up();
-    await settle();
-    const sent = (await viewer('sent')).slice(sent0);
-    const view = await viewer('view');
-    console.log(
-        `drag: ${moves} moves, ${during.length} requests while moving, ${sent.length} in all, ` +
-        `fps ${(await viewer('fps')).toFixed(1)}, request to image ms ` +
-        `${during.map((s) => `${Math.round(s.net)}/${Math.round(s.ms)}`).join(' ')}`);
-    assert.ok(view.azimuth > before.azimuth + 100, `azimuth turned: ${view.azimuth}`);
-    // Coalesced: far fewer requests than moves, and each request left only once the one before had its answer
-    // (the page decodes an image while the next is rendered).
-    assert.ok(sent.length >= 2 && sent.length <= moves / 2, `requests ${sent.length} for ${moves} moves`);
-    const answered = sent.filter((s) => s.net !== undefined);
-    assert.ok(answered.every((s, i) => i === 0 || s.t >= answered[i - 1].t + answered[i - 1].net - 0.5),
-              'each request after the answer of the one before');
-    assert.equal(await viewer('maxInFlight'), 1, 'page: at most one render in flight');
-    // The page's count is exact (it starts a request only when the one before has its body); the network's events
-    // arrive in no set order, so the network is checked for requests the page did not count.
-    assert.equal(net.renders - renders0, (await viewer('requests')) - sent0, 'network: only the page\'s renders');
-    // JPEG while moving; a PNG only after the pointer paused 150 ms (a loaded machine can stall a move).
-    const paused = (t) => !moveTimes.some((m) => m < t && m > t - 150);
-    const png = during.filter((s) => s.format !== 'jpeg');
-    assert.ok(png.every((s) => paused(s.t)), `jpeg while moving: ${during.map((s) => s.format)}`);
-    assert.ok(png.length <= during.length / 4, 'mostly jpeg');
-    // Each request is the newest view when sent: azimuths only grow during a one-way drag.
-    const az = sent.map((s) => Number(params(s.query).azimuth));
-    assert.ok(az.every((a, i) => i === 0 || a >= az[i - 1]), `azimuths in order: ${az}`);
-    const last = sent[sent.length - 1];
-    assert.equal(last.format, 'png', 'lossless at rest');
-    assert.equal(last.query, await viewer('query'), 'the last request is the newest view');
-    assert.equal((await viewer('shown')).format, 'png');
-    assert.ok(!bytes0.equals(await shownBytes()), 'the image changed');
-  });
+  it('coalesces a fast drag over the WebSocket: one render at a time, newest view last, lossless at rest',
+     async () => {
+       const {sent, during} = await drag(page, 'websocket', net);
+       // Every message is a newer view (at most one per move); the server renders one at a time, the newest
+       // first, so the frames it answered took no more render time than the drag's wall time.
+       const answered = sent.filter((s) => s.net !== undefined);
+       assert.ok(sent.length <= 150 + 2, `messages ${sent.length} for 150 moves`);
+       assert.ok(answered.length >= 2, `frames ${answered.length}`);
+       const rendering = answered.reduce((a, s) => a + s.renderMs, 0);
+       const wall = answered[answered.length - 1].t + answered[answered.length - 1].net - sent[0].t;
+       assert.ok(rendering <= wall + 1, `render ms ${rendering.toFixed(1)} in ${wall.toFixed(1)} ms`);
+       const keys = sent.map((s) => `${s.query}&${s.format}`);
+       assert.ok(keys.every((k, i) => i === 0 || k !== keys[i - 1]), 'each message a new view');
+       assert.ok(during.every((s) => s.via === 'websocket'), `over the WebSocket: ${during.map((s) => s.via)}`);
+       // Every WebSocket message the network delivered reached the page (its events may come a little later).
+       for (let i = 0; i < 20 && net.frames !== (await viewer('replies')); i++) await new Promise((r) => setTimeout(r, 50));
+       assert.equal(net.frames, await viewer('replies'), 'network: every frame received reached the page');
+     });
+
+  it('coalesces a fast drag over HTTP: few requests, one in flight, newest view last, lossless at rest',
+     async () => {
+       const other = await browser.newPage();
+       const counted = {renders: 0};
+       try {
+         other.on('request', (req) => new URL(req.url()).pathname === '/api/render' && counted.renders++);
+         await other.setViewport({width: 1200, height: 800, deviceScaleFactor: 1});
+         await other.goto(`${base}?transport=http`, {waitUntil: 'load'});
+         await other.waitForFunction('window.mipcastViewer && window.mipcastViewer.settled', {timeout: 30000});
+         assert.equal(await other.evaluate('mipcastViewer.socketOpen'), false);
+         const {sent} = await drag(other, 'http', counted);
+         // Far fewer requests than moves, and each request left only once the one before had its answer (the
+         // page decodes an image while the next is rendered).
+         assert.ok(sent.length >= 2 && sent.length <= 150 * 0.6, `requests ${sent.length} for 150 moves`);
+         const answered = sent.filter((s) => s.net !== undefined);
+         assert.ok(answered.every((s, i) => i === 0 || s.t >= answered[i - 1].t + answered[i - 1].net - 0.5),
+                   'each request after the answer of the one before');
+         assert.equal(await other.evaluate('mipcastViewer.maxInFlight'), 1, 'page: at most one render in flight');
+         assert.ok(sent.every((s) => s.via === 'http'), `via ${sent.map((s) => s.via)}`);
+         const shown = await other.evaluate('mipcastViewer.shown');
+         const bytes = Buffer.from(await other.evaluate('mipcastViewer.shownBytes()'), 'base64');
+         assert.ok(bytes.equals((await get(`/api/render?${shown.query}&format=png`)).body), 'page PNG = /api/render');
+       } finally {
+         await other.close();
+       }
+     });
 
   it('at rest equals `mipcast render` with the same options', async () => {
     const shown = await viewer('shown');
@@ -405,6 +457,10 @@ describe('viewer', () => {
 
   it('loads nothing from outside the server', async () => {
     assert.deepEqual(external, []);
+    const info = await viewer('info');
+    assert.ok(info.websocket > 0, 'the server has a WebSocket');
+    const ws = `ws://${new URL(base).hostname}:${info.websocket}/ws`;
+    assert.ok(sockets.length >= 1 && sockets.every((u) => u === ws), `WebSockets ${sockets} (expected ${ws})`);
   });
 
   it('screenshot', async () => {

@@ -1,0 +1,317 @@
+// The viewer's WebSocket listener (ws.hpp): Boost.Beast, one I/O thread for every connection, and one thread per
+// connection that renders its requests, the newest first.
+#include "src/cli/ws.hpp"
+
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <condition_variable>
+#include <future>
+#include <list>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+#include "mipcast/error.hpp"
+
+namespace mipcast::cli {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+
+namespace {
+
+/// Whether a request message asks for a moving frame (format=jpeg): one rendering is not superseded by the next
+/// moving frame's request (a moving view needs frames), every other render is.
+bool moving(const std::string& query) {
+  for (size_t at = 0; at <= query.size();) {
+    const size_t end = std::min(query.find('&', at), query.size());
+    if (query.compare(at, end - at, "format=jpeg") == 0) return true;
+    at = end + 1;
+  }
+  return false;
+}
+
+/// The host of a Host header ("host:port", "[v6]:port" or "host").
+std::string host_part(const std::string& h) {
+  if (!h.empty() && h.front() == '[') return h.substr(0, h.find(']') + 1);
+  return h.substr(0, h.rfind(':'));
+}
+
+}  // namespace
+
+struct WsServer::Impl {
+  Impl(WsHandler& h, int port) : handler(h), http_port(port) {}
+  WsHandler& handler;
+  int http_port;
+  int port = 0;
+  std::atomic<int> live{0};  // connections upgraded and not yet ended
+  std::mutex mu;
+  bool stopped = false;
+  std::list<std::weak_ptr<WsSession>> sessions;
+  struct Worker {
+    std::thread thread;
+    std::shared_ptr<std::atomic<bool>> done;
+  };
+  std::list<Worker> workers;
+  net::io_context ioc{1};
+  tcp::acceptor acceptor{ioc};
+  std::thread io;
+
+  void accept();
+  /// Runs `fn` on a thread of its own, joined by stop(); false once stopped.
+  bool spawn(std::function<void()> fn) {
+    const std::lock_guard lock(mu);
+    if (stopped) return false;
+    for (auto it = workers.begin(); it != workers.end();)
+      if (*it->done) {
+        it->thread.join();
+        it = workers.erase(it);
+      } else {
+        ++it;
+      }
+    auto done = std::make_shared<std::atomic<bool>>(false);
+    workers.push_back({std::thread([fn = std::move(fn), done] {
+                         fn();
+                         *done = true;
+                       }),
+                       done});
+    return true;
+  }
+};
+
+class WsSession : public std::enable_shared_from_this<WsSession> {
+ public:
+  WsSession(tcp::socket s, WsServer::Impl& server) : ws_(std::move(s)), server_(server) {}
+  ~WsSession() {
+    if (counted_) --server_.live;
+  }
+
+  void run() {
+    parser_.header_limit(8192);
+    ws_.next_layer().expires_after(std::chrono::seconds(10));
+    http::async_read(ws_.next_layer(), buf_, parser_,
+                     [self = shared_from_this()](beast::error_code ec, size_t) { self->on_request(ec); });
+  }
+
+  /// Ends the connection's work: the render in progress is cancelled and the worker returns.
+  void end() {
+    {
+      const std::lock_guard lock(mu_);
+      closed_ = true;
+      cancel_ = true;
+    }
+    cv_.notify_all();
+  }
+
+  /// Closes the socket (on the I/O thread): every operation on it completes with an error.
+  void close_socket() {
+    beast::error_code ec;
+    ws_.next_layer().socket().close(ec);
+  }
+
+ private:
+  void on_request(beast::error_code ec) {
+    if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == net::error::operation_aborted) return;
+    if (ec) return refuse(http::status::bad_request, "malformed request");
+    const auto& req = parser_.get();
+    if (req.method() != http::verb::get || req.target() != "/ws") return refuse(http::status::not_found, "not found");
+    if (!websocket::is_upgrade(req))
+      return refuse(http::status::upgrade_required, "a WebSocket upgrade of /ws is expected");
+    const auto origin = req[http::field::origin];
+    if (!origin.empty() &&
+        origin != "http://" + host_part(std::string(req[http::field::host])) + ":" + std::to_string(server_.http_port))
+      return refuse(http::status::forbidden, "only the viewer's own page may connect");
+    if (server_.live.fetch_add(1) >= kWsClients) {
+      --server_.live;
+      return refuse(http::status::service_unavailable,
+                    "at most " + std::to_string(kWsClients) + " WebSocket connections at once");
+    }
+    counted_ = true;
+    ws_.next_layer().expires_never();
+    auto timeouts = websocket::stream_base::timeout::suggested(beast::role_type::server);
+    timeouts.handshake_timeout = std::chrono::seconds(10);
+    timeouts.idle_timeout = std::chrono::seconds(60);  // a silent peer is pinged, then dropped
+    ws_.set_option(timeouts);
+    ws_.read_message_max(kWsMessageMax);
+    ws_.binary(true);
+    ws_.async_accept(req, [self = shared_from_this()](beast::error_code ec) { self->on_accept(ec); });
+  }
+
+  void refuse(http::status status, const std::string& why) {
+    auto res = std::make_shared<http::response<http::string_body>>(status, 11);
+    res->set(http::field::content_type, "text/plain");
+    res->keep_alive(false);
+    res->body() = why + "\n";
+    res->prepare_payload();
+    ws_.next_layer().expires_after(std::chrono::seconds(10));
+    http::async_write(ws_.next_layer(), *res, [self = shared_from_this(), res](beast::error_code, size_t) {
+      beast::error_code ignored;
+      self->ws_.next_layer().socket().shutdown(tcp::socket::shutdown_send, ignored);
+    });
+  }
+
+  void on_accept(beast::error_code ec) {
+    if (ec) return;
+    if (!server_.spawn([self = shared_from_this()] { self->work(); })) return;
+    read();
+  }
+
+  void read() {
+    ws_.async_read(rbuf_, [self = shared_from_this()](beast::error_code ec, size_t) { self->on_read(ec); });
+  }
+
+  void on_read(beast::error_code ec) {
+    if (ec) return end();  // closed by the client, a protocol error, a timeout or the server's stop
+    {
+      const std::lock_guard lock(mu_);
+      pending_ = Request{beast::buffers_to_string(rbuf_.data()), ws_.got_text()};
+      pending_->moving = pending_->text && moving(pending_->message);
+      if (rendering_ && !(running_moving_ && pending_->moving)) cancel_ = true;  // the newest request wins
+    }
+    rbuf_.consume(rbuf_.size());
+    cv_.notify_all();
+    read();
+  }
+
+  /// The connection's renders, one at a time, the newest request first; a reply waits for the last one's write
+  /// (the next render overlaps it).
+  void work() {
+    for (;;) {
+      Request r;
+      {
+        std::unique_lock lock(mu_);
+        cv_.wait(lock, [&] { return closed_ || pending_; });
+        if (closed_) return;
+        r = std::move(*pending_);
+        pending_.reset();
+        cancel_ = false;
+        rendering_ = true;
+        running_moving_ = r.moving;
+      }
+      std::string reply = server_.handler.answer(r.message, r.text, cancel_);
+      {
+        std::unique_lock lock(mu_);
+        rendering_ = false;
+        if (reply.empty()) continue;
+        cv_.wait(lock, [&] { return closed_ || !writing_; });
+        if (closed_) return;
+        writing_ = true;
+      }
+      net::post(ws_.get_executor(),
+                [self = shared_from_this(), reply = std::move(reply)]() mutable { self->write(std::move(reply)); });
+    }
+  }
+
+  void write(std::string reply) {
+    out_ = std::move(reply);
+    ws_.async_write(net::buffer(out_), [self = shared_from_this()](beast::error_code ec, size_t) {
+      {
+        const std::lock_guard lock(self->mu_);
+        self->writing_ = false;
+      }
+      self->cv_.notify_all();
+      if (ec) self->end();
+    });
+  }
+
+  struct Request {
+    std::string message;
+    bool text = true, moving = false;
+  };
+
+  websocket::stream<beast::tcp_stream> ws_;
+  WsServer::Impl& server_;
+  beast::flat_buffer buf_, rbuf_;
+  http::request_parser<http::empty_body> parser_;
+  std::string out_;
+  bool counted_ = false;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::optional<Request> pending_;
+  bool closed_ = false, rendering_ = false, running_moving_ = false, writing_ = false;
+  std::atomic<bool> cancel_{false};
+};
+
+void WsServer::Impl::accept() {
+  acceptor.async_accept(ioc, [this](beast::error_code ec, tcp::socket s) {
+    if (!acceptor.is_open()) return;
+    if (!ec) {
+      beast::error_code ignored;
+      s.set_option(tcp::no_delay(true), ignored);
+      auto session = std::make_shared<WsSession>(std::move(s), *this);
+      {
+        const std::lock_guard lock(mu);
+        sessions.remove_if([](const std::weak_ptr<WsSession>& w) { return w.expired(); });
+        sessions.push_back(session);
+      }
+      session->run();
+    }
+    accept();
+  });
+}
+
+WsServer::WsServer(WsHandler& handler, const std::string& bind, int http_port)
+    : impl_(std::make_unique<Impl>(handler, http_port)) {
+  beast::error_code ec;
+  tcp::resolver resolver(impl_->ioc);
+  const auto found = resolver.resolve(bind, "0", tcp::resolver::numeric_service, ec);
+  if (!ec && !found.empty()) {
+    const tcp::endpoint at = found.begin()->endpoint();
+    impl_->acceptor.open(at.protocol(), ec);
+    if (!ec) impl_->acceptor.bind(at, ec);
+    if (!ec) impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
+    if (!ec) impl_->port = impl_->acceptor.local_endpoint(ec).port();
+  }
+  if (ec || found.empty()) throw Error("cannot listen on " + bind + " for the WebSocket: " + ec.message());
+}
+
+WsServer::~WsServer() { stop(); }
+
+int WsServer::port() const { return impl_->port; }
+
+void WsServer::start() {
+  impl_->accept();
+  impl_->io = std::thread([this] { impl_->ioc.run(); });
+}
+
+void WsServer::stop() {
+  Impl& s = *impl_;
+  std::list<std::shared_ptr<WsSession>> open;
+  std::list<Impl::Worker> workers;
+  {
+    const std::lock_guard lock(s.mu);
+    if (s.stopped) return;
+    s.stopped = true;
+    for (const auto& w : s.sessions)
+      if (auto p = w.lock()) open.push_back(p);
+    workers.swap(s.workers);
+  }
+  auto close_all = [&s, &open] {
+    beast::error_code ignored;
+    s.acceptor.close(ignored);
+    for (const auto& p : open) p->close_socket();
+  };
+  if (s.io.joinable()) {  // on the I/O thread, which owns the sockets
+    std::promise<void> closed;
+    net::post(s.ioc, [&] {
+      close_all();
+      closed.set_value();
+    });
+    closed.get_future().wait();
+  } else {
+    close_all();
+  }
+  for (const auto& p : open) p->end();
+  for (auto& w : workers) w.thread.join();
+  if (s.io.joinable()) {
+    s.ioc.stop();
+    s.io.join();
+  }
+}
+
+}  // namespace mipcast::cli

@@ -1,0 +1,50 @@
+// The viewer's WebSocket (docs/viewer.md): render requests as text messages, frames as binary messages, on a
+// listener beside the HTTP server's (cpp-httplib has no WebSocket support), over Boost.Beast.
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <string>
+
+namespace mipcast::cli {
+
+class WsSession;
+
+/// What a WebSocket connection asks of the server.
+class WsHandler {
+ public:
+  virtual ~WsHandler() = default;
+  /// The reply message to one request message (`text`: a text message; the query of /api/render). Blocks while it
+  /// renders; returns an empty string when `cancel` was set meanwhile (a newer request of the connection wins).
+  virtual std::string answer(const std::string& message, bool text, const std::atomic<bool>& cancel) = 0;
+};
+
+/// At most this many WebSocket connections at once; a further upgrade is answered 503.
+constexpr int kWsClients = 8;
+/// The largest request message accepted (a larger one closes the connection with code 1009).
+constexpr size_t kWsMessageMax = 1 << 16;
+
+/// Listens on `bind` (any free port) for upgrades of GET /ws whose Origin, if any, is the HTTP server's page
+/// (`http_port` on the host the client named). Each connection renders one request at a time and has at most one
+/// request pending and one reply being written. A newer request replaces the pending one, which gets no reply,
+/// and cancels the one rendering (no reply either) unless both ask for moving frames (format=jpeg): a moving view
+/// needs frames, so its render finishes and the newest view is rendered next.
+class WsServer {
+ public:
+  WsServer(WsHandler& handler, const std::string& bind, int http_port);
+  ~WsServer();
+  WsServer(const WsServer&) = delete;
+  WsServer& operator=(const WsServer&) = delete;
+  int port() const;
+  /// Starts serving on a thread of its own.
+  void start();
+  /// Closes the listener and every connection (renders in progress are cancelled) and waits for their threads.
+  void stop();
+
+ private:
+  friend class WsSession;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mipcast::cli
