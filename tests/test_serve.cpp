@@ -309,7 +309,8 @@ TEST(Serve, BadOptionsAndInputsExitWithOneLine) {
   for (const auto& [args, what] : std::vector<std::pair<std::string, std::string>>{
            {"serve phantom:16 --port 70000", "--port"},
            {"serve " + (dir / "missing.nii").string() + " --port 0", "missing.nii"},
-           {"serve phantom:16 --threads -1 --port 0", "--threads"}}) {
+           {"serve phantom:16 --threads -1 --port 0", "--threads"},
+           {"serve phantom:16 --port 0 --ws-port 70000", "--ws-port"}}) {
     const test::RunResult r = test::run(args, dir);
     EXPECT_EQ(r.status, 1) << args;
     EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
@@ -485,6 +486,26 @@ TEST(ServeWs, TheNewestRequestWinsAndAVanishedClientCostsNothing) {
   ASSERT_TRUE(ok);
   EXPECT_EQ(ok->status, 200);
   EXPECT_EQ(s.stop(), 0);
+}
+
+TEST(ServeWs, OnThePortAskedForOrOneLineWhyNot) {
+  int free_port = 0;
+  {
+    asio::io_context ioc;
+    asio::ip::tcp::acceptor a(ioc, {asio::ip::make_address("127.0.0.1"), 0});
+    free_port = a.local_endpoint().port();
+  }
+  const Served s("phantom:16 --ws-port " + std::to_string(free_port));
+  EXPECT_EQ(s.ws_port(), free_port);
+  WsClient ws(free_port);
+  ws.send("size=8x8");
+  EXPECT_EQ(ws.receive().head.value("status", 0), 200);
+  // The port taken (by the first server's HTTP listener).
+  const test::RunResult r =
+      test::run("serve phantom:16 --port 0 --ws-port " + std::to_string(s.port()), test::temp_dir("serve_ws_port"));
+  EXPECT_EQ(r.status, 1);
+  EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("--ws-port"), std::string::npos) << r.err;
 }
 
 TEST(ServeWs, BoundedConnectionsAndACleanStopWithThemOpen) {

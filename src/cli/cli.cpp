@@ -149,6 +149,8 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   add_input(serve, inv.in);
   add_engine(serve, inv.r);
   serve->add_option("--port", inv.port, "TCP port (default 8080; 0: any free port, printed)");
+  serve->add_option("--ws-port", inv.ws_port,
+                    "TCP port of the WebSocket that carries the frames (default 0: any free port, printed)");
   serve->add_option("--bind", inv.bind,
                     "Address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes the volume)");
 

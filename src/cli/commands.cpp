@@ -785,6 +785,7 @@ void check_options(const Invocation& inv) {
   }
   if (inv.command == "serve") {
     if (inv.port < 0 || inv.port > 65535) throw Error("--port: must be in 0..65535");
+    if (inv.ws_port < 0 || inv.ws_port > 65535) throw Error("--ws-port: must be in 0..65535");
     return;
   }
   check_view_params(view_params(r));
@@ -850,7 +851,7 @@ int run_command(Invocation& inv) {
                      inv.elevations);
   if (inv.command == "compare") return cmd_compare(inv.in, inv.r, inv.against, inv.truth_oversample, inv.json);
   if (inv.command == "demo") return cmd_demo(inv.dir, inv.frames, inv.r);
-  if (inv.command == "serve") return cmd_serve(inv.in, inv.r, inv.bind, inv.port);
+  if (inv.command == "serve") return cmd_serve(inv.in, inv.r, inv.bind, inv.port, inv.ws_port);
   if (inv.command == "brick") return cmd_brick(inv.in, inv.r);
   if (inv.command == "export") {
     check_output_dir(inv.r.output);

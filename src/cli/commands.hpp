@@ -53,6 +53,7 @@ struct Invocation {
   std::string modes;                    // bench --modes: projection variants compared frame by frame
   std::string elevations;               // bench --elevations: rotations at several elevations, frame by frame
   int port = 8080;                      // serve
+  int ws_port = 0;                      // serve
   std::string bind = "127.0.0.1";       // serve
   bool mpi = false;                     // render, rotate, bench: every MPI rank renders its part (docs/distributed.md)
   std::string against = "trilinear:4";  // compare: the sampling compared with cell-border sampling
@@ -90,7 +91,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
               const std::string& elevations = "");
 int cmd_demo(const std::string& dir, int frames, const RenderOptions& engine);
 
-int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port);
+int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port, int ws_port);
 /// The server's answer to one GET target ("/api/render?size=8x8"), without a socket, over a small phantom (for the
 /// fuzzer): the HTTP status (0: not tried, too slow), and the reply's body.
 int answer_request(const std::string& target, std::string& body);

@@ -479,8 +479,9 @@ int answer_request(const std::string& target, std::string& body) {
   return res.status == -1 ? 200 : res.status;
 }
 
-int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port) {
+int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string& bind, int port, int ws_port) {
   if (port < 0 || port > 65535) throw Error("--port: must be in 0..65535");
+  if (ws_port < 0 || ws_port > 65535) throw Error("--ws-port: must be in 0..65535");
   // SIGINT and SIGTERM are blocked in every thread (so before any is started) and taken by one that waits for
   // them: before the server listens it ends the process, then it stops the listener cleanly (requests being
   // answered finish first, and nothing is left behind).
@@ -527,7 +528,7 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
     std::cerr << "mipcast: warning: serving on " << bind << ": the volume can be viewed from the network\n";
   // Frames also travel as WebSocket messages, on a port of their own (cpp-httplib has no WebSocket support).
-  WsServer ws(server, bind, bound);
+  WsServer ws(server, bind, ws_port, bound);
   server.set_ws_port(ws.port());
   const std::string host = bind.find(':') != std::string::npos ? "[" + bind + "]" : bind;
   std::cout << "mipcast serve: http://" << host << ":" << bound << "/" << std::endl;

@@ -255,11 +255,11 @@ void WsServer::Impl::accept() {
   });
 }
 
-WsServer::WsServer(WsHandler& handler, const std::string& bind, int http_port)
+WsServer::WsServer(WsHandler& handler, const std::string& bind, int port, int http_port)
     : impl_(std::make_unique<Impl>(handler, http_port)) {
   beast::error_code ec;
   tcp::resolver resolver(impl_->ioc);
-  const auto found = resolver.resolve(bind, "0", tcp::resolver::numeric_service, ec);
+  const auto found = resolver.resolve(bind, std::to_string(port), tcp::resolver::numeric_service, ec);
   if (!ec && !found.empty()) {
     const tcp::endpoint at = found.begin()->endpoint();
     impl_->acceptor.open(at.protocol(), ec);
@@ -267,7 +267,8 @@ WsServer::WsServer(WsHandler& handler, const std::string& bind, int http_port)
     if (!ec) impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
     if (!ec) impl_->port = impl_->acceptor.local_endpoint(ec).port();
   }
-  if (ec || found.empty()) throw Error("cannot listen on " + bind + " for the WebSocket: " + ec.message());
+  if (ec || found.empty())
+    throw Error("--ws-port: cannot listen on " + bind + ":" + std::to_string(port) + ": " + ec.message());
 }
 
 WsServer::~WsServer() { stop(); }

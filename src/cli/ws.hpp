@@ -24,14 +24,14 @@ constexpr int kWsClients = 8;
 /// The largest request message accepted (a larger one closes the connection with code 1009).
 constexpr size_t kWsMessageMax = 1 << 16;
 
-/// Listens on `bind` (any free port) for upgrades of GET /ws whose Origin, if any, is the HTTP server's page
+/// Listens on `bind`:`port` (0: any free port) for upgrades of GET /ws whose Origin, if any, is the HTTP server's page
 /// (`http_port` on the host the client named). Each connection renders one request at a time and has at most one
 /// request pending and one reply being written. A newer request replaces the pending one, which gets no reply,
 /// and cancels the one rendering (no reply either) unless both ask for moving frames (format=jpeg): a moving view
 /// needs frames, so its render finishes and the newest view is rendered next.
 class WsServer {
  public:
-  WsServer(WsHandler& handler, const std::string& bind, int http_port);
+  WsServer(WsHandler& handler, const std::string& bind, int port, int http_port);
   ~WsServer();
   WsServer(const WsServer&) = delete;
   WsServer& operator=(const WsServer&) = delete;
