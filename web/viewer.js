@@ -409,7 +409,7 @@ function updateReadouts() {
       `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
           `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
               stats.fps ? stats.fps.toFixed(1) : '–'} fps\n` +
-          `${shown.format} ${shown.size.join('×')}`);
+          `${shown.format} ${shown.size.join('×')} · ${stats.transport === 'websocket' ? 'WebSocket' : 'HTTP'}`);
 }
 
 function updateControls() {
@@ -748,6 +748,7 @@ window.mipcastViewer = {
     return btoa(s);
   },
   setView: (patch, continuous = false) => change(patch, continuous),
+  closeSocket: () => socket && socket.close(),  // as if the connection broke: the page goes on over HTTP
   viewQuery,
   orientationLabels,
   camera,

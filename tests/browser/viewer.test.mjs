@@ -452,7 +452,22 @@ describe('viewer', () => {
     const text = await page.$eval('#overlay-tl', (e) => e.textContent);
     assert.match(text, /render \d+\.\d ms · encode \d+\.\d ms/);
     assert.match(text, /\d+\.\d fps/);
+    assert.match(text, /· (WebSocket|HTTP)$/);
     assert.ok((await viewer('renderMs')) > 0);
+  });
+
+  it('goes on over HTTP when the WebSocket closes', async () => {
+    assert.equal(await viewer('socketOpen'), true);
+    const n = await viewer('requests');
+    await page.evaluate('mipcastViewer.closeSocket()');
+    await page.waitForFunction('!mipcastViewer.socketOpen', {timeout: 10000});
+    await page.evaluate('mipcastViewer.setView({azimuth: 123, elevation: -35})');
+    await settle();
+    const sent = (await viewer('sent')).slice(n);
+    assert.ok(sent.length >= 1 && sent.every((s) => s.via === 'http'), `via ${sent.map((s) => s.via)}`);
+    const shown = await viewer('shown');
+    assert.equal(params(shown.query).azimuth, '123');
+    assert.ok((await shownBytes()).equals((await get(`/api/render?${shown.query}&format=png`)).body));
   });
 
   it('loads nothing from outside the server', async () => {
