@@ -519,6 +519,26 @@ TEST(ServeWs, BoundedConnectionsAndACleanStopWithThemOpen) {
                    "GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
                    "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
   EXPECT_EQ(reply.substr(0, reply.find("\r\n")), "HTTP/1.1 503 Service Unavailable");
+  // Connections that never finish their upgrade: 16 are held (10 s at most), further ones closed at once.
+  std::vector<int> idle;
+  for (int i = 0; i < 24; ++i) {
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(uint16_t(port));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    idle.push_back(fd);
+  }
+  int closed = 0;
+  for (int fd : idle) {
+    timeval tv{0, 100000};
+    setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    char c;
+    if (read(fd, &c, 1) == 0) ++closed;  // closed by the server (else: the read timed out)
+    close(fd);
+  }
+  EXPECT_EQ(closed, 24 - 16);
   open.front()->stream().close(websocket::close_code::normal);
   open.erase(open.begin());
   bool in = false;  // the closed connection's place is free once the server has ended it

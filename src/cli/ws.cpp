@@ -244,12 +244,14 @@ void WsServer::Impl::accept() {
       beast::error_code ignored;
       s.set_option(tcp::no_delay(true), ignored);
       auto session = std::make_shared<WsSession>(std::move(s), *this);
+      bool room = false;
       {
         const std::lock_guard lock(mu);
         sessions.remove_if([](const std::weak_ptr<WsSession>& w) { return w.expired(); });
-        sessions.push_back(session);
+        room = sessions.size() < size_t(kWsClients + kWsHandshakes);
+        if (room) sessions.push_back(session);
       }
-      session->run();
+      if (room) session->run();  // else the socket closes with the session
     }
     accept();
   });

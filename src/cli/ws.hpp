@@ -21,6 +21,8 @@ class WsHandler {
 
 /// At most this many WebSocket connections at once; a further upgrade is answered 503.
 constexpr int kWsClients = 8;
+/// At most this many more connections may be in their upgrade handshake (10 s at most); further ones are closed.
+constexpr int kWsHandshakes = 16;
 /// The largest request message accepted (a larger one closes the connection with code 1009).
 constexpr size_t kWsMessageMax = 1 << 16;
 
