@@ -253,7 +253,7 @@ TEST(Serve, MalformedRequestsAndVanishingClientsCostNothing) {
   for (const std::string& junk :
        {std::string("GARBAGE\r\n\r\n"), std::string("GET /api/render?size=8x8 HTTP/9.9\r\n\r\n"),
         std::string("GET ") + std::string(20000, 'a') + " HTTP/1.1\r\n\r\n", std::string("\0\1\2\3\r\n\r\n", 8),
-        std::string("GET /api/render?size=8x8%zz HTTP/1.1\r\nHost: x\r\n\r\n"),
+        std::string("GET /api/render?size=8x8%zz HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"),
         std::string("POST /api/render HTTP/1.1\r\nContent-Length: 999999999\r\n\r\nxx")}) {
     const std::string reply = raw_exchange(s.port(), junk);
     if (!reply.empty()) {
@@ -262,12 +262,27 @@ TEST(Serve, MalformedRequestsAndVanishingClientsCostNothing) {
   }
   // Clients that ask for a long render and go away.
   for (int i = 0; i < 3; ++i)
-    raw_exchange(s.port(), "GET /api/render?size=1200x1200&zoom=3&format=npy HTTP/1.1\r\nHost: x\r\n\r\n", false);
+    raw_exchange(s.port(), "GET /api/render?size=1200x1200&zoom=3&format=npy HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n",
+                 false);
   auto c = s.client();
   const auto ok = c.Get("/api/render?size=16x16");
   ASSERT_TRUE(ok);
   EXPECT_EQ(ok->status, 200);
   EXPECT_EQ(s.stop(), 0);  // and a clean stop
+}
+
+TEST(Serve, OnLoopbackOnlyRequestsNamingThisMachine) {
+  const Served s("phantom:16");
+  for (const std::string host : {"127.0.0.1", "localhost", "[::1]", "LOCALHOST"}) {
+    const std::string reply =
+        raw_exchange(s.port(), "GET /api/info HTTP/1.1\r\nHost: " + host + ":" + std::to_string(s.port()) + "\r\n\r\n");
+    EXPECT_EQ(reply.substr(0, reply.find("\r\n")), "HTTP/1.1 200 OK") << host;
+  }
+  for (const std::string host : {"evil.example", "127.0.0.1.evil.example", "10.0.0.1"}) {
+    const std::string reply = raw_exchange(
+        s.port(), "GET /api/render?size=8x8 HTTP/1.1\r\nHost: " + host + ":" + std::to_string(s.port()) + "\r\n\r\n");
+    EXPECT_EQ(reply.substr(0, reply.find("\r\n")), "HTTP/1.1 403 Forbidden") << host;
+  }
 }
 
 TEST(Serve, RapidRequestsOfOneClientRenderOnlyTheNewest) {
@@ -434,8 +449,15 @@ TEST(ServeWs, UpgradesOnlyGetOfWsFromTheViewersPage) {
   EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "Origin: http://127.0.0.1:1\r\n\r\n"),
             "HTTP/1.1 403 Forbidden");
   EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"), "HTTP/1.1 426 Upgrade Required");
-  EXPECT_EQ(status("GET /../etc/passwd HTTP/1.1\r\nHost: x\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
-  EXPECT_EQ(status("GET /ws?x=1 HTTP/1.1\r\nHost: x\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
+  EXPECT_EQ(status("GET /../etc/passwd HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
+  EXPECT_EQ(status("GET /ws?x=1 HTTP/1.1\r\nHost: 127.0.0.1\r\n" + upgrade + "\r\n"), "HTTP/1.1 404 Not Found");
+  // A page of another site whose name was rebound to 127.0.0.1: Host and Origin agree, the name is not this machine's.
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: evil.example:" + std::to_string(port) + "\r\n" + upgrade +
+                   "Origin: http://evil.example:" + std::to_string(s.port()) + "\r\n\r\n"),
+            "HTTP/1.1 403 Forbidden");
+  EXPECT_EQ(status("GET /ws HTTP/1.1\r\nHost: LocalHost:" + std::to_string(port) + "\r\n" + upgrade +
+                   "Origin: http://LocalHost:" + std::to_string(s.port()) + "\r\n\r\n"),
+            "HTTP/1.1 101 Switching Protocols");
   EXPECT_EQ(status("GARBAGE\r\n\r\n"), "HTTP/1.1 400 Bad Request");
   EXPECT_EQ(status("GET /ws HTTP/1.1\r\n" + std::string(20000, 'x') + "\r\n\r\n"), "HTTP/1.1 400 Bad Request");
   WsClient still(port);

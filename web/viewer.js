@@ -108,7 +108,7 @@ let restTimer = 0;
 let changedAt = 0;      // time of the last view change (for latency)
 let inFlight = null;    // the render request out, if any
 let decoding = null;    // the newest image received and not yet shown: {query, format, key, seq}
-let received = 0;       // images received, in order (seq)
+let sentSeq = 0;        // render requests sent, in order (seq)
 let shownSeq = 0;       // seq of the image shown
 let active = 0;         // render fetches not yet finished (the test hook checks it never exceeds 1)
 let shown = null;       // what the image shows: {query, format, key, window, size, blob}
@@ -239,7 +239,7 @@ const jpegQuality = (format) => (format === 'jpeg' ? `&quality=${JPEG_QUALITY}` 
 
 function sendMessage(query, format, key) {
   const id = String(++socketIds);
-  lastSent = {id, query, format, key, entry: record(query, format, 'websocket')};
+  lastSent = {id, query, format, key, seq: ++sentSeq, entry: record(query, format, 'websocket')};
   awaited.set(id, lastSent);
   socket.send(`${query}&format=${format}${jpegQuality(format)}&id=${id}`);
 }
@@ -270,7 +270,7 @@ function received_(bytes) {
     query: req.query,
     format: req.format,
     key: req.key,
-    seq: ++received,
+    seq: req.seq,
     entry: req.entry,
     blob: new Blob([bytes.subarray(nl + 1)], {type: head.type}),
     header: (name) => (name in headers ? headers[name] : null),
@@ -285,16 +285,18 @@ function received_(bytes) {
 let displaying = false;
 async function displayLoop(frame) {
   displaying = true;
-  for (let f = frame; f; f = nextFrame, nextFrame = null) {
+  for (let f = frame; f;) {
     decoding = f;
     try {
       await display(f);
     } catch (err) {
       setStatus(`render: ${err.message || err}`);
     }
+    if (decoding === f) decoding = null;  // (else a newer image waits, or an HTTP one is being decoded)
+    f = nextFrame;
+    nextFrame = null;
   }
   displaying = false;
-  decoding = null;
   pump();
 }
 
@@ -302,6 +304,7 @@ async function displayLoop(frame) {
 // renders while the page decodes; an image decoded after a newer one was shown is dropped.
 async function send(query, format, key) {
   const mine = {query, format, abort: new AbortController()};
+  const seq = ++sentSeq;
   inFlight = mine;
   const entry = record(query, format, 'http');
   stats.maxInFlight = Math.max(stats.maxInFlight, ++active);
@@ -324,7 +327,7 @@ async function send(query, format, key) {
     }
     const blob = await res.blob();
     entry.net = performance.now() - entry.t;
-    arrived = decoding = {query, format, key, seq: ++received};
+    arrived = decoding = {query, format, key, seq};
     release();
     pump();
     await display({...arrived, entry, blob, header: (name) => res.headers.get(name)});
@@ -343,7 +346,8 @@ async function send(query, format, key) {
   }
 }
 
-// Shows a received image, unless a newer one is already shown.
+// Shows a received image, unless the image of a newer request is already shown (seq: the order of the requests,
+// on either transport).
 async function display(f) {
   // Decoded off the main thread, then handed to the canvas without a copy.
   const bitmap = await createImageBitmap(f.blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
@@ -360,7 +364,7 @@ async function display(f) {
   const win = (f.header('X-Window') || '').split(',').map(Number);
   if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
   shown = {query: f.query, format: f.format, key: f.key, window: lastWindow, size: parseSize(f.header('X-Image-Size')),
-           blob: f.blob};
+           blob: f.blob, via: f.entry.via};
   if (stats.probe && stats.probe.query !== f.query) {  // the readout was about another image
     stats.probe = null;
     el.probe.textContent = '';
@@ -409,7 +413,7 @@ function updateReadouts() {
       `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
           `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
               stats.fps ? stats.fps.toFixed(1) : '–'} fps\n` +
-          `${shown.format} ${shown.size.join('×')} · ${stats.transport === 'websocket' ? 'WebSocket' : 'HTTP'}`);
+          `${shown.format} ${shown.size.join('×')} · ${shown.via === 'websocket' ? 'WebSocket' : 'HTTP'}`);
 }
 
 function updateControls() {

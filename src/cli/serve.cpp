@@ -517,6 +517,14 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   Server server(std::move(renderer), in.inputs.front(), r);
   server.routes(svr);
   svr.new_task_queue = [] { return new BoundedQueue; };
+  // On loopback, only requests naming this machine: a page of another site that rebinds its name to 127.0.0.1
+  // could otherwise read the volume's images.
+  svr.set_pre_routing_handler([bind](const httplib::Request& q, httplib::Response& res) {
+    if (host_allowed(q.get_header_value("Host"), bind)) return httplib::Server::HandlerResponse::Unhandled;
+    res.status = 403;
+    res.set_content("unknown host\n", "text/plain");
+    return httplib::Server::HandlerResponse::Handled;
+  });
   svr.set_payload_max_length(1 << 16);
   svr.set_read_timeout(10, 0);
   svr.set_keep_alive_timeout(5);
@@ -525,14 +533,14 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   svr.set_tcp_nodelay(true);
   const int bound = port == 0 ? svr.bind_to_any_port(bind) : (svr.bind_to_port(bind, port) ? port : -1);
   if (bound < 0) throw Error("--port: cannot listen on " + bind + ":" + std::to_string(port));
-  if (bind != "127.0.0.1" && bind != "localhost" && bind != "::1")
+  if (!loopback_address(bind))
     std::cerr << "mipcast: warning: serving on " << bind << ": the volume can be viewed from the network\n";
   // Frames also travel as WebSocket messages, on a port of their own (cpp-httplib has no WebSocket support).
   WsServer ws(server, bind, ws_port, bound);
   server.set_ws_port(ws.port());
   const std::string host = bind.find(':') != std::string::npos ? "[" + bind + "]" : bind;
-  std::cout << "mipcast serve: http://" << host << ":" << bound << "/" << std::endl;
-  chatter() << "mipcast serve: frames also on ws://" << host << ":" << ws.port() << "/ws\n";
+  std::cout << "mipcast serve: http://" << host << ":" << bound << "/\n"
+            << "mipcast serve: frames on ws://" << host << ":" << ws.port() << "/ws" << std::endl;
   listening = true;
   ws.start();
   svr.listen_after_bind();

@@ -44,9 +44,19 @@ std::string host_part(const std::string& h) {
 
 }  // namespace
 
+bool loopback_address(const std::string& bind) { return bind == "127.0.0.1" || bind == "localhost" || bind == "::1"; }
+
+bool host_allowed(const std::string& host, const std::string& bind) {
+  if (host.empty() || !loopback_address(bind)) return true;
+  std::string name = host_part(host);
+  for (char& c : name) c = char(std::tolower(uint8_t(c)));
+  return name == "localhost" || name == "127.0.0.1" || name == "[::1]";
+}
+
 struct WsServer::Impl {
-  Impl(WsHandler& h, int port) : handler(h), http_port(port) {}
+  Impl(WsHandler& h, const std::string& b, int port) : handler(h), bind(b), http_port(port) {}
   WsHandler& handler;
+  std::string bind;
   int http_port;
   int port = 0;
   std::atomic<int> live{0};  // connections upgraded and not yet ended
@@ -60,6 +70,7 @@ struct WsServer::Impl {
   std::list<Worker> workers;
   net::io_context ioc{1};
   tcp::acceptor acceptor{ioc};
+  net::steady_timer retry{ioc};
   std::thread io;
 
   void accept();
@@ -75,11 +86,15 @@ struct WsServer::Impl {
         ++it;
       }
     auto done = std::make_shared<std::atomic<bool>>(false);
-    workers.push_back({std::thread([fn = std::move(fn), done] {
-                         fn();
-                         *done = true;
-                       }),
-                       done});
+    try {
+      workers.push_back({std::thread([fn = std::move(fn), done] {
+                           fn();
+                           *done = true;
+                         }),
+                         done});
+    } catch (const std::system_error&) {  // no thread to be had: the connection is refused
+      return false;
+    }
     return true;
   }
 };
@@ -119,12 +134,15 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == net::error::operation_aborted) return;
     if (ec) return refuse(http::status::bad_request, "malformed request");
     const auto& req = parser_.get();
+    if (!host_allowed(std::string(req[http::field::host]), server_.bind))
+      return refuse(http::status::forbidden, "unknown host");
     if (req.method() != http::verb::get || req.target() != "/ws") return refuse(http::status::not_found, "not found");
     if (!websocket::is_upgrade(req))
       return refuse(http::status::upgrade_required, "a WebSocket upgrade of /ws is expected");
-    const auto origin = req[http::field::origin];
-    if (!origin.empty() &&
-        origin != "http://" + host_part(std::string(req[http::field::host])) + ":" + std::to_string(server_.http_port))
+    const std::string origin(req[http::field::origin]);
+    const std::string page = "http://" + host_part(std::string(req[http::field::host]));
+    if (!origin.empty() && origin != page + ":" + std::to_string(server_.http_port) &&
+        !(server_.http_port == 80 && origin == page))
       return refuse(http::status::forbidden, "only the viewer's own page may connect");
     if (server_.live.fetch_add(1) >= kWsClients) {
       --server_.live;
@@ -209,7 +227,9 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
 
   void write(std::string reply) {
     out_ = std::move(reply);
+    ws_.next_layer().expires_after(std::chrono::seconds(kWsWriteSeconds));  // a client that does not read is dropped
     ws_.async_write(net::buffer(out_), [self = shared_from_this()](beast::error_code ec, size_t) {
+      self->ws_.next_layer().expires_never();
       {
         const std::lock_guard lock(self->mu_);
         self->writing_ = false;
@@ -240,7 +260,14 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
 void WsServer::Impl::accept() {
   acceptor.async_accept(ioc, [this](beast::error_code ec, tcp::socket s) {
     if (!acceptor.is_open()) return;
-    if (!ec) {
+    if (ec) {  // e.g. out of file descriptors: try again a little later
+      retry.expires_after(std::chrono::milliseconds(100));
+      retry.async_wait([this](beast::error_code e) {
+        if (!e && acceptor.is_open()) accept();
+      });
+      return;
+    }
+    {
       beast::error_code ignored;
       s.set_option(tcp::no_delay(true), ignored);
       auto session = std::make_shared<WsSession>(std::move(s), *this);
@@ -248,7 +275,7 @@ void WsServer::Impl::accept() {
       {
         const std::lock_guard lock(mu);
         sessions.remove_if([](const std::weak_ptr<WsSession>& w) { return w.expired(); });
-        room = sessions.size() < size_t(kWsClients + kWsHandshakes);
+        room = !stopped && sessions.size() < size_t(kWsConnections);
         if (room) sessions.push_back(session);
       }
       if (room) session->run();  // else the socket closes with the session
@@ -258,7 +285,7 @@ void WsServer::Impl::accept() {
 }
 
 WsServer::WsServer(WsHandler& handler, const std::string& bind, int port, int http_port)
-    : impl_(std::make_unique<Impl>(handler, http_port)) {
+    : impl_(std::make_unique<Impl>(handler, bind, http_port)) {
   beast::error_code ec;
   tcp::resolver resolver(impl_->ioc);
   const auto found = resolver.resolve(bind, std::to_string(port), tcp::resolver::numeric_service, ec);
@@ -297,6 +324,7 @@ void WsServer::stop() {
   auto close_all = [&s, &open] {
     beast::error_code ignored;
     s.acceptor.close(ignored);
+    s.retry.cancel();
     for (const auto& p : open) p->close_socket();
   };
   if (s.io.joinable()) {  // on the I/O thread, which owns the sockets

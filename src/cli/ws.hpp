@@ -21,16 +21,25 @@ class WsHandler {
 
 /// At most this many WebSocket connections at once; a further upgrade is answered 503.
 constexpr int kWsClients = 8;
-/// At most this many more connections may be in their upgrade handshake (10 s at most); further ones are closed.
-constexpr int kWsHandshakes = 16;
+/// At most this many connections in all (upgraded or in their upgrade handshake, 20 s at most); further ones are
+/// closed at once.
+constexpr int kWsConnections = 24;
+/// How long a reply's write may take before the connection is dropped.
+constexpr int kWsWriteSeconds = 30;
+
+/// Whether `bind` names this machine only (127.0.0.1, localhost, ::1).
+bool loopback_address(const std::string& bind);
+/// Whether a request with this Host header may be answered by a server bound to `bind`: on loopback only the names
+/// of this machine (a page of another site that rebinds its name to 127.0.0.1 is refused), elsewhere any.
+bool host_allowed(const std::string& host, const std::string& bind);
 /// The largest request message accepted (a larger one closes the connection with code 1009).
 constexpr size_t kWsMessageMax = 1 << 16;
 
-/// Listens on `bind`:`port` (0: any free port) for upgrades of GET /ws whose Origin, if any, is the HTTP server's page
-/// (`http_port` on the host the client named). Each connection renders one request at a time and has at most one
-/// request pending and one reply being written. A newer request replaces the pending one, which gets no reply,
-/// and cancels the one rendering (no reply either) unless both ask for moving frames (format=jpeg): a moving view
-/// needs frames, so its render finishes and the newest view is rendered next.
+/// Listens on `bind`:`port` (0: any free port) for upgrades of GET /ws with an allowed Host whose Origin, if any, is
+/// the HTTP server's page (`http_port` on the host the client named). Each connection renders one request at a time and
+/// has at most one request pending and one reply being written. A newer request replaces the pending one, which gets no
+/// reply, and cancels the one rendering (no reply either) unless both ask for moving frames (format=jpeg): a moving
+/// view needs frames, so its render finishes and the newest view is rendered next.
 class WsServer {
  public:
   WsServer(WsHandler& handler, const std::string& bind, int port, int http_port);
