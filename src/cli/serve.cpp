@@ -1,6 +1,6 @@
 // mipcast serve: one volume, one page and a small HTTP API (docs/viewer.md), over cpp-httplib, and frames as
-// WebSocket messages (ws.hpp). The page keeps one request in flight, and a newer request from the same page
-// cancels the older render, so a fast drag never queues stale frames.
+// WebSocket messages (ws.hpp). A newer request of the same page (HTTP) or connection (WebSocket) supersedes the
+// older render, so a fast drag never queues stale frames.
 #include <httplib.h>
 #include <pthread.h>
 #include <signal.h>
@@ -185,6 +185,12 @@ class Server : public WsHandler {
     return head + "}\n" + f.body;
   }
 
+  bool moving(const std::string& message) const override {  // parsed as answer() parses it
+    httplib::Request q;
+    httplib::detail::parse_query_text(message, q.params);
+    return q.get_param_value("format") == "jpeg";
+  }
+
   /// Answers a GET of one API path (the routes' handlers, also used without a socket by answer_request).
   bool answer(const std::string& path, const httplib::Request& q, httplib::Response& res) {
     if (path == "/api/info")
@@ -318,8 +324,8 @@ class Server : public WsHandler {
     std::vector<std::pair<std::string, std::string>> headers;
   };
 
-  /// The image of a render request. `extra`: the parameters besides the view's, format and quality; `cancel`,
-  /// if given, stops the render (else a newer request with the same `client` does).
+  /// The image of a render request. A WebSocket request gives `cancel`, which stops the render, and may carry an
+  /// `id`; an HTTP request may carry a `client`, whose newer request stops it.
   Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel) {
     const RenderOptions r = request_options(q, base_, {"format", "quality", cancel ? "id" : "client"});
     const std::string format = q.has_param("format") ? q.get_param_value("format") : "png";

@@ -25,17 +25,6 @@ using tcp = net::ip::tcp;
 
 namespace {
 
-/// Whether a request message asks for a moving frame (format=jpeg): one rendering is not superseded by the next
-/// moving frame's request (a moving view needs frames), every other render is.
-bool moving(const std::string& query) {
-  for (size_t at = 0; at <= query.size();) {
-    const size_t end = std::min(query.find('&', at), query.size());
-    if (query.compare(at, end - at, "format=jpeg") == 0) return true;
-    at = end + 1;
-  }
-  return false;
-}
-
 /// The host of a Host header ("host:port", "[v6]:port" or "host").
 std::string host_part(const std::string& h) {
   if (!h.empty() && h.front() == '[') return h.substr(0, h.find(']') + 1);
@@ -134,13 +123,13 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == net::error::operation_aborted) return;
     if (ec) return refuse(http::status::bad_request, "malformed request");
     const auto& req = parser_.get();
-    if (!host_allowed(std::string(req[http::field::host]), server_.bind))
-      return refuse(http::status::forbidden, "unknown host");
+    const std::string host(req[http::field::host]);
+    if (!host_allowed(host, server_.bind)) return refuse(http::status::forbidden, "unknown host");
     if (req.method() != http::verb::get || req.target() != "/ws") return refuse(http::status::not_found, "not found");
     if (!websocket::is_upgrade(req))
       return refuse(http::status::upgrade_required, "a WebSocket upgrade of /ws is expected");
     const std::string origin(req[http::field::origin]);
-    const std::string page = "http://" + host_part(std::string(req[http::field::host]));
+    const std::string page = "http://" + host_part(host);
     if (!origin.empty() && origin != page + ":" + std::to_string(server_.http_port) &&
         !(server_.http_port == 80 && origin == page))
       return refuse(http::status::forbidden, "only the viewer's own page may connect");
@@ -188,7 +177,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     {
       const std::lock_guard lock(mu_);
       pending_ = Request{beast::buffers_to_string(rbuf_.data()), ws_.got_text()};
-      pending_->moving = pending_->text && moving(pending_->message);
+      pending_->moving = pending_->text && server_.handler.moving(pending_->message);
       if (rendering_ && !(running_moving_ && pending_->moving)) cancel_ = true;  // the newest request wins
     }
     rbuf_.consume(rbuf_.size());

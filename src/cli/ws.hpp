@@ -17,6 +17,9 @@ class WsHandler {
   /// The reply message to one request message (`text`: a text message; the query of /api/render). Blocks while it
   /// renders; returns an empty string when `cancel` was set meanwhile (a newer request of the connection wins).
   virtual std::string answer(const std::string& message, bool text, const std::atomic<bool>& cancel) = 0;
+  /// Whether a text request message asks for a moving frame, whose render the next moving frame's request does
+  /// not supersede.
+  virtual bool moving(const std::string& message) const = 0;
 };
 
 /// At most this many WebSocket connections at once; a further upgrade is answered 503.
