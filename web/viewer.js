@@ -185,8 +185,7 @@ function rest() {
 // - HTTP, before it opens, if it closes, or with ?transport=http: one request in flight; the next goes out as
 //   soon as the reply's body has arrived, and the image is decoded meanwhile.
 let socket = null;        // the open WebSocket
-let socketIds = 0;
-let lastSent = null;      // WebSocket: the newest request sent: {id, query, format, key, entry}
+let lastSent = null;      // WebSocket: the newest request sent: {id (its seq), query, format, key, seq, entry}
 const awaited = new Map();  // WebSocket: id -> request, those sent and not yet answered nor superseded
 let nextFrame = null;     // WebSocket: the newest image received while another was being decoded
 
@@ -238,8 +237,8 @@ function record(query, format, via) {
 const jpegQuality = (format) => (format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : '');
 
 function sendMessage(query, format, key) {
-  const id = String(++socketIds);
-  lastSent = {id, query, format, key, seq: ++sentSeq, entry: record(query, format, 'websocket')};
+  const seq = ++sentSeq, id = String(seq);
+  lastSent = {id, query, format, key, seq, entry: record(query, format, 'websocket')};
   awaited.set(id, lastSent);
   socket.send(`${query}&format=${format}${jpegQuality(format)}&id=${id}`);
 }
