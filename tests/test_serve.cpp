@@ -224,17 +224,22 @@ TEST(Serve, MovieOfTheRotation) {
   EXPECT_NE(gif->get_header_value("Content-Disposition").find("mipcast-rotation.gif"), std::string::npos);
 }
 
-/// Sends raw bytes on a new connection and returns what comes back before the server closes it (or 2 s pass).
-std::string raw_exchange(int port, const std::string& bytes, bool wait_reply = true) {
+/// A socket connected to 127.0.0.1:port, or -1.
+int connect_loopback(int port) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in a{};
   a.sin_family = AF_INET;
   a.sin_port = htons(uint16_t(port));
   a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-    close(fd);
-    return "connect failed";
-  }
+  if (connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0) return fd;
+  close(fd);
+  return -1;
+}
+
+/// Sends raw bytes on a new connection and returns what comes back before the server closes it (or 2 s pass).
+std::string raw_exchange(int port, const std::string& bytes, bool wait_reply = true) {
+  const int fd = connect_loopback(port);
+  if (fd < 0) return "connect failed";
   (void)!write(fd, bytes.data(), bytes.size());
   std::string got;
   if (wait_reply) {
@@ -544,13 +549,8 @@ TEST(ServeWs, BoundedConnectionsAndACleanStopWithThemOpen) {
   // Connections that never finish their upgrade: 16 are held (10 s at most), further ones closed at once.
   std::vector<int> idle;
   for (int i = 0; i < 24; ++i) {
-    const int fd = socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(uint16_t(port));
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-    idle.push_back(fd);
+    idle.push_back(connect_loopback(port));
+    ASSERT_GE(idle.back(), 0);
   }
   int closed = 0;
   for (int fd : idle) {

@@ -38,14 +38,16 @@ function startServer() {
   });
 }
 
-const viewer = (expr) => page.evaluate(`window.mipcastViewer.${expr}`);
-const settle = () => page.waitForFunction('window.mipcastViewer && window.mipcastViewer.settled', {timeout: 30000});
+// On the page `p` (default: the test's page).
+const viewer = (expr, p = page) => p.evaluate(`window.mipcastViewer.${expr}`);
+const settle = (p = page) =>
+    p.waitForFunction('window.mipcastViewer && window.mipcastViewer.settled', {timeout: 30000});
 async function get(url) {
   const res = await fetch(new URL(url, base));
   return {status: res.status, headers: res.headers, body: Buffer.from(await res.arrayBuffer())};
 }
-async function shownBytes() {
-  return Buffer.from(await viewer('shownBytes()'), 'base64');
+async function shownBytes(p = page) {
+  return Buffer.from(await viewer('shownBytes()', p), 'base64');
 }
 const params = (query) => Object.fromEntries(new URLSearchParams(query));
 
@@ -68,20 +70,19 @@ async function click(selector) {
   await settle();
 }
 
-async function viewBox() {
-  const b = await (await page.$('#view')).boundingBox();
+async function viewBox(p = page) {
+  const b = await (await p.$('#view')).boundingBox();
   return {...b, cx: b.x + b.width / 2, cy: b.y + b.height / 2};
 }
 
 // A fast drag of 150 pointer moves on page `p` and its checks common to both transports; the requests sent.
 // `counter.renders`: the render requests the network saw (HTTP requests or WebSocket messages).
 async function drag(p, transport, counter) {
-  const call = (expr) => p.evaluate(`window.mipcastViewer.${expr}`);
+  const call = (expr) => viewer(expr, p);
   const before = await call('view');
-  const bytes0 = Buffer.from(await call('shownBytes()'), 'base64');
+  const bytes0 = await shownBytes(p);
   const sent0 = await call('requests'), renders0 = counter.renders;
-  const b = await (await p.$('#view')).boundingBox();
-  const [cx, cy] = [b.x + b.width / 2, b.y + b.height / 2];
+  const {cx, cy} = await viewBox(p);
   const moves = 150;
   await p.evaluate(() => {
     window.moveTimes = [];
@@ -93,7 +94,7 @@ async function drag(p, transport, counter) {
   const during = (await call('sent')).slice(sent0);
   const moveTimes = await p.evaluate('moveTimes');
   await p.mouse.up();
-  await p.waitForFunction('window.mipcastViewer.settled', {timeout: 30000});
+  await settle(p);
   const sent = (await call('sent')).slice(sent0);
   const view = await call('view');
   console.log(
@@ -116,7 +117,7 @@ async function drag(p, transport, counter) {
   assert.equal(last.format, 'png', 'lossless at rest');
   assert.equal(last.query, await call('query'), 'the last request is the newest view');
   assert.equal((await call('shown')).format, 'png');
-  assert.ok(!bytes0.equals(Buffer.from(await call('shownBytes()'), 'base64')), 'the image changed');
+  assert.ok(!bytes0.equals(await shownBytes(p)), 'the image changed');
   return {sent, during};
 }
 
@@ -222,8 +223,8 @@ describe('viewer', () => {
          other.on('request', (req) => new URL(req.url()).pathname === '/api/render' && counted.renders++);
          await other.setViewport({width: 1200, height: 800, deviceScaleFactor: 1});
          await other.goto(`${base}?transport=http`, {waitUntil: 'load'});
-         await other.waitForFunction('window.mipcastViewer && window.mipcastViewer.settled', {timeout: 30000});
-         assert.equal(await other.evaluate('mipcastViewer.socketOpen'), false);
+         await settle(other);
+         assert.equal(await viewer('socketOpen', other), false);
          const {sent} = await drag(other, 'http', counted);
          // Far fewer requests than moves, and each request left only once the one before had its answer (the
          // page decodes an image while the next is rendered).
@@ -231,11 +232,11 @@ describe('viewer', () => {
          const answered = sent.filter((s) => s.net !== undefined);
          assert.ok(answered.every((s, i) => i === 0 || s.t >= answered[i - 1].t + answered[i - 1].net - 0.5),
                    'each request after the answer of the one before');
-         assert.equal(await other.evaluate('mipcastViewer.maxInFlight'), 1, 'page: at most one render in flight');
+         assert.equal(await viewer('maxInFlight', other), 1, 'page: at most one render in flight');
          assert.ok(sent.every((s) => s.via === 'http'), `via ${sent.map((s) => s.via)}`);
-         const shown = await other.evaluate('mipcastViewer.shown');
-         const bytes = Buffer.from(await other.evaluate('mipcastViewer.shownBytes()'), 'base64');
-         assert.ok(bytes.equals((await get(`/api/render?${shown.query}&format=png`)).body), 'page PNG = /api/render');
+         const shown = await viewer('shown', other);
+         assert.ok((await shownBytes(other)).equals((await get(`/api/render?${shown.query}&format=png`)).body),
+                   'page PNG = /api/render');
        } finally {
          await other.close();
        }
