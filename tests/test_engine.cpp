@@ -10,6 +10,7 @@
 #include "mipcast/io.hpp"
 #include "mipcast/reference.hpp"
 #include "src/render/engine.hpp"
+#include "src/render/segment.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -281,6 +282,115 @@ TEST(Engine, TiltedColumnsAndAxisSwitchesMatchReference) {
     expect_same(two.render(view), ref, "parallel " + what.str());
   }
   EXPECT_EQ(views.size(), 8u * 8u * 6u);
+}
+
+// The tilted column kernels with lane bounds (which rows have a sample on a plane tested on their positions) against
+// their scalar oracle on every target: random jobs through one block of edge 48, planes along x or y, rows whose z
+// grows or falls down the column, z cells of a whole block (top bound with low bits 1) or of a last block or crop
+// (low bits 0), every reduction, and the samples counted.
+TEST(Engine, TiltedKernelsWithLaneBoundsMatchTheirOracle) {
+  constexpr int64_t B = 48, E = B + 1;
+  constexpr int64_t kOne = int64_t(1) << kFracBits;
+  std::mt19937 rng(4242);
+  std::vector<uint16_t> block(size_t(E * E * E + 2 * E * E + 256));
+  for (uint16_t& x : block) x = uint16_t(rng() % 4096);
+  auto uniform = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  auto fixed = [](double x) { return int64_t(std::llround(x * 4294967296.0)); };
+  const std::vector<std::string> targets = simd_targets();
+  int jobs = 0, with_samples = 0;
+  for (int n = 0; n < 300; ++n) {
+    const bool x_planes = n % 2 == 0;
+    const int32_t count = 1 + int32_t(rng() % B);
+    const double du = uniform(-0.9, 0.9), dv_plane = uniform(-1.0, 1.0);
+    const double dv_row = (n % 3 == 0 ? -1 : 1) * uniform(0.2, 2.2);
+    const int32_t rows = 1 + int32_t(rng() % 70);
+    // u stays within the block's cells on every plane; rows start within 20 voxels of the block's z range.
+    const double u_lo = std::max(0.0, -du * (count - 1)), u_hi = (B - 1) - std::max(0.0, du * (count - 1));
+    const double pv = uniform(-20.0, B + 20.0) - (dv_row < 0 ? 0.0 : dv_row * rows / 2);
+    const int64_t top = n % 4 == 1 ? int64_t(30 + rng() % 18) * kOne : B * kOne - 1;  // a crop's, or a block's
+    const int64_t bottom = n % 5 == 2 ? int64_t(rng() % 10) * kOne : 0;
+    int64_t p0 = fixed(pv), d_row = fixed(dv_row), d_plane = fixed(dv_plane);
+    if (n % 3 == 1) {  // positions on the cells' borders (whole and quarter voxels), or a few units past them
+      p0 = fixed(std::round(pv)) + (n % 2 ? int64_t(rng() % 256) : 0);
+      d_row = (n % 2 ? -1 : 1) * int64_t(1 + rng() % 8) * (kOne / 4);
+      d_plane = (int64_t(rng() % 5) - 2) * (kOne / 4);
+    }
+    const int64_t pu = fixed(uniform(u_lo, u_hi));
+    const int32_t k0 = int32_t(rng() % (B - count + 1));
+    auto describe = [&](auto& j, SimdTarget t) {  // the job for the target, but for its pixels and counter
+      j.block = block.data();
+      j.su = int32_t(x_planes ? E : E * E);
+      j.sm = int32_t(x_planes ? E * E : E);
+      j.pu = pu;
+      j.du = fixed(du);
+      j.k0 = k0;
+      j.count = count;
+      j.rows = rows;
+      j.pv = p0;
+      j.dv_row = d_row;
+      j.dv_plane = d_plane;
+      j.group = rows_per_tilt_group(t, d_row);
+      j.lane_bounds = true;
+      j.lo8 = uint32_t(bottom >> 8);
+      j.hi8 = uint32_t(top >> 8);
+      j.hi_low = uint32_t(top & 255);
+    };
+    for (const std::string& name : targets) {
+      const SimdTarget t = simd_target_named(name);
+      for (Op op : {Op::Max, Op::Min}) {
+        std::vector<uint16_t> want(static_cast<size_t>(rows)), got(static_cast<size_t>(rows));
+        for (int32_t r = 0; r < rows; ++r) want[size_t(r)] = got[size_t(r)] = uint16_t(rng() % 3000);
+        int64_t counted_want = 0, counted_got = 0;
+        TiltJob a{}, b{};
+        describe(a, t);
+        describe(b, t);
+        a.pixels = want.data();
+        a.counted = &counted_want;
+        b.pixels = got.data();
+        b.counted = &counted_got;
+        op == Op::Max ? cast_tilt_scalar<MaxReducer>(a) : cast_tilt_scalar<MinReducer>(a);
+        cast_tilt_simd(t, b, op);
+        ASSERT_EQ(got, want) << name << " job " << n;
+        ASSERT_EQ(counted_got, counted_want) << name << " job " << n;
+        with_samples += counted_want > 0;
+      }
+      std::vector<SumCount> want(static_cast<size_t>(rows)), got(static_cast<size_t>(rows));
+      int64_t counted_want = 0, counted_got = 0;
+      auto sum_job = [&](std::vector<SumCount>& px, int64_t& counted) {
+        SumTiltJob j{};
+        describe(j, t);
+        j.pixels = px.data();
+        j.counted = &counted;
+        return j;
+      };
+      cast_tilt_scalar<MeanReducer>(sum_job(want, counted_want));
+      cast_tilt_simd(t, sum_job(got, counted_got));
+      for (int32_t r = 0; r < rows; ++r) {
+        ASSERT_EQ(got[size_t(r)].sum, want[size_t(r)].sum) << name << " job " << n << " row " << r;
+        ASSERT_EQ(got[size_t(r)].count, want[size_t(r)].count) << name << " job " << n << " row " << r;
+      }
+      ASSERT_EQ(counted_got, counted_want) << name << " job " << n;
+      ++jobs;
+    }
+  }
+  EXPECT_EQ(jobs, 300 * int(targets.size()));
+  EXPECT_GT(with_samples, jobs);  // most jobs take samples
+}
+
+// Blocks of 84 voxels and more: the tilted column path takes its row intervals from the engine (a row's z over a
+// block's planes could then come within 256 voxels of another cell's), up to 83 it tests lanes; both give the
+// reference image.
+TEST(Engine, TiltedViewsWithLargeBlocksMatchReference) {
+  const Volume v = make_phantom({90, 87, 95}, {0.8, 0.7, 1.1});
+  for (int B : {83, 84, 100}) {
+    Engine e(v, {EngineLevel::Parallel, B, 2});
+    for (double el : {6.0, 31.0, -38.0})
+      for (double zoom : {0.3, 1.0, 4.0}) {
+        const ViewSetup view = make_view(v.dims, v.spacing, edge_view(23.0 + el, el, zoom));
+        expect_same(e.render(view), render_reference(v, view),
+                    "B=" + std::to_string(B) + " el " + std::to_string(el) + " zoom " + std::to_string(zoom));
+      }
+  }
 }
 
 TEST(Engine, SteepViewsMatchReferenceOnEveryTarget) {

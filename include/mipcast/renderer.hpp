@@ -92,7 +92,7 @@ struct RenderControl {
 };
 
 struct RenderStats {
-  uint64_t samples = 0;         // samples handed to the kernels
+  uint64_t samples = 0;         // samples handed to the kernels (tilted views: those the kernels took)
   uint64_t blocks_cast = 0;     // blocks whose rays were cast
   uint64_t blocks_skipped = 0;  // blocks that could not change a pixel (or held no sample of the view)
   double seconds = 0;           // wall time of the render

@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <type_traits>
 
 #include "mipcast/error.hpp"
@@ -691,17 +692,31 @@ bool any_may_change(uint16_t bound, const typename R::Acc* p, size_t n) {
 // quotient and remainder and advanced by the step's quotient and remainder, so a plane costs a few additions.
 class RowRange {
  public:
-  RowRange(int64_t base, int64_t dk, int64_t dr, int64_t lo, int64_t hi) {
-    flat_ = dr == 0;
+  /// What depends only on dk and dr (a division), shared by the columns of a view.
+  struct Step {
+    bool flat = true;
+    int64_t dk = 0, dr = 0, d = 1, sq = 0, sr = 0;
+  };
+  static Step step_of(int64_t dk, int64_t dr) {
+    Step s;
+    s.flat = dr == 0;
+    s.dk = dk, s.dr = dr;
+    if (s.flat) return s;
+    s.d = dr > 0 ? dr : -dr;
+    divide(dr > 0 ? -dk : dk, s.d, s.sq, s.sr);
+    return s;
+  }
+  RowRange(int64_t base, int64_t dk, int64_t dr, int64_t lo, int64_t hi) : RowRange(step_of(dk, dr), base, lo, hi) {}
+  RowRange(const Step& s, int64_t base, int64_t lo, int64_t hi) {
+    flat_ = s.flat;
     if (flat_) {
-      base_ = base, dk_ = dk, lo_ = lo, hi_ = hi;
+      base_ = base, dk_ = s.dk, lo_ = lo, hi_ = hi;
       return;
     }
-    d_ = dr > 0 ? dr : -dr;
+    d_ = s.d, sq_ = s.sq, sr_ = s.sr;
     // dr > 0: lo - B <= r dr <= hi - B; dr < 0: B - hi <= r |dr| <= B - lo. B moves by dk per plane.
-    divide(dr > 0 ? lo - base : base - hi, qa_, ra_);
-    divide(dr > 0 ? hi - base : base - lo, qb_, rb_);
-    divide(dr > 0 ? -dk : dk, sq_, sr_);
+    divide(s.dr > 0 ? lo - base : base - hi, d_, qa_, ra_);
+    divide(s.dr > 0 ? hi - base : base - lo, d_, qb_, rb_);
   }
   /// The rows of the current plane within [a, b] (empty: a > b).
   void clamp(int64_t& a, int64_t& b) const {
@@ -721,10 +736,10 @@ class RowRange {
   }
 
  private:
-  void divide(int64_t n, int64_t& q, int64_t& r) const {  // n = q d + r, 0 <= r < d
-    q = n / d_;
-    r = n - q * d_;
-    if (r < 0) r += d_, --q;
+  static void divide(int64_t n, int64_t d, int64_t& q, int64_t& r) {  // n = q d + r, 0 <= r < d
+    q = n / d;
+    r = n - q * d;
+    if (r < 0) r += d, --q;
   }
   void step(int64_t& q, int64_t& r) const {
     q += sq_;
@@ -752,6 +767,12 @@ struct Traversal {
   VolumeRange range;
   Vec3 C{}, spacing{};
   Clip clip[2], slab_clip, tri_clip[3], tri_slab_clip;
+  // The tilted column paths' row intervals: within the block's z cells, and within the slab.
+  RowRange::Step tilt_step, slab_step;
+  // The tilted column path's kernels test which rows have samples on their positions (TiltJobT::lane_bounds): without
+  // a slab, and when a row's z over a block's planes stays within 256 voxels of the block's (z moves at most
+  // ceil(|D[1]|) voxels per plane, over at most B + 1 planes).
+  bool lane_bounds = false;
 
   Traversal(const BrickedVolume& b, const ViewSetup& v, bool skip_, bool simd_, SimdTarget target_, bool column_,
             int32_t tilt_group_, bool steep_)
@@ -768,7 +789,13 @@ struct Traversal {
         clip{Clip(v.D[0]), Clip(v.D[1])},
         slab_clip(v.S.d),
         tri_clip{Clip(v.tri[0].d), Clip(v.tri[1].d), Clip(v.tri[2].d)},
-        tri_slab_clip(v.tri_slab.d) {
+        tri_slab_clip(v.tri_slab.d),
+        tilt_step(tri ? RowRange::step_of(v.tri[2].d, v.tri[2].er) : RowRange::step_of(v.D[1], v.Er[1])),
+        slab_step(tri ? RowRange::step_of(v.tri_slab.d, v.tri_slab.er) : RowRange::step_of(v.S.d, v.S.er)) {
+    if (tilt_group > 0 && !tri && !v.has_slab && !tilt_step.flat) {
+      const int64_t move = (std::abs(v.D[1]) >> kFracBits) + 1;
+      lane_bounds = (bv.B + 1) * (move + 2) + 2 < 256;
+    }
     for (int a = 0; a < 3; ++a) {  // index -> mm, for projecting block corners
       spacing[a] = bv.spacing[a];
       C[a] = (bv.dims[a] - 1) * bv.spacing[a] / 2.0;
@@ -1001,7 +1028,7 @@ struct Traversal {
   // of the footprint within the block's row range and, with a slab, the slab's. ra[i]..rb[i] come back relative to
   // the first row with any sample, rmin; n counts the samples. Returns the number of rows from rmin to the last one
   // with a sample (0: none).
-  int column_rows(const Place& pl, RowRange in_block, RowRange in_slab, size_t count, std::vector<int32_t>& ra,
+  int column_rows(const Place& pl, RowRange in_block, const RowRange* in_slab, size_t count, std::vector<int32_t>& ra,
                   std::vector<int32_t>& rb, int64_t& rmin, int64_t& n) const {
     ra.resize(count);
     rb.resize(count);
@@ -1009,21 +1036,35 @@ struct Traversal {
     int32_t* b = rb.data();
     // The intervals first, then their extent and size (kept out of the stepping loop, whose state then stays in
     // registers).
-    for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
-      int64_t lo = pl.r0, hi = pl.r1;
-      in_block.clamp(lo, hi);
-      if (view.has_slab) in_slab.clamp(lo, hi);
-      a[i] = int32_t(lo);
-      b[i] = int32_t(hi);
+    if (in_slab) {
+      RowRange slab = *in_slab;
+      for (size_t i = 0; i < count; ++i, in_block.next(), slab.next()) {
+        int64_t lo = pl.r0, hi = pl.r1;
+        in_block.clamp(lo, hi);
+        slab.clamp(lo, hi);
+        a[i] = int32_t(lo);
+        b[i] = int32_t(hi);
+      }
+    } else {
+      for (size_t i = 0; i < count; ++i, in_block.next()) {
+        int64_t lo = pl.r0, hi = pl.r1;
+        in_block.clamp(lo, hi);
+        a[i] = int32_t(lo);
+        b[i] = int32_t(hi);
+      }
     }
-    int64_t rmax = pl.r0 - 1;
-    rmin = pl.r1 + 1, n = 0;
-    for (size_t i = 0; i < count; ++i)
-      if (a[i] <= b[i])
-        rmin = std::min<int64_t>(rmin, a[i]), rmax = std::max<int64_t>(rmax, b[i]), n += b[i] - a[i] + 1;
-    if (rmin > rmax) return 0;
-    for (size_t i = 0; i < count; ++i) ra[i] -= int32_t(rmin), rb[i] -= int32_t(rmin);
-    return int(rmax - rmin + 1);
+    int32_t lo = pl.r1 + 1, hi = pl.r0 - 1;
+    int64_t total = 0;
+    for (size_t i = 0; i < count; ++i) {  // branch-free: empty intervals count for nothing
+      const bool some = a[i] <= b[i];
+      lo = std::min(lo, some ? a[i] : INT32_MAX);
+      hi = std::max(hi, some ? b[i] : INT32_MIN);
+      total += some ? b[i] - a[i] + 1 : 0;
+    }
+    rmin = lo, n = total;
+    if (lo > hi) return 0;
+    for (size_t i = 0; i < count; ++i) a[i] -= lo, b[i] -= lo;
+    return hi - lo + 1;
   }
 
   // The tilted column path (principal axis x or y, any elevation): on each plane the rows of a column sample one
@@ -1037,15 +1078,43 @@ struct Traversal {
     job.dv_row = view.Er[1];
     job.dv_plane = view.D[1];
     job.group = tilt_group;
+    const int64_t lo = pl.lo[1] - vbase, hi = pl.hi[1] - vbase;  // the block's z cells, local
+    job.lane_bounds = lane_bounds;
+    job.lo8 = uint32_t(lo >> 8);
+    job.hi8 = uint32_t(hi >> 8);
+    job.hi_low = uint32_t(hi & 255);
+    int64_t counted = 0;
+    job.counted = &counted;
     for (int c = pl.c0; c <= pl.c1; ++c) {
       int64_t ka, kb;
       if (!column_planes(pl, c, pf, job, ka, kb)) continue;
+      const int64_t base = view.E[1] + c * view.Ec[1];
+      if (lane_bounds) {
+        // The rows whose z positions over planes ka..kb reach the block's z cells (a few may have no sample there):
+        // each bound of a plane's rows is monotone in the plane, so the first and the last plane give them.
+        int64_t a0 = INT32_MIN, b0 = INT32_MAX, a1 = INT32_MIN, b1 = INT32_MAX;
+        RowRange(tilt_step, base + ka * view.D[1], pl.lo[1], pl.hi[1]).clamp(a0, b0);
+        RowRange(tilt_step, base + kb * view.D[1], pl.lo[1], pl.hi[1]).clamp(a1, b1);
+        const int64_t rmin = std::max<int64_t>(pl.r0, std::min(a0, a1));
+        const int64_t rmax = std::min<int64_t>(pl.r1, std::max(b0, b1));
+        if (rmin > rmax) continue;
+        const int rows = int(rmax - rmin + 1);
+        Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
+        if constexpr (R::kSkips)
+          if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
+        job.rows = rows;
+        place_job(job, pl, c, column_pixels, ka, kb);
+        job.pv = base + ka * view.D[1] + rmin * view.Er[1] - vbase;
+        cast_tilt(job);
+        continue;
+      }
       const size_t count = size_t(kb - ka + 1);
       int64_t rmin, n;
-      const int rows = column_rows(
-          pl, RowRange(view.E[1] + c * view.Ec[1] + ka * view.D[1], view.D[1], view.Er[1], pl.lo[1], pl.hi[1]),
-          RowRange(view.S.e + c * view.S.ec + ka * view.S.d, view.S.d, view.S.er, view.slab_lo, view.slab_hi), count,
-          ra, rb, rmin, n);
+      const RowRange in_block(tilt_step, base + ka * view.D[1], pl.lo[1], pl.hi[1]);
+      std::optional<RowRange> in_slab;
+      if (view.has_slab)
+        in_slab.emplace(slab_step, view.S.e + c * view.S.ec + ka * view.S.d, view.slab_lo, view.slab_hi);
+      const int rows = column_rows(pl, in_block, in_slab ? &*in_slab : nullptr, count, ra, rb, rmin, n);
       if (rows == 0) continue;
       Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
       if constexpr (R::kSkips)
@@ -1054,13 +1123,18 @@ struct Traversal {
       job.rb = rb.data();
       job.rows = rows;
       place_job(job, pl, c, column_pixels, ka, kb);
-      job.pv = view.E[1] + c * view.Ec[1] + ka * view.D[1] + rmin * view.Er[1] - vbase;
+      job.pv = base + ka * view.D[1] + rmin * view.Er[1] - vbase;
       samples += uint64_t(n);
-      if constexpr (R::kOp == Op::Sum)
-        cast_tilt_simd(target, job);
-      else
-        cast_tilt_simd(target, job, R::kOp);
+      cast_tilt(job);
     }
+    samples += uint64_t(counted);
+  }
+
+  void cast_tilt(const TiltJobT<Acc>& job) const {
+    if constexpr (R::kOp == Op::Sum)
+      cast_tilt_simd(target, job);
+    else
+      cast_tilt_simd(target, job, R::kOp);
   }
 
   // Trilinear samples on vertical sample planes (docs/geometry.md): the rows of an image column share each sample's x
@@ -1093,9 +1167,10 @@ struct Traversal {
       for (int64_t j0 = ja; j0 <= jb; j0 += kMaxSamples) {
         const size_t count = size_t(std::min(jb - j0 + 1, kMaxSamples));
         int64_t rmin, n;
-        const int rows = column_rows(pl, RowRange(Z.e + c * Z.ec + j0 * Z.d, Z.d, Z.er, pl.plo[2], pl.phi[2]),
-                                     RowRange(S.e + c * S.ec + j0 * S.d, S.d, S.er, view.slab_lo, view.slab_hi), count,
-                                     ra, rb, rmin, n);
+        const RowRange in_block(tilt_step, Z.e + c * Z.ec + j0 * Z.d, pl.plo[2], pl.phi[2]);
+        std::optional<RowRange> in_slab;
+        if (view.has_slab) in_slab.emplace(slab_step, S.e + c * S.ec + j0 * S.d, view.slab_lo, view.slab_hi);
+        const int rows = column_rows(pl, in_block, in_slab ? &*in_slab : nullptr, count, ra, rb, rmin, n);
         if (rows == 0) continue;
         Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
         if constexpr (R::kSkips)

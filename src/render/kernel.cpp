@@ -426,11 +426,13 @@ int32_t RowsPerTiltGroup(int64_t dv_row) {
 
 // SIMD across the rows of a tilted image column (TiltJobT, or TriColumnJobT: its samples for planes). As CastColumn,
 // except that the rows' z positions move from plane to plane: per plane each lane's z position (P >> 8, exact in 32
-// bits: P0 >> 8 + j (d >> 8) +
-// ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are recomputed, the window starts at the
-// group's smallest z on that plane, and lanes whose row has no sample on the plane are masked out.
-// window(df, k, zmin, A0, A1) loads plane k's window from z = zmin.
-template <class R, class Job, class Window>
+// bits: P0 >> 8 + j (d >> 8) + ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are
+// recomputed, the window starts at the z of the group's first row on that plane (its last when z falls down the
+// column), or at 0 when that row is above the block, and lanes whose row has no sample on the plane are masked out.
+// window(df, k, zmin, A0, A1) loads plane k's window from z = zmin (0 <= zmin <= the block's last z).
+// kLaneBounds (TiltJobT::lane_bounds): which lanes have a sample on a plane is tested on their positions, and the
+// samples are counted, instead of taken from the job's row intervals.
+template <class R, bool kLaneBounds, class Job, class Window>
 void CastTiltRows(const Job& j, const Window& window) {
   constexpr Op kOp = R::kOp;
   constexpr Op kBestOp = kOp == Op::Sum ? Op::Max : kOp;
@@ -438,29 +440,50 @@ void CastTiltRows(const Job& j, const Window& window) {
   const hn::ScalableTag<int32_t> di;
   const hn::ScalableTag<uint32_t> du;
   const int32_t N = int32_t(hn::Lanes(df));
-  HWY_ALIGN uint32_t lane_hi[hn::MaxLanes(du)];
-  HWY_ALIGN uint32_t lane_lo[hn::MaxLanes(du)];
-  const int32_t groups = (j.rows + j.group - 1) / j.group;
-  const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * j.count) + 1) : 0;
+  // Local copies: the prefetcher's stores would otherwise make the compiler reload the job's fields every plane.
+  const int32_t rows = j.rows, count = j.count, group = j.group;
+  const int64_t pv = j.pv, dv_row = j.dv_row, dv_plane = j.dv_plane;
+  const int32_t* const plane_ra = j.ra;
+  const int32_t* const plane_rb = j.rb;
+  Prefetcher* const prefetch = j.prefetch;
+  const int32_t groups = (rows + group - 1) / group;
+  const size_t pf_per_plane = prefetch ? size_t(j.prefetch_lines / std::max(1, groups * count) + 1) : 0;
   const auto iota = hn::Iota(di, 0);
-  const auto dhi = hn::Set(du, uint32_t(j.dv_plane >> 8)), dlo = hn::Set(du, uint32_t(j.dv_plane & 255));
+  const auto dhi = hn::Set(du, uint32_t(dv_plane >> 8)), dlo = hn::Set(du, uint32_t(dv_plane & 255));
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
   const auto scale = hn::Set(df, 1.0f / float(1u << kWeightBits));
-  for (int32_t r0 = 0; r0 < j.rows; r0 += j.group) {
-    const int32_t n = std::min(j.group, j.rows - r0);
+  // Lane l's row offset r dv_row (r = r0 + l) as r (dv_row >> 8) + ((r (dv_row & 255)) >> 8) above the low 8 bits
+  // ((r (dv_row & 255)) & 255), modulo 2^32 (exact where it matters: lanes whose positions fit 32 bits).
+  const auto row_hi = hn::Set(du, uint32_t(uint64_t(dv_row) >> 8)), row_lo = hn::Set(du, uint32_t(dv_row & 255));
+  const auto low8 = hn::Set(du, 255u);
+  const auto pv_hi = hn::Set(du, uint32_t(pv >> 8)), pv_lo = hn::Set(du, uint32_t(pv & 255));
+  // Lane bounds: lo <= P <= hi exactly when (P >> 8) - lo8 <= hi8 - lo8 (unsigned) if hi's low 8 bits are all 1, else
+  // when (P >> 8) - lo8 < hi8 - lo8 or P >> 8 == hi8 with P & 255 <= hi_low.
+  uint32_t lo8 = 0, hi8 = 0, hi_low = 255;
+  if constexpr (kLaneBounds) lo8 = j.lo8, hi8 = j.hi8, hi_low = j.hi_low;
+  const auto v_lo8 = hn::Set(du, lo8), v_width = hn::Set(du, hi8 - lo8), v_hi8 = hn::Set(du, hi8);
+  const auto v_hi_low = hn::Set(du, hi_low);
+  const bool top_exact = hi_low == 255;
+  int64_t counted = 0;
+  for (int32_t r0 = 0; r0 < rows; r0 += group) {
+    const int32_t n = std::min(group, rows - r0);
     if constexpr (R::kSkips) {
       bool may = !j.skip;
       for (int32_t l = 0; l < n && !may; ++l) may = R::may_change(j.bound, j.pixels[r0 + l]);
       if (!may) continue;
     }
-    if (!TiltGroupFits(n, j.dv_row, N)) {  // not for the groups rows_per_tilt_group makes: plain loop
+    if (!TiltGroupFits(n, dv_row, N)) {  // not for the groups rows_per_tilt_group makes: plain loop
       Job part = j;
-      std::vector<int32_t> ra(size_t(j.count)), rb(size_t(j.count));
-      for (int32_t k = 0; k < j.count; ++k) ra[size_t(k)] = j.ra[k] - r0, rb[size_t(k)] = j.rb[k] - r0;
+      std::vector<int32_t> ra, rb;
+      if constexpr (!kLaneBounds) {
+        ra.resize(static_cast<size_t>(count));
+        rb.resize(static_cast<size_t>(count));
+        for (int32_t k = 0; k < count; ++k) ra[size_t(k)] = plane_ra[k] - r0, rb[size_t(k)] = plane_rb[k] - r0;
+        part.ra = ra.data();
+        part.rb = rb.data();
+      }
       part.rows = n;
-      part.pv = j.pv + r0 * j.dv_row;
-      part.ra = ra.data();
-      part.rb = rb.data();
+      part.pv = pv + r0 * dv_row;
       part.pixels = j.pixels + r0;
       if constexpr (std::is_same_v<Job, TiltJobT<typename R::Acc>>)
         cast_tilt_scalar<R>(part);
@@ -468,57 +491,80 @@ void CastTiltRows(const Job& j, const Window& window) {
         cast_tri_column_scalar<R>(part);
       continue;
     }
-    for (int32_t l = 0; l < N; ++l) {
-      const int64_t p0 = j.pv + int64_t(r0 + std::min(l, n - 1)) * j.dv_row;
-      lane_hi[l] = uint32_t(p0 >> 8);
-      lane_lo[l] = uint32_t(p0 & 255);
-    }
-    auto A = hn::Load(du, lane_hi), L = hn::Load(du, lane_lo);
-    const auto row = hn::Add(iota, hn::Set(di, r0));
+    // Lanes past the group's last row hold later rows' positions; they are masked out and never stored.
+    const auto r = hn::BitCast(du, hn::Add(iota, hn::Set(di, r0)));
+    const auto lo = hn::Mul(r, row_lo);
+    auto A = hn::Add(hn::Add(pv_hi, hn::Mul(r, row_hi)), hn::ShiftRight<8>(lo));
+    auto L = hn::Add(pv_lo, hn::And(lo, low8));
     auto best = Start<kBestOp>(df);
     auto sum = hn::Zero(di), cnt = hn::Zero(di);
-    for (int32_t k = 0; k < j.count; ++k, A = hn::Add(A, dhi), L = hn::Add(L, dlo)) {
-      if (pf_per_plane) j.prefetch->step(pf_per_plane);
-      const int32_t ra = std::max(j.ra[k], r0), rb = std::min(j.rb[k], r0 + n - 1);
-      if (ra > rb) continue;
-      // The smallest z of the plane's rows: at the first row when z grows down the column, else at the last.
-      const int32_t zmin = int32_t((j.pv + (j.dv_row >= 0 ? ra : rb) * j.dv_row + k * j.dv_plane) >> kFracBits);
+    const auto lanes = hn::FirstN(di, size_t(n));
+    // The position of the group's row of smallest z, stepped with the planes.
+    int64_t first = pv + int64_t(dv_row >= 0 ? r0 : r0 + n - 1) * dv_row;
+    for (int32_t k = 0; k < count; ++k, A = hn::Add(A, dhi), L = hn::Add(L, dlo), first += dv_plane) {
+      if (pf_per_plane) prefetch->step(pf_per_plane);
       const auto q = hn::Add(A, hn::ShiftRight<8>(L));
+      hn::Mask<decltype(di)> valid;
+      if constexpr (kLaneBounds) {
+        const auto off = hn::Sub(q, v_lo8);
+        const auto in = top_exact ? hn::Not(hn::Gt(off, v_width))
+                                  : hn::Or(hn::Lt(off, v_width),
+                                           hn::And(hn::Eq(q, v_hi8), hn::Not(hn::Gt(hn::And(L, low8), v_hi_low))));
+        valid = hn::And(hn::RebindMask(di, in), lanes);
+        if (hn::AllFalse(di, valid)) continue;
+        counted += int64_t(hn::CountTrue(di, valid));
+      } else {
+        const int32_t ra = std::max(plane_ra[k], r0), rb = std::min(plane_rb[k], r0 + n - 1);
+        if (ra > rb) continue;
+        // The lanes of rows ra..rb.
+        valid = hn::AndNot(hn::FirstN(di, size_t(ra - r0)), hn::FirstN(di, size_t(rb - r0 + 1)));
+      }
+      const int32_t zmin = std::max(int32_t(first >> kFracBits), 0);
       const auto t = hn::Sub(hn::BitCast(di, hn::ShiftRight<kWeightBits>(q)), hn::Set(di, zmin));
       const auto t1 = hn::Add(t, hn::Set(di, 1));
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
-      // Every row of the group has a sample here (the common case), or the lanes outside ra..rb are masked out.
-      const bool all = ra == r0 && rb == r0 + n - 1;
       hn::Vec<decltype(df)> A0, A1;
       window(df, k, zmin, A0, A1);
       hn::Vec<decltype(df)> a, b;
       Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       const auto sample = Lerp(a, b, wv);
-      if (all) {
-        if constexpr (kOp == Op::Sum) {
-          sum = hn::Add(sum, Round(df, sample));
-          cnt = hn::Add(cnt, hn::Set(di, 1));
-        } else {
-          best = Combine<kOp>(best, sample);
-        }
+      if constexpr (kOp == Op::Sum) {
+        sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
+        cnt = hn::Sub(cnt, hn::VecFromMask(di, valid));
       } else {
-        const auto valid = hn::And(hn::Gt(row, hn::Set(di, ra - 1)), hn::Lt(row, hn::Set(di, rb + 1)));
-        if constexpr (kOp == Op::Sum) {
-          sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
-          cnt = hn::Add(cnt, hn::IfThenElseZero(valid, hn::Set(di, 1)));
-        } else {
-          best = hn::IfThenElse(hn::RebindMask(df, valid), Combine<kOp>(best, sample), best);
-        }
+        best = hn::IfThenElse(hn::RebindMask(df, valid), Combine<kOp>(best, sample), best);
       }
     }
     StoreGroup<R>(df, j.pixels + r0, n, best, sum, cnt);
   }
+  if constexpr (kLaneBounds)
+    if (j.counted) *j.counted += counted;
 }
 template <class R>
 void CastTiltT(const TiltJobT<typename R::Acc>& j) {
-  CastTiltRows<R>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
-    LoadWindow(df, j, j.pu + k * j.du, k, zmin, A0, A1);
-  });
+  // Per plane, once for all the groups: the element offset of its first z line and its u weight.
+  thread_local std::vector<int64_t> offset;
+  thread_local std::vector<float> weight;
+  offset.resize(size_t(j.count));
+  weight.resize(size_t(j.count));
+  int64_t pu = j.pu;
+  for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+    offset[size_t(k)] = (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm;
+    weight[size_t(k)] = weight_of(pu);
+  }
+  const int64_t* const off = offset.data();
+  const float* const w = weight.data();
+  const uint16_t* const block = j.block;
+  const int32_t su = j.su;
+  const auto window = [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
+    const size_t N = hn::Lanes(df);
+    const auto wu = hn::Set(df, w[k]);
+    const uint16_t* l0 = block + off[k] + zmin;
+    const uint16_t* l1 = l0 + su;
+    A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);
+    A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);
+  };
+  j.lane_bounds ? CastTiltRows<R, true>(j, window) : CastTiltRows<R, false>(j, window);
 }
 
 // Trilinear samples of an image column (TriColumnJobT): sample k's window is the bilinear interpolation in x and y
@@ -526,7 +572,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
 // row takes its z neighbours from it (the last step).
 template <class R>
 void CastTriColumnT(const TriColumnJobT<typename R::Acc>& j) {
-  CastTiltRows<R>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
+  CastTiltRows<R, false>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
     const size_t N = hn::Lanes(df);
     const int64_t x = j.px + k * j.dx, y = j.py + k * j.dy;
     const auto wx = hn::Set(df, weight_of(x)), wy = hn::Set(df, weight_of(y));

@@ -163,6 +163,13 @@ struct TiltJobT : ColumnJobBase<Acc> {
   int32_t group;
   const int32_t* ra;
   const int32_t* rb;
+  // Instead of ra, rb: row r has a sample on plane j exactly when its local z position pv + r dv_row + j dv_plane
+  // lies in [lo, hi] (lo's low 8 bits are 0), tested per lane by the SIMD kernels on the position >> 8 (lo8 = lo >> 8,
+  // hi8 = hi >> 8, hi_low = hi & 255), exact while every row's z on every plane of the job stays within 256 voxels
+  // of the block's; they add the number of samples to *counted. The rows may include some with no sample at all.
+  bool lane_bounds = false;
+  uint32_t lo8 = 0, hi8 = 0, hi_low = 255;
+  int64_t* counted = nullptr;
 };
 using TiltJob = TiltJobT<uint16_t>;
 using SumTiltJob = TiltJobT<SumCount>;
@@ -176,8 +183,13 @@ void cast_tilt_scalar(const TiltJobT<typename R::Acc>& j) {
       if (j.skip && !R::may_change(j.bound, acc)) continue;
     int64_t pu = j.pu;
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
-      if (r < j.ra[k] || r > j.rb[k]) continue;
       const int64_t pv = j.pv + r * j.dv_row + k * j.dv_plane;
+      if (j.lane_bounds) {
+        if (pv < int64_t(j.lo8) << 8 || pv > (int64_t(j.hi8) << 8 | j.hi_low)) continue;
+        if (j.counted) ++*j.counted;
+      } else if (r < j.ra[k] || r > j.rb[k]) {
+        continue;
+      }
       const uint16_t* p = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + (pv >> kFracBits);
       R::add(acc, bilinear(p[0], p[j.su], p[1], p[j.su + 1], weight_of(pu), weight_of(pv)));
     }

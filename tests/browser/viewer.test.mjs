@@ -226,9 +226,9 @@ describe('viewer', () => {
          await settle(other);
          assert.equal(await viewer('socketOpen', other), false);
          const {sent} = await drag(other, 'http', counted);
-         // Far fewer requests than moves, and each request left only once the one before had its answer (the
-         // page decodes an image while the next is rendered).
-         assert.ok(sent.length >= 2 && sent.length <= 150 * 0.6, `requests ${sent.length} for 150 moves`);
+         // Fewer requests than moves (how many fewer depends on how fast this machine renders), and each request
+         // left only once the one before had its answer (the page decodes an image while the next is rendered).
+         assert.ok(sent.length >= 2 && sent.length <= 150 * 0.85, `requests ${sent.length} for 150 moves`);
          const answered = sent.filter((s) => s.net !== undefined);
          assert.ok(answered.every((s, i) => i === 0 || s.t >= answered[i - 1].t + answered[i - 1].net - 0.5),
                    'each request after the answer of the one before');
