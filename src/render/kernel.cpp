@@ -430,6 +430,13 @@ int32_t RowsPerTiltGroup(int64_t dv_row) {
 // recomputed, the window starts at the z of the group's first row on that plane (its last when z falls down the
 // column), or at 0 when that row is above the block, and lanes whose row has no sample on the plane are masked out.
 // window(df, k, zmin, A0, A1) loads plane k's window from z = zmin (0 <= zmin <= the block's last z).
+// The window of a tilted column job's plane k (LoadWindow's): per plane its first z line and its u weight.
+struct TiltWindow {
+  const uint16_t* const* lines;
+  const float* weights;
+  ptrdiff_t su;
+};
+
 // kLaneBounds (TiltJobT::lane_bounds): which lanes have a sample on a plane is tested on their positions, and the
 // samples are counted, instead of taken from the job's row intervals.
 template <class R, bool kLaneBounds, class Job, class Window>
@@ -445,9 +452,14 @@ void CastTiltRows(const Job& j, const Window& window) {
   const int64_t pv = j.pv, dv_row = j.dv_row, dv_plane = j.dv_plane;
   const int32_t* const plane_ra = j.ra;
   const int32_t* const plane_rb = j.rb;
-  Prefetcher* const prefetch = j.prefetch;
+  // The prefetcher's state in a local too (copied back at the end), and a tilted job's window data.
+  Prefetcher prefetch = j.prefetch ? *j.prefetch : Prefetcher();
+  const uint16_t* const* lines = nullptr;
+  const float* weights = nullptr;
+  ptrdiff_t su = 0;
+  if constexpr (std::is_same_v<Window, TiltWindow>) lines = window.lines, weights = window.weights, su = window.su;
   const int32_t groups = (rows + group - 1) / group;
-  const size_t pf_per_plane = prefetch ? size_t(j.prefetch_lines / std::max(1, groups * count) + 1) : 0;
+  const size_t pf_per_plane = j.prefetch ? size_t(j.prefetch_lines / std::max(1, groups * count) + 1) : 0;
   const auto iota = hn::Iota(di, 0);
   const auto dhi = hn::Set(du, uint32_t(dv_plane >> 8)), dlo = hn::Set(du, uint32_t(dv_plane & 255));
   const auto frac_mask = hn::Set(du, (1u << kWeightBits) - 1u);
@@ -502,7 +514,7 @@ void CastTiltRows(const Job& j, const Window& window) {
     // The position of the group's row of smallest z, stepped with the planes.
     int64_t first = pv + int64_t(dv_row >= 0 ? r0 : r0 + n - 1) * dv_row;
     for (int32_t k = 0; k < count; ++k, A = hn::Add(A, dhi), L = hn::Add(L, dlo), first += dv_plane) {
-      if (pf_per_plane) prefetch->step(pf_per_plane);
+      if (pf_per_plane) prefetch.step(pf_per_plane);
       const auto q = hn::Add(A, hn::ShiftRight<8>(L));
       hn::Mask<decltype(di)> valid;
       if constexpr (kLaneBounds) {
@@ -524,7 +536,14 @@ void CastTiltRows(const Job& j, const Window& window) {
       const auto t1 = hn::Add(t, hn::Set(di, 1));
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
       hn::Vec<decltype(df)> A0, A1;
-      window(df, k, zmin, A0, A1);
+      if constexpr (std::is_same_v<Window, TiltWindow>) {
+        const auto wu = hn::Set(df, weights[k]);
+        const uint16_t* l0 = lines[k] + zmin;
+        A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), wu);
+        A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l0 + su + N), wu);
+      } else {
+        window(df, k, zmin, A0, A1);
+      }
       hn::Vec<decltype(df)> a, b;
       Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       const auto sample = Lerp(a, b, wv);
@@ -537,33 +556,23 @@ void CastTiltRows(const Job& j, const Window& window) {
     }
     StoreGroup<R>(df, j.pixels + r0, n, best, sum, cnt);
   }
+  if (j.prefetch) *j.prefetch = prefetch;
   if constexpr (kLaneBounds)
     if (j.counted) *j.counted += counted;
 }
 template <class R>
 void CastTiltT(const TiltJobT<typename R::Acc>& j) {
-  // Per plane, once for all the groups: the element offset of its first z line and its u weight.
-  thread_local std::vector<int64_t> offset;
-  thread_local std::vector<float> weight;
-  offset.resize(size_t(j.count));
-  weight.resize(size_t(j.count));
+  // Per plane, once for all the groups: its first z line and its u weight (the window: LoadWindow's, from zmin).
+  thread_local std::vector<const uint16_t*> lines;
+  thread_local std::vector<float> weights;
+  lines.resize(size_t(j.count));
+  weights.resize(size_t(j.count));
   int64_t pu = j.pu;
   for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
-    offset[size_t(k)] = (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm;
-    weight[size_t(k)] = weight_of(pu);
+    lines[size_t(k)] = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm;
+    weights[size_t(k)] = weight_of(pu);
   }
-  const int64_t* const off = offset.data();
-  const float* const w = weight.data();
-  const uint16_t* const block = j.block;
-  const int32_t su = j.su;
-  const auto window = [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
-    const size_t N = hn::Lanes(df);
-    const auto wu = hn::Set(df, w[k]);
-    const uint16_t* l0 = block + off[k] + zmin;
-    const uint16_t* l1 = l0 + su;
-    A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l1), wu);
-    A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l1 + N), wu);
-  };
+  const TiltWindow window{lines.data(), weights.data(), j.su};
   j.lane_bounds ? CastTiltRows<R, true>(j, window) : CastTiltRows<R, false>(j, window);
 }
 
