@@ -72,8 +72,10 @@ void column(benchmark::State& state, const std::string& target) {
 }
 
 // A block's worth of tilted column jobs as a rotation about z at 30 degrees and elevation 30 makes them: 48
-// planes, 30 rows 1.4 z voxels apart, z moving 0.09 voxels and u 0.58 voxels per plane.
-void tilted(benchmark::State& state, const std::string& target) {
+// planes, 30 rows 1.4 z voxels apart, z moving 0.09 voxels and u 0.58 voxels per plane. lanes: which rows have
+// samples tested on the lanes' positions (TiltJob::lane_bounds, the engine's choice without a slab), else taken from
+// row intervals per plane.
+void tilted(benchmark::State& state, const std::string& target, bool lanes) {
   const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
   const int rows = 30;
   std::vector<uint16_t> px(rows, 0);
@@ -93,6 +95,15 @@ void tilted(benchmark::State& state, const std::string& target) {
   job.ra = ra.data();
   job.rb = rb.data();
   job.pixels = px.data();
+  int64_t counted = 0;
+  if (lanes) {
+    const int64_t hi = (int64_t(kB) << 32) - 1;  // a whole block's z cells
+    job.lane_bounds = true;
+    job.lo8 = 0;
+    job.hi8 = uint32_t(hi >> 8);
+    job.hi_low = uint32_t(hi & 255);
+    job.counted = &counted;
+  }
   int64_t samples = 0;
   for (auto _ : state) {
     for (int col = 0; col < 20; ++col) {
@@ -103,6 +114,7 @@ void tilted(benchmark::State& state, const std::string& target) {
       samples += int64_t(job.rows) * job.count;
     }
   }
+  if (lanes && counted != samples) state.SkipWithError("the lanes' samples are not the job's");
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
   state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
 }
@@ -304,7 +316,8 @@ int main(int argc, char** argv) {
   targets.push_back("scalar");
   for (const auto& t : targets) {
     benchmark::RegisterBenchmark(("column/" + t).c_str(), column, t);
-    benchmark::RegisterBenchmark(("column-tilted/" + t).c_str(), tilted, t);
+    benchmark::RegisterBenchmark(("column-tilted/" + t).c_str(), tilted, t, false);
+    benchmark::RegisterBenchmark(("column-tilted-lanes/" + t).c_str(), tilted, t, true);
     benchmark::RegisterBenchmark(("gather-tilted/" + t).c_str(), segment, t, false, false);
     benchmark::RegisterBenchmark(("gather-top/" + t).c_str(), segment, t, true, false);
     benchmark::RegisterBenchmark(("straight-top/" + t).c_str(), segment, t, true, true);
