@@ -303,9 +303,13 @@ TEST(Engine, TiltedKernelsWithLaneBoundsMatchTheirOracle) {
     const int32_t count = 1 + int32_t(rng() % B);
     const double du = uniform(-0.9, 0.9), dv_plane = uniform(-1.0, 1.0);
     const double dv_row = (n % 3 == 0 ? -1 : 1) * uniform(0.2, 2.2);
-    const int32_t rows = 1 + int32_t(rng() % 70);
-    // u stays within the block's cells on every plane; rows start within 20 voxels of the block's z range.
-    const double u_lo = std::max(0.0, -du * (count - 1)), u_hi = (B - 1) - std::max(0.0, du * (count - 1));
+    // At most 100 voxels of z from the first row to the last, so that with the planes' 48 every row stays within the
+    // kernel's reach of the block's z cells (TiltJob::lane_bounds).
+    const int32_t rows = 1 + int32_t(rng() % uint32_t(std::min(70.0, 100.0 / std::abs(dv_row))));
+    // u stays within the block's cells on every plane (with a margin for the rounding to fixed point); rows start
+    // within 20 voxels of the block's z range.
+    const double u_lo = std::max(0.0, -du * (count - 1)) + 1e-6,
+                 u_hi = (B - 1) - std::max(0.0, du * (count - 1)) - 1e-6;
     const double pv = uniform(-20.0, B + 20.0) - (dv_row < 0 ? 0.0 : dv_row * rows / 2);
     const int64_t top = n % 4 == 1 ? int64_t(30 + rng() % 18) * kOne : B * kOne - 1;  // a crop's, or a block's
     const int64_t bottom = n % 5 == 2 ? int64_t(rng() % 10) * kOne : 0;

@@ -165,8 +165,9 @@ struct TiltJobT : ColumnJobBase<Acc> {
   const int32_t* rb;
   // Instead of ra, rb: row r has a sample on plane j exactly when its local z position pv + r dv_row + j dv_plane
   // lies in [lo, hi] (lo's low 8 bits are 0), tested per lane by the SIMD kernels on the position >> 8 (lo8 = lo >> 8,
-  // hi8 = hi >> 8, hi_low = hi & 255), exact while every row's z on every plane of the job stays within 256 voxels
-  // of the block's; they add the number of samples to *counted. The rows may include some with no sample at all.
+  // hi8 = hi >> 8, hi_low = hi & 255), exact while every row's z on every plane of the job is less than
+  // 256 - (hi - lo) voxels below lo and 256 voxels above it (the test is modulo 256 voxels); they add the number of
+  // samples to *counted. The rows may include some with no sample at all.
   bool lane_bounds = false;
   uint32_t lo8 = 0, hi8 = 0, hi_low = 255;
   int64_t* counted = nullptr;
