@@ -389,6 +389,21 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
     auto best = Start<kBestOp>(df);  // Max, Min: unrounded, rounded per row below
     auto sum = hn::Zero(di);         // Sum: rounded samples
     int64_t pu = j.pu;
+    if (zmax + 1 - zmin < N) {  // rows close enough in z for a window of one vector
+      const auto ia = hn::IndicesFromVec(df, t), ib = hn::IndicesFromVec(df, t1);
+      for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
+        if (pf_per_plane) j.prefetch->step(pf_per_plane);
+        const uint16_t* l0 = j.block + (pu >> kFracBits) * j.su + int64_t(j.k0 + k) * j.sm + zmin;
+        const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + j.su), hn::Set(df, weight_of(pu)));
+        const auto a = hn::TableLookupLanes(A0, ia), b = hn::TableLookupLanes(A0, ib);
+        if constexpr (kOp == Op::Sum)
+          sum = hn::Add(sum, Round(df, Lerp(a, b, wv)));
+        else
+          best = Combine<kOp>(best, Lerp(a, b, wv));
+      }
+      StoreGroup<R>(df, j.pixels + r0, n, best, sum, hn::Set(di, j.count));
+      continue;
+    }
     for (int32_t k = 0; k < j.count; ++k, pu += j.du) {
       if (pf_per_plane) j.prefetch->step(pf_per_plane);
       hn::Vec<decltype(df)> A0, A1;
@@ -439,7 +454,7 @@ struct TiltWindow {
 
 // kLaneBounds (TiltJobT::lane_bounds): which lanes have a sample on a plane is tested on their positions, and the
 // samples are counted, instead of taken from the job's row intervals.
-template <class R, bool kLaneBounds, class Job, class Window>
+template <class R, bool kLaneBounds, bool kNarrow, class Job, class Window>
 void CastTiltRows(const Job& j, const Window& window) {
   constexpr Op kOp = R::kOp;
   constexpr Op kBestOp = kOp == Op::Sum ? Op::Max : kOp;
@@ -535,17 +550,25 @@ void CastTiltRows(const Job& j, const Window& window) {
       const auto t = hn::Sub(hn::BitCast(di, hn::ShiftRight<kWeightBits>(q)), hn::Set(di, zmin));
       const auto t1 = hn::Add(t, hn::Set(di, 1));
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
-      hn::Vec<decltype(df)> A0, A1;
-      if constexpr (std::is_same_v<Window, TiltWindow>) {
-        const auto wu = hn::Set(df, weights[k]);
-        const uint16_t* l0 = lines[k] + zmin;
-        A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), wu);
-        A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l0 + su + N), wu);
-      } else {
-        window(df, k, zmin, A0, A1);
-      }
       hn::Vec<decltype(df)> a, b;
-      Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
+      if constexpr (kNarrow) {  // the window is one vector (masked-out lanes' indices wrap)
+        const uint16_t* l0 = lines[k] + zmin;
+        const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), hn::Set(df, weights[k]));
+        const auto last = hn::Set(di, N - 1);
+        a = hn::TableLookupLanes(A0, hn::IndicesFromVec(df, hn::And(t, last)));
+        b = hn::TableLookupLanes(A0, hn::IndicesFromVec(df, hn::And(t1, last)));
+      } else {
+        hn::Vec<decltype(df)> A0, A1;
+        if constexpr (std::is_same_v<Window, TiltWindow>) {
+          const auto wu = hn::Set(df, weights[k]);
+          const uint16_t* l0 = lines[k] + zmin;
+          A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), wu);
+          A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l0 + su + N), wu);
+        } else {
+          window(df, k, zmin, A0, A1);
+        }
+        Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
+      }
       const auto sample = Lerp(a, b, wv);
       if constexpr (kOp == Op::Sum) {
         sum = hn::Add(sum, hn::IfThenElseZero(valid, Round(df, sample)));
@@ -573,7 +596,14 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
     weights[size_t(k)] = weight_of(pu);
   }
   const TiltWindow window{lines.data(), weights.data(), j.su};
-  j.lane_bounds ? CastTiltRows<R, true>(j, window) : CastTiltRows<R, false>(j, window);
+  // Rows close enough in z for a window of one vector (rows closer than one z voxel, e.g. of thick slices).
+  const int32_t N = int32_t(hn::Lanes(hn::ScalableTag<float>()));
+  const int64_t span = (j.group - 1) * (j.dv_row < 0 ? -j.dv_row : j.dv_row);
+  const bool narrow = N >= 4 && (span >> kFracBits) + 2 < N;
+  if (narrow)
+    j.lane_bounds ? CastTiltRows<R, true, true>(j, window) : CastTiltRows<R, false, true>(j, window);
+  else
+    j.lane_bounds ? CastTiltRows<R, true, false>(j, window) : CastTiltRows<R, false, false>(j, window);
 }
 
 // Trilinear samples of an image column (TriColumnJobT): sample k's window is the bilinear interpolation in x and y
@@ -581,7 +611,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
 // row takes its z neighbours from it (the last step).
 template <class R>
 void CastTriColumnT(const TriColumnJobT<typename R::Acc>& j) {
-  CastTiltRows<R, false>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
+  CastTiltRows<R, false, false>(j, [&](auto df, int32_t k, int32_t zmin, auto& A0, auto& A1) {
     const size_t N = hn::Lanes(df);
     const int64_t x = j.px + k * j.dx, y = j.py + k * j.dy;
     const auto wx = hn::Set(df, weight_of(x)), wy = hn::Set(df, weight_of(y));
