@@ -439,12 +439,6 @@ int32_t RowsPerTiltGroup(int64_t dv_row) {
   return n;
 }
 
-// SIMD across the rows of a tilted image column (TiltJobT, or TriColumnJobT: its samples for planes). As CastColumn,
-// except that the rows' z positions move from plane to plane: per plane each lane's z position (P >> 8, exact in 32
-// bits: P0 >> 8 + j (d >> 8) + ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are
-// recomputed, the window starts at the z of the group's first row on that plane (its last when z falls down the
-// column), or at 0 when that row is above the block, and lanes whose row has no sample on the plane are masked out.
-// window(df, k, zmin, A0, A1) loads plane k's window from z = zmin (0 <= zmin <= the block's last z).
 // The window of a tilted column job's plane k (LoadWindow's): per plane its first z line and its u weight.
 struct TiltWindow {
   const uint16_t* const* lines;
@@ -452,8 +446,17 @@ struct TiltWindow {
   ptrdiff_t su;
 };
 
+// SIMD across the rows of a tilted image column (TiltJobT, or TriColumnJobT: its samples for planes). As CastColumn,
+// except that the rows' z positions move from plane to plane: per plane each lane's z position (P >> 8, exact in 32
+// bits: P0 >> 8 + j (d >> 8) + ((P0 & 255) + j (d & 255)) >> 8), its z index, weight and lane permute are
+// recomputed, the window starts at the z of the group's first row on that plane (its last when z falls down the
+// column), or at 0 when that row is above the block, and lanes whose row has no sample on the plane are masked out.
+// window(df, k, zmin, A0, A1) loads plane k's window from z = zmin (0 <= zmin <= the block's last z), or, for a
+// TiltWindow, the kernel loads it from the window's lines.
 // kLaneBounds (TiltJobT::lane_bounds): which lanes have a sample on a plane is tested on their positions, and the
 // samples are counted, instead of taken from the job's row intervals.
+// kNarrow (TiltWindow only): the group's rows span fewer z values than a vector has lanes, so the window is one
+// vector of each z line and the z neighbours come from single-table permutes.
 template <class R, bool kLaneBounds, bool kNarrow, class Job, class Window>
 void CastTiltRows(const Job& j, const Window& window) {
   constexpr Op kOp = R::kOp;
