@@ -15,7 +15,6 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
-#include <optional>
 #include <type_traits>
 
 #include "mipcast/error.hpp"
@@ -1028,7 +1027,7 @@ struct Traversal {
   // of the footprint within the block's row range and, with a slab, the slab's. ra[i]..rb[i] come back relative to
   // the first row with any sample, rmin; n counts the samples. Returns the number of rows from rmin to the last one
   // with a sample (0: none).
-  int column_rows(const Place& pl, RowRange in_block, const RowRange* in_slab, size_t count, std::vector<int32_t>& ra,
+  int column_rows(const Place& pl, RowRange in_block, RowRange in_slab, size_t count, std::vector<int32_t>& ra,
                   std::vector<int32_t>& rb, int64_t& rmin, int64_t& n) const {
     ra.resize(count);
     rb.resize(count);
@@ -1036,22 +1035,12 @@ struct Traversal {
     int32_t* b = rb.data();
     // The intervals first, then their extent and size (kept out of the stepping loop, whose state then stays in
     // registers).
-    if (in_slab) {
-      RowRange slab = *in_slab;
-      for (size_t i = 0; i < count; ++i, in_block.next(), slab.next()) {
-        int64_t lo = pl.r0, hi = pl.r1;
-        in_block.clamp(lo, hi);
-        slab.clamp(lo, hi);
-        a[i] = int32_t(lo);
-        b[i] = int32_t(hi);
-      }
-    } else {
-      for (size_t i = 0; i < count; ++i, in_block.next()) {
-        int64_t lo = pl.r0, hi = pl.r1;
-        in_block.clamp(lo, hi);
-        a[i] = int32_t(lo);
-        b[i] = int32_t(hi);
-      }
+    for (size_t i = 0; i < count; ++i, in_block.next(), in_slab.next()) {
+      int64_t lo = pl.r0, hi = pl.r1;
+      in_block.clamp(lo, hi);
+      if (view.has_slab) in_slab.clamp(lo, hi);
+      a[i] = int32_t(lo);
+      b[i] = int32_t(hi);
     }
     int32_t lo = pl.r1 + 1, hi = pl.r0 - 1;
     int64_t total = 0;
@@ -1089,52 +1078,36 @@ struct Traversal {
       int64_t ka, kb;
       if (!column_planes(pl, c, pf, job, ka, kb)) continue;
       const int64_t base = view.E[1] + c * view.Ec[1];
+      int64_t rmin, rows, n = 0;  // n: the samples, counted here with row intervals, by the kernel with lane bounds
       if (lane_bounds) {
         // The rows whose z positions over planes ka..kb reach the block's z cells (a few may have no sample there):
         // each bound of a plane's rows is monotone in the plane, so the first and the last plane give them.
         int64_t a0 = INT32_MIN, b0 = INT32_MAX, a1 = INT32_MIN, b1 = INT32_MAX;
         RowRange(tilt_step, base + ka * view.D[1], pl.lo[1], pl.hi[1]).clamp(a0, b0);
         RowRange(tilt_step, base + kb * view.D[1], pl.lo[1], pl.hi[1]).clamp(a1, b1);
-        const int64_t rmin = std::max<int64_t>(pl.r0, std::min(a0, a1));
-        const int64_t rmax = std::min<int64_t>(pl.r1, std::max(b0, b1));
-        if (rmin > rmax) continue;
-        const int rows = int(rmax - rmin + 1);
-        Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
-        if constexpr (R::kSkips)
-          if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
-        job.rows = rows;
-        place_job(job, pl, c, column_pixels, ka, kb);
-        job.pv = base + ka * view.D[1] + rmin * view.Er[1] - vbase;
-        cast_tilt(job);
-        continue;
+        rmin = std::max<int64_t>(pl.r0, std::min(a0, a1));
+        rows = std::min<int64_t>(pl.r1, std::max(b0, b1)) - rmin + 1;
+      } else {
+        rows = column_rows(pl, RowRange(tilt_step, base + ka * view.D[1], pl.lo[1], pl.hi[1]),
+                           RowRange(slab_step, view.S.e + c * view.S.ec + ka * view.S.d, view.slab_lo, view.slab_hi),
+                           size_t(kb - ka + 1), ra, rb, rmin, n);
+        job.ra = ra.data();
+        job.rb = rb.data();
       }
-      const size_t count = size_t(kb - ka + 1);
-      int64_t rmin, n;
-      const RowRange in_block(tilt_step, base + ka * view.D[1], pl.lo[1], pl.hi[1]);
-      std::optional<RowRange> in_slab;
-      if (view.has_slab)
-        in_slab.emplace(slab_step, view.S.e + c * view.S.ec + ka * view.S.d, view.slab_lo, view.slab_hi);
-      const int rows = column_rows(pl, in_block, in_slab ? &*in_slab : nullptr, count, ra, rb, rmin, n);
-      if (rows == 0) continue;
+      if (rows <= 0) continue;
       Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
       if constexpr (R::kSkips)
         if (skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
-      job.ra = ra.data();
-      job.rb = rb.data();
-      job.rows = rows;
+      job.rows = int32_t(rows);
       place_job(job, pl, c, column_pixels, ka, kb);
       job.pv = base + ka * view.D[1] + rmin * view.Er[1] - vbase;
       samples += uint64_t(n);
-      cast_tilt(job);
+      if constexpr (R::kOp == Op::Sum)
+        cast_tilt_simd(target, job);
+      else
+        cast_tilt_simd(target, job, R::kOp);
     }
     samples += uint64_t(counted);
-  }
-
-  void cast_tilt(const TiltJobT<Acc>& job) const {
-    if constexpr (R::kOp == Op::Sum)
-      cast_tilt_simd(target, job);
-    else
-      cast_tilt_simd(target, job, R::kOp);
   }
 
   // Trilinear samples on vertical sample planes (docs/geometry.md): the rows of an image column share each sample's x
@@ -1167,10 +1140,9 @@ struct Traversal {
       for (int64_t j0 = ja; j0 <= jb; j0 += kMaxSamples) {
         const size_t count = size_t(std::min(jb - j0 + 1, kMaxSamples));
         int64_t rmin, n;
-        const RowRange in_block(tilt_step, Z.e + c * Z.ec + j0 * Z.d, pl.plo[2], pl.phi[2]);
-        std::optional<RowRange> in_slab;
-        if (view.has_slab) in_slab.emplace(slab_step, S.e + c * S.ec + j0 * S.d, view.slab_lo, view.slab_hi);
-        const int rows = column_rows(pl, in_block, in_slab ? &*in_slab : nullptr, count, ra, rb, rmin, n);
+        const int rows = column_rows(pl, RowRange(tilt_step, Z.e + c * Z.ec + j0 * Z.d, pl.plo[2], pl.phi[2]),
+                                     RowRange(slab_step, S.e + c * S.ec + j0 * S.d, view.slab_lo, view.slab_hi), count,
+                                     ra, rb, rmin, n);
         if (rows == 0) continue;
         Acc* column_pixels = img.data() + pix(int(rmin), c);  // the image is stored by columns here
         if constexpr (R::kSkips)

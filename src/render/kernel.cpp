@@ -425,11 +425,11 @@ void CastColumnSum(const SumColumnJob& j) { CastColumnT<MeanReducer>(j); }
 // The window a group's rows pick their z neighbours from: 2N floats of each of the plane's two z lines.
 int32_t ColumnLanes() { return int32_t(hn::Lanes(hn::ScalableTag<float>())); }
 
-// Whether n rows dv_row apart fit the window on every plane: z indices floor(P / 2^32) of two positions D apart
-// differ by at most (D >> 32) + 1, and a row also reads its z + 1 neighbour.
-bool TiltGroupFits(int64_t n, int64_t dv_row, int32_t N) {
+// Whether n rows dv_row apart fit the window (of `vectors` vectors of z values) on every plane: z indices floor(P /
+// 2^32) of two positions D apart differ by at most (D >> 32) + 1, and a row also reads its z + 1 neighbour.
+bool TiltGroupFits(int64_t n, int64_t dv_row, int32_t N, int32_t vectors = 2) {
   const int64_t span = (n - 1) * (dv_row < 0 ? -dv_row : dv_row);
-  return (span >> kFracBits) + 2 < 2 * int64_t(N);
+  return (span >> kFracBits) + 2 < vectors * int64_t(N);
 }
 
 int32_t RowsPerTiltGroup(int64_t dv_row) {
@@ -553,23 +553,20 @@ void CastTiltRows(const Job& j, const Window& window) {
       const auto t = hn::Sub(hn::BitCast(di, hn::ShiftRight<kWeightBits>(q)), hn::Set(di, zmin));
       const auto t1 = hn::Add(t, hn::Set(di, 1));
       const auto wv = hn::Mul(hn::ConvertTo(df, hn::BitCast(di, hn::And(q, frac_mask))), scale);
-      hn::Vec<decltype(df)> a, b;
-      if constexpr (kNarrow) {  // the window is one vector (masked-out lanes' indices wrap)
+      hn::Vec<decltype(df)> A0, A1, a, b;
+      if constexpr (std::is_same_v<Window, TiltWindow>) {
+        const auto wu = hn::Set(df, weights[k]);
         const uint16_t* l0 = lines[k] + zmin;
-        const auto A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), hn::Set(df, weights[k]));
+        A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), wu);
+        if constexpr (!kNarrow) A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l0 + su + N), wu);
+      } else {
+        window(df, k, zmin, A0, A1);
+      }
+      if constexpr (kNarrow) {  // the window is one vector (masked-out lanes' indices wrap)
         const auto last = hn::Set(di, N - 1);
         a = hn::TableLookupLanes(A0, hn::IndicesFromVec(df, hn::And(t, last)));
         b = hn::TableLookupLanes(A0, hn::IndicesFromVec(df, hn::And(t1, last)));
       } else {
-        hn::Vec<decltype(df)> A0, A1;
-        if constexpr (std::is_same_v<Window, TiltWindow>) {
-          const auto wu = hn::Set(df, weights[k]);
-          const uint16_t* l0 = lines[k] + zmin;
-          A0 = Lerp(LoadVoxels(df, l0), LoadVoxels(df, l0 + su), wu);
-          A1 = Lerp(LoadVoxels(df, l0 + N), LoadVoxels(df, l0 + su + N), wu);
-        } else {
-          window(df, k, zmin, A0, A1);
-        }
         Neighbours<decltype(df)>(df, t, t1).Pick(A0, A1, a, b);
       }
       const auto sample = Lerp(a, b, wv);
@@ -601,9 +598,7 @@ void CastTiltT(const TiltJobT<typename R::Acc>& j) {
   const TiltWindow window{lines.data(), weights.data(), j.su};
   // Rows close enough in z for a window of one vector (rows closer than one z voxel, e.g. of thick slices).
   const int32_t N = int32_t(hn::Lanes(hn::ScalableTag<float>()));
-  const int64_t span = (j.group - 1) * (j.dv_row < 0 ? -j.dv_row : j.dv_row);
-  const bool narrow = N >= 4 && (span >> kFracBits) + 2 < N;
-  if (narrow)
+  if (N >= 4 && TiltGroupFits(j.group, j.dv_row, N, 1))
     j.lane_bounds ? CastTiltRows<R, true, true>(j, window) : CastTiltRows<R, false, true>(j, window);
   else
     j.lane_bounds ? CastTiltRows<R, true, false>(j, window) : CastTiltRows<R, false, false>(j, window);
