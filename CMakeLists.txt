@@ -72,6 +72,7 @@ add_library(mipcast_io SHARED
   src/io/header_checks.cpp
   src/io/dicom.cpp
   src/io/raw_reader.cpp
+  src/io/streams.cpp
   src/io/dicom_native.cpp
   src/io/itk_module.cpp
   src/io/movie.cpp

@@ -10,6 +10,7 @@
 #include <climits>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <optional>
 #include <span>
 #include <string>
@@ -226,7 +227,10 @@ PyVolume load(const py::object& path, const py::object& raw_dims, const py::obje
     throw;
   } catch (const Error& e) {
     if (!e.parameter().empty()) throw;  // an argument's value: ValueError
-    throw LoadFailure(e.what());
+    std::string m = e.what();
+    if (const size_t at = m.find(kSpacingOverride); at != std::string::npos)
+      m.replace(at, std::strlen(kSpacingOverride), "spacing=(SX, SY, SZ) overrides it");
+    throw LoadFailure(m);
   }
   return v;
 }

@@ -5,6 +5,7 @@ add_executable(mipcast_tests
   test_geometry.cpp
   test_reference.cpp
   test_readers.cpp
+  test_incomplete_inputs.cpp
   test_dicom_syntaxes.cpp
   test_load_part.cpp
   test_datasets.cpp
@@ -32,7 +33,7 @@ if(NOT MIPCAST_GDCMCONV)
 endif()
 pkg_check_modules(WEBPDEMUX REQUIRED IMPORTED_TARGET libwebpdemux)  # decodes the animated WebP movies
 target_link_libraries(mipcast_tests PRIVATE mipcast_fuzz_input GTest::gtest_main PkgConfig::WEBPDEMUX PkgConfig::HTTPLIB Boost::headers
-                                            PkgConfig::XXHASH gdcmMSFF
+                                            PkgConfig::XXHASH gdcmMSFF ZLIB::ZLIB
                                             PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 target_compile_definitions(mipcast_tests PRIVATE
   MIPCAST_DATASETS="${CMAKE_SOURCE_DIR}/../shared/datasets"

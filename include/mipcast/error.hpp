@@ -19,6 +19,10 @@ class Error : public std::runtime_error {
   std::string parameter_, detail_;
 };
 
+/// How an Error about a file's geometry that a given voxel spacing overrides ends; a front end replaces it by the
+/// way its users give the spacing.
+inline constexpr const char* kSpacingOverride = "the spacing parameter (SX, SY, SZ in mm) overrides it";
+
 /// A volume or image larger than the memory limit, or memory the system refused.
 class MemoryError : public Error {
  public:

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <cstring>
 #include <exception>
 #include <iostream>
 
@@ -204,7 +205,10 @@ std::string error_message(const std::exception& ex) {
                                                               {"azimuth", "--azimuth"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
-  return e.what();
+  std::string m = e.what();
+  if (const size_t at = m.find(kSpacingOverride); at != std::string::npos)
+    m.replace(at, std::strlen(kSpacingOverride), "--spacing SX,SY,SZ overrides it");
+  return m;
 }
 
 namespace {

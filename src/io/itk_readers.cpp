@@ -8,9 +8,11 @@
 #include <itkNrrdImageIO.h>
 #include <itkObject.h>
 #include <malloc.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <exception>
@@ -115,7 +117,39 @@ struct DataExtent {
   IOComponent nifti_type = IOComponent::UNKNOWNCOMPONENTTYPE;
   bool big_endian = false;
   bool gzip = false;  // a .nii.gz: `offset` is in the decompressed stream, whose length only reading it tells
+  // Compressed voxels: "gzip" (a .nii.gz, NRRD gzip), "zlib" (MetaImage), "bzip2" (NRRD, which ITK does not read),
+  // their stream starting at byte `stream_start` of `file`; `offset` is then in the decompressed stream.
+  std::string compression;
+  uint64_t stream_start = 0;
+  // The first spacing field of the header that is not a spacing (zero, negative, not finite), as "FIELD is VALUE";
+  // ITK's readers replace some of them by 1 mm without a word.
+  std::string bad_spacing;
+  std::vector<std::string> header_lines;  // NRRD and MetaImage: the header's lines, up to the data
 };
+
+/// "FIELD is VALUE" when `v` is not a spacing in mm, else "".
+std::string bad_spacing_value(const std::string& field, double v) {
+  if (v > 0 && std::isfinite(v)) return "";
+  std::ostringstream o;
+  o << field << " is " << v;
+  return o.str();
+}
+
+/// The numbers of a header value: "1 1.5 nan" or "(1,0,0) (0,1,0)". Words that are no number ("none") are skipped.
+std::vector<double> header_numbers(const std::string& value) {
+  std::vector<double> out;
+  std::string t = value;
+  for (char& c : t)
+    if (c == '(' || c == ')' || c == ',') c = ' ';
+  std::istringstream in(t);
+  std::string w;
+  while (in >> w) {
+    char* end = nullptr;
+    const double v = std::strtod(w.c_str(), &end);
+    if (end != w.c_str() && *end == 0) out.push_back(v);
+  }
+  return out;
+}
 
 DataExtent data_extent(const std::string& path, const std::string& format) {
   std::ifstream f(path, std::ios::binary);
@@ -141,7 +175,30 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     uint16_t bitpix;
     std::memcpy(&bitpix, h + (n == 348 ? 72 : 14), 2);
     if (swap) bitpix = __builtin_bswap16(bitpix);
-    if (bitpix % 8 != 0 || bitpix == 0) return {};
+    // pixdim[1..3]: the voxel spacing (NIfTI-1: floats from byte 76, NIfTI-2: doubles from byte 104).
+    std::string bad;
+    for (int a = 1; a <= 3 && bad.empty(); ++a) {
+      double v;
+      if (n == 348) {
+        uint32_t bits;
+        std::memcpy(&bits, h + 76 + 4 * a, 4);
+        if (swap) bits = __builtin_bswap32(bits);
+        float f;
+        std::memcpy(&f, &bits, 4);
+        v = f;
+      } else {
+        uint64_t bits;
+        std::memcpy(&bits, h + 104 + 8 * a, 8);
+        if (swap) bits = __builtin_bswap64(bits);
+        std::memcpy(&v, &bits, 8);
+      }
+      bad = bad_spacing_value("pixdim[" + std::to_string(a) + "]", v);
+    }
+    if (bitpix % 8 != 0 || bitpix == 0) {
+      DataExtent d;
+      d.bad_spacing = bad;
+      return d;
+    }
     if (n == 348) {
       const auto f32 = [&](int at) {
         uint32_t bits;
@@ -152,7 +209,10 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
         return v;
       };
       const float vox = f32(108), slope = f32(112), inter = f32(116);
-      DataExtent d{path, uint64_t(std::max(352.0f, std::isfinite(vox) ? vox : 0.0f)), bitpix / 8u};
+      DataExtent d;
+      d.file = path;
+      d.offset = uint64_t(std::max(352.0f, std::isfinite(vox) ? vox : 0.0f));
+      d.voxel_bytes = bitpix / 8u;
       int16_t datatype;
       std::memcpy(&datatype, h + 70, 2);
       if (swap) datatype = int16_t(__builtin_bswap16(uint16_t(datatype)));
@@ -163,23 +223,53 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
       d.plain = vox >= 352 && vox == std::floor(vox) && (slope == 0 || slope == 1) && inter == 0;
       d.big_endian = swap;  // mipcast runs on little-endian machines
       d.gzip = gz;
+      if (gz) d.compression = "gzip";
+      d.bad_spacing = bad;
       return d;
     }
-    if (gz) return {};
+    DataExtent d;
+    d.bad_spacing = bad;
     if (n == 540) {
       uint64_t vox;
       std::memcpy(&vox, h + 168, 8);
-      return {path, swap ? __builtin_bswap64(vox) : vox, bitpix / 8u};
+      d.file = path;
+      d.offset = swap ? __builtin_bswap64(vox) : vox;
+      d.voxel_bytes = bitpix / 8u;
+      if (gz) d.compression = "gzip";
     }
-    return {};
+    return d;
   }
   // MetaImage and NRRD: "key = value" or "key: value" lines up to the data (or a blank line, for NRRD).
-  std::string line, data;
+  std::string line, data, compression, bad;
+  std::vector<std::string> lines;
   int64_t skip = 0;
-  bool raw = format == "MetaImage";
+  bool raw = format == "MetaImage", line_skip = false;
   int msb = -1;  // MetaImage: the byte order its two keys give (-2: they disagree)
+  const auto check_spacing = [&](const std::string& key, const std::string& value, bool vectors) {
+    if (!bad.empty() || value == "none") return;
+    const std::vector<double> v = header_numbers(value);
+    if (vectors) {  // NRRD space directions: one vector per axis, its length the spacing ("none" for no axis)
+      std::istringstream in(value);
+      std::string w;
+      int axis = 0;
+      while (in >> w && bad.empty()) {
+        if (w == "none") continue;
+        const std::vector<double> c = header_numbers(w);
+        double len = 0;
+        bool finite = true;
+        for (double x : c) len += x * x, finite = finite && std::isfinite(x);
+        if (!finite || !(len > 0))
+          bad = key + " of axis " + std::to_string(axis) + " is " + w + (finite ? " (zero length)" : "");
+        ++axis;
+      }
+      return;
+    }
+    for (size_t a = 0; a < std::min<size_t>(v.size(), 3) && bad.empty(); ++a)
+      bad = bad_spacing_value(key + " (axis " + std::to_string(a) + ")", v[a]);
+  };
   while (std::getline(f, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
+    lines.push_back(line);
     const size_t sep = line.find(format == "NRRD" ? ':' : '=');
     if (format == "NRRD" && line.empty()) break;  // the end of an attached header
     if (sep == std::string::npos) continue;
@@ -190,12 +280,22 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     };
     trim(key), trim(value);
     if (format == "NRRD") {
-      if (key == "encoding") raw = value == "raw";
+      if (key == "encoding") {
+        raw = value == "raw";
+        if (value == "gzip" || value == "gz") compression = "gzip";
+        if (value == "bzip2" || value == "bz2") compression = "bzip2";
+      }
       if (key == "data file" || key == "datafile") data = value;
       if (key == "byte skip" || key == "byteskip") skip = std::atoll(value.c_str());
-      if (key == "line skip" || key == "lineskip") return {};
+      if (key == "line skip" || key == "lineskip") line_skip = true;
+      if (key == "spacings") check_spacing(key, value, false);
+      if (key == "space directions") check_spacing(key, value, true);
     } else {
-      if (key == "CompressedData") raw = value != "True" && value != "true";
+      if (key == "CompressedData") {
+        raw = value != "True" && value != "true";
+        if (!raw) compression = "zlib";
+      }
+      if (key == "ElementSpacing") check_spacing(key, value, false);
       if (key == "HeaderSize") skip = std::atoll(value.c_str());
       if (key == "BinaryDataByteOrderMSB" || key == "ElementByteOrderMSB") {
         const int m = value == "True" || value == "true" ? 1 : 0;
@@ -207,20 +307,121 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
       }
     }
   }
-  if (!raw || skip < 0 || data.find_first_of("% ") != std::string::npos || data == "LIST") return {};
-  if (data.empty() || data == "LOCAL") {
-    if (format == "MetaImage" && data.empty()) return {};
-    const auto at = f.tellg();
-    if (at < 0) return {};
-    DataExtent d{path, uint64_t(at) + uint64_t(skip)};
-    d.plain = skip == 0 && msb != -2;
-    d.big_endian = msb == 1;
-    return d;
+  DataExtent none;
+  none.bad_spacing = bad;
+  none.header_lines = lines;
+  if (compression == "bzip2") {
+    none.compression = compression;
+    return none;
   }
-  DataExtent d{beside(data), uint64_t(skip)};
+  if ((!raw && compression.empty()) || skip < 0 || line_skip || data.find_first_of("% ") != std::string::npos ||
+      data == "LIST")
+    return none;
+  DataExtent d = none;
+  if (data.empty() || data == "LOCAL") {
+    if (format == "MetaImage" && data.empty()) return none;
+    const auto at = f.tellg();
+    if (at < 0) return none;
+    d.file = path;
+    d.offset = uint64_t(at) + uint64_t(skip);
+  } else {
+    d.file = beside(data);
+    d.offset = uint64_t(skip);
+  }
   d.plain = skip == 0 && msb != -2;
   d.big_endian = msb == 1;
+  if (!compression.empty()) {  // MetaImage's HeaderSize and NRRD's byte skip count decompressed bytes
+    d.compression = compression;
+    d.stream_start = d.file == path ? d.offset - uint64_t(skip) : 0;
+    d.offset = uint64_t(skip);
+    d.plain = false;
+  }
   return d;
+}
+
+/// "" when the columns of `dir` (one per file axis) are directions of a volume: finite, of non-zero length and not
+/// parallel (sheared is valid: its obliquity is reported). Else what is wrong, naming the axes.
+std::string degenerate_direction(const std::array<std::array<double, 3>, 3>& dir) {
+  std::array<std::array<double, 3>, 3> unit{};
+  for (int a = 0; a < 3; ++a) {
+    double len = 0;
+    bool finite = true;
+    for (int r = 0; r < 3; ++r) len += dir[r][a] * dir[r][a], finite = finite && std::isfinite(dir[r][a]);
+    if (!finite || !(len > 1e-12)) {
+      std::ostringstream o;
+      o << "the direction of axis " << a << " (" << dir[0][a] << ", " << dir[1][a] << ", " << dir[2][a] << ") is "
+        << (finite ? "of zero length" : "not finite");
+      return o.str();
+    }
+    for (int r = 0; r < 3; ++r) unit[a][r] = dir[r][a] / std::sqrt(len);
+  }
+  for (int i = 0; i < 3; ++i)
+    for (int j = i + 1; j < 3; ++j) {
+      const auto& u = unit[size_t(i)];
+      const auto& v = unit[size_t(j)];
+      const std::array<double, 3> c{u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+      if (std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) < 1e-3)
+        return "the directions of axes " + std::to_string(i) + " and " + std::to_string(j) + " are parallel";
+    }
+  return "";
+}
+
+/// A detached copy of the NRRD or MetaImage header of `path` whose spacing fields read 1 and whose data are those of
+/// `path`, in the temporary directory, for a file whose own spacing is replaced by the given one (ITK's readers refuse
+/// some of the spacings they would replace). Returns its path.
+std::string patched_header(const std::string& path, const std::string& format, const DataExtent& d) {
+  const bool nrrd = format == "NRRD";
+  static std::atomic<int> count{0};
+  const fs::path out = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + "-" +
+                                                    std::to_string(count++) + (nrrd ? ".nhdr" : ".mhd"));
+  const auto ones = [](const std::string& value, bool vectors) {
+    std::istringstream in(value);
+    std::string w, r;
+    int axis = 0;
+    while (in >> w) {
+      if (!r.empty()) r += ' ';
+      if (w == "none") {
+        r += w;
+        continue;
+      }
+      r += vectors ? std::string(axis == 0 ? "(1,0,0)" : axis == 1 ? "(0,1,0)" : "(0,0,1)") : "1";
+      ++axis;
+    }
+    return r;
+  };
+  const std::string abs = fs::absolute(path).string();
+  std::ostringstream h;
+  bool detached = false;
+  size_t header_lines = 0;
+  for (const std::string& line : d.header_lines) {
+    ++header_lines;
+    const size_t sep = line.find(nrrd ? ':' : '=');
+    std::string key = sep == std::string::npos ? line : line.substr(0, sep);
+    key.erase(key.find_last_not_of(" \t") + 1);
+    const std::string value =
+        sep == std::string::npos ? "" : line.substr(sep + 1 + (nrrd && sep + 1 < line.size() && line[sep + 1] == '='));
+    if (nrrd && line.empty()) break;
+    if (key == "spacings" || key == "ElementSpacing" || key == "ElementSize") {
+      h << key << (nrrd ? ": " : " = ") << ones(value, false) << "\n";
+    } else if (key == "space directions") {
+      h << key << ": " << ones(value, true) << "\n";
+    } else if (key == "data file" || key == "datafile" || key == "ElementDataFile") {
+      std::string v = value;
+      v.erase(0, v.find_first_not_of(" \t"));
+      detached = v != "LOCAL";
+      h << key << (nrrd ? ": " : " = ") << (detached ? (fs::absolute(fs::path(path).parent_path() / v)).string() : abs)
+        << "\n";
+      if (!detached && !nrrd)
+        h.str(
+            h.str().insert(h.str().rfind(key),
+                           "HeaderSize = " + std::to_string(d.compression.empty() ? d.offset : d.stream_start) + "\n"));
+    } else {
+      h << line << "\n";
+    }
+  }
+  if (nrrd && !detached) h << "data file: " << abs << "\nline skip: " << header_lines << "\n";
+  std::ofstream(out, std::ios::binary) << h.str();
+  return out.string();
 }
 
 /// The raw type (read_voxel_plan) of an ITK component type stored in that byte order; "" for none.
@@ -284,9 +485,28 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
   Loaded out;
   LoadInfo& info = out.info;
   info.format = format;
+  const DataExtent d = dicom ? DataExtent{} : data_extent(path, format);
+  if (d.compression == "bzip2")
+    throw Error(path + ": bzip2 encoding is not supported (mipcast reads raw and gzip NRRD)");
+  std::string read_path = path;  // a header with the bad spacing replaced, when the spacing is given
+  struct Remove {
+    std::string file;
+    ~Remove() {
+      if (!file.empty()) ::unlink(file.c_str());
+    }
+  } patched;
+  if (!d.bad_spacing.empty()) {
+    if (!opt.spacing) throw Error(path + ": " + d.bad_spacing + ": not a voxel spacing; " + kSpacingOverride);
+    if (format != "NIfTI") read_path = patched.file = patched_header(path, format, d);
+  }
   try {
-    if (!io->CanReadFile(path.c_str())) throw Error(path + ": not a readable " + format + " file");
-    io->SetFileName(path);
+    if (!io->CanReadFile(read_path.c_str())) {
+      if (!d.file.empty() && !d.compression.empty()) inflated_size(d.file, d.stream_start, d.compression);
+      if (format == "NIfTI" && path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0)
+        inflated_size(path, 0, "gzip");  // a stream too short or corrupt for its header to be read
+      throw Error(path + ": not a readable " + format + " file");
+    }
+    io->SetFileName(read_path);
     io->ReadImageInformation();
     const unsigned nd = io->GetNumberOfDimensions();
     if (io->GetNumberOfComponents() != 1)
@@ -321,9 +541,10 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         if (a < 2 && planes->pixel_spacing.size() == 2) spacing[a] = planes->pixel_spacing[1 - a];
       }
       if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) {
-        info.warnings.push_back("spacing along axis " + std::to_string(a) + " is " + std::to_string(spacing[a]) +
-                                ": using 1 mm");
-        spacing[a] = 1.0;
+        if (!opt.spacing)
+          throw Error(path + ": " + bad_spacing_value("the spacing along axis " + std::to_string(a), spacing[a]) +
+                      ": not a voxel spacing; " + kSpacingOverride);
+        spacing[a] = 1.0;  // replaced by the given spacing
       }
     }
     info.spacing_as_read = spacing;
@@ -334,6 +555,11 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
     }
     if (frames)
       for (int r = 0; r < 3; ++r) info.direction[r] = {planes->row[r], planes->col[r], frames->normal[r]};
+    if (const std::string bad = degenerate_direction(info.direction); !bad.empty()) {
+      if (!opt.spacing) throw Error(path + ": " + bad + "; " + kSpacingOverride + " with the axes as stored");
+      info.warnings.push_back(bad + ": the axes taken as stored, at the given spacing");
+      info.direction = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+    }
     snap_orientation(info);
     const SliceRange r = choose_slices(path, dims, bytes, info, opt);
     out.place = r.place;
@@ -348,7 +574,18 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
     if (!region.IsInside(want)) throw Error(path + ": cannot read " + format + ": unexpected region to read");
     const std::array<int64_t, 3> read_dims{dims[0], dims[1], int64_t(region.GetSize(2))};
     if (read_dims != r.dims) check_dims(path, read_dims, bytes, opt.memory_limit);
-    if (const DataExtent d = data_extent(path, format); !d.file.empty() && d.gzip) {
+    if (!d.file.empty() && !d.compression.empty()) {
+      // Compressed voxels are all there, and no more, before ITK's reader (which fills what a stream lacks) takes
+      // them, unless the parent streams them itself.
+      const std::string type = raw_type_name(ct, d.big_endian);
+      const bool streamed = plan && d.gzip && d.plain && d.nifti_type == ct && !type.empty() && !opt.part;
+      uint64_t voxels = 1;
+      for (unsigned a = 0; a < nd; ++a) voxels *= uint64_t(io->GetDimensions(a));
+      if (!streamed)
+        check_inflated_size(d.file, d.stream_start, d.compression,
+                            d.offset + voxels * (d.voxel_bytes ? d.voxel_bytes : bytes));
+    }
+    if (!d.file.empty() && d.gzip) {
       // A whole gzip NIfTI of plain voxels is decompressed by the parent in one stream, into place slice by slice
       // (the stream's length and checksum checked as it goes); anything else through ITK below.
       const std::string type = raw_type_name(ct, d.big_endian);
@@ -356,7 +593,7 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing, true};
         return out;
       }
-    } else if (!d.file.empty()) {
+    } else if (!d.file.empty() && d.compression.empty()) {
       std::error_code ec;
       const uint64_t have = fs::file_size(d.file, ec),
                      slice = uint64_t(dims[0] * dims[1]) * (d.voxel_bytes ? d.voxel_bytes : bytes);

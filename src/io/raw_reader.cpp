@@ -187,11 +187,14 @@ void read_gzip_slices(const std::string& file, uint64_t offset, const RawType& t
   // The rest of the stream, to its end: gzip checks the length and CRC there.
   skip_buf.resize(1 << 20);
   int got;
-  while ((got = gzread(gz, skip_buf.data(), unsigned(skip_buf.size()))) > 0) {
-  }
+  uint64_t extra = 0;
+  while ((got = gzread(gz, skip_buf.data(), unsigned(skip_buf.size()))) > 0) extra += uint64_t(got);
   int code = Z_OK;
   gzerror(gz, &code);
   if (got < 0 || code != Z_OK) fail("corrupt gzip data");
+  if (extra)  // the plan of a gzip file holds all its slices
+    throw Error(file + ": malformed file: its gzip data decompress to " + std::to_string(extra) +
+                " bytes more than the header declares");
 }
 
 void check_size(const std::string& path, size_t bytes) {

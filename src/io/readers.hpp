@@ -36,6 +36,13 @@ struct VoxelPlan {
 /// Loaded has the description without the volume (read_voxel_plan reads it).
 Loaded read_itk_file(const std::string& path, const std::string& format, const LoadOptions& opt,
                      VoxelPlan* plan = nullptr);
+/// The bytes the zlib or gzip stream of `file` from byte `start` decompresses to, read to its end (gzip: every member,
+/// each with its length and CRC checked); `kind` ("gzip", "zlib") names it in errors. A stream that is corrupt or ends
+/// before its end marker is an Error naming the file.
+uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind);
+/// An Error naming `file` unless its stream decompresses to `declared` bytes (`at_least`: or more).
+void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
+                         bool at_least = false);
 /// Reads the voxels of `plan` into `l` (whose info the reader filled), on all cores, with large reads.
 void read_voxel_plan(const VoxelPlan& plan, Loaded& l, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
