@@ -11,6 +11,7 @@
 #include "cli_util.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "sample_files.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;
@@ -238,6 +239,42 @@ TEST_F(IncompleteInputs, GeometryThatIsNoGeometryIsRefusedUnlessTheSpacingIsGive
   write(dir / "sheared.nrrd", nrrd_header(t, "raw", space + "(1,0,0) (0.2,1,0) (0,0,1)") + v);
   const Loaded sheared = load_volume({(dir / "sheared.nrrd").string()}, {});
   EXPECT_FALSE(sheared.info.warnings.empty());
+}
+
+// A DICOM series whose Pixel Spacing is zero or no number (GDCM takes the first for 1 mm and leaves the second
+// undefined): refused, naming a file and the element, unless the spacing is given.
+TEST_F(IncompleteInputs, DicomPixelSpacingThatIsNoSpacingIsRefused) {
+  for (const std::string bad : {"0.0", "nan", "-.5"}) {
+    SCOPED_TRACE(bad);
+    const fs::path series = dir / ("series" + bad);
+    fs::create_directories(series);
+    test::write_dicom_series(series, 3, 2.0, "1.2.3.4");
+    for (const auto& e : fs::directory_iterator(series)) {
+      std::string b = test::slurp(e.path());
+      // (0028,0030) in implicit VR little endian (as GDCM writes these): tag, a 4-byte length, the value.
+      const size_t at = b.find(std::string("\x28\x00\x30\x00", 4));
+      ASSERT_NE(at, std::string::npos);
+      size_t len = 0;
+      for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
+      std::string value = bad + "\\.5";
+      ASSERT_LE(value.size(), len);
+      value.resize(len, ' ');
+      b.replace(at + 8, len, value);
+      write(e.path(), b);
+    }
+    try {
+      load_volume({series.string()}, {});
+      ADD_FAILURE() << "loaded";
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      EXPECT_EQ(m.rfind(series.string() + "/", 0), 0u) << m;
+      EXPECT_NE(m.find("Pixel Spacing (0028,0030)"), std::string::npos) << m;
+      EXPECT_NE(m.find(kSpacingOverride), std::string::npos) << m;
+    }
+    LoadOptions given;
+    given.spacing = std::array<double, 3>{0.5, 0.5, 2};
+    EXPECT_EQ(load_volume({series.string()}, given).volume.spacing, (std::array<double, 3>{0.5, 0.5, 2}));
+  }
 }
 
 // The command names the file, says how to give the spacing, and writes nothing.

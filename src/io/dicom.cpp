@@ -44,6 +44,17 @@ void refuse_transfer_syntax(const std::string& path, const std::string& uid) {
               " is not supported (mipcast reads native, deflated, JPEG, JPEG-LS, JPEG 2000 and RLE DICOM)");
 }
 
+void check_pixel_spacing(const std::string& file, const std::string& value) {
+  std::istringstream in(value);
+  std::string part;
+  for (int i = 0; std::getline(in, part, '\\'); ++i) {
+    char* end = nullptr;
+    const double v = std::strtod(part.c_str(), &end);
+    if (end == part.c_str() || !(v > 0) || !std::isfinite(v))
+      throw Error(file + ": Pixel Spacing (0028,0030) is '" + value + "': not a voxel spacing; " + kSpacingOverride);
+  }
+}
+
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax) {
   const bool native = syntax.empty() || syntax.rfind("1.2.840.10008.1.2.4.", 0) != 0;
   return std::to_string(lossy) + " of " + std::to_string(total) + (total == 1 ? " file holds" : " files hold") +

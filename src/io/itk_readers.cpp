@@ -533,6 +533,7 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
       if (dims[2] > 1 && (planes = read_frame_planes(path, dims[2])))
         frames = order_stack(path, "frames", true, planes->positions, planes->row, planes->col, info);
     }
+    if (dicom && !opt.spacing && !header.pixel_spacing.empty()) check_pixel_spacing(path, header.pixel_spacing);
     std::array<double, 3> spacing{1, 1, 1};
     for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
       spacing[a] = io->GetSpacing(a);
@@ -802,6 +803,11 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
     const double sz = stack.spacing;
 
     const std::array<int64_t, 3> dims{nx, ny, nz};
+    if (!opt.spacing) {  // GDCM takes a zero spacing for 1 mm, and leaves one it cannot parse undefined
+      const auto h = headers.find(fs::path(slice_files.front()).lexically_normal().string());
+      if (h != headers.end() && !h->second.pixel_spacing.empty())
+        check_pixel_spacing(slice_files.front(), h->second.pixel_spacing);
+    }
     const std::array<double, 3> spacing{sx, sy, sz};
     info.dims_as_read = dims;
     info.spacing_as_read = spacing;

@@ -87,6 +87,8 @@ std::string syntax_label(const std::string& uid);
 /// its syntax is lossy by definition (JPEG baseline and extended), or, in the syntaxes that hold lossy or lossless
 /// streams (JPEG-LS near-lossless, JPEG 2000), GDCM finds the code stream lossy.
 bool lossy_pixel_data(const std::string& path, const std::string& syntax, const std::string& flag);
+/// An Error naming `file` unless its Pixel Spacing `value` (as stored: "0.7\\0.7") holds positive finite numbers.
+void check_pixel_spacing(const std::string& file, const std::string& value);
 /// The warning for `lossy` of `total` files with lossy pixel data, the first of them in `syntax`.
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax);
 
