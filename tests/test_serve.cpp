@@ -132,6 +132,26 @@ TEST(Serve, RenderAnswersWhatTheRenderCommandWrites) {
   EXPECT_NE(probe->body.find("\"units\": \"HU\""), std::string::npos) << probe->body;
 }
 
+// Clients learn the input's file name, never where it lies on the server.
+TEST(Serve, NamesTheInputWithoutItsPath) {
+  const fs::path dir = test::temp_dir("serve_name");
+  const fs::path file = dir / "scan.nrrd";
+  ASSERT_EQ(test::run("export phantom:24x20x16 -q -o " + file.string(), dir).status, 0);
+  for (const std::string& given : {file.string(), (dir / "." / "scan.nrrd").string()}) {
+    const Served s(given);
+    auto c = s.client();
+    const auto info = c.Get("/api/info");
+    ASSERT_TRUE(info);
+    EXPECT_NE(info->body.find("\"input\": \"scan.nrrd\""), std::string::npos) << info->body;
+    EXPECT_EQ(info->body.find(dir.string()), std::string::npos) << info->body;
+    const auto bad = c.Get("/api/render?crop=0,99,0,99,0,99");
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 400);
+    EXPECT_EQ(bad->body.find(dir.string()), std::string::npos) << bad->body;
+  }
+  fs::remove_all(dir);
+}
+
 TEST(Serve, InfoPageAndNothingElse) {
   const Served s("phantom:40x30x20");
   auto c = s.client();

@@ -36,8 +36,18 @@ namespace mipcast::cli {
 
 namespace {
 
+namespace fs = std::filesystem;
+
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+/// How the server names its input to clients: the file or folder name, never its path on the server.
+std::string client_name(const std::string& input) {
+  if (input.rfind("phantom:", 0) == 0) return input;
+  fs::path p = fs::path(input).lexically_normal();
+  if (!p.has_filename()) p = p.parent_path();  // "dir/"
+  return p.filename().empty() ? input : p.filename().string();
 }
 
 /// An error for the client: the message without a command-line flag's dashes ("zoom: must be ...").
@@ -156,7 +166,16 @@ class BoundedQueue : public httplib::TaskQueue {
 class Server : public WsHandler {
  public:
   Server(std::unique_ptr<Renderer> renderer, const std::string& input, const RenderOptions& base)
-      : renderer_(std::move(renderer)), input_(input), base_(base) {}
+      : renderer_(std::move(renderer)), input_(client_name(input)), base_(base) {
+    if (input != input_) {  // the input's folder on the server: not for clients
+      std::error_code ec;
+      for (const fs::path& p : {fs::path(input), fs::absolute(input, ec), fs::weakly_canonical(input, ec)}) {
+        std::string s = p.lexically_normal().string();
+        while (s.size() > 1 && s.back() == '/') s.pop_back();
+        if (!s.empty()) server_paths_.insert(s);
+      }
+    }
+  }
 
   /// The port of the WebSocket listener, announced by /api/info (0: none).
   void set_ws_port(int port) { ws_port_ = port; }
@@ -218,8 +237,23 @@ class Server : public WsHandler {
 
  private:
   /// Runs `f`; an exception becomes a status and a one-line message (409: superseded by a newer request).
+  /// `m` with the input's path on the server replaced by its name.
+  std::string redacted(std::string m) const {
+    for (auto p = server_paths_.rbegin(); p != server_paths_.rend(); ++p)  // longest first among prefixes
+      for (size_t at = m.find(*p); at != std::string::npos; at = m.find(*p, at + input_.size()))
+        m.replace(at, p->size(), input_);
+    return m;
+  }
+
   template <class F>
-  static int guarded(std::string& message, const F& f) {
+  int guarded(std::string& message, const F& f) const {
+    const int status = guarded_status(message, f);
+    message = redacted(message);
+    return status;
+  }
+
+  template <class F>
+  static int guarded_status(std::string& message, const F& f) {
     try {
       f();
       return 200;
@@ -239,7 +273,7 @@ class Server : public WsHandler {
   }
 
   template <class F>
-  static void guarded(httplib::Response& res, const F& f) {
+  void guarded(httplib::Response& res, const F& f) const {
     std::string message;
     const int status = guarded(message, f);
     if (status == 200) return;
@@ -445,7 +479,8 @@ class Server : public WsHandler {
   }
 
   std::unique_ptr<Renderer> renderer_;
-  std::string input_;
+  std::string input_;                   // as clients see it: a name, not a path
+  std::set<std::string> server_paths_;  // the input's path as given and resolved
   RenderOptions base_;
   std::mutex mu_;
   std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;      // each client's render in flight
