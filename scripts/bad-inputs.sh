@@ -75,6 +75,38 @@ for i, p in enumerate(open(sys.argv[1], 'rb').read().split(b"\n--mipcast-part--\
 PY
 fi
 rm -rf "$seeds"
+# Incomplete and malformed voxels and geometry of each format (issue classes: scaled gzip NIfTI cut short, compressed
+# streams holding half or more than their voxels, spacing that is no spacing, degenerate directions).
+/usr/bin/python3 - <<'PY'
+import gzip, struct, zlib
+vox = bytes(range(1, 201)) * 40  # 20x20x20 u8, no zero
+def nii(pixdim=(1, 1, 1), slope=0.0, inter=0.0, data=vox):
+    h = bytearray(352)
+    struct.pack_into('<i', h, 0, 348)
+    struct.pack_into('<8h', h, 40, 3, 20, 20, 20, 1, 1, 1, 1)
+    struct.pack_into('<hh', h, 70, 2, 8)
+    struct.pack_into('<8f', h, 76, 1, *pixdim, 1, 1, 1, 1)
+    struct.pack_into('<fff', h, 108, 352, slope, inter)
+    h[344:348] = b'n+1\0'
+    return bytes(h) + data
+def nrrd(enc, data, geometry='spacings: 1 1 1'):
+    return f'NRRD0004\ntype: uchar\ndimension: 3\nsizes: 20 20 20\n{geometry}\nencoding: {enc}\n\n'.encode() + data
+def mha(data, compressed, spacing='1 1 1'):
+    return (f'ObjectType = Image\nNDims = 3\nCompressedData = {compressed}\nElementSpacing = {spacing}\n'
+            'DimSize = 20 20 20\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n').encode() + data
+g = gzip.compress(nii(slope=2, inter=-1024))
+files = {
+    'scaled-cut.nii.gz': g[:len(g) // 3],
+    'gz-long.nrrd': nrrd('gzip', gzip.compress(vox + b'x' * 100)),
+    'z-half.mha': mha(zlib.compress(vox[:len(vox) // 2]), True),
+    'pixdim0.nii': nii(pixdim=(1, 0, 1)),
+    'spacing0.mha': mha(vox, False, '0 1 1'),
+    'spacing-nan.nrrd': nrrd('raw', vox, 'spacings: 1 1 nan'),
+    'parallel.nrrd': nrrd('raw', vox, 'space: left-posterior-superior\nspace directions: (1,0,0) (0,1,0) (0,2,0)'),
+}
+for name, b in files.items():
+    open(name, 'wb').write(b)
+PY
 
 row() {
   local what=$1
@@ -103,6 +135,13 @@ row "raw file shorter than its dims" render short.raw --raw-dims 10,10,10 --raw-
 row "MetaImage with truncated data" render t.mha -o out/o.png
 row "NRRD header larger than its data" render big.nrrd -o out/o.png
 row "gzip NIfTI cut short" render cut.nii.gz -o out/o.png
+row "scaled (scl_slope 2) gzip NIfTI cut to a third" render scaled-cut.nii.gz -o out/o.png
+row "gzip NRRD that inflates to more bytes than declared" render gz-long.nrrd -o out/o.png
+row "zlib MetaImage whose complete stream holds half the voxels" render z-half.mha -o out/o.png
+row "NIfTI pixdim 0 on one axis" render pixdim0.nii -o out/o.png
+row "MetaImage ElementSpacing 0 1 1" render spacing0.mha -o out/o.png
+row "NRRD spacings 1 1 nan" render spacing-nan.nrrd -o out/o.png
+row "NRRD with two parallel space directions" render parallel.nrrd -o out/o.png
 row "2-D image" render flat.nrrd -o out/o.png
 row "axis with 2 voxels is fine; 1 is not" render phantom:20x20x1 -o out/o.png
 row "dims whose byte count overflows" render short.raw --raw-dims 4000000000,4000000000,4000000000 --raw-type u16le --spacing 1,1,1 -o out/o.png

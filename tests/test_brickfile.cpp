@@ -243,7 +243,7 @@ TEST(BrickFile, LayerByLayerBrickingEqualsBrickingTheLoadedVolume) {
   std::vector<Input> cases = {{{"phantom:41x37x53"}, {}, true},
                               {{(dir / "series").string()}, {}, true},
                               {{(dir / "v.nii").string()}, {}, true},
-                              {{(dir / "v.nrrd").string()}, {}, false},
+                              {{(dir / "v.nrrd").string()}, {}, true},
                               {{(dir / "v.raw").string()}, {}, false}};
   cases.back().opt.raw_dims = std::array<int64_t, 3>{27, 19, 25};
   cases.back().opt.raw_type = "i16le";
@@ -296,4 +296,48 @@ TEST(BrickFile, VolumesOverTheMemoryLimitRenderOutOfCore) {
     EXPECT_EQ(slurp(dir / "a.npy"), slurp(dir / "b.npy")) << input;
     EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary brick file was left behind";
   }
+}
+
+// Every format goes out of core when its volume does not fit the limit, compressed ones through one decompression
+// into a temporary twin, with the values of the render in memory; nothing is left in the temporary directory.
+TEST(BrickFile, EveryFormatRendersOutOfCore) {
+  const fs::path dir = test::temp_dir("brickfile_ooc_formats");
+  const std::string d = dir.string();
+  fs::create_directories(dir / "tmp");
+  const auto img = test::make_itk(120, 100, 90, {0.8, 0.7, 1.25});
+  std::vector<std::string> inputs;
+  for (const auto& [name, compress] : std::vector<std::pair<std::string, bool>>{{"v.nii", false},
+                                                                                {"v.nii.gz", true},
+                                                                                {"v.nrrd", false},
+                                                                                {"z.nrrd", true},
+                                                                                {"v.mha", false},
+                                                                                {"z.mha", true},
+                                                                                {"v.nhdr", false},
+                                                                                {"z.mhd", true}}) {
+    test::write_itk(img, (dir / name).string(), compress);
+    inputs.push_back((dir / name).string());
+  }
+  const std::string view = " --azimuth 40 --elevation 25 --size 60x50 -o " + d + "/";
+  auto run = [&](const std::string& args) { return test::run(args, dir, "TMPDIR=" + d + "/tmp "); };
+  for (const std::string& input : inputs) {
+    SCOPED_TRACE(input);
+    const test::RunResult in_memory = run("render " + input + view + "a.png --values " + d + "/a.npy");
+    ASSERT_EQ(in_memory.status, 0) << in_memory.err;
+    const test::RunResult ooc =
+        run("render " + input + " --block 8 --memory-limit 2" + view + "b.png --values " + d + "/b.npy");
+    ASSERT_EQ(ooc.status, 0) << ooc.err;
+    EXPECT_NE(ooc.err.find("rendering out of core"), std::string::npos) << ooc.err;
+    EXPECT_EQ(slurp(dir / "a.npy"), slurp(dir / "b.npy"));
+    EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary file was left behind";
+  }
+  // A compressed file cut short is refused out of core too, naming it, and leaves nothing behind.
+  const std::string z = slurp(dir / "z.nrrd");
+  std::ofstream(dir / "cut.nrrd", std::ios::binary) << z.substr(0, z.size() * 2 / 3);
+  const test::RunResult cut = run("render " + d + "/cut.nrrd --block 8 --memory-limit 2" + view + "c.png");
+  EXPECT_EQ(cut.status, 1);
+  EXPECT_NE(cut.err.find(d + "/cut.nrrd: cut short"), std::string::npos) << cut.err;
+  EXPECT_EQ(cut.err.find(".mipcast-twin"), std::string::npos) << cut.err;
+  EXPECT_FALSE(fs::exists(dir / "c.png"));
+  EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary file was left behind";
+  fs::remove_all(dir);
 }

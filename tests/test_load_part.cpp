@@ -232,10 +232,13 @@ TEST(LoadPart, MemoryLimitAppliesToThePart) {
     EXPECT_THROW(load_volume({in}, o), Error);
     EXPECT_EQ(part_error({in}, o, [](auto&&, int) { return Range{10, 13}; }), "");
   }
-  // NRRD reads the whole file (ITK cannot stream it): the whole's memory is checked.
-  const std::string nrrd = (dir / "v.nrrd").string();
+  // An uncompressed NRRD's voxels are read by mipcast, the part's slices only; a compressed one is read whole by ITK
+  // (which cannot stream it): the whole's memory is checked.
+  const std::string nrrd = (dir / "v.nrrd").string(), gz = (dir / "z.nrrd").string();
   test::write_itk(img, nrrd, false);
-  EXPECT_NE(part_error({nrrd}, o, [](auto&&, int) { return Range{10, 13}; }).find("memory limit"), std::string::npos);
+  test::write_itk(img, gz, true);
+  EXPECT_EQ(part_error({nrrd}, o, [](auto&&, int) { return Range{10, 13}; }), "");
+  EXPECT_NE(part_error({gz}, o, [](auto&&, int) { return Range{10, 13}; }).find("memory limit"), std::string::npos);
 }
 
 // LoadOptions::progress: every reader reports the fraction of slices read, rising to 1, in the process itself and

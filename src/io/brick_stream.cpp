@@ -7,6 +7,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "readers.hpp"
 #include "src/render/brickfile.hpp"
 #include "src/render/engine.hpp"
 
@@ -69,11 +70,48 @@ bool LayerLoader::next(Loaded& out) {
   return true;
 }
 
+namespace {
+
+BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
+                           const std::string& path, const std::string& description,
+                           const std::function<void(double)>& progress, const WrittenBricks& written);
+
+}  // namespace
+
 BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
                                  const std::string& path, const std::string& description,
                                  const std::function<void(double)>& progress, const WrittenBricks& written) {
-  const auto t0 = std::chrono::steady_clock::now();
   if (block < 4 || block > 255) throw Error("block", "block edge must be in 4..255");
+  // Compressed voxels are decompressed once into an uncompressed twin beside the brick file, which then loads layer
+  // by layer as the uncompressed file would; errors name the input, not the twin.
+  const std::string& in = inputs.front();
+  std::string twin;
+  std::error_code ec;
+  if (inputs.size() == 1 && !opt.raw_dims && opt.raw_type.empty() && fs::is_regular_file(in, ec))
+    twin = decompressed_twin(in, fs::absolute(path).parent_path().string());
+  if (twin.empty()) return brick_to_file(inputs, opt, block, path, description, progress, written);
+  struct Remove {
+    const std::string& twin;
+    ~Remove() { remove_twin(twin); }
+  } remove{twin};
+  try {
+    return brick_to_file({twin}, opt, block, path, description, progress, written);
+  } catch (const Error& e) {
+    std::string m = e.what();
+    const std::string data = fs::path(twin).replace_extension(".raw").string();
+    for (const std::string& t : {twin, data})
+      for (size_t at = m.find(t); at != std::string::npos; at = m.find(t, at + in.size())) m.replace(at, t.size(), in);
+    if (dynamic_cast<const MemoryError*>(&e)) throw MemoryError(m);
+    throw Error(m);
+  }
+}
+
+namespace {
+
+BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
+                           const std::string& path, const std::string& description,
+                           const std::function<void(double)>& progress, const WrittenBricks& written) {
+  const auto t0 = std::chrono::steady_clock::now();
   BrickedInput result;
   auto say = [&](double f) {
     if (progress) progress(std::clamp(f, 0.0, 1.0));
@@ -98,7 +136,9 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
         bv.block_min, bv.block_max, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); }, bv.data.data(),
         !written);
   };
-  if (!loads_in_parts(inputs, opt)) {
+  // Uncompressed NRRD and MetaImage files also load in parts, their voxels read by mipcast (whole loads in memory
+  // read them in one go).
+  if (!loads_in_parts(inputs, opt) && !(inputs.size() == 1 && uncompressed_voxels(inputs.front()))) {
     whole(0);
   } else {
     result.streamed = true;
@@ -148,5 +188,7 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return result;
 }
+
+}  // namespace
 
 }  // namespace mipcast

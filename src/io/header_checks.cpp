@@ -10,6 +10,7 @@
 #include <cerrno>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -299,7 +300,7 @@ void check_metaimage_header(const std::string& path) {
   f.seekg(0, std::ios::end);
   const auto size = uint64_t(f.tellg());
   f.seekg(0);
-  std::string line;
+  std::string line, compressed_size;
   // The header is "Key = Value" lines; ElementDataFile is the last one (its data may follow).
   for (int n = 0; n < 200 && std::getline(f, line); ++n) {
     const size_t eq = line.find('=');
@@ -309,13 +310,7 @@ void check_metaimage_header(const std::string& path) {
       return a == std::string::npos ? std::string() : s.substr(a, b - a + 1);
     };
     const std::string key = trim(line.substr(0, eq)), value = trim(line.substr(eq + 1));
-    if (key == "CompressedDataSize") {
-      char* end = nullptr;
-      const double v = std::strtod(value.c_str(), &end);
-      if (end == value.c_str() || *end || !(v >= 0) || v > double(size))
-        throw Error(path + ": malformed MetaImage: CompressedDataSize '" + value + "' does not fit the file (" +
-                    std::to_string(size) + " bytes)");
-    }
+    if (key == "CompressedDataSize") compressed_size = value;
     if (key == "NDims" || key == "DimSize") {  // MetaIO loops or allocates on a negative count
       std::istringstream in(value);
       long long v = 0;
@@ -330,6 +325,21 @@ void check_metaimage_header(const std::string& path) {
     }
     if (key == "ElementDataFile") {
       if (value.empty()) throw Error(path + ": malformed MetaImage: ElementDataFile has no value");
+      if (compressed_size.empty()) return;
+      // The compressed data are in this file after the header, or in the data file beside it.
+      std::string file = path;
+      uint64_t room = size;
+      if (value != "LOCAL" && value != "LIST" && value.find_first_of("% ") == std::string::npos) {
+        std::error_code ec;
+        file = (std::filesystem::path(path).parent_path() / value).string();
+        room = std::filesystem::file_size(file, ec);
+        if (ec) return;  // MetaIO says the file is missing
+      }
+      char* end = nullptr;
+      const double v = std::strtod(compressed_size.c_str(), &end);
+      if (end == compressed_size.c_str() || *end || !(v >= 0) || v > double(room))
+        throw Error(path + ": malformed MetaImage: CompressedDataSize '" + compressed_size + "' does not fit " +
+                    (file == path ? "the file" : "its data file " + file) + " (" + std::to_string(room) + " bytes)");
       return;
     }
   }

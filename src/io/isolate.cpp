@@ -89,9 +89,9 @@ void fields(A& a, L& l) {
   a.pod(l.place);
 }
 
-// The message: a status byte ('V' volume, 'E' error text), a 64-bit length and that many bytes (the encoded
-// fields, or the text). The voxels of a 'V' message are in the shared memory file the parent made before the fork
-// (written there before the message is sent), or, without one, follow the message in the pipe.
+// The message: a status byte ('V' volume, 'P' plan, 'E' error text, 'M' memory error text), a 64-bit length and that
+// many bytes (the encoded fields, or the text). The voxels of a 'V' message are in the shared memory file the parent
+// made before the fork (written there before the message is sent), or, without one, follow the message in the pipe.
 std::string message(char status, const std::string& body) {
   Out o;
   o.s.push_back(status);
@@ -314,6 +314,8 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
       if (shared >= 0 && plan.file.empty() &&
           !write_shared(shared, reinterpret_cast<char*>(l.volume.raw.data()), l.volume.raw.size() * sizeof(uint16_t)))
         msg = message('E', path + ": cannot hand the volume over: " + std::strerror(errno));
+    } catch (const MemoryError& e) {  // the parent may go out of core
+      msg = message('M', e.what());
     } catch (const Error& e) {
       msg = message('E', e.what());
     } catch (const std::bad_alloc&) {
@@ -388,6 +390,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
   if (!complete || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
     throw Error(path + ": malformed file: the " + what + " parser failed");
   if (head[0] == 'E') throw Error(body);
+  if (head[0] == 'M') throw MemoryError(body);
   if (head[0] == 'P') read_voxel_plan(plan, l, opt);  // mipcast's own code reads the voxels, here
   return l;
 }

@@ -574,7 +574,6 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
     const itk::ImageIORegion region = io->GenerateStreamableReadRegionFromRequestedRegion(want);
     if (!region.IsInside(want)) throw Error(path + ": cannot read " + format + ": unexpected region to read");
     const std::array<int64_t, 3> read_dims{dims[0], dims[1], int64_t(region.GetSize(2))};
-    if (read_dims != r.dims) check_dims(path, read_dims, bytes, opt.memory_limit);
     if (!d.file.empty() && !d.compression.empty()) {
       // Compressed voxels are all there, and no more, before ITK's reader (which fills what a stream lacks) takes
       // them, unless the parent streams them itself.
@@ -613,6 +612,7 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         return out;
       }
     }
+    if (read_dims != r.dims) check_dims(path, read_dims, bytes, opt.memory_limit);  // ITK reads more than the part
     with_component_type(ct, path, [&](auto tag) {
       using T = decltype(tag);
       std::vector<T> buf(size_t(region.GetNumberOfPixels()));

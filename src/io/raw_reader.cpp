@@ -238,6 +238,10 @@ std::unique_ptr<MappedInput> map_input(const std::vector<std::string>& inputs, c
   check_dims(name, dims, 0);
   const size_t bytes = size_t(dims[0]) * size_t(dims[1]) * size_t(dims[2]) * size_t(t.bytes);
   check_size(name, bytes);
+  // Bricks that cannot be held beside the mapping: none, so that no page of it is ever resident (out of core reads
+  // the file layer by layer instead).
+  const size_t voxels = bytes / size_t(t.bytes);
+  if (voxels * sizeof(uint16_t) > (opt.memory_limit ? opt.memory_limit : available_memory())) return nullptr;
   const int fd = ::open(name.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw Error(name + ": cannot open: " + std::strerror(errno));
   // Every page at once (one call instead of a fault per page): they are the file's page cache, no fresh memory.

@@ -40,6 +40,15 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
 /// each with its length and CRC checked); `kind` ("gzip", "zlib") names it in errors. A stream that is corrupt or ends
 /// before its end marker is an Error naming the file.
 uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind);
+/// Whether `path` is a file whose voxels are compressed (.nii.gz, gzip NRRD, zlib MetaImage), or, of the formats
+/// that can be, uncompressed (.nii, raw NRRD, uncompressed MetaImage): a look at the header only.
+bool compressed_voxels(const std::string& path);
+bool uncompressed_voxels(const std::string& path);
+/// For a file of compressed voxels: an uncompressed twin in `dir` (.nii; a detached .nhdr or .mhd header beside a
+/// .raw of the voxels), its stream decompressed once, checked to its end; its path. "" for other files and for the
+/// headers a twin would change the meaning of (line skips, lists of files). remove_twin deletes its files.
+std::string decompressed_twin(const std::string& path, const std::string& dir);
+void remove_twin(const std::string& twin);
 /// An Error naming `file` unless its stream decompresses to `declared` bytes (`at_least`: or more).
 void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
                          bool at_least = false);

@@ -1,18 +1,30 @@
-// Compressed voxel streams checked to their end before a third-party reader trusts them.
+// Compressed voxel streams: checked to their end before a third-party reader trusts them, and decompressed once
+// into an uncompressed twin of the file when the volume goes out of core.
 #include <fcntl.h>
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <vector>
 
 #include "mipcast/error.hpp"
 #include "readers.hpp"
 
+namespace fs = std::filesystem;
+
 namespace mipcast {
 
-uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind) {
+namespace {
+
+/// Decompresses the stream of `file` from `start` to its end, handing each piece to `sink`; returns the byte count.
+template <class Sink>
+uint64_t inflate_stream(const std::string& file, uint64_t start, const std::string& kind, const Sink& sink) {
   const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw Error(file + ": cannot open: " + std::strerror(errno));
   z_stream z{};
@@ -49,6 +61,7 @@ uint64_t inflated_size(const std::string& file, uint64_t start, const std::strin
     z.avail_out = unsigned(out.size());
     const int code = inflate(&z, Z_NO_FLUSH);
     total += out.size() - z.avail_out;
+    sink(out.data(), out.size() - z.avail_out);
     if (code == Z_STREAM_END) {
       ended = true;
     } else if (code != Z_OK && code != Z_BUF_ERROR) {
@@ -60,6 +73,154 @@ uint64_t inflated_size(const std::string& file, uint64_t start, const std::strin
     throw Error(file + ": cut short: its " + kind + " stream ends after " + std::to_string(total) +
                 " decompressed bytes, without its end marker");
   return total;
+}
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  if (s.size() < suffix.size()) return false;
+  return std::equal(suffix.rbegin(), suffix.rend(), s.rbegin(),
+                    [](char a, char b) { return std::tolower((unsigned char)a) == b; });
+}
+
+void trim(std::string& t) {
+  t.erase(0, t.find_first_not_of(" \t"));
+  t.erase(t.find_last_not_of(" \t") + 1);
+}
+
+/// The header lines of an NRRD or MetaImage file, "key", "value" each (NRRD's ":=" keys as ':'), and the byte after
+/// the header (NRRD: after its blank line; MetaImage: after the ElementDataFile line).
+struct Header {
+  std::vector<std::string> lines;
+  std::vector<std::pair<std::string, std::string>> fields;
+  uint64_t end = 0;
+  bool complete = false;
+};
+
+Header read_header(const std::string& path, bool nrrd) {
+  Header h;
+  std::ifstream f(path, std::ios::binary);
+  std::string line;
+  while (h.lines.size() < 10000 && std::getline(f, line)) {
+    h.end = uint64_t(f.tellg());
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (nrrd && line.empty()) {
+      h.complete = true;
+      break;
+    }
+    h.lines.push_back(line);
+    const size_t sep = line.find(nrrd ? ':' : '=');
+    if (sep == std::string::npos || (nrrd && line[0] == '#')) {
+      h.fields.emplace_back("", "");
+      continue;
+    }
+    std::string key = line.substr(0, sep), value = line.substr(sep + 1 + (nrrd && line[sep + 1] == '='));
+    trim(key), trim(value);
+    h.fields.emplace_back(key, value);
+    if (!nrrd && key == "ElementDataFile") {
+      h.complete = true;
+      break;
+    }
+  }
+  if (nrrd && !h.complete && f.eof() && !h.lines.empty()) h.complete = true;  // a detached header ends with its file
+  if (!nrrd && h.complete && f.peek() == EOF) h.end = uint64_t(fs::file_size(path));
+  return h;
+}
+
+}  // namespace
+
+uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind) {
+  return inflate_stream(file, start, kind, [](const unsigned char*, size_t) {});
+}
+
+bool compressed_voxels(const std::string& path) {
+  if (ends_with(path, ".nii.gz")) return true;
+  const bool nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
+  if (!nrrd && !ends_with(path, ".mha") && !ends_with(path, ".mhd")) return false;
+  for (const auto& [key, value] : read_header(path, nrrd).fields)
+    if ((nrrd && key == "encoding" && (value == "gzip" || value == "gz")) ||
+        (!nrrd && key == "CompressedData" && (value == "True" || value == "true")))
+      return true;
+  return false;
+}
+
+bool uncompressed_voxels(const std::string& path) {
+  if (ends_with(path, ".nii")) return true;
+  const bool nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
+  if (!nrrd && !ends_with(path, ".mha") && !ends_with(path, ".mhd")) return false;
+  const Header h = read_header(path, nrrd);
+  if (!h.complete) return false;
+  bool raw = !nrrd;
+  for (const auto& [key, value] : h.fields) {
+    if (nrrd && key == "encoding") raw = value == "raw";
+    if (!nrrd && key == "CompressedData") raw = value != "True" && value != "true";
+  }
+  return raw;
+}
+
+std::string decompressed_twin(const std::string& path, const std::string& dir) {
+  if (!compressed_voxels(path)) return "";
+  const bool nifti = ends_with(path, ".nii.gz"), nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
+  static std::atomic<int> count{0};
+  const std::string base =
+      (fs::absolute(dir) / (".mipcast-twin-" + std::to_string(::getpid()) + "-" + std::to_string(count++))).string();
+  std::string twin = base + (nifti  ? ".nii"
+                             : nrrd ? ".nhdr"
+                                    : ".mhd"),
+              data = nifti ? twin : base + ".raw", file = path;
+  uint64_t start = 0;
+  if (!nifti) {  // a detached header of the same fields, but uncompressed voxels in `data`
+    const Header h = read_header(path, nrrd);
+    if (!h.complete) return "";
+    std::ostringstream out;
+    bool detached = false;
+    for (size_t i = 0; i < h.lines.size(); ++i) {
+      const auto& [key, value] = h.fields[i];
+      if (key == "line skip" || key == "lineskip" || key == "HeaderSize" || value == "LIST" ||
+          value.find('%') != std::string::npos)
+        return "";  // left to the whole load
+      if (key == "data file" || key == "datafile" || key == "ElementDataFile") {
+        detached = value != "LOCAL";
+        if (detached) file = (fs::path(path).parent_path() / value).string();
+        out << key << (nrrd ? ": " : " = ") << data << "\n";
+      } else if (key == "encoding") {
+        out << "encoding: raw\n";
+      } else if (key == "CompressedData") {
+        out << "CompressedData = False\n";
+      } else if (key != "CompressedDataSize") {
+        out << h.lines[i] << "\n";
+      }
+    }
+    if (nrrd && !detached) out << "data file: " << data << "\n";
+    if (!detached) start = h.end;
+    std::ofstream(twin, std::ios::binary) << out.str();
+  }
+  const int fd = ::open(data.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd < 0) throw Error(data + ": cannot create: " + std::strerror(errno));
+  const auto remove = [&] {
+    ::close(fd);
+    ::unlink(data.c_str());
+    if (twin != data) ::unlink(twin.c_str());
+  };
+  try {
+    inflate_stream(file, start, nifti || nrrd ? "gzip" : "zlib", [&](const unsigned char* p, size_t n) {
+      for (size_t done = 0; done < n;) {
+        const ssize_t w = ::write(fd, p + done, n - done);
+        if (w < 0 && errno == EINTR) continue;
+        if (w <= 0) throw Error(data + ": cannot write: " + std::strerror(errno));
+        done += size_t(w);
+      }
+    });
+  } catch (...) {
+    remove();
+    throw;
+  }
+  ::close(fd);
+  return twin;
+}
+
+void remove_twin(const std::string& twin) {
+  if (twin.empty()) return;
+  ::unlink(twin.c_str());
+  if (!ends_with(twin, ".nii")) ::unlink(fs::path(twin).replace_extension(".raw").c_str());
 }
 
 void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
