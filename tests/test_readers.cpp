@@ -618,7 +618,7 @@ TEST(Readers, GzipNiftiStreamedAsByItk) {
     const std::string path = (dir / f).string();
     VoxelPlan plan;
     Loaded planned = read_itk_file(path, "NIfTI", {}, &plan);
-    ASSERT_TRUE(plan.gzip) << "ITK read the voxels";
+    ASSERT_EQ(plan.compression, "gzip") << "ITK read the voxels";
     read_voxel_plan(plan, planned, {});
     const Loaded itk = read_itk_file(path, "NIfTI", {});
     const Loaded loaded = load1(path);

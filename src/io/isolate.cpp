@@ -108,7 +108,8 @@ std::string encode(const VoxelPlan& p) {
   o.pod(p.first);
   o.pod(p.dims);
   o.pod(p.spacing);
-  o.pod(p.gzip);
+  o.str(p.compression);
+  o.pod(p.stream_start);
   return o.s;
 }
 
@@ -119,7 +120,8 @@ void decode(In& in, VoxelPlan& p) {
   in.pod(p.first);
   in.pod(p.dims);
   in.pod(p.spacing);
-  in.pod(p.gzip);
+  in.str(p.compression);
+  in.pod(p.stream_start);
   if (p.file.empty()) throw Error("reader child: inconsistent message");
 }
 

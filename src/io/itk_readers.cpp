@@ -116,7 +116,6 @@ struct DataExtent {
   bool plain = false;
   IOComponent nifti_type = IOComponent::UNKNOWNCOMPONENTTYPE;
   bool big_endian = false;
-  bool gzip = false;  // a .nii.gz: `offset` is in the decompressed stream, whose length only reading it tells
   // Compressed voxels: "gzip" (a .nii.gz, NRRD gzip), "zlib" (MetaImage), "bzip2" (NRRD, which ITK does not read),
   // their stream starting at byte `stream_start` of `file`; `offset` is then in the decompressed stream.
   std::string compression;
@@ -222,7 +221,7 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
       if (const auto t = types.find(datatype); t != types.end()) d.nifti_type = t->second;
       d.plain = vox >= 352 && vox == std::floor(vox) && (slope == 0 || slope == 1) && inter == 0;
       d.big_endian = swap;  // mipcast runs on little-endian machines
-      d.gzip = gz;
+
       if (gz) d.compression = "gzip";
       d.bad_spacing = bad;
       return d;
@@ -334,7 +333,6 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     d.compression = compression;
     d.stream_start = d.file == path ? d.offset - uint64_t(skip) : 0;
     d.offset = uint64_t(skip);
-    d.plain = false;
   }
   return d;
 }
@@ -574,25 +572,20 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
     const itk::ImageIORegion region = io->GenerateStreamableReadRegionFromRequestedRegion(want);
     if (!region.IsInside(want)) throw Error(path + ": cannot read " + format + ": unexpected region to read");
     const std::array<int64_t, 3> read_dims{dims[0], dims[1], int64_t(region.GetSize(2))};
+    const bool big = format == "NRRD" ? io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian : d.big_endian;
+    const std::string type = raw_type_name(ct, big);
     if (!d.file.empty() && !d.compression.empty()) {
-      // Compressed voxels are all there, and no more, before ITK's reader (which fills what a stream lacks) takes
-      // them, unless the parent streams them itself.
-      const std::string type = raw_type_name(ct, d.big_endian);
-      const bool streamed = plan && d.gzip && d.plain && d.nifti_type == ct && !type.empty() && !opt.part;
-      uint64_t voxels = 1;
-      for (unsigned a = 0; a < nd; ++a) voxels *= uint64_t(io->GetDimensions(a));
-      if (!streamed)
-        check_inflated_size(d.file, d.stream_start, d.compression,
-                            d.offset + voxels * (d.voxel_bytes ? d.voxel_bytes : bytes));
-    }
-    if (!d.file.empty() && d.gzip) {
-      // A whole gzip NIfTI of plain voxels is decompressed by the parent in one stream, into place slice by slice
-      // (the stream's length and checksum checked as it goes); anything else through ITK below.
-      const std::string type = raw_type_name(ct, d.big_endian);
-      if (plan && d.plain && d.nifti_type == ct && !type.empty() && !opt.part) {
-        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing, true};
+      // Compressed voxels as stored, of a whole file: the parent decompresses them in one stream, into place slice
+      // by slice (the stream's length and checksum checked as it goes). Else they are all there, and no more, before
+      // ITK's reader (which fills what a stream lacks) takes them.
+      if (plan && d.plain && (format != "NIfTI" || d.nifti_type == ct) && !type.empty() && !opt.part) {
+        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing, d.compression, d.stream_start};
         return out;
       }
+      uint64_t voxels = 1;
+      for (unsigned a = 0; a < nd; ++a) voxels *= uint64_t(io->GetDimensions(a));
+      check_inflated_size(d.file, d.stream_start, d.compression,
+                          d.offset + voxels * (d.voxel_bytes ? d.voxel_bytes : bytes));
     } else if (!d.file.empty() && d.compression.empty()) {
       std::error_code ec;
       const uint64_t have = fs::file_size(d.file, ec),
@@ -605,10 +598,8 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
                     (d.file == path ? ", but the file holds " : " of its data file " + d.file + ", which holds ") +
                     std::to_string(ec ? 0 : have) + " bytes");
       // Plain voxels: the parent reads them itself, the part's slices only.
-      const bool big = format == "NRRD" ? io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian : d.big_endian;
-      const std::string type = raw_type_name(ct, big);
       if (plan && !dicom && d.plain && (format != "NIfTI" || d.nifti_type == ct) && !type.empty()) {
-        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing};
+        *plan = VoxelPlan{d.file, d.offset, type, r.first, r.dims, spacing, "", 0};
         return out;
       }
     }

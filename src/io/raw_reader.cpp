@@ -2,7 +2,6 @@
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <unistd.h>
-#include <zlib.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -124,59 +123,36 @@ void read_stored_slices(const std::string& file, uint64_t offset, const RawType&
   });
 }
 
-/// The same from a gzip file whose decompressed stream holds the slices from byte `offset`: one stream, decompressed
-/// slice by slice into place (a scratch of one slice); the stream is then read to its end, so that a short, corrupt
-/// or mismatched (CRC, length) file is an Error naming it.
-void read_gzip_slices(const std::string& file, uint64_t offset, const RawType& t, int64_t first,
-                      const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, LoadInfo& info,
-                      Volume& out, const LoadOptions& opt) {
-  gzFile gz = gzopen(file.c_str(), "rb");
-  if (!gz) throw Error(file + ": cannot open: " + std::strerror(errno));
-  struct Close {
-    gzFile gz;
-    ~Close() { gzclose(gz); }
-  } close_gz{gz};
-  gzbuffer(gz, 1 << 20);
+/// The same from a compressed stream (`compression` "gzip" or "zlib", from byte `start` of `file`) whose decompressed
+/// bytes hold the slices from byte `offset`: one stream, decompressed slice by slice into place (a scratch of one
+/// slice); the stream is then read to its end, so that a short, corrupt, mismatched (CRC, length) or overlong stream
+/// is an Error naming the file.
+void read_stream_slices(const std::string& file, const std::string& compression, uint64_t start, uint64_t offset,
+                        const RawType& t, int64_t first, const std::array<int64_t, 3>& dims,
+                        const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, const LoadOptions& opt) {
+  Inflater z(file, start, compression);
   const size_t slice = size_t(dims[0]) * size_t(dims[1]) * size_t(t.bytes);
-  const auto fail = [&](const std::string& what) -> void {
-    int code = Z_OK;
-    std::string msg = gzerror(gz, &code);
-    if (msg.rfind(file + ": ", 0) == 0) msg.erase(0, file.size() + 2);  // zlib names the file too
-    throw Error(file + ": " + (code != Z_OK && code != Z_BUF_ERROR ? "corrupt gzip data: " + msg : what));
-  };
   // Reads n bytes of the stream into p (nullptr: skips them).
-  std::vector<char> skip_buf;
   const auto read = [&](char* p, uint64_t n, const std::string& what) {
-    while (n > 0) {
-      const unsigned want = unsigned(std::min<uint64_t>(n, 1u << 30));
-      char* dst = p;
-      if (!p) {
-        skip_buf.resize(std::min<size_t>(want, 1 << 20));
-        dst = skip_buf.data();
-      }
-      const int got = gzread(gz, dst, p ? want : unsigned(skip_buf.size()));
-      if (got <= 0) fail(what);
-      n -= uint64_t(got);
-      if (p) p += got;
-    }
+    if (z.read(p, n) != n) throw Error(file + ": " + what);
   };
   int64_t at = -1;  // the slice the stream is at (-1: at its start)
   with_raw_type(t, [&](auto tag) {
     using T = decltype(tag);
-    auto read_slice = [&](int64_t z, T* scratch) -> const T* {
+    auto read_slice = [&](int64_t k, T* scratch) -> const T* {
       // In order; a second pass over the slices (to find the range of float values) starts the stream again.
-      if (at > z) {
-        if (gzrewind(gz) != 0) fail("cannot read");
+      if (at > k) {
+        z.rewind();
         at = -1;
       }
       if (at < 0) {
         read(nullptr, offset + uint64_t(slice) * uint64_t(first), "cut short before its voxels");
         at = 0;
       }
-      read(nullptr, uint64_t(slice) * uint64_t(z - at), "cut short");
-      at = z + 1;
+      read(nullptr, uint64_t(slice) * uint64_t(k - at), "cut short");
+      at = k + 1;
       read(reinterpret_cast<char*>(scratch), slice,
-           "cut short: its decompressed voxels end within slice " + std::to_string(first + z) + " of the " +
+           "cut short: its decompressed voxels end within slice " + std::to_string(first + k) + " of the " +
                std::to_string(first + dims[2]) + " read");
       if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
       return scratch;
@@ -184,16 +160,10 @@ void read_gzip_slices(const std::string& file, uint64_t offset, const RawType& t
     // One thread: the stream is read in order.
     convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part), 1, reader_progress(opt));
   });
-  // The rest of the stream, to its end: gzip checks the length and CRC there.
-  skip_buf.resize(1 << 20);
-  int got;
-  uint64_t extra = 0;
-  while ((got = gzread(gz, skip_buf.data(), unsigned(skip_buf.size()))) > 0) extra += uint64_t(got);
-  int code = Z_OK;
-  gzerror(gz, &code);
-  if (got < 0 || code != Z_OK) fail("corrupt gzip data");
-  if (extra)  // the plan of a gzip file holds all its slices
-    throw Error(file + ": malformed file: its gzip data decompress to " + std::to_string(extra) +
+  // The rest of the stream, to its end (gzip checks the length and CRC there): a plan of compressed voxels holds all
+  // the file's slices, so nothing may follow them.
+  if (const uint64_t extra = z.read(nullptr, ~uint64_t(0) >> 1))
+    throw Error(file + ": malformed file: its " + compression + " data decompress to " + std::to_string(extra) +
                 " bytes more than the header declares");
 }
 
@@ -332,9 +302,9 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
 }
 
 void read_voxel_plan(const VoxelPlan& plan, Loaded& l, const LoadOptions& opt) {
-  if (plan.gzip)
-    return read_gzip_slices(plan.file, plan.offset, parse_raw_type(plan.type), plan.first, plan.dims, plan.spacing,
-                            l.info, l.volume, opt);
+  if (!plan.compression.empty())
+    return read_stream_slices(plan.file, plan.compression, plan.stream_start, plan.offset, parse_raw_type(plan.type),
+                              plan.first, plan.dims, plan.spacing, l.info, l.volume, opt);
   read_stored_slices(plan.file, plan.offset, parse_raw_type(plan.type), plan.first, plan.dims, plan.spacing, l.info,
                      l.volume, opt);
 }

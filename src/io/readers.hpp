@@ -1,11 +1,14 @@
 #pragma once
 // Internal: the individual readers behind load_volume.
 #include <array>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "mipcast/io.hpp"
+
+struct z_stream_s;
 
 namespace mipcast {
 
@@ -29,7 +32,34 @@ struct VoxelPlan {
   int64_t first = 0;
   std::array<int64_t, 3> dims{};    // file dims of the slices to read
   std::array<double, 3> spacing{};  // mm, along the file axes
-  bool gzip = false;                // `offset` is in the gzip-decompressed stream of `file`
+  // "gzip", "zlib": the voxels are compressed, their stream starting at byte `stream_start` of `file`, and `offset`
+  // is in the decompressed stream. "": stored as they are.
+  std::string compression;
+  uint64_t stream_start = 0;
+};
+/// The decompressed bytes of a zlib or gzip stream (gzip: all its members, each with its length and CRC checked)
+/// starting at byte `start` of `file`; `kind` ("gzip", "zlib") names it in errors. Corrupt data, and a stream that
+/// ends before its end marker, are Errors naming the file.
+class Inflater {
+ public:
+  Inflater(const std::string& file, uint64_t start, const std::string& kind);
+  ~Inflater();
+  Inflater(const Inflater&) = delete;
+  Inflater& operator=(const Inflater&) = delete;
+  /// Up to n bytes into p, at least 1 unless the stream has ended: then 0.
+  size_t some(unsigned char* p, size_t n);
+  /// n bytes into p (nullptr: skipped); fewer only where the stream ends. Returns how many.
+  uint64_t read(char* p, uint64_t n);
+  /// Back to the stream's start.
+  void rewind();
+
+ private:
+  std::string file_, kind_;
+  uint64_t start_, at_ = 0, total_ = 0;
+  int fd_ = -1;
+  bool ended_ = false;
+  std::unique_ptr<z_stream_s> z_;
+  std::vector<unsigned char> in_;
 };
 /// NIfTI, NRRD or MetaImage through ITK's image IO; `format` names the expected format. With `plan`, the voxels of
 /// an uncompressed file whose values ITK gives as stored are not read: `plan` says where they are, and the

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <sstream>
 #include <vector>
 
@@ -20,58 +21,93 @@ namespace fs = std::filesystem;
 
 namespace mipcast {
 
+Inflater::Inflater(const std::string& file, uint64_t start, const std::string& kind)
+    : file_(file), kind_(kind), start_(start), in_(1 << 20) {
+  fd_ = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd_ < 0) throw Error(file + ": cannot open: " + std::strerror(errno));
+  z_ = std::make_unique<z_stream>();
+  // 32 + 15: a zlib or a gzip header, told apart by inflate itself.
+  if (inflateInit2(z_.get(), 32 + 15) != Z_OK) {
+    ::close(fd_);
+    throw Error(file + ": cannot start the " + kind + " decoder");
+  }
+  at_ = start_;
+}
+
+Inflater::~Inflater() {
+  inflateEnd(z_.get());
+  ::close(fd_);
+}
+
+void Inflater::rewind() {
+  inflateReset(z_.get());
+  z_->avail_in = 0;
+  at_ = start_;
+  total_ = 0;
+  ended_ = false;
+}
+
+size_t Inflater::some(unsigned char* p, size_t n) {
+  for (;;) {
+    if (z_->avail_in == 0) {
+      ssize_t got;
+      do got = ::pread(fd_, in_.data(), in_.size(), off_t(at_));
+      while (got < 0 && errno == EINTR);
+      if (got < 0) throw Error(file_ + ": cannot read: " + std::strerror(errno));
+      if (got == 0) {
+        if (!ended_)
+          throw Error(file_ + ": cut short: its " + kind_ + " stream ends after " + std::to_string(total_) +
+                      " decompressed bytes, without its end marker");
+        return 0;
+      }
+      at_ += uint64_t(got);
+      z_->next_in = in_.data();
+      z_->avail_in = unsigned(got);
+    }
+    if (ended_) {  // another gzip member follows, or the stream is done (what follows a zlib stream is not data)
+      if (kind_ != "gzip" || z_->next_in[0] != 0x1f) return 0;
+      inflateReset(z_.get());
+      ended_ = false;
+    }
+    z_->next_out = p;
+    z_->avail_out = unsigned(std::min<size_t>(n, 1u << 30));
+    const int code = inflate(z_.get(), Z_NO_FLUSH);
+    const size_t got = std::min<size_t>(n, 1u << 30) - z_->avail_out;
+    total_ += got;
+    if (code == Z_STREAM_END)
+      ended_ = true;
+    else if (code != Z_OK && code != Z_BUF_ERROR)
+      throw Error(file_ + ": corrupt " + kind_ + " data after " + std::to_string(total_) +
+                  " decompressed bytes: " + (z_->msg ? z_->msg : "inflate failed"));
+    if (got > 0) return got;
+  }
+}
+
+uint64_t Inflater::read(char* p, uint64_t n) {
+  std::vector<unsigned char> skip;
+  if (!p) skip.resize(size_t(std::min<uint64_t>(n, 1 << 20)));
+  uint64_t done = 0;
+  while (done < n) {
+    const size_t want = size_t(std::min<uint64_t>(n - done, p ? uint64_t(1) << 30 : skip.size()));
+    const size_t got = some(p ? reinterpret_cast<unsigned char*>(p + done) : skip.data(), want);
+    if (got == 0) break;
+    done += got;
+  }
+  return done;
+}
+
 namespace {
 
 /// Decompresses the stream of `file` from `start` to its end, handing each piece to `sink`; returns the byte count.
 template <class Sink>
 uint64_t inflate_stream(const std::string& file, uint64_t start, const std::string& kind, const Sink& sink) {
-  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) throw Error(file + ": cannot open: " + std::strerror(errno));
-  z_stream z{};
-  struct Close {
-    int fd;
-    z_stream& z;
-    ~Close() {
-      inflateEnd(&z);
-      ::close(fd);
-    }
-  } close_fd{fd, z};
-  // 32 + 15: a zlib or a gzip header, told apart by inflate itself.
-  if (inflateInit2(&z, 32 + 15) != Z_OK) throw Error(file + ": cannot start the " + kind + " decoder");
-  std::vector<unsigned char> in(1 << 20), out(1 << 20);
-  uint64_t at = start, total = 0;
-  bool ended = false;  // the last stream ended (gzip files may hold several, one after the other)
-  for (;;) {
-    if (z.avail_in == 0) {
-      ssize_t n;
-      do n = ::pread(fd, in.data(), in.size(), off_t(at));
-      while (n < 0 && errno == EINTR);
-      if (n < 0) throw Error(file + ": cannot read: " + std::strerror(errno));
-      if (n == 0) break;
-      at += uint64_t(n);
-      z.next_in = in.data();
-      z.avail_in = unsigned(n);
-    }
-    if (ended) {  // another gzip member follows, or the stream is done
-      if (kind != "gzip" || z.next_in[0] != 0x1f) break;
-      inflateReset(&z);
-      ended = false;
-    }
-    z.next_out = out.data();
-    z.avail_out = unsigned(out.size());
-    const int code = inflate(&z, Z_NO_FLUSH);
-    total += out.size() - z.avail_out;
-    sink(out.data(), out.size() - z.avail_out);
-    if (code == Z_STREAM_END) {
-      ended = true;
-    } else if (code != Z_OK && code != Z_BUF_ERROR) {
-      throw Error(file + ": corrupt " + kind + " data after " + std::to_string(total) +
-                  " decompressed bytes: " + (z.msg ? z.msg : "inflate failed"));
-    }
+  Inflater z(file, start, kind);
+  std::vector<unsigned char> out(1 << 20);
+  uint64_t total = 0;
+  for (size_t got; (got = z.some(out.data(), out.size())) > 0;) {
+    sink(out.data(), got);
+    total += got;
   }
-  if (!ended)
-    throw Error(file + ": cut short: its " + kind + " stream ends after " + std::to_string(total) +
-                " decompressed bytes, without its end marker");
   return total;
 }
 
