@@ -19,6 +19,7 @@ add_executable(mipcast_tests
   test_window.cpp
   test_api.cpp
   test_serve.cpp
+  test_file_changes.cpp
   test_mpi.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)

@@ -66,11 +66,14 @@ class LayerLoader {
   int64_t layer_ = 0, layers_ = 1;
 };
 
+class MappingWatch;
+
 /// An input's voxels mapped read-only from its file, to brick straight from (Renderer::from_parts); unmapped when
-/// destroyed.
+/// destroyed. The mapping is watched: bricking from it throws Error naming the file when the file is truncated or
+/// rewritten meanwhile (docs/robustness.md, "Files that change while mapped").
 class MappedInput {
  public:
-  MappedInput(void* base, size_t length) : base_(base), length_(length) {}
+  MappedInput(void* base, size_t length);
   ~MappedInput();
   MappedInput(const MappedInput&) = delete;
   MappedInput& operator=(const MappedInput&) = delete;
@@ -78,8 +81,10 @@ class MappedInput {
   LoadInfo info;
 
  private:
+  friend std::unique_ptr<MappedInput> map_input(const std::vector<std::string>&, const LoadOptions&);
   void* base_;
   size_t length_;
+  std::unique_ptr<MappingWatch> watch_;
 };
 /// A single raw file of 8-bit or little-endian 16-bit voxels, checked as load_volume checks it and mapped instead
 /// of read (no copy of the file into memory); nullptr for every other input (those are read).

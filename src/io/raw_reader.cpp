@@ -16,6 +16,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
+#include "src/util/mapping_watch.hpp"
 #include "src/util/std_threads.hpp"
 #include "src/volume/part.hpp"
 
@@ -218,7 +219,10 @@ std::vector<std::string> natural_sorted_files(const std::string& dir) {
   return files;
 }
 
+MappedInput::MappedInput(void* base, size_t length) : base_(base), length_(length) {}
+
 MappedInput::~MappedInput() {
+  watch_.reset();  // no longer watched before it goes
   if (base_) munmap(base_, length_);
 }
 
@@ -237,11 +241,19 @@ std::unique_ptr<MappedInput> map_input(const std::vector<std::string>& inputs, c
   check_size(name, bytes);
   const int fd = ::open(name.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw Error(name + ": cannot open: " + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  if (fstat(fd, &st) != 0) throw Error(name + ": cannot open: " + std::strerror(errno));
+  if (size_t(st.st_size) != bytes) check_size(name, bytes);  // changed since the check above: its error
   // Every page at once (one call instead of a fault per page): they are the file's page cache, no fresh memory.
   void* p = mmap(nullptr, bytes, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
-  ::close(fd);
   if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(bytes) + " bytes");
   auto m = std::make_unique<MappedInput>(p, bytes);
+  // Bricking from the mapping reads zeros for what the file loses meanwhile, and then throws (mapping_watch.hpp).
+  m->watch_ = std::make_unique<MappingWatch>(p, bytes, fd, st, name);
   VolumeBuffer& b = m->buffer;
   b.data = p;
   b.type = t.bytes == 1 ? ScalarType::U8 : t.kind == 'i' ? ScalarType::I16 : ScalarType::U16;

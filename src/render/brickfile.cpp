@@ -240,6 +240,7 @@ void write_brick_file(const std::string& path, const BrickedVolume& bv, const Vo
     w.write_block(b, bv.block(b));
     if (progress && b % 64 == 0) progress(0.5 * double(b + 1) / double(nb));
   }
+  if (const MappingWatch* watch = bv.data.watch()) watch->check();  // the blocks written were the file's
   w.finish(
       bv.block_min, bv.block_max, [&](double f) { half(1 + f); }, bv.data.data(), true);
 }
@@ -330,8 +331,9 @@ BrickFile open_brick_file(const std::string& path, const std::function<void(doub
   if (get<uint64_t>(h.data(), kSumDataAt) != file_sum(fd, data_at, elems * 2, progress, path))
     throw fail("voxel data checksum mismatch");
   // Pages in at once when the file fits in memory with room to spare; else (out of core) as the renderer touches them.
+  // Watched against the file as it was checked: a change since then is refused at the first render.
   bv.data = ZeroBuffer::map_file(fd, data_at, elems, path,
-                                 elems * 2 < (memory_limit ? memory_limit : available_memory()) / 2);
+                                 elems * 2 < (memory_limit ? memory_limit : available_memory()) / 2, st);
   return f;
 }
 

@@ -70,7 +70,8 @@ ZeroBuffer::ZeroBuffer(size_t elems) : n_(elems) {
   madvise(p, elems * sizeof(uint16_t), MADV_HUGEPAGE);
 }
 
-ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate) {
+ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate,
+                                const struct stat& as_mapped) {
   ZeroBuffer b;
   if (elems == 0) return b;
   void* p = mmap(nullptr, elems * sizeof(uint16_t), PROT_READ, MAP_PRIVATE | (populate ? MAP_POPULATE : 0), fd,
@@ -78,11 +79,12 @@ ZeroBuffer ZeroBuffer::map_file(int fd, size_t offset, size_t elems, const std::
   if (p == MAP_FAILED) throw Error(name + ": cannot map " + std::to_string(elems * 2) + " bytes");
   b.p_ = static_cast<uint16_t*>(p);
   b.n_ = elems;
-  b.mapped_ = true;
+  b.watch_ = std::make_unique<MappingWatch>(p, elems * sizeof(uint16_t), fd, as_mapped, name);
   return b;
 }
 
 ZeroBuffer::~ZeroBuffer() {
+  watch_.reset();  // no longer watched before it goes
   if (p_) munmap(p_, n_ * sizeof(uint16_t));
 }
 
@@ -384,6 +386,8 @@ void BrickedVolume::fill(const BrickSource& src, const std::function<void(double
                             consumed + (size_t(z) * plane + size_t(y_end * src.dims[0])) * elem);
       release_pages(ranges);
     }
+  // A source mapped from a file that changed meanwhile (mapping_watch.hpp) gave zeros for what the file lost.
+  check_mappings(src.data, plane * size_t(src.dims[2]) * elem);
   min_raw = mn;
   max_raw = mx;
 }
@@ -561,6 +565,7 @@ Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptio
   check_options();
   if (!sched_.bricked) {
     plain_ = volume_from_bricks(bricks, info);
+    if (const MappingWatch* w = bricks.data.watch()) w->check();
     return;
   }
   bricks_ = std::move(bricks);
@@ -1428,6 +1433,10 @@ struct Render {
     const size_t halfway = exchange ? nb / 2 : nb;
     std::vector<std::vector<Acc>> copies(static_cast<size_t>(nthreads));
     std::vector<std::atomic<bool>> published(static_cast<size_t>(nthreads));  // value-initialised: false
+    // A brick file that lost pages while mapped (its reads give zeros from then on): the workers stop, and the render
+    // throws below.
+    const MappingWatch* watch = bv.data.watch();
+    const std::atomic<bool>* lost = watch ? &watch->faulted_flag() : nullptr;
     auto work = [&](int w) {
       std::vector<Acc>& mine = partial[size_t(w)];
       mine = pool.take();
@@ -1470,7 +1479,7 @@ struct Render {
         }
         pf.finish();
         may = next_may;
-        if (cancel && cancel->load(std::memory_order_relaxed)) {
+        if ((cancel && cancel->load(std::memory_order_relaxed)) || (lost && lost->load(std::memory_order_relaxed))) {
           next.store(nb);
           break;
         }
@@ -1488,6 +1497,10 @@ struct Render {
     // Composition of the workers' images (SIMD over contiguous runs for MIP and MinIP) and the reducer's final
     // step, into rows of the result; on the column path by groups of columns, each composed in the column layout
     // and then turned into rows.
+    if (lost && lost->load()) {
+      for (auto& p : partial) pool.give(std::move(p));
+      watch->check();
+    }
     if (cancel && cancel->load()) {
       for (auto& p : partial) pool.give(std::move(p));
       throw CancelledError("render", "cancelled");
@@ -1538,6 +1551,10 @@ void Engine::check_render(const ViewSetup& view, int threads_now) const {
   if (view.dims != info_.dims) throw Error("view", "made for another volume");
 }
 
+void Engine::check_file() const {
+  if (const MappingWatch* w = bricks_.data.watch()) w->check();
+}
+
 void Engine::render_into(const ViewSetup& view, int threads_now, uint16_t* out, RenderCounters* counters,
                          const std::atomic<bool>* cancel) const {
   check_render(view, threads_now);
@@ -1546,9 +1563,13 @@ void Engine::render_into(const ViewSetup& view, int threads_now, uint16_t* out, 
     std::copy(img.raw.begin(), img.raw.end(), out);
     return;
   }
+  // A mapped brick file is checked before the frame (so that a changed one costs no frame) and after it (a change
+  // during the frame).
+  check_file();
   const int nthreads = threads_now > 0 ? threads_now : threads();
   with_reducer(view.mode,
                [&](auto r) { Render<decltype(r)>::run(*this, view, nthreads, out, nullptr, counters, cancel); });
+  check_file();
 }
 
 static_assert(sizeof(SumCount) == 2 * sizeof(uint64_t));
@@ -1569,6 +1590,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
     render_into(view, threads_now, out.extreme.data(), counters, cancel);
     return;
   }
+  check_file();
   const int nthreads = threads_now > 0 ? threads_now : threads();
   with_reducer(view.mode, [&](auto r) {
     using R = decltype(r);
@@ -1581,6 +1603,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
       Render<R>::run(*this, view, nthreads, nullptr, out.extreme.data(), counters, cancel);
     }
   });
+  check_file();
 }
 
 Image Engine::finish(const PartialImage& p) const {

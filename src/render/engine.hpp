@@ -18,6 +18,7 @@
 #include "mipcast/schedule.hpp"
 #include "mipcast/volume.hpp"
 #include "src/render/segment.hpp"
+#include "src/util/mapping_watch.hpp"
 
 namespace mipcast {
 
@@ -37,22 +38,26 @@ class ZeroBuffer {
   ZeroBuffer& operator=(const ZeroBuffer&) = delete;
   ~ZeroBuffer();
   /// `elems` voxels of an open file from byte `offset` (a multiple of the page size), mapped read-only (with
-  /// `populate`, every page at once: one call instead of a fault per page); throws Error naming `name`.
-  static ZeroBuffer map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate);
+  /// `populate`, every page at once: one call instead of a fault per page) and watched (mapping_watch.hpp) against
+  /// the file's state `as_mapped`; throws Error naming `name`.
+  static ZeroBuffer map_file(int fd, size_t offset, size_t elems, const std::string& name, bool populate,
+                             const struct stat& as_mapped);
   uint16_t* data() { return p_; }
   const uint16_t* data() const { return p_; }
   size_t size() const { return n_; }
-  bool mapped() const { return mapped_; }  // a file's pages (map_file)
+  bool mapped() const { return watch_ != nullptr; }  // a file's pages (map_file)
+  /// The watch of a file's pages (map_file), else nullptr.
+  const MappingWatch* watch() const { return watch_.get(); }
 
  private:
   void swap(ZeroBuffer& o) noexcept {
     std::swap(p_, o.p_);
     std::swap(n_, o.n_);
-    std::swap(mapped_, o.mapped_);
+    std::swap(watch_, o.watch_);
   }
   uint16_t* p_ = nullptr;
   size_t n_ = 0;
-  bool mapped_ = false;
+  std::unique_ptr<MappingWatch> watch_;
 };
 
 /// Voxels to brick: a Volume's raw values, or a caller's buffer converted on the fly.
@@ -180,6 +185,7 @@ class Engine {
          const PartOf* part = nullptr);  // consume: give vol's memory back
   void check_options();
   void check_render(const ViewSetup& view, int threads) const;  // throws Error naming the threads or the view
+  void check_file() const;  // throws Error naming the brick file when it changed while mapped
   void build(const BrickSource& src);
   void order_blocks();
 };

@@ -164,7 +164,9 @@ Volume read_brick_file(const std::string& path, BrickFileInfo* info, const std::
     info->block = f.bricks.B;
     info->description = f.description;
   }
-  return volume_from_bricks(f.bricks, f.info);
+  Volume v = volume_from_bricks(f.bricks, f.info);
+  if (const MappingWatch* w = f.bricks.data.watch()) w->check();  // the file changed while read
+  return v;
 }
 Renderer::Renderer(Renderer&&) noexcept = default;
 Renderer& Renderer::operator=(Renderer&&) noexcept = default;
