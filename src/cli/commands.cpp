@@ -604,9 +604,23 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
       load_s);
   const Renderer* engine = &scene->renderer();
   const bool root = scene->root();
+  // A run that fails after frames were written (e.g. its input changed while mapped) removes them again, and the
+  // directory when it made it: a failed command leaves no output.
+  struct Frames {
+    std::string dir;
+    bool made_dir = false, keep = false;
+    std::vector<std::string> written;  // by the encoding worker, read once it is joined
+    ~Frames() {
+      if (keep) return;
+      std::error_code ec;
+      for (const std::string& f : written) fs::remove(f, ec);
+      if (made_dir) fs::remove(dir, ec);  // only when empty
+    }
+  } frames_written;
   if (!movie && root) {
     std::error_code ec;
-    fs::create_directories(out, ec);
+    frames_written.dir = out;
+    frames_written.made_dir = fs::create_directories(out, ec);
     if (!fs::is_directory(out)) throw Error(out + ": cannot create output directory");
   }
   std::optional<Window> window;
@@ -622,7 +636,9 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
     } else {
       std::ostringstream name;
       name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
-      write_png((fs::path(out) / name.str()).string(), img.width, img.height, gray, kFramePngLevel);
+      const std::string path = (fs::path(out) / name.str()).string();
+      write_png(path, img.width, img.height, gray, kFramePngLevel);
+      frames_written.written.push_back(path);
     }
   };
   Timing t;
@@ -637,6 +653,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   queue.finish();
+  frames_written.keep = true;
   if (!root) return 0;
   if (movie) writer.finish();
   bar.done();
