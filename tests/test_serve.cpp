@@ -578,5 +578,38 @@ TEST(ServeWs, BoundedConnectionsAndACleanStopWithThemOpen) {
   EXPECT_EQ(s.stop(), 0);
 }
 
+TEST(Serve, BrickFileTruncatedWhileServedGivesErrorRepliesAndServesOn) {
+  // Without the mapping watch (docs/robustness.md, "Files that change while mapped") the first render after the
+  // truncation ends the server with SIGBUS.
+  const fs::path dir = test::temp_dir("serve_truncated");
+  const fs::path path = dir / "v.mipc";
+  const test::RunResult b = test::run("brick phantom:64x56x48 -q -o " + path.string(), dir);
+  ASSERT_EQ(b.status, 0) << b.err;
+  Served s(path.string());
+  auto c = s.client();
+  const auto ok = c.Get("/api/render?azimuth=10&size=32x32");
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+  for (off_t to : {off_t(fs::file_size(path) / 2), off_t(0)}) {
+    ASSERT_EQ(::truncate(path.c_str(), to), 0);
+    for (const char* query : {"azimuth=20&size=32x32", "azimuth=30&size=40x40&format=npy", "azimuth=40&mode=aip"}) {
+      SCOPED_TRACE(query);
+      const auto bad = c.Get(std::string("/api/render?") + query);
+      ASSERT_TRUE(bad) << "no reply: the server is gone";
+      EXPECT_GE(bad->status, 400);
+      EXPECT_NE(bad->body.find(path.string() + ": changed while in use"), std::string::npos) << bad->body;
+    }
+    const auto probe = c.Get("/api/probe?azimuth=50&size=32x32&c=3&r=3");
+    ASSERT_TRUE(probe);
+    EXPECT_GE(probe->status, 400);
+    const auto info = c.Get("/api/info");
+    ASSERT_TRUE(info);
+    EXPECT_EQ(info->status, 200);
+    EXPECT_EQ(nlohmann::json::parse(info->body)["dims"][0], 64);
+  }
+  EXPECT_EQ(waitpid(s.pid(), nullptr, WNOHANG), 0);  // still running
+  EXPECT_EQ(s.stop(), 0);
+}
+
 }  // namespace
 }  // namespace mipcast
