@@ -239,23 +239,28 @@ TEST(FileChanges, RawInputTruncatedBeforeBrickingIsAnError) {
 }
 
 TEST(FileChanges, RotateOfABrickFileTruncatedMidwayFailsAndLeavesNothing) {
-  const fs::path dir = test::temp_dir("changes_rotate");
-  const fs::path path = brick_file(dir, "v.mipc", {96, 96, 96}), frames = dir / "frames";
-  test::RunResult r{};
-  std::thread rotate(
-      [&] { r = test::run("rotate " + path.string() + " --frames 2000 --size 64x64 -q -o " + frames.string(), dir); });
-  // Once the first frame is on disk, the file loses its second half.
-  bool seen = false;
-  for (int i = 0; i < 1200 && !seen; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(25));
-    std::error_code ec;
-    seen = fs::exists(frames / "frame_0000.png", ec);
+  for (const std::string out : {"frames", "m.gif"}) {
+    SCOPED_TRACE(out);
+    const fs::path dir = test::temp_dir("changes_rotate");
+    const fs::path path = brick_file(dir, "v.mipc", {96, 96, 96}), target = dir / "out" / out;
+    fs::create_directories(dir / "out");
+    test::RunResult r{};
+    std::thread rotate([&] {
+      r = test::run("rotate " + path.string() + " --frames 2000 --size 64x64 -q -o " + target.string(), dir);
+    });
+    // Once the first frame is on disk (a frame file, or the movie's temporary file), the file loses its second half.
+    bool seen = false;
+    for (int i = 0; i < 1200 && !seen; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(25));
+      std::error_code ec;
+      seen = fs::exists(target / "frame_0000.png", ec) || !fs::is_empty(dir / "out", ec);
+    }
+    EXPECT_TRUE(seen);
+    truncate_to(path, off_t(fs::file_size(path) / 2));
+    rotate.join();
+    EXPECT_EQ(r.status, 1) << r.err;
+    EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find("mipcast: error: " + path.string() + ": changed while in use"), std::string::npos) << r.err;
+    EXPECT_TRUE(fs::is_empty(dir / "out")) << "output left behind";
   }
-  EXPECT_TRUE(seen);
-  truncate_to(path, off_t(fs::file_size(path) / 2));
-  rotate.join();
-  EXPECT_EQ(r.status, 1) << r.err;
-  EXPECT_EQ(test::error_lines(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find("mipcast: error: " + path.string() + ": changed while in use"), std::string::npos) << r.err;
-  EXPECT_FALSE(fs::exists(frames)) << "frames left behind";
 }
