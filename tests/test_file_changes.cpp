@@ -8,6 +8,7 @@
 #include <signal.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -99,14 +100,23 @@ TEST(FileChanges, FaultsOutsideWatchedMappingsStillEndTheProcess) {
   const Renderer r = Renderer::open_bricks(watched.string());  // the handler is installed
   const fs::path path = dir / "g.bin";
   std::ofstream(path, std::ios::binary) << std::string(8 * 4096, 'x');
+  // 41..43: the read came back (the failure). Under AddressSanitizer the previous handler is its own, which reports
+  // the fault and ends the process its way.
+  auto ended_by_the_fault = [](int status) {
+#if defined(__SANITIZE_ADDRESS__)
+    return !(WIFEXITED(status) && WEXITSTATUS(status) >= 41 && WEXITSTATUS(status) <= 43);
+#else
+    return WIFSIGNALED(status) && WTERMSIG(status) == SIGBUS;
+#endif
+  };
   EXPECT_EXIT(
       {
         const int fd = ::open(path.c_str(), O_RDONLY);
         const volatile char* v = static_cast<const char*>(mmap(nullptr, 8 * 4096, PROT_READ, MAP_PRIVATE, fd, 0));
-        if (::ftruncate(::open(path.c_str(), O_WRONLY), 0) != 0) _exit(3);
-        _exit(v[5 * 4096] == 'x' ? 1 : 2);
+        if (::ftruncate(::open(path.c_str(), O_WRONLY), 0) != 0) _exit(43);
+        _exit(v[5 * 4096] == 'x' ? 41 : 42);
       },
-      testing::KilledBySignal(SIGBUS), "");
+      ended_by_the_fault, "");
   EXPECT_NO_THROW(r.render(r.view(some_view())));
 }
 
