@@ -617,7 +617,9 @@ TEST(Serve, BrickFileTruncatedWhileServedGivesErrorRepliesAndServesOn) {
       const auto bad = c.Get(std::string("/api/render?") + query);
       ASSERT_TRUE(bad) << "no reply: the server is gone";
       EXPECT_GE(bad->status, 400);
-      EXPECT_NE(bad->body.find(path.string() + ": changed while in use"), std::string::npos) << bad->body;
+      // Named as clients see it: the file name, not its path on the server.
+      EXPECT_EQ(bad->body.rfind(path.filename().string() + ": changed while in use", 0), 0u) << bad->body;
+      EXPECT_EQ(bad->body.find(path.parent_path().string()), std::string::npos) << bad->body;
     }
     const auto probe = c.Get("/api/probe?azimuth=50&size=32x32&c=3&r=3");
     ASSERT_TRUE(probe);
