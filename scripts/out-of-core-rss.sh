@@ -87,7 +87,18 @@ if not os.path.exists('dicom/done'):
     open('dicom/done', 'w').close()
 PY
 [ -f dicom/done ] && rm dicom/done
+set +e
 raw="--raw-dims $n,$n,$n --raw-type i16le --spacing 1,1,1"
+# Peak RSS (MiB) and seconds of one render, or "failed".
+measure() {
+  local out
+  /usr/bin/time -o time.txt -f "%M %e" "$exe" render "$@" --size 512x512 -q >/dev/null 2>&1 || { echo "failed -"; return; }
+  out=$(tail -1 time.txt)
+  case $out in
+    [0-9]*\ [0-9]*) echo "$(( ${out% *} / 1024 )) ${out#* }" ;;
+    *) echo "failed -" ;;
+  esac
+}
 echo "| input | file size | peak RSS, in memory (MiB) | peak RSS, --memory-limit $limit (MiB) | out-of-core time (s) | values identical |"
 echo "|---|---|---|---|---|---|"
 for f in big.raw big.nii big.nii.gz big.nrrd bigz.nrrd big.mha bigz.mha dicom; do
@@ -95,9 +106,9 @@ for f in big.raw big.nii big.nii.gz big.nrrd bigz.nrrd big.mha bigz.mha dicom; d
   [ "$f" = big.raw ] && extra=$raw
   size=$(du -sh --apparent-size "$f" | cut -f1)
   rm -f a.npy b.npy
-  ram=$( { /usr/bin/time -f "%M" "$exe" render "$f" $extra --size 512x512 --values a.npy -q -o a.png >/dev/null; } 2>&1 | tail -1)
-  ooc=$( { /usr/bin/time -f "%M %e" "$exe" render "$f" $extra --size 512x512 --memory-limit "$limit" --values b.npy -q -o b.png >/dev/null; } 2>&1 | tail -1)
+  ram=$(measure "$f" $extra --values a.npy -o a.png)
+  ooc=$(measure "$f" $extra --memory-limit "$limit" --values b.npy -o b.png)
   same=no
-  cmp -s a.npy b.npy && same=yes
-  echo "| $f | $size | $(( ${ram} / 1024 )) | $(( ${ooc% *} / 1024 )) | ${ooc#* } | $same |"
+  [ -f a.npy ] && cmp -s a.npy b.npy && same=yes
+  echo "| $f | $size | ${ram% *} | ${ooc% *} | ${ooc#* } | $same |"
 done
