@@ -3,11 +3,13 @@
 #include <algorithm>
 #include <cstring>
 #include <fstream>
+#include <optional>
 
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "src/cli/cli.hpp"
 #include "src/cli/commands.hpp"
+#include "src/io/readers.hpp"
 #include "src/render/engine.hpp"
 
 namespace fs = std::filesystem;
@@ -48,6 +50,8 @@ const char* kind_name(Kind k) {
       return "dicom";
     case Kind::DicomSeries:
       return "dicom_series";
+    case Kind::DicomNative:
+      return "dicom_native";
     case Kind::Nifti:
       return "nifti";
     case Kind::Nrrd:
@@ -67,8 +71,8 @@ const char* kind_name(Kind k) {
 }
 
 std::vector<Kind> all_kinds() {
-  return {Kind::Dicom, Kind::DicomSeries, Kind::Nifti, Kind::Nrrd,   Kind::MetaImage,
-          Kind::Raw,   Kind::Brick,       Kind::Cli,   Kind::Request};
+  return {Kind::Dicom,     Kind::DicomSeries, Kind::DicomNative, Kind::Nifti, Kind::Nrrd,
+          Kind::MetaImage, Kind::Raw,         Kind::Brick,       Kind::Cli,   Kind::Request};
 }
 
 Kind parse_kind(const std::string& name) {
@@ -118,7 +122,8 @@ Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
       write(dir / "in.dcm", all);
       c.inputs = {(dir / "in.dcm").string()};
       break;
-    case Kind::DicomSeries: {
+    case Kind::DicomSeries:
+    case Kind::DicomNative: {
       const fs::path series = dir / "series";
       fs::create_directories(series);
       const auto parts = split_parts(all);
@@ -183,7 +188,14 @@ void run_load(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
   const Case c = unpack(k, data, size, dir);
   Loaded l;
   try {
-    l = load_volume(c.inputs, c.options);
+    if (k == Kind::DicomNative) {  // what load_volume does in the process itself with a DICOM directory
+      const std::string& in = c.inputs.front();
+      std::optional<Loaded> native = read_native_dicom_dir(in, check_dicom_dir(in), c.options);
+      if (!native) return;  // left to GDCM, in the reader child (the dicom_series target)
+      l = std::move(*native);
+    } else {
+      l = load_volume(c.inputs, c.options);
+    }
   } catch (const Error&) {
     return;  // refused with a message: the expected outcome for bad input
   }

@@ -10,7 +10,7 @@
 
 namespace mipcast::fuzz {
 
-enum class Kind { Dicom, DicomSeries, Nifti, Nrrd, MetaImage, Raw, Brick, Cli, Request };
+enum class Kind { Dicom, DicomSeries, DicomNative, Nifti, Nrrd, MetaImage, Raw, Brick, Cli, Request };
 
 const char* kind_name(Kind k);
 std::vector<Kind> all_kinds();
@@ -26,6 +26,9 @@ std::string join_args(const std::vector<std::string>& args);
 
 /// Layout of the bytes per kind:
 ///   Dicom: one file, in.dcm.   DicomSeries: parts, one .dcm file each (at most 16), in one directory.
+///   DicomNative: as DicomSeries, but read only by the code that runs in the rendering process itself: the element
+///        walk of every file (check_dicom_dir) and mipcast's native reader (read_native_dicom_dir); no GDCM, no
+///        reader child, so that any crash or sanitizer report is a fault of the rendering process.
 ///   Nifti: byte 0 bit 0 picks in.nii or in.nii.gz; the rest is the file.
 ///   Nrrd: byte 0 bit 0 picks attached (in.nrrd = rest) or detached (parts: in.nhdr, in.raw, in.raw.gz).
 ///   MetaImage: byte 0 bit 0 picks in.mha (rest) or detached (parts: in.mhd, in.raw, in.zraw).
@@ -47,7 +50,8 @@ Settings& settings();
 Case unpack(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);
 const std::vector<std::string>& raw_type_names();
 
-/// Loads the case; on success renders a small view with the reference and every engine level and traps
+/// Loads the case (DicomNative: walks and reads it natively; a series the native reader leaves to GDCM ends there);
+/// on success renders a small view with the reference and every engine level and traps
 /// unless all images are equal. mipcast::Error is the expected outcome for bad input and is swallowed;
 /// anything else (another exception, a crash, a sanitizer report) is a finding.
 void run_load(Kind k, const uint8_t* data, size_t size, const std::filesystem::path& dir);

@@ -1,5 +1,7 @@
 #include "fuzz/seeds.hpp"
 
+#include <algorithm>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 
@@ -16,6 +18,66 @@ namespace {
 using test::slurp;
 
 std::string byte(char c) { return std::string(1, c); }
+
+uint32_t le32(const std::string& b, size_t at) {
+  uint32_t v = 0;
+  for (int i = 3; i >= 0; --i) v = v << 8 | uint8_t(b[at + size_t(i)]);
+  return v;
+}
+
+// A real slice made small: its header as it is, but Rows and Columns set to n and the pixel data cut to the central
+// n x n pixels, so that a seed keeps a scanner's elements at a few KB a slice. Empty unless the file ends with
+// native 16-bit pixel data of the square size its Rows and Columns (little-endian US values before it) give.
+std::string shrunk_slice(std::string b, uint16_t n) {
+  const std::string pixel_tag("\xE0\x7F\x10\x00", 4);
+  const size_t at = b.rfind(pixel_tag);
+  if (at == std::string::npos || at + 12 > b.size()) return "";
+  const bool explicit_vr = b.compare(at + 4, 2, "OW") == 0 || b.compare(at + 4, 2, "OB") == 0;
+  const size_t len_at = at + (explicit_vr ? 8 : 4), value = len_at + 4;
+  if (le32(b, len_at) != b.size() - value) return "";
+  const std::string head = b.substr(0, at);
+  size_t side = 0;
+  for (const char* tag : {"\x28\x00\x10\x00", "\x28\x00\x11\x00"}) {  // Rows, Columns
+    const size_t t = head.find(std::string(tag, 4));
+    if (t == std::string::npos || t + 10 > head.size()) return "";
+    // Explicit VR: "US", a 16-bit length of 2; implicit: a 32-bit length of 2. The value follows at byte 8 either way.
+    if (head.compare(t + 4, 4, std::string("US\x02\x00", 4)) != 0 &&
+        head.compare(t + 4, 4, std::string("\x02\x00\x00\x00", 4)) != 0)
+      return "";
+    const size_t value_at = t + 8;
+    const size_t was = uint8_t(b[value_at]) | size_t(uint8_t(b[value_at + 1])) << 8;
+    if (side && was != side) return "";
+    side = was;
+    b[value_at] = char(n & 0xff);
+    b[value_at + 1] = char(n >> 8);
+  }
+  if (side < n || b.size() - value != side * side * 2) return "";
+  std::string pixels;
+  const size_t first = (side - n) / 2;
+  for (size_t y = first; y < first + n; ++y) pixels += b.substr(value + (y * side + first) * 2, size_t(n) * 2);
+  const uint32_t len = uint32_t(pixels.size());
+  for (int i = 0; i < 4; ++i) b[len_at + size_t(i)] = char(len >> (8 * i));
+  return b.substr(0, value) + pixels;
+}
+
+// The first `count` slices of a real DICOM series of the shared datasets, shrunk; none when the folder is absent.
+std::vector<std::string> real_slices(const std::string& series, size_t count) {
+  const char* env = std::getenv("MIPCAST_DATASETS");
+  const fs::path dir = fs::path(env ? env : MIPCAST_DATASETS) / series / "dicom";
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return {};
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.path().extension() == ".dcm") files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  std::vector<std::string> out;
+  for (const auto& f : files) {
+    if (out.size() == count) break;
+    std::string s = shrunk_slice(slurp(f), 16);
+    if (!s.empty()) out.push_back(std::move(s));
+  }
+  return out;
+}
 
 }  // namespace
 
@@ -52,6 +114,19 @@ int write_seeds(const fs::path& out) {
   std::sort(slices.begin(), slices.end());
   seeds[Kind::Dicom].push_back(slices.front());  // one slice: parsed whole, then refused as 2D
   seeds[Kind::DicomSeries].push_back(join_parts(slices));
+  // The native reader: the series above, the same with a second series of two slices, and real slices (a CT in
+  // explicit VR, an MR in implicit VR) when the shared datasets are there.
+  seeds[Kind::DicomNative].push_back(join_parts(slices));
+  const fs::path dcm2 = tmp / "dicom2";
+  fs::create_directories(dcm2);
+  test::write_dicom_series(dcm2, 2, 1.25, "1.2.826.0.1.3680043.9.9999.8", 0.5);
+  std::vector<std::string> two = slices;
+  for (const auto& e : fs::directory_iterator(dcm2)) two.push_back(slurp(e.path()));
+  seeds[Kind::DicomNative].push_back(join_parts(two));
+  for (const char* series : {"lidc-idri-0001-ct-contrast", "vs-seg-mr-t1"}) {
+    const auto real = real_slices(series, 3);
+    if (real.size() == 3) seeds[Kind::DicomNative].push_back(join_parts(real));
+  }
 
   // Raw: 4x3x5 big-endian uint16 in one file, and as 5 slice files.
   std::string header = {4, 0, 3, 0, 5, 0, 3, 0};

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Runs mipcast's libFuzzer targets (ASan + UBSan, clang) for a given time each.
 #   scripts/fuzz.sh [-t SECONDS_PER_TARGET] [-j PARALLEL_TARGETS] [TARGET...]
-# Targets: dicom dicom_series nifti nrrd metaimage raw brick cli request (default: all). Each target starts from the seeds
-# (written by mipcast_fuzz_seeds), its committed regressions (fuzz/regressions/TARGET) and its working corpus
-# (build/fuzz/corpus/TARGET, kept between runs). Crashing inputs land in build/fuzz/findings/TARGET/.
+# Targets: dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request (default: all). Each target
+# starts from the seeds (written by mipcast_fuzz_seeds), its committed regressions (fuzz/regressions/TARGET) and its
+# working corpus (build/fuzz/corpus/TARGET, kept between runs). Crashing inputs land in build/fuzz/findings/TARGET/.
 # Prints one line per target (seconds, executions, corpus size, findings) and writes build/fuzz/report.tsv.
 # Exits non-zero when any target found a crash, leak, timeout or out-of-memory that mipcast itself (which
-# parses the ITK formats in a child process) would suffer.
+# parses the ITK formats in a child process) would suffer; every finding of dicom_native (the DICOM element walk
+# and native reader, which run in the rendering process) counts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=60
@@ -20,7 +21,7 @@ while getopts "t:j:" o; do
 done
 shift $((OPTIND - 1))
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(dicom dicom_series nifti nrrd metaimage raw brick cli request)
+[ ${#targets[@]} -gt 0 ] || targets=(dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request)
 
 [ -f build/fuzz/CMakeCache.txt ] || cmake --preset fuzz >/dev/null
 cmake --build --preset fuzz >/dev/null
@@ -53,9 +54,10 @@ run_one() {
   # The targets parse in-process to see the parsers' coverage; mipcast itself parses the ITK formats in a
   # child process.
   # A finding that replays cleanly that way (the parser's abort becomes an error message) is contained.
+  # dicom_native runs no reader child: nothing it finds is contained.
   local contained=0
   for f in "$out/findings/$t"/*; do
-    [ -f "$f" ] || continue
+    [ -f "$f" ] && [ "$t" != dicom_native ] || continue
     MIPCAST_FUZZ_ISOLATE=1 "$out/fuzz/fuzz_$t" -rss_limit_mb=2560 -malloc_limit_mb=1024 "$f" >/dev/null 2>&1 &&
       contained=$((contained + 1))
   done

@@ -9,6 +9,7 @@
 #include "mipcast/error.hpp"
 #include "sample_files.hpp"
 #include "src/cli/cli.hpp"
+#include "src/io/readers.hpp"
 #include "src/render/engine.hpp"
 #include "test_util.hpp"
 
@@ -71,6 +72,10 @@ TEST(FuzzInputs, EverySeedIsValid) {
         continue;
       }
       ASSERT_NO_THROW(l = load_volume(c.inputs, c.options));
+      if (k == fuzz::Kind::DicomNative) {  // read by mipcast's own reader, not left to GDCM
+        const std::string& in = c.inputs.front();
+        EXPECT_TRUE(read_native_dicom_dir(in, check_dicom_dir(in), c.options).has_value());
+      }
       EXPECT_GE(l.volume.dims[0] * l.volume.dims[1] * l.volume.dims[2], 3 * 4 * 5);
       // The full check the fuzzers run: reference and engine levels agree.
       fuzz::run_load(k, data, bytes.size(), dir / "case");
