@@ -57,6 +57,9 @@ Camera make_camera(double azimuth_deg, double elevation_deg) {
 
 namespace {
 int64_t to_fixed(double v) { return std::llround(std::ldexp(v, kFracBits)); }
+// The larger of a bound and x, NaN when x is NaN: std::max drops a NaN x, so the NaN positions of an absurd spacing
+// (1e300 or 1e-310 mm, from a file's header) passed the bound checks and reached the fixed-point arithmetic.
+double widen(double bound, double x) { return std::isnan(x) || x > bound ? x : bound; }
 }  // namespace
 
 void check_view_params(const ViewParams& p) {
@@ -146,7 +149,7 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     const double E = origin_index(q, 0, 0) - origin_index(m, 0, 0) * D;
     const double Ec = px * cam.r[q] / sp[q] - (px * cam.r[m] / sp[m]) * D;
     const double Er = -px * cam.u[q] / sp[q] + (px * cam.u[m] / sp[m]) * D;
-    bound = std::max(bound, std::abs(E) + std::abs(Ec) * W + std::abs(Er) * H + std::abs(D) * double(v.n_m));
+    bound = widen(bound, std::abs(E) + std::abs(Ec) * W + std::abs(Er) * H + std::abs(D) * double(v.n_m));
     v.E[s] = to_fixed(E);
     v.Ec[s] = to_fixed(Ec);
     v.Er[s] = to_fixed(Er);
@@ -177,8 +180,8 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     const double fm = cam.f[m];
     const double e = (-C[m] - (0.5 - W / 2.0) * px * cam.r[m] - (H / 2.0 - 0.5) * px * cam.u[m]) / fm;
     const double ec = -px * cam.r[m] / fm, er = px * cam.u[m] / fm, d = sp[m] / fm;
-    bound = std::max(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.n_m) +
-                                std::abs(p.slab_offset) + p.slab);
+    bound = widen(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.n_m) +
+                             std::abs(p.slab_offset) + p.slab);
     v.S = {to_fixed(e), to_fixed(ec), to_fixed(er), to_fixed(d)};
     v.slab_lo = to_fixed(p.slab_offset - p.slab / 2);
     v.slab_hi = to_fixed(p.slab_offset + p.slab / 2);
@@ -197,14 +200,20 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
     const bool vertical = std::abs(cam.f[2]) <= std::abs(cam.u[2]);  // |sin e| <= |cos e|
     const double kappa = vertical ? -cam.f[2] / cam.u[2] : 0.0;
     const double reach = p.perspective > 0 ? 0.0 : diag / 2 + H * px * std::abs(kappa);
-    const int64_t J = int64_t(std::ceil(reach / v.step + 0.5));
+    const double samples = std::ceil(reach / v.step + 0.5);
+    if (!(samples < 1e9)) {
+      std::ostringstream msg;
+      msg << "view: sample step " << v.step << " mm is absurd for this volume (rays take " << samples << " samples)";
+      throw Error(msg.str());
+    }
+    const int64_t J = int64_t(samples);
     v.tri_count = 2 * J;
     if (p.perspective <= 0) {
       for (int a = 0; a < 3; ++a) {
         const double e = origin_index(a, 0, 0) + (0.5 - double(J)) * v.step * cam.f[a] / sp[a];
         const double ec = px * cam.r[a] / sp[a], d = v.step * cam.f[a] / sp[a];
         const double er = vertical && a < 2 ? 0.0 : (-px * cam.u[a] + px * kappa * cam.f[a]) / sp[a];
-        bound = std::max(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.tri_count));
+        bound = widen(bound, std::abs(e) + std::abs(ec) * W + std::abs(er) * H + std::abs(d) * double(v.tri_count));
         v.tri[a] = {to_fixed(e), to_fixed(ec), to_fixed(er), to_fixed(d)};
       }
       v.tri_slab = {to_fixed((0.5 - double(J)) * v.step), 0, to_fixed(px * kappa), to_fixed(v.step)};
@@ -262,7 +271,7 @@ Ray ViewSetup::ray(int c, int r) const {
     double bound = 0;
     for (int s = 0; s < 2; ++s) {
       const double D = g[ray.q[s]] / g[mm], E = e[ray.q[s]] - e[mm] * D;
-      bound = std::max(bound, std::abs(E) + std::abs(D) * n);
+      bound = widen(bound, std::abs(E) + std::abs(D) * n);
       ray.E[s] = to_fixed(E);
       ray.D[s] = to_fixed(D);
     }
@@ -319,7 +328,7 @@ TriRay ViewSetup::tri_ray(int c, int r) const {
     double bound = 0;
     for (int x = 0; x < 3; ++x) {
       const double e = (eye[x] + C[x] + t0 * dir[x] / len) / spacing[x], d = step * dir[x] / len / spacing[x];
-      bound = std::max(bound, std::abs(e) + std::abs(d) * count);
+      bound = widen(bound, std::abs(e) + std::abs(d) * count);
       ray.E[x] = to_fixed(e);
       ray.D[x] = to_fixed(d);
     }
