@@ -514,6 +514,30 @@ TEST(Readers, DicomPixelDataShorterThanItsHeaderSaysIsRefused) {
   fs::remove_all(dir);
 }
 
+TEST(Readers, DicomFrameCountDoesNotWrapThePixelDataCheck) {
+  // Number of Frames 2^58: 4x5 pixels of 16 bits times that is 5 * 2^64 bits, which a 64-bit product wrapped to 0,
+  // so that the pixel data of one frame passed for all of them.
+  const auto dir = test::temp_dir("dicomframes");
+  write_dicom_series(dir, 2, 1.0, "1.2.826.0.1.3680043.9.9999.6");
+  const fs::path f = *fs::directory_iterator(dir);
+  std::string b = test::slurp(f);
+  ASSERT_EQ(b.compare(128, 4, "DICM"), 0);
+  const size_t rows = b.find(std::string("\x28\x00\x10\x00\x02\x00\x00\x00", 8), 132);  // implicit VR
+  ASSERT_NE(rows, std::string::npos);
+  const std::string count = "288230376151711744";  // 2^58, an even length
+  b.insert(rows, std::string("\x28\x00\x08\x00\x12\x00\x00\x00", 8) + count);
+  std::ofstream(f, std::ios::binary | std::ios::trunc) << b;
+  try {
+    check_dicom_file(f.string());
+    ADD_FAILURE() << "pixel data of one frame were accepted for 2^58 frames";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("4x5 pixels of 16 bits in " + count + " frames need more than 2^61"),
+              std::string::npos)
+        << e.what();
+  }
+  fs::remove_all(dir);
+}
+
 namespace {
 
 // What a reader of mipcast's own gives against ITK's reading of the same file: the same volume and description.

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -202,7 +203,7 @@ class Walker {
     if (e.elem == 0x0004) h.photometric = text();
     if (e.elem == 0x0008) {
       h.frames = text();
-      frames_ = std::max(1L, std::atol(h.frames.c_str()));
+      frames_ = uint64_t(std::max(1LL, std::strtoll(h.frames.c_str(), nullptr, 10)));  // LLONG_MAX if too large
     }
     if (e.elem == 0x0030) h.pixel_spacing = text();
     if (e.elem == 0x1052) h.intercept = text();
@@ -222,11 +223,17 @@ class Walker {
   // Native pixel data must hold the pixels the header declares (GDCM reads a short one without a word).
   void check_pixel_length(const Element& e) const {
     if (!rows_ || !cols_ || !bits_) return;
-    const uint64_t need = (rows_ * cols_ * std::max<uint64_t>(samples_, 1) * uint64_t(frames_) * bits_ + 7) / 8;
-    if (e.len < need)
+    // Bits a frame needs (< 2^50: 16-bit rows, columns and bits allocated, at most 4 samples) against the bits there
+    // are, without multiplying by the frame count, which a header can make anything up to 2^63.
+    const uint64_t per_frame = rows_ * cols_ * std::max<uint64_t>(samples_, 1) * bits_;
+    if (frames_ > uint64_t(e.len) * 8 / per_frame) {
+      const bool fits = frames_ <= UINT64_MAX / per_frame;
+      const uint64_t bits = per_frame * frames_;
+      const std::string need = fits ? std::to_string(bits / 8 + (bits % 8 != 0)) : "more than 2^61";
       fail(e, "(pixel data) holds " + std::to_string(e.len) + " bytes, but " + std::to_string(rows_) + "x" +
                   std::to_string(cols_) + " pixels of " + std::to_string(bits_) + " bits" +
-                  (frames_ > 1 ? " in " + std::to_string(frames_) + " frames" : "") + " need " + std::to_string(need));
+                  (frames_ > 1 ? " in " + std::to_string(frames_) + " frames" : "") + " need " + need);
+    }
   }
 
   // Encapsulated pixel data: items of raw bytes up to a sequence delimiter.
@@ -250,8 +257,7 @@ class Walker {
     h.dicom = true;
     return h;
   }
-  uint64_t rows_ = 0, cols_ = 0, bits_ = 0, samples_ = 1;
-  long frames_ = 1;
+  uint64_t rows_ = 0, cols_ = 0, bits_ = 0, samples_ = 1, frames_ = 1;
 };
 
 }  // namespace
