@@ -84,6 +84,33 @@ TEST(View, RejectsBadValues) {
   EXPECT_THROW(make_view(dims, {1, 1, 1}, p), Error);
 }
 
+// Spacings a file's header can give (1e300 mm, whose extent is infinite; 1e-310 mm, whose ray direction is): the view
+// is refused, or (perspective) its rays are empty; positions never reach the fixed-point arithmetic as NaN or beyond
+// 64 bits (a fuzz finding: std::max dropped the NaN from the bound, and the sanitizers stopped at the ray's sum).
+TEST(View, AbsurdSpacingIsRefusedOrRendersEmpty) {
+  Volume v = make_phantom({6, 5, 4});
+  for (const std::array<double, 3> sp :
+       {std::array<double, 3>{1e300, 1e-300, 2.5}, {1e-310, 1, 1}, {1e300, 1e300, 1}, {1e-300, 1e-300, 1e-300}}) {
+    v.spacing = sp;
+    for (int kind = 0; kind < 3; ++kind) {
+      ViewParams p;
+      p.width = 12;
+      p.height = 10;
+      p.azimuth = 33;
+      p.elevation = 21;
+      if (kind == 1) p.sampling = Sampling::Trilinear;
+      if (kind == 2) p.perspective = 40;
+      SCOPED_TRACE(std::to_string(sp[0]) + "," + std::to_string(sp[1]) + " kind " + std::to_string(kind));
+      try {
+        const Image img = render_reference(v, make_view(v.dims, v.spacing, p));
+        EXPECT_EQ(img.raw.size(), 120u);
+      } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find("is absurd for this volume"), std::string::npos) << e.what();
+      }
+    }
+  }
+}
+
 namespace {
 
 // The plain max along one index axis, laid out as the axis-aligned view shows it.
