@@ -120,8 +120,10 @@ int write_seeds(const fs::path& out) {
   const fs::path dcm2 = tmp / "dicom2";
   fs::create_directories(dcm2);
   test::write_dicom_series(dcm2, 2, 1.25, "1.2.826.0.1.3680043.9.9999.8", 0.5);
-  std::vector<std::string> two = slices;
+  std::vector<std::string> two;
   for (const auto& e : fs::directory_iterator(dcm2)) two.push_back(slurp(e.path()));
+  std::sort(two.begin(), two.end());
+  two.insert(two.begin(), slices.begin(), slices.end());
   seeds[Kind::DicomNative].push_back(join_parts(two));
   for (const char* series : {"lidc-idri-0001-ct-contrast", "vs-seg-mr-t1"}) {
     const auto real = real_slices(series, 3);
