@@ -39,13 +39,14 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 run_one() {
   local t=$1
   mkdir -p "$out/corpus/$t" "$out/findings/$t" "$out/logs"
-  local extra=()
+  local extra=() opts=()
   [ -d "fuzz/regressions/$t" ] && extra+=("fuzz/regressions/$t")
+  case $t in dicom*) opts+=(-dict=fuzz/dicom.dict) ;; esac
   local rc=0
   # Fork mode: a finding is saved and fuzzing goes on, so one run reports all it finds.
   "$out/fuzz/fuzz_$t" -fork=1 -ignore_crashes=1 -ignore_ooms=1 -ignore_timeouts=1 \
     -max_total_time="$secs" -timeout=20 -rss_limit_mb=2560 -malloc_limit_mb=1024 \
-    -close_fd_mask=1 -print_final_stats=1 -artifact_prefix="$out/findings/$t/" \
+    -close_fd_mask=1 -print_final_stats=1 -artifact_prefix="$out/findings/$t/" "${opts[@]}" \
     "$out/corpus/$t" "$out/seeds/$t" "${extra[@]}" >"$out/logs/$t.log" 2>&1 || rc=$?
   local execs corpus found
   execs=$(grep -oE '^#[0-9]+:' "$out/logs/$t.log" | tail -1 | tr -dc 0-9)
@@ -65,8 +66,10 @@ run_one() {
   if [ "$found" -ne "$contained" ] || { [ "$rc" -ne 0 ] && [ "$found" -eq 0 ]; }; then rc=1; else rc=0; fi
   printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$contained" "$rc" \
     >"$out/logs/$t.tsv"
+  local held=$contained
+  [ "$t" != dicom_native ] || held="n/a, no reader child"
   printf 'fuzz %-13s %6ss %10s execs  corpus %5s  findings %s (contained by the reader child process: %s)%s\n' \
-    "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$contained" \
+    "$t" "$secs" "${execs:-0}" "$corpus" "$found" "$held" \
     "$([ "$rc" -ne 0 ] && echo "  FAILED: see $out/logs/$t.log and $out/findings/$t")"
 }
 
