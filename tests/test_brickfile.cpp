@@ -341,3 +341,27 @@ TEST(BrickFile, EveryFormatRendersOutOfCore) {
   EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary file was left behind";
   fs::remove_all(dir);
 }
+
+// Float voxels, whose mapping to 16 bits needs the whole volume's range, cannot load in layers: bricked whole, with
+// the file's own values (a float .nii or .nrrd was refused as a part before).
+TEST(BrickFile, FloatVolumesAreBrickedWhole) {
+  const fs::path dir = test::temp_dir("brickfile_float");
+  const auto img = test::make_float_itk(30, 20, 25, [](int x, int y, int z) { return 0.25f * float(x * y - z); });
+  for (const std::string name : {"f.nii", "f.nrrd", "f.mha", "g.nii.gz"}) {
+    SCOPED_TRACE(name);
+    const std::string in = (dir / name).string(), out = (dir / "f.mipc").string();
+    test::write_itk(img, in, name == "g.nii.gz");
+    const BrickedInput b = brick_input_to_file({in}, {}, 8, out, "test");
+    EXPECT_FALSE(b.streamed);
+    const Loaded l = load_volume({in}, {});
+    const Renderer mapped = Renderer::open_bricks(out);
+    EXPECT_EQ(mapped.info().min_raw, l.volume.min_raw);
+    EXPECT_EQ(mapped.info().max_raw, l.volume.max_raw);
+    BrickFileInfo info;
+    EXPECT_EQ(read_brick_file(out, &info).raw, l.volume.raw);
+    for (const ViewParams& p : test::random_views(l.volume.dims, l.volume.spacing, Mode::Mip, 3, 7))
+      expect_same(mapped.render(mapped.view(p)).image,
+                  render_reference(l.volume, make_view(l.volume.dims, l.volume.spacing, p)), describe(p));
+  }
+  fs::remove_all(dir);
+}

@@ -144,7 +144,21 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
     result.streamed = true;
     LayerLoader layers(inputs, opt, block);
     int64_t done = 0;
-    for (Loaded l; layers.next(l);) {
+    // When the first layer cannot load alone (values mapped from the whole volume's range: floats, scaled integers),
+    // the volume loads whole.
+    Loaded first;
+    bool more = false;
+    try {
+      more = layers.next(first);
+    } catch (const MemoryError&) {
+      throw;
+    } catch (const Error&) {
+      whole(0);
+      if (written) written(writer->temporary_path());
+      result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      return result;
+    }
+    for (Loaded l = std::move(first); more; more = layers.next(l)) {
       if (!writer) {
         const auto& whole = l.place.whole_dims;
         result.load = l.info;
