@@ -120,6 +120,18 @@ void expect_refused(const fs::path& p, const std::string& needle, const LoadOpti
   }
 }
 
+/// Loading the directory `input` is an Error naming `file` and saying `needle`.
+void expect_refused_in(const fs::path& input, const fs::path& file, const std::string& needle) {
+  try {
+    load_volume({input.string()}, {});
+    ADD_FAILURE() << input << " loaded";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.rfind(file.string() + ": ", 0), 0u) << m;
+    EXPECT_NE(m.find(needle), std::string::npos) << m;
+  }
+}
+
 class IncompleteInputs : public ::testing::Test {
  protected:
   void SetUp() override { dir = test::temp_dir("incomplete"); }
@@ -275,6 +287,26 @@ TEST_F(IncompleteInputs, DicomPixelSpacingThatIsNoSpacingIsRefused) {
     given.spacing = std::array<double, 3>{0.5, 0.5, 2};
     EXPECT_EQ(load_volume({series.string()}, given).volume.spacing, (std::array<double, 3>{0.5, 0.5, 2}));
   }
+}
+
+// A deflated DICOM data set cut short: GDCM read what it held and the series scan left the file out without a word,
+// so the series rendered with a slice missing. Now an error naming the file.
+TEST_F(IncompleteInputs, DeflatedDicomCutShortIsRefused) {
+  if (std::string(MIPCAST_GDCMCONV).empty()) GTEST_SKIP() << "gdcmconv not found";
+  const fs::path plain = dir / "plain", deflated = dir / "deflated";
+  fs::create_directories(plain);
+  fs::create_directories(deflated);
+  test::write_dicom_series(plain, 4, 2.0, "1.2.3.5");
+  for (const auto& e : fs::directory_iterator(plain)) {
+    const std::string cmd = std::string(MIPCAST_GDCMCONV) + " --deflated " + e.path().string() + " " +
+                            (deflated / e.path().filename()).string();
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  }
+  EXPECT_EQ(load_volume({deflated.string()}, {}).volume.dims[2], 4);
+  const fs::path victim = *fs::directory_iterator(deflated);
+  const std::string bytes = test::slurp(victim);
+  write(victim, bytes.substr(0, bytes.size() - 40));
+  expect_refused_in(deflated, victim, "cut short: its deflated data set ends");
 }
 
 // The command names the file, says how to give the spacing, and writes nothing.

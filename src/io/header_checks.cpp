@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -16,6 +17,7 @@
 #include <memory>
 #include <sstream>
 #include <string_view>
+#include <vector>
 
 #include "mipcast/error.hpp"
 #include "readers.hpp"
@@ -27,6 +29,32 @@ namespace {
 class Walker {
  public:
   Walker(const std::string& path, std::string_view bytes) : path_(path), b_(bytes) {}
+
+  // The raw deflate stream of a deflated data set, from byte `pos` to its end marker (GDCM reads what a stream cut
+  // short holds, and the series scan then leaves the file out without a word).
+  void check_deflated(size_t pos) {
+    z_stream z{};
+    if (inflateInit2(&z, -15) != Z_OK) throw Error(path_ + ": cannot start the deflate decoder");
+    std::vector<unsigned char> out(1 << 16);
+    z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(b_.data() + pos));
+    z.avail_in = uInt(b_.size() - pos);
+    int code = Z_OK;
+    while (code == Z_OK) {
+      z.next_out = out.data();
+      z.avail_out = uInt(out.size());
+      code = inflate(&z, Z_NO_FLUSH);
+      if (code == Z_BUF_ERROR && z.avail_in == 0) break;
+      if (code == Z_BUF_ERROR) code = Z_OK;
+    }
+    const uint64_t got = z.total_out;
+    const std::string msg = z.msg ? z.msg : "";
+    inflateEnd(&z);
+    if (code == Z_STREAM_END) return;
+    if (code == Z_OK || code == Z_BUF_ERROR)
+      throw Error(path_ + ": cut short: its deflated data set ends after " + std::to_string(got) +
+                  " decompressed bytes, without its end marker");
+    throw Error(path_ + ": corrupt deflated data set after " + std::to_string(got) + " decompressed bytes: " + msg);
+  }
 
   // A Part 10 file: preamble, "DICM", file meta information, then the data set.
   DicomHeader run() {
@@ -47,7 +75,10 @@ class Walker {
                     std::to_string(b_.size() - e.value - 4) + " follow");
       pos = e.value + e.len;
     }
-    if (ts == "1.2.840.10008.1.2.1.99") return header_;  // deflated: the rest is a compressed stream
+    if (ts == "1.2.840.10008.1.2.1.99") {  // deflated: the rest is a compressed stream, which must be whole
+      check_deflated(pos);
+      return header_;
+    }
     const bool explicit_vr = ts != "1.2.840.10008.1.2", little = ts != "1.2.840.10008.1.2.2";
     // A syntax mipcast does not read: what matters is its series UID (read_dicom_dir), and a file whose walk
     // fails before it is refused in any series.
