@@ -3,7 +3,7 @@
 # written as raw, NIfTI (.nii, .nii.gz), NRRD (raw, gzip), MetaImage (raw, zlib) and a DICOM series, each rendered
 # with --memory-limit LIMIT and in memory; prints a Markdown table (peak RSS from /usr/bin/time, file-backed pages
 # included) and whether the two images' values are identical.
-#   scripts/out-of-core-rss.sh [DIR] [LIMIT_MIB] [MIPCAST]
+#   scripts/out-of-core-rss.sh [DIR] [LIMIT_MIB] [MIPCAST]   (MIPCAST_OOC_INPUTS="big.nii dicom": some of them)
 set -euo pipefail
 dir=${1:-build/ooc}
 limit=${2:-1024}
@@ -101,7 +101,7 @@ measure() {
 }
 echo "| input | file size | peak RSS, in memory (MiB) | peak RSS, --memory-limit $limit (MiB) | out-of-core time (s) | values identical |"
 echo "|---|---|---|---|---|---|"
-for f in big.raw big.nii big.nii.gz big.nrrd bigz.nrrd big.mha bigz.mha dicom; do
+for f in ${MIPCAST_OOC_INPUTS:-big.raw big.nii big.nii.gz big.nrrd bigz.nrrd big.mha bigz.mha dicom}; do
   extra=""
   [ "$f" = big.raw ] && extra=$raw
   size=$(du -sh --apparent-size "$f" | cut -f1)

@@ -533,3 +533,29 @@ def test_brick_files_and_trilinear_sampling_equal_the_cli(tmp_path):
     (tmp_path / "bad.mipc").write_bytes(b"MIPCBRK\n" + bytes(100))
     with pytest.raises(ValueError, match="bad.mipc"):
         mipcast.Renderer.open_bricks(str(tmp_path / "bad.mipc"))
+
+
+def nifti_with_pixdim(path, pixdim):
+    """A NIfTI-1 file of 8x6x5 int16 voxels (1..240) with the given pixdim[1..3]."""
+    import struct
+    h = bytearray(352)
+    struct.pack_into("<i", h, 0, 348)
+    struct.pack_into("<8h", h, 40, 3, 8, 6, 5, 1, 1, 1, 1)
+    struct.pack_into("<hh", h, 70, 4, 16)
+    struct.pack_into("<8f", h, 76, 1, *pixdim, 1, 1, 1, 1)
+    struct.pack_into("<f", h, 108, 352)
+    h[344:348] = b"n+1\0"
+    path.write_bytes(bytes(h) + np.arange(1, 241, dtype="<i2").tobytes())
+    return str(path)
+
+
+@needs_cli
+def test_load_refuses_a_spacing_that_is_no_spacing_as_the_cli_does(tmp_path):
+    bad = nifti_with_pixdim(tmp_path / "zero.nii", (1, 0, 1))
+    with pytest.raises(OSError) as e:
+        mipcast.load(bad)
+    assert f"{bad}: pixdim[2] is 0: not a voxel spacing; spacing=(SX, SY, SZ) overrides it" in str(e.value)
+    cli = subprocess.run([EXE, "info", bad], capture_output=True, text=True)
+    assert cli.returncode == 1 and "pixdim[2] is 0: not a voxel spacing; --spacing SX,SY,SZ overrides it" in cli.stderr
+    vol = mipcast.load(bad, spacing=(1, 2, 3))
+    assert vol.info()["spacing"] == (1.0, 2.0, 3.0)
