@@ -289,6 +289,43 @@ TEST_F(IncompleteInputs, DicomPixelSpacingThatIsNoSpacingIsRefused) {
   }
 }
 
+// A DICOM series whose Image Orientation (Patient) is parallel or not finite (GDCM takes it for the identity):
+// refused, naming a file and the element, unless the spacing is given.
+TEST_F(IncompleteInputs, DicomOrientationThatSpansNoPlaneIsRefused) {
+  int n = 0;
+  for (const std::string bad : {"1\\0\\0\\1\\0\\0", "1\\0\\0\\0\\1\\x", "0\\0\\0\\0\\1\\0"}) {
+    SCOPED_TRACE(bad);
+    const fs::path series = dir / ("orientation" + std::to_string(n++));
+    fs::create_directories(series);
+    test::write_dicom_series(series, 3, 2.0, "1.2.3.6");
+    for (const auto& e : fs::directory_iterator(series)) {
+      std::string b = test::slurp(e.path());
+      // (0020,0037) in implicit VR little endian: tag, a 4-byte length, the value.
+      const size_t at = b.find(std::string("\x20\x00\x37\x00", 4));
+      ASSERT_NE(at, std::string::npos);
+      size_t len = 0;
+      for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
+      std::string value = bad;
+      ASSERT_LE(value.size(), len);
+      value.resize(len, ' ');
+      b.replace(at + 8, len, value);
+      write(e.path(), b);
+    }
+    try {
+      load_volume({series.string()}, {});
+      ADD_FAILURE() << "loaded";
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      EXPECT_EQ(m.rfind(series.string() + "/", 0), 0u) << m;
+      EXPECT_NE(m.find("Image Orientation (Patient) (0020,0037)"), std::string::npos) << m;
+      EXPECT_NE(m.find(kSpacingOverride), std::string::npos) << m;
+    }
+    LoadOptions given;
+    given.spacing = std::array<double, 3>{0.5, 0.5, 2};
+    EXPECT_EQ(load_volume({series.string()}, given).volume.dims, (std::array<int64_t, 3>{5, 4, 3}));
+  }
+}
+
 // A deflated DICOM data set cut short: GDCM read what it held and the series scan left the file out without a word,
 // so the series rendered with a slice missing. Now an error naming the file.
 TEST_F(IncompleteInputs, DeflatedDicomCutShortIsRefused) {

@@ -55,6 +55,24 @@ void check_pixel_spacing(const std::string& file, const std::string& value) {
   }
 }
 
+std::string bad_orientation(const std::string& value) {
+  std::istringstream in(value);
+  std::string part;
+  std::vector<double> v;
+  while (std::getline(in, part, '\\')) {
+    char* end = nullptr;
+    v.push_back(std::strtod(part.c_str(), &end));
+    if (end == part.c_str() || !std::isfinite(v.back())) return "is '" + value + "': not finite numbers";
+  }
+  if (v.size() != 6) return "is '" + value + "': not 6 numbers";
+  const double r = std::hypot(v[0], v[1], v[2]), c = std::hypot(v[3], v[4], v[5]);
+  if (!(r > 1e-6) || !(c > 1e-6)) return "is '" + value + "': a direction of zero length";
+  const double x = (v[1] * v[5] - v[2] * v[4]) / (r * c), y = (v[2] * v[3] - v[0] * v[5]) / (r * c),
+               z = (v[0] * v[4] - v[1] * v[3]) / (r * c);
+  if (std::hypot(x, y, z) < 1e-3) return "is '" + value + "': the row and column directions are parallel";
+  return "";
+}
+
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax) {
   const bool native = syntax.empty() || syntax.rfind("1.2.840.10008.1.2.4.", 0) != 0;
   return std::to_string(lossy) + " of " + std::to_string(total) + (total == 1 ? " file holds" : " files hold") +

@@ -532,6 +532,14 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         frames = order_stack(path, "frames", true, planes->positions, planes->row, planes->col, info);
     }
     if (dicom && !opt.spacing && !header.pixel_spacing.empty()) check_pixel_spacing(path, header.pixel_spacing);
+    if (const std::string bad = dicom && !header.orientation.empty() ? bad_orientation(header.orientation) : "";
+        !bad.empty()) {
+      if (!opt.spacing)
+        throw Error(path + ": Image Orientation (Patient) (0020,0037) " + bad + "; " + kSpacingOverride +
+                    " with the axes as stored");
+      info.warnings.push_back("Image Orientation (Patient) " + bad +
+                              ": the axes taken as stored, at the given spacing");
+    }
     std::array<double, 3> spacing{1, 1, 1};
     for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
       spacing[a] = io->GetSpacing(a);
@@ -794,10 +802,19 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
     const double sz = stack.spacing;
 
     const std::array<int64_t, 3> dims{nx, ny, nz};
-    if (!opt.spacing) {  // GDCM takes a zero spacing for 1 mm, and leaves one it cannot parse undefined
-      const auto h = headers.find(fs::path(slice_files.front()).lexically_normal().string());
-      if (h != headers.end() && !h->second.pixel_spacing.empty())
+    if (const auto h = headers.find(fs::path(slice_files.front()).lexically_normal().string()); h != headers.end()) {
+      // GDCM takes a zero spacing for 1 mm and leaves one it cannot parse undefined; a degenerate orientation it takes
+      // for the identity.
+      if (!opt.spacing && !h->second.pixel_spacing.empty())
         check_pixel_spacing(slice_files.front(), h->second.pixel_spacing);
+      if (const std::string bad = h->second.orientation.empty() ? "" : bad_orientation(h->second.orientation);
+          !bad.empty()) {
+        if (!opt.spacing)
+          throw Error(slice_files.front() + ": Image Orientation (Patient) (0020,0037) " + bad + "; " +
+                      kSpacingOverride + " with the axes as stored");
+        info.warnings.push_back("Image Orientation (Patient) " + bad +
+                                ": the axes taken as stored, at the given spacing");
+      }
     }
     const std::array<double, 3> spacing{sx, sy, sz};
     info.dims_as_read = dims;

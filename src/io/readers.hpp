@@ -128,6 +128,9 @@ std::string syntax_label(const std::string& uid);
 bool lossy_pixel_data(const std::string& path, const std::string& syntax, const std::string& flag);
 /// An Error naming `file` unless its Pixel Spacing `value` (as stored: "0.7\\0.7") holds positive finite numbers.
 void check_pixel_spacing(const std::string& file, const std::string& value);
+/// "" when an Image Orientation (Patient) `value` ("1\\0\\0\\0\\1\\0") holds two finite, non-zero, non-parallel
+/// directions; else what is wrong with it (GDCM takes such an orientation for the identity without a word).
+std::string bad_orientation(const std::string& value);
 /// The warning for `lossy` of `total` files with lossy pixel data, the first of them in `syntax`.
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax);
 
