@@ -348,14 +348,14 @@ py::dict renderer_dict(const Renderer& r) {
 
 /// The view keyword arguments of render() and rotate() (after azimuth).
 #define MIPCAST_VIEW_ARGS                                                                                             \
-  py::arg("elevation") = 0.0, py::kw_only(), py::arg("size") = py::none(), py::arg("zoom") = 1.0,                     \
+  py::arg("elevation") = 0.0, py::kw_only(), py::arg("size") = py::none(), py::arg("zoom") = py::none(),              \
   py::arg("mode") = "mip", py::arg("slab") = 0.0, py::arg("slab_offset") = 0.0, py::arg("crop") = py::none(),         \
   py::arg("perspective") = 0.0, py::arg("distance") = 0.0, py::arg("pixel_size") = 0.0, py::arg("sampling") = "cell", \
   py::arg("oversample") = 1, py::arg("threads") = 0, py::arg("return_stats") = false
 
 ViewParams view_params(double azimuth, double elevation, py::handle size, py::handle zoom, const std::string& mode,
                        double slab, double slab_offset, py::handle crop, double perspective, double distance,
-                       double pixel_size, const std::string& sampling, int oversample) {
+                       double pixel_size, const std::string& sampling, int oversample, bool fit_by_default) {
   ViewParams p;
   p.azimuth = azimuth;
   p.elevation = elevation;
@@ -368,7 +368,9 @@ ViewParams view_params(double azimuth, double elevation, py::handle size, py::ha
   }
   if (!size.is_none() && (p.width < 1 || p.height < 1))  // 0 would ask for the default size: None does that
     throw Error("size", "width and height must be in 1..16384");
-  if (py::isinstance<py::str>(zoom)) {
+  if (zoom.is_none()) {  // the command's default: render fits the volume, rotate takes zoom 1
+    p.zoom_fit = fit_by_default && pixel_size == 0 && perspective == 0;
+  } else if (py::isinstance<py::str>(zoom)) {
     const std::string z = py::cast<std::string>(zoom);
     if (z != "fit") throw Error("zoom", "expected a number or 'fit', got '" + z + "'");
     p.zoom_fit = true;
@@ -579,7 +581,7 @@ PYBIND11_MODULE(mipcast, m) {
              double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
              bool return_stats, const py::object& out) {
             const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
-                                              perspective, distance, pixel_size, sampling, oversample));
+                                              perspective, distance, pixel_size, sampling, oversample, true));
             return render_view(r, v, threads, return_stats, out);
           },
           py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(),
@@ -596,7 +598,7 @@ PYBIND11_MODULE(mipcast, m) {
             f.owner = self;
             f.r = &self.cast<const Renderer&>();
             f.p = view_params(0, elevation, size, zoom, mode, slab, slab_offset, crop, perspective, distance,
-                              pixel_size, sampling, oversample);
+                              pixel_size, sampling, oversample, false);
             f.frames = frames;
             f.threads = threads;
             f.return_stats = return_stats;

@@ -214,7 +214,7 @@ def test_rotate_yields_the_cli_azimuths():
     images = list(frames)
     assert len(images) == 7
     for i, img in enumerate(images):
-        assert np.array_equal(img, r.render(azimuth=360 * i / 7, elevation=25, size=(30, 20), mode="aip"))
+        assert np.array_equal(img, r.render(azimuth=360 * i / 7, elevation=25, size=(30, 20), mode="aip", zoom=1))
     img, stats = next(iter(r.rotate(frames=2, return_stats=True)))
     assert stats["samples"] > 0
     with pytest.raises(ValueError, match="frames"):
@@ -559,3 +559,17 @@ def test_load_refuses_a_spacing_that_is_no_spacing_as_the_cli_does(tmp_path):
     assert cli.returncode == 1 and "pixdim[2] is 0: not a voxel spacing; --spacing SX,SY,SZ overrides it" in cli.stderr
     vol = mipcast.load(bad, spacing=(1, 2, 3))
     assert vol.info()["spacing"] == (1.0, 2.0, 3.0)
+
+
+@needs_cli
+def test_render_and_rotate_default_to_the_commands_zoom(tmp_path):
+    """render() fits the volume as `mipcast render` does; rotate() takes zoom 1 as `mipcast rotate` does."""
+    arr = sample(np.int16, (20, 24, 30))
+    vol = mipcast.Volume(arr, spacing=(1, 1, 1.5))
+    r = mipcast.Renderer(vol)
+    view = {"azimuth": 30.0, "elevation": 20.0, "size": (40, 30)}
+    assert np.array_equal(r.render(**view), cli_render(tmp_path, arr, (1, 1, 1.5), view))
+    assert np.array_equal(r.render(**view), r.render(**view, zoom="fit"))
+    assert not np.array_equal(r.render(**view), r.render(**view, zoom=1))
+    first = next(iter(r.rotate(frames=3, elevation=20, size=(40, 30))))
+    assert np.array_equal(first, r.render(azimuth=0, elevation=20, size=(40, 30), zoom=1))
