@@ -156,14 +156,9 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-namespace {
+namespace {}  // namespace
 
-/// --memory-limit, once parsed (for the loader and the renderer alike).
-size_t g_memory_limit = 0;
-
-}  // namespace
-
-RendererOptions engine_options(const RenderOptions& r) {
+RendererOptions engine_options(const RenderOptions& r, const InputOptions& in) {
   RendererOptions o;
   o.level = parse_level(r.engine);
   o.block = r.block ? r.block : kDefaultBlock;
@@ -179,7 +174,7 @@ RendererOptions engine_options(const RenderOptions& r) {
     }
     o.simd_target = r.simd;
   }
-  o.memory_limit = g_memory_limit;
+  o.memory_limit = in.memory_limit_bytes();
   return o;
 }
 
@@ -595,7 +590,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
   if (movie) check_output_dir(out);
   double load_s = 0, volume_mb = 0;
   const auto scene = open_scene(
-      in, engine_options(r), mpi,
+      in, engine_options(r, in), mpi,
       [&](const VolumeInfo& v) {
         warn_preset(r, in.inputs.front(), v);
         check_rotation_view(v, p);  // the view's errors before anything is written
@@ -679,13 +674,15 @@ LoadOptions InputOptions::to_load_options() const {
   o.raw_type = raw_type;
   if (!spacing.empty()) o.spacing = parse_double3("--spacing", spacing);
   o.series_uid = series;
-  if (!memory_limit.empty()) {
-    const int64_t mib = parse_integer("--memory-limit", memory_limit);
-    if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
-    g_memory_limit = size_t(mib) << 20;
-  }
-  o.memory_limit = g_memory_limit;
+  o.memory_limit = memory_limit_bytes();
   return o;
+}
+
+size_t InputOptions::memory_limit_bytes() const {
+  if (memory_limit.empty()) return 0;
+  const int64_t mib = parse_integer("--memory-limit", memory_limit);
+  if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
+  return size_t(mib) << 20;
 }
 
 std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s) {
@@ -792,10 +789,10 @@ void check_options(const Invocation& inv) {
   }
   if (inv.command == "brick") {
     if (fs::path(r.output).extension() != ".mipc") throw Error(r.output + ": brick writes .mipc files");
-    engine_options(r);
+    engine_options(r, inv.in);
     return;
   }
-  engine_options(r);
+  engine_options(r, inv.in);
   if (inv.command == "demo") {
     check_frames(inv.frames, 100000);
     return;
@@ -841,7 +838,7 @@ void check_options(const Invocation& inv) {
 
 int cmd_brick(const InputOptions& in, const RenderOptions& r) {
   check_output_dir(r.output);
-  const RendererOptions o = engine_options(r);
+  const RendererOptions o = engine_options(r, in);
   BrickedInput b;
   {
     ProgressBar bar("bricking into " + r.output);
@@ -955,7 +952,7 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   check_output_dir(r.output);
   if (!r.values.empty()) check_output_dir(r.values);
   ViewParams p = view_params(r, true);
-  const RendererOptions eo = engine_options(r);
+  const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
   const auto scene = open_scene(
       in, eo, mpi, [&](const VolumeInfo& v) { check_rotation_view(v, p); }, load_s);  // view errors before bricking
@@ -1177,7 +1174,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
               const std::string& block_sizes, const std::string& csv, const std::string& modes,
               const std::string& elevations) {
   const ViewParams p = view_params(r);
-  const RendererOptions base = engine_options(r);
+  const RendererOptions base = engine_options(r, in);
   const std::vector<int> sizes = parse_block_sizes(block_sizes);
   const auto t_load = std::chrono::steady_clock::now();
   const Loaded l = load(in);

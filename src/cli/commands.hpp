@@ -19,8 +19,9 @@ namespace mipcast::cli {
 struct InputOptions {
   std::vector<std::string> inputs;
   std::string raw_dims, raw_type, spacing, series;
-  std::string memory_limit;             // --memory-limit MiB (default: the memory the machine has available)
-  LoadOptions to_load_options() const;  // also applies --memory-limit (process-wide)
+  std::string memory_limit;  // --memory-limit MiB (default: the memory the machine has available)
+  LoadOptions to_load_options() const;
+  size_t memory_limit_bytes() const;  // --memory-limit in bytes (0: none given)
 };
 
 struct RenderOptions {
@@ -126,7 +127,7 @@ void check_output_dir(const std::string& path);
 /// A warning on stderr when a preset (HU) is asked for a volume whose values do not look like a CT's.
 void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol);
 /// The renderer's options from the engine options of `r` (checked).
-RendererOptions engine_options(const RenderOptions& r);
+RendererOptions engine_options(const RenderOptions& r, const InputOptions& in);
 /// Loads the input with a spinner, printing its warnings.
 Loaded load(const InputOptions& in);
 /// The same with the load options given (from in.to_load_options()).

@@ -470,7 +470,7 @@ int cmd_compare(const InputOptions& in, const RenderOptions& r, const std::strin
   ViewParams truth_params = p;
   truth_params.sampling = Sampling::Trilinear;
   truth_params.oversample = truth_oversample;
-  const RendererOptions eo = engine_options(r);
+  const RendererOptions eo = engine_options(r, in);
 
   Loaded l = load(in);
   const VolumeInfo vol = volume_info(l.volume);

@@ -247,7 +247,8 @@ int cmd_bench_mpi(const InputOptions& in, const RenderOptions& r, int frames, co
   const ViewParams p = view_params(r);
   double load_s = 0;
   const auto scene = open_distributed(
-      in, engine_options(r), [&](const VolumeInfo& v) { check_crop(p, v), make_view(v.dims, v.spacing, p); }, load_s);
+      in, engine_options(r, in), [&](const VolumeInfo& v) { check_crop(p, v), make_view(v.dims, v.spacing, p); },
+      load_s);
   const Renderer& e = scene->renderer();
   std::vector<double> render, reduce, frame, mine;
   size_t bytes = 0;
@@ -275,7 +276,7 @@ int cmd_bench_mpi(const InputOptions& in, const RenderOptions& r, int frames, co
             << e.info().dims[2] << " at " << first.width << "x" << first.height << ", " << frames
             << " frames of a rotation about z (elevation " << p.elevation << "), mode " << mode_name(p.mode) << ", "
             << g_size << " ranks x " << e.threads() << " thread(s), SIMD " << e.simd_target() << ", block "
-            << engine_options(r).block << "\n";
+            << engine_options(r, in).block << "\n";
   std::cout << std::fixed << std::setprecision(3) << "load " << load_s * 1e3 << " ms and bricking "
             << e.bricking_seconds() * 1e3 << " ms (rank 0); per frame, " << bytes
             << " bytes of partial images sent (all ranks)\n";

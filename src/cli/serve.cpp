@@ -551,7 +551,7 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
     }
   } join{stopper, done};
 
-  const RendererOptions eo = engine_options(r);
+  const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
   auto renderer = open_renderer(
       in, eo, [](const VolumeInfo&) {}, load_s);
