@@ -365,3 +365,23 @@ TEST(BrickFile, FloatVolumesAreBrickedWhole) {
   }
   fs::remove_all(dir);
 }
+
+// Interrupted at any point of an out-of-core render of a compressed file (decompressing into its twin, bricking,
+// rendering), the command leaves nothing in the temporary directory.
+TEST(BrickFile, InterruptedOutOfCoreRenderLeavesNothing) {
+  const fs::path dir = test::temp_dir("brickfile_ooc_signal");
+  fs::create_directories(dir / "tmp");
+  const std::string in = (dir / "z.nii.gz").string();
+  test::write_itk(test::make_itk(200, 180, 160, {1, 1, 1}), in, true);
+  for (const int ms : {20, 60, 150, 400}) {
+    SCOPED_TRACE(ms);
+    const std::string cmd = "TMPDIR=" + (dir / "tmp").string() + " " + MIPCAST_EXE + " render " + in +
+                            " --memory-limit 4 --block 16 -q -o " + (dir / "o.png").string() + " & sleep " +
+                            std::to_string(ms / 1000.0) + "; kill -TERM $! 2>/dev/null; wait";
+    std::system(cmd.c_str());
+    EXPECT_TRUE(fs::is_empty(dir / "tmp")) << "a temporary file was left behind";
+    for (const auto& e : fs::directory_iterator(dir))
+      EXPECT_EQ(e.path().filename().string().find(".mipcast-twin"), std::string::npos) << e.path();
+  }
+  fs::remove_all(dir);
+}

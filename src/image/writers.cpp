@@ -1,9 +1,9 @@
 // Image outputs, each written atomically: a temporary file in the target directory, renamed on success.
 #include <fcntl.h>
 #include <png.h>
-#include <zlib.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <atomic>
@@ -52,6 +52,19 @@ void remove_in_flight_and_reraise(int sig) {
 void install_output_cleanup() {
   for (int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, remove_in_flight_and_reraise);
   std::signal(SIGXFSZ, SIG_IGN);  // past a file size limit, write() fails with EFBIG and is reported
+}
+
+ScratchFile::ScratchFile(const std::string& path) : path_(path), name_(path.begin(), path.end()) {
+  name_.push_back('\0');
+  for (int i = 0; i < kSlots && slot_ < 0; ++i) {
+    const char* expected = nullptr;
+    if (in_flight[i].compare_exchange_strong(expected, name_.data())) slot_ = i;
+  }
+}
+
+ScratchFile::~ScratchFile() {
+  ::unlink(name_.data());
+  if (slot_ >= 0) in_flight[slot_] = nullptr;
 }
 
 AtomicFile::AtomicFile(const std::string& path) : path_(path) {

@@ -85,21 +85,16 @@ BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const L
   // Compressed voxels are decompressed once into an uncompressed twin beside the brick file, which then loads layer
   // by layer as the uncompressed file would; errors name the input, not the twin.
   const std::string& in = inputs.front();
-  std::string twin;
+  std::unique_ptr<Twin> twin;
   std::error_code ec;
   if (inputs.size() == 1 && !opt.raw_dims && opt.raw_type.empty() && fs::is_regular_file(in, ec))
     twin = decompressed_twin(in, fs::absolute(path).parent_path().string());
-  if (twin.empty()) return brick_to_file(inputs, opt, block, path, description, progress, written);
-  struct Remove {
-    const std::string& twin;
-    ~Remove() { remove_twin(twin); }
-  } remove{twin};
+  if (!twin) return brick_to_file(inputs, opt, block, path, description, progress, written);
   try {
-    return brick_to_file({twin}, opt, block, path, description, progress, written);
+    return brick_to_file({twin->path()}, opt, block, path, description, progress, written);
   } catch (const Error& e) {
     std::string m = e.what();
-    const std::string data = fs::path(twin).replace_extension(".raw").string();
-    for (const std::string& t : {twin, data})
+    for (const std::string& t : {twin->path(), twin->data->path()})
       for (size_t at = m.find(t); at != std::string::npos; at = m.find(t, at + in.size())) m.replace(at, t.size(), in);
     if (dynamic_cast<const MemoryError*>(&e)) throw MemoryError(m);
     throw Error(m);

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "mipcast/io.hpp"
+#include "src/image/atomic_file.hpp"
 
 struct z_stream_s;
 
@@ -75,10 +76,14 @@ uint64_t inflated_size(const std::string& file, uint64_t start, const std::strin
 bool compressed_voxels(const std::string& path);
 bool uncompressed_voxels(const std::string& path);
 /// For a file of compressed voxels: an uncompressed twin in `dir` (.nii; a detached .nhdr or .mhd header beside a
-/// .raw of the voxels), its stream decompressed once, checked to its end; its path. "" for other files and for the
-/// headers a twin would change the meaning of (line skips, lists of files). remove_twin deletes its files.
-std::string decompressed_twin(const std::string& path, const std::string& dir);
-void remove_twin(const std::string& twin);
+/// .raw of the voxels), its stream decompressed once, checked to its end. None for other files and for the headers a
+/// twin would change the meaning of (line skips, lists of files). Its files go with it, and with the signals that
+/// install_output_cleanup() handles.
+struct Twin {
+  std::unique_ptr<ScratchFile> header, data;  // header: none for NIfTI
+  const std::string& path() const { return header ? header->path() : data->path(); }
+};
+std::unique_ptr<Twin> decompressed_twin(const std::string& path, const std::string& dir);
 /// An Error naming `file` unless its stream decompresses to `declared` bytes (`at_least`: or more).
 void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
                          bool at_least = false);

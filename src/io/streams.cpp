@@ -192,27 +192,26 @@ bool uncompressed_voxels(const std::string& path) {
   return raw;
 }
 
-std::string decompressed_twin(const std::string& path, const std::string& dir) {
-  if (!compressed_voxels(path)) return "";
+std::unique_ptr<Twin> decompressed_twin(const std::string& path, const std::string& dir) {
+  if (!compressed_voxels(path)) return nullptr;
   const bool nifti = ends_with(path, ".nii.gz"), nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
   static std::atomic<int> count{0};
   const std::string base =
       (fs::absolute(dir) / (".mipcast-twin-" + std::to_string(::getpid()) + "-" + std::to_string(count++))).string();
-  std::string twin = base + (nifti  ? ".nii"
-                             : nrrd ? ".nhdr"
-                                    : ".mhd"),
-              data = nifti ? twin : base + ".raw", file = path;
+  auto twin = std::make_unique<Twin>();
+  std::string file = path, header;
   uint64_t start = 0;
-  if (!nifti) {  // a detached header of the same fields, but uncompressed voxels in `data`
+  if (!nifti) {  // a detached header of the same fields, but uncompressed voxels in the data file
     const Header h = read_header(path, nrrd);
-    if (!h.complete) return "";
+    if (!h.complete) return nullptr;
     std::ostringstream out;
     bool detached = false;
+    const std::string data = base + ".raw";
     for (size_t i = 0; i < h.lines.size(); ++i) {
       const auto& [key, value] = h.fields[i];
       if (key == "line skip" || key == "lineskip" || key == "HeaderSize" || value == "LIST" ||
           value.find('%') != std::string::npos)
-        return "";  // left to the whole load
+        return nullptr;  // left to the whole load
       if (key == "data file" || key == "datafile" || key == "ElementDataFile") {
         detached = value != "LOCAL";
         if (detached) file = (fs::path(path).parent_path() / value).string();
@@ -227,36 +226,33 @@ std::string decompressed_twin(const std::string& path, const std::string& dir) {
     }
     if (nrrd && !detached) out << "data file: " << data << "\n";
     if (!detached) start = h.end;
-    std::ofstream(twin, std::ios::binary) << out.str();
+    header = out.str();
+    twin->header = std::make_unique<ScratchFile>(base + (nrrd ? ".nhdr" : ".mhd"));
+    twin->data = std::make_unique<ScratchFile>(data);
+  } else {
+    twin->data = std::make_unique<ScratchFile>(base + ".nii");
   }
+  if (twin->header) {
+    std::ofstream f(twin->header->path(), std::ios::binary);
+    f << header;
+    if (!f.flush()) throw Error(twin->header->path() + ": cannot write: " + std::strerror(errno));
+  }
+  const std::string& data = twin->data->path();
   const int fd = ::open(data.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
   if (fd < 0) throw Error(data + ": cannot create: " + std::strerror(errno));
-  const auto remove = [&] {
-    ::close(fd);
-    ::unlink(data.c_str());
-    if (twin != data) ::unlink(twin.c_str());
-  };
-  try {
-    inflate_stream(file, start, nifti || nrrd ? "gzip" : "zlib", [&](const unsigned char* p, size_t n) {
-      for (size_t done = 0; done < n;) {
-        const ssize_t w = ::write(fd, p + done, n - done);
-        if (w < 0 && errno == EINTR) continue;
-        if (w <= 0) throw Error(data + ": cannot write: " + std::strerror(errno));
-        done += size_t(w);
-      }
-    });
-  } catch (...) {
-    remove();
-    throw;
-  }
-  ::close(fd);
+  struct Close {
+    int fd;
+    ~Close() { ::close(fd); }
+  } close_fd{fd};
+  inflate_stream(file, start, nifti || nrrd ? "gzip" : "zlib", [&](const unsigned char* p, size_t n) {
+    for (size_t done = 0; done < n;) {
+      const ssize_t w = ::write(fd, p + done, n - done);
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) throw Error(data + ": cannot write: " + std::strerror(errno));
+      done += size_t(w);
+    }
+  });
   return twin;
-}
-
-void remove_twin(const std::string& twin) {
-  if (twin.empty()) return;
-  ::unlink(twin.c_str());
-  if (!ends_with(twin, ".nii")) ::unlink(fs::path(twin).replace_extension(".raw").c_str());
 }
 
 void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
