@@ -326,6 +326,25 @@ TEST_F(IncompleteInputs, DicomOrientationThatSpansNoPlaneIsRefused) {
   }
 }
 
+// A DICOM slice whose Image Position (Patient) is no number (GDCM read it as 0, moving the slice): refused, naming it.
+TEST_F(IncompleteInputs, DicomPositionThatIsNoNumberIsRefused) {
+  const fs::path series = dir / "position";
+  fs::create_directories(series);
+  test::write_dicom_series(series, 3, 2.0, "1.2.3.7");
+  const fs::path victim = *fs::directory_iterator(series);
+  std::string b = test::slurp(victim);
+  const size_t at = b.find(std::string("\x20\x00\x32\x00", 4));  // implicit VR: tag, 4-byte length, value
+  ASSERT_NE(at, std::string::npos);
+  size_t len = 0;
+  for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
+  std::string value = "nan\\0\\0";
+  ASSERT_LE(value.size(), len);
+  value.resize(len, ' ');
+  b.replace(at + 8, len, value);
+  write(victim, b);
+  expect_refused_in(series, victim, "Image Position (Patient) (0020,0032) is 'nan");
+}
+
 // A deflated DICOM data set cut short: GDCM read what it held and the series scan left the file out without a word,
 // so the series rendered with a slice missing. Now an error naming the file.
 TEST_F(IncompleteInputs, DeflatedDicomCutShortIsRefused) {

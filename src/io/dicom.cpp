@@ -55,6 +55,19 @@ void check_pixel_spacing(const std::string& file, const std::string& value) {
   }
 }
 
+std::string bad_position(const std::string& value) {
+  std::istringstream in(value);
+  std::string part;
+  int n = 0;
+  while (std::getline(in, part, '\\')) {
+    char* end = nullptr;
+    const double v = std::strtod(part.c_str(), &end);
+    if (end == part.c_str() || !std::isfinite(v)) return "is '" + value + "': not finite numbers";
+    ++n;
+  }
+  return n == 3 ? "" : "is '" + value + "': not 3 numbers";
+}
+
 std::string bad_orientation(const std::string& value) {
   std::istringstream in(value);
   std::string part;

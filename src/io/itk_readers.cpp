@@ -765,6 +765,10 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
       if (sh.error) std::rethrow_exception(sh.error);
       if (!transfer_syntax_supported(sh.syntax)) refuse_transfer_syntax(f, sh.syntax);
       if (sh.colour) throw Error(f + ": colour DICOM is not supported");
+      if (const auto h = headers.find(fs::path(f).lexically_normal().string());
+          sh.frames == 1 && h != headers.end() && !h->second.position.empty())
+        if (const std::string bad = bad_position(h->second.position); !bad.empty())
+          throw Error(f + ": Image Position (Patient) (0020,0032) " + bad);
       if (sh.frames > 1 && files.size() > 1)
         throw Error(f + ": multi-frame file inside a series of several files is not supported");
       if (sh.frames > 1) {

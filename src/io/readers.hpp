@@ -133,6 +133,9 @@ std::string syntax_label(const std::string& uid);
 bool lossy_pixel_data(const std::string& path, const std::string& syntax, const std::string& flag);
 /// An Error naming `file` unless its Pixel Spacing `value` (as stored: "0.7\\0.7") holds positive finite numbers.
 void check_pixel_spacing(const std::string& file, const std::string& value);
+/// "" when an Image Position (Patient) `value` holds 3 finite numbers; else what is wrong with it (GDCM reads a
+/// number it cannot parse as 0, which moves the slice without a word).
+std::string bad_position(const std::string& value);
 /// "" when an Image Orientation (Patient) `value` ("1\\0\\0\\0\\1\\0") holds two finite, non-zero, non-parallel
 /// directions; else what is wrong with it (GDCM takes such an orientation for the identity without a word).
 std::string bad_orientation(const std::string& value);
