@@ -5,8 +5,10 @@
 #include <cstdlib>
 #include <memory>
 #include <numeric>
+#include <optional>
 #include <set>
 #include <sstream>
+#include <vector>
 
 #include "mipcast/error.hpp"
 #include "readers.hpp"
@@ -44,46 +46,62 @@ void refuse_transfer_syntax(const std::string& path, const std::string& uid) {
               " is not supported (mipcast reads native, deflated, JPEG, JPEG-LS, JPEG 2000 and RLE DICOM)");
 }
 
-void check_pixel_spacing(const std::string& file, const std::string& value) {
-  std::istringstream in(value);
-  std::string part;
-  for (int i = 0; std::getline(in, part, '\\'); ++i) {
-    char* end = nullptr;
-    const double v = std::strtod(part.c_str(), &end);
-    if (end == part.c_str() || !(v > 0) || !std::isfinite(v))
-      throw Error(file + ": Pixel Spacing (0028,0030) is '" + value + "': not a voxel spacing; " + kSpacingOverride);
-  }
-}
+namespace {
 
-std::string bad_position(const std::string& value) {
-  std::istringstream in(value);
-  std::string part;
-  int n = 0;
-  while (std::getline(in, part, '\\')) {
-    char* end = nullptr;
-    const double v = std::strtod(part.c_str(), &end);
-    if (end == part.c_str() || !std::isfinite(v)) return "is '" + value + "': not finite numbers";
-    ++n;
-  }
-  return n == 3 ? "" : "is '" + value + "': not 3 numbers";
-}
-
-std::string bad_orientation(const std::string& value) {
+/// The numbers of a multi-valued decimal string ("0.7\\0.7"), each as strtod reads its start; none when one is no
+/// finite number.
+std::optional<std::vector<double>> finite_numbers(const std::string& value) {
   std::istringstream in(value);
   std::string part;
   std::vector<double> v;
   while (std::getline(in, part, '\\')) {
     char* end = nullptr;
     v.push_back(std::strtod(part.c_str(), &end));
-    if (end == part.c_str() || !std::isfinite(v.back())) return "is '" + value + "': not finite numbers";
+    if (end == part.c_str() || !std::isfinite(v.back())) return std::nullopt;
   }
-  if (v.size() != 6) return "is '" + value + "': not 6 numbers";
+  return v;
+}
+
+/// An Error naming `file` unless its Pixel Spacing `value` (as stored: "0.7\\0.7") holds positive finite numbers.
+void check_pixel_spacing(const std::string& file, const std::string& value) {
+  const auto v = finite_numbers(value);
+  if (!v || std::any_of(v->begin(), v->end(), [](double x) { return !(x > 0); }))
+    throw Error(file + ": Pixel Spacing (0028,0030) is '" + value + "': not a voxel spacing; " + kSpacingOverride);
+}
+
+/// "" when an Image Orientation (Patient) `value` ("1\\0\\0\\0\\1\\0") holds two finite, non-zero, non-parallel
+/// directions; else what is wrong with it.
+std::string bad_orientation(const std::string& value) {
+  const auto n = finite_numbers(value);
+  if (!n) return "is '" + value + "': not finite numbers";
+  if (n->size() != 6) return "is '" + value + "': not 6 numbers";
+  const std::vector<double>& v = *n;
   const double r = std::hypot(v[0], v[1], v[2]), c = std::hypot(v[3], v[4], v[5]);
   if (!(r > 1e-6) || !(c > 1e-6)) return "is '" + value + "': a direction of zero length";
   const double x = (v[1] * v[5] - v[2] * v[4]) / (r * c), y = (v[2] * v[3] - v[0] * v[5]) / (r * c),
                z = (v[0] * v[4] - v[1] * v[3]) / (r * c);
   if (std::hypot(x, y, z) < 1e-3) return "is '" + value + "': the row and column directions are parallel";
   return "";
+}
+
+}  // namespace
+
+std::string bad_position(const std::string& value) {
+  const auto v = finite_numbers(value);
+  if (!v) return "is '" + value + "': not finite numbers";
+  return v->size() == 3 ? "" : "is '" + value + "': not 3 numbers";
+}
+
+void check_dicom_geometry(const std::string& file, const DicomHeader& h, const LoadOptions& opt, LoadInfo& info) {
+  // GDCM takes a zero spacing for 1 mm and leaves one it cannot parse undefined; a degenerate orientation it takes
+  // for the identity.
+  if (!opt.spacing && !h.pixel_spacing.empty()) check_pixel_spacing(file, h.pixel_spacing);
+  const std::string bad = h.orientation.empty() ? "" : bad_orientation(h.orientation);
+  if (bad.empty()) return;
+  if (!opt.spacing)
+    throw Error(file + ": Image Orientation (Patient) (0020,0037) " + bad + "; " + kSpacingOverride +
+                " with the axes as stored");
+  info.warnings.push_back("Image Orientation (Patient) " + bad + ": the axes taken as stored, at the given spacing");
 }
 
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax) {

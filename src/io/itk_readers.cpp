@@ -123,7 +123,7 @@ struct DataExtent {
   // The first spacing field of the header that is not a spacing (zero, negative, not finite), as "FIELD is VALUE";
   // ITK's readers replace some of them by 1 mm without a word.
   std::string bad_spacing;
-  std::vector<std::string> header_lines;  // NRRD and MetaImage: the header's lines, up to the data
+  HeaderFields header;  // NRRD and MetaImage: the header, up to the data
 };
 
 /// "FIELD is VALUE" when `v` is not a spacing in mm, else "".
@@ -239,8 +239,7 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     return d;
   }
   // MetaImage and NRRD: "key = value" or "key: value" lines up to the data (or a blank line, for NRRD).
-  std::string line, data, compression, bad;
-  std::vector<std::string> lines;
+  std::string data, compression, bad;
   int64_t skip = 0;
   bool raw = format == "MetaImage", line_skip = false;
   int msb = -1;  // MetaImage: the byte order its two keys give (-2: they disagree)
@@ -266,18 +265,8 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     for (size_t a = 0; a < std::min<size_t>(v.size(), 3) && bad.empty(); ++a)
       bad = bad_spacing_value(key + " (axis " + std::to_string(a) + ")", v[a]);
   };
-  while (std::getline(f, line)) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    lines.push_back(line);
-    const size_t sep = line.find(format == "NRRD" ? ':' : '=');
-    if (format == "NRRD" && line.empty()) break;  // the end of an attached header
-    if (sep == std::string::npos) continue;
-    std::string key = line.substr(0, sep), value = line.substr(sep + 1 + (format == "NRRD" && line[sep + 1] == '='));
-    const auto trim = [](std::string& t) {
-      t.erase(0, t.find_first_not_of(" \t"));
-      t.erase(t.find_last_not_of(" \t") + 1);
-    };
-    trim(key), trim(value);
+  const HeaderFields h = read_header(path, format == "NRRD");
+  for (const auto& [key, value] : h.fields) {
     if (format == "NRRD") {
       if (key == "encoding") {
         raw = value == "raw";
@@ -300,15 +289,12 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
         const int m = value == "True" || value == "true" ? 1 : 0;
         msb = msb == -1 || msb == m ? m : -2;
       }
-      if (key == "ElementDataFile") {
-        data = value;
-        break;
-      }
+      if (key == "ElementDataFile") data = value;
     }
   }
   DataExtent none;
   none.bad_spacing = bad;
-  none.header_lines = lines;
+  none.header = h;
   if (compression == "bzip2") {
     none.compression = compression;
     return none;
@@ -318,11 +304,9 @@ DataExtent data_extent(const std::string& path, const std::string& format) {
     return none;
   DataExtent d = none;
   if (data.empty() || data == "LOCAL") {
-    if (format == "MetaImage" && data.empty()) return none;
-    const auto at = f.tellg();
-    if (at < 0) return none;
+    if ((format == "MetaImage" && data.empty()) || !h.complete) return none;
     d.file = path;
-    d.offset = uint64_t(at) + uint64_t(skip);
+    d.offset = h.end + uint64_t(skip);
   } else {
     d.file = beside(data);
     d.offset = uint64_t(skip);
@@ -390,34 +374,24 @@ std::string patched_header(const std::string& path, const std::string& format, c
   const std::string abs = fs::absolute(path).string();
   std::ostringstream h;
   bool detached = false;
-  size_t header_lines = 0;
-  for (const std::string& line : d.header_lines) {
-    ++header_lines;
-    const size_t sep = line.find(nrrd ? ':' : '=');
-    std::string key = sep == std::string::npos ? line : line.substr(0, sep);
-    key.erase(key.find_last_not_of(" \t") + 1);
-    const std::string value =
-        sep == std::string::npos ? "" : line.substr(sep + 1 + (nrrd && sep + 1 < line.size() && line[sep + 1] == '='));
-    if (nrrd && line.empty()) break;
+  for (size_t i = 0; i < d.header.lines.size(); ++i) {
+    const auto& [key, value] = d.header.fields[i];
+    const std::string sep = nrrd ? ": " : " = ";
     if (key == "spacings" || key == "ElementSpacing" || key == "ElementSize") {
-      h << key << (nrrd ? ": " : " = ") << ones(value, false) << "\n";
+      h << key << sep << ones(value, false) << "\n";
     } else if (key == "space directions") {
-      h << key << ": " << ones(value, true) << "\n";
+      h << key << sep << ones(value, true) << "\n";
     } else if (key == "data file" || key == "datafile" || key == "ElementDataFile") {
-      std::string v = value;
-      v.erase(0, v.find_first_not_of(" \t"));
-      detached = v != "LOCAL";
-      h << key << (nrrd ? ": " : " = ") << (detached ? (fs::absolute(fs::path(path).parent_path() / v)).string() : abs)
-        << "\n";
-      if (!detached && !nrrd)
-        h.str(
-            h.str().insert(h.str().rfind(key),
-                           "HeaderSize = " + std::to_string(d.compression.empty() ? d.offset : d.stream_start) + "\n"));
+      detached = value != "LOCAL";
+      if (!detached && !nrrd)  // the data after this header: ElementDataFile is its last line
+        h << "HeaderSize = " << (d.compression.empty() ? d.offset : d.stream_start) << "\n";
+      h << key << sep << (detached ? fs::absolute(fs::path(path).parent_path() / value).string() : abs) << "\n";
     } else {
-      h << line << "\n";
+      h << d.header.lines[i] << "\n";
     }
   }
-  if (nrrd && !detached) h << "data file: " << abs << "\nline skip: " << header_lines << "\n";
+  // An attached NRRD's data follow its lines and the blank one.
+  if (nrrd && !detached) h << "data file: " << abs << "\nline skip: " << d.header.lines.size() + 1 << "\n";
   std::ofstream(out, std::ios::binary) << h.str();
   return out.string();
 }
@@ -499,8 +473,9 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
   }
   try {
     if (!io->CanReadFile(read_path.c_str())) {
-      if (!d.file.empty() && !d.compression.empty()) inflated_size(d.file, d.stream_start, d.compression);
-      if (format == "NIfTI" && path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0)
+      if (!d.file.empty() && !d.compression.empty())
+        inflated_size(d.file, d.stream_start, d.compression);
+      else if (format == "NIfTI" && path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0)
         inflated_size(path, 0, "gzip");  // a stream too short or corrupt for its header to be read
       throw Error(path + ": not a readable " + format + " file");
     }
@@ -531,15 +506,7 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
       if (dims[2] > 1 && (planes = read_frame_planes(path, dims[2])))
         frames = order_stack(path, "frames", true, planes->positions, planes->row, planes->col, info);
     }
-    if (dicom && !opt.spacing && !header.pixel_spacing.empty()) check_pixel_spacing(path, header.pixel_spacing);
-    if (const std::string bad = dicom && !header.orientation.empty() ? bad_orientation(header.orientation) : "";
-        !bad.empty()) {
-      if (!opt.spacing)
-        throw Error(path + ": Image Orientation (Patient) (0020,0037) " + bad + "; " + kSpacingOverride +
-                    " with the axes as stored");
-      info.warnings.push_back("Image Orientation (Patient) " + bad +
-                              ": the axes taken as stored, at the given spacing");
-    }
+    if (dicom) check_dicom_geometry(path, header, opt, info);
     std::array<double, 3> spacing{1, 1, 1};
     for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
       spacing[a] = io->GetSpacing(a);
@@ -806,20 +773,8 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
     const double sz = stack.spacing;
 
     const std::array<int64_t, 3> dims{nx, ny, nz};
-    if (const auto h = headers.find(fs::path(slice_files.front()).lexically_normal().string()); h != headers.end()) {
-      // GDCM takes a zero spacing for 1 mm and leaves one it cannot parse undefined; a degenerate orientation it takes
-      // for the identity.
-      if (!opt.spacing && !h->second.pixel_spacing.empty())
-        check_pixel_spacing(slice_files.front(), h->second.pixel_spacing);
-      if (const std::string bad = h->second.orientation.empty() ? "" : bad_orientation(h->second.orientation);
-          !bad.empty()) {
-        if (!opt.spacing)
-          throw Error(slice_files.front() + ": Image Orientation (Patient) (0020,0037) " + bad + "; " +
-                      kSpacingOverride + " with the axes as stored");
-        info.warnings.push_back("Image Orientation (Patient) " + bad +
-                                ": the axes taken as stored, at the given spacing");
-      }
-    }
+    if (const auto h = headers.find(fs::path(slice_files.front()).lexically_normal().string()); h != headers.end())
+      check_dicom_geometry(slice_files.front(), h->second, opt, info);
     const std::array<double, 3> spacing{sx, sy, sz};
     info.dims_as_read = dims;
     info.spacing_as_read = spacing;

@@ -71,6 +71,16 @@ Loaded read_itk_file(const std::string& path, const std::string& format, const L
 /// each with its length and CRC checked); `kind` ("gzip", "zlib") names it in errors. A stream that is corrupt or ends
 /// before its end marker is an Error naming the file.
 uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind);
+/// The header of an NRRD or MetaImage file as lines, each also as a trimmed ("key", "value") pair (("", "") for a
+/// line without one, and an NRRD comment); `end` is the byte after the header (NRRD: after its blank line, or the end
+/// of a detached header; MetaImage: after the ElementDataFile line), `complete` whether that end was found.
+struct HeaderFields {
+  std::vector<std::string> lines;
+  std::vector<std::pair<std::string, std::string>> fields;
+  uint64_t end = 0;
+  bool complete = false;
+};
+HeaderFields read_header(const std::string& path, bool nrrd);
 /// Whether `path` is a file whose voxels are compressed (.nii.gz, gzip NRRD, zlib MetaImage), or, of the formats
 /// that can be, uncompressed (.nii, raw NRRD, uncompressed MetaImage): a look at the header only.
 bool compressed_voxels(const std::string& path);
@@ -84,9 +94,8 @@ struct Twin {
   const std::string& path() const { return header ? header->path() : data->path(); }
 };
 std::unique_ptr<Twin> decompressed_twin(const std::string& path, const std::string& dir);
-/// An Error naming `file` unless its stream decompresses to `declared` bytes (`at_least`: or more).
-void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
-                         bool at_least = false);
+/// An Error naming `file` unless its stream decompresses to `declared` bytes.
+void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared);
 /// Reads the voxels of `plan` into `l` (whose info the reader filled), on all cores, with large reads.
 void read_voxel_plan(const VoxelPlan& plan, Loaded& l, const LoadOptions& opt);
 std::vector<std::string> natural_sorted_files(const std::string& dir);
@@ -131,14 +140,13 @@ std::string syntax_label(const std::string& uid);
 /// its syntax is lossy by definition (JPEG baseline and extended), or, in the syntaxes that hold lossy or lossless
 /// streams (JPEG-LS near-lossless, JPEG 2000), GDCM finds the code stream lossy.
 bool lossy_pixel_data(const std::string& path, const std::string& syntax, const std::string& flag);
-/// An Error naming `file` unless its Pixel Spacing `value` (as stored: "0.7\\0.7") holds positive finite numbers.
-void check_pixel_spacing(const std::string& file, const std::string& value);
 /// "" when an Image Position (Patient) `value` holds 3 finite numbers; else what is wrong with it (GDCM reads a
 /// number it cannot parse as 0, which moves the slice without a word).
 std::string bad_position(const std::string& value);
-/// "" when an Image Orientation (Patient) `value` ("1\\0\\0\\0\\1\\0") holds two finite, non-zero, non-parallel
-/// directions; else what is wrong with it (GDCM takes such an orientation for the identity without a word).
-std::string bad_orientation(const std::string& value);
+/// The Pixel Spacing and Image Orientation (Patient) of DICOM file `file`, from its header `h`: an Error naming the
+/// file and the element when one is no geometry, unless the spacing is given (opt.spacing); then a degenerate
+/// orientation is a warning in `info`.
+void check_dicom_geometry(const std::string& file, const DicomHeader& h, const LoadOptions& opt, LoadInfo& info);
 /// The warning for `lossy` of `total` files with lossy pixel data, the first of them in `syntax`.
 std::string lossy_warning(size_t lossy, size_t total, const std::string& syntax);
 

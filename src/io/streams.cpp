@@ -122,21 +122,16 @@ void trim(std::string& t) {
   t.erase(t.find_last_not_of(" \t") + 1);
 }
 
-/// The header lines of an NRRD or MetaImage file, "key", "value" each (NRRD's ":=" keys as ':'), and the byte after
-/// the header (NRRD: after its blank line; MetaImage: after the ElementDataFile line).
-struct Header {
-  std::vector<std::string> lines;
-  std::vector<std::pair<std::string, std::string>> fields;
-  uint64_t end = 0;
-  bool complete = false;
-};
+}  // namespace
 
-Header read_header(const std::string& path, bool nrrd) {
-  Header h;
+HeaderFields read_header(const std::string& path, bool nrrd) {
+  HeaderFields h;
   std::ifstream f(path, std::ios::binary);
   std::string line;
   while (h.lines.size() < 10000 && std::getline(f, line)) {
-    h.end = uint64_t(f.tellg());
+    const auto at = f.tellg();  // -1 after a last line without a newline: the end of the file
+    std::error_code ec;
+    h.end = at >= 0 ? uint64_t(at) : uint64_t(fs::file_size(path, ec));
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (nrrd && line.empty()) {
       h.complete = true;
@@ -157,11 +152,8 @@ Header read_header(const std::string& path, bool nrrd) {
     }
   }
   if (nrrd && !h.complete && f.eof() && !h.lines.empty()) h.complete = true;  // a detached header ends with its file
-  if (!nrrd && h.complete && f.peek() == EOF) h.end = uint64_t(fs::file_size(path));
   return h;
 }
-
-}  // namespace
 
 uint64_t inflated_size(const std::string& file, uint64_t start, const std::string& kind) {
   return inflate_stream(file, start, kind, [](const unsigned char*, size_t) {});
@@ -182,7 +174,7 @@ bool uncompressed_voxels(const std::string& path) {
   if (ends_with(path, ".nii")) return true;
   const bool nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
   if (!nrrd && !ends_with(path, ".mha") && !ends_with(path, ".mhd")) return false;
-  const Header h = read_header(path, nrrd);
+  const HeaderFields h = read_header(path, nrrd);
   if (!h.complete) return false;
   bool raw = !nrrd;
   for (const auto& [key, value] : h.fields) {
@@ -202,7 +194,7 @@ std::unique_ptr<Twin> decompressed_twin(const std::string& path, const std::stri
   std::string file = path, header;
   uint64_t start = 0;
   if (!nifti) {  // a detached header of the same fields, but uncompressed voxels in the data file
-    const Header h = read_header(path, nrrd);
+    const HeaderFields h = read_header(path, nrrd);
     if (!h.complete) return nullptr;
     std::ostringstream out;
     bool detached = false;
@@ -255,13 +247,12 @@ std::unique_ptr<Twin> decompressed_twin(const std::string& path, const std::stri
   return twin;
 }
 
-void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared,
-                         bool at_least) {
+void check_inflated_size(const std::string& file, uint64_t start, const std::string& kind, uint64_t declared) {
   const uint64_t got = inflated_size(file, start, kind);
   if (got < declared)
     throw Error(file + ": cut short: its " + kind + " data decompress to " + std::to_string(got) +
                 " bytes, but the header declares " + std::to_string(declared));
-  if (got > declared && !at_least)
+  if (got > declared)
     throw Error(file + ": malformed file: its " + kind + " data decompress to " + std::to_string(got) +
                 " bytes, more than the " + std::to_string(declared) + " the header declares");
 }
