@@ -253,36 +253,49 @@ TEST_F(IncompleteInputs, GeometryThatIsNoGeometryIsRefusedUnlessTheSpacingIsGive
   EXPECT_FALSE(sheared.info.warnings.empty());
 }
 
+/// Sets the value of element (group, element) of a DICOM file written in implicit VR little endian, as the test
+/// series are (tag, a 4-byte length, the value), padded with spaces to the element's length.
+void set_element(const fs::path& file, uint16_t group, uint16_t element, std::string value) {
+  std::string b = test::slurp(file);
+  const char tag[4] = {char(group & 0xff), char(group >> 8), char(element & 0xff), char(element >> 8)};
+  const size_t at = b.find(std::string(tag, 4));
+  ASSERT_NE(at, std::string::npos);
+  size_t len = 0;
+  for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
+  ASSERT_LE(value.size(), len);
+  value.resize(len, ' ');
+  b.replace(at + 8, len, value);
+  write(file, b);
+}
+
+/// A 3-slice series in `series` with element (group, element) set to `value` in every file.
+void write_series_with(const fs::path& series, uint16_t group, uint16_t element, const std::string& value) {
+  fs::create_directories(series);
+  test::write_dicom_series(series, 3, 2.0, "1.2.3.4");
+  for (const auto& e : fs::directory_iterator(series)) set_element(e.path(), group, element, value);
+}
+
+/// Loading `series` is an Error naming one of its files and `field`, and saying that a given spacing overrides it.
+void expect_geometry_refused(const fs::path& series, const std::string& field) {
+  try {
+    load_volume({series.string()}, {});
+    ADD_FAILURE() << "loaded";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.rfind(series.string() + "/", 0), 0u) << m;
+    EXPECT_NE(m.find(field), std::string::npos) << m;
+    EXPECT_NE(m.find(kSpacingOverride), std::string::npos) << m;
+  }
+}
+
 // A DICOM series whose Pixel Spacing is zero or no number (GDCM takes the first for 1 mm and leaves the second
 // undefined): refused, naming a file and the element, unless the spacing is given.
 TEST_F(IncompleteInputs, DicomPixelSpacingThatIsNoSpacingIsRefused) {
   for (const std::string bad : {"0.0", "nan", "-.5"}) {
     SCOPED_TRACE(bad);
     const fs::path series = dir / ("series" + bad);
-    fs::create_directories(series);
-    test::write_dicom_series(series, 3, 2.0, "1.2.3.4");
-    for (const auto& e : fs::directory_iterator(series)) {
-      std::string b = test::slurp(e.path());
-      // (0028,0030) in implicit VR little endian (as GDCM writes these): tag, a 4-byte length, the value.
-      const size_t at = b.find(std::string("\x28\x00\x30\x00", 4));
-      ASSERT_NE(at, std::string::npos);
-      size_t len = 0;
-      for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
-      std::string value = bad + "\\.5";
-      ASSERT_LE(value.size(), len);
-      value.resize(len, ' ');
-      b.replace(at + 8, len, value);
-      write(e.path(), b);
-    }
-    try {
-      load_volume({series.string()}, {});
-      ADD_FAILURE() << "loaded";
-    } catch (const Error& e) {
-      const std::string m = e.what();
-      EXPECT_EQ(m.rfind(series.string() + "/", 0), 0u) << m;
-      EXPECT_NE(m.find("Pixel Spacing (0028,0030)"), std::string::npos) << m;
-      EXPECT_NE(m.find(kSpacingOverride), std::string::npos) << m;
-    }
+    write_series_with(series, 0x0028, 0x0030, bad + "\\.5");
+    expect_geometry_refused(series, "Pixel Spacing (0028,0030)");
     LoadOptions given;
     given.spacing = std::array<double, 3>{0.5, 0.5, 2};
     EXPECT_EQ(load_volume({series.string()}, given).volume.spacing, (std::array<double, 3>{0.5, 0.5, 2}));
@@ -296,30 +309,8 @@ TEST_F(IncompleteInputs, DicomOrientationThatSpansNoPlaneIsRefused) {
   for (const std::string bad : {"1\\0\\0\\1\\0\\0", "1\\0\\0\\0\\1\\x", "0\\0\\0\\0\\1\\0"}) {
     SCOPED_TRACE(bad);
     const fs::path series = dir / ("orientation" + std::to_string(n++));
-    fs::create_directories(series);
-    test::write_dicom_series(series, 3, 2.0, "1.2.3.6");
-    for (const auto& e : fs::directory_iterator(series)) {
-      std::string b = test::slurp(e.path());
-      // (0020,0037) in implicit VR little endian: tag, a 4-byte length, the value.
-      const size_t at = b.find(std::string("\x20\x00\x37\x00", 4));
-      ASSERT_NE(at, std::string::npos);
-      size_t len = 0;
-      for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
-      std::string value = bad;
-      ASSERT_LE(value.size(), len);
-      value.resize(len, ' ');
-      b.replace(at + 8, len, value);
-      write(e.path(), b);
-    }
-    try {
-      load_volume({series.string()}, {});
-      ADD_FAILURE() << "loaded";
-    } catch (const Error& e) {
-      const std::string m = e.what();
-      EXPECT_EQ(m.rfind(series.string() + "/", 0), 0u) << m;
-      EXPECT_NE(m.find("Image Orientation (Patient) (0020,0037)"), std::string::npos) << m;
-      EXPECT_NE(m.find(kSpacingOverride), std::string::npos) << m;
-    }
+    write_series_with(series, 0x0020, 0x0037, bad);
+    expect_geometry_refused(series, "Image Orientation (Patient) (0020,0037)");
     LoadOptions given;
     given.spacing = std::array<double, 3>{0.5, 0.5, 2};
     EXPECT_EQ(load_volume({series.string()}, given).volume.dims, (std::array<int64_t, 3>{5, 4, 3}));
@@ -332,16 +323,7 @@ TEST_F(IncompleteInputs, DicomPositionThatIsNoNumberIsRefused) {
   fs::create_directories(series);
   test::write_dicom_series(series, 3, 2.0, "1.2.3.7");
   const fs::path victim = *fs::directory_iterator(series);
-  std::string b = test::slurp(victim);
-  const size_t at = b.find(std::string("\x20\x00\x32\x00", 4));  // implicit VR: tag, 4-byte length, value
-  ASSERT_NE(at, std::string::npos);
-  size_t len = 0;
-  for (int i = 3; i >= 0; --i) len = len << 8 | uint8_t(b[at + 4 + size_t(i)]);
-  std::string value = "nan\\0\\0";
-  ASSERT_LE(value.size(), len);
-  value.resize(len, ' ');
-  b.replace(at + 8, len, value);
-  write(victim, b);
+  set_element(victim, 0x0020, 0x0032, "nan\\0\\0");
   expect_refused_in(series, victim, "Image Position (Patient) (0020,0032) is 'nan");
 }
 

@@ -47,6 +47,16 @@ void remove_in_flight_and_reraise(int sig) {
   std::raise(sig);
 }
 
+/// Registers `name` with the signal handler; the slot taken, or -1 when all are taken (the file is then removed only
+/// by its owner).
+int claim_slot(const char* name) {
+  for (int i = 0; i < kSlots; ++i) {
+    const char* expected = nullptr;
+    if (in_flight[i].compare_exchange_strong(expected, name)) return i;
+  }
+  return -1;
+}
+
 }  // namespace
 
 void install_output_cleanup() {
@@ -56,10 +66,7 @@ void install_output_cleanup() {
 
 ScratchFile::ScratchFile(const std::string& path) : path_(path), name_(path.begin(), path.end()) {
   name_.push_back('\0');
-  for (int i = 0; i < kSlots && slot_ < 0; ++i) {
-    const char* expected = nullptr;
-    if (in_flight[i].compare_exchange_strong(expected, name_.data())) slot_ = i;
-  }
+  slot_ = claim_slot(name_.data());
 }
 
 ScratchFile::~ScratchFile() {
@@ -78,10 +85,7 @@ AtomicFile::AtomicFile(const std::string& path) : path_(path) {
   tmp_.assign(tmpl.begin(), tmpl.end());
   tmp_.push_back('\0');
   // Registered before the file exists: a signal between its creation and the registration would leave it.
-  for (int i = 0; i < kSlots && slot_ < 0; ++i) {
-    const char* expected = nullptr;
-    if (in_flight[i].compare_exchange_strong(expected, tmp_.data())) slot_ = i;
-  }
+  slot_ = claim_slot(tmp_.data());
   fd_ = mkstemp(tmp_.data());
   if (fd_ < 0) {
     const int err = errno;

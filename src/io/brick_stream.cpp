@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <optional>
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
@@ -132,28 +133,27 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
         !written);
   };
   // Uncompressed NRRD and MetaImage files also load in parts, their voxels read by mipcast (whole loads in memory
-  // read them in one go).
-  if (!loads_in_parts(inputs, opt) && !(inputs.size() == 1 && uncompressed_voxels(inputs.front()))) {
-    whole(0);
-  } else {
-    result.streamed = true;
-    LayerLoader layers(inputs, opt, block);
-    int64_t done = 0;
-    // When the first layer cannot load alone (values mapped from the whole volume's range: floats, scaled integers),
-    // the volume loads whole.
-    Loaded first;
-    bool more = false;
+  // read them in one go). When the first layer cannot load alone (values mapped from the whole volume's range:
+  // floats, scaled integers), the volume loads whole.
+  std::optional<LayerLoader> layers;
+  Loaded first;
+  bool more = false;
+  if (loads_in_parts(inputs, opt) || (inputs.size() == 1 && uncompressed_voxels(inputs.front()))) {
+    layers.emplace(inputs, opt, block);
     try {
-      more = layers.next(first);
+      more = layers->next(first);
     } catch (const MemoryError&) {
       throw;
     } catch (const Error&) {
-      whole(0);
-      if (written) written(writer->temporary_path());
-      result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      return result;
+      layers.reset();
     }
-    for (Loaded l = std::move(first); more; more = layers.next(l)) {
+  }
+  if (!layers) {
+    whole(0);
+  } else {
+    result.streamed = true;
+    int64_t done = 0;
+    for (Loaded l = std::move(first); more; more = layers->next(l)) {
       if (!writer) {
         const auto& whole = l.place.whole_dims;
         result.load = l.info;
@@ -179,7 +179,7 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
       }
       mn = std::min(mn, bv.min_raw);
       mx = std::max(mx, bv.max_raw);
-      say(0.9 * double(++done) / double(layers.layers()));
+      say(0.9 * double(++done) / double(layers->layers()));
     }
     if (signed_parts && mn >= 32768) {
       // Signed data without a negative value: a whole load stores it as uint16, which parts (int16) cannot know
