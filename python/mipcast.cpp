@@ -310,19 +310,22 @@ py::array volume_values(const PyVolume& v) {
 // ---- renderers ----
 
 Renderer make_renderer(const PyVolume& v, int block, int threads, const std::string& level, const py::object& simd,
-                       size_t memory_limit) {
+                       size_t memory_limit, const std::string& path) {
   RendererOptions o(parse_level(level), block, threads);
   if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
+  o.path = parse_path(path);
   o.memory_limit = memory_limit;
   py::gil_scoped_release unlocked;
   return v.vol ? Renderer(*v.vol, o) : Renderer(v.buf, o);
 }
 
-Renderer open_bricks(const std::string& path, int threads, const std::string& level, const py::object& simd) {
+Renderer open_bricks(const std::string& file, int threads, const std::string& level, const py::object& simd,
+                     const std::string& path) {
   RendererOptions o(parse_level(level), kDefaultBlock, threads);
   if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
+  o.path = parse_path(path);
   py::gil_scoped_release unlocked;
-  return Renderer::open_bricks(path, o);
+  return Renderer::open_bricks(file, o);
 }
 
 py::dict renderer_dict(const Renderer& r) {
@@ -340,6 +343,7 @@ py::dict renderer_dict(const Renderer& r) {
   d["simd"] = s.simd;
   d["skipping"] = s.skipping;
   d["exchange"] = s.exchange;
+  d["path"] = path_name(s.path);
   d["threads"] = r.threads();
   d["simd_target"] = r.simd_target();
   d["bricking_seconds"] = r.bricking_seconds();
@@ -405,6 +409,7 @@ py::dict stats_dict(const RenderStats& s) {
   d["blocks_cast"] = s.blocks_cast;
   d["blocks_skipped"] = s.blocks_skipped;
   d["seconds"] = s.seconds;
+  d["path"] = s.path == Path::Auto ? "reference" : path_name(s.path);
   return d;
 }
 
@@ -573,7 +578,7 @@ PYBIND11_MODULE(mipcast, m) {
                        "Bricks a volume once (GIL released); render() may be called from several threads at once.")
       .def(py::init(&make_renderer), py::arg("volume"), py::kw_only(), py::arg("block") = kDefaultBlock,
            py::arg("threads") = 0, py::arg("level") = "parallel", py::arg("simd") = py::none(),
-           py::arg("memory_limit") = 0)
+           py::arg("memory_limit") = 0, py::arg("path") = "auto")
       .def(
           "render",
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
@@ -609,7 +614,7 @@ PYBIND11_MODULE(mipcast, m) {
           "A full turn about z: an iterator over `frames` images, frame i at azimuth 360 i / frames (as the CLI's "
           "rotate)")
       .def_static("open_bricks", &open_bricks, py::arg("path"), py::kw_only(), py::arg("threads") = 0,
-                  py::arg("level") = "parallel", py::arg("simd") = py::none(),
+                  py::arg("level") = "parallel", py::arg("simd") = py::none(), py::arg("path") = "auto",
                   "A renderer of a brick file (.mipc, docs/brickfile.md), mapped instead of loaded and bricked")
       .def(
           "save_bricks",

@@ -200,6 +200,34 @@ TEST_F(Cli, BenchReportsEveryLevelWithMedians) {
   EXPECT_EQ(row.rfind("8,", 0), 0u) << row;
 }
 
+TEST_F(Cli, PathIsForcedReportedAndRefusedByName) {
+  // A forced path gives the auto path's image where it serves the view, and bench names the paths of its frames.
+  const std::string view = " phantom:40x36x30 --elevation 75 --azimuth 20 --size 32x32 --values ";
+  const RunResult a = run("render" + view + (dir / "a.npy").string() + " -o " + (dir / "a.png").string(), dir);
+  const RunResult p =
+      run("render" + view + (dir / "p.npy").string() + " --path planar -o " + (dir / "p.png").string(), dir);
+  ASSERT_EQ(a.status, 0) << a.err;
+  ASSERT_EQ(p.status, 0) << p.err;
+  std::ifstream fa(dir / "a.npy", std::ios::binary), fp(dir / "p.npy", std::ios::binary);
+  const std::string va((std::istreambuf_iterator<char>(fa)), {}), vp((std::istreambuf_iterator<char>(fp)), {});
+  EXPECT_EQ(va, vp);
+  const fs::path js = dir / "b.json";
+  const RunResult b =
+      run("bench phantom:40x36x30 --frames 4 --size 32x32 --elevations 0,75 --json " + js.string(), dir);
+  ASSERT_EQ(b.status, 0) << b.err;
+  EXPECT_NE(b.out.find("paths (frames)"), std::string::npos) << b.out;
+  EXPECT_NE(b.out.find("column 4"), std::string::npos) << b.out;
+  std::ifstream in(js);
+  const std::string j((std::istreambuf_iterator<char>(in)), {});
+  EXPECT_NE(j.find("\"paths\": {\"column\": 4}"), std::string::npos) << j;
+  const RunResult f = run("bench phantom:40x36x30 --frames 2 --size 32x32 --elevations 75 --path planar", dir);
+  ASSERT_EQ(f.status, 0) << f.err;
+  EXPECT_NE(f.out.find("planar 2"), std::string::npos) << f.out;
+  expect_failure("render phantom:24 --elevation 0 --path steep", "--path: steep cannot serve this view");
+  expect_failure("render phantom:24 --path diagonal", "--path: unknown path 'diagonal'");
+  expect_failure("render phantom:24 --engine simple --path planar", "--path: planar needs a bricked level");
+}
+
 // A full disk (simulated with the shell's file size limit) while writing: one error line naming the file,
 // the old file untouched, no temporary file left.
 TEST_F(Cli, OutputFailureKeepsOldFiles) {

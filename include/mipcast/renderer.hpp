@@ -61,6 +61,8 @@ struct RendererOptions {
   int threads = 0;            // workers of the parallel level; 0: all cores
   /// When set, used instead of the level's schedule (to measure or test each switch alone).
   std::optional<Schedule> schedule;
+  /// Forces a path (Schedule::path) on the level's schedule or the one above; Auto leaves the schedule's.
+  Path path = Path::Auto;
   /// The SIMD target of the kernels ("AVX3", "AVX2", ...: one of simd_targets()); "": the best one.
   std::string simd_target;
   /// Most bytes the bricked volume may take; 0: the machine's available memory.
@@ -68,6 +70,9 @@ struct RendererOptions {
   /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
   std::function<void(double)> progress;
 };
+
+/// The schedule a renderer with `opt` runs: opt.schedule or the level's, with opt.path when it names one.
+Schedule resolve_schedule(const RendererOptions& opt);
 
 /// A checked view of one renderer's volume (made by Renderer::view).
 class View {
@@ -96,6 +101,7 @@ struct RenderStats {
   uint64_t blocks_cast = 0;     // blocks whose rays were cast
   uint64_t blocks_skipped = 0;  // blocks that could not change a pixel (or held no sample of the view)
   double seconds = 0;           // wall time of the render
+  Path path = Path::Auto;       // the path that cast the blocks (Auto: the reference level, which has none)
 };
 
 /// The accumulators of a render before they become pixels, so that renders of parts of one volume (or of one
@@ -163,6 +169,9 @@ class Renderer {
   void render_partial(const View& v, PartialImage& out, const RenderControl& c = {}) const;
   /// The image of composed partial images of this renderer's volume (or of the whole it is a part of).
   Image finish(const PartialImage& p) const;
+  /// The path that renders `v` (Auto at the reference level, which has none); throws Error naming the path when the
+  /// schedule forces one that cannot serve the view.
+  Path path(const View& v) const;
 
   /// Saves this renderer's bricked volume with its block bounds and `description` as a brick file (docs/brickfile.md),
   /// atomically; a bricked level of a whole volume. `progress` gets the fraction done.

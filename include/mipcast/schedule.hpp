@@ -20,6 +20,24 @@ EngineLevel parse_level(const std::string& s);  // throws Error naming "engine l
 
 inline constexpr int kDefaultBlock = 48;  // measured: docs/performance.md
 
+/// How the blocks' samples are taken: one unit per path (docs/architecture.md). Every path that accepts a view gives
+/// the reference image; Auto picks one by the rules of choose_path (src/render/paths.hpp, docs/performance.md).
+enum class Path {
+  Auto,
+  Column,     // image columns along z at a fixed in-plane u (rotations about z at elevation 0): cell, parallel
+  Tilted,     // principal axis x or y, rows at a fixed u: the column kernel's z window per plane; cell, parallel
+  Steep,      // principal axis z: the block's planes swept row by row; cell, parallel
+  Planar,     // each ray's segment through the block; cell, parallel
+  Rays,       // each pixel's own ray through the block; cell, any camera (the perspective path)
+  TriColumn,  // trilinear samples on vertical sample planes, by image columns; parallel
+  Trilinear,  // each ray's trilinear samples through the block; any camera
+};
+const char* path_name(Path p);  // "auto", "column", "tilted", "steep", "planar", "rays", "tri-column", "trilinear"
+/// Parses a path name; throws Error naming the path when it is unknown.
+Path parse_path(const std::string& s);
+/// Every path but Auto, in the order above.
+std::vector<Path> all_paths();
+
 /// How the engine computes an image; no switch changes the image.
 struct Schedule {
   bool bricked = true;        // false: the reference renderer on the plain volume (the other switches unused)
@@ -28,6 +46,7 @@ struct Schedule {
   bool skipping = true;       // blocks ordered by their bound; blocks and rays that cannot change a pixel skipped
   int threads = 1;            // workers taking blocks from a queue into private images (0: all cores)
   bool exchange = true;       // workers take each other's images halfway through the queue (skipping modes)
+  Path path = Path::Auto;     // how blocks are cast; a forced path that cannot serve a view makes its render fail
 };
 
 /// The schedule a level names: simple = not bricked; blocked = bricked, scalar, no skipping, 1 thread;

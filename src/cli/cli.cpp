@@ -49,6 +49,9 @@ void add_engine(CLI::App* app, RenderOptions& r) {
   app->add_option("--block", r.block, "Block edge in voxels (default 48)");
   app->add_option("--threads", r.threads, "Worker threads for the parallel level (default: all cores)");
   app->add_option("--simd", r.simd, "Force a SIMD target, e.g. AVX3, AVX2, SSE4 (default: the best available)");
+  app->add_option("--path", r.path,
+                  "Engine path: auto (default) or column, tilted, steep, planar, rays, tri-column, trilinear "
+                  "(docs/architecture.md); a path that cannot serve a view is an error");
 }
 
 void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth, bool with_sampling = true) {
@@ -191,6 +194,7 @@ std::string error_message(const std::exception& ex) {
                                                               {"threads", "--threads"},
                                                               {"simd target", "--simd"},
                                                               {"engine level", "--engine"},
+                                                              {"path", "--path"},
                                                               {"raw dims", "--raw-dims"},
                                                               {"raw type", "--raw-type"},
                                                               {"spacing", "--spacing"},

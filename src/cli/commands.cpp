@@ -175,6 +175,7 @@ RendererOptions engine_options(const RenderOptions& r, const InputOptions& in) {
     o.simd_target = r.simd;
   }
   o.memory_limit = in.memory_limit_bytes();
+  o.path = parse_path(r.path);
   return o;
 }
 
@@ -642,8 +643,9 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
   for (int i = 0; i < frames; ++i) {
     const View view = rotation_view(*engine, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
-    Image img = scene->render(view).image;
-    t.add(seconds_since(t0));
+    RenderResult res = scene->render(view);
+    t.add(seconds_since(t0), res.stats.path);
+    Image img = std::move(res.image);
     if (root) queue.push(std::move(img), i);
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
@@ -1001,7 +1003,7 @@ Timing time_rotation(const Renderer& e, const ViewParams& p, int frames, const s
     const View view = rotation_view(e, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     const RenderResult img = e.render(view);
-    t.add(seconds_since(t0));
+    t.add(seconds_since(t0), img.stats.path);
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   return t;
@@ -1119,7 +1121,11 @@ ThreadScaling thread_scaling(const Volume& vol, const RendererOptions& base, con
 std::string timing_json(const Timing& t) {
   std::ostringstream o;
   o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3 << ", \"median_ms\": " << t.median() * 1e3
-    << ", \"avg_ms\": " << t.avg() * 1e3 << ", \"max_ms\": " << t.max() * 1e3;
+    << ", \"avg_ms\": " << t.avg() * 1e3 << ", \"max_ms\": " << t.max() * 1e3 << ", \"paths\": {";
+  for (size_t i = 0; i < t.paths.size(); ++i)
+    o << (i ? ", " : "") << "\"" << (t.paths[i].first == Path::Auto ? "reference" : path_name(t.paths[i].first))
+      << "\": " << t.paths[i].second;
+  o << "}";
   return o.str();
 }
 
@@ -1151,18 +1157,18 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
         const View view = rotation_view(e, q, i, frames);
         const auto t0 = std::chrono::steady_clock::now();
         const RenderResult img = e.render(view);
-        if (pass == 1) t[(j + size_t(i)) % vs.size()].add(seconds_since(t0));
+        if (pass == 1) t[(j + size_t(i)) % vs.size()].add(seconds_since(t0), img.stats.path);
       }
       bar.update((pass * frames + i + 1) / (2.0 * frames));
     }
   bar.done();
-  std::cout << "variant                 min ms  median ms    avg ms    max ms   median / first\n";
+  std::cout << "variant                 min ms  median ms    avg ms    max ms   median / first   paths (frames)\n";
   js << ", \"variants\": [";
   for (size_t j = 0; j < vs.size(); ++j) {
     std::cout << std::left << std::setw(20) << vs[j].name << std::right << std::fixed << std::setprecision(2)
               << std::setw(10) << t[j].min() * 1e3 << std::setw(11) << t[j].median() * 1e3 << std::setw(10)
               << t[j].avg() * 1e3 << std::setw(10) << t[j].max() * 1e3 << std::setw(12) << t[j].median() / t[0].median()
-              << "x\n";
+              << "x   " << t[j].paths_text() << "\n";
     js << (j ? ", " : "") << "{\"variant\": \"" << vs[j].name << "\", " << timing_json(t[j]) << "}";
   }
   js << "]";
@@ -1203,7 +1209,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
     js << "}\n";
   } else if (sizes.empty()) {
     std::vector<LevelResult> res;
-    std::cout << "level         min ms  median ms    avg ms    max ms   speedup   total   bricking ms\n";
+    std::cout
+        << "level         min ms  median ms    avg ms    max ms   speedup   total   bricking ms   paths (frames)\n";
     js << ", \"levels\": [";
     for (EngineLevel lvl : {EngineLevel::Simple, EngineLevel::Blocked, EngineLevel::Superscalar, EngineLevel::Skipping,
                             EngineLevel::Parallel}) {
@@ -1216,7 +1223,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
       std::cout << std::left << std::setw(12) << level_name(lvl) << std::right << std::setw(8) << t.min() * 1e3
                 << std::setw(11) << t.median() * 1e3 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3
                 << std::setw(9) << prev / t.avg() << "x" << std::setw(7) << simple / t.avg() << "x" << std::setw(14)
-                << e.bricking_seconds() * 1e3 << "\n";
+                << e.bricking_seconds() * 1e3 << "   " << t.paths_text() << "\n";
       js << (res.empty() ? "" : ", ") << "{\"level\": \"" << level_name(lvl) << "\", " << timing_json(t)
          << ", \"bricking_ms\": " << e.bricking_seconds() * 1e3 << "}";
       res.push_back({level_name(lvl), t});
@@ -1252,7 +1259,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
   } else {
     std::ostringstream c;
     c << std::fixed << std::setprecision(3) << "block,min_ms,median_ms,avg_ms,max_ms,bricking_ms\n";
-    std::cout << "block   min ms  median ms    avg ms    max ms   bricking ms\n";
+    std::cout << "block   min ms  median ms    avg ms    max ms   bricking ms   paths (frames)\n";
     js << ", \"level\": \"" << level_name(base.level) << "\", \"blocks\": [";
     for (size_t i = 0; i < sizes.size(); ++i) {
       RendererOptions o = base;
@@ -1261,7 +1268,7 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
       const Timing t = time_rotation(e, p, frames, "bench block " + std::to_string(sizes[i]));
       std::cout << std::setw(5) << sizes[i] << std::setw(9) << t.min() * 1e3 << std::setw(11) << t.median() * 1e3
                 << std::setw(10) << t.avg() * 1e3 << std::setw(10) << t.max() * 1e3 << std::setw(14)
-                << e.bricking_seconds() * 1e3 << "\n";
+                << e.bricking_seconds() * 1e3 << "   " << t.paths_text() << "\n";
       c << sizes[i] << "," << t.min() * 1e3 << "," << t.median() * 1e3 << "," << t.avg() * 1e3 << "," << t.max() * 1e3
         << "," << e.bricking_seconds() * 1e3 << "\n";
       js << (i ? ", " : "") << "{\"block\": " << sizes[i] << ", " << timing_json(t)

@@ -38,6 +38,7 @@ struct RenderOptions {
   std::string engine = "parallel";
   int block = 0, threads = 0;
   std::string simd;
+  std::string path = "auto";  // --path: the engine path (docs/architecture.md)
 };
 
 /// One parsed command line.
@@ -107,7 +108,21 @@ int parse_against(const std::string& s);
 /// Render times in seconds.
 struct Timing {
   std::vector<double> t;
-  void add(double s) { t.push_back(s); }
+  std::vector<std::pair<Path, int>> paths;  // frames per path that rendered them, in the order first met
+  void add(double s, Path p) {
+    t.push_back(s);
+    for (auto& [q, n] : paths)
+      if (q == p) return void(++n);
+    paths.emplace_back(p, 1);
+  }
+  /// "tilted 24, planar 12" ("reference" for the reference level, which has no paths).
+  std::string paths_text() const {
+    std::string s;
+    for (const auto& [p, n] : paths)
+      s +=
+          (s.empty() ? "" : ", ") + std::string(p == Path::Auto ? "reference" : path_name(p)) + " " + std::to_string(n);
+    return s;
+  }
   double min() const { return *std::min_element(t.begin(), t.end()); }
   double max() const { return *std::max_element(t.begin(), t.end()); }
   double avg() const { return std::accumulate(t.begin(), t.end(), 0.0) / double(t.size()); }

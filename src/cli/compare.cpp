@@ -506,7 +506,7 @@ int cmd_compare(const InputOptions& in, const RenderOptions& r, const std::strin
       const size_t k = (j + size_t(i)) % methods.size();
       const auto t0 = std::chrono::steady_clock::now();
       const RenderResult res = engine->render(views[k]);
-      methods[k].time.add(seconds_since(t0));
+      methods[k].time.add(seconds_since(t0), res.stats.path);
     }
 
   const Method& cell = methods[0];

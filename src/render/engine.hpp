@@ -27,6 +27,7 @@ using EngineOptions = RendererOptions;
 /// What one render did (summed over its workers).
 struct RenderCounters {
   std::atomic<uint64_t> samples{0}, blocks_cast{0}, blocks_skipped{0};
+  Path path = Path::Auto;  // the path that cast the blocks (Auto: the reference level)
 };
 
 /// Renders views of one volume. Construction bricks the volume (once); render() is const and may be called
@@ -64,12 +65,18 @@ class Engine {
   /// The bricked volume (a bricked level only).
   const BrickedVolume& bricks() const { return bricks_; }
   int threads() const;
+  /// The path that renders `view` (choose_path; Auto at the reference level); throws Error naming the path when the
+  /// schedule forces one that cannot serve the view.
+  Path path_for(const ViewSetup& view) const;
 
  private:
   struct Scratch;    // workers' images kept between renders
   struct Residency;  // out of core: the mapped blocks cast lately, given back past a budget
-  template <class R>
+  template <class R, class P>
   friend struct Render;
+  template <class R>
+  void run(const ViewSetup& view, int nthreads, uint16_t* out, typename R::Acc* acc, RenderCounters* counters,
+           const std::atomic<bool>* cancel) const;
   EngineOptions opt_;
   Schedule sched_;
   SimdTarget target_;

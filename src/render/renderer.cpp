@@ -194,6 +194,7 @@ RenderStats Renderer::render_into(const View& v, std::span<uint16_t> out, const 
   s.samples = counters.samples;
   s.blocks_cast = counters.blocks_cast;
   s.blocks_skipped = counters.blocks_skipped;
+  s.path = counters.path;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
 }
@@ -224,10 +225,16 @@ void Renderer::render_partial(const View& v, PartialImage& p, const RenderContro
   p.stats.samples = counters.samples;
   p.stats.blocks_cast = counters.blocks_cast;
   p.stats.blocks_skipped = counters.blocks_skipped;
+  p.stats.path = counters.path;
   p.stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 Image Renderer::finish(const PartialImage& p) const { return impl_->engine.finish(p); }
+
+Path Renderer::path(const View& v) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  return impl_->engine.path_for(v.setup());
+}
 
 void compose(PartialImage& into, const PartialImage& other) {
   if (into.mode != other.mode || into.width != other.width || into.height != other.height ||

@@ -193,6 +193,13 @@ def test_info_and_to_numpy():
     img, stats = r.render(size=(20, 20), return_stats=True)
     assert img.shape == (20, 20) and stats["samples"] > 0 and stats["seconds"] >= 0
     assert stats["blocks_cast"] + stats["blocks_skipped"] > 0
+    # A forced path renders what auto renders where it serves the view, and the stats name it.
+    forced = mipcast.Renderer(vol, block=8, threads=1, path="planar")
+    assert forced.info()["path"] == "planar" and rinfo["path"] == "auto"
+    fimg, fstats = forced.render(size=(20, 20), elevation=30, return_stats=True)
+    assert fstats["path"] == "planar" and np.array_equal(fimg, r.render(size=(20, 20), elevation=30))
+    with pytest.raises(ValueError, match="steep cannot serve this view"):
+        mipcast.Renderer(vol, path="steep").render(size=(20, 20))
     out = np.zeros((20, 20), np.int16)
     assert r.render(size=(20, 20), out=out) is out and np.array_equal(out, img)
     with pytest.raises(TypeError, match="out"):
@@ -325,6 +332,8 @@ def test_parameter_errors():
         mipcast.Renderer(np.zeros((4, 4, 4), np.int16))
     with pytest.raises(TypeError, match="simd"):
         mipcast.Renderer(vol, simd=3)
+    with pytest.raises(ValueError, match="path"):
+        mipcast.Renderer(vol, path="diagonal")
     with pytest.raises(MemoryError):
         mipcast.Renderer(vol, memory_limit=1000)
     img = r.render(size=(8, 8))
