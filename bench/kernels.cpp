@@ -19,6 +19,11 @@ using namespace mipcast;
 
 namespace {
 
+// The MIP kernels of a target, or their scalar oracles ("scalar").
+const KernelsOf<MaxReducer>& kernels_named(const std::string& target) {
+  return target == "scalar" ? scalar_kernels<MaxReducer>() : simd_kernels<MaxReducer>(simd_target_named(target));
+}
+
 constexpr int kB = 48, kE = kB + 1;
 
 const BrickedVolume& bricks() {
@@ -55,20 +60,20 @@ struct Columns {
 };
 
 void column(benchmark::State& state, const std::string& target) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   Columns c;
   int64_t samples = 0;
   for (auto _ : state) {
     for (int col = 0; col < 20; ++col) {
       c.job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
       std::fill(c.px.begin(), c.px.end(), 0);
-      target == "scalar" ? cast_column_scalar<MaxReducer>(c.job) : cast_column_simd(t, c.job, Op::Max);
+      k.column(c.job);
       benchmark::DoNotOptimize(c.px.data());
       samples += int64_t(c.job.rows) * c.job.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // A block's worth of tilted column jobs as a rotation about z at 30 degrees and elevation 30 makes them: 48
@@ -76,7 +81,7 @@ void column(benchmark::State& state, const std::string& target) {
 // samples tested on the lanes' positions (TiltJob::lane_bounds, the engine's choice without a slab), else taken from
 // row intervals per plane.
 void tilted(benchmark::State& state, const std::string& target, bool lanes) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   const int rows = 30;
   std::vector<uint16_t> px(rows, 0);
   std::vector<int32_t> ra(kB - 1, 0), rb(kB - 1, rows - 1);
@@ -91,7 +96,7 @@ void tilted(benchmark::State& state, const std::string& target, bool lanes) {
   job.k0 = 0;
   job.count = kB - 1;
   job.rows = rows;
-  job.group = rows_per_tilt_group(t, job.dv_row);
+  job.group = rows_per_tilt_group(simd_target_named(target == "scalar" ? "" : target), job.dv_row);
   job.ra = ra.data();
   job.rb = rb.data();
   job.pixels = px.data();
@@ -109,21 +114,21 @@ void tilted(benchmark::State& state, const std::string& target, bool lanes) {
     for (int col = 0; col < 20; ++col) {
       job.pu = int64_t(0.37 * col * 4294967296.0) % (int64_t(18) << 32);
       std::fill(px.begin(), px.end(), 0);
-      target == "scalar" ? cast_tilt_scalar<MaxReducer>(job) : cast_tilt_simd(t, job, Op::Max);
+      k.tilt(job);
       benchmark::DoNotOptimize(px.data());
       samples += int64_t(job.rows) * job.count;
     }
   }
   if (lanes && counted != samples) state.SkipWithError("the lanes' samples are not the job's");
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // One ray through a block. z_planes: a view from above or below (planes along z, four gathers per vector);
 // otherwise a tilted view with planes along x and z in the plane (z neighbours come in one 32-bit gather).
 // straight: a view exactly along z (contiguous loads).
 void segment(benchmark::State& state, const std::string& target, bool z_planes, bool straight) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   Segment s{};
   s.block = bricks().data.data();
   s.su = z_planes ? kE * kE : kE;  // x or y
@@ -139,12 +144,12 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
     for (int ray = 0; ray < 20; ++ray) {
       s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
       s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
-      benchmark::DoNotOptimize(target == "scalar" ? cast_scalar<MaxReducer>(s) : cast_simd(t, s, Op::Max));
+      benchmark::DoNotOptimize(k.ray(s));
       samples += s.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // A block job of a steep view (principal axis z) like one of a 512x512 frame of the 512x512x376 phantom at
@@ -152,7 +157,7 @@ void segment(benchmark::State& state, const std::string& target, bool z_planes, 
 // along x (-0.6 along y), positions moving (0.2, 0.55) voxels per plane; each row's columns in the block on
 // each plane.
 void steep(benchmark::State& state, const std::string& target) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   auto fixed = [](double v) { return int64_t(v * 4294967296.0); };
   const int rows = 40, cols = 40, count = kB;
   const int64_t hi = (int64_t(kB) << 32) - 1, ec[2] = {fixed(1.7), fixed(-0.6)}, d[2] = {fixed(0.2), fixed(0.55)};
@@ -190,18 +195,18 @@ void steep(benchmark::State& state, const std::string& target) {
   job.pixels = pixels.data();
   int64_t samples = 0;
   for (auto _ : state) {
-    target == "scalar" ? cast_steep_scalar<MaxReducer>(job) : cast_steep_simd(t, job, Op::Max);
+    k.steep(job);
     benchmark::DoNotOptimize(px[0].data());
     samples += per_job;
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // Trilinear column jobs as a rotation about z at 30 degrees and elevation 30 makes them at oversample 1: 56 samples
 // 0.87 voxel apart in x and 0.5 in y, 30 rows 1.15 z voxels apart, z moving 0.5 voxels per sample.
 void tri_column(benchmark::State& state, const std::string& target) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   const int rows = 30, count = 50;
   std::vector<uint16_t> px(rows, 0);
   std::vector<int32_t> ra(count, 0), rb(count, rows - 1);
@@ -215,7 +220,7 @@ void tri_column(benchmark::State& state, const std::string& target) {
   job.dv_plane = -int64_t(0.5 * 0.5 * 4294967296.0);
   job.count = count;
   job.rows = rows;
-  job.group = rows_per_tilt_group(t, job.dv_row);
+  job.group = rows_per_tilt_group(simd_target_named(target == "scalar" ? "" : target), job.dv_row);
   job.ra = ra.data();
   job.rb = rb.data();
   job.pixels = px.data();
@@ -226,18 +231,18 @@ void tri_column(benchmark::State& state, const std::string& target) {
       job.py = int64_t(0.23 * col * 4294967296.0) % (int64_t(18) << 32);
       job.pv = int64_t(13.3 * 4294967296.0);
       std::fill(px.begin(), px.end(), 0);
-      target == "scalar" ? cast_tri_column_scalar<MaxReducer>(job) : cast_tri_column_simd(t, job, Op::Max);
+      k.tri_column(job);
       benchmark::DoNotOptimize(px.data());
       samples += int64_t(job.rows) * job.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // One trilinear ray through a block (a steep view's samples: four 32-bit gathers per vector).
 void tri_segment(benchmark::State& state, const std::string& target) {
-  const SimdTarget t = simd_target_named(target == "scalar" ? "" : target);
+  const KernelsOf<MaxReducer>& k = kernels_named(target);
   TriSegment s{};
   s.block = bricks().data.data();
   s.sx = kE * kE;
@@ -252,12 +257,12 @@ void tri_segment(benchmark::State& state, const std::string& target) {
       s.p0[0] = (int64_t(1) << 32) + int64_t(ray) * (int64_t(1) << 30);
       s.p0[1] = (int64_t(40) << 32) + int64_t(ray) * (int64_t(1) << 29);
       s.p0[2] = (int64_t(2) << 32) + int64_t(ray) * (int64_t(1) << 28);
-      benchmark::DoNotOptimize(target == "scalar" ? cast_tri_scalar<MaxReducer>(s) : cast_tri_simd(t, s, Op::Max));
+      benchmark::DoNotOptimize(k.tri(s));
       samples += s.count;
     }
   }
   state.counters["samples/s"] = benchmark::Counter(double(samples), benchmark::Counter::kIsRate);
-  state.SetLabel(target == "scalar" ? "scalar" : simd_target_name(t));
+  state.SetLabel(target);
 }
 
 // Bricks the 512x512x376 phantom, on `threads` cores (0: all): from a volume kept (a copy of its voxels into

@@ -13,6 +13,7 @@ add_executable(mipcast_tests
   test_movie.cpp
   test_engine.cpp
   test_paths.cpp
+  test_kernels.cpp
   test_modes.cpp
   test_trilinear.cpp
   test_brickfile.cpp

@@ -353,7 +353,7 @@ TEST(Engine, TiltedKernelsWithLaneBoundsMatchTheirOracle) {
         b.pixels = got.data();
         b.counted = &counted_got;
         op == Op::Max ? cast_tilt_scalar<MaxReducer>(a) : cast_tilt_scalar<MinReducer>(a);
-        cast_tilt_simd(t, b, op);
+        op == Op::Max ? simd_kernels<MaxReducer>(t).tilt(b) : simd_kernels<MinReducer>(t).tilt(b);
         ASSERT_EQ(got, want) << name << " job " << n;
         ASSERT_EQ(counted_got, counted_want) << name << " job " << n;
         with_samples += counted_want > 0;
@@ -368,7 +368,7 @@ TEST(Engine, TiltedKernelsWithLaneBoundsMatchTheirOracle) {
         return j;
       };
       cast_tilt_scalar<MeanReducer>(sum_job(want, counted_want));
-      cast_tilt_simd(t, sum_job(got, counted_got));
+      simd_kernels<MeanReducer>(t).tilt(sum_job(got, counted_got));
       for (int32_t r = 0; r < rows; ++r) {
         ASSERT_EQ(got[size_t(r)].sum, want[size_t(r)].sum) << name << " job " << n << " row " << r;
         ASSERT_EQ(got[size_t(r)].count, want[size_t(r)].count) << name << " job " << n << " row " << r;

@@ -169,9 +169,11 @@ TEST(Trilinear, KernelMatchesScalarOracleOnEveryTarget) {
         s.d[a] = s.count > 1 ? (to - from) / (s.count - 1) : 0;
         s.p0[a] = from;
       }
-      ASSERT_EQ(cast_tri_simd(t, s, Op::Max), cast_tri_scalar<MaxReducer>(s)) << name << " " << i;
-      ASSERT_EQ(cast_tri_simd(t, s, Op::Min), cast_tri_scalar<MinReducer>(s)) << name << " " << i;
-      ASSERT_EQ(cast_tri_simd_sum(t, s), cast_tri_scalar<MeanReducer>(s).sum) << name << " " << i;
+      ASSERT_EQ(simd_kernels<MaxReducer>(t).tri(s), cast_tri_scalar<MaxReducer>(s)) << name << " " << i;
+      ASSERT_EQ(simd_kernels<MinReducer>(t).tri(s), cast_tri_scalar<MinReducer>(s)) << name << " " << i;
+      const SumCount sum = simd_kernels<MeanReducer>(t).tri(s), want = cast_tri_scalar<MeanReducer>(s);
+      ASSERT_EQ(sum.sum, want.sum) << name << " " << i;
+      ASSERT_EQ(sum.count, want.count) << name << " " << i;
     }
   }
 }
@@ -226,11 +228,11 @@ TEST(Trilinear, ColumnKernelMatchesScalarOracleOnEveryTarget) {
       std::vector<uint16_t> simd_min(size_t(j.rows), 65535), ref_min(size_t(j.rows), 65535);
       std::vector<SumCount> simd_sum(size_t(j.rows)), ref_sum(size_t(j.rows));
       j.pixels = simd_max.data();
-      cast_tri_column_simd(t, j, Op::Max);
+      simd_kernels<MaxReducer>(t).tri_column(j);
       j.pixels = ref_max.data();
       cast_tri_column_scalar<MaxReducer>(j);
       j.pixels = simd_min.data();
-      cast_tri_column_simd(t, j, Op::Min);
+      simd_kernels<MinReducer>(t).tri_column(j);
       j.pixels = ref_min.data();
       cast_tri_column_scalar<MinReducer>(j);
       ASSERT_EQ(simd_max, ref_max) << name << " " << i;
@@ -241,7 +243,7 @@ TEST(Trilinear, ColumnKernelMatchesScalarOracleOnEveryTarget) {
       s.pv = j.pv, s.dv_row = j.dv_row, s.dv_plane = j.dv_plane, s.count = j.count, s.rows = j.rows;
       s.group = j.group, s.ra = j.ra, s.rb = j.rb;
       s.pixels = simd_sum.data();
-      cast_tri_column_simd(t, s);
+      simd_kernels<MeanReducer>(t).tri_column(s);
       s.pixels = ref_sum.data();
       cast_tri_column_scalar<MeanReducer>(s);
       for (int32_t r = 0; r < j.rows; ++r) {

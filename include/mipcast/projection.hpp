@@ -1,5 +1,7 @@
 #pragma once
 // The projection modes: how the samples of one ray become one pixel (docs/geometry.md).
+#include <cstddef>
+#include <cstdint>
 #include <string>
 
 namespace mipcast {
@@ -13,5 +15,11 @@ enum class Mode {
 const char* mode_name(Mode m);  // "mip", "minip", "aip"
 /// Parses a mode name; throws Error naming the projection mode when it is unknown.
 Mode parse_mode(const std::string& s);
+
+/// AIP's accumulator of one pixel: the exact sum of its raw samples and their count.
+struct SumCount {
+  uint64_t sum = 0;
+  uint64_t count = 0;
+};
 
 }  // namespace mipcast

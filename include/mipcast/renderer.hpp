@@ -106,17 +106,24 @@ struct RenderStats {
 
 /// The accumulators of a render before they become pixels, so that renders of parts of one volume (or of one
 /// volume's blocks on several machines) compose into the whole's image: compose() them in any order, then
-/// Renderer::finish. For MIP and MinIP the extreme raw sample of each pixel (no sample: 0 for MIP, 65535 for
-/// MinIP); for AIP the sum of each pixel's raw samples and their count.
+/// Renderer::finish. Each mode keeps its own accumulators, width * height of them by rows: for MIP and MinIP the
+/// extreme raw sample of each pixel (no sample: 0 for MIP, 65535 for MinIP); for AIP the sum of each pixel's raw
+/// samples and their count.
 struct PartialImage {
   Mode mode = Mode::Mip;
   int width = 0, height = 0;
-  std::vector<uint16_t> extreme;    // MIP, MinIP: width * height, by rows
-  std::vector<uint64_t> sum_count;  // AIP: 2 * width * height, each pixel's sum then count, by rows
-  RenderStats stats;                // what the render did
+  std::vector<uint16_t> extreme;  // MIP, MinIP
+  std::vector<SumCount> sums;     // AIP
+  RenderStats stats;              // what the render did
 };
 /// Takes `other` into `into` (same mode and size, else Error naming the partial image).
 void compose(PartialImage& into, const PartialImage& other);
+/// The bytes of one accumulator of mode m, and those of a partial image's accumulators (to send them elsewhere).
+size_t accumulator_size(Mode m);
+std::span<std::byte> accumulator_bytes(PartialImage& p);
+/// into[i] = compose(into[i], from[i]) for n accumulators of mode m given as bytes (e.g. by a reduction across
+/// machines; any order of merges gives the same image).
+void merge_accumulators(Mode m, const void* from, void* into, size_t n);
 
 /// What a renderer of a part of a volume needs to know of the whole: where the part sits, and the whole's range
 /// of raw values (which decides the pixels without samples and which blocks can be skipped).

@@ -69,6 +69,50 @@ int local_ranks() {
   return n;
 }
 
+// The reduction of partial images across ranks: one operation for every mode, the library's merge of its accumulators
+// (merge_accumulators), over a datatype per mode of accumulator_size bytes that carries the mode as an attribute.
+class Reduction {
+ public:
+  Reduction() {
+    MPI_Type_create_keyval(MPI_TYPE_NULL_COPY_FN, MPI_TYPE_NULL_DELETE_FN, &key_, nullptr);
+    MPI_Op_create(&merge, 1, &op_);
+  }
+  ~Reduction() {
+    for (auto& [mode, type] : types_) MPI_Type_free(&type);
+    MPI_Op_free(&op_);
+    MPI_Type_free_keyval(&key_);
+  }
+  // Reduces p's accumulators into rank 0's.
+  void reduce(PartialImage& p) {
+    const std::span<std::byte> bytes = accumulator_bytes(p);
+    const size_t n = bytes.size() / accumulator_size(p.mode);
+    void* in = g_rank == 0 ? MPI_IN_PLACE : bytes.data();
+    MPI_Reduce(in, bytes.data(), int(n), type_of(p.mode), op_, 0, MPI_COMM_WORLD);
+  }
+
+ private:
+  static int key_;
+  MPI_Op op_ = MPI_OP_NULL;
+  std::vector<std::pair<Mode, MPI_Datatype>> types_;
+  MPI_Datatype type_of(Mode m) {
+    for (const auto& [mode, type] : types_)
+      if (mode == m) return type;
+    MPI_Datatype t;
+    MPI_Type_contiguous(int(accumulator_size(m)), MPI_BYTE, &t);
+    MPI_Type_commit(&t);
+    MPI_Type_set_attr(t, key_, reinterpret_cast<void*>(intptr_t(m)));
+    types_.emplace_back(m, t);
+    return t;
+  }
+  static void merge(void* in, void* inout, int* len, MPI_Datatype* type) {
+    void* mode = nullptr;
+    int found = 0;
+    MPI_Type_get_attr(*type, key_, &mode, &found);
+    merge_accumulators(Mode(reinterpret_cast<intptr_t>(mode)), in, inout, size_t(*len));
+  }
+};
+int Reduction::key_ = MPI_KEYVAL_INVALID;
+
 /// Times of the last frame on rank 0.
 struct FrameTimes {
   double render_s = 0;  // the slowest rank's render_partial
@@ -118,16 +162,8 @@ class DistributedScene : public Scene {
     uint64_t counts[3] = {part.stats.samples, part.stats.blocks_cast, part.stats.blocks_skipped}, sums[3] = {};
     MPI_Reduce(counts, sums, 3, MPI_UINT64_T, MPI_SUM, 0, MPI_COMM_WORLD);
     const double t2 = now_s();
-    void* in = g_rank == 0 ? MPI_IN_PLACE : nullptr;
-    if (part.mode == Mode::Aip) {
-      MPI_Reduce(in ? in : part.sum_count.data(), part.sum_count.data(), int(part.sum_count.size()), MPI_UINT64_T,
-                 MPI_SUM, 0, MPI_COMM_WORLD);
-      last_.bytes = part.sum_count.size() * sizeof(uint64_t);
-    } else {
-      MPI_Reduce(in ? in : part.extreme.data(), part.extreme.data(), int(part.extreme.size()), MPI_UINT16_T,
-                 part.mode == Mode::Mip ? MPI_MAX : MPI_MIN, 0, MPI_COMM_WORLD);
-      last_.bytes = part.extreme.size() * sizeof(uint16_t);
-    }
+    reduction_.reduce(part);
+    last_.bytes = accumulator_bytes(part).size();
     last_.bytes *= size_t(g_size - 1);
     last_.reduce_s = now_s() - t2;
     last_.render_s = slowest;
@@ -146,6 +182,7 @@ class DistributedScene : public Scene {
  private:
   std::unique_ptr<Renderer> r_;
   PartialImage part_;
+  Reduction reduction_;
   FrameTimes last_;
   bool stopped_ = false;
 };

@@ -313,17 +313,6 @@ struct Traversal {
   }
 };
 
-// dst = compose(dst, src) over n accumulators.
-template <class R>
-void compose_into(SimdTarget t, const typename R::Acc* src, typename R::Acc* dst, size_t n) {
-  if constexpr (R::kOp == Op::Max)
-    max_into(t, src, dst, n);
-  else if constexpr (R::kOp == Op::Min)
-    min_into(t, src, dst, n);
-  else
-    for (size_t i = 0; i < n; ++i) R::merge(dst[i], src[i]);
-}
-
 }  // namespace
 
 /// One render with reducer R and path P: the block queue, the workers, their exchange and the composition.
@@ -381,7 +370,7 @@ struct Render {
           }
           for (int o = 0; to_take > 0 && o < nthreads; ++o)
             if (!taken[size_t(o)] && published[size_t(o)].load(std::memory_order_acquire)) {
-              compose_into<R>(e.target_, copies[size_t(o)].data(), mine.data(), npix);
+              simd_kernels<R>(e.target_).compose(copies[size_t(o)].data(), mine.data(), npix);
               taken[size_t(o)] = 1;
               --to_take;
             }
@@ -428,7 +417,7 @@ struct Render {
     if (!P::kByColumns) {
       parallel_chunks(0, npix, 16384, nthreads, [&](size_t lo, size_t hi) {
         for (size_t p = 1; p < partial.size(); ++p)
-          compose_into<R>(e.target_, partial[p].data() + lo, first + lo, hi - lo);
+          simd_kernels<R>(e.target_).compose(partial[p].data() + lo, first + lo, hi - lo);
         if (acc)
           std::copy(first + lo, first + hi, acc + lo);
         else
@@ -437,7 +426,7 @@ struct Render {
     } else {
       parallel_chunks(0, W, 32, nthreads, [&](size_t c0, size_t c1) {
         for (size_t p = 1; p < partial.size(); ++p)
-          compose_into<R>(e.target_, partial[p].data() + c0 * H, first + c0 * H, (c1 - c0) * H);
+          simd_kernels<R>(e.target_).compose(partial[p].data() + c0 * H, first + c0 * H, (c1 - c0) * H);
         for (size_t r = 0; r < H; ++r)
           for (size_t c = c0; c < c1; ++c) {
             if (acc)
@@ -504,8 +493,6 @@ void Engine::render_into(const ViewSetup& view, int threads_now, uint16_t* out, 
   check_file();
 }
 
-static_assert(sizeof(SumCount) == 2 * sizeof(uint64_t));
-
 void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage& out, RenderCounters* counters,
                             const std::atomic<bool>* cancel) const {
   out.mode = view.mode;
@@ -513,7 +500,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
   out.height = view.height;
   const size_t n = size_t(view.width) * size_t(view.height);
   out.extreme.clear();
-  out.sum_count.clear();
+  out.sums.clear();
   check_render(view, threads_now);
   if (!sched_.bricked) {
     // The reference level's pixels are its accumulators for MIP and MinIP: a finished pixel composes as well.
@@ -526,13 +513,9 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
   const int nthreads = threads_now > 0 ? threads_now : threads();
   with_reducer(view.mode, [&](auto r) {
     using R = decltype(r);
-    if constexpr (std::is_same_v<R, MeanReducer>) {
-      out.sum_count.resize(2 * n);
-      run<R>(view, nthreads, nullptr, reinterpret_cast<SumCount*>(out.sum_count.data()), counters, cancel);
-    } else {
-      out.extreme.resize(n);
-      run<R>(view, nthreads, nullptr, out.extreme.data(), counters, cancel);
-    }
+    auto& acc = R::accumulators(out);
+    acc.resize(n);
+    run<R>(view, nthreads, nullptr, acc.data(), counters, cancel);
   });
   check_file();
 }
@@ -544,19 +527,13 @@ Image Engine::finish(const PartialImage& p) const {
   img.type = info_.type;
   img.map = info_.map;
   const size_t n = size_t(p.width) * size_t(p.height);
-  const bool aip = p.mode == Mode::Aip;
-  if ((aip ? p.sum_count.size() : p.extreme.size()) != (aip ? 2 * n : n))
-    throw Error("partial image", "holds fewer values than its size needs");
-  img.raw.resize(n);
   const VolumeRange range{info_.min_raw, info_.max_raw, info_.bias()};
   with_reducer(p.mode, [&](auto r) {
     using R = decltype(r);
-    if constexpr (std::is_same_v<R, MeanReducer>) {
-      const auto* acc = reinterpret_cast<const SumCount*>(p.sum_count.data());
-      for (size_t i = 0; i < n; ++i) img.raw[i] = R::finish(acc[i], range);
-    } else {
-      for (size_t i = 0; i < n; ++i) img.raw[i] = R::finish(p.extreme[i], range);
-    }
+    const auto& acc = R::accumulators(p);
+    if (acc.size() != n) throw Error("partial image", "holds fewer values than its size needs");
+    img.raw.resize(n);
+    for (size_t i = 0; i < n; ++i) img.raw[i] = R::finish(acc[i], range);
   });
   return img;
 }

@@ -214,9 +214,6 @@ RayResult<kOp> CastSimdT(const Segment& s) {
   if (s.sv == 1) return CastRay<Pairs::V, kOp>(s);
   return CastRay<Pairs::None, kOp>(s);
 }
-uint16_t CastSimdMax(const Segment& s) { return CastSimdT<Op::Max>(s); }
-uint16_t CastSimdMin(const Segment& s) { return CastSimdT<Op::Min>(s); }
-uint32_t CastSimdSum(const Segment& s) { return CastSimdT<Op::Sum>(s); }
 
 // Trilinear samples (see TriSegment), vectorised over the samples of one ray: per sample four 32-bit gathers, each
 // bringing a voxel and its z neighbour (z lines are contiguous), then sampling.hpp's trilinear: along x, y, z.
@@ -269,9 +266,6 @@ RayResult<kOp> CastTriT(const TriSegment& s) {
   }
   return acc.Result(df);
 }
-uint16_t CastTriMax(const TriSegment& s) { return CastTriT<Op::Max>(s); }
-uint16_t CastTriMin(const TriSegment& s) { return CastTriT<Op::Min>(s); }
-uint32_t CastTriSum(const TriSegment& s) { return CastTriT<Op::Sum>(s); }
 
 // Each lane's two z neighbours, window indices t and t + 1 (in 0..2N-1), from the window A0 (z values 0..N-1)
 // and A1 (N..2N-1): one two-table permute each on AVX-512, two lookups and a select elsewhere (their indices and
@@ -363,7 +357,7 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
   for (int32_t r0 = 0; r0 < j.rows; r0 += N) {
     const int32_t n = std::min(N, j.rows - r0);
     int32_t zmin = INT32_MAX, zmax = INT32_MIN;
-    bool may_change = !j.skip;
+    bool may_change = !R::kSkips || !j.skip;
     for (int32_t l = 0; l < N; ++l) {  // lanes past the end repeat the last row
       const int32_t r = r0 + std::min(l, n - 1);
       lane_iv[l] = j.iv[r];
@@ -418,9 +412,6 @@ void CastColumnT(const ColumnJobT<typename R::Acc>& j) {
     StoreGroup<R>(df, j.pixels + r0, n, best, sum, hn::Set(di, j.count));
   }
 }
-void CastColumnMax(const ColumnJob& j) { CastColumnT<MaxReducer>(j); }
-void CastColumnMin(const ColumnJob& j) { CastColumnT<MinReducer>(j); }
-void CastColumnSum(const SumColumnJob& j) { CastColumnT<MeanReducer>(j); }
 
 // The window a group's rows pick their z neighbours from: 2N floats of each of the plane's two z lines.
 int32_t ColumnLanes() { return int32_t(hn::Lanes(hn::ScalableTag<float>())); }
@@ -621,13 +612,6 @@ void CastTriColumnT(const TriColumnJobT<typename R::Acc>& j) {
               Lerp(LoadVoxels(df, l01 + N), LoadVoxels(df, l11 + N), wx), wy);
   });
 }
-void CastTriColumnMax(const TriColumnJob& j) { CastTriColumnT<MaxReducer>(j); }
-void CastTriColumnMin(const TriColumnJob& j) { CastTriColumnT<MinReducer>(j); }
-void CastTriColumnSum(const SumTriColumnJob& j) { CastTriColumnT<MeanReducer>(j); }
-
-void CastTiltMax(const TiltJob& j) { CastTiltT<MaxReducer>(j); }
-void CastTiltMin(const TiltJob& j) { CastTiltT<MinReducer>(j); }
-void CastTiltSum(const SumTiltJob& j) { CastTiltT<MeanReducer>(j); }
 
 #if HWY_TARGET != HWY_SCALAR
 // The steep kernel (see SteepJob): the block's planes go in chunks of RowPairs' vector of 16-bit lanes into the
@@ -730,9 +714,6 @@ void CastSteepT(const SteepJobT<typename R::Acc>& j) {
 }
 bool SteepSupported() { return false; }
 #endif
-void CastSteepMax(const SteepJob& j) { CastSteepT<MaxReducer>(j); }
-void CastSteepMin(const SteepJob& j) { CastSteepT<MinReducer>(j); }
-void CastSteepSum(const SumSteepJob& j) { CastSteepT<MeanReducer>(j); }
 
 // out[i] = max(out[i], src[i]) (or min): one streaming pass, the floor a MIP frame is compared with.
 template <Op kOp>
@@ -743,14 +724,46 @@ void ComposeInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, s
   for (; i + N <= n; i += N) hn::StoreU(Combine<kOp>(hn::LoadU(d, out + i), hn::LoadU(d, src + i)), d, out + i);
   for (; i < n; ++i) out[i] = kOp == Op::Max ? std::max(out[i], src[i]) : std::min(out[i], src[i]);
 }
-void MaxInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
-  ComposeInto<Op::Max>(src, out, n);
+// The ray kernels with reducer R: the accumulator of a segment's samples (a sum comes with its count).
+template <class R>
+typename R::Acc CastRayK(const Segment& s) {
+  const auto r = CastSimdT<R::kOp>(s);
+  if constexpr (R::kOp == Op::Sum)
+    return {r, uint64_t(s.count)};
+  else
+    return r;
 }
-void MinInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, size_t n) {
-  ComposeInto<Op::Min>(src, out, n);
+template <class R>
+typename R::Acc CastTriK(const TriSegment& s) {
+  const auto r = CastTriT<R::kOp>(s);
+  if constexpr (R::kOp == Op::Sum)
+    return {r, uint64_t(s.count)};
+  else
+    return r;
 }
 
-const char* TargetName() { return hwy::TargetName(HWY_TARGET); }
+// dst[i] = merge(dst[i], src[i]): SIMD for MIP and MinIP.
+template <class R>
+void ComposeK(const typename R::Acc* HWY_RESTRICT src, typename R::Acc* HWY_RESTRICT dst, size_t n) {
+  if constexpr (R::kOp == Op::Sum)
+    for (size_t i = 0; i < n; ++i) R::merge(dst[i], src[i]);
+  else
+    ComposeInto<R::kOp>(src, dst, n);
+}
+
+template <class R>
+KernelsOf<R> TableOf() {
+  return {&CastRayK<R>, &CastTriK<R>, &CastColumnT<R>, &CastTiltT<R>, &CastTriColumnT<R>, &CastSteepT<R>, &ComposeK<R>};
+}
+
+// This target's kernels, one table per reducer.
+const KernelSet* Kernels() {
+  static const KernelSet set{TableOf<MaxReducer>(),
+                             TableOf<MinReducer>(),
+                             TableOf<MeanReducer>(),
+                             {hwy::TargetName(HWY_TARGET), ColumnLanes(), SteepSupported(), &RowsPerTiltGroup}};
+  return &set;
+}
 
 }  // namespace HWY_NAMESPACE
 }  // namespace mipcast
@@ -758,30 +771,7 @@ HWY_AFTER_NAMESPACE();
 
 #if HWY_ONCE
 namespace mipcast {
-HWY_EXPORT(CastSimdMax);
-HWY_EXPORT(CastSimdMin);
-HWY_EXPORT(CastSimdSum);
-HWY_EXPORT(CastTriMax);
-HWY_EXPORT(CastTriMin);
-HWY_EXPORT(CastTriSum);
-HWY_EXPORT(CastColumnMax);
-HWY_EXPORT(CastColumnMin);
-HWY_EXPORT(CastColumnSum);
-HWY_EXPORT(CastTriColumnMax);
-HWY_EXPORT(CastTriColumnMin);
-HWY_EXPORT(CastTriColumnSum);
-HWY_EXPORT(CastTiltMax);
-HWY_EXPORT(CastTiltMin);
-HWY_EXPORT(CastTiltSum);
-HWY_EXPORT(ColumnLanes);
-HWY_EXPORT(RowsPerTiltGroup);
-HWY_EXPORT(MaxInto);
-HWY_EXPORT(MinInto);
-HWY_EXPORT(TargetName);
-HWY_EXPORT(CastSteepMax);
-HWY_EXPORT(CastSteepMin);
-HWY_EXPORT(CastSteepSum);
-HWY_EXPORT(SteepSupported);
+HWY_EXPORT(Kernels);
 
 namespace {
 // The dispatch table index of a target bit set (as ChosenTarget::GetIndex computes it for this file's tables).
@@ -803,37 +793,6 @@ SimdTarget simd_target_named(const std::string& name) {
   throw Error("simd target", "'" + name + "' is not available here (" + list + ")");
 }
 
-#define MIPCAST_CALL(t, f) (*HWY_DISPATCH_TABLE(f)[(t).index])
-uint16_t cast_simd(SimdTarget t, const Segment& s, Op op) {
-  return op == Op::Min ? MIPCAST_CALL(t, CastSimdMin)(s) : MIPCAST_CALL(t, CastSimdMax)(s);
-}
-uint32_t cast_simd_sum(SimdTarget t, const Segment& s) { return MIPCAST_CALL(t, CastSimdSum)(s); }
-uint16_t cast_tri_simd(SimdTarget t, const TriSegment& s, Op op) {
-  return op == Op::Min ? MIPCAST_CALL(t, CastTriMin)(s) : MIPCAST_CALL(t, CastTriMax)(s);
-}
-uint32_t cast_tri_simd_sum(SimdTarget t, const TriSegment& s) { return MIPCAST_CALL(t, CastTriSum)(s); }
-void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op) {
-  op == Op::Min ? MIPCAST_CALL(t, CastColumnMin)(j) : MIPCAST_CALL(t, CastColumnMax)(j);
-}
-void cast_column_simd(SimdTarget t, const SumColumnJob& j) { MIPCAST_CALL(t, CastColumnSum)(j); }
-void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op) {
-  op == Op::Min ? MIPCAST_CALL(t, CastTiltMin)(j) : MIPCAST_CALL(t, CastTiltMax)(j);
-}
-void cast_tilt_simd(SimdTarget t, const SumTiltJob& j) { MIPCAST_CALL(t, CastTiltSum)(j); }
-void cast_tri_column_simd(SimdTarget t, const TriColumnJob& j, Op op) {
-  op == Op::Min ? MIPCAST_CALL(t, CastTriColumnMin)(j) : MIPCAST_CALL(t, CastTriColumnMax)(j);
-}
-void cast_tri_column_simd(SimdTarget t, const SumTriColumnJob& j) { MIPCAST_CALL(t, CastTriColumnSum)(j); }
-int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) { return MIPCAST_CALL(t, RowsPerTiltGroup)(dv_row); }
-int32_t column_lanes(SimdTarget t) { return MIPCAST_CALL(t, ColumnLanes)(); }
-void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MaxInto)(src, out, n); }
-void min_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n) { MIPCAST_CALL(t, MinInto)(src, out, n); }
-void cast_steep_simd(SimdTarget t, const SteepJob& j, Op op) {
-  op == Op::Min ? MIPCAST_CALL(t, CastSteepMin)(j) : MIPCAST_CALL(t, CastSteepMax)(j);
-}
-void cast_steep_simd(SimdTarget t, const SumSteepJob& j) { MIPCAST_CALL(t, CastSteepSum)(j); }
-bool steep_simd_supported(SimdTarget t) { return MIPCAST_CALL(t, SteepSupported)(); }
-std::string simd_target_name(SimdTarget t) { return MIPCAST_CALL(t, TargetName)(); }
-#undef MIPCAST_CALL
+const KernelSet& kernel_set(SimdTarget t) { return *(*HWY_DISPATCH_TABLE(Kernels)[t.index])(); }
 }  // namespace mipcast
 #endif

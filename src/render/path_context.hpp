@@ -28,9 +28,9 @@ struct PathContext {
   const ViewQueries& q;
   const ViewSetup& view;
   bool skip;  // skipping on, and the reducer skips
-  bool simd;  // the SIMD kernels (else their scalar oracles)
   SimdTarget target;
-  bool by_columns;  // the working images are stored by columns
+  const KernelsOf<R>& k;  // the target's SIMD kernels, or their scalar oracles
+  bool by_columns;        // the working images are stored by columns
   int32_t stride[3];
 
   PathContext(const BrickedVolume& b, const ViewQueries& vq, bool skip_, bool simd_, SimdTarget t, bool columns)
@@ -38,8 +38,8 @@ struct PathContext {
         q(vq),
         view(vq.view()),
         skip(skip_ && R::kSkips),
-        simd(simd_),
         target(t),
+        k(simd_ ? simd_kernels<R>(t) : scalar_kernels<R>()),
         by_columns(columns),
         stride{int32_t((b.B + 1) * (b.B + 1)), int32_t(b.B + 1), 1} {}  // z fastest
 

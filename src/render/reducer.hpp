@@ -10,8 +10,10 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
+#include <vector>
 
 #include "mipcast/projection.hpp"
+#include "mipcast/renderer.hpp"
 
 namespace mipcast {
 
@@ -45,15 +47,12 @@ struct ExtremumReducer {
   /// The accumulator at which no block can change the final pixel any more (the value `finish` gives no sample).
   static Acc settled(const VolumeRange& r) { return kMax ? r.min : r.max; }
   static uint16_t finish(Acc a, const VolumeRange& r) { return better(a, settled(r)); }
+  /// Where a partial image keeps this reducer's accumulators.
+  static std::vector<Acc>& accumulators(PartialImage& p) { return p.extreme; }
+  static const std::vector<Acc>& accumulators(const PartialImage& p) { return p.extreme; }
 };
 using MaxReducer = ExtremumReducer<Op::Max>;
 using MinReducer = ExtremumReducer<Op::Min>;
-
-/// AIP sums: an exact integer sum and count of the samples.
-struct SumCount {
-  uint64_t sum = 0;
-  uint64_t count = 0;
-};
 
 /// AIP: the mean of the samples, exact (integer sum and count), rounded half away from zero to the volume's
 /// values. No skipping and no exchange (a sum counts every sample once).
@@ -79,6 +78,8 @@ struct MeanReducer {
     const int64_t q = (2 * std::llabs(s) + n) / (2 * n);
     return uint16_t((s < 0 ? -q : q) + r.bias);
   }
+  static std::vector<Acc>& accumulators(PartialImage& p) { return p.sums; }
+  static const std::vector<Acc>& accumulators(const PartialImage& p) { return p.sums; }
 };
 
 /// Calls f with the reducer of mode m (a value of that type).

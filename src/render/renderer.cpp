@@ -238,17 +238,30 @@ Path Renderer::path(const View& v) const {
 
 void compose(PartialImage& into, const PartialImage& other) {
   if (into.mode != other.mode || into.width != other.width || into.height != other.height ||
-      into.extreme.size() != other.extreme.size() || into.sum_count.size() != other.sum_count.size())
+      into.extreme.size() != other.extreme.size() || into.sums.size() != other.sums.size())
     throw Error("partial image", "composed with one of another mode or size");
   with_reducer(into.mode, [&](auto r) {
     using R = decltype(r);
-    if constexpr (std::is_same_v<R, MeanReducer>) {
-      auto* a = reinterpret_cast<SumCount*>(into.sum_count.data());
-      const auto* b = reinterpret_cast<const SumCount*>(other.sum_count.data());
-      for (size_t i = 0; i < into.sum_count.size() / 2; ++i) R::merge(a[i], b[i]);
-    } else {
-      for (size_t i = 0; i < into.extreme.size(); ++i) R::merge(into.extreme[i], other.extreme[i]);
-    }
+    merge_accumulators(into.mode, R::accumulators(other).data(), R::accumulators(into).data(),
+                       R::accumulators(into).size());
+  });
+}
+
+size_t accumulator_size(Mode m) {
+  return with_reducer(m, [](auto r) { return sizeof(typename decltype(r)::Acc); });
+}
+
+std::span<std::byte> accumulator_bytes(PartialImage& p) {
+  return with_reducer(p.mode, [&](auto r) { return std::as_writable_bytes(std::span(decltype(r)::accumulators(p))); });
+}
+
+void merge_accumulators(Mode m, const void* from, void* into, size_t n) {
+  with_reducer(m, [&](auto r) {
+    using R = decltype(r);
+    using Acc = typename R::Acc;
+    const Acc* a = static_cast<const Acc*>(from);
+    Acc* b = static_cast<Acc*>(into);
+    for (size_t i = 0; i < n; ++i) R::merge(b[i], a[i]);
   });
 }
 

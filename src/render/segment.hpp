@@ -3,6 +3,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <type_traits>
 
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
@@ -270,31 +271,73 @@ SimdTarget best_simd_target();
 /// The target of that name (one of simd_targets()); "" is the best. Throws Error naming the simd target.
 SimdTarget simd_target_named(const std::string& name);
 
-/// The SIMD kernels. Op::Max or Op::Min: the reduced sample of a segment (count >= 1); the sum of its samples;
-/// the same for trilinear segments (the sum of at most 65536 samples);
-/// column jobs for MIP / MinIP and for AIP.
-uint16_t cast_simd(SimdTarget t, const Segment& s, Op op);
-uint32_t cast_simd_sum(SimdTarget t, const Segment& s);
-uint16_t cast_tri_simd(SimdTarget t, const TriSegment& s, Op op);
-uint32_t cast_tri_simd_sum(SimdTarget t, const TriSegment& s);
-void cast_column_simd(SimdTarget t, const ColumnJob& j, Op op);
-void cast_column_simd(SimdTarget t, const SumColumnJob& j);
-void cast_tilt_simd(SimdTarget t, const TiltJob& j, Op op);
-void cast_tri_column_simd(SimdTarget t, const TriColumnJob& j, Op op);
-void cast_tri_column_simd(SimdTarget t, const SumTriColumnJob& j);
-void cast_tilt_simd(SimdTarget t, const SumTiltJob& j);
-/// Steep jobs (their kernels need blocks of edge 7 or more; steep_simd_supported says whether the target has them).
-void cast_steep_simd(SimdTarget t, const SteepJob& j, Op op);
-void cast_steep_simd(SimdTarget t, const SumSteepJob& j);
-bool steep_simd_supported(SimdTarget t);
-/// The most rows of a tilted column group whose z positions, dv_row apart, fit the kernel's window on every plane.
-int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row);
-/// The float lanes of the target's column kernels.
-int32_t column_lanes(SimdTarget t);
-/// out[i] = max(out[i], src[i]) (min_into: min) for i < n.
-void max_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n);
-void min_into(SimdTarget t, const uint16_t* src, uint16_t* out, size_t n);
-/// The target's name ("AVX3", "AVX2", ...).
-std::string simd_target_name(SimdTarget t);
+/// One reducer's kernels, one entry per job type: the SIMD kernels of a target (kernel.cpp) or their scalar oracles
+/// above (scalar_kernels), bit for bit the same.
+template <class R>
+struct KernelsOf {
+  using Acc = typename R::Acc;
+  Acc (*ray)(const Segment&);     // the accumulator of a segment's samples (count >= 1)
+  Acc (*tri)(const TriSegment&);  // the same for trilinear samples (at most 65536 of them)
+  void (*column)(const ColumnJobT<Acc>&);
+  void (*tilt)(const TiltJobT<Acc>&);
+  void (*tri_column)(const TriColumnJobT<Acc>&);
+  void (*steep)(const SteepJobT<Acc>&);  // SIMD: blocks of edge 7 or more (TargetTraits::steep: a SIMD kernel)
+  void (*compose)(const Acc* src, Acc* dst, size_t n);  // dst[i] = merge(dst[i], src[i]) for i < n
+};
+
+/// What a target's kernels say of themselves.
+struct TargetTraits {
+  const char* name;                         // "AVX3", "AVX2", ...
+  int32_t lanes;                            // float lanes of the column kernels
+  bool steep;                               // the steep kernels are SIMD (else their scalar loop)
+  int32_t (*rows_per_tilt_group)(int64_t);  // the most rows of a tilted column group, dv_row apart, that fit the
+                                            // kernels' window on every plane
+};
+
+/// A target's kernels for every reducer.
+struct KernelSet {
+  KernelsOf<MaxReducer> max;
+  KernelsOf<MinReducer> min;
+  KernelsOf<MeanReducer> mean;
+  TargetTraits traits;
+  template <class R>
+  const KernelsOf<R>& of() const {
+    if constexpr (std::is_same_v<R, MaxReducer>)
+      return max;
+    else if constexpr (std::is_same_v<R, MinReducer>)
+      return min;
+    else
+      return mean;
+  }
+};
+const KernelSet& kernel_set(SimdTarget t);
+
+/// Reducer R's SIMD kernels on target t.
+template <class R>
+const KernelsOf<R>& simd_kernels(SimdTarget t) {
+  return kernel_set(t).template of<R>();
+}
+
+/// Reducer R's scalar oracles as a kernel table.
+template <class R>
+const KernelsOf<R>& scalar_kernels() {
+  static const KernelsOf<R> k{&cast_scalar<R>,
+                              &cast_tri_scalar<R>,
+                              &cast_column_scalar<R>,
+                              &cast_tilt_scalar<R>,
+                              &cast_tri_column_scalar<R>,
+                              &cast_steep_scalar<R>,
+                              [](const typename R::Acc* src, typename R::Acc* dst, size_t n) {
+                                for (size_t i = 0; i < n; ++i) R::merge(dst[i], src[i]);
+                              }};
+  return k;
+}
+
+inline bool steep_simd_supported(SimdTarget t) { return kernel_set(t).traits.steep; }
+inline int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) {
+  return kernel_set(t).traits.rows_per_tilt_group(dv_row);
+}
+inline int32_t column_lanes(SimdTarget t) { return kernel_set(t).traits.lanes; }
+inline std::string simd_target_name(SimdTarget t) { return kernel_set(t).traits.name; }
 
 }  // namespace mipcast

@@ -51,12 +51,7 @@ struct ColumnPath {
         if (x.skip && !any_may_change<R>(bound, column_pixels, size_t(rows))) continue;
       place_column_job(x, job, pl, c, column_pixels, ka, kb);
       samples += uint64_t(rows) * uint64_t(job.count);
-      if (!x.simd)
-        cast_column_scalar<R>(job);
-      else if constexpr (R::kOp == Op::Sum)
-        cast_column_simd(x.target, job);
-      else
-        cast_column_simd(x.target, job, R::kOp);
+      x.k.column(job);
     }
   }
 };

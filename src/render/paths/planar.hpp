@@ -6,16 +6,6 @@
 
 namespace mipcast {
 
-/// The reduction of one segment with the schedule's kernel.
-template <class R>
-typename R::Acc cast_segment(const Segment& s, bool simd, SimdTarget t) {
-  if (!simd) return cast_scalar<R>(s);
-  if constexpr (R::kOp == Op::Sum)
-    return {cast_simd_sum(t, s), uint64_t(s.count)};
-  else
-    return cast_simd(t, s, R::kOp);
-}
-
 template <class R>
 struct PlanarPath {
   using Acc = typename R::Acc;
@@ -44,7 +34,7 @@ struct PlanarPath {
       seg.k0 = int32_t(ka - pl.o[m]);
       seg.count = int32_t(kb - ka + 1);
       samples += uint64_t(seg.count);
-      R::merge(px, cast_segment<R>(seg, x.simd, x.target));
+      R::merge(px, x.k.ray(seg));
     });
   }
 };

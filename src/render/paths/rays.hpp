@@ -4,7 +4,6 @@
 #include <vector>
 
 #include "src/render/path_context.hpp"
-#include "src/render/paths/planar.hpp"
 
 namespace mipcast {
 
@@ -37,7 +36,7 @@ struct RaysPath {
       seg.k0 = int32_t(ka - pl.o[m]);
       seg.count = int32_t(kb - ka + 1);
       samples += uint64_t(seg.count);
-      R::merge(px, cast_segment<R>(seg, x.simd, x.target));
+      R::merge(px, x.k.ray(seg));
     });
   }
 };

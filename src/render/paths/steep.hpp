@@ -79,12 +79,7 @@ struct SteepPath {
     job.cb = cb.data();
     job.pixels = pixels.data();
     job.prefetch = &pf;
-    if (!x.simd)
-      cast_steep_scalar<R>(job);
-    else if constexpr (R::kOp == Op::Sum)
-      cast_steep_simd(x.target, job);
-    else
-      cast_steep_simd(x.target, job, R::kOp);
+    x.k.steep(job);
   }
 };
 

@@ -75,12 +75,7 @@ struct TiltedPath {
       place_column_job(x, job, pl, c, column_pixels, ka, kb);
       job.pv = base + ka * view.D[1] + rmin * view.Er[1] - vbase;
       samples += uint64_t(n);
-      if (!x.simd)
-        cast_tilt_scalar<R>(job);
-      else if constexpr (R::kOp == Op::Sum)
-        cast_tilt_simd(x.target, job);
-      else
-        cast_tilt_simd(x.target, job, R::kOp);
+      x.k.tilt(job);
     }
     samples += uint64_t(counted);
   }

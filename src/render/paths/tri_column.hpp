@@ -64,12 +64,7 @@ struct TriColumnPath {
         job.py = Y.e + c * Y.ec + j0 * Y.d - base[1];
         job.pv = Z.e + c * Z.ec + j0 * Z.d + rmin * Z.er - base[2];
         samples += uint64_t(n);
-        if (!x.simd)
-          cast_tri_column_scalar<R>(job);
-        else if constexpr (R::kOp == Op::Sum)
-          cast_tri_column_simd(x.target, job);
-        else
-          cast_tri_column_simd(x.target, job, R::kOp);
+        x.k.tri_column(job);
       }
     }
   }

@@ -8,16 +8,6 @@
 
 namespace mipcast {
 
-/// The reduction of a trilinear segment with the schedule's kernel.
-template <class R>
-typename R::Acc cast_tri_segment(const TriSegment& s, bool simd, SimdTarget t) {
-  if (!simd) return cast_tri_scalar<R>(s);
-  if constexpr (R::kOp == Op::Sum)
-    return {cast_tri_simd_sum(t, s), uint64_t(s.count)};
-  else
-    return cast_tri_simd(t, s, R::kOp);
-}
-
 template <class R>
 struct TrilinearPath {
   using Acc = typename R::Acc;
@@ -45,7 +35,7 @@ struct TrilinearPath {
         }
         seg.count = std::min<int64_t>(jb - j + 1, 65536);
         samples += uint64_t(seg.count);
-        R::merge(px, cast_tri_segment<R>(seg, x.simd, x.target));
+        R::merge(px, x.k.tri(seg));
       }
     });
   }
