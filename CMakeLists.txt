@@ -82,6 +82,7 @@ add_library(mipcast_io SHARED
   src/io/movie.cpp
   src/io/module.cpp
   src/io/brick_stream.cpp
+  src/io/open.cpp
 )
 # mipcast_io itself uses only ITK's light base libraries (component types, vnl); GDCM, the ITK IO modules and the
 # movie libraries are in its modules, loaded on first use (src/io/module.hpp), beside it in the build tree and when

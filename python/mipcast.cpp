@@ -205,8 +205,8 @@ PyVolume volume_from_array(const py::array& in, const py::object& spacing, doubl
   return v;
 }
 
-PyVolume load(const py::object& path, const py::object& raw_dims, const py::object& raw_type, const py::object& spacing,
-              const py::object& series, size_t memory_limit) {
+LoadOptions load_options(const py::object& raw_dims, const py::object& raw_type, const py::object& spacing,
+                         const py::object& series, size_t memory_limit) {
   LoadOptions o;
   if (!raw_dims.is_none()) {
     const auto v = items(raw_dims, 3, "raw_dims", "three integers (nx, ny, nz)");
@@ -216,13 +216,15 @@ PyVolume load(const py::object& path, const py::object& raw_dims, const py::obje
   if (!spacing.is_none()) o.spacing = to_spacing(spacing);
   if (!series.is_none()) o.series_uid = to_str(series, "series");
   o.memory_limit = memory_limit;
-  const std::vector<std::string> paths = to_paths(path);
-  PyVolume v;
+  return o;
+}
+
+// Runs f, an input's reading, with the GIL released; an input's failure (not an argument's) is a LoadFailure (OSError).
+template <class F>
+void reading(F&& f) {
   try {
     py::gil_scoped_release unlocked;
-    Loaded l = load_volume(paths, o);
-    v.vol.emplace(std::move(l.volume));
-    v.load = std::move(l.info);
+    f();
   } catch (const MemoryError&) {
     throw;
   } catch (const Error& e) {
@@ -232,6 +234,18 @@ PyVolume load(const py::object& path, const py::object& raw_dims, const py::obje
       m.replace(at, std::strlen(kSpacingOverride), "spacing=(SX, SY, SZ) overrides it");
     throw LoadFailure(m);
   }
+}
+
+PyVolume load(const py::object& path, const py::object& raw_dims, const py::object& raw_type, const py::object& spacing,
+              const py::object& series, size_t memory_limit) {
+  const LoadOptions o = load_options(raw_dims, raw_type, spacing, series, memory_limit);
+  const std::vector<std::string> paths = to_paths(path);
+  PyVolume v;
+  reading([&] {
+    Loaded l = load_volume(paths, o);
+    v.vol.emplace(std::move(l.volume));
+    v.load = std::move(l.info);
+  });
   return v;
 }
 
@@ -326,6 +340,20 @@ Renderer open_bricks(const std::string& file, int threads, const std::string& le
   o.path = parse_path(path);
   py::gil_scoped_release unlocked;
   return Renderer::open_bricks(file, o);
+}
+
+Renderer open_input(const py::object& input, const py::object& raw_dims, const py::object& raw_type,
+                    const py::object& spacing, const py::object& series, size_t memory_limit, int block, int threads,
+                    const std::string& level, const py::object& simd, const std::string& path) {
+  const LoadOptions lo = load_options(raw_dims, raw_type, spacing, series, memory_limit);
+  RendererOptions o(parse_level(level), block, threads);
+  if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
+  o.path = parse_path(path);
+  o.memory_limit = memory_limit;
+  const std::vector<std::string> paths = to_paths(input);
+  std::unique_ptr<Renderer> r;
+  reading([&] { r = open_renderer(paths, lo, o).renderer; });
+  return std::move(*r);
 }
 
 py::dict renderer_dict(const Renderer& r) {
@@ -561,6 +589,13 @@ PYBIND11_MODULE(mipcast, m) {
         py::arg("memory_limit") = 0,
         "Reads a DICOM directory, NIfTI, NRRD, MetaImage, raw file(s) or 'phantom:N' into the canonical LPS frame, "
         "as the CLI does (a list of paths: raw slices). OSError when the file cannot be read.");
+  m.def("open", &open_input, py::arg("input"), py::kw_only(), py::arg("raw_dims") = py::none(),
+        py::arg("raw_type") = py::none(), py::arg("spacing") = py::none(), py::arg("series") = py::none(),
+        py::arg("memory_limit") = 0, py::arg("block") = kDefaultBlock, py::arg("threads") = 0,
+        py::arg("level") = "parallel", py::arg("simd") = py::none(), py::arg("path") = "auto",
+        "A Renderer of an input as the CLI opens it (GIL released): a brick file mapped, a raw file bricked from its "
+        "mapping, other files layer by layer or whole, out of core through a temporary brick file when the bricks do "
+        "not fit memory_limit (docs/api.md, \"Opening an input\"). OSError when the input cannot be read.");
   m.def("phantom", &phantom, py::arg("dims") = py::make_tuple(256, 256, 256),
         py::arg("spacing") = py::make_tuple(1.0, 1.0, 1.0), "The built-in CT angiography phantom (int16, HU)");
   m.def("simd_targets", &simd_targets, "The SIMD targets this machine supports, best first");

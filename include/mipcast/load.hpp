@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "mipcast/convert.hpp"
+#include "mipcast/error.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
 
@@ -107,6 +108,46 @@ using WrittenBricks = std::function<void(const std::string& temporary_path)>;
 BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
                                  const std::string& path, const std::string& description,
                                  const std::function<void(double)>& progress = {}, const WrittenBricks& written = {});
+
+/// How open_renderer brought an input to its renderer.
+enum class OpenedFrom {
+  BrickFile,  // a brick file, mapped after its checksums
+  MappedRaw,  // a raw file's pages, bricked straight from the mapping
+  Layers,     // loaded one layer of blocks at a time into the bricks
+  Whole,      // loaded whole, then bricked (the reference level keeps it)
+  OutOfCore,  // the bricks did not fit the memory limit: bricked into a temporary brick file, which is mapped
+};
+const char* opened_from_name(OpenedFrom f);  // "brick file", "mapped raw file", "layers", "whole load", "out of core"
+/// Whether `inputs` is one brick file (.mipc, or a file with the brick file signature).
+bool is_brick_input(const std::vector<std::string>& inputs);
+
+/// What open_renderer tells while it works; each is optional and called on the opening thread.
+struct OpenEvents {
+  /// The whole volume's description before it is bricked (its raw range only once bricked); throw to refuse it.
+  std::function<void(const VolumeInfo&)> check;
+  /// The reader's description of the input (its warnings), once read.
+  std::function<void(const LoadInfo&)> loaded;
+  /// Progress of a stage, fraction 0..1: "reading", "checking" (a brick file's checksums), "bricking", "loading and
+  /// bricking" (layers), "bricking out of core".
+  std::function<void(const std::string& stage, double fraction)> progress;
+  /// The input goes out of core, because of `why`, through a temporary brick file in `directory`.
+  std::function<void(const MemoryError& why, const std::string& directory)> out_of_core;
+};
+
+struct OpenedRenderer {
+  std::unique_ptr<Renderer> renderer;
+  OpenedFrom from = OpenedFrom::Whole;
+  double read_seconds = 0;  // until bricking (or mapping) started
+  int64_t layers = 1;       // OpenedFrom::Layers: the layers read
+};
+
+/// The renderer of `inputs` (docs/api.md, "Opening an input"), by the way that needs the least memory and time: a
+/// brick file is mapped; a raw file of 8-bit or little-endian 16-bit voxels is bricked from its mapped pages; inputs
+/// that load in parts go layer by layer into the bricks; others load whole. When the bricks do not fit the memory
+/// limit (opt.memory_limit), the input is bricked into a temporary brick file in $TMPDIR and rendered from its
+/// mapping, with about half the limit resident. The reference level loads whole. Throws Error naming the input.
+OpenedRenderer open_renderer(const std::vector<std::string>& inputs, const LoadOptions& load,
+                             const RendererOptions& opt, const OpenEvents& events = {});
 
 /// Reads `inputs` (one path or phantom name, or several per-slice raw files) into the canonical frame.
 /// Throws Error with a one-line message naming the file and the problem.

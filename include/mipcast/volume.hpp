@@ -56,6 +56,11 @@ struct VolumeInfo {
 
 VolumeInfo volume_info(const Volume& v);
 
+/// The storage rule of every input (files, callers' arrays and buffers): 16-bit integer values whose smallest is
+/// `min_value` are stored unsigned (raw = value) when none is negative, else signed (raw = value + 32768). The
+/// rule decides the raw values the samples interpolate, so one volume renders the same bits however it arrives.
+inline ValueType storage_type(int32_t min_value) { return min_value >= 0 ? ValueType::U16 : ValueType::I16; }
+
 /// Stores an int16 volume whose values are all >= 0 as uint16 (the type a whole load gives such values, where a
 /// part of it loads as int16); throws Error naming the volume when a value is negative.
 void make_unsigned(Volume& v);

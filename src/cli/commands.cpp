@@ -208,148 +208,71 @@ std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) 
   return e;
 }
 
-bool brick_input(const InputOptions& in) {
-  if (in.inputs.size() != 1) return false;
-  const fs::path p(in.inputs.front());
-  std::error_code ec;
-  return p.extension() == ".mipc" || (fs::is_regular_file(p, ec) && is_brick_file(p.string()));
-}
+bool brick_input(const InputOptions& in) { return is_brick_input(in.inputs); }
 
 std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
                                         const std::function<void(const VolumeInfo&)>& check, double& load_s) {
-  const auto t0 = std::chrono::steady_clock::now();
-  auto mapped = [&](const std::string& path, const std::string& label) {
-    // Mapped, not loaded: the time to first image is the checksum pass over the file and one render.
-    auto r = std::make_unique<Renderer>(Renderer::open_bricks(path, with_bricking_progress(o, "checking")));
-    load_s = seconds_since(t0);
-    const auto& d = r->info().dims;
-    chatter() << "mapped " << label << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", " << r->schedule().block
-              << "^3 blocks) in " << std::fixed << std::setprecision(2) << load_s << " s\n";
-    check(r->info());
-    return r;
+  // The library's input strategy, with a progress bar per stage and a line on how the input came in.
+  std::string shown;
+  std::unique_ptr<Spinner> spinner;
+  std::unique_ptr<ProgressBar> bar;
+  OpenEvents ev;
+  ev.check = check;
+  ev.loaded = [&](const LoadInfo& info) { print_warnings(in, info); };
+  ev.progress = [&](const std::string& stage, double f) {
+    if (stage != shown) {
+      if (bar) bar->done();
+      bar.reset();
+      spinner.reset();
+      shown = stage;
+      const std::string label = stage == "reading" ? "loading " + in.inputs.front() : stage;
+      if (stage == "reading" && f == 0)
+        spinner = std::make_unique<Spinner>(label);
+      else
+        bar = std::make_unique<ProgressBar>(label);
+    }
+    if (bar) bar->update(f);
+    if (f >= 1 && bar) bar->done();
   };
-  // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
-  // removed at once (its pages stay mapped until the renderer goes).
-  auto out_of_core = [&](const MemoryError& e) {
-    if (brick_input(in) || o.level == EngineLevel::Simple) throw e;
-    const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
-    const std::string why = error_message(e);
-    std::unique_ptr<Renderer> r;
-    std::unique_ptr<ProgressBar> bar;
-    try {
-      brick_input_to_file(
-          in.inputs, in.to_load_options(), o.block, tmp.string(), "source: " + in.inputs.front(),
-          [&](double f) {
-            if (!bar) {  // the first layer is in: out of core works
-              std::cerr << "mipcast: " << why << ": rendering out of core, from a brick file in "
-                        << tmp.parent_path().string() << "\n";
-              bar = std::make_unique<ProgressBar>("bricking out of core");
-            }
-            bar->update(f);
-          },
-          [&](const std::string& written) {
-            bar.reset();
-            r = mapped(written, in.inputs.front() + " out of core");
-          });
-    } catch (const MemoryError& again) {
-      throw MemoryError(why + "; out of core, " + error_message(again));
-    }
-    return r;
+  ev.out_of_core = [&](const MemoryError& why, const std::string& dir) {
+    spinner.reset();
+    bar.reset();
+    std::cerr << "mipcast: " << error_message(why) << ": rendering out of core, from a brick file in " << dir << "\n";
   };
-  if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
-  const LoadOptions lo = in.to_load_options();
-  // A raw file of 8-bit or little-endian 16-bit voxels is mapped and bricked straight from the file's pages.
-  if (o.level != EngineLevel::Simple) {
-    if (std::unique_ptr<MappedInput> m = map_input(in.inputs, lo)) {
-      print_warnings(in, m->info);
-      VolumeInfo whole;
-      whole.dims = m->buffer.dims;
-      whole.spacing = m->buffer.spacing;
-      check(whole);
-      const double map_s = seconds_since(t0);
-      try {
-        bool given = false;
-        auto r = std::make_unique<Renderer>(Renderer::from_parts(
-            [&](BufferPart& part) {
-              if (given) return false;
-              given = true;
-              part.buffer = m->buffer;
-              part.file_mapping = true;
-              return true;
-            },
-            with_bricking_progress(o, "bricking")));
-        load_s = seconds_since(t0) - r->bricking_seconds();
-        const auto& d = whole.dims;
-        chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ") in "
-                  << std::fixed << std::setprecision(2) << map_s << " s and bricked it into " << o.block
-                  << "^3 blocks in " << r->bricking_seconds() << " s; engine " << level_name(o.level) << ", "
-                  << r->threads() << " thread(s), SIMD " << r->simd_target() << "\n";
-        return r;
-      } catch (const MemoryError& e) {
-        m.reset();
-        return out_of_core(e);
-      }
-    }
+  OpenedRenderer opened = open_renderer(in.inputs, in.to_load_options(), o, ev);
+  spinner.reset();
+  if (bar) bar->done();
+  const Renderer& r = *opened.renderer;
+  load_s = opened.read_seconds;
+  const auto& d = r.info().dims;
+  const std::string dims = std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
+  std::ostringstream engine;
+  engine << std::fixed << std::setprecision(2) << "engine " << level_name(o.level) << ", " << r.threads()
+         << " thread(s), SIMD " << r.simd_target();
+  auto& say = chatter() << std::fixed << std::setprecision(2);
+  switch (opened.from) {
+    case OpenedFrom::BrickFile:
+    case OpenedFrom::OutOfCore:
+      say << "mapped " << in.inputs.front() << (opened.from == OpenedFrom::OutOfCore ? " out of core" : "") << " ("
+          << dims << ", " << r.schedule().block << "^3 blocks) in " << load_s << " s\n";
+      break;
+    case OpenedFrom::MappedRaw:
+      say << "mapped " << in.inputs.front() << " (" << dims << ") in " << load_s << " s and bricked it into " << o.block
+          << "^3 blocks in " << r.bricking_seconds() << " s; " << engine.str() << "\n";
+      break;
+    case OpenedFrom::Layers:
+      say << "loaded " << in.inputs.front() << " (" << dims << ") in " << opened.layers
+          << " layers and bricked it into " << o.block << "^3 blocks in " << load_s + r.bricking_seconds() << " s ("
+          << load_s << " s reading, " << r.bricking_seconds() << " s bricking); " << engine.str() << "\n";
+      break;
+    case OpenedFrom::Whole:
+      say << "loaded " << in.inputs.front() << " (" << dims << ") in " << load_s << " s";
+      if (o.level != EngineLevel::Simple)
+        say << "; bricked into " << o.block << "^3 blocks in " << r.bricking_seconds() * 1e3 << " ms; " << engine.str();
+      say << "\n";
+      break;
   }
-  // Inputs that load in parts (not DICOM series, whose headers each part would read again) go layer by layer
-  // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot load
-  // alone (e.g. floating-point data), they load whole.
-  std::error_code ec;
-  if (o.level != EngineLevel::Simple && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
-    LayerLoader layers(in.inputs, lo, o.block);
-    auto spinner = std::make_unique<Spinner>("loading " + in.inputs.front());
-    bool first = true, first_failed = false;
-    std::array<int64_t, 3> dims{};
-    auto next = [&](Volume& part, PartPlace& place) {
-      Loaded l;
-      if (first) {
-        try {
-          layers.next(l);
-        } catch (const MemoryError&) {
-          throw;
-        } catch (const Error&) {
-          first_failed = true;
-          throw;
-        }
-        first = false;
-        spinner.reset();
-        print_warnings(in, l.info);
-        dims = l.place.whole_dims;
-        VolumeInfo whole = volume_info(l.volume);
-        whole.dims = dims;
-        check(whole);
-      } else if (!layers.next(l)) {
-        return false;
-      }
-      part = std::move(l.volume);
-      place = l.place;
-      return true;
-    };
-    try {
-      auto r =
-          std::make_unique<Renderer>(Renderer::from_parts(next, with_bricking_progress(o, "loading and bricking")));
-      const double total = seconds_since(t0);
-      load_s = total - r->bricking_seconds();
-      chatter() << "loaded " << in.inputs.front() << " (" << dims[0] << "x" << dims[1] << "x" << dims[2] << ") in "
-                << layers.layers() << " layers and bricked it into " << o.block << "^3 blocks in " << std::fixed
-                << std::setprecision(2) << total << " s (" << load_s << " s reading, " << r->bricking_seconds()
-                << " s bricking); engine " << level_name(o.level) << ", " << r->threads() << " thread(s), SIMD "
-                << r->simd_target() << "\n";
-      return r;
-    } catch (const MemoryError& e) {
-      return out_of_core(e);
-    } catch (const Error&) {
-      if (!first_failed) throw;
-    }
-  }
-  try {
-    Loaded l = load(in);
-    load_s = seconds_since(t0);
-    check(volume_info(l.volume));
-    return make_renderer(std::move(l.volume), o);
-  } catch (const MemoryError& e) {
-    return out_of_core(e);
-  }
+  return std::move(opened.renderer);
 }
 
 Loaded load(const InputOptions& in) { return load(in, in.to_load_options()); }

@@ -208,10 +208,10 @@ std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, Rende
     l.volume.update_range();
     load_s = now_s() - t0;
   });
-  // A signed part loads as int16; the whole load gives uint16 when no value is negative: so do the parts.
+  // A signed part loads as int16; the whole's values decide its storage (storage_type), for the parts too.
   int min_value = l.volume.value(l.volume.min_raw), whole_min_value = 0;
   MPI_Allreduce(&min_value, &whole_min_value, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD);
-  if (whole_min_value >= 0) make_unsigned(l.volume);
+  if (storage_type(whole_min_value) == ValueType::U16) make_unsigned(l.volume);
   // The whole volume: the same geometry and value mapping on every rank, and the range over all parts.
   int range[2] = {l.volume.min_raw, -int(l.volume.max_raw)}, whole_range[2];
   MPI_Allreduce(range, whole_range, 2, MPI_INT, MPI_MIN, MPI_COMM_WORLD);

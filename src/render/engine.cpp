@@ -153,6 +153,7 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
   if (!sched_.bricked) {
     plain_ = consume ? std::move(vol) : vol;
     plain_->update_range();
+    if (!part) store_by_rule();
     info_ = volume_info(*plain_);
     return;
   }
@@ -161,6 +162,7 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
   if (part) src.place = part->place;
   build(src);
   if (consume) std::vector<uint16_t>().swap(vol.raw);
+  if (!part) store_by_rule();
   if (part) {
     if (info_.min_raw < part->min_raw || info_.max_raw > part->max_raw || part->min_raw > part->max_raw)
       throw Error("part", "its values " + std::to_string(info_.min_raw) + ".." + std::to_string(info_.max_raw) +
@@ -178,6 +180,7 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
   check_buffer(buf);
   if (!sched_.bricked) {
     plain_ = to_volume(buf, opt.memory_limit);
+    store_by_rule();
     info_ = volume_info(*plain_);
     return;
   }
@@ -186,6 +189,20 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
   info_.spacing = buf.spacing;
   info_.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
   info_.map = buf.map;
+  store_by_rule();
+}
+
+void Engine::store_by_rule() {
+  if (plain_) {
+    if (plain_->type == ValueType::I16 && storage_type(plain_->value(plain_->min_raw)) == ValueType::U16)
+      make_unsigned(*plain_);
+    return;
+  }
+  if (info_.type != ValueType::I16 || storage_type(int32_t(bricks_.min_raw) - bricks_.bias) != ValueType::U16) return;
+  bricks_.make_unsigned();  // a constant shift: the block orders stay
+  info_.type = ValueType::U16;
+  info_.min_raw = bricks_.min_raw;
+  info_.max_raw = bricks_.max_raw;
 }
 
 void Engine::build(const BrickSource& src) {

@@ -95,7 +95,7 @@ BuiltParts brick_parts(const std::function<bool(PartSource&)>& next, const Rende
   if (blocks != total)
     throw Error("part",
                 "the parts hold " + std::to_string(blocks) + " of the volume's " + std::to_string(total) + " blocks");
-  if (info.type == ValueType::I16 && whole.min_raw >= 32768) {  // as a whole load stores such values
+  if (info.type == ValueType::I16 && storage_type(int32_t(whole.min_raw) - whole.bias) == ValueType::U16) {
     whole.make_unsigned();
     info.type = ValueType::U16;
   }

@@ -151,10 +151,8 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
       throw Error("volume: loading a part needs integer data that fits 16 bits (this file stores " + info.stored_type +
                   "); convert it first");
     out.type = is_signed ? ValueType::I16 : ValueType::U16;
-  } else if (integral && lo >= 0 && hi <= 65535) {
-    out.type = ValueType::U16;
-  } else if (integral && lo >= -32768 && hi <= 32767) {
-    out.type = ValueType::I16;
+  } else if (integral && lo >= -32768 && hi <= (lo < 0 ? 32767 : 65535)) {
+    out.type = storage_type(int32_t(lo));
   } else {
     out.type = ValueType::U16;
     map.exact = false;

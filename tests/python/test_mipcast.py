@@ -95,19 +95,25 @@ def random_view(rng, shape):
 
 
 @needs_cli
-@pytest.mark.parametrize("dtype", [np.int16, np.uint16, np.uint8])
-def test_render_equals_cli_values(tmp_path, dtype):
+@pytest.mark.parametrize("dtype,non_negative", [(np.int16, False), (np.int16, True), (np.uint16, False),
+                                                (np.uint8, False)])
+def test_render_equals_cli_values(tmp_path, dtype, non_negative):
+    # Signed arrays without a negative value are stored unsigned, as the CLI stores the same bytes read from a file,
+    # so that they render the same bits.
     arr = sample(dtype)
+    if non_negative:
+        arr = (arr.astype(np.int32) - arr.min()).astype(dtype)
     spacing = (0.8, 0.9, 1.3)
     vol = mipcast.Volume(arr, spacing=spacing)
     assert vol.info()["zero_copy"] and vol.array is arr
     r = mipcast.Renderer(vol)
+    assert r.info()["dtype"] == ("int16" if dtype == np.int16 and not non_negative else "uint16")
     rng = np.random.default_rng(13)
     for _ in range(12):
         view = random_view(rng, arr.shape)
         img = r.render(**view)
         expected = cli_render(tmp_path, arr, spacing, view)
-        assert img.dtype == (np.int16 if dtype == np.int16 else np.uint16)
+        assert img.dtype == (np.int16 if dtype == np.int16 and not non_negative else np.uint16)
         assert img.dtype == expected.dtype and img.shape == expected.shape, view
         assert np.array_equal(img, expected), view
 
@@ -582,3 +588,26 @@ def test_render_and_rotate_default_to_the_commands_zoom(tmp_path):
     assert not np.array_equal(r.render(**view), r.render(**view, zoom=1))
     first = next(iter(r.rotate(frames=3, elevation=20, size=(40, 30))))
     assert np.array_equal(first, r.render(azimuth=0, elevation=20, size=(40, 30), zoom=1))
+
+
+@needs_cli
+def test_open_takes_an_input_as_the_cli_does(tmp_path):
+    # A raw file (bricked from its mapping), a phantom (in layers), a brick file (mapped) and a volume over the memory
+    # limit (out of core) render what the command renders from the same input.
+    arr = sample(np.int16)
+    args = raw_input(tmp_path, arr, (0.8, 0.9, 1.3))
+    view = {"azimuth": 30.0, "elevation": 20.0, "size": (40, 36)}
+    r = mipcast.open(args[0], raw_dims=(37, 31, 23), raw_type="i16le", spacing=(0.8, 0.9, 1.3), path="planar")
+    assert r.info()["path"] == "planar"
+    assert np.array_equal(r.render(**view), cli_values(tmp_path, args, view))
+    ph = mipcast.open("phantom:64x60x50")
+    assert np.array_equal(ph.render(**view), cli_values(tmp_path, ["phantom:64x60x50"], view))
+    bricks = tmp_path / "ph.mipc"
+    ph.save_bricks(str(bricks))
+    assert np.array_equal(mipcast.open(str(bricks)).render(**view), ph.render(**view))
+    big = mipcast.open("phantom:256", memory_limit=16 << 20)
+    assert np.array_equal(big.render(**view), cli_values(tmp_path, ["phantom:256"], view))
+    with pytest.raises(OSError, match="nope.nii"):
+        mipcast.open(str(tmp_path / "nope.nii"))
+    with pytest.raises(MemoryError):
+        mipcast.open("phantom:256", memory_limit=4 << 20)
