@@ -52,6 +52,7 @@ add_library(mipcast_core SHARED
   src/render/projection.cpp
   src/render/reference.cpp
   src/render/engine.cpp
+  src/render/schedule.cpp
   src/render/bricks.cpp
   src/util/mapping_watch.cpp
   src/render/renderer.cpp

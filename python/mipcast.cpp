@@ -367,7 +367,7 @@ ViewParams view_params(double azimuth, double elevation, py::handle size, py::ha
     p.height = to_int32(wh[1], "size");
   }
   if (!size.is_none() && (p.width < 1 || p.height < 1))  // 0 would ask for the default size: None does that
-    throw Error("size", "width and height must be in 1..16384");
+    throw Error("size", "width and height must be at least 1");
   if (zoom.is_none()) {  // the command's default: render fits the volume, rotate takes zoom 1
     p.zoom_fit = fit_by_default && pixel_size == 0 && perspective == 0;
   } else if (py::isinstance<py::str>(zoom)) {
@@ -393,9 +393,6 @@ ViewParams view_params(double azimuth, double elevation, py::handle size, py::ha
   p.pixel_size = pixel_size;
   p.sampling = parse_sampling(sampling);
   p.oversample = oversample;
-  // Ignored by the library without their companions: a mistake here, as on the command line.
-  if (slab_offset != 0 && !(slab > 0)) throw Error("slab_offset", "needs a slab");
-  if (distance != 0 && !(perspective > 0)) throw Error("distance", "needs a perspective field of view");
   return p;
 }
 
@@ -503,15 +500,26 @@ py::array_t<uint8_t> to_array(const std::vector<uint8_t>& gray, const Image& img
   return out;
 }
 
+/// The message of `e`, naming the keyword argument: the library's parameter names that a keyword spells otherwise;
+/// the others it spells as the library does.
+std::string message(const Error& e) {
+  static const std::pair<const char*, const char*> keywords[] = {
+      {"pixel size", "pixel_size"}, {"slab offset", "slab_offset"}, {"engine level", "level"},
+      {"simd target", "simd"},      {"raw dims", "raw_dims"},       {"raw type", "raw_type"}};
+  for (const auto& [param, keyword] : keywords)
+    if (e.parameter() == param) return std::string(keyword) + ": " + e.detail();
+  return e.what();
+}
+
 void translate(std::exception_ptr p) {
   try {
     if (p) std::rethrow_exception(p);
   } catch (const MemoryError& e) {
-    PyErr_SetString(PyExc_MemoryError, e.what());
+    PyErr_SetString(PyExc_MemoryError, message(e).c_str());
   } catch (const LoadFailure& e) {
-    PyErr_SetString(PyExc_OSError, e.what());
+    PyErr_SetString(PyExc_OSError, message(e).c_str());
   } catch (const Error& e) {
-    PyErr_SetString(PyExc_ValueError, e.what());
+    PyErr_SetString(PyExc_ValueError, message(e).c_str());
   }
 }
 

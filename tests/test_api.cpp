@@ -135,6 +135,120 @@ TEST(Api, ErrorsNameParametersNotFlags) {
   EXPECT_EQ(parameter_of([&] { r.render(r.view({}), c); }), "threads");
 }
 
+// A value that its companion parameter would leave unused is refused by the library, naming the value's parameter.
+TEST(Api, CompanionRulesNameTheirParameter) {
+  const Renderer r(make_phantom({12, 12, 12}));
+  auto refused = [&](const ViewParams& p, const std::string& parameter, const std::string& detail) {
+    try {
+      r.view(p);
+      ADD_FAILURE() << parameter << ": accepted";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.parameter(), parameter) << e.what();
+      EXPECT_NE(e.detail().find(detail), std::string::npos) << e.what();
+    }
+  };
+  ViewParams p;
+  p.slab_offset = 3;
+  refused(p, "slab offset", "needs a slab");
+  p.slab = 4;
+  EXPECT_NO_THROW(r.view(p));
+  p = {};
+  p.distance = 50;
+  refused(p, "distance", "needs a perspective camera");
+  p.perspective = 30;
+  EXPECT_NO_THROW(r.view(p));
+  p.zoom_fit = true;
+  refused(p, "zoom", "perspective");
+  p.zoom_fit = false;
+  p.pixel_size = 0.5;
+  refused(p, "pixel size", "perspective");
+  p = {};
+  p.oversample = 2;
+  refused(p, "oversample", "needs trilinear sampling");
+  p.sampling = Sampling::Trilinear;
+  EXPECT_NO_THROW(r.view(p));
+  p = {};
+  p.crop = true;
+  p.crop_box = {{5, 0, 0}, {2, 11, 11}};
+  refused(p, "crop", "X0 must not exceed X1");
+  p.crop_box = {{0, -1, 0}, {11, 11, 11}};
+  refused(p, "crop", "Y0 = -1 is below 0");
+  p.crop_box = {{0, 0, 0}, {11, 11, 12}};
+  refused(p, "crop", "Z1 = 12 is outside the volume (indices 0..11)");
+}
+
+// One rule for each schedule range, and the schedule resolved once: the level's, or the override.
+TEST(Api, ScheduleRangesAndResolution) {
+  for (int b : {kMinBlock, kDefaultBlock, kMaxBlock}) EXPECT_NO_THROW(check_block_edge(b));
+  for (int b : {kMinBlock - 1, kMaxBlock + 1}) {
+    try {
+      check_block_edge(b);
+      ADD_FAILURE() << "block edge " << b << " accepted";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.parameter(), "block");
+    }
+  }
+  EXPECT_NO_THROW(check_threads(0));
+  EXPECT_NO_THROW(check_threads(kMaxThreads));
+  for (int t : {-1, kMaxThreads + 1}) {
+    try {
+      check_threads(t);
+      ADD_FAILURE() << t << " threads accepted";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.parameter(), "threads");
+    }
+  }
+  RendererOptions o(EngineLevel::Skipping, 16, 3);
+  const Schedule s = resolve_schedule(o);
+  EXPECT_TRUE(s.bricked && s.simd && s.skipping && !s.exchange);
+  EXPECT_EQ(s.block, 16);
+  EXPECT_EQ(s.threads, 1);
+  Schedule forced;
+  forced.block = 8;
+  forced.skipping = false;
+  o.schedule = forced;
+  EXPECT_EQ(resolve_schedule(o).block, 8);
+  EXPECT_FALSE(resolve_schedule(o).skipping);
+  o.schedule->block = 300;
+  EXPECT_THROW(check_renderer_options(o), Error);
+}
+
+// Parts follow the resolved schedule: a bricked override of the simple level takes parts, and its block edge.
+TEST(Api, PartsFollowTheScheduleOverride) {
+  const Volume v = make_phantom({20, 18, 16});
+  RendererOptions o(EngineLevel::Simple);
+  Schedule s;
+  s.block = 8;
+  o.schedule = s;
+  const auto planes = split_planes(v.dims, 2, 2, o);
+  size_t next = 0;
+  const Renderer parts = Renderer::from_parts(
+      [&](Volume& part, PartPlace& place) {
+        if (next == planes.size()) return false;
+        const auto [z0, z1] = planes[next++];
+        part = Volume();
+        part.dims = {v.dims[0], v.dims[1], z1 - z0 + 1};
+        part.spacing = v.spacing;
+        part.type = v.type;
+        part.map = v.map;
+        const size_t slice = size_t(v.dims[0] * v.dims[1]);
+        part.raw.assign(v.raw.begin() + ptrdiff_t(size_t(z0) * slice),
+                        v.raw.begin() + ptrdiff_t(size_t(z1 + 1) * slice));
+        place = PartPlace{v.dims, {0, 0, z0}};
+        return true;
+      },
+      o);
+  EXPECT_EQ(parts.schedule().block, 8);
+  const Renderer whole(v);
+  ViewParams p;
+  p.azimuth = 30;
+  p.elevation = 20;
+  expect_same(parts.render(parts.view(p)).image, whole.render(whole.view(p)).image, "parts");
+  o.schedule->bricked = false;
+  o.level = EngineLevel::Parallel;
+  EXPECT_THROW(Renderer::from_parts([](Volume&, PartPlace&) { return false; }, o), Error);
+}
+
 TEST(Api, ViewsBelongToTheirRenderer) {
   const Volume v = make_phantom({12, 12, 12});
   const Renderer a(v), b(v);

@@ -107,7 +107,7 @@ TEST_F(Cli, RenderModesSlabsAndCropsMatchTheLibrary) {
 TEST_F(Cli, BadModeSlabAndCropOptions) {
   expect_failure("render phantom:16 --mode max", "--mode: unknown mode 'max'");
   expect_failure("render phantom:16 --slab -5", "--slab");
-  expect_failure("render phantom:16 --slab-offset 4", "--slab-offset: needs --slab");
+  expect_failure("render phantom:16 --slab-offset 4", "--slab-offset: needs a slab");
   expect_failure("render phantom:16 --crop 1,2,3", "--crop: expected X0,X1,Y0,Y1,Z0,Z1");
   expect_failure("render phantom:16 --crop 1,2,3,4,5,x", "--crop");
   expect_failure("render phantom:16 --crop 5,2,0,4,0,4", "--crop: X0 must not exceed X1");
@@ -115,8 +115,19 @@ TEST_F(Cli, BadModeSlabAndCropOptions) {
   expect_failure("render phantom:16 --crop 0,15,0,15,0,99", "--crop: Z1 = 99");
   expect_failure("render phantom:16 --zoom wide", "--zoom");
   expect_failure("render phantom:16 --perspective 200", "--perspective");
-  expect_failure("render phantom:16 --distance 100", "--distance: needs --perspective");
-  expect_failure("render phantom:16 --perspective 40 --zoom fit", "--zoom fit: not with --perspective");
+  expect_failure("render phantom:16 --distance 100", "--distance: needs a perspective camera");
+  expect_failure("render phantom:16 --perspective 40 --zoom fit", "--zoom: 'fit' is not for a perspective camera");
+}
+
+// The library checks every rule, companions included; the command names its own options.
+TEST_F(Cli, LibraryRulesNameTheOptions) {
+  expect_failure("render phantom:16 --perspective 30 --pixel-size 1", "--pixel-size: not for a perspective camera");
+  expect_failure("render phantom:16 --oversample 2", "--oversample: needs trilinear sampling");
+  expect_failure("render phantom:16 --size 20000x10", "--size: width and height must be in 1..16384");
+  expect_failure("render phantom:16 --block 3", "--block: block edge must be in 4..255");
+  expect_failure("render phantom:16 --engine blocked --threads 2000", "--threads: must be in 0..1024");
+  expect_failure("render phantom:16 --simd NO_SUCH", "--simd: 'NO_SUCH' is not available here");
+  expect_failure("rotate phantom:16 --fps 0", "--fps: must be in 1..120");
 }
 
 TEST_F(Cli, InfoDescribesVolume) {
@@ -154,12 +165,13 @@ TEST_F(Cli, BenchComparesVariantsAndElevations) {
 
 TEST_F(Cli, BadBenchVariants) {
   const fs::path js = dir / "bad.json";
-  for (const auto& [args, needle] :
-       std::vector<std::pair<std::string, std::string>>{{"--modes mip,max", "--modes: unknown mode 'max'"},
-                                                        {"--modes mip+slab=0", "--modes: slab thickness"},
-                                                        {"--modes mip+fast", "--modes: unknown option 'fast'"},
-                                                        {"--elevations 0,95", "--elevations: each must be in -90..90"},
-                                                        {"--modes mip --block-sizes 8", "exclude each other"}}) {
+  for (const auto& [args, needle] : std::vector<std::pair<std::string, std::string>>{
+           {"--modes mip,max", "--modes: unknown mode 'max'"},
+           {"--modes mip+slab=0", "--modes: slab thickness"},
+           {"--modes mip+fast", "--modes: unknown option 'fast'"},
+           {"--elevations 0,95", "--elevations: each must be in -90..90"},
+           {"--block-sizes 8,300", "--block-sizes: each block edge must be in 4..255"},
+           {"--modes mip --block-sizes 8", "exclude each other"}}) {
     const RunResult r = run("bench phantom:16 " + args + " --json " + js.string(), dir);
     EXPECT_NE(r.status, 0) << args;
     EXPECT_EQ(error_lines(r.err), 1) << args << "\n" << r.err;
@@ -399,8 +411,8 @@ TEST_F(Cli, WindowPresets) {
   expect_failure("render phantom:16 --preset bone --window 400,1800", "--preset");
   expect_failure("rotate phantom:16 --frames 2 --window 400,1800 --preset bone", "--preset");
   expect_failure("render phantom:16 --preset nope",
-                 "--preset: window preset: unknown 'nope' (angio, bone, brain, lung, mip-ct, soft)");
-  expect_failure("rotate phantom:16 --frames 2 --preset BONE", "window preset: unknown 'BONE'");
+                 "--preset: unknown 'nope' (angio, bone, brain, lung, mip-ct, soft)");
+  expect_failure("rotate phantom:16 --frames 2 --preset BONE", "--preset: unknown 'BONE'");
 }
 
 // A preset (in HU) on a volume whose values are not HU-like (here unsigned, 0..1000: an MR) is allowed, with

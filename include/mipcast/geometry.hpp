@@ -155,7 +155,8 @@ struct ViewSetup {
   TriRay tri_ray(int c, int r) const;
 };
 
-/// Throws Error naming the view parameter when one is out of range (dims-independent checks).
+/// Throws Error naming the view parameter when one is out of range or would go unused without its companion (a slab
+/// offset without a slab, ...: docs/api.md); the dims-independent checks.
 void check_view_params(const ViewParams& p);
 /// Resolves defaults (image size, pixel size) and builds the fixed-point view; throws Error on bad values
 /// (including a crop box outside the volume).

@@ -13,6 +13,8 @@ enum class MovieFormat { Mp4, WebM, Gif, WebP };
 /// The movie format of a file name by its extension (case-insensitive: .mp4, .webm, .gif, .webp), or none.
 bool movie_format(const std::string& path, MovieFormat& format);
 const char* movie_format_name(MovieFormat format);
+/// Throws Error naming "fps" unless 1 <= fps <= 120 (frames per second).
+void check_fps(int fps);
 
 class MovieWriter {
  public:

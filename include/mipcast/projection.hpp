@@ -11,7 +11,7 @@ enum class Mode {
 };
 
 const char* mode_name(Mode m);  // "mip", "minip", "aip"
-/// Parses a mode name; throws Error naming the projection mode when it is unknown.
+/// Parses a mode name; throws Error naming "mode" when it is unknown.
 Mode parse_mode(const std::string& s);
 
 }  // namespace mipcast

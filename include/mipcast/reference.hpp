@@ -18,7 +18,7 @@ Image render_reference(const Volume& vol, const ViewSetup& view);
 /// mode in double. Raw units (a pixel with no sample is the volume's minimum, or maximum for MinIP). Slow: rows are
 /// rendered on `threads` workers.
 struct AccurateOptions {
-  int threads = 0;  // 0: all cores; else 1..1024
+  int threads = 0;  // 0: all cores; else 1..kMaxThreads (schedule.hpp)
   /// Called with the fraction of rows done (0..1), from one worker at a time.
   std::function<void(double)> progress;
 };

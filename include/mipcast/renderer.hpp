@@ -57,7 +57,7 @@ struct RendererOptions {
   RendererOptions(EngineLevel l, int block_edge = kDefaultBlock, int workers = 0)
       : level(l), block(block_edge), threads(workers) {}
   EngineLevel level = EngineLevel::Parallel;
-  int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
+  int block = kDefaultBlock;  // block edge in cells (voxels); kMinBlock..kMaxBlock
   int threads = 0;            // workers of the parallel level; 0: all cores
   /// When set, used instead of the level's schedule (to measure or test each switch alone).
   std::optional<Schedule> schedule;
@@ -68,6 +68,12 @@ struct RendererOptions {
   /// Called on the constructing thread while the volume is bricked, with the fraction done (0..1).
   std::function<void(double)> progress;
 };
+
+/// The schedule renderers with `opt` use: opt.schedule when set, else the level's.
+Schedule resolve_schedule(const RendererOptions& opt);
+/// Checks `opt` (its block and threads, whatever the level, and the resolved schedule) as a renderer's construction
+/// does, before any work: throws Error naming "threads", "block" or "simd target".
+void check_renderer_options(const RendererOptions& opt);
 
 /// A checked view of one renderer's volume (made by Renderer::view).
 class View {
@@ -87,7 +93,7 @@ class View {
 
 /// Per-call settings of a render.
 struct RenderControl {
-  int threads = 0;                            // 0: the renderer's setting; else 1..1024 workers for this call
+  int threads = 0;                            // 0: the renderer's setting; else 1..kMaxThreads workers for this call
   const std::atomic<bool>* cancel = nullptr;  // when it becomes true the render stops with CancelledError
 };
 

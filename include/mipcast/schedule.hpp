@@ -18,12 +18,21 @@ enum class EngineLevel {
 const char* level_name(EngineLevel l);
 EngineLevel parse_level(const std::string& s);  // throws Error naming "engine level"
 
-inline constexpr int kDefaultBlock = 48;  // measured: docs/performance.md
+inline constexpr int kDefaultBlock = 48;              // measured: docs/performance.md
+inline constexpr int kMinBlock = 4, kMaxBlock = 255;  // block edges the bricks take (cells)
+inline constexpr int kMaxThreads = 1024;
+
+/// Whether `block` is a block edge in kMinBlock..kMaxBlock.
+constexpr bool valid_block_edge(int block) { return block >= kMinBlock && block <= kMaxBlock; }
+/// Throws Error naming "block" unless valid_block_edge(block).
+void check_block_edge(int block);
+/// Throws Error naming "threads" unless 0 <= threads <= kMaxThreads (0: all cores, or the renderer's setting).
+void check_threads(int threads);
 
 /// How the engine computes an image; no switch changes the image.
 struct Schedule {
   bool bricked = true;        // false: the reference renderer on the plain volume (the other switches unused)
-  int block = kDefaultBlock;  // block edge in cells (voxels); 4..255
+  int block = kDefaultBlock;  // block edge in cells (voxels); kMinBlock..kMaxBlock
   bool simd = true;           // SIMD kernels (false: scalar loops)
   bool skipping = true;       // blocks ordered by their bound; blocks and rays that cannot change a pixel skipped
   int threads = 1;            // workers taking blocks from a queue into private images (0: all cores)
@@ -33,6 +42,8 @@ struct Schedule {
 /// The schedule a level names: simple = not bricked; blocked = bricked, scalar, no skipping, 1 thread;
 /// superscalar = + SIMD; skipping = + skipping; parallel = + `threads` workers and the exchange.
 Schedule schedule_of(EngineLevel level, int block, int threads);
+/// Throws Error naming "threads", or "block" for a bricked schedule, when one is out of range.
+void check_schedule(const Schedule& s);
 
 /// Names of the SIMD targets this machine supports and the kernels were built for, best first.
 std::vector<std::string> simd_targets();

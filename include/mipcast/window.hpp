@@ -32,7 +32,7 @@ struct WindowPreset {
 std::span<const WindowPreset> window_presets();
 /// "angio, bone, brain, lung, mip-ct, soft".
 std::string window_preset_names();
-/// The preset's window; throws Error "window preset: unknown 'x' (angio, bone, ...)".
+/// The preset's window; throws Error naming "window preset" when it is unknown.
 Window window_preset(const std::string& name);
 
 /// True when the smallest physical value of a volume (or image) looks like a CT's in HU: air or padding at

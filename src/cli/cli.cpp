@@ -184,9 +184,11 @@ std::string error_message(const std::exception& ex) {
   const auto* err = dynamic_cast<const Error*>(&ex);
   if (!err) return ex.what();
   const Error& e = *err;
+  // The library's parameter names as this command's options.
   static const std::pair<const char*, const char*> flags[] = {{"zoom", "--zoom"},
                                                               {"size", "--size"},
                                                               {"pixel size", "--pixel-size"},
+                                                              {"mode", "--mode"},
                                                               {"block", "--block"},
                                                               {"threads", "--threads"},
                                                               {"simd target", "--simd"},
@@ -195,6 +197,7 @@ std::string error_message(const std::exception& ex) {
                                                               {"raw type", "--raw-type"},
                                                               {"spacing", "--spacing"},
                                                               {"fps", "--fps"},
+                                                              {"frames", "--frames"},
                                                               {"slab", "--slab"},
                                                               {"slab offset", "--slab-offset"},
                                                               {"perspective", "--perspective"},
@@ -202,7 +205,9 @@ std::string error_message(const std::exception& ex) {
                                                               {"crop", "--crop"},
                                                               {"sampling", "--sampling"},
                                                               {"oversample", "--oversample"},
-                                                              {"azimuth", "--azimuth"}};
+                                                              {"azimuth", "--azimuth"},
+                                                              {"window", "--window"},
+                                                              {"window preset", "--preset"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
   std::string m = e.what();

@@ -55,7 +55,7 @@ std::vector<std::string> split(const std::string& s, char sep) {
 
 int64_t parse_integer(const std::string& opt, const std::string& s) {
   static const std::regex re(R"(\d{1,9})");
-  if (!std::regex_match(s, re)) throw Error(opt + ": '" + s + "' is not a positive integer");
+  if (!std::regex_match(s, re)) throw Error(opt, "'" + s + "' is not a positive integer");
   return std::stoll(s);
 }
 
@@ -63,9 +63,13 @@ std::vector<int> parse_block_sizes(const std::string& list) {
   std::vector<int> sizes;
   if (list.empty()) return sizes;
   for (const auto& s : split(list, ',')) {
-    const int64_t b = parse_integer("--block-sizes", s);
-    if (b < 4 || b > 255) throw Error("--block-sizes: each size must be in 4..255");
-    sizes.push_back(int(b));
+    const int b = int(parse_integer("--block-sizes", s));
+    try {
+      check_block_edge(b);
+    } catch (const Error& e) {
+      throw Error("--block-sizes", "each " + e.detail());
+    }
+    sizes.push_back(b);
   }
   return sizes;
 }
@@ -131,7 +135,7 @@ double parse_number(const std::string& opt, const std::string& s) {
   } catch (...) {
     used = 0;
   }
-  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt + ": '" + s + "' is not a number");
+  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt, "'" + s + "' is not a number");
   return v;
 }
 
@@ -149,7 +153,7 @@ std::string json_string(const std::string& s) {
 }
 
 void check_frames(int frames, int max) {
-  if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
+  if (frames < 1 || frames > max) throw Error("frames", "must be in 1.." + std::to_string(max));
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -163,18 +167,9 @@ RendererOptions engine_options(const RenderOptions& r, const InputOptions& in) {
   o.level = parse_level(r.engine);
   o.block = r.block ? r.block : kDefaultBlock;
   o.threads = r.threads;
-  if (o.block < 4 || o.block > 255) throw Error("--block: block size must be in 4..255");
-  if (o.threads < 0 || o.threads > 1024) throw Error("--threads: must be in 0..1024");
-  if (!r.simd.empty()) {
-    const std::vector<std::string> targets = simd_targets();
-    if (std::find(targets.begin(), targets.end(), r.simd) == targets.end()) {
-      std::string list;
-      for (const auto& t : targets) list += (list.empty() ? "" : ", ") + t;
-      throw Error("--simd: target '" + r.simd + "' is not available here (" + list + ")");
-    }
-    o.simd_target = r.simd;
-  }
+  o.simd_target = r.simd;
   o.memory_limit = in.memory_limit_bytes();
+  check_renderer_options(o);
   return o;
 }
 
@@ -200,8 +195,8 @@ void print_warnings(const InputOptions& in, const LoadInfo& info) {
 /// Builds the renderer, which takes over the volume (bricking gives its memory back as it goes).
 std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) {
   auto e = std::make_unique<Renderer>(std::move(vol), with_bricking_progress(o, "bricking"));
-  if (o.level != EngineLevel::Simple)
-    chatter() << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
+  if (e->schedule().bricked)
+    chatter() << "bricked into " << e->schedule().block << "^3 blocks in " << std::fixed << std::setprecision(2)
               << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
               << " thread(s), SIMD " << e->simd_target() << "\n";
   return e;
@@ -217,6 +212,7 @@ bool brick_input(const InputOptions& in) {
 std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
                                         const std::function<void(const VolumeInfo&)>& check, double& load_s) {
   const auto t0 = std::chrono::steady_clock::now();
+  const Schedule schedule = resolve_schedule(o);
   auto mapped = [&](const std::string& path, const std::string& label) {
     // Mapped, not loaded: the time to first image is the checksum pass over the file and one render.
     auto r = std::make_unique<Renderer>(Renderer::open_bricks(path, with_bricking_progress(o, "checking")));
@@ -230,14 +226,14 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
   // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
   // removed at once (its pages stay mapped until the renderer goes).
   auto out_of_core = [&](const MemoryError& e) {
-    if (brick_input(in) || o.level == EngineLevel::Simple) throw e;
+    if (brick_input(in) || !schedule.bricked) throw e;
     const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
     const std::string why = error_message(e);
     std::unique_ptr<Renderer> r;
     std::unique_ptr<ProgressBar> bar;
     try {
       brick_input_to_file(
-          in.inputs, in.to_load_options(), o.block, tmp.string(), "source: " + in.inputs.front(),
+          in.inputs, in.to_load_options(), schedule.block, tmp.string(), "source: " + in.inputs.front(),
           [&](double f) {
             if (!bar) {  // the first layer is in: out of core works
               std::cerr << "mipcast: " << why << ": rendering out of core, from a brick file in "
@@ -255,10 +251,10 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
     }
     return r;
   };
-  if (brick_input(in) && o.level != EngineLevel::Simple) return mapped(in.inputs.front(), in.inputs.front());
+  if (brick_input(in) && schedule.bricked) return mapped(in.inputs.front(), in.inputs.front());
   const LoadOptions lo = in.to_load_options();
   // A raw file of 8-bit or little-endian 16-bit voxels is mapped and bricked straight from the file's pages.
-  if (o.level != EngineLevel::Simple) {
+  if (schedule.bricked) {
     if (std::unique_ptr<MappedInput> m = map_input(in.inputs, lo)) {
       print_warnings(in, m->info);
       VolumeInfo whole;
@@ -280,7 +276,7 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
         load_s = seconds_since(t0) - r->bricking_seconds();
         const auto& d = whole.dims;
         chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ") in "
-                  << std::fixed << std::setprecision(2) << map_s << " s and bricked it into " << o.block
+                  << std::fixed << std::setprecision(2) << map_s << " s and bricked it into " << schedule.block
                   << "^3 blocks in " << r->bricking_seconds() << " s; engine " << level_name(o.level) << ", "
                   << r->threads() << " thread(s), SIMD " << r->simd_target() << "\n";
         return r;
@@ -294,8 +290,8 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
   // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot load
   // alone (e.g. floating-point data), they load whole.
   std::error_code ec;
-  if (o.level != EngineLevel::Simple && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
-    LayerLoader layers(in.inputs, lo, o.block);
+  if (schedule.bricked && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
+    LayerLoader layers(in.inputs, lo, schedule.block);
     auto spinner = std::make_unique<Spinner>("loading " + in.inputs.front());
     bool first = true, first_failed = false;
     std::array<int64_t, 3> dims{};
@@ -330,7 +326,7 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
       const double total = seconds_since(t0);
       load_s = total - r->bricking_seconds();
       chatter() << "loaded " << in.inputs.front() << " (" << dims[0] << "x" << dims[1] << "x" << dims[2] << ") in "
-                << layers.layers() << " layers and bricked it into " << o.block << "^3 blocks in " << std::fixed
+                << layers.layers() << " layers and bricked it into " << schedule.block << "^3 blocks in " << std::fixed
                 << std::setprecision(2) << total << " s (" << load_s << " s reading, " << r->bricking_seconds()
                 << " s bricking); engine " << level_name(o.level) << ", " << r->threads() << " thread(s), SIMD "
                 << r->simd_target() << "\n";
@@ -388,20 +384,8 @@ void check_output_dir(const std::string& path) {
   if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
 }
 
-namespace {
-
-Window preset_window(const std::string& name) {
-  try {
-    return window_preset(name);
-  } catch (const Error& e) {
-    throw Error(std::string("--preset: ") + e.what());
-  }
-}
-
-}  // namespace
-
 Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say) {
-  if (!r.preset.empty()) return preset_window(r.preset);
+  if (!r.preset.empty()) return window_preset(r.preset);
   Window w;
   if (!r.window.empty()) {
     parse_window(r.window, w.center, w.width);
@@ -457,27 +441,12 @@ double peak_rss_mb() {
 
 }  // namespace
 
-void check_crop(const ViewParams& p, const VolumeInfo& v) {
-  if (!p.crop) return;
-  for (int a = 0; a < 3; ++a)
-    if (p.crop_box.hi[a] > v.dims[a] - 1)
-      throw Error("--crop: " + std::string(1, "XYZ"[a]) + "1 = " + std::to_string(p.crop_box.hi[a]) +
-                  " is outside the volume (indices 0.." + std::to_string(v.dims[a] - 1) + ")");
-}
-
 namespace {
 
 /// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
 View rotation_view(const Renderer& e, ViewParams p, int i, int frames) {
   p.azimuth = 360.0 * i / frames;
-  check_crop(p, e.info());
   return e.view(p);
-}
-
-/// The checks of rotation_view before there is a renderer.
-void check_rotation_view(const VolumeInfo& vol, const ViewParams& p) {
-  check_crop(p, vol);
-  make_view(vol.dims, vol.spacing, p);
 }
 
 /// What `rotate -o` names: a movie by its extension (.mp4, .webm, .gif, .webp), or a directory of PNG frames
@@ -492,10 +461,6 @@ bool rotate_output_is_movie(const std::string& out) {
     throw Error(out + ": unknown movie format '" + ext +
                 "' (use .mp4, .webm, .gif or .webp, or a directory of PNG frames: DIR or DIR/)");
   return false;
-}
-
-void check_fps(int fps) {
-  if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120, got " + std::to_string(fps));
 }
 
 /// Encodes frames on a worker thread while the next ones render. At most `capacity` rendered frames wait
@@ -593,7 +558,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
       in, engine_options(r, in), mpi,
       [&](const VolumeInfo& v) {
         warn_preset(r, in.inputs.front(), v);
-        check_rotation_view(v, p);  // the view's errors before anything is written
+        make_view(v.dims, v.spacing, p);  // the view's errors before anything is written
         volume_mb = double(v.dims[0]) * double(v.dims[1]) * double(v.dims[2]) * 2 / 1e6;
       },
       load_s);
@@ -705,67 +670,44 @@ std::array<double, 3> parse_double3(const std::string& opt, const std::string& s
 void parse_size(const std::string& s, int& w, int& h) {
   static const std::regex re(R"((\d{1,6})(?:x(\d{1,6}))?)");
   std::smatch m;
-  if (!std::regex_match(s, m, re)) throw Error("--size: expected WxH, got '" + s + "'");
+  if (!std::regex_match(s, m, re)) throw Error("size", "expected WxH, got '" + s + "'");
   w = std::stoi(m[1]);
   h = m[2].matched ? std::stoi(m[2]) : w;
-  if (w < 1 || h < 1 || w > 16384 || h > 16384) throw Error("--size: width and height must be in 1..16384");
+  if (w < 1 || h < 1) throw Error("size", "width and height must be at least 1");  // 0: ViewParams' default
 }
 
 void parse_window(const std::string& s, double& center, double& width) {
   const auto parts = split(s, ',');
-  if (parts.size() != 2) throw Error("--window: expected CENTER,WIDTH, got '" + s + "'");
-  center = parse_number("--window", parts[0]);
-  width = parse_number("--window", parts[1]);
-  if (!(width > 0)) throw Error("--window: width must be > 0");
+  if (parts.size() != 2) throw Error("window", "expected CENTER,WIDTH, got '" + s + "'");
+  center = parse_number("window", parts[0]);
+  width = parse_number("window", parts[1]);
+  if (!(width > 0)) throw Error("window", "width must be > 0");
 }
 
 ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
   ViewParams p;
   p.azimuth = r.azimuth;
   p.elevation = r.elevation;
-  if (!(r.perspective >= 0 && r.perspective <= 170))
-    throw Error("--perspective: field of view must be in 0..170 degrees");
-  if (!(r.distance >= 0 && r.distance <= 1e7)) throw Error("--distance: must be in 0..1e7 mm");
-  if (r.distance > 0 && r.perspective == 0) throw Error("--distance: needs --perspective");
-  if (r.perspective > 0 && r.zoom == "fit") throw Error("--zoom fit: not with --perspective (use a zoom factor)");
-  if (r.perspective > 0 && r.pixel_size > 0) throw Error("--pixel-size: not with --perspective (use --zoom)");
   p.perspective = r.perspective;
   p.distance = r.distance;
   if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0 && r.perspective == 0))
     p.zoom_fit = true;
   else if (!r.zoom.empty())
-    p.zoom = parse_number("--zoom", r.zoom);
+    p.zoom = parse_number("zoom", r.zoom);
   p.pixel_size = r.pixel_size;
   if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  try {
-    p.mode = parse_mode(r.mode);
-  } catch (const Error&) {
-    throw Error("--mode: unknown mode '" + r.mode + "' (mip, minip, aip)");
-  }
-  try {
-    p.sampling = parse_sampling(r.sampling);
-  } catch (const Error&) {
-    throw Error("--sampling: unknown sampling '" + r.sampling + "' (cell, trilinear)");
-  }
-  if (r.oversample < 1 || r.oversample > kMaxOversample)
-    throw Error("--oversample: must be in 1.." + std::to_string(kMaxOversample));
-  if (r.oversample != 1 && p.sampling == Sampling::Cell)
-    throw Error("--oversample: needs --sampling trilinear (cell-border sampling takes every voxel plane)");
+  p.mode = parse_mode(r.mode);
+  p.sampling = parse_sampling(r.sampling);
   p.oversample = r.oversample;
-  if (!(r.slab >= 0) || r.slab > 1e7) throw Error("--slab: thickness must be in 0..1e7 mm");
-  if (!(std::abs(r.slab_offset) <= 1e7)) throw Error("--slab-offset: must be within +-1e7 mm");
-  if (r.slab_offset != 0 && r.slab == 0) throw Error("--slab-offset: needs --slab");
   p.slab = r.slab;
   p.slab_offset = r.slab_offset;
   if (!r.crop.empty()) {
     const auto parts = split(r.crop, ',');
-    if (parts.size() != 6) throw Error("--crop: expected X0,X1,Y0,Y1,Z0,Z1, got '" + r.crop + "'");
+    if (parts.size() != 6) throw Error("crop", "expected X0,X1,Y0,Y1,Z0,Z1, got '" + r.crop + "'");
     p.crop = true;
     for (int a = 0; a < 3; ++a) {
-      p.crop_box.lo[a] = parse_integer("--crop", parts[size_t(2 * a)]);
-      p.crop_box.hi[a] = parse_integer("--crop", parts[size_t(2 * a + 1)]);
-      if (p.crop_box.lo[a] > p.crop_box.hi[a])
-        throw Error("--crop: " + std::string(1, "XYZ"[a]) + "0 must not exceed " + std::string(1, "XYZ"[a]) + "1");
+      p.crop_box.lo[a] = parse_integer("crop", parts[size_t(2 * a)]);
+      p.crop_box.hi[a] = parse_integer("crop", parts[size_t(2 * a + 1)]);
     }
   }
   return p;
@@ -804,7 +746,7 @@ void check_options(const Invocation& inv) {
   }
   check_view_params(view_params(r));
   if (!r.preset.empty() && !r.window.empty()) throw Error("--preset and --window are mutually exclusive");
-  if (!r.preset.empty()) preset_window(r.preset);
+  if (!r.preset.empty()) window_preset(r.preset);
   if (!r.window.empty()) {
     double c, w;
     parse_window(r.window, c, w);
@@ -955,7 +897,8 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
   const auto scene = open_scene(
-      in, eo, mpi, [&](const VolumeInfo& v) { check_rotation_view(v, p); }, load_s);  // view errors before bricking
+      in, eo, mpi, [&](const VolumeInfo& v) { make_view(v.dims, v.spacing, p); },
+      load_s);  // view errors before bricking
   const Renderer* engine = &scene->renderer();
   const View view = engine->view(p);
   const RenderResult res = scene->render(view);
@@ -1180,7 +1123,6 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
   const Loaded l = load(in);
   const double load_s = seconds_since(t_load);
   const Volume& vol = l.volume;
-  check_crop(p, volume_info(vol));
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
   const std::string simd = base.simd_target.empty() ? simd_targets().front() : base.simd_target;
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();

@@ -121,6 +121,7 @@ struct Timing {
 double seconds_since(std::chrono::steady_clock::time_point t0);
 
 // Shared by the commands (throw Error naming the option).
+/// Throws Error naming "frames" unless 1 <= frames <= max.
 void check_frames(int frames, int max);
 /// Throws Error naming `path` when its directory does not exist.
 void check_output_dir(const std::string& path);
@@ -145,20 +146,20 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
 int cmd_brick(const InputOptions& in, const RenderOptions& r);
 /// The display window of `img`: r.preset, r.window, or the default window of the image (said on stderr if `say`).
 Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say = true);
-/// The crop box of p against the volume's dims, with the option named.
-void check_crop(const ViewParams& p, const VolumeInfo& v);
 
 /// `s` as a JSON string (quotes and backslashes escaped, control characters as spaces).
 std::string json_string(const std::string& s);
 
-// Option parsing helpers (throw Error naming the option).
+// Option parsing helpers (throw Error naming the parameter as the library does, or the option where the library
+// has none; the front end's table spells it).
 /// A finite number, the whole of `s`.
 double parse_number(const std::string& opt, const std::string& s);
 std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);
 std::array<double, 3> parse_double3(const std::string& opt, const std::string& s);
 void parse_size(const std::string& s, int& w, int& h);
 void parse_window(const std::string& s, double& center, double& width);
-/// The view options of `r` (zoom "fit" where r.zoom is empty and `fit_by_default`); throws Error naming the option.
+/// The view options of `r` (zoom "fit" where r.zoom is empty and `fit_by_default`), parsed but not checked (the
+/// library checks them); throws Error naming the parameter.
 ViewParams view_params(const RenderOptions& r, bool fit_by_default = false);
 
 }  // namespace mipcast::cli

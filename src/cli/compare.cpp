@@ -474,7 +474,6 @@ int cmd_compare(const InputOptions& in, const RenderOptions& r, const std::strin
 
   Loaded l = load(in);
   const VolumeInfo vol = volume_info(l.volume);
-  check_crop(p, vol);
   warn_preset(r, in.inputs.front(), vol);
   for (const Method& m : methods) make_view(vol.dims, vol.spacing, m.params);  // the view's errors before the work
   const ViewSetup truth_view = make_view(vol.dims, vol.spacing, truth_params);

@@ -153,7 +153,7 @@ class DistributedScene : public Scene {
 std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, RendererOptions o,
                                                    const std::function<void(const VolumeInfo&)>& check,
                                                    double& load_s) {
-  if (o.level == EngineLevel::Simple) throw Error("--engine: --mpi needs a bricked level (not simple)");
+  if (!resolve_schedule(o).bricked) throw Error("--engine: --mpi needs a bricked level (not simple)");
   Loaded l;
   int axis = 2;
   together([&] {
@@ -247,8 +247,7 @@ int cmd_bench_mpi(const InputOptions& in, const RenderOptions& r, int frames, co
   const ViewParams p = view_params(r);
   double load_s = 0;
   const auto scene = open_distributed(
-      in, engine_options(r, in), [&](const VolumeInfo& v) { check_crop(p, v), make_view(v.dims, v.spacing, p); },
-      load_s);
+      in, engine_options(r, in), [&](const VolumeInfo& v) { make_view(v.dims, v.spacing, p); }, load_s);
   const Renderer& e = scene->renderer();
   std::vector<double> render, reduce, frame, mine;
   size_t bytes = 0;

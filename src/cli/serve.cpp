@@ -7,6 +7,7 @@
 #include <turbojpeg.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -50,14 +51,14 @@ std::string client_name(const std::string& input) {
   return p.filename().empty() ? input : p.filename().string();
 }
 
-/// An error for the client: the message without a command-line flag's dashes ("zoom: must be ...").
+/// An error for the client, naming the request's parameter ("pixel-size: ..."): the library's parameter names
+/// that a request spells otherwise; the others it spells as the library does.
 std::string client_message(const Error& e) {
-  std::string m = e.parameter().empty() ? e.what() : e.parameter() + ": " + e.detail();
-  for (size_t at = m.find("--"); at != std::string::npos; at = m.find("--", at))
-    if (at + 2 < m.size() && std::islower(uint8_t(m[at + 2])) && (at == 0 || m[at - 1] == ' '))
-      m.erase(at, 2);
-    else
-      at += 2;
+  static const std::pair<const char*, const char*> names[] = {
+      {"pixel size", "pixel-size"}, {"slab offset", "slab-offset"}, {"window preset", "preset"}};
+  std::string m = e.what();
+  for (const auto& [param, name] : names)
+    if (e.parameter() == param) m = std::string(name) + ": " + e.detail();
   for (char& ch : m)  // a value echoed in the message stays on one line
     if (uint8_t(ch) < 0x20 || ch == 0x7f) ch = '?';
   return m;
@@ -99,9 +100,8 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   text("sampling", r.sampling);
   if (q.has_param("oversample")) {
     const double n = number(q, "oversample");
-    if (!(n >= 1 && n <= kMaxOversample && n == std::floor(n)))
-      throw Error("oversample: must be an integer in 1.." + std::to_string(kMaxOversample));
-    r.oversample = int(n);
+    if (n != std::floor(n)) throw Error("oversample", "must be an integer");
+    r.oversample = int(std::clamp(n, 0.0, kMaxOversample + 1.0));  // the library checks the range
   }
   if (!r.window.empty() && !r.preset.empty()) throw Error("window and preset are mutually exclusive");
   return r;
@@ -309,9 +309,7 @@ class Server : public WsHandler {
 
   /// The view of a request, checked as the render command checks it, and at most kMaxSide pixels a side.
   View view_of(const RenderOptions& r) const {
-    const ViewParams p = view_params(r, true);
-    check_crop(p, renderer_->info());
-    const View v = renderer_->view(p);
+    const View v = renderer_->view(view_params(r, true));
     if (v.width() > kMaxSide || v.height() > kMaxSide)
       throw Error("size: at most " + std::to_string(kMaxSide) + "x" + std::to_string(kMaxSide) + " in the viewer");
     return v;
@@ -442,7 +440,7 @@ class Server : public WsHandler {
     const int frames = q.has_param("frames") ? int(number(q, "frames")) : 36;
     check_frames(frames, 720);
     const int fps = q.has_param("fps") ? int(number(q, "fps")) : 12;
-    if (fps < 1 || fps > 120) throw Error("fps: must be in 1..120");
+    check_fps(fps);
     RenderOptions fr = r;
     fr.azimuth = 0;
     view_of(fr);  // the view's errors before any work

@@ -59,7 +59,7 @@ std::string window_preset_names() {
 Window window_preset(const std::string& name) {
   for (const auto& p : kPresets)
     if (name == p.name) return {p.center, p.width};
-  throw Error("window preset: unknown '" + name + "' (" + window_preset_names() + ")");
+  throw Error("window preset", "unknown '" + name + "' (" + window_preset_names() + ")");
 }
 
 bool looks_like_hu(double min_physical) { return min_physical <= kHuAirOrBelow; }

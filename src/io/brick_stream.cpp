@@ -44,7 +44,7 @@ bool loads_in_parts(const std::vector<std::string>& inputs, const LoadOptions& o
 
 LayerLoader::LayerLoader(std::vector<std::string> inputs, LoadOptions opt, int block)
     : inputs_(std::move(inputs)), opt_(std::move(opt)), block_(block) {
-  if (block < 4 || block > 255) throw Error("block", "block edge must be in 4..255");
+  check_block_edge(block);
 }
 
 bool LayerLoader::next(Loaded& out) {
@@ -82,7 +82,7 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
 BrickedInput brick_input_to_file(const std::vector<std::string>& inputs, const LoadOptions& opt, int block,
                                  const std::string& path, const std::string& description,
                                  const std::function<void(double)>& progress, const WrittenBricks& written) {
-  if (block < 4 || block > 255) throw Error("block", "block edge must be in 4..255");
+  check_block_edge(block);
   // Compressed voxels are decompressed once into an uncompressed twin beside the brick file, which then loads layer
   // by layer as the uncompressed file would; errors name the input, not the twin.
   const std::string& in = inputs.front();

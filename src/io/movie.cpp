@@ -41,6 +41,10 @@ const char* movie_format_name(MovieFormat format) {
   return "?";
 }
 
+void check_fps(int fps) {
+  if (fps < 1 || fps > 120) throw Error("fps", "must be in 1..120");
+}
+
 MovieWriter::MovieWriter() = default;
 MovieWriter::~MovieWriter() = default;
 
@@ -48,7 +52,7 @@ void MovieWriter::open(const std::string& path, int width, int height, int fps) 
   MovieFormat format;
   if (!movie_format(path, format)) throw Error(path + ": not a movie name (.mp4, .webm, .gif or .webp)");
   if (width < 1 || height < 1) throw Error(path + ": empty frames");
-  if (fps < 1 || fps > 120) throw Error("fps", "must be in 1..120");
+  check_fps(fps);
   impl_.reset();
   const auto& module = reinterpret_cast<const MovieModule&>(module_entry("movie", path));
   impl_ = module.open(path, width, height, fps, format);

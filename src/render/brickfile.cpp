@@ -16,6 +16,7 @@
 #include <filesystem>
 
 #include "mipcast/error.hpp"
+#include "mipcast/schedule.hpp"
 #include "src/image/atomic_file.hpp"
 
 namespace mipcast {
@@ -136,7 +137,7 @@ struct BrickFileWriter::Impl {
 BrickFileWriter::BrickFileWriter(const std::string& path, const VolumeInfo& info, int B, const std::string& description)
     : impl_(std::make_unique<Impl>(path)) {
   Impl& m = *impl_;
-  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  check_block_edge(B);
   check_dims("volume", info.dims, 0, ~size_t(0));
   m.info = info;
   m.description = description;
@@ -268,7 +269,7 @@ BrickFile open_brick_file(const std::string& path, const std::function<void(doub
   BrickFile f;
   VolumeInfo& info = f.info;
   const uint32_t B = get<uint32_t>(h.data(), kBlockAt), type = get<uint32_t>(h.data(), kTypeAt);
-  if (get<uint32_t>(h.data(), kHeaderBytesAt) != kHeaderBytes || B < 4 || B > 255 || type > 1)
+  if (get<uint32_t>(h.data(), kHeaderBytesAt) != kHeaderBytes || !valid_block_edge(int(B)) || type > 1)
     throw fail("header fields out of range");
   info.type = type ? ValueType::I16 : ValueType::U16;
   for (int a = 0; a < 3; ++a) {

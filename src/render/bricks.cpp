@@ -13,6 +13,7 @@
 #include <cstring>
 
 #include "mipcast/error.hpp"
+#include "mipcast/schedule.hpp"
 #include "src/util/parallel.hpp"
 
 namespace mipcast {
@@ -237,7 +238,7 @@ void part_blocks(const std::array<int64_t, 3>& dims, int B, const std::array<int
 BrickedVolume BrickedVolume::allocate(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
                                       ScalarType type, int B, const std::array<int64_t, 3>& first,
                                       const std::array<int64_t, 3>& count, size_t limit) {
-  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  check_block_edge(B);
   BrickedVolume bv;
   bv.B = B;
   bv.dims = dims;
@@ -276,7 +277,7 @@ BrickedVolume BrickedVolume::whole(const std::array<int64_t, 3>& dims, const std
 
 BrickedVolume BrickedVolume::build(const BrickSource& src, int B, size_t limit,
                                    const std::function<void(double)>& progress) {
-  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  check_block_edge(B);
   check_dims("volume", src.dims, 0, limit);
   const bool part = src.place.whole_dims[0] != 0;
   const std::array<int64_t, 3> dims = part ? src.place.whole_dims : src.dims;

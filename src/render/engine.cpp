@@ -121,8 +121,7 @@ void check_volume(const Volume& v) {
 }  // namespace
 
 void Engine::check_options() {
-  if (sched_.threads < 0 || sched_.threads > 1024) throw Error("threads", "must be in 0..1024");
-  if (sched_.bricked && (sched_.block < 4 || sched_.block > 255)) throw Error("block", "block edge must be in 4..255");
+  check_renderer_options(opt_);
   target_ = simd_target_named(opt_.simd_target);
 }
 
@@ -133,9 +132,7 @@ Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(const_cast<
 Engine::Engine(Volume&& part, const PartOf& whole, const EngineOptions& opt) : Engine(part, opt, true, &whole) {}
 
 Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf* part)
-    : opt_(opt),
-      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
-      scratch_(std::make_unique<Scratch>()) {
+    : opt_(opt), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
   check_options();
   check_volume(vol);
   info_ = volume_info(vol);
@@ -163,9 +160,7 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
 }
 
 Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
-    : opt_(opt),
-      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
-      scratch_(std::make_unique<Scratch>()) {
+    : opt_(opt), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
   check_options();
   check_buffer(buf);
   if (!sched_.bricked) {
@@ -190,11 +185,9 @@ void Engine::build(const BrickSource& src) {
 }
 
 Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt)
-    : opt_(opt),
-      sched_(opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads)),
-      info_(info),
-      scratch_(std::make_unique<Scratch>()) {
+    : opt_(opt), sched_(resolve_schedule(opt)), info_(info), scratch_(std::make_unique<Scratch>()) {
   opt_.block = sched_.block = bricks.B;
+  if (opt_.schedule) opt_.schedule->block = bricks.B;
   check_options();
   if (!sched_.bricked) {
     plain_ = volume_from_bricks(bricks, info);
@@ -1158,7 +1151,7 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
 }
 
 void Engine::check_render(const ViewSetup& view, int threads_now) const {
-  if (threads_now < 0 || threads_now > 1024) throw Error("threads", "must be in 0..1024");
+  check_threads(threads_now);
   if (view.dims != info_.dims) throw Error("view", "made for another volume");
 }
 
@@ -1196,7 +1189,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
   check_render(view, threads_now);
   if (!sched_.bricked) {
     // The reference level's pixels are its accumulators for MIP and MinIP: a finished pixel composes as well.
-    if (view.mode == Mode::Aip) throw Error("level", "partial AIP images need a bricked level");
+    if (view.mode == Mode::Aip) throw Error("engine level", "partial AIP images need a bricked level");
     out.extreme.resize(n);
     render_into(view, threads_now, out.extreme.data(), counters, cancel);
     return;

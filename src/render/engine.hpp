@@ -46,7 +46,7 @@ class Engine {
   Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt);
   ~Engine();
   Image render(const ViewSetup& view) const { return render(view, 0); }
-  /// The same with `threads` workers for this call (0: the schedule's setting, 1..1024).
+  /// The same with `threads` workers for this call (0: the schedule's setting, 1..kMaxThreads).
   Image render(const ViewSetup& view, int threads) const;
   /// Into `out` (width * height raw values); counters and cancellation optional.
   void render_into(const ViewSetup& view, int threads, uint16_t* out, RenderCounters* counters,

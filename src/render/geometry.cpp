@@ -77,17 +77,25 @@ void check_view_params(const ViewParams& p) {
     throw Error("perspective", "field of view must be in 0..170 degrees");
   if (!std::isfinite(p.distance) || p.distance < 0 || p.distance > 1e7)
     throw Error("distance", "eye distance must be in 0..1e7 mm");
-  if (p.perspective > 0 && (p.pixel_size > 0 || p.zoom_fit))
-    throw Error("view: a perspective camera takes a field of view and zoom, not a pixel size or zoom to fit");
+  // Companions: a value that would be ignored without the parameter it serves is a mistake.
+  if (p.slab_offset != 0 && p.slab == 0) throw Error("slab offset", "needs a slab (a thickness > 0)");
+  if (p.distance != 0 && p.perspective == 0)
+    throw Error("distance", "needs a perspective camera (a field of view > 0)");
+  if (p.perspective > 0 && p.zoom_fit)
+    throw Error("zoom", "'fit' is not for a perspective camera (give a zoom factor)");
+  if (p.perspective > 0 && p.pixel_size > 0)
+    throw Error("pixel size", "not for a perspective camera (give a zoom factor)");
   if (p.sampling != Sampling::Cell && p.sampling != Sampling::Trilinear) throw Error("sampling", "unknown sampling");
   if (p.oversample < 1 || p.oversample > kMaxOversample)
     throw Error("oversample", "must be in 1.." + std::to_string(kMaxOversample));
   if (p.sampling == Sampling::Cell && p.oversample != 1)
-    throw Error("oversample", "applies to trilinear sampling only (cell-border sampling takes every voxel plane)");
+    throw Error("oversample", "needs trilinear sampling (cell-border sampling takes every voxel plane)");
   if (p.crop)
-    for (int a = 0; a < 3; ++a)
-      if (p.crop_box.lo[a] < 0 || p.crop_box.lo[a] > p.crop_box.hi[a])
-        throw Error("crop", "the box must have 0 <= low <= high on every axis");
+    for (int a = 0; a < 3; ++a) {
+      const std::string lo = std::string(1, "XYZ"[a]) + "0", hi = std::string(1, "XYZ"[a]) + "1";
+      if (p.crop_box.lo[a] < 0) throw Error("crop", lo + " = " + std::to_string(p.crop_box.lo[a]) + " is below 0");
+      if (p.crop_box.lo[a] > p.crop_box.hi[a]) throw Error("crop", lo + " must not exceed " + hi);
+    }
 }
 
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& sp, const ViewParams& p) {
@@ -159,13 +167,9 @@ ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double,
   for (int a = 0; a < 3; ++a) {
     v.box.lo[a] = p.crop ? p.crop_box.lo[a] : 0;
     v.box.hi[a] = p.crop ? p.crop_box.hi[a] : dims[a] - 1;
-    if (v.box.hi[a] > dims[a] - 1) {
-      std::ostringstream msg;
-      msg << "view: crop box "
-          << "xyz"[a] << " range " << v.box.lo[a] << ".." << v.box.hi[a] << " is outside the volume (0.." << dims[a] - 1
-          << ")";
-      throw Error(msg.str());
-    }
+    if (v.box.hi[a] > dims[a] - 1)
+      throw Error("crop", std::string(1, "XYZ"[a]) + "1 = " + std::to_string(v.box.hi[a]) +
+                              " is outside the volume (indices 0.." + std::to_string(dims[a] - 1) + ")");
   }
   v.k_lo = v.box.lo[m];
   v.k_hi = v.box.hi[m];

@@ -19,7 +19,7 @@ const char* mode_name(Mode m) {
 Mode parse_mode(const std::string& s) {
   for (Mode m : {Mode::Mip, Mode::MinIp, Mode::Aip})
     if (s == mode_name(m)) return m;
-  throw Error("projection mode: unknown mode '" + s + "' (mip, minip, aip)");
+  throw Error("mode", "unknown mode '" + s + "' (mip, minip, aip)");
 }
 
 }  // namespace mipcast

@@ -8,6 +8,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
+#include "mipcast/schedule.hpp"
 #include "src/render/reducer.hpp"
 #include "src/util/parallel.hpp"
 
@@ -100,7 +101,7 @@ Image render_reference(const Volume& vol, const ViewSetup& view) {
 
 std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view, const AccurateOptions& opt) {
   if (view.sampling != Sampling::Trilinear) throw Error("sampling", "the accurate renderer samples trilinearly");
-  if (opt.threads < 0 || opt.threads > 1024) throw Error("threads", "must be in 0..1024");
+  check_threads(opt.threads);
   const double empty = view.mode == Mode::MinIp ? vol.max_raw : vol.min_raw;
   std::vector<double> out(size_t(view.width) * size_t(view.height), empty);
   const Camera& cam = view.cam;

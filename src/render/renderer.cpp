@@ -30,7 +30,7 @@ Renderer::~Renderer() = default;
 
 void Renderer::save_bricks(const std::string& path, const std::string& description,
                            const std::function<void(double)>& progress) const {
-  if (!impl_->engine.schedule().bricked) throw Error("level", "a brick file needs a bricked level");
+  if (!impl_->engine.schedule().bricked) throw Error("engine level", "a brick file needs a bricked level");
   write_brick_file(path, impl_->engine.bricks(), info(), description, progress);
 }
 
@@ -58,7 +58,8 @@ struct BuiltParts {
 
 // The parts `next` gives, bricked into one whole storage (Renderer::from_parts).
 BuiltParts brick_parts(const std::function<bool(PartSource&)>& next, const RendererOptions& opt) {
-  if (opt.level == EngineLevel::Simple) throw Error("part", "parts need a bricked level");
+  const Schedule schedule = resolve_schedule(opt);
+  if (!schedule.bricked) throw Error("part", "parts need a bricked level");
   BuiltParts out;
   BrickedVolume& whole = out.bricks;
   VolumeInfo& info = out.info;
@@ -74,7 +75,7 @@ BuiltParts brick_parts(const std::function<bool(PartSource&)>& next, const Rende
       info.type = p.type;
       info.map = p.map;
       whole = BrickedVolume::whole(info.dims, src.spacing, p.type == ValueType::I16 ? ScalarType::I16 : ScalarType::U16,
-                                   opt.block, opt.memory_limit);
+                                   schedule.block, opt.memory_limit);
       total = whole.block_min.size();
       filled.assign(total, 0);
     } else if (src.place.whole_dims != info.dims || src.spacing != info.spacing || p.type != info.type ||
@@ -250,8 +251,8 @@ int64_t block_layers(int64_t planes, int block) { return std::max<int64_t>(1, (p
 std::vector<std::array<int64_t, 2>> split_planes(const std::array<int64_t, 3>& dims, int axis, int parts,
                                                  const RendererOptions& opt) {
   if (axis < 0 || axis > 2) throw Error("axis", "must be 0, 1 or 2");
-  const int B = opt.schedule ? opt.schedule->block : opt.block;
-  if (B < 4 || B > 255) throw Error("block", "block edge must be in 4..255");
+  const int B = resolve_schedule(opt).block;
+  check_block_edge(B);
   const int64_t n = dims[axis];
   if (n < 2) throw Error("dims", "each must be at least 2");
   const int64_t layers = block_layers(n, B);

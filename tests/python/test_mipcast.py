@@ -346,6 +346,30 @@ def test_parameter_errors():
         mipcast.encode_png(np.zeros((2, 3), np.uint8), level=12)
 
 
+def test_library_rules_name_the_keywords():
+    # The library checks every rule, companions included; the message names the keyword argument.
+    r = mipcast.Renderer(mipcast.Volume(sample(np.int16, (10, 12, 14))))
+    for kwargs, message in (({"slab_offset": 3.0}, "slab_offset: needs a slab"),
+                            ({"distance": 50.0}, "distance: needs a perspective camera"),
+                            ({"perspective": 30.0, "pixel_size": 1.0}, "pixel_size: not for a perspective camera"),
+                            ({"perspective": 30.0, "zoom": "fit"}, "zoom: 'fit' is not for a perspective camera"),
+                            ({"oversample": 2}, "oversample: needs trilinear sampling"),
+                            ({"crop": (5, 2, 0, 5, 0, 5)}, "crop: X0 must not exceed X1"),
+                            ({"crop": (0, 5, 0, 5, 0, 20)}, "crop: Z1 = 20 is outside the volume (indices 0..9)"),
+                            ({"mode": "max"}, "mode: unknown mode 'max'")):
+        with pytest.raises(ValueError) as e:
+            r.render(**kwargs)
+        assert str(e.value).startswith(message), (kwargs, str(e.value))
+    vol = mipcast.Volume(sample(np.int16, (10, 12, 14)))
+    for kwargs, message in (({"block": 300}, "block: block edge must be in 4..255"),
+                            ({"level": "blocked", "threads": 5000}, "threads: must be in 0..1024"),
+                            ({"level": "fastest"}, "level: unknown level 'fastest'"),
+                            ({"simd": "NOPE"}, "simd: 'NOPE' is not available here")):
+        with pytest.raises(ValueError) as e:
+            mipcast.Renderer(vol, **kwargs)
+        assert str(e.value).startswith(message), (kwargs, str(e.value))
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(OSError, match="no-such"):
         mipcast.load(tmp_path / "no-such-file.nii")
@@ -355,7 +379,7 @@ def test_load_errors(tmp_path):
         mipcast.load(raw)
     with pytest.raises(OSError, match="size"):
         mipcast.load(raw, raw_dims=(4, 4, 4), raw_type="u16le", spacing=(1, 1, 1))
-    with pytest.raises(ValueError, match="raw type"):
+    with pytest.raises(ValueError, match="raw_type: unknown type"):
         mipcast.load(raw, raw_dims=(5, 5, 4), raw_type="u17le", spacing=(1, 1, 1))
     with pytest.raises(TypeError, match="raw_type"):
         mipcast.load(raw, raw_dims=(5, 5, 4), raw_type=16, spacing=(1, 1, 1))
