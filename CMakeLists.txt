@@ -130,8 +130,9 @@ endif()
 # mipcast compare draws its report with cairo and writes its JSON with nlohmann/json.
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 find_package(nlohmann_json 3 REQUIRED)
-add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/progress.cpp
-                               src/cli/serve.cpp src/cli/ws.cpp ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/open.cpp
+                               src/cli/options.cpp src/cli/progress.cpp src/cli/serve.cpp src/cli/ws.cpp
+                               ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB Boost::headers PkgConfig::TURBOJPEG
                                                                    PkgConfig::CAIRO nlohmann_json::nlohmann_json)

@@ -9,6 +9,7 @@
 #include "mipcast/reference.hpp"
 #include "src/cli/cli.hpp"
 #include "src/cli/commands.hpp"
+#include "src/cli/serve.hpp"
 #include "src/io/readers.hpp"
 #include "src/render/engine.hpp"
 

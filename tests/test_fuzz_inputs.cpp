@@ -9,6 +9,7 @@
 #include "mipcast/error.hpp"
 #include "sample_files.hpp"
 #include "src/cli/cli.hpp"
+#include "src/cli/serve.hpp"
 #include "src/io/readers.hpp"
 #include "src/render/engine.hpp"
 #include "test_util.hpp"

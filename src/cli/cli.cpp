@@ -12,6 +12,7 @@
 #include "mipcast/io.hpp"
 #include "mipcast/window.hpp"
 #include "mpi.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 
 namespace mipcast::cli {
@@ -177,43 +178,6 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;
-}
-
-std::string error_message(const std::exception& ex) {
-  if (dynamic_cast<const std::bad_alloc*>(&ex)) return "out of memory";
-  const auto* err = dynamic_cast<const Error*>(&ex);
-  if (!err) return ex.what();
-  const Error& e = *err;
-  // The library's parameter names as this command's options.
-  static const std::pair<const char*, const char*> flags[] = {{"zoom", "--zoom"},
-                                                              {"size", "--size"},
-                                                              {"pixel size", "--pixel-size"},
-                                                              {"mode", "--mode"},
-                                                              {"block", "--block"},
-                                                              {"threads", "--threads"},
-                                                              {"simd target", "--simd"},
-                                                              {"engine level", "--engine"},
-                                                              {"raw dims", "--raw-dims"},
-                                                              {"raw type", "--raw-type"},
-                                                              {"spacing", "--spacing"},
-                                                              {"fps", "--fps"},
-                                                              {"frames", "--frames"},
-                                                              {"slab", "--slab"},
-                                                              {"slab offset", "--slab-offset"},
-                                                              {"perspective", "--perspective"},
-                                                              {"distance", "--distance"},
-                                                              {"crop", "--crop"},
-                                                              {"sampling", "--sampling"},
-                                                              {"oversample", "--oversample"},
-                                                              {"azimuth", "--azimuth"},
-                                                              {"window", "--window"},
-                                                              {"window preset", "--preset"}};
-  for (const auto& [param, flag] : flags)
-    if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
-  std::string m = e.what();
-  if (const size_t at = m.find(kSpacingOverride); at != std::string::npos)
-    m.replace(at, std::strlen(kSpacingOverride), "--spacing SX,SY,SZ overrides it");
-  return m;
 }
 
 namespace {

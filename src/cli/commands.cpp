@@ -1,7 +1,6 @@
 #include "commands.hpp"
 
 #include <tbb/info.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -20,13 +19,11 @@
 #include <memory>
 #include <mutex>
 #include <numeric>
-#include <regex>
 #include <sstream>
 #include <thread>
 #include <vector>
 
-#include "cli.hpp"
-#include "mipcast/brickfile.hpp"
+#include "compare.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/movie.hpp"
@@ -35,6 +32,7 @@
 #include "mipcast/window.hpp"
 #include "mpi.hpp"
 #include "progress.hpp"
+#include "serve.hpp"
 #include "src/render/segment.hpp"  // max_into, for the streaming floor of bench
 #include "src/util/parallel.hpp"
 
@@ -43,21 +41,6 @@ namespace fs = std::filesystem;
 namespace mipcast::cli {
 
 namespace {
-
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::string cur;
-  std::istringstream in(s);
-  while (std::getline(in, cur, sep)) out.push_back(cur);
-  if (!s.empty() && s.back() == sep) out.push_back("");
-  return out;
-}
-
-int64_t parse_integer(const std::string& opt, const std::string& s) {
-  static const std::regex re(R"(\d{1,9})");
-  if (!std::regex_match(s, re)) throw Error(opt, "'" + s + "' is not a positive integer");
-  return std::stoll(s);
-}
 
 std::vector<int> parse_block_sizes(const std::string& list) {
   std::vector<int> sizes;
@@ -126,284 +109,6 @@ std::vector<Variant> parse_variants(const std::string& list) {
 }
 
 }  // namespace
-
-double parse_number(const std::string& opt, const std::string& s) {
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt, "'" + s + "' is not a number");
-  return v;
-}
-
-std::string json_string(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\')
-      o += '\\', o += c;
-    else if (uint8_t(c) < 0x20)
-      o += ' ';
-    else
-      o += c;
-  }
-  return o + "\"";
-}
-
-void check_frames(int frames, int max) {
-  if (frames < 1 || frames > max) throw Error("frames", "must be in 1.." + std::to_string(max));
-}
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-namespace {}  // namespace
-
-RendererOptions engine_options(const RenderOptions& r, const InputOptions& in) {
-  RendererOptions o;
-  o.level = parse_level(r.engine);
-  o.block = r.block ? r.block : kDefaultBlock;
-  o.threads = r.threads;
-  o.simd_target = r.simd;
-  o.memory_limit = in.memory_limit_bytes();
-  check_renderer_options(o);
-  return o;
-}
-
-/// `o` with a progress bar for bricking (the renderer keeps the callback, so the bar lives as long as it).
-RendererOptions with_bricking_progress(RendererOptions o, const std::string& label) {
-  auto bar = std::make_shared<ProgressBar>(label);
-  o.progress = [bar](double f) {
-    bar->update(f);
-    if (f >= 1) bar->done();
-  };
-  return o;
-}
-
-namespace {
-
-/// The reader's warnings about the data (uneven slice gaps, gantry tilt...), one line each: kept under --quiet.
-void print_warnings(const InputOptions& in, const LoadInfo& info) {
-  for (const auto& w : info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
-}
-
-}  // namespace
-
-/// Builds the renderer, which takes over the volume (bricking gives its memory back as it goes).
-std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) {
-  auto e = std::make_unique<Renderer>(std::move(vol), with_bricking_progress(o, "bricking"));
-  if (e->schedule().bricked)
-    chatter() << "bricked into " << e->schedule().block << "^3 blocks in " << std::fixed << std::setprecision(2)
-              << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
-              << " thread(s), SIMD " << e->simd_target() << "\n";
-  return e;
-}
-
-bool brick_input(const InputOptions& in) {
-  if (in.inputs.size() != 1) return false;
-  const fs::path p(in.inputs.front());
-  std::error_code ec;
-  return p.extension() == ".mipc" || (fs::is_regular_file(p, ec) && is_brick_file(p.string()));
-}
-
-std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
-                                        const std::function<void(const VolumeInfo&)>& check, double& load_s) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const Schedule schedule = resolve_schedule(o);
-  auto mapped = [&](const std::string& path, const std::string& label) {
-    // Mapped, not loaded: the time to first image is the checksum pass over the file and one render.
-    auto r = std::make_unique<Renderer>(Renderer::open_bricks(path, with_bricking_progress(o, "checking")));
-    load_s = seconds_since(t0);
-    const auto& d = r->info().dims;
-    chatter() << "mapped " << label << " (" << d[0] << "x" << d[1] << "x" << d[2] << ", " << r->schedule().block
-              << "^3 blocks) in " << std::fixed << std::setprecision(2) << load_s << " s\n";
-    check(r->info());
-    return r;
-  };
-  // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
-  // removed at once (its pages stay mapped until the renderer goes).
-  auto out_of_core = [&](const MemoryError& e) {
-    if (brick_input(in) || !schedule.bricked) throw e;
-    const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
-    const std::string why = error_message(e);
-    std::unique_ptr<Renderer> r;
-    std::unique_ptr<ProgressBar> bar;
-    try {
-      brick_input_to_file(
-          in.inputs, in.to_load_options(), schedule.block, tmp.string(), "source: " + in.inputs.front(),
-          [&](double f) {
-            if (!bar) {  // the first layer is in: out of core works
-              std::cerr << "mipcast: " << why << ": rendering out of core, from a brick file in "
-                        << tmp.parent_path().string() << "\n";
-              bar = std::make_unique<ProgressBar>("bricking out of core");
-            }
-            bar->update(f);
-          },
-          [&](const std::string& written) {
-            bar.reset();
-            r = mapped(written, in.inputs.front() + " out of core");
-          });
-    } catch (const MemoryError& again) {
-      throw MemoryError(why + "; out of core, " + error_message(again));
-    }
-    return r;
-  };
-  if (brick_input(in) && schedule.bricked) return mapped(in.inputs.front(), in.inputs.front());
-  const LoadOptions lo = in.to_load_options();
-  // A raw file of 8-bit or little-endian 16-bit voxels is mapped and bricked straight from the file's pages.
-  if (schedule.bricked) {
-    if (std::unique_ptr<MappedInput> m = map_input(in.inputs, lo)) {
-      print_warnings(in, m->info);
-      VolumeInfo whole;
-      whole.dims = m->buffer.dims;
-      whole.spacing = m->buffer.spacing;
-      check(whole);
-      const double map_s = seconds_since(t0);
-      try {
-        bool given = false;
-        auto r = std::make_unique<Renderer>(Renderer::from_parts(
-            [&](BufferPart& part) {
-              if (given) return false;
-              given = true;
-              part.buffer = m->buffer;
-              part.file_mapping = true;
-              return true;
-            },
-            with_bricking_progress(o, "bricking")));
-        load_s = seconds_since(t0) - r->bricking_seconds();
-        const auto& d = whole.dims;
-        chatter() << "mapped " << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x" << d[2] << ") in "
-                  << std::fixed << std::setprecision(2) << map_s << " s and bricked it into " << schedule.block
-                  << "^3 blocks in " << r->bricking_seconds() << " s; engine " << level_name(o.level) << ", "
-                  << r->threads() << " thread(s), SIMD " << r->simd_target() << "\n";
-        return r;
-      } catch (const MemoryError& e) {
-        m.reset();
-        return out_of_core(e);
-      }
-    }
-  }
-  // Inputs that load in parts (not DICOM series, whose headers each part would read again) go layer by layer
-  // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot load
-  // alone (e.g. floating-point data), they load whole.
-  std::error_code ec;
-  if (schedule.bricked && loads_in_parts(in.inputs, lo) && !fs::is_directory(in.inputs.front(), ec)) {
-    LayerLoader layers(in.inputs, lo, schedule.block);
-    auto spinner = std::make_unique<Spinner>("loading " + in.inputs.front());
-    bool first = true, first_failed = false;
-    std::array<int64_t, 3> dims{};
-    auto next = [&](Volume& part, PartPlace& place) {
-      Loaded l;
-      if (first) {
-        try {
-          layers.next(l);
-        } catch (const MemoryError&) {
-          throw;
-        } catch (const Error&) {
-          first_failed = true;
-          throw;
-        }
-        first = false;
-        spinner.reset();
-        print_warnings(in, l.info);
-        dims = l.place.whole_dims;
-        VolumeInfo whole = volume_info(l.volume);
-        whole.dims = dims;
-        check(whole);
-      } else if (!layers.next(l)) {
-        return false;
-      }
-      part = std::move(l.volume);
-      place = l.place;
-      return true;
-    };
-    try {
-      auto r =
-          std::make_unique<Renderer>(Renderer::from_parts(next, with_bricking_progress(o, "loading and bricking")));
-      const double total = seconds_since(t0);
-      load_s = total - r->bricking_seconds();
-      chatter() << "loaded " << in.inputs.front() << " (" << dims[0] << "x" << dims[1] << "x" << dims[2] << ") in "
-                << layers.layers() << " layers and bricked it into " << schedule.block << "^3 blocks in " << std::fixed
-                << std::setprecision(2) << total << " s (" << load_s << " s reading, " << r->bricking_seconds()
-                << " s bricking); engine " << level_name(o.level) << ", " << r->threads() << " thread(s), SIMD "
-                << r->simd_target() << "\n";
-      return r;
-    } catch (const MemoryError& e) {
-      return out_of_core(e);
-    } catch (const Error&) {
-      if (!first_failed) throw;
-    }
-  }
-  try {
-    Loaded l = load(in);
-    load_s = seconds_since(t0);
-    check(volume_info(l.volume));
-    return make_renderer(std::move(l.volume), o);
-  } catch (const MemoryError& e) {
-    return out_of_core(e);
-  }
-}
-
-Loaded load(const InputOptions& in) { return load(in, in.to_load_options()); }
-
-Loaded load(const InputOptions& in, const LoadOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  Loaded l;
-  {
-    // Elapsed time until the reader reports its first slices (headers, a series scan), then a bar of them.
-    const std::string label = "loading " + in.inputs.front();
-    auto spinner = std::make_unique<Spinner>(label);
-    ProgressBar bar(label);
-    LoadOptions with_bar = opt;
-    with_bar.progress = [&](double f) {
-      spinner.reset();
-      bar.update(f);
-    };
-    l = load_volume(in.inputs, with_bar);
-    spinner.reset();
-    bar.done();
-  }
-  print_warnings(in, l.info);
-  const auto& d = l.volume.dims;
-  chatter() << "loaded " << (opt.part ? "a part of " : "") << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x"
-            << d[2]
-            << (opt.part ? " voxels at " + std::to_string(l.place.origin[0]) + "," + std::to_string(l.place.origin[1]) +
-                               "," + std::to_string(l.place.origin[2])
-                         : std::string())
-            << ") in " << std::fixed << std::setprecision(2) << seconds_since(t0) << " s\n";
-  return l;
-}
-
-void check_output_dir(const std::string& path) {
-  fs::path dir = fs::path(path).parent_path();
-  if (dir.empty()) dir = ".";
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
-}
-
-Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say) {
-  if (!r.preset.empty()) return window_preset(r.preset);
-  Window w;
-  if (!r.window.empty()) {
-    parse_window(r.window, w.center, w.width);
-  } else {
-    w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
-    std::ostringstream o;
-    o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
-    if (say) chatter() << o.str();
-  }
-  return w;
-}
-
-void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol) {
-  const double lo = vol.min_physical(), hi = vol.max_physical();
-  if (!r.preset.empty() && !looks_like_hu(lo))
-    std::cerr << "mipcast: warning: " << input << ": window preset '" << r.preset << "' is in HU, but the values ("
-              << lo << " .. " << hi << ") do not look like a CT's\n";
-}
 
 namespace {
 
@@ -632,86 +337,6 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
 }
 
 }  // namespace
-
-LoadOptions InputOptions::to_load_options() const {
-  LoadOptions o;
-  if (!raw_dims.empty()) o.raw_dims = parse_int3("--raw-dims", raw_dims);
-  o.raw_type = raw_type;
-  if (!spacing.empty()) o.spacing = parse_double3("--spacing", spacing);
-  o.series_uid = series;
-  o.memory_limit = memory_limit_bytes();
-  return o;
-}
-
-size_t InputOptions::memory_limit_bytes() const {
-  if (memory_limit.empty()) return 0;
-  const int64_t mib = parse_integer("--memory-limit", memory_limit);
-  if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
-  return size_t(mib) << 20;
-}
-
-std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 3) throw Error(opt + ": expected three integers X,Y,Z, got '" + s + "'");
-  return {parse_integer(opt, parts[0]), parse_integer(opt, parts[1]), parse_integer(opt, parts[2])};
-}
-
-std::array<double, 3> parse_double3(const std::string& opt, const std::string& s) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 3) throw Error(opt + ": expected three numbers X,Y,Z, got '" + s + "'");
-  std::array<double, 3> v;
-  for (int a = 0; a < 3; ++a) {
-    v[a] = parse_number(opt, parts[a]);
-    if (!(v[a] > 0)) throw Error(opt + ": values must be > 0, got '" + s + "'");
-  }
-  return v;
-}
-
-void parse_size(const std::string& s, int& w, int& h) {
-  static const std::regex re(R"((\d{1,6})(?:x(\d{1,6}))?)");
-  std::smatch m;
-  if (!std::regex_match(s, m, re)) throw Error("size", "expected WxH, got '" + s + "'");
-  w = std::stoi(m[1]);
-  h = m[2].matched ? std::stoi(m[2]) : w;
-  if (w < 1 || h < 1) throw Error("size", "width and height must be at least 1");  // 0: ViewParams' default
-}
-
-void parse_window(const std::string& s, double& center, double& width) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 2) throw Error("window", "expected CENTER,WIDTH, got '" + s + "'");
-  center = parse_number("window", parts[0]);
-  width = parse_number("window", parts[1]);
-  if (!(width > 0)) throw Error("window", "width must be > 0");
-}
-
-ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
-  ViewParams p;
-  p.azimuth = r.azimuth;
-  p.elevation = r.elevation;
-  p.perspective = r.perspective;
-  p.distance = r.distance;
-  if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0 && r.perspective == 0))
-    p.zoom_fit = true;
-  else if (!r.zoom.empty())
-    p.zoom = parse_number("zoom", r.zoom);
-  p.pixel_size = r.pixel_size;
-  if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  p.mode = parse_mode(r.mode);
-  p.sampling = parse_sampling(r.sampling);
-  p.oversample = r.oversample;
-  p.slab = r.slab;
-  p.slab_offset = r.slab_offset;
-  if (!r.crop.empty()) {
-    const auto parts = split(r.crop, ',');
-    if (parts.size() != 6) throw Error("crop", "expected X0,X1,Y0,Y1,Z0,Z1, got '" + r.crop + "'");
-    p.crop = true;
-    for (int a = 0; a < 3; ++a) {
-      p.crop_box.lo[a] = parse_integer("crop", parts[size_t(2 * a)]);
-      p.crop_box.hi[a] = parse_integer("crop", parts[size_t(2 * a + 1)]);
-    }
-  }
-  return p;
-}
 
 void check_options(const Invocation& inv) {
   const RenderOptions& r = inv.r;

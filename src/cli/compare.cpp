@@ -1,5 +1,7 @@
 // mipcast compare: one view with cell-border sampling and with trilinear sampling in the fast engine, both measured
 // against a high-accuracy truth (render_accurate), written as one picture and optionally JSON (docs/quality.md).
+#include "compare.hpp"
+
 #include <cairo.h>
 
 #include <algorithm>
@@ -13,10 +15,10 @@
 #include <string>
 #include <vector>
 
-#include "commands.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/window.hpp"
+#include "open.hpp"
 #include "progress.hpp"
 #include "src/image/atomic_file.hpp"
 

@@ -17,9 +17,9 @@
 #include <thread>
 #include <type_traits>
 
-#include "cli.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "open.hpp"
 #include "progress.hpp"
 
 namespace mipcast::cli {

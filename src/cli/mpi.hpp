@@ -5,7 +5,7 @@
 #include <memory>
 #include <string>
 
-#include "commands.hpp"
+#include "open.hpp"
 
 namespace mipcast::cli {
 

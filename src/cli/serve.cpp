@@ -1,6 +1,8 @@
 // mipcast serve: one volume, one page and a small HTTP API (docs/viewer.md), over cpp-httplib, and frames as
 // WebSocket messages (ws.hpp). A newer request of the same page (HTTP) or connection (WebSocket) supersedes the
 // older render, so a fast drag never queues stale frames.
+#include "serve.hpp"
+
 #include <httplib.h>
 #include <pthread.h>
 #include <signal.h>
@@ -24,11 +26,11 @@
 #include <sstream>
 #include <thread>
 
-#include "commands.hpp"
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/movie.hpp"
 #include "mipcast/window.hpp"
+#include "open.hpp"
 #include "progress.hpp"
 #include "src/cli/web_assets.hpp"
 #include "src/cli/ws.hpp"

@@ -1,0 +1,89 @@
+#pragma once
+// The command line's options and their parsing into the library's parameters, shared by the commands, the server
+// and --mpi; and the command line's spelling of the library's errors.
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <exception>
+#include <numeric>
+#include <string>
+#include <vector>
+
+#include "mipcast/geometry.hpp"
+#include "mipcast/io.hpp"
+#include "mipcast/renderer.hpp"
+
+namespace mipcast::cli {
+
+/// Options shared by the commands that read a volume.
+struct InputOptions {
+  std::vector<std::string> inputs;
+  std::string raw_dims, raw_type, spacing, series;
+  std::string memory_limit;  // --memory-limit MiB (default: the memory the machine has available)
+  LoadOptions to_load_options() const;
+  size_t memory_limit_bytes() const;  // --memory-limit in bytes (0: none given)
+};
+
+struct RenderOptions {
+  double azimuth = 0, elevation = 0, pixel_size = 0;
+  std::string zoom;  // a factor, or "fit" (default: fit for render, 1 for rotate and bench)
+  std::string mode = "mip";
+  double slab = 0, slab_offset = 0;      // mm
+  std::string crop;                      // X0,X1,Y0,Y1,Z0,Z1 voxel indices, inclusive
+  double perspective = 0, distance = 0;  // field of view in degrees (0: parallel), eye distance in mm
+  std::string sampling = "cell";         // cell or trilinear (docs/geometry.md)
+  int oversample = 1;                    // trilinear: samples per smallest voxel spacing
+  std::string size, window, output, values;
+  std::string preset;  // --preset: a named CT window (excludes --window)
+  std::string engine = "parallel";
+  int block = 0, threads = 0;
+  std::string simd;
+};
+
+/// Render times in seconds.
+struct Timing {
+  std::vector<double> t;
+  void add(double s) { t.push_back(s); }
+  double min() const { return *std::min_element(t.begin(), t.end()); }
+  double max() const { return *std::max_element(t.begin(), t.end()); }
+  double avg() const { return std::accumulate(t.begin(), t.end(), 0.0) / double(t.size()); }
+  double median() const {
+    std::vector<double> s = t;
+    std::sort(s.begin(), s.end());
+    const size_t n = s.size();
+    return n % 2 ? s[n / 2] : (s[n / 2 - 1] + s[n / 2]) / 2;
+  }
+};
+double seconds_since(std::chrono::steady_clock::time_point t0);
+
+/// Throws Error naming "frames" unless 1 <= frames <= max.
+void check_frames(int frames, int max);
+/// The renderer's options from the engine options of `r` (checked).
+RendererOptions engine_options(const RenderOptions& r, const InputOptions& in);
+
+/// `s` as a JSON string (quotes and backslashes escaped, control characters as spaces).
+std::string json_string(const std::string& s);
+
+/// `s` cut at each `sep` (an empty piece after a trailing one).
+std::vector<std::string> split(const std::string& s, char sep);
+
+// Option parsing helpers (throw Error naming the parameter as the library does, or the option where the library
+// has none; the front end's table spells it).
+/// A non-negative integer of at most 9 digits, the whole of `s`.
+int64_t parse_integer(const std::string& opt, const std::string& s);
+/// A finite number, the whole of `s`.
+double parse_number(const std::string& opt, const std::string& s);
+std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s);
+std::array<double, 3> parse_double3(const std::string& opt, const std::string& s);
+void parse_size(const std::string& s, int& w, int& h);
+void parse_window(const std::string& s, double& center, double& width);
+/// The view options of `r` (zoom "fit" where r.zoom is empty and `fit_by_default`), parsed but not checked (the
+/// library checks them); throws Error naming the parameter.
+ViewParams view_params(const RenderOptions& r, bool fit_by_default = false);
+
+/// The one-line message of what a command threw: an Error's, with a library parameter named by its flag
+/// ("zoom" -> "--zoom: ..."), "out of memory" for std::bad_alloc, else what().
+std::string error_message(const std::exception& e);
+
+}  // namespace mipcast::cli
