@@ -13,7 +13,7 @@ enum class Mode {
 };
 
 const char* mode_name(Mode m);  // "mip", "minip", "aip"
-/// Parses a mode name; throws Error naming the projection mode when it is unknown.
+/// Parses a mode name; throws Error naming "mode" when it is unknown.
 Mode parse_mode(const std::string& s);
 
 /// AIP's accumulator of one pixel: the exact sum of its raw samples and their count.

@@ -1,7 +1,6 @@
 #include "commands.hpp"
 
 #include <tbb/info.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -20,13 +19,11 @@
 #include <memory>
 #include <mutex>
 #include <numeric>
-#include <regex>
 #include <sstream>
 #include <thread>
 #include <vector>
 
-#include "cli.hpp"
-#include "mipcast/brickfile.hpp"
+#include "compare.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/movie.hpp"
@@ -35,6 +32,7 @@
 #include "mipcast/window.hpp"
 #include "mpi.hpp"
 #include "progress.hpp"
+#include "serve.hpp"
 #include "src/render/segment.hpp"  // the MIP compose kernel, for the streaming floor of bench
 #include "src/util/parallel.hpp"
 
@@ -44,28 +42,17 @@ namespace mipcast::cli {
 
 namespace {
 
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::string cur;
-  std::istringstream in(s);
-  while (std::getline(in, cur, sep)) out.push_back(cur);
-  if (!s.empty() && s.back() == sep) out.push_back("");
-  return out;
-}
-
-int64_t parse_integer(const std::string& opt, const std::string& s) {
-  static const std::regex re(R"(\d{1,9})");
-  if (!std::regex_match(s, re)) throw Error(opt + ": '" + s + "' is not a positive integer");
-  return std::stoll(s);
-}
-
 std::vector<int> parse_block_sizes(const std::string& list) {
   std::vector<int> sizes;
   if (list.empty()) return sizes;
   for (const auto& s : split(list, ',')) {
-    const int64_t b = parse_integer("--block-sizes", s);
-    if (b < 4 || b > 255) throw Error("--block-sizes: each size must be in 4..255");
-    sizes.push_back(int(b));
+    const int b = int(parse_integer("--block-sizes", s));
+    try {
+      check_block_edge(b);
+    } catch (const Error& e) {
+      throw Error("--block-sizes", "each " + e.detail());
+    }
+    sizes.push_back(b);
   }
   return sizes;
 }
@@ -123,228 +110,6 @@ std::vector<Variant> parse_variants(const std::string& list) {
 
 }  // namespace
 
-double parse_number(const std::string& opt, const std::string& s) {
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used == 0 || used != s.size() || !std::isfinite(v)) throw Error(opt + ": '" + s + "' is not a number");
-  return v;
-}
-
-std::string json_string(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\')
-      o += '\\', o += c;
-    else if (uint8_t(c) < 0x20)
-      o += ' ';
-    else
-      o += c;
-  }
-  return o + "\"";
-}
-
-void check_frames(int frames, int max) {
-  if (frames < 1 || frames > max) throw Error("--frames: must be in 1.." + std::to_string(max));
-}
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-namespace {}  // namespace
-
-RendererOptions engine_options(const RenderOptions& r, const InputOptions& in) {
-  RendererOptions o;
-  o.level = parse_level(r.engine);
-  o.block = r.block ? r.block : kDefaultBlock;
-  o.threads = r.threads;
-  if (o.block < 4 || o.block > 255) throw Error("--block: block size must be in 4..255");
-  if (o.threads < 0 || o.threads > 1024) throw Error("--threads: must be in 0..1024");
-  if (!r.simd.empty()) {
-    const std::vector<std::string> targets = simd_targets();
-    if (std::find(targets.begin(), targets.end(), r.simd) == targets.end()) {
-      std::string list;
-      for (const auto& t : targets) list += (list.empty() ? "" : ", ") + t;
-      throw Error("--simd: target '" + r.simd + "' is not available here (" + list + ")");
-    }
-    o.simd_target = r.simd;
-  }
-  o.memory_limit = in.memory_limit_bytes();
-  o.path = parse_path(r.path);
-  return o;
-}
-
-/// `o` with a progress bar for bricking (the renderer keeps the callback, so the bar lives as long as it).
-RendererOptions with_bricking_progress(RendererOptions o, const std::string& label) {
-  auto bar = std::make_shared<ProgressBar>(label);
-  o.progress = [bar](double f) {
-    bar->update(f);
-    if (f >= 1) bar->done();
-  };
-  return o;
-}
-
-namespace {
-
-/// The reader's warnings about the data (uneven slice gaps, gantry tilt...), one line each: kept under --quiet.
-void print_warnings(const InputOptions& in, const LoadInfo& info) {
-  for (const auto& w : info.warnings) std::cerr << "mipcast: warning: " << in.inputs.front() << ": " << w << "\n";
-}
-
-}  // namespace
-
-/// Builds the renderer, which takes over the volume (bricking gives its memory back as it goes).
-std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) {
-  auto e = std::make_unique<Renderer>(std::move(vol), with_bricking_progress(o, "bricking"));
-  if (o.level != EngineLevel::Simple)
-    chatter() << "bricked into " << o.block << "^3 blocks in " << std::fixed << std::setprecision(2)
-              << e->bricking_seconds() * 1e3 << " ms; engine " << level_name(o.level) << ", " << e->threads()
-              << " thread(s), SIMD " << e->simd_target() << "\n";
-  return e;
-}
-
-bool brick_input(const InputOptions& in) { return is_brick_input(in.inputs); }
-
-std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
-                                        const std::function<void(const VolumeInfo&)>& check, double& load_s) {
-  // The library's input strategy, with a progress bar per stage and a line on how the input came in.
-  std::string shown;
-  std::unique_ptr<Spinner> spinner;
-  std::unique_ptr<ProgressBar> bar;
-  OpenEvents ev;
-  ev.check = check;
-  ev.loaded = [&](const LoadInfo& info) { print_warnings(in, info); };
-  ev.progress = [&](const std::string& stage, double f) {
-    if (stage != shown) {
-      if (bar) bar->done();
-      bar.reset();
-      spinner.reset();
-      shown = stage;
-      const std::string label = stage == "reading" ? "loading " + in.inputs.front() : stage;
-      if (stage == "reading" && f == 0)
-        spinner = std::make_unique<Spinner>(label);
-      else
-        bar = std::make_unique<ProgressBar>(label);
-    }
-    if (bar) bar->update(f);
-    if (f >= 1 && bar) bar->done();
-  };
-  ev.out_of_core = [&](const MemoryError& why, const std::string& dir) {
-    spinner.reset();
-    bar.reset();
-    std::cerr << "mipcast: " << error_message(why) << ": rendering out of core, from a brick file in " << dir << "\n";
-  };
-  OpenedRenderer opened = open_renderer(in.inputs, in.to_load_options(), o, ev);
-  spinner.reset();
-  if (bar) bar->done();
-  const Renderer& r = *opened.renderer;
-  load_s = opened.read_seconds;
-  const auto& d = r.info().dims;
-  const std::string dims = std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
-  std::ostringstream engine;
-  engine << std::fixed << std::setprecision(2) << "engine " << level_name(o.level) << ", " << r.threads()
-         << " thread(s), SIMD " << r.simd_target();
-  auto& say = chatter() << std::fixed << std::setprecision(2);
-  switch (opened.from) {
-    case OpenedFrom::BrickFile:
-    case OpenedFrom::OutOfCore:
-      say << "mapped " << in.inputs.front() << (opened.from == OpenedFrom::OutOfCore ? " out of core" : "") << " ("
-          << dims << ", " << r.schedule().block << "^3 blocks) in " << load_s << " s\n";
-      break;
-    case OpenedFrom::MappedRaw:
-      say << "mapped " << in.inputs.front() << " (" << dims << ") in " << load_s << " s and bricked it into " << o.block
-          << "^3 blocks in " << r.bricking_seconds() << " s; " << engine.str() << "\n";
-      break;
-    case OpenedFrom::Layers:
-      say << "loaded " << in.inputs.front() << " (" << dims << ") in " << opened.layers
-          << " layers and bricked it into " << o.block << "^3 blocks in " << load_s + r.bricking_seconds() << " s ("
-          << load_s << " s reading, " << r.bricking_seconds() << " s bricking); " << engine.str() << "\n";
-      break;
-    case OpenedFrom::Whole:
-      say << "loaded " << in.inputs.front() << " (" << dims << ") in " << load_s << " s";
-      if (o.level != EngineLevel::Simple)
-        say << "; bricked into " << o.block << "^3 blocks in " << r.bricking_seconds() * 1e3 << " ms; " << engine.str();
-      say << "\n";
-      break;
-  }
-  return std::move(opened.renderer);
-}
-
-Loaded load(const InputOptions& in) { return load(in, in.to_load_options()); }
-
-Loaded load(const InputOptions& in, const LoadOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  Loaded l;
-  {
-    // Elapsed time until the reader reports its first slices (headers, a series scan), then a bar of them.
-    const std::string label = "loading " + in.inputs.front();
-    auto spinner = std::make_unique<Spinner>(label);
-    ProgressBar bar(label);
-    LoadOptions with_bar = opt;
-    with_bar.progress = [&](double f) {
-      spinner.reset();
-      bar.update(f);
-    };
-    l = load_volume(in.inputs, with_bar);
-    spinner.reset();
-    bar.done();
-  }
-  print_warnings(in, l.info);
-  const auto& d = l.volume.dims;
-  chatter() << "loaded " << (opt.part ? "a part of " : "") << in.inputs.front() << " (" << d[0] << "x" << d[1] << "x"
-            << d[2]
-            << (opt.part ? " voxels at " + std::to_string(l.place.origin[0]) + "," + std::to_string(l.place.origin[1]) +
-                               "," + std::to_string(l.place.origin[2])
-                         : std::string())
-            << ") in " << std::fixed << std::setprecision(2) << seconds_since(t0) << " s\n";
-  return l;
-}
-
-void check_output_dir(const std::string& path) {
-  fs::path dir = fs::path(path).parent_path();
-  if (dir.empty()) dir = ".";
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) throw Error(path + ": output directory " + dir.string() + " does not exist");
-}
-
-namespace {
-
-Window preset_window(const std::string& name) {
-  try {
-    return window_preset(name);
-  } catch (const Error& e) {
-    throw Error(std::string("--preset: ") + e.what());
-  }
-}
-
-}  // namespace
-
-Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo& vol, bool say) {
-  if (!r.preset.empty()) return preset_window(r.preset);
-  Window w;
-  if (!r.window.empty()) {
-    parse_window(r.window, w.center, w.width);
-  } else {
-    w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
-    std::ostringstream o;
-    o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
-    if (say) chatter() << o.str();
-  }
-  return w;
-}
-
-void warn_preset(const RenderOptions& r, const std::string& input, const VolumeInfo& vol) {
-  const double lo = vol.min_physical(), hi = vol.max_physical();
-  if (!r.preset.empty() && !looks_like_hu(lo))
-    std::cerr << "mipcast: warning: " << input << ": window preset '" << r.preset << "' is in HU, but the values ("
-              << lo << " .. " << hi << ") do not look like a CT's\n";
-}
-
 namespace {
 
 void write_display(const std::string& path, const Image& img, const RenderOptions& r, const VolumeInfo& vol) {
@@ -381,27 +146,12 @@ double peak_rss_mb() {
 
 }  // namespace
 
-void check_crop(const ViewParams& p, const VolumeInfo& v) {
-  if (!p.crop) return;
-  for (int a = 0; a < 3; ++a)
-    if (p.crop_box.hi[a] > v.dims[a] - 1)
-      throw Error("--crop: " + std::string(1, "XYZ"[a]) + "1 = " + std::to_string(p.crop_box.hi[a]) +
-                  " is outside the volume (indices 0.." + std::to_string(v.dims[a] - 1) + ")");
-}
-
 namespace {
 
 /// Frame i of a full turn about z in `frames` steps (azimuth 360 i / frames), the rest of the view from p.
 View rotation_view(const Renderer& e, ViewParams p, int i, int frames) {
   p.azimuth = 360.0 * i / frames;
-  check_crop(p, e.info());
   return e.view(p);
-}
-
-/// The checks of rotation_view before there is a renderer.
-void check_rotation_view(const VolumeInfo& vol, const ViewParams& p) {
-  check_crop(p, vol);
-  make_view(vol.dims, vol.spacing, p);
 }
 
 /// What `rotate -o` names: a movie by its extension (.mp4, .webm, .gif, .webp), or a directory of PNG frames
@@ -416,10 +166,6 @@ bool rotate_output_is_movie(const std::string& out) {
     throw Error(out + ": unknown movie format '" + ext +
                 "' (use .mp4, .webm, .gif or .webp, or a directory of PNG frames: DIR or DIR/)");
   return false;
-}
-
-void check_fps(int fps) {
-  if (fps < 1 || fps > 120) throw Error("--fps: must be in 1..120, got " + std::to_string(fps));
 }
 
 /// Encodes frames on a worker thread while the next ones render. At most `capacity` rendered frames wait
@@ -517,7 +263,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
       in, engine_options(r, in), mpi,
       [&](const VolumeInfo& v) {
         warn_preset(r, in.inputs.front(), v);
-        check_rotation_view(v, p);  // the view's errors before anything is written
+        make_view(v.dims, v.spacing, p);  // the view's errors before anything is written
         volume_mb = double(v.dims[0]) * double(v.dims[1]) * double(v.dims[2]) * 2 / 1e6;
       },
       load_s);
@@ -593,109 +339,6 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
 
 }  // namespace
 
-LoadOptions InputOptions::to_load_options() const {
-  LoadOptions o;
-  if (!raw_dims.empty()) o.raw_dims = parse_int3("--raw-dims", raw_dims);
-  o.raw_type = raw_type;
-  if (!spacing.empty()) o.spacing = parse_double3("--spacing", spacing);
-  o.series_uid = series;
-  o.memory_limit = memory_limit_bytes();
-  return o;
-}
-
-size_t InputOptions::memory_limit_bytes() const {
-  if (memory_limit.empty()) return 0;
-  const int64_t mib = parse_integer("--memory-limit", memory_limit);
-  if (mib < 1) throw Error("--memory-limit: must be at least 1 MiB");
-  return size_t(mib) << 20;
-}
-
-std::array<int64_t, 3> parse_int3(const std::string& opt, const std::string& s) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 3) throw Error(opt + ": expected three integers X,Y,Z, got '" + s + "'");
-  return {parse_integer(opt, parts[0]), parse_integer(opt, parts[1]), parse_integer(opt, parts[2])};
-}
-
-std::array<double, 3> parse_double3(const std::string& opt, const std::string& s) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 3) throw Error(opt + ": expected three numbers X,Y,Z, got '" + s + "'");
-  std::array<double, 3> v;
-  for (int a = 0; a < 3; ++a) {
-    v[a] = parse_number(opt, parts[a]);
-    if (!(v[a] > 0)) throw Error(opt + ": values must be > 0, got '" + s + "'");
-  }
-  return v;
-}
-
-void parse_size(const std::string& s, int& w, int& h) {
-  static const std::regex re(R"((\d{1,6})(?:x(\d{1,6}))?)");
-  std::smatch m;
-  if (!std::regex_match(s, m, re)) throw Error("--size: expected WxH, got '" + s + "'");
-  w = std::stoi(m[1]);
-  h = m[2].matched ? std::stoi(m[2]) : w;
-  if (w < 1 || h < 1 || w > 16384 || h > 16384) throw Error("--size: width and height must be in 1..16384");
-}
-
-void parse_window(const std::string& s, double& center, double& width) {
-  const auto parts = split(s, ',');
-  if (parts.size() != 2) throw Error("--window: expected CENTER,WIDTH, got '" + s + "'");
-  center = parse_number("--window", parts[0]);
-  width = parse_number("--window", parts[1]);
-  if (!(width > 0)) throw Error("--window: width must be > 0");
-}
-
-ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
-  ViewParams p;
-  p.azimuth = r.azimuth;
-  p.elevation = r.elevation;
-  if (!(r.perspective >= 0 && r.perspective <= 170))
-    throw Error("--perspective: field of view must be in 0..170 degrees");
-  if (!(r.distance >= 0 && r.distance <= 1e7)) throw Error("--distance: must be in 0..1e7 mm");
-  if (r.distance > 0 && r.perspective == 0) throw Error("--distance: needs --perspective");
-  if (r.perspective > 0 && r.zoom == "fit") throw Error("--zoom fit: not with --perspective (use a zoom factor)");
-  if (r.perspective > 0 && r.pixel_size > 0) throw Error("--pixel-size: not with --perspective (use --zoom)");
-  p.perspective = r.perspective;
-  p.distance = r.distance;
-  if (r.zoom == "fit" || (r.zoom.empty() && fit_by_default && r.pixel_size == 0 && r.perspective == 0))
-    p.zoom_fit = true;
-  else if (!r.zoom.empty())
-    p.zoom = parse_number("--zoom", r.zoom);
-  p.pixel_size = r.pixel_size;
-  if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  try {
-    p.mode = parse_mode(r.mode);
-  } catch (const Error&) {
-    throw Error("--mode: unknown mode '" + r.mode + "' (mip, minip, aip)");
-  }
-  try {
-    p.sampling = parse_sampling(r.sampling);
-  } catch (const Error&) {
-    throw Error("--sampling: unknown sampling '" + r.sampling + "' (cell, trilinear)");
-  }
-  if (r.oversample < 1 || r.oversample > kMaxOversample)
-    throw Error("--oversample: must be in 1.." + std::to_string(kMaxOversample));
-  if (r.oversample != 1 && p.sampling == Sampling::Cell)
-    throw Error("--oversample: needs --sampling trilinear (cell-border sampling takes every voxel plane)");
-  p.oversample = r.oversample;
-  if (!(r.slab >= 0) || r.slab > 1e7) throw Error("--slab: thickness must be in 0..1e7 mm");
-  if (!(std::abs(r.slab_offset) <= 1e7)) throw Error("--slab-offset: must be within +-1e7 mm");
-  if (r.slab_offset != 0 && r.slab == 0) throw Error("--slab-offset: needs --slab");
-  p.slab = r.slab;
-  p.slab_offset = r.slab_offset;
-  if (!r.crop.empty()) {
-    const auto parts = split(r.crop, ',');
-    if (parts.size() != 6) throw Error("--crop: expected X0,X1,Y0,Y1,Z0,Z1, got '" + r.crop + "'");
-    p.crop = true;
-    for (int a = 0; a < 3; ++a) {
-      p.crop_box.lo[a] = parse_integer("--crop", parts[size_t(2 * a)]);
-      p.crop_box.hi[a] = parse_integer("--crop", parts[size_t(2 * a + 1)]);
-      if (p.crop_box.lo[a] > p.crop_box.hi[a])
-        throw Error("--crop: " + std::string(1, "XYZ"[a]) + "0 must not exceed " + std::string(1, "XYZ"[a]) + "1");
-    }
-  }
-  return p;
-}
-
 void check_options(const Invocation& inv) {
   const RenderOptions& r = inv.r;
   if (inv.command != "demo") inv.in.to_load_options();
@@ -729,7 +372,7 @@ void check_options(const Invocation& inv) {
   }
   check_view_params(view_params(r));
   if (!r.preset.empty() && !r.window.empty()) throw Error("--preset and --window are mutually exclusive");
-  if (!r.preset.empty()) preset_window(r.preset);
+  if (!r.preset.empty()) window_preset(r.preset);
   if (!r.window.empty()) {
     double c, w;
     parse_window(r.window, c, w);
@@ -880,7 +523,8 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
   const auto scene = open_scene(
-      in, eo, mpi, [&](const VolumeInfo& v) { check_rotation_view(v, p); }, load_s);  // view errors before bricking
+      in, eo, mpi, [&](const VolumeInfo& v) { make_view(v.dims, v.spacing, p); },
+      load_s);  // view errors before bricking
   const Renderer* engine = &scene->renderer();
   const View view = engine->view(p);
   const RenderResult res = scene->render(view);
@@ -1109,7 +753,6 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
   const Loaded l = load(in);
   const double load_s = seconds_since(t_load);
   const Volume& vol = l.volume;
-  check_crop(p, volume_info(vol));
   const ViewSetup first = make_view(vol.dims, vol.spacing, p);
   const std::string simd = base.simd_target.empty() ? simd_targets().front() : base.simd_target;
   const int threads = base.threads > 0 ? base.threads : tbb::info::default_concurrency();

@@ -48,12 +48,6 @@ EngineLevel parse_level(const std::string& s) {
   throw Error("engine level", "unknown level '" + s + "' (simple, blocked, superscalar, skipping, parallel)");
 }
 
-Schedule resolve_schedule(const RendererOptions& opt) {
-  Schedule s = opt.schedule ? *opt.schedule : schedule_of(opt.level, opt.block, opt.threads);
-  if (opt.path != Path::Auto) s.path = opt.path;
-  return s;
-}
-
 Schedule schedule_of(EngineLevel level, int block, int threads) {
   Schedule s;
   s.block = block;
@@ -130,11 +124,7 @@ void check_volume(const Volume& v) {
 }  // namespace
 
 void Engine::check_options() {
-  if (sched_.threads < 0 || sched_.threads > 1024) throw Error("threads", "must be in 0..1024");
-  if (sched_.bricked && (sched_.block < 4 || sched_.block > 255)) throw Error("block", "block edge must be in 4..255");
-  if (!sched_.bricked && sched_.path != Path::Auto)
-    throw Error("path",
-                std::string(path_name(sched_.path)) + " needs a bricked level (the reference level has no paths)");
+  check_renderer_options(opt_);
   target_ = simd_target_named(opt_.simd_target);
 }
 
@@ -217,6 +207,7 @@ void Engine::build(const BrickSource& src) {
 Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt)
     : opt_(opt), sched_(resolve_schedule(opt)), info_(info), scratch_(std::make_unique<Scratch>()) {
   opt_.block = sched_.block = bricks.B;
+  if (opt_.schedule) opt_.schedule->block = bricks.B;
   check_options();
   if (!sched_.bricked) {
     plain_ = volume_from_bricks(bricks, info);
@@ -486,7 +477,7 @@ Image Engine::render(const ViewSetup& view, int threads_now) const {
 }
 
 void Engine::check_render(const ViewSetup& view, int threads_now) const {
-  if (threads_now < 0 || threads_now > 1024) throw Error("threads", "must be in 0..1024");
+  check_threads(threads_now);
   if (view.dims != info_.dims) throw Error("view", "made for another volume");
 }
 
@@ -521,7 +512,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
   check_render(view, threads_now);
   if (!sched_.bricked) {
     // The reference level's pixels are its accumulators for MIP and MinIP: a finished pixel composes as well.
-    if (view.mode == Mode::Aip) throw Error("level", "partial AIP images need a bricked level");
+    if (view.mode == Mode::Aip) throw Error("engine level", "partial AIP images need a bricked level");
     out.extreme.resize(n);
     render_into(view, threads_now, out.extreme.data(), counters, cancel);
     return;
