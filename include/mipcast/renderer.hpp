@@ -21,28 +21,6 @@
 
 namespace mipcast {
 
-/// The element type of a caller's voxel buffer.
-enum class ScalarType { U8, I16, U16 };
-const char* scalar_type_name(ScalarType t);  // "uint8", "int16", "uint16"
-size_t scalar_size(ScalarType t);            // bytes
-
-/// Voxels in a caller's memory, x fastest, then y, then z (a C array [nz][ny][nx]), in the canonical frame
-/// (index axes toward Left, Posterior, Superior). The renderer reads them once while bricking and keeps no
-/// pointer to them.
-struct VolumeBuffer {
-  const void* data = nullptr;
-  ScalarType type = ScalarType::U16;
-  std::array<int64_t, 3> dims{0, 0, 0};          // nx, ny, nz
-  std::array<double, 3> spacing{1.0, 1.0, 1.0};  // mm
-  size_t bytes = 0;                              // the buffer's size, checked against dims
-  ValueMap map;                                  // physical = value * slope + intercept (e.g. a scanner's rescale)
-};
-
-/// Throws Error naming the buffer's problem: no data, dims, spacing, or fewer bytes than dims and type need.
-void check_buffer(const VolumeBuffer& buf);
-/// A copy of a buffer as a Volume (for the reference renderer, or to keep the voxels); memory_limit 0: available.
-Volume to_volume(const VolumeBuffer& buf, size_t memory_limit = 0);
-
 /// A caller's buffer as one part of a volume (Renderer::from_parts).
 struct BufferPart {
   VolumeBuffer buffer;
