@@ -108,6 +108,8 @@ target_include_directories(mipcast_movie PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_movie PRIVATE mipcast_core PkgConfig::FFMPEG PkgConfig::WEBP GIF::GIF)
 target_compile_definitions(mipcast_movie PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 
+# Hidden symbols but those the headers export (include/mipcast/export.hpp).
+set_target_properties(mipcast_core mipcast_io mipcast_itk mipcast_movie PROPERTIES CXX_VISIBILITY_PRESET hidden)
 add_library(mipcast::core ALIAS mipcast_core)
 add_library(mipcast::io ALIAS mipcast_io)
 

@@ -4,9 +4,11 @@
 #include <functional>
 #include <string>
 
+#include "mipcast/export.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// Whether `path` starts with the brick file signature (false when it cannot be read).
 bool is_brick_file(const std::string& path);
@@ -23,4 +25,5 @@ struct BrickFileInfo {
 Volume read_brick_file(const std::string& path, BrickFileInfo* info = nullptr,
                        const std::function<void(double)>& progress = {});
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -8,9 +8,11 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// What a reader found in a file, and how it was mapped into the canonical frame.
 struct LoadInfo {
@@ -47,4 +49,5 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
 /// Fills axis_to_canonical, flipped and obliquity_deg from info.direction.
 void snap_orientation(LoadInfo& info);
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -6,10 +6,12 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// 8-bit gray PNG of width * height values, row 0 at the top: Paeth filter, zlib's run-length strategy at
 /// `level` (a few ms for 512x512).
@@ -31,4 +33,5 @@ void write_file_atomic(const std::string& path, const std::string& bytes);
 /// library never calls it; a program's main may.
 void install_output_cleanup();
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -2,7 +2,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// Every failure mipcast reports: a one-line message that names the file or parameter and the problem.
 /// When a parameter is at fault, parameter() names it as the API spells it ("block", "threads", "zoom", ...)
@@ -35,4 +38,5 @@ class CancelledError : public Error {
   using Error::Error;
 };
 
+MIPCAST_API_END
 }  // namespace mipcast

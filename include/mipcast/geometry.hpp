@@ -4,10 +4,12 @@
 #include <cstdint>
 #include <string>
 
+#include "mipcast/export.hpp"
 #include "mipcast/projection.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 using Vec3 = std::array<double, 3>;
 
@@ -162,4 +164,5 @@ void check_view_params(const ViewParams& p);
 /// (including a crop box outside the volume).
 ViewSetup make_view(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing, const ViewParams& p);
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -2,9 +2,11 @@
 #include <cstdint>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// A rendered projection: raw (biased) 16-bit pixel values, row 0 at the top, plus the volume's value
 /// type and mapping so that pixels can be reported in physical units.
@@ -22,4 +24,5 @@ struct Image {
 /// An image for volume `v`, every pixel set to the volume's minimum (the value of a pixel with no sample).
 Image blank_image(const Volume& v, int width, int height);
 
+MIPCAST_API_END
 }  // namespace mipcast

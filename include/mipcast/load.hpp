@@ -9,10 +9,12 @@
 
 #include "mipcast/convert.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/export.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// Chooses the part to load: called once the reader knows the whole volume's canonical dims and the canonical axis
 /// along which the file stores its slices (file axis 2); returns the first and last canonical plane (inclusive)
@@ -153,4 +155,5 @@ OpenedRenderer open_renderer(const std::vector<std::string>& inputs, const LoadO
 /// Throws Error with a one-line message naming the file and the problem.
 Loaded load_volume(const std::vector<std::string>& inputs, const LoadOptions& opt);
 
+MIPCAST_API_END
 }  // namespace mipcast

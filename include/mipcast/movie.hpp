@@ -6,7 +6,10 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 enum class MovieFormat { Mp4, WebM, Gif, WebP };
 
@@ -44,4 +47,5 @@ class MovieWriter {
   std::unique_ptr<Impl> impl_;
 };
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -4,7 +4,10 @@
 #include <cstdint>
 #include <string>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 enum class Mode {
   Mip,    // maximum intensity projection: the largest sample
@@ -22,4 +25,5 @@ struct SumCount {
   uint64_t count = 0;
 };
 
+MIPCAST_API_END
 }  // namespace mipcast

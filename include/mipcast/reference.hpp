@@ -2,11 +2,13 @@
 #include <functional>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// The reference renderer (every mode, crop and slab): a plain single-threaded implementation of
 /// docs/geometry.md.
@@ -24,4 +26,5 @@ struct AccurateOptions {
 };
 std::vector<double> render_accurate(const Volume& vol, const ViewSetup& view, const AccurateOptions& opt = {});
 
+MIPCAST_API_END
 }  // namespace mipcast

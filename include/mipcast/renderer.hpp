@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "mipcast/error.hpp"
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/projection.hpp"
@@ -20,6 +21,7 @@
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// A caller's buffer as one part of a volume (Renderer::from_parts).
 struct BufferPart {
@@ -191,4 +193,5 @@ class Renderer {
   std::unique_ptr<Impl> impl_;
 };
 
+MIPCAST_API_END
 }  // namespace mipcast

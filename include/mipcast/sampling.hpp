@@ -5,9 +5,11 @@
 // code produce identical bits. Any vector kernel must mirror these operations one for one.
 #include <cstdint>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// Interpolation weight of a fixed-point position: its top kWeightBits fractional bits, in [0, 1).
 inline float weight_of(int64_t pos) {
@@ -35,4 +37,5 @@ inline uint16_t trilinear(const uint16_t (&v)[2][2][2], float wx, float wy, floa
   return uint16_t(int32_t(s + 0.5f));
 }
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -5,7 +5,10 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 enum class EngineLevel {
   Simple,       // image-order ray casting over the plain volume (the reference renderer)
@@ -67,4 +70,5 @@ void check_schedule(const Schedule& s);
 /// Names of the SIMD targets this machine supports and the kernels were built for, best first.
 std::vector<std::string> simd_targets();
 
+MIPCAST_API_END
 }  // namespace mipcast

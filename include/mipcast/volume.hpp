@@ -8,7 +8,10 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 enum class ValueType { U16, I16 };
 
@@ -110,4 +113,5 @@ bool parse_phantom_spec(const std::string& spec, std::array<int64_t, 3>& dims);
 
 const char* type_name(ValueType t);
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -7,10 +7,12 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/projection.hpp"
 
 namespace mipcast {
+MIPCAST_API_BEGIN
 
 /// Physical values [center - width/2, center + width/2] are shown from black to white; width > 0.
 struct Window {
@@ -57,4 +59,5 @@ void default_window(const Image& img, double& center, double& width);
 std::vector<uint8_t> window_image(const Image& img, const Window& w);
 std::vector<uint8_t> window_image(const Image& img, double center, double width);
 
+MIPCAST_API_END
 }  // namespace mipcast

@@ -4,7 +4,10 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// A scratch file the process makes and removes itself (e.g. a decompressed copy of an input): registered with the
 /// signal handlers of install_output_cleanup() before it exists, removed by the destructor.
@@ -48,4 +51,5 @@ class AtomicFile {
   bool committed_ = false;
 };
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

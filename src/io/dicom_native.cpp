@@ -287,9 +287,10 @@ IOComponent rescaled_component(uint64_t bits_allocated, uint64_t bits_stored, bo
   return IOComponent::UNKNOWNCOMPONENTTYPE;
 }
 
-template <class T>
-void rescale_stored(const char* stored, uint64_t bits_allocated, bool is_signed, size_t count, double intercept,
-                    double slope, T* out) {
+MIPCAST_INTERNAL_BEGIN  // the template and its instantiations that itk_types.hpp declares
+    template <class T>
+    void rescale_stored(const char* stored, uint64_t bits_allocated, bool is_signed, size_t count, double intercept,
+                        double slope, T* out) {
   const auto run = [&](auto tag) {
     using S = decltype(tag);
     const S* in = reinterpret_cast<const S*>(stored);
@@ -313,6 +314,7 @@ MIPCAST_RESCALE_STORED(int64_t)
 MIPCAST_RESCALE_STORED(float)
 MIPCAST_RESCALE_STORED(double)
 #undef MIPCAST_RESCALE_STORED
+MIPCAST_INTERNAL_END
 
 DicomFiles check_dicom_dir(const std::string& dir) {
   std::vector<std::string> files;

@@ -5,9 +5,11 @@
 #include <functional>
 #include <string>
 
+#include "mipcast/export.hpp"
 #include "mipcast/io.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Runs `read` in a forked child and returns its result, sent back through a pipe. An Error thrown by `read`
 /// is rethrown here; a child that dies becomes Error("<path>: <what> parser failed ..."). With isolation
@@ -23,4 +25,5 @@ const std::function<void(double)>& reader_progress(const LoadOptions& opt);
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,
                     const std::function<Loaded(VoxelPlan&)>& read);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

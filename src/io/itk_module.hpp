@@ -4,10 +4,12 @@
 // syntax_label call into it (itk_module.cpp).
 #include <string>
 
+#include "mipcast/export.hpp"
 #include "module.hpp"
 #include "readers.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 struct ItkModule {
   ModuleHeader header;
@@ -25,4 +27,5 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
 Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& headers, const LoadOptions& opt);
 std::string gdcm_syntax_label(const std::string& uid);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -842,7 +842,7 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
 
 }  // namespace mipcast
 
-extern "C" const mipcast::ModuleHeader* mipcast_module_itk() {
+extern "C" MIPCAST_API const mipcast::ModuleHeader* mipcast_module_itk() {
   static const mipcast::ItkModule module{
       {MIPCAST_VERSION}, &mipcast::itk_read_file, &mipcast::gdcm_read_dicom_dir, &mipcast::gdcm_syntax_label};
   return &module.header;

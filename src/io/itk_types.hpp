@@ -6,8 +6,10 @@
 #include <string>
 
 #include "mipcast/error.hpp"
+#include "mipcast/export.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Calls f(T{}) with the C++ type of an ITK component type.
 template <class F>
@@ -51,4 +53,5 @@ template <class T>
 void rescale_stored(const char* stored, uint64_t bits_allocated, bool is_signed, size_t count, double intercept,
                     double slope, T* out);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -4,7 +4,10 @@
 // load those libraries at its start.
 #include <string>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// What every module's entry point starts with.
 struct ModuleHeader {
@@ -16,4 +19,5 @@ struct ModuleHeader {
 /// it is missing, fails to load or was built for another version.
 const ModuleHeader& module_entry(const std::string& name, const std::string& what);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -327,7 +327,7 @@ std::unique_ptr<MovieWriter::Impl> open_movie(const std::string& path, int width
 
 }  // namespace mipcast
 
-extern "C" const mipcast::ModuleHeader* mipcast_module_movie() {
+extern "C" MIPCAST_API const mipcast::ModuleHeader* mipcast_module_movie() {
   static const mipcast::MovieModule module{{MIPCAST_VERSION}, &mipcast::open_movie};
   return &module.header;
 }

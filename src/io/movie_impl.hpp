@@ -5,11 +5,13 @@
 #include <vector>
 
 #include "mipcast/error.hpp"
+#include "mipcast/export.hpp"
 #include "mipcast/movie.hpp"
 #include "module.hpp"
 #include "src/image/atomic_file.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 struct MovieWriter::Impl {
   Impl(const std::string& path, int width, int height, int fps)
@@ -49,4 +51,5 @@ struct MovieModule {
                                              MovieFormat format);
 };
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -6,12 +6,14 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/io.hpp"
 #include "src/image/atomic_file.hpp"
 
 struct z_stream_s;
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// The file slices (file axis 2) a reader reads: all of them, or those of the part that opt.part chooses.
 struct SliceRange {
@@ -175,4 +177,5 @@ std::optional<FramePlanes> read_frame_planes(const std::string& path, int64_t fr
 /// ElementDataFile, a CompressedDataSize beyond the file); throws Error naming the file.
 void check_metaimage_header(const std::string& path);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -6,10 +6,12 @@
 #include <vector>
 
 #include "mipcast/brickfile.hpp"
+#include "mipcast/export.hpp"
 #include "mipcast/volume.hpp"
 #include "src/render/engine.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// A brick file mapped into memory: the bricked volume (its voxels the file's pages), its description.
 struct BrickFile {
@@ -52,4 +54,5 @@ void write_brick_file(const std::string& path, const BrickedVolume& bv, const Vo
 BrickFile open_brick_file(const std::string& path, const std::function<void(double)>& progress = {},
                           size_t memory_limit = 0);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

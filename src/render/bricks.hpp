@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
 #include "src/util/mapping_watch.hpp"
@@ -16,6 +17,7 @@
 struct stat;
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Zero-filled memory straight from the operating system: a page costs nothing until it is written.
 class ZeroBuffer {
@@ -124,4 +126,5 @@ Volume volume_from_bricks(const BrickedVolume& bv, const VolumeInfo& info);
 /// again for a file mapping).
 void release_pages(const std::vector<std::pair<const void*, const void*>>& ranges);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
 #include "mipcast/renderer.hpp"
@@ -21,6 +22,7 @@
 #include "src/render/segment.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 using EngineOptions = RendererOptions;
 
@@ -98,4 +100,5 @@ class Engine {
   void order_blocks();
 };
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

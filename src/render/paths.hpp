@@ -3,6 +3,7 @@
 // src/render/paths/; this is the one place that knows them all.
 #include <string>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/schedule.hpp"
 #include "src/render/paths/column.hpp"
@@ -15,6 +16,7 @@
 #include "src/render/segment.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Why `path` cannot serve `view` with `schedule` and blocks of edge `block`; "" when it can.
 std::string path_refusal(Path path, const ViewSetup& view, const Schedule& schedule, int block);
@@ -55,4 +57,5 @@ decltype(auto) with_path(Path p, F&& f) {
   return f(PathTag<PlanarPath>{});
 }
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -5,11 +5,13 @@
 #include <string>
 #include <type_traits>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/reducer.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Brings the next block into cache a little at a time while the current block is cast (the kernels visit
 /// a block's cache lines in an order the hardware prefetcher cannot follow). Spreading the requests over
@@ -340,4 +342,5 @@ inline int32_t rows_per_tilt_group(SimdTarget t, int64_t dv_row) {
 inline int32_t column_lanes(SimdTarget t) { return kernel_set(t).traits.lanes; }
 inline std::string simd_target_name(SimdTarget t) { return kernel_set(t).traits.name; }
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

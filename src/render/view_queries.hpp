@@ -6,10 +6,12 @@
 #include <cmath>
 #include <cstdint>
 
+#include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "src/render/bricks.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// Narrows [ka, kb] to the k with lo <= base + k * d <= hi, exactly (the valid k form one interval): a
 /// floating-point estimate (1 / d computed once) widened by one on each side, then shrunk with integer checks.
@@ -188,4 +190,5 @@ class ViewQueries {
   RowRange::Step z_step_, slab_step_;
 };
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -9,7 +9,10 @@
 #include <cstddef>
 #include <string>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 class MappingWatch {
  public:
@@ -44,4 +47,5 @@ class MappingWatch {
 /// Calls check() of every watch whose mapping overlaps [p, p + bytes) (none: nothing).
 void check_mappings(const void* p, size_t bytes);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -8,7 +8,10 @@
 #include <thread>
 #include <vector>
 
+#include "mipcast/export.hpp"
+
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// The threads a reader uses for `n` independent items: all cores, at most `n`, at least 1.
 inline int reader_threads(size_t n) {
@@ -51,4 +54,5 @@ void for_each_index(size_t n, int threads, const F& f) {
   if (error) std::rethrow_exception(error);
 }
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

@@ -14,8 +14,10 @@
 #include "src/volume/part.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN  // the templates and their instantiations that the headers declare
 
-void snap_orientation(LoadInfo& info) {
+    void
+    snap_orientation(LoadInfo& info) {
   const auto& d = info.direction;  // d[row][col]: component `row` (L, P, S) of file axis `col`
   std::array<int, 3> best{0, 1, 2};
   double best_score = -1;
@@ -224,4 +226,5 @@ MIPCAST_CONVERT(float)
 MIPCAST_CONVERT(double)
 #undef MIPCAST_CONVERT
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast

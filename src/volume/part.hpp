@@ -6,9 +6,11 @@
 #include <functional>
 
 #include "mipcast/convert.hpp"
+#include "mipcast/export.hpp"
 #include "mipcast/volume.hpp"
 
 namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
 
 /// slices_to_volume, for a whole volume or (`part` true) for some slices of one. A part accepts only the values
 /// that the whole's conversion stores the same whatever its range: integers that fit 16 bits, as int16 when T is
@@ -25,4 +27,5 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
 Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
                     const std::array<int64_t, 2>& planes, size_t memory_limit);
 
+MIPCAST_INTERNAL_END
 }  // namespace mipcast
