@@ -124,6 +124,10 @@ int64_t block_layers(int64_t planes, int block);
 std::vector<std::array<int64_t, 2>> split_planes(const std::array<int64_t, 3>& dims, int axis, int parts,
                                                  const RendererOptions& opt);
 
+/// The floor a MIP frame of `vol` is compared with (`mipcast bench`): the best of `repeats` streaming passes over its
+/// voxels (a plain max along z with the best SIMD target's kernel) on `threads` workers, in milliseconds.
+double streaming_pass_ms(const Volume& vol, int threads, int repeats);
+
 struct RenderResult {
   Image image;
   RenderStats stats;

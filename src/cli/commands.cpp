@@ -33,8 +33,6 @@
 #include "mpi.hpp"
 #include "progress.hpp"
 #include "serve.hpp"
-#include "src/render/segment.hpp"  // the MIP compose kernel, for the streaming floor of bench
-#include "src/util/parallel.hpp"
 
 namespace fs = std::filesystem;
 
@@ -574,23 +572,6 @@ Timing time_rotation(const Renderer& e, const ViewParams& p, int frames, const s
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   return t;
-}
-
-/// The physical floor: one streaming pass over the volume's memory (a plain max along z), all threads.
-double streaming_pass_ms(const Volume& v, int threads, int repeats) {
-  const size_t plane = size_t(v.dims[0]) * size_t(v.dims[1]);
-  std::vector<uint16_t> out(plane);
-  const auto compose = simd_kernels<MaxReducer>(best_simd_target()).compose;
-  double best = 1e300;
-  for (int rep = 0; rep < repeats; ++rep) {
-    const auto t0 = std::chrono::steady_clock::now();
-    parallel_chunks(0, plane, 4096, threads, [&](size_t lo, size_t hi) {
-      std::copy(v.raw.begin() + lo, v.raw.begin() + hi, out.begin() + lo);
-      for (int64_t k = 1; k < v.dims[2]; ++k) compose(v.raw.data() + size_t(k) * plane + lo, out.data() + lo, hi - lo);
-    });
-    best = std::min(best, seconds_since(t0) * 1e3);
-  }
-  return best;
 }
 
 /// A JSON array of numbers: [a, b, ...].

@@ -15,12 +15,12 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/window.hpp"
 #include "open.hpp"
 #include "progress.hpp"
-#include "src/image/atomic_file.hpp"
 
 namespace mipcast::cli {
 

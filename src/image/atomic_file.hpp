@@ -1,9 +1,10 @@
 #pragma once
-// A temporary file in an output's directory, renamed over the output on success and removed otherwise,
-// also by the signal handlers of install_output_cleanup().
+// Internal: scratch files the signal handlers of install_output_cleanup() remove (AtomicFile is public:
+// mipcast/atomic_file.hpp).
 #include <string>
 #include <vector>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/export.hpp"
 
 namespace mipcast {
@@ -23,32 +24,6 @@ class ScratchFile {
   std::string path_;
   std::vector<char> name_;  // NUL-terminated; its address is registered with the signal handlers
   int slot_ = -1;
-};
-
-class AtomicFile {
- public:
-  /// Creates `.NAME.tmp.XXXXXX` beside `path` (mode 0600 until commit). Throws Error naming `path`.
-  explicit AtomicFile(const std::string& path);
-  /// Removes the temporary file unless commit() succeeded.
-  ~AtomicFile();
-  AtomicFile(const AtomicFile&) = delete;
-  AtomicFile& operator=(const AtomicFile&) = delete;
-
-  int fd() const { return fd_; }
-  const std::string& path() const { return path_; }
-  /// The temporary file's path (until commit).
-  std::string temporary_path() const { return tmp_.data(); }
-  /// Writes all of `n` bytes at the current offset; throws Error("PATH: write failed: ...").
-  void write(const void* data, size_t n);
-  /// Makes the file 0644, syncs, closes and renames it over the output; throws Error naming the output.
-  void commit();
-
- private:
-  std::string path_;
-  std::vector<char> tmp_;  // NUL-terminated; its address is registered with the signal handlers
-  int fd_ = -1;
-  int slot_ = -1;
-  bool committed_ = false;
 };
 
 MIPCAST_INTERNAL_END

@@ -10,6 +10,8 @@
 #include "src/render/brickfile.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/reducer.hpp"
+#include "src/render/segment.hpp"
+#include "src/util/parallel.hpp"
 
 namespace mipcast {
 
@@ -264,6 +266,22 @@ void merge_accumulators(Mode m, const void* from, void* into, size_t n) {
     Acc* b = static_cast<Acc*>(into);
     for (size_t i = 0; i < n; ++i) R::merge(b[i], a[i]);
   });
+}
+
+double streaming_pass_ms(const Volume& v, int threads, int repeats) {
+  const size_t plane = size_t(v.dims[0]) * size_t(v.dims[1]);
+  std::vector<uint16_t> out(plane);
+  const auto compose = simd_kernels<MaxReducer>(best_simd_target()).compose;
+  double best = 1e300;
+  for (int rep = 0; rep < repeats; ++rep) {
+    const auto t0 = std::chrono::steady_clock::now();
+    parallel_chunks(0, plane, 4096, threads, [&](size_t lo, size_t hi) {
+      std::copy(v.raw.begin() + lo, v.raw.begin() + hi, out.begin() + lo);
+      for (int64_t k = 1; k < v.dims[2]; ++k) compose(v.raw.data() + size_t(k) * plane + lo, out.data() + lo, hi - lo);
+    });
+    best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() * 1e3);
+  }
+  return best;
 }
 
 int64_t block_layers(int64_t planes, int block) { return std::max<int64_t>(1, (planes - 2) / block + 1); }
