@@ -181,8 +181,8 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
       mx = std::max(mx, bv.max_raw);
       say(0.9 * double(++done) / double(layers->layers()));
     }
-    if (signed_parts && mn >= 32768) {
-      // Signed data without a negative value: a whole load stores it as uint16, which parts (int16) cannot know
+    if (signed_parts && storage_type(int32_t(mn) - 32768) == ValueType::U16) {
+      // Signed data without a negative value: the storage rule stores it as uint16, which parts (int16) cannot know
       // until the end. Loaded whole instead.
       whole(0.9);
     } else {
