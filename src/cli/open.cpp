@@ -17,7 +17,7 @@ namespace fs = std::filesystem;
 
 namespace mipcast::cli {
 
-/// `o` with a progress bar for bricking (the renderer keeps the callback, so the bar lives as long as it).
+/// `o` with a progress bar for bricking (the bar lives as long as the callback).
 RendererOptions with_bricking_progress(RendererOptions o, const std::string& label) {
   auto bar = std::make_shared<ProgressBar>(label);
   o.progress = [bar](double f) {

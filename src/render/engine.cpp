@@ -123,6 +123,13 @@ void check_volume(const Volume& v) {
 
 }  // namespace
 
+// The options an engine keeps: the progress callback is the constructor's only (it may point into the caller's frame).
+static EngineOptions kept(const EngineOptions& o) {
+  EngineOptions k = o;
+  k.progress = {};
+  return k;
+}
+
 void Engine::check_options() {
   check_renderer_options(opt_);
   target_ = simd_target_named(opt_.simd_target);
@@ -135,7 +142,7 @@ Engine::Engine(const Volume& vol, const EngineOptions& opt) : Engine(const_cast<
 Engine::Engine(Volume&& part, const PartOf& whole, const EngineOptions& opt) : Engine(part, opt, true, &whole) {}
 
 Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf* part)
-    : opt_(opt), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
+    : opt_(kept(opt)), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
   check_options();
   check_volume(vol);
   info_ = volume_info(vol);
@@ -150,7 +157,7 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
   BrickSource src = source_of(vol);
   if (consume) src.consume = &vol;  // the only write: a consumed volume's pages are given back
   if (part) src.place = part->place;
-  build(src);
+  build(src, opt.progress);
   if (consume) std::vector<uint16_t>().swap(vol.raw);
   if (!part) store_by_rule();
   if (part) {
@@ -165,7 +172,7 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
 }
 
 Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
-    : opt_(opt), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
+    : opt_(kept(opt)), sched_(resolve_schedule(opt)), scratch_(std::make_unique<Scratch>()) {
   check_options();
   check_buffer(buf);
   if (!sched_.bricked) {
@@ -174,7 +181,7 @@ Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
     info_ = volume_info(*plain_);
     return;
   }
-  build(source_of(buf));
+  build(source_of(buf), opt.progress);
   info_.dims = buf.dims;
   info_.spacing = buf.spacing;
   info_.type = buf.type == ScalarType::I16 ? ValueType::I16 : ValueType::U16;
@@ -195,9 +202,9 @@ void Engine::store_by_rule() {
   info_.max_raw = bricks_.max_raw;
 }
 
-void Engine::build(const BrickSource& src) {
+void Engine::build(const BrickSource& src, const std::function<void(double)>& progress) {
   const auto t0 = std::chrono::steady_clock::now();
-  bricks_ = BrickedVolume::build(src, sched_.block, opt_.memory_limit, opt_.progress);
+  bricks_ = BrickedVolume::build(src, sched_.block, opt_.memory_limit, progress);
   order_blocks();
   info_.min_raw = bricks_.min_raw;
   info_.max_raw = bricks_.max_raw;
@@ -205,7 +212,7 @@ void Engine::build(const BrickSource& src) {
 }
 
 Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptions& opt)
-    : opt_(opt), sched_(resolve_schedule(opt)), info_(info), scratch_(std::make_unique<Scratch>()) {
+    : opt_(kept(opt)), sched_(resolve_schedule(opt)), info_(info), scratch_(std::make_unique<Scratch>()) {
   opt_.block = sched_.block = bricks.B;
   if (opt_.schedule) opt_.schedule->block = bricks.B;
   check_options();

@@ -95,7 +95,7 @@ class Engine {
   void check_options();
   void check_render(const ViewSetup& view, int threads) const;  // throws Error naming the threads or the view
   void check_file() const;  // throws Error naming the brick file when it changed while mapped
-  void build(const BrickSource& src);
+  void build(const BrickSource& src, const std::function<void(double)>& progress);
   void store_by_rule();  // signed values without a negative one are stored unsigned (storage_type)
   void order_blocks();
 };
