@@ -323,21 +323,26 @@ py::array volume_values(const PyVolume& v) {
 
 // ---- renderers ----
 
-Renderer make_renderer(const PyVolume& v, int block, int threads, const std::string& level, const py::object& simd,
-                       size_t memory_limit, const std::string& path) {
+// A renderer's options from the keyword arguments Renderer, open_bricks and open share.
+RendererOptions renderer_options(const std::string& level, int block, int threads, const py::object& simd,
+                                 size_t memory_limit, const std::string& path) {
   RendererOptions o(parse_level(level), block, threads);
   if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
   o.path = parse_path(path);
   o.memory_limit = memory_limit;
+  return o;
+}
+
+Renderer make_renderer(const PyVolume& v, int block, int threads, const std::string& level, const py::object& simd,
+                       size_t memory_limit, const std::string& path) {
+  const RendererOptions o = renderer_options(level, block, threads, simd, memory_limit, path);
   py::gil_scoped_release unlocked;
   return v.vol ? Renderer(*v.vol, o) : Renderer(v.buf, o);
 }
 
 Renderer open_bricks(const std::string& file, int threads, const std::string& level, const py::object& simd,
                      const std::string& path) {
-  RendererOptions o(parse_level(level), kDefaultBlock, threads);
-  if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
-  o.path = parse_path(path);
+  const RendererOptions o = renderer_options(level, kDefaultBlock, threads, simd, 0, path);
   py::gil_scoped_release unlocked;
   return Renderer::open_bricks(file, o);
 }
@@ -346,10 +351,7 @@ Renderer open_input(const py::object& input, const py::object& raw_dims, const p
                     const py::object& spacing, const py::object& series, size_t memory_limit, int block, int threads,
                     const std::string& level, const py::object& simd, const std::string& path) {
   const LoadOptions lo = load_options(raw_dims, raw_type, spacing, series, memory_limit);
-  RendererOptions o(parse_level(level), block, threads);
-  if (!simd.is_none()) o.simd_target = to_str(simd, "simd");
-  o.path = parse_path(path);
-  o.memory_limit = memory_limit;
+  const RendererOptions o = renderer_options(level, block, threads, simd, memory_limit, path);
   const std::vector<std::string> paths = to_paths(input);
   std::unique_ptr<Renderer> r;
   reading([&] { r = open_renderer(paths, lo, o).renderer; });

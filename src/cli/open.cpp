@@ -1,15 +1,11 @@
 #include "open.hpp"
 
-#include <unistd.h>
-
-#include <array>
 #include <chrono>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <sstream>
 
-#include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
 #include "progress.hpp"
 
@@ -41,8 +37,6 @@ std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o) 
   return e;
 }
 
-bool brick_input(const InputOptions& in) { return is_brick_input(in.inputs); }
-
 std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,
                                         const std::function<void(const VolumeInfo&)>& check, double& load_s) {
   // The library's input strategy, with a progress bar per stage and a line on how the input came in.
@@ -58,11 +52,13 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
       bar.reset();
       spinner.reset();
       shown = stage;
-      const std::string label = stage == "reading" ? "loading " + in.inputs.front() : stage;
-      if (stage == "reading" && f == 0)
-        spinner = std::make_unique<Spinner>(label);
-      else
-        bar = std::make_unique<ProgressBar>(label);
+    }
+    // Reading shows the time elapsed until the reader reports its first slices, then a bar of them.
+    const std::string label = stage == "reading" ? "loading " + in.inputs.front() : stage;
+    if (f == 0 && stage == "reading" && !bar && !spinner) spinner = std::make_unique<Spinner>(label);
+    if (f > 0 && !bar) {
+      spinner.reset();
+      bar = std::make_unique<ProgressBar>(label);
     }
     if (bar) bar->update(f);
     if (f >= 1 && bar) bar->done();
@@ -90,8 +86,8 @@ std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOp
           << dims << ", " << r.schedule().block << "^3 blocks) in " << load_s << " s\n";
       break;
     case OpenedFrom::MappedRaw:
-      say << "mapped " << in.inputs.front() << " (" << dims << ") in " << load_s << " s and bricked it into " << o.block
-          << "^3 blocks in " << r.bricking_seconds() << " s; " << engine.str() << "\n";
+      say << "mapped " << in.inputs.front() << " (" << dims << ") in " << load_s << " s and bricked it into "
+          << r.schedule().block << "^3 blocks in " << r.bricking_seconds() << " s; " << engine.str() << "\n";
       break;
     case OpenedFrom::Layers:
       say << "loaded " << in.inputs.front() << " (" << dims << ") in " << opened.layers

@@ -36,8 +36,6 @@ Loaded load(const InputOptions& in, const LoadOptions& opt);
 RendererOptions with_bricking_progress(RendererOptions o, const std::string& label);
 /// The renderer of `vol` (moved in), with a bricking progress bar.
 std::unique_ptr<Renderer> make_renderer(Volume&& vol, const RendererOptions& o);
-/// Whether the input is one brick file (.mipc, or a file with its signature).
-bool brick_input(const InputOptions& in);
 /// The renderer of `in`: a brick file mapped (bricked levels), anything else loaded and bricked. `check` sees the
 /// volume's description first; `load_s` is set to the time until bricking (or mapping) starts.
 std::unique_ptr<Renderer> open_renderer(const InputOptions& in, const RendererOptions& o,

@@ -45,23 +45,24 @@ class Opener {
  public:
   Opener(const std::vector<std::string>& inputs, const LoadOptions& load, const RendererOptions& opt,
          const OpenEvents& events)
-      : inputs_(inputs), load_(load), opt_(opt), ev_(events), bricked_(resolve_schedule(opt).bricked) {}
+      : inputs_(inputs), load_(load), opt_(opt), ev_(events), schedule_(resolve_schedule(opt)) {}
 
   OpenedRenderer open() {
-    if (is_brick_input(inputs_) && bricked_) return mapped(inputs_.front(), OpenedFrom::BrickFile);
-    if (bricked_)
+    if (is_brick_input(inputs_) && schedule_.bricked) return mapped(inputs_.front(), OpenedFrom::BrickFile);
+    if (schedule_.bricked)
       if (std::unique_ptr<MappedInput> m = map_input(inputs_, load_)) return from_mapping(std::move(m));
     // Inputs that load in parts (not DICOM series, whose headers each part would read again) go layer by layer
     // straight into the bricks, so the whole volume is never in memory beside them. When the first layer cannot
     // load alone (e.g. floating-point data), they load whole.
     std::error_code ec;
-    if (bricked_ && loads_in_parts(inputs_, load_) && !fs::is_directory(inputs_.front(), ec)) {
+    if (schedule_.bricked && loads_in_parts(inputs_, load_) && !fs::is_directory(inputs_.front(), ec)) {
       OpenedRenderer r;
       if (by_layers(r)) return r;
     }
     try {
       LoadOptions lo = load_;
       lo.progress = stage("reading");
+      if (ev_.progress) ev_.progress("reading", 0);  // until the reader reports its first slices
       Loaded l = load_volume(inputs_, lo);
       if (ev_.loaded) ev_.loaded(l.info);
       OpenedRenderer r;
@@ -80,7 +81,7 @@ class Opener {
   const LoadOptions& load_;
   const RendererOptions& opt_;
   const OpenEvents& ev_;
-  bool bricked_;
+  const Schedule schedule_;
   const std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
 
   std::function<void(double)> stage(const std::string& name) const {
@@ -136,7 +137,7 @@ class Opener {
 
   // False when the first layer cannot load alone.
   bool by_layers(OpenedRenderer& r) {
-    LayerLoader layers(inputs_, load_, resolve_schedule(opt_).block);
+    LayerLoader layers(inputs_, load_, schedule_.block);
     bool first = true, first_failed = false;
     auto next = [&](Volume& part, PartPlace& place) {
       Loaded l;
@@ -180,13 +181,13 @@ class Opener {
   // Out of core (docs/brickfile.md): bricked layer by layer into a temporary brick file, which is mapped and
   // removed at once (its pages stay mapped until the renderer goes).
   OpenedRenderer out_of_core(const MemoryError& e) {
-    if (is_brick_input(inputs_) || !bricked_) throw e;
+    if (is_brick_input(inputs_) || !schedule_.bricked) throw e;
     const fs::path tmp = fs::temp_directory_path() / ("mipcast-" + std::to_string(::getpid()) + ".mipc");
     OpenedRenderer r;
     bool started = false;
     try {
       brick_input_to_file(
-          inputs_, load_, resolve_schedule(opt_).block, tmp.string(), "source: " + inputs_.front(),
+          inputs_, load_, schedule_.block, tmp.string(), "source: " + inputs_.front(),
           [&](double f) {
             if (!started) {  // the first layer is in: out of core works
               started = true;

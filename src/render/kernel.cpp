@@ -725,21 +725,20 @@ void ComposeInto(const uint16_t* HWY_RESTRICT src, uint16_t* HWY_RESTRICT out, s
   for (; i < n; ++i) out[i] = kOp == Op::Max ? std::max(out[i], src[i]) : std::min(out[i], src[i]);
 }
 // The ray kernels with reducer R: the accumulator of a segment's samples (a sum comes with its count).
+template <class R, class T>
+typename R::Acc AccumulatorOf(T reduced, int64_t count) {
+  if constexpr (R::kOp == Op::Sum)
+    return {reduced, uint64_t(count)};
+  else
+    return reduced;
+}
 template <class R>
 typename R::Acc CastRayK(const Segment& s) {
-  const auto r = CastSimdT<R::kOp>(s);
-  if constexpr (R::kOp == Op::Sum)
-    return {r, uint64_t(s.count)};
-  else
-    return r;
+  return AccumulatorOf<R>(CastSimdT<R::kOp>(s), s.count);
 }
 template <class R>
 typename R::Acc CastTriK(const TriSegment& s) {
-  const auto r = CastTriT<R::kOp>(s);
-  if constexpr (R::kOp == Op::Sum)
-    return {r, uint64_t(s.count)};
-  else
-    return r;
+  return AccumulatorOf<R>(CastTriT<R::kOp>(s), s.count);
 }
 
 // dst[i] = merge(dst[i], src[i]): SIMD for MIP and MinIP.

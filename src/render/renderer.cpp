@@ -262,9 +262,9 @@ void merge_accumulators(Mode m, const void* from, void* into, size_t n) {
   with_reducer(m, [&](auto r) {
     using R = decltype(r);
     using Acc = typename R::Acc;
-    const Acc* a = static_cast<const Acc*>(from);
-    Acc* b = static_cast<Acc*>(into);
-    for (size_t i = 0; i < n; ++i) R::merge(b[i], a[i]);
+    // The compose kernels take distinct arrays; a partial image composed with itself takes the oracle's loop.
+    const KernelsOf<R>& k = from == into ? scalar_kernels<R>() : simd_kernels<R>(best_simd_target());
+    k.compose(static_cast<const Acc*>(from), static_cast<Acc*>(into), n);
   });
 }
 

@@ -21,8 +21,7 @@ struct TiltedPath {
   // plane, over at most B + 1 planes).
   bool lane_bounds = false;
 
-  explicit TiltedPath(const PathContext<R>& ctx)
-      : x(ctx), group(std::max<int32_t>(1, rows_per_tilt_group(ctx.target, ctx.view.Er[1]))) {
+  explicit TiltedPath(const PathContext<R>& ctx) : x(ctx), group(rows_per_tilt_group(ctx.target, ctx.view.Er[1])) {
     const ViewSetup& v = ctx.view;
     if (!v.has_slab && v.Er[1] != 0) {
       const int64_t move = (std::abs(v.D[1]) >> kFracBits) + 1;

@@ -20,7 +20,7 @@ struct TriColumnPath {
   int32_t group;  // rows per group of the kernel's window (rows_per_tilt_group)
 
   explicit TriColumnPath(const PathContext<R>& ctx)
-      : x(ctx), group(std::max<int32_t>(1, rows_per_tilt_group(ctx.target, ctx.view.tri[2].er))) {}
+      : x(ctx), group(rows_per_tilt_group(ctx.target, ctx.view.tri[2].er)) {}
 
   void cast(const BlockPlace& pl, const uint16_t* block, uint16_t bound, std::vector<Acc>& img, Prefetcher& pf,
             uint64_t& samples) const {
