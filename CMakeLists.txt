@@ -89,7 +89,6 @@ add_library(mipcast_io SHARED
 # movie libraries are in its modules, loaded on first use (src/io/module.hpp), beside it in the build tree and when
 # installed.
 mipcast_use_itk(mipcast_io PRIVATE)
-target_include_directories(mipcast_io PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_io PUBLIC mipcast_core PRIVATE ITKIOImageBase ITKCommon itkvnl ZLIB::ZLIB ${CMAKE_DL_LIBS})
 if(NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")  # clang's sanitizer runtimes come with the executable
   target_link_options(mipcast_io PRIVATE -Wl,--no-undefined)
@@ -99,12 +98,10 @@ set_target_properties(mipcast_io PROPERTIES EXPORT_NAME io VERSION ${PROJECT_VER
 add_library(mipcast_itk MODULE src/io/itk_readers.cpp src/io/dicom_gdcm.cpp)
 mipcast_use_itk(mipcast_itk PRIVATE)
 target_include_directories(mipcast_itk SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
-target_include_directories(mipcast_itk PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_itk PRIVATE mipcast_io mipcast_core ${ITK_LIBRARIES} gdcmMSFF gdcmCommon ZLIB::ZLIB)
 target_compile_definitions(mipcast_itk PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 
 add_library(mipcast_movie MODULE src/io/movie_codecs.cpp)
-target_include_directories(mipcast_movie PRIVATE ${CMAKE_SOURCE_DIR})
 target_link_libraries(mipcast_movie PRIVATE mipcast_core PkgConfig::FFMPEG PkgConfig::WEBP GIF::GIF)
 target_compile_definitions(mipcast_movie PRIVATE MIPCAST_VERSION="${PROJECT_VERSION}")
 
@@ -138,7 +135,8 @@ find_package(nlohmann_json 3 REQUIRED)
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/open.cpp
                                src/cli/options.cpp src/cli/progress.cpp src/cli/serve.cpp src/cli/ws.cpp
                                ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
-target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR})
+# The front ends and mipcast_io see mipcast_core through its public headers only: no include path reaches src/.
+target_include_directories(mipcast_cli PRIVATE ${CMAKE_SOURCE_DIR}/src/cli)
 target_link_libraries(mipcast_cli PUBLIC mipcast_io TBB::tbb PRIVATE PkgConfig::HTTPLIB Boost::headers PkgConfig::TURBOJPEG
                                                                    PkgConfig::CAIRO nlohmann_json::nlohmann_json)
 if(TARGET CLI11::CLI11)

@@ -84,6 +84,31 @@ TEST(BrickFile, SavedAndOpenedRendersMatchTheVolume) {
   }
 }
 
+// The public builder: parts added out of order (each a layer of blocks along z) make the file that saving the whole
+// volume makes, byte for byte; a part of another volume is refused.
+TEST(BrickFile, BuilderFromPartsInAnyOrderWritesTheSavedFile) {
+  const fs::path dir = test::temp_dir("brickfile_builder");
+  const std::array<int64_t, 3> dims{33, 27, 40};
+  const std::array<double, 3> spacing{0.8, 0.9, 1.2};
+  const Volume v = make_phantom(dims, spacing);
+  const int B = 12;
+  const fs::path saved = dir / "saved.mipc", built = dir / "built.mipc";
+  Renderer(v, {EngineLevel::Parallel, B, 1}).save_bricks(saved.string(), "d");
+  {
+    BrickFileBuilder builder(built.string(), volume_info(v), B, "d");
+    for (int64_t z0 : {24, 0, 36, 12}) {  // layers of blocks: planes z0 .. z0 + B (the overlap), within the volume
+      const int64_t z1 = std::min(z0 + B, dims[2] - 1);
+      builder.add(make_phantom(dims, spacing, {z0, z1}), PartPlace{dims, {0, 0, z0}});
+    }
+    EXPECT_EQ(builder.min_raw(), v.min_raw);
+    EXPECT_EQ(builder.max_raw(), v.max_raw);
+    EXPECT_THROW(builder.add(make_phantom({33, 27, 20}, spacing), PartPlace{{33, 27, 20}, {0, 0, 0}}), Error);
+    builder.finish(true);
+  }
+  EXPECT_EQ(slurp(built), slurp(saved));
+  EXPECT_EQ(read_brick_file(built.string()).raw, v.raw);
+}
+
 TEST(BrickFile, DamagedCutAndForeignFilesAreRefused) {
   const fs::path dir = test::temp_dir("brickfile_bad");
   const Volume v = make_phantom({30, 26, 22});

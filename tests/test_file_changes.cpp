@@ -23,7 +23,7 @@
 #include "mipcast/volume.hpp"
 #include "src/render/brickfile.hpp"
 #include "src/render/engine.hpp"
-#include "src/util/mapping_watch.hpp"
+#include "mipcast/mapping_watch.hpp"
 #include "test_util.hpp"
 
 using namespace mipcast;

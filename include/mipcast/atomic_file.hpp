@@ -1,6 +1,7 @@
 #pragma once
 // A temporary file in an output's directory, renamed over the output on success and removed otherwise, also by the
-// signal handlers of install_output_cleanup() (encode.hpp): no reader ever sees half an output.
+// signal handlers of install_output_cleanup() (encode.hpp): no reader ever sees half an output. And scratch files,
+// which those handlers remove too.
 #include <cstddef>
 #include <string>
 #include <vector>
@@ -35,6 +36,22 @@ class AtomicFile {
   int fd_ = -1;
   int slot_ = -1;
   bool committed_ = false;
+};
+
+/// A scratch file the process makes and removes itself (e.g. a decompressed copy of an input): registered with the
+/// signal handlers of install_output_cleanup() before it exists, removed by the destructor.
+class ScratchFile {
+ public:
+  explicit ScratchFile(const std::string& path);
+  ~ScratchFile();
+  ScratchFile(const ScratchFile&) = delete;
+  ScratchFile& operator=(const ScratchFile&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+  std::vector<char> name_;  // NUL-terminated; its address is registered with the signal handlers
+  int slot_ = -1;
 };
 
 MIPCAST_API_END

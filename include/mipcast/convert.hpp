@@ -42,6 +42,22 @@ using SliceSource = std::function<const T*(int64_t z, T* scratch)>;
 template <class T>
 void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
                       const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit = 0);
+/// How slices_to_volume reads a volume's slices.
+struct SliceOptions {
+  size_t memory_limit = 0;  // most bytes of the volume; 0: the machine's available memory
+  /// The slices are some of a whole volume's (LoadOptions::part). A part accepts only the values that the whole's
+  /// conversion stores the same whatever its range: integers that fit 16 bits, as int16 when T is signed and uint16
+  /// otherwise; anything else throws Error("volume: loading a part needs ...").
+  bool part = false;
+  /// Slices read and placed on this many threads at once (std::thread, so a forked reader child may use it): `slice`
+  /// is then called concurrently, each call with a scratch of its own. The result is the same for any number.
+  int threads = 1;
+  /// When not empty: told the fraction of the slices read in the first pass, one call at a time.
+  std::function<void(double)> progress;
+};
+template <class T>
+void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
+                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, const SliceOptions& opt);
 /// The same for a whole native buffer in file index order.
 template <class T>
 void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,

@@ -107,6 +107,9 @@ size_t available_memory();
 /// branching tree of contrasted vessels of several radii; values in Hounsfield units (int16). Deterministic.
 Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing = {1, 1, 1},
                     size_t memory_limit = 0);
+/// Planes planes[0] .. planes[1] (inclusive, along z) of make_phantom(dims, spacing), without the others.
+Volume make_phantom(const std::array<int64_t, 3>& dims, const std::array<double, 3>& spacing,
+                    const std::array<int64_t, 2>& planes, size_t memory_limit = 0);
 
 /// Parses "phantom:N" or "phantom:NXxNYxNZ"; returns false if `spec` is not a phantom name.
 bool parse_phantom_spec(const std::string& spec, std::array<int64_t, 3>& dims);

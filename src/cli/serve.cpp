@@ -32,8 +32,8 @@
 #include "mipcast/window.hpp"
 #include "open.hpp"
 #include "progress.hpp"
-#include "src/cli/web_assets.hpp"
-#include "src/cli/ws.hpp"
+#include "web_assets.hpp"
+#include "ws.hpp"
 
 namespace mipcast::cli {
 

@@ -1,6 +1,6 @@
 // The viewer's WebSocket listener (ws.hpp): Boost.Beast, one I/O thread for every connection, and one thread per
 // connection that renders its requests, the newest first.
-#include "src/cli/ws.hpp"
+#include "ws.hpp"
 
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>

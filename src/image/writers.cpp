@@ -17,7 +17,7 @@
 
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
-#include "src/image/atomic_file.hpp"
+#include "mipcast/atomic_file.hpp"
 
 namespace fs = std::filesystem;
 

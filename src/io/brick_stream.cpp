@@ -6,11 +6,10 @@
 #include <filesystem>
 #include <optional>
 
+#include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
-#include "src/render/brickfile.hpp"
-#include "src/render/engine.hpp"
 
 namespace fs = std::filesystem;
 
@@ -112,10 +111,7 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
   auto say = [&](double f) {
     if (progress) progress(std::clamp(f, 0.0, 1.0));
   };
-  std::unique_ptr<BrickFileWriter> writer;
-  std::vector<uint16_t> bmin, bmax;
-  BrickedVolume shape;  // the whole's block grid
-  uint16_t mn = 65535, mx = 0;
+  std::unique_ptr<BrickFileBuilder> writer;
   bool signed_parts = false;
   auto whole = [&](double from) {  // progress from `from` to 1
     writer.reset();
@@ -123,14 +119,9 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
     Loaded l = load_volume(inputs, opt);
     result.load = l.info;
     result.volume = volume_info(l.volume);
-    const BrickedVolume bv = BrickedVolume::build(l.volume, block, [&](double f) { say(from + (1 - from) * 0.5 * f); });
-    result.volume.min_raw = bv.min_raw;
-    result.volume.max_raw = bv.max_raw;
-    writer = std::make_unique<BrickFileWriter>(path, result.volume, block, describe(description, l.info));
-    for (size_t b = 0; b < bv.block_min.size(); ++b) writer->write_block(b, bv.block(b));
-    writer->finish(
-        bv.block_min, bv.block_max, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); }, bv.data.data(),
-        !written);
+    writer = std::make_unique<BrickFileBuilder>(path, result.volume, block, describe(description, l.info));
+    writer->add(std::move(l.volume), {}, [&](double f) { say(from + (1 - from) * 0.5 * f); });
+    writer->finish(!written, [&](double f) { say(from + (1 - from) * (0.5 + 0.5 * f)); });
   };
   // Uncompressed NRRD and MetaImage files also load in parts, their voxels read by mipcast (whole loads in memory
   // read them in one go). When the first layer cannot load alone (values mapped from the whole volume's range:
@@ -155,44 +146,26 @@ BrickedInput brick_to_file(const std::vector<std::string>& inputs, const LoadOpt
     int64_t done = 0;
     for (Loaded l = std::move(first); more; more = layers->next(l)) {
       if (!writer) {
-        const auto& whole = l.place.whole_dims;
         result.load = l.info;
         result.volume = volume_info(l.volume);
-        result.volume.dims = whole;
+        result.volume.dims = l.place.whole_dims;
         signed_parts = l.volume.type == ValueType::I16;
-        writer = std::make_unique<BrickFileWriter>(path, result.volume, block, describe(description, l.info));
-        shape.B = block;
-        shape.dims = whole;
-        for (int a = 0; a < 3; ++a) shape.nblocks[a] = block_layers(whole[a], block);
-        const size_t nb = size_t(shape.nblocks[0] * shape.nblocks[1] * shape.nblocks[2]);
-        bmin.assign(nb, 0);
-        bmax.assign(nb, 0);
+        writer = std::make_unique<BrickFileBuilder>(path, result.volume, block, describe(description, l.info),
+                                                    opt.memory_limit);
       }
-      BrickSource src = source_of(l.volume);
-      src.consume = &l.volume;
-      src.place = l.place;
-      const BrickedVolume bv = BrickedVolume::build(src, block, opt.memory_limit);
-      for (size_t b : bv.stored()) {
-        writer->write_block(b, bv.block(b));
-        bmin[b] = bv.block_min[b];
-        bmax[b] = bv.block_max[b];
-      }
-      mn = std::min(mn, bv.min_raw);
-      mx = std::max(mx, bv.max_raw);
+      writer->add(std::move(l.volume), l.place);
       say(0.9 * double(++done) / double(layers->layers()));
     }
-    if (signed_parts && storage_type(int32_t(mn) - 32768) == ValueType::U16) {
+    if (signed_parts && storage_type(int32_t(writer->min_raw()) - 32768) == ValueType::U16) {
       // Signed data without a negative value: the storage rule stores it as uint16, which parts (int16) cannot know
       // until the end. Loaded whole instead.
       whole(0.9);
     } else {
-      result.volume.min_raw = mn;
-      result.volume.max_raw = mx;
-      writer->set_range(mn, mx);
-      writer->finish(
-          bmin, bmax, [&](double f) { say(0.9 + 0.1 * f); }, nullptr, !written);
+      writer->finish(!written, [&](double f) { say(0.9 + 0.1 * f); });
     }
   }
+  result.volume.min_raw = writer->min_raw();
+  result.volume.max_raw = writer->max_raw();
   if (written) written(writer->temporary_path());
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return result;

@@ -24,9 +24,8 @@
 #include "isolate.hpp"
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/threads.hpp"
 #include "readers.hpp"
-#include "src/util/std_threads.hpp"
-#include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
 
@@ -254,8 +253,11 @@ std::optional<Loaded> native_dicom_dir(const std::string& dir, const DicomFiles&
       rescale_stored(raw.data(), h0.bits_allocated, h0.pixel_representation == 1, per, s.intercept, s.slope, scratch);
       return scratch;
     };
-    convert_slices<T>(read_slice, range.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads,
-                      reader_progress(opt));
+    slices_to_volume<T>(read_slice, range.dims, spacing, info, out.volume,
+                        SliceOptions{.memory_limit = opt.memory_limit,
+                                     .part = bool(opt.part),
+                                     .threads = threads,
+                                     .progress = reader_progress(opt)});
   });
   return out;
 }

@@ -19,7 +19,7 @@ Loaded run_isolated(const std::string& path, const std::string& what, const Load
 /// The same for a reader that may leave the voxels to mipcast's own code (a VoxelPlan, src/io/readers.hpp): they are
 /// then read here, in the parent, with no copy through the child.
 struct VoxelPlan;
-/// Where a reader reports the fraction of slices read (convert_slices): opt.progress, or in a reader child what
+/// Where a reader reports the fraction of slices read (slices_to_volume): opt.progress, or in a reader child what
 /// takes the report to the parent, which calls opt.progress with it.
 const std::function<void(double)>& reader_progress(const LoadOptions& opt);
 Loaded run_isolated(const std::string& path, const std::string& what, const LoadOptions& opt,

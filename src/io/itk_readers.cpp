@@ -30,9 +30,8 @@
 #include "itk_types.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/threads.hpp"
 #include "readers.hpp"
-#include "src/util/std_threads.hpp"
-#include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
 
@@ -594,8 +593,11 @@ Loaded itk_read_file(const std::string& path, const std::string& format, const L
         const size_t k = skip + size_t(z);
         return buf.data() + per * (frames ? frames->order[k] : k);
       };
-      convert_slices<T>(slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), 1,
-                        reader_progress(opt));
+      slices_to_volume<T>(slice, r.dims, spacing, info, out.volume,
+                          SliceOptions{.memory_limit = opt.memory_limit,
+                                       .part = bool(opt.part),
+                                       .threads = 1,
+                                       .progress = reader_progress(opt)});
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(path + ": cannot read " + format + (dicom ? in_syntax(header.syntax) : "") + ": " + one_line(e));
@@ -825,8 +827,11 @@ Loaded gdcm_read_dicom_dir(const std::string& dir, const DicomFiles& checked, co
         give_back();
         return scratch;
       };
-      convert_slices<T>(read_slice, r.dims, spacing, info, out.volume, opt.memory_limit, bool(opt.part), threads,
-                        reader_progress(opt));
+      slices_to_volume<T>(read_slice, r.dims, spacing, info, out.volume,
+                          SliceOptions{.memory_limit = opt.memory_limit,
+                                       .part = bool(opt.part),
+                                       .threads = threads,
+                                       .progress = reader_progress(opt)});
     });
   } catch (const itk::ExceptionObject& e) {
     throw Error(dir + ": cannot read DICOM series: " + one_line(e));

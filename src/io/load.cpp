@@ -8,7 +8,6 @@
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
 #include "readers.hpp"
-#include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
 

@@ -4,11 +4,11 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/export.hpp"
 #include "mipcast/movie.hpp"
 #include "module.hpp"
-#include "src/image/atomic_file.hpp"
 
 namespace mipcast {
 MIPCAST_INTERNAL_BEGIN

@@ -14,10 +14,9 @@
 #include "isolate.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/mapping_watch.hpp"
+#include "mipcast/threads.hpp"
 #include "readers.hpp"
-#include "src/util/mapping_watch.hpp"
-#include "src/util/std_threads.hpp"
-#include "src/volume/part.hpp"
 
 namespace fs = std::filesystem;
 
@@ -119,8 +118,11 @@ void read_stored_slices(const std::string& file, uint64_t offset, const RawType&
       if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
       return scratch;
     };
-    convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part),
-                      reader_threads(size_t(dims[2])), reader_progress(opt));
+    slices_to_volume<T>(read_slice, dims, spacing, info, out,
+                        SliceOptions{.memory_limit = opt.memory_limit,
+                                     .part = bool(opt.part),
+                                     .threads = reader_threads(size_t(dims[2])),
+                                     .progress = reader_progress(opt)});
   });
 }
 
@@ -159,7 +161,10 @@ void read_stream_slices(const std::string& file, const std::string& compression,
       return scratch;
     };
     // One thread: the stream is read in order.
-    convert_slices<T>(read_slice, dims, spacing, info, out, opt.memory_limit, bool(opt.part), 1, reader_progress(opt));
+    slices_to_volume<T>(
+        read_slice, dims, spacing, info, out,
+        SliceOptions{
+            .memory_limit = opt.memory_limit, .part = bool(opt.part), .threads = 1, .progress = reader_progress(opt)});
   });
   // The rest of the stream, to its end (gzip checks the length and CRC there): a plan of compressed voxels holds all
   // the file's slices, so nothing may follow them.
@@ -307,8 +312,10 @@ Loaded read_raw(const std::vector<std::string>& inputs, const LoadOptions& opt) 
       if (t.big_endian && sizeof(T) > 1) swap_bytes(scratch, slice / sizeof(T), int(sizeof(T)));
       return scratch;
     };
-    convert_slices<T>(read_slice, r.dims, *opt.spacing, info, out.volume, opt.memory_limit, bool(opt.part), 1,
-                      reader_progress(opt));
+    slices_to_volume<T>(
+        read_slice, r.dims, *opt.spacing, info, out.volume,
+        SliceOptions{
+            .memory_limit = opt.memory_limit, .part = bool(opt.part), .threads = 1, .progress = reader_progress(opt)});
   });
   return out;
 }

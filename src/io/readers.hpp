@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/export.hpp"
 #include "mipcast/io.hpp"
-#include "src/image/atomic_file.hpp"
 
 struct z_stream_s;
 

@@ -15,9 +15,9 @@
 #include <cstring>
 #include <filesystem>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/schedule.hpp"
-#include "src/image/atomic_file.hpp"
 
 namespace mipcast {
 
@@ -224,6 +224,66 @@ void BrickFileWriter::finish(const std::vector<uint16_t>& block_min, const std::
   m.pwrite_all(h.data(), h.size(), 0);
   if (commit) m.out.commit();
 }
+
+struct BrickFileBuilder::Impl {
+  BrickFileWriter writer;
+  int B;
+  size_t memory_limit;
+  std::vector<uint16_t> block_min, block_max;
+  uint16_t min_raw = 65535, max_raw = 0;
+  BrickedVolume whole;  // a part that was the whole volume, kept for its checksum
+  Impl(const std::string& path, const VolumeInfo& info, int B, const std::string& description, size_t memory_limit)
+      : writer(path, info, B, description), B(B), memory_limit(memory_limit) {
+    size_t nb = 1;
+    for (int a = 0; a < 3; ++a) nb *= size_t(block_layers(info.dims[a], B));
+    block_min.assign(nb, 0);
+    block_max.assign(nb, 0);
+  }
+};
+
+BrickFileBuilder::BrickFileBuilder(const std::string& path, const VolumeInfo& whole, int block,
+                                   const std::string& description, size_t memory_limit)
+    : impl_(std::make_unique<Impl>(path, whole, block, description, memory_limit)) {}
+
+BrickFileBuilder::~BrickFileBuilder() = default;
+
+void BrickFileBuilder::add(Volume&& part, const PartPlace& place, const std::function<void(double)>& progress) {
+  Impl& m = *impl_;
+  m.whole = BrickedVolume();
+  const bool is_whole = place.whole_dims == std::array<int64_t, 3>{0, 0, 0} ||
+                        (place.whole_dims == part.dims && place.origin == std::array<int64_t, 3>{0, 0, 0});
+  BrickedVolume bv;
+  if (is_whole) {
+    bv = BrickedVolume::build(part, m.B, progress);
+    part = Volume();
+  } else {
+    BrickSource src = source_of(part);
+    src.consume = &part;
+    src.place = place;
+    bv = BrickedVolume::build(src, m.B, m.memory_limit, progress);
+  }
+  if (bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2] != int64_t(m.block_min.size()))
+    throw Error("brick file", "a part of another volume's shape");
+  for (size_t b : bv.stored()) {
+    m.writer.write_block(b, bv.block(b));
+    m.block_min[b] = bv.block_min[b];
+    m.block_max[b] = bv.block_max[b];
+  }
+  m.min_raw = std::min(m.min_raw, bv.min_raw);
+  m.max_raw = std::max(m.max_raw, bv.max_raw);
+  if (is_whole) m.whole = std::move(bv);
+}
+
+uint16_t BrickFileBuilder::min_raw() const { return impl_->min_raw; }
+uint16_t BrickFileBuilder::max_raw() const { return impl_->max_raw; }
+
+void BrickFileBuilder::finish(bool commit, const std::function<void(double)>& progress) {
+  Impl& m = *impl_;
+  m.writer.set_range(m.min_raw, m.max_raw);
+  m.writer.finish(m.block_min, m.block_max, progress, m.whole.data.data(), commit);
+}
+
+std::string BrickFileBuilder::temporary_path() const { return impl_->writer.temporary_path(); }
 
 void write_brick_file(const std::string& path, const BrickedVolume& bv, const VolumeInfo& info,
                       const std::string& description, const std::function<void(double)>& progress) {

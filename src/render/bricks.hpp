@@ -12,7 +12,7 @@
 #include "mipcast/export.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
-#include "src/util/mapping_watch.hpp"
+#include "mipcast/mapping_watch.hpp"
 
 struct stat;
 

@@ -1,5 +1,5 @@
 // The SIGBUS handler behind MappingWatch (mapping_watch.hpp) and the registry of watched mappings it reads.
-#include "src/util/mapping_watch.hpp"
+#include "mipcast/mapping_watch.hpp"
 
 #include <fcntl.h>
 #include <signal.h>

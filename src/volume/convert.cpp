@@ -10,8 +10,7 @@
 #include <type_traits>
 
 #include "mipcast/error.hpp"
-#include "src/util/std_threads.hpp"
-#include "src/volume/part.hpp"
+#include "mipcast/threads.hpp"
 
 namespace mipcast {
 MIPCAST_INTERNAL_BEGIN  // the templates and their instantiations that the headers declare
@@ -48,9 +47,12 @@ MIPCAST_INTERNAL_BEGIN  // the templates and their instantiations that the heade
 }
 
 template <class T>
-void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
-                    const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit, bool part,
-                    int threads, const std::function<void(double)>& progress) {
+void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
+                      const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, const SliceOptions& opt) {
+  const size_t memory_limit = opt.memory_limit;
+  const bool part = opt.part;
+  const std::function<void(double)>& progress = opt.progress;
+  int threads = opt.threads;
   const size_t per = size_t(dims[0]) * size_t(dims[1]), n = per * size_t(dims[2]);
   std::array<int64_t, 3> cdims;
   for (int a = 0; a < 3; ++a) {
@@ -197,7 +199,9 @@ void convert_slices(const SliceSource<T>& slice, const std::array<int64_t, 3>& d
 template <class T>
 void slices_to_volume(const SliceSource<T>& slice, const std::array<int64_t, 3>& dims,
                       const std::array<double, 3>& spacing, LoadInfo& info, Volume& out, size_t memory_limit) {
-  convert_slices(slice, dims, spacing, info, out, memory_limit, false);
+  SliceOptions opt;
+  opt.memory_limit = memory_limit;
+  slices_to_volume(slice, dims, spacing, info, out, opt);
 }
 
 template <class T>
@@ -212,8 +216,8 @@ void convert_to_volume(const T* src, const std::array<int64_t, 3>& dims, const s
                                      Volume&, size_t);                                                                 \
   template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
                                     const std::array<double, 3>&, LoadInfo&, Volume&, size_t);                         \
-  template void convert_slices<T>(const SliceSource<T>&, const std::array<int64_t, 3>&, const std::array<double, 3>&,  \
-                                  LoadInfo&, Volume&, size_t, bool, int, const std::function<void(double)>&);
+  template void slices_to_volume<T>(const SliceSource<T>&, const std::array<int64_t, 3>&,                              \
+                                    const std::array<double, 3>&, LoadInfo&, Volume&, const SliceOptions&);
 MIPCAST_CONVERT(uint8_t)
 MIPCAST_CONVERT(int8_t)
 MIPCAST_CONVERT(uint16_t)

@@ -8,7 +8,6 @@
 #include "mipcast/error.hpp"
 #include "mipcast/volume.hpp"
 #include "src/util/parallel.hpp"
-#include "src/volume/part.hpp"
 
 namespace mipcast {
 

@@ -1,6 +1,6 @@
 #pragma once
-// Fork-join loops on std::thread, for the readers: they may run in a forked reader child, where a oneTBB arena
-// made by the parent before the fork is unusable (src/util/parallel.hpp is for everything else).
+// Fork-join loops on std::thread, for readers: they may run in a forked reader child, where a thread pool made by
+// the parent before the fork is unusable.
 #include <algorithm>
 #include <atomic>
 #include <cstddef>
@@ -11,7 +11,7 @@
 #include "mipcast/export.hpp"
 
 namespace mipcast {
-MIPCAST_INTERNAL_BEGIN
+MIPCAST_API_BEGIN
 
 /// The threads a reader uses for `n` independent items: all cores, at most `n`, at least 1.
 inline int reader_threads(size_t n) {
@@ -54,5 +54,5 @@ void for_each_index(size_t n, int threads, const F& f) {
   if (error) std::rethrow_exception(error);
 }
 
-MIPCAST_INTERNAL_END
+MIPCAST_API_END
 }  // namespace mipcast

@@ -12,7 +12,7 @@
 #include "mipcast/export.hpp"
 
 namespace mipcast {
-MIPCAST_INTERNAL_BEGIN
+MIPCAST_API_BEGIN
 
 class MappingWatch {
  public:
@@ -47,5 +47,5 @@ class MappingWatch {
 /// Calls check() of every watch whose mapping overlaps [p, p + bytes) (none: nothing).
 void check_mappings(const void* p, size_t bytes);
 
-MIPCAST_INTERNAL_END
+MIPCAST_API_END
 }  // namespace mipcast
