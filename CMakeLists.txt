@@ -60,6 +60,8 @@ add_library(mipcast_core SHARED
   src/render/renderer.cpp
   src/render/brickfile.cpp
   src/render/kernel.cpp
+  src/render/vrt.cpp
+  src/render/vrt_engine.cpp
   src/render/simd.cpp
   src/image/window.cpp
   src/image/writers.cpp
@@ -68,7 +70,9 @@ target_include_directories(mipcast_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_
                                                $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
                                         PRIVATE ${CMAKE_SOURCE_DIR})
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
-target_link_libraries(mipcast_core PRIVATE TBB::tbb hwy::hwy PNG::PNG PkgConfig::XXHASH)
+find_package(nlohmann_json 3 REQUIRED)  # transfer functions (header-only; also the CLI's compare reports)
+target_link_libraries(mipcast_core PRIVATE TBB::tbb hwy::hwy PNG::PNG PkgConfig::XXHASH
+                                           $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>)
 set_target_properties(mipcast_core PROPERTIES EXPORT_NAME core VERSION ${PROJECT_VERSION} SOVERSION 0)
 
 add_library(mipcast_io SHARED
@@ -131,7 +135,6 @@ else()
 endif()
 # mipcast compare draws its report with cairo and writes its JSON with nlohmann/json.
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-find_package(nlohmann_json 3 REQUIRED)
 add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/open.cpp
                                src/cli/options.cpp src/cli/progress.cpp src/cli/serve.cpp src/cli/ws.cpp
                                ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)

@@ -16,12 +16,17 @@ MIPCAST_API_BEGIN
 /// 8-bit gray PNG of width * height values, row 0 at the top: Paeth filter, zlib's run-length strategy at
 /// `level` (a few ms for 512x512).
 std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level = 6);
+/// 8-bit RGB PNG of width * height pixels (3 values each), row 0 at the top.
+std::string encode_png_rgb(int width, int height, std::span<const uint8_t> rgb, int level = 6);
+/// float32 values as a NumPy .npy file of shape (height, width, channels).
+std::string encode_npy_f32(int height, int width, int channels, std::span<const float> values);
 /// The image's values (int16 for signed volumes, else uint16) as a NumPy .npy file, shape (height, width).
 std::string encode_npy(const Image& img);
 /// The same as a raw little-endian NRRD.
 std::string encode_nrrd(const Image& img);
 
 void write_png(const std::string& path, int width, int height, std::span<const uint8_t> gray, int level = 6);
+void write_png_rgb(const std::string& path, int width, int height, std::span<const uint8_t> rgb, int level = 6);
 void write_npy(const std::string& path, const Image& img);
 void write_nrrd(const std::string& path, const Image& img);
 /// The volume in the canonical frame as a raw little-endian NRRD (for other tools).

@@ -133,6 +133,9 @@ struct RenderResult {
   RenderStats stats;
 };
 
+struct VrtParams;
+struct ColorResult;
+
 class Renderer {
  public:
   /// Bricks `vol`, giving its memory back as it goes (the volume is moved in; the reference level keeps it).
@@ -157,6 +160,9 @@ class Renderer {
   /// Renders into `out` (raw values, row 0 at the top, width * height of them; out.size() must be at least that).
   RenderStats render_into(const View& v, std::span<uint16_t> out, const RenderControl& c = {}) const;
 
+  /// A volume rendering of `v` (vrt.hpp; docs/geometry.md, "Volume rendering"): the same bits as
+  /// render_vrt_reference. Throws Error naming the parameter when `p` is not valid.
+  ColorResult render_vrt(const View& v, const VrtParams& p, const RenderControl& c = {}) const;
   /// The accumulators of a render (for compose and finish); throws Error for AIP at the reference level.
   PartialImage render_partial(const View& v, const RenderControl& c = {}) const;
   /// The same into `out`, reusing its storage (a frame loop then allocates nothing).

@@ -10,6 +10,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 #include "mpi.hpp"
 #include "options.hpp"
@@ -18,6 +19,12 @@
 namespace mipcast::cli {
 
 namespace {
+
+std::string transfer_function_list() {
+  std::string s;
+  for (const std::string& n : transfer_function_presets()) s += (s.empty() ? "" : ", ") + n;
+  return s;
+}
 
 void add_quiet(CLI::App* app, bool& quiet) {
   app->add_flag("-q,--quiet", quiet,
@@ -67,7 +74,14 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth, bool with_samp
                                  "Display window CENTER,WIDTH in physical units (default: from the image's values, "
                                  "no-sample and padding pixels left out)");
   app->add_option("--preset", r.preset, "Display window preset in HU: " + window_preset_names())->excludes(window);
-  app->add_option("--mode", r.mode, "Projection: mip (default), minip (minimum), aip (average)");
+  app->add_option("--mode", r.mode,
+                  "Projection: mip (default), minip (minimum), aip (average), or vrt (volume rendering, docs/vrt.md)");
+  app->add_option("--tf", r.tf,
+                  "vrt: transfer function, a preset (" + transfer_function_list() +
+                      ") or a .json file (default: ct-bone for CT, else mr-default)");
+  app->add_option("--tf-shift", r.tf_shift, "vrt: move the transfer function along the value axis (HU for CT)");
+  app->add_option("--tf-scale", r.tf_scale, "vrt: stretch the transfer function about its centre (default 1)");
+  app->add_option("--shading", r.shading, "vrt: on (default) or off");
   app->add_option("--slab", r.slab, "Thick slab: only samples within THICKNESS/2 mm of the centre plane count");
   app->add_option("--slab-offset", r.slab_offset, "Slab centre plane: mm from the volume centre along the view");
   app->add_option("--crop", r.crop, "Crop box X0,X1,Y0,Y1,Z0,Z1 in voxel indices (inclusive): only samples inside");

@@ -29,6 +29,7 @@
 #include "mipcast/movie.hpp"
 #include "mipcast/reference.hpp"
 #include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 #include "mpi.hpp"
 #include "progress.hpp"
@@ -516,6 +517,8 @@ std::unique_ptr<Scene> open_scene(const InputOptions& in, const RendererOptions&
 
 int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   check_output_dir(r.output);
+  if (r.vrt() && !r.values.empty() && !(r.values.size() > 4 && r.values.ends_with(".npy")))
+    throw Error("--values: volume rendering writes its RGBA values as .npy");
   if (!r.values.empty()) check_output_dir(r.values);
   ViewParams p = view_params(r, true);
   const RendererOptions eo = engine_options(r, in);
@@ -525,6 +528,20 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
       load_s);  // view errors before bricking
   const Renderer* engine = &scene->renderer();
   const View view = engine->view(p);
+  if (r.vrt()) {
+    if (mpi) throw Error("--mode vrt: --mpi renders projections only");
+    std::string warning;
+    const VrtParams vp = vrt_params(r, engine->info(), warning);
+    if (!warning.empty()) std::cerr << "mipcast: warning: " << warning << "\n";
+    const ColorResult res = engine->render_vrt(view, vp);
+    const ColorImage& img = res.image;
+    chatter() << "rendered " << img.width << "x" << img.height << " (vrt, " << vp.tf.name << ") in " << std::fixed
+              << std::setprecision(2) << res.stats.seconds * 1e3 << " ms (" << res.stats.samples << " samples, "
+              << res.stats.blocks_cast << " blocks cast, " << res.stats.blocks_skipped << " skipped)\n";
+    write_png_rgb(r.output, img.width, img.height, img.rgb8(vp.background));
+    if (!r.values.empty()) write_file_atomic(r.values, encode_npy_f32(img.height, img.width, 4, img.rgba));
+    return 0;
+  }
   const RenderResult res = scene->render(view);
   if (!scene->root()) return 0;
   const Image& img = res.image;

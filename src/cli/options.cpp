@@ -133,7 +133,7 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
     p.zoom = parse_number("zoom", r.zoom);
   p.pixel_size = r.pixel_size;
   if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  p.mode = parse_mode(r.mode);
+  p.mode = r.vrt() ? Mode::Mip : parse_mode(r.mode);  // volume rendering takes the view's samples, not a mode
   p.sampling = parse_sampling(r.sampling);
   p.oversample = r.oversample;
   p.slab = r.slab;
@@ -179,13 +179,28 @@ std::string error_message(const std::exception& ex) {
                                                               {"oversample", "--oversample"},
                                                               {"azimuth", "--azimuth"},
                                                               {"window", "--window"},
-                                                              {"window preset", "--preset"}};
+                                                              {"window preset", "--preset"},
+                                                              {"transfer function", "--tf"},
+                                                              {"tf shift", "--tf-shift"},
+                                                              {"tf scale", "--tf-scale"},
+                                                              {"shading", "--shading"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
   std::string m = e.what();
   if (const size_t at = m.find(kSpacingOverride); at != std::string::npos)
     m.replace(at, std::strlen(kSpacingOverride), "--spacing SX,SY,SZ overrides it");
   return m;
+}
+
+VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string& warning) {
+  VrtParams p;
+  const bool hu = info.min_physical() <= -500 && info.min_physical() >= -3100;
+  p.tf = moved(load_transfer_function(r.tf.empty() ? (hu ? "ct-bone" : "mr-default") : r.tf), r.tf_shift, r.tf_scale);
+  if (r.shading != "on" && r.shading != "off") throw Error("shading", "must be on or off, not '" + r.shading + "'");
+  p.shading.on = r.shading == "on";
+  check_vrt_params(p);
+  warning = transfer_function_warning(p.tf, info);
+  return p;
 }
 
 }  // namespace mipcast::cli

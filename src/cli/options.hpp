@@ -13,6 +13,7 @@
 #include "mipcast/geometry.hpp"
 #include "mipcast/io.hpp"
 #include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 
 namespace mipcast::cli {
 
@@ -40,6 +41,11 @@ struct RenderOptions {
   int block = 0, threads = 0;
   std::string simd;
   std::string path = "auto";  // --path: the engine path (docs/architecture.md)
+  // --mode vrt (docs/vrt.md)
+  std::string tf;  // a preset or a .json file (default: ct-bone for CT in HU, else mr-default)
+  double tf_shift = 0, tf_scale = 1;
+  std::string shading = "on";
+  bool vrt() const { return mode == "vrt"; }
 };
 
 /// Render times in seconds.
@@ -100,5 +106,8 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default = false);
 /// The one-line message of what a command threw: an Error's, with a library parameter named by its flag
 /// ("zoom" -> "--zoom: ..."), "out of memory" for std::bad_alloc, else what().
 std::string error_message(const std::exception& e);
+/// The volume rendering parameters of --tf, --tf-shift, --tf-scale and --shading for a volume; `warning` gets the
+/// transfer function's warning for it (empty when it suits).
+VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string& warning);
 
 }  // namespace mipcast::cli

@@ -15,9 +15,9 @@
 #include <filesystem>
 #include <sstream>
 
+#include "mipcast/atomic_file.hpp"
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
-#include "mipcast/atomic_file.hpp"
 
 namespace fs = std::filesystem;
 
@@ -143,12 +143,14 @@ void png_append(png_structp png, png_bytep data, png_size_t n) {
 void png_flush_noop(png_structp) {}
 }  // namespace
 
-std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level) {
+namespace {
+std::string encode_png_channels(int width, int height, std::span<const uint8_t> gray, int level, int channels) {
   if (width < 1 || height < 1 || width > 65535 || height > 65535)
     throw Error("png", "width and height must be in 1..65535");
-  if (gray.size() < size_t(width) * size_t(height))
+  const size_t row = size_t(width) * size_t(channels);
+  if (gray.size() < row * size_t(height))
     throw Error("png", "holds " + std::to_string(gray.size()) + " values, " + std::to_string(width) + "x" +
-                           std::to_string(height) + " needs " + std::to_string(size_t(width) * size_t(height)));
+                           std::to_string(height) + " needs " + std::to_string(row * size_t(height)));
   std::string bytes;
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
@@ -166,13 +168,32 @@ std::string encode_png(int width, int height, std::span<const uint8_t> gray, int
   // deflate: several times faster on projection images, and no larger (docs/performance.md).
   png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_PAETH);
   png_set_compression_strategy(png, Z_RLE);
-  png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
+  png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), 8,
+               channels == 3 ? PNG_COLOR_TYPE_RGB : PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_write_info(png, info);
-  for (int r = 0; r < height; ++r) png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * size_t(width)));
+  for (int r = 0; r < height; ++r) png_write_row(png, const_cast<png_bytep>(gray.data() + size_t(r) * row));
   png_write_end(png, nullptr);
   png_destroy_write_struct(&png, &info);
   return bytes;
+}
+}  // namespace
+
+std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level) {
+  return encode_png_channels(width, height, gray, level, 1);
+}
+std::string encode_png_rgb(int width, int height, std::span<const uint8_t> rgb, int level) {
+  return encode_png_channels(width, height, rgb, level, 3);
+}
+
+void write_png_rgb(const std::string& path, int width, int height, std::span<const uint8_t> rgb, int level) {
+  std::string bytes;
+  try {
+    bytes = encode_png_rgb(width, height, rgb, level);
+  } catch (const Error& e) {
+    throw Error(path + ": " + e.what());
+  }
+  write_file_atomic(path, bytes);
 }
 
 void write_png(const std::string& path, int width, int height, std::span<const uint8_t> gray, int level) {
@@ -198,11 +219,9 @@ std::string values_le(const std::vector<uint16_t>& raw, int32_t bias) {
 std::string pixel_values_le(const Image& img) { return values_le(img.raw, img.bias()); }
 }  // namespace
 
-std::string encode_npy(const Image& img) {
-  std::ostringstream h;
-  h << "{'descr': '" << (img.type == ValueType::I16 ? "<i2" : "<u2") << "', 'fortran_order': False, 'shape': ("
-    << img.height << ", " << img.width << "), }";
-  std::string header = h.str();
+namespace {
+std::string npy_header(const std::string& descr, const std::string& shape) {
+  std::string header = "{'descr': '" + descr + "', 'fortran_order': False, 'shape': (" + shape + "), }";
   const size_t total = 10 + header.size() + 1;
   header.append((64 - total % 64) % 64, ' ');
   header.push_back('\n');
@@ -210,7 +229,25 @@ std::string encode_npy(const Image& img) {
   out.push_back(char(header.size() & 0xff));
   out.push_back(char(header.size() >> 8));
   out += header;
-  out += pixel_values_le(img);
+  return out;
+}
+}  // namespace
+
+std::string encode_npy(const Image& img) {
+  return npy_header(img.type == ValueType::I16 ? "<i2" : "<u2",
+                    std::to_string(img.height) + ", " + std::to_string(img.width)) +
+         pixel_values_le(img);
+}
+
+std::string encode_npy_f32(int height, int width, int channels, std::span<const float> values) {
+  const size_t n = size_t(height) * size_t(width) * size_t(channels);
+  if (values.size() != n)
+    throw Error("npy", "holds " + std::to_string(values.size()) + " values, needs " + std::to_string(n));
+  std::string out =
+      npy_header("<f4", std::to_string(height) + ", " + std::to_string(width) + ", " + std::to_string(channels));
+  const size_t at = out.size();
+  out.resize(at + n * 4);
+  std::memcpy(out.data() + at, values.data(), n * 4);  // x86-64: little-endian
   return out;
 }
 

@@ -18,6 +18,7 @@
 #include "mipcast/renderer.hpp"
 #include "mipcast/schedule.hpp"
 #include "mipcast/volume.hpp"
+#include "mipcast/vrt.hpp"
 #include "src/render/bricks.hpp"
 #include "src/render/segment.hpp"
 
@@ -58,6 +59,9 @@ class Engine {
   void render_partial(const ViewSetup& view, int threads, PartialImage& out, RenderCounters* counters,
                       const std::atomic<bool>* cancel) const;
   Image finish(const PartialImage& p) const;
+  /// Volume rendering (docs/geometry.md): the same bits as render_vrt_reference, in tiles front to back.
+  void render_vrt(const ViewSetup& view, const VrtParams& p, int threads, ColorImage& out, RenderCounters* counters,
+                  const std::atomic<bool>* cancel) const;
   const EngineOptions& options() const { return opt_; }
   const Schedule& schedule() const { return sched_; }
   const VolumeInfo& info() const { return info_; }

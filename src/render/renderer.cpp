@@ -7,6 +7,7 @@
 
 #include "mipcast/brickfile.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/vrt.hpp"
 #include "src/render/brickfile.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/reducer.hpp"
@@ -211,6 +212,19 @@ RenderResult Renderer::render(const View& v, const RenderControl& c) const {
   r.image.map = info().map;
   r.image.raw.resize(size_t(v.width()) * size_t(v.height()));
   r.stats = render_into(v, r.image.raw, c);
+  return r;
+}
+
+ColorResult Renderer::render_vrt(const View& v, const VrtParams& p, const RenderControl& c) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  const auto t0 = std::chrono::steady_clock::now();
+  ColorResult r;
+  RenderCounters counters;
+  impl_->engine.render_vrt(v.setup(), p, c.threads, r.image, &counters, c.cancel);
+  r.stats.samples = counters.samples;
+  r.stats.blocks_cast = counters.blocks_cast;
+  r.stats.blocks_skipped = counters.blocks_skipped;
+  r.stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }
 

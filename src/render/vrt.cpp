@@ -1,0 +1,395 @@
+// Volume rendering: transfer functions (presets, JSON), their tables, and the reference renderer (docs/geometry.md,
+// "Volume rendering").
+#include "src/render/vrt.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "mipcast/error.hpp"
+#include "mipcast/sampling.hpp"
+
+namespace mipcast {
+
+namespace {
+
+struct Preset {
+  const char* name;
+  const char* units;
+  std::vector<CurvePoint> opacity;
+  std::vector<ColorPoint> color;
+};
+
+// Point values after the clinical presets of 3D Slicer's volume rendering module (CT-AAA, CT-Soft-Tissue, CT-Lung,
+// CT-Cardiac, MR-Angio, MR-Default; docs/vrt.md). ct-bone is its CT-Bone with the opacity ramp from 255 HU, so that
+// soft tissue stays clear.
+const std::vector<Preset>& presets() {
+  static const std::vector<Preset> p = {
+      {"ct-bone",
+       "HU",
+       {{-3024, 0}, {255, 0}, {1126, 0.72}, {3071, 0.71}},
+       {{-3024, {0, 0, 0}},
+        {255, {0.729412, 0.254902, 0.301961}},
+        {1126, {0.905882, 0.815686, 0.552941}},
+        {3071, {1, 1, 1}}}},
+      {"ct-angio",
+       "HU",
+       {{-3024, 0}, {143.556, 0}, {166.222, 0.686275}, {214.389, 0.696078}, {419.736, 0.833333}, {3071, 0.803922}},
+       {{-3024, {0, 0, 0}},
+        {143.556, {0.615686, 0.356863, 0.184314}},
+        {166.222, {0.882353, 0.603922, 0.290196}},
+        {214.389, {1, 1, 1}},
+        {419.736, {1, 0.937033, 0.954531}},
+        {3071, {0.827451, 0.658824, 1}}}},
+      {"ct-soft",
+       "HU",
+       {{-2048, 0}, {-167.01, 0}, {-160, 0.4}, {240, 0.4}, {3071, 0.4}},
+       {{-2048, {0, 0, 0}}, {-167.01, {0, 0, 0}}, {-160, {0.0556, 0, 0}}, {240, {1, 1, 1}}, {3071, {1, 1, 1}}}},
+      {"ct-lung",
+       "HU",
+       {{-1000, 0}, {-600, 0}, {-599, 0.15}, {-400, 0.15}, {-399, 0}, {2952, 0}},
+       {{-1000, {0.3, 0.3, 1}},
+        {-600, {0, 0, 1}},
+        {-530, {0.134704, 0.781726, 0.0724558}},
+        {-460, {0.929244, 1, 0.109473}},
+        {-400, {0.888889, 0.254949, 0.0240258}},
+        {2952, {1, 0.3, 0.3}}}},
+      {"ct-cardiac",
+       "HU",
+       {{-3024, 0}, {-77.6875, 0}, {94.9518, 0.285714}, {179.052, 0.553571}, {260.439, 0.848214}, {3071, 0.875}},
+       {{-3024, {0, 0, 0}},
+        {-77.6875, {0.54902, 0.25098, 0.14902}},
+        {94.9518, {0.882353, 0.603922, 0.290196}},
+        {179.052, {1, 0.937033, 0.954531}},
+        {260.439, {0.615686, 0, 0}},
+        {3071, {0.827451, 0.658824, 1}}}},
+      {"mr-angio",
+       "",
+       {{-2048, 0}, {151.354, 0}, {158.279, 0.437198}, {190.112, 0.686275}, {200.873, 0.766667}, {3661, 1}},
+       {{-2048, {0, 0, 0}},
+        {151.354, {0, 0, 0}},
+        {158.279, {0.749996, 0.376, 0}},
+        {190.112, {1, 0.866667, 0.733333}},
+        {200.873, {0.937033, 0.937033, 0.937033}},
+        {3661, {1, 1, 1}}}},
+      {"mr-default",
+       "",
+       {{0, 0}, {20, 0}, {40, 0.15}, {120, 0.3}, {220, 0.375}, {1024, 0.5}},
+       {{0, {0, 0, 0}},
+        {20, {0.168627, 0, 0}},
+        {40, {0.403922, 0.145098, 0.0784314}},
+        {120, {0.780392, 0.607843, 0.380392}},
+        {220, {0.847059, 0.835294, 0.788235}},
+        {1024, {1, 1, 1}}}},
+  };
+  return p;
+}
+
+// Piecewise linear in double, constant beyond the ends.
+template <class P, class Y>
+double curve_at(const std::vector<P>& pts, double v, const Y& y) {
+  if (v <= pts.front().value) return y(pts.front());
+  for (size_t i = 1; i < pts.size(); ++i)
+    if (v < pts[i].value) {
+      const double w = (v - pts[i - 1].value) / (pts[i].value - pts[i - 1].value);
+      return y(pts[i - 1]) + (y(pts[i]) - y(pts[i - 1])) * w;
+    }
+  return y(pts.back());
+}
+
+bool finite(double x) { return std::isfinite(x); }
+
+template <class P>
+void check_sorted(const std::vector<P>& pts, const std::string& what) {
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (!finite(pts[i].value)) throw Error("transfer function", what + ": a value that is not a number");
+    if (i > 0 && !(pts[i].value > pts[i - 1].value))
+      throw Error("transfer function", what + ": values must increase (" + std::to_string(pts[i - 1].value) + " then " +
+                                           std::to_string(pts[i].value) + ")");
+  }
+}
+
+void check_unit(double y, const std::string& what) {
+  if (!(y >= 0 && y <= 1)) throw Error("transfer function", what + " must be in [0, 1]");
+}
+
+}  // namespace
+
+std::vector<std::string> transfer_function_presets() {
+  std::vector<std::string> n;
+  for (const Preset& p : presets()) n.push_back(p.name);
+  return n;
+}
+
+TransferFunction transfer_function_preset(const std::string& name) {
+  for (const Preset& p : presets())
+    if (name == p.name) {
+      TransferFunction tf;
+      tf.name = p.name;
+      tf.units = p.units;
+      tf.opacity = p.opacity;
+      tf.color = p.color;
+      return tf;
+    }
+  std::string all;
+  for (const Preset& p : presets()) all += std::string(all.empty() ? "" : ", ") + p.name;
+  throw Error("transfer function", "'" + name + "' is neither a preset (" + all + ") nor a .json file");
+}
+
+void check_transfer_function(const TransferFunction& tf) {
+  if (tf.opacity.empty()) throw Error("transfer function", "no opacity points");
+  if (tf.color.empty()) throw Error("transfer function", "no colour points");
+  check_sorted(tf.opacity, "opacity");
+  check_sorted(tf.color, "color");
+  check_sorted(tf.gradient_opacity, "gradient_opacity");
+  for (const CurvePoint& p : tf.opacity) check_unit(p.y, "opacity");
+  for (const ColorPoint& p : tf.color)
+    for (double c : p.rgb) check_unit(c, "color");
+  for (const CurvePoint& p : tf.gradient_opacity) {
+    check_unit(p.y, "gradient_opacity");
+    if (p.value < 0) throw Error("transfer function", "gradient_opacity: a gradient magnitude below 0");
+  }
+}
+
+TransferFunction parse_transfer_function(const std::string& text, const std::string& name) {
+  using nlohmann::json;
+  auto fail = [&](const std::string& what) { return Error(name + ": not a transfer function: " + what); };
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    std::string m = e.what();
+    if (const size_t at = m.find("] "); at != std::string::npos) m = m.substr(at + 2);
+    throw fail(m);
+  }
+  if (!j.is_object()) throw fail("the top level must be an object");
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (it.key() != "name" && it.key() != "units" && it.key() != "opacity" && it.key() != "color" &&
+        it.key() != "gradient_opacity")
+      throw fail("unknown field '" + it.key() + "'");
+  TransferFunction tf;
+  auto text_field = [&](const char* key, std::string& out) {
+    if (!j.contains(key)) return;
+    if (!j[key].is_string()) throw fail(std::string(key) + " must be a string");
+    out = j[key].get<std::string>();
+  };
+  text_field("name", tf.name);
+  text_field("units", tf.units);
+  auto rows = [&](const char* key, size_t width, bool required) {
+    std::vector<std::vector<double>> out;
+    if (!j.contains(key)) {
+      if (required) throw fail(std::string("no ") + key);
+      return out;
+    }
+    const json& a = j[key];
+    if (!a.is_array() || (required && a.empty())) throw fail(std::string(key) + " must be a non-empty array");
+    for (const json& row : a) {
+      if (!row.is_array() || row.size() != width)
+        throw fail(std::string(key) + ": each point must be an array of " + std::to_string(width) + " numbers");
+      std::vector<double> r;
+      for (const json& x : row) {
+        if (!x.is_number()) throw fail(std::string(key) + ": each point must be an array of numbers");
+        r.push_back(x.get<double>());
+      }
+      out.push_back(r);
+    }
+    return out;
+  };
+  for (const auto& r : rows("opacity", 2, true)) tf.opacity.push_back({r[0], r[1]});
+  for (const auto& r : rows("color", 4, true)) tf.color.push_back({r[0], {r[1], r[2], r[3]}});
+  for (const auto& r : rows("gradient_opacity", 2, false)) tf.gradient_opacity.push_back({r[0], r[1]});
+  try {
+    check_transfer_function(tf);
+  } catch (const Error& e) {
+    throw fail(e.detail());
+  }
+  if (tf.name.empty()) tf.name = name;
+  return tf;
+}
+
+TransferFunction load_transfer_function(const std::string& preset_or_path) {
+  const std::string& s = preset_or_path;
+  const bool file = s.size() >= 5 && s.compare(s.size() - 5, 5, ".json") == 0;
+  if (!file) return transfer_function_preset(s);
+  std::ifstream in(s, std::ios::binary);
+  if (!in) throw Error(s + ": cannot open");
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw Error(s + ": cannot read");
+  return parse_transfer_function(text.str(), s);
+}
+
+std::string transfer_function_json(const TransferFunction& tf) {
+  nlohmann::ordered_json j;
+  j["name"] = tf.name;
+  j["units"] = tf.units;
+  j["opacity"] = nlohmann::ordered_json::array();
+  for (const CurvePoint& p : tf.opacity) j["opacity"].push_back({p.value, p.y});
+  j["color"] = nlohmann::ordered_json::array();
+  for (const ColorPoint& p : tf.color) j["color"].push_back({p.value, p.rgb[0], p.rgb[1], p.rgb[2]});
+  if (!tf.gradient_opacity.empty()) {
+    j["gradient_opacity"] = nlohmann::ordered_json::array();
+    for (const CurvePoint& p : tf.gradient_opacity) j["gradient_opacity"].push_back({p.value, p.y});
+  }
+  return j.dump(1) + "\n";
+}
+
+TransferFunction moved(const TransferFunction& tf, double shift, double scale) {
+  if (!finite(shift)) throw Error("tf shift", "must be a finite number");
+  if (!(scale > 0) || !finite(scale)) throw Error("tf scale", "must be > 0");
+  if (shift == 0 && scale == 1) return tf;
+  const double c = (tf.opacity.front().value + tf.opacity.back().value) / 2;
+  TransferFunction out = tf;
+  auto move = [&](double v) { return c + (v - c) * scale + shift; };
+  for (CurvePoint& p : out.opacity) p.value = move(p.value);
+  for (ColorPoint& p : out.color) p.value = move(p.value);
+  return out;
+}
+
+std::string transfer_function_warning(const TransferFunction& tf, const VolumeInfo& info) {
+  if (tf.units != "HU") return "";
+  // CT in HU holds air near -1000 (or the scanner's padding below it) and rarely exceeds a few thousand.
+  const double lo = info.min_physical(), hi = info.max_physical();
+  if (lo <= -500 && lo >= -3100 && hi <= 40000) return "";
+  std::ostringstream w;
+  w << "transfer function " << tf.name << " is for CT in HU, but the volume's values span " << lo << " .. " << hi
+    << " (no air near -1000): its colours may not suit it";
+  return w.str();
+}
+
+void check_vrt_params(const VrtParams& p) {
+  check_transfer_function(p.tf);
+  const Shading& s = p.shading;
+  for (float x : {s.ambient, s.diffuse, s.specular, s.power})
+    if (!(x >= 0) || !std::isfinite(x)) throw Error("shading", "ambient, diffuse, specular and power must be >= 0");
+  for (float b : p.background)
+    if (!(b >= 0 && b <= 1)) throw Error("background", "each channel must be in [0, 1]");
+}
+
+VrtTable make_vrt_table(const VrtParams& p, const VolumeInfo& info) {
+  check_vrt_params(p);
+  VrtTable t;
+  t.lo = info.min_raw;
+  t.hi = std::max(info.min_raw, info.max_raw);
+  const size_t n = size_t(t.hi - t.lo) + 1;
+  t.rgba.resize(n);
+  t.opaque_before.assign(n + 1, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const double v = info.map.physical(int32_t(t.lo + i) - info.bias());
+    auto& e = t.rgba[i];
+    for (int c = 0; c < 3; ++c)
+      e[size_t(c)] = float(curve_at(p.tf.color, v, [c](const ColorPoint& q) { return q.rgb[size_t(c)]; }));
+    e[3] = float(curve_at(p.tf.opacity, v, [](const CurvePoint& q) { return q.y; }));
+    t.opaque_before[i + 1] = t.opaque_before[i] + (e[3] > 0 ? 1 : 0);
+  }
+  for (const CurvePoint& q : p.tf.gradient_opacity) {
+    t.gradient_opacity.x.push_back(float(q.value));
+    t.gradient_opacity.y.push_back(float(q.y));
+  }
+  t.shading = p.shading;
+  t.slope = float(info.map.slope);
+  t.reference_step = std::min({info.spacing[0], info.spacing[1], info.spacing[2]});
+  for (int a = 0; a < 3; ++a) t.inv2s[a] = float(info.map.slope / (2 * info.spacing[size_t(a)]));
+  t.dims = info.dims;
+  return t;
+}
+
+Vec3 ray_direction(const ViewSetup& view, int c, int r) {
+  const Camera& cam = view.cam;
+  if (!view.perspective) return cam.f;
+  const double a = (c + 0.5 - view.width / 2.0) * view.tan_pixel, b = (view.height / 2.0 - r - 0.5) * view.tan_pixel;
+  Vec3 w;
+  for (int x = 0; x < 3; ++x) w[size_t(x)] = cam.f[size_t(x)] + a * cam.r[size_t(x)] + b * cam.u[size_t(x)];
+  const double len = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+  for (double& x : w) x /= len;
+  return w;
+}
+
+VrtRay vrt_ray(const ViewSetup& view, const VrtTable& t, int c, int r, int m) {
+  VrtRay ray;
+  const Vec3 w = ray_direction(view, c, r);
+  const double step =
+      view.sampling == Sampling::Trilinear ? view.step : view.spacing[size_t(m)] / std::abs(w[size_t(m)]);
+  ray.ratio = float(step / t.reference_step);
+  for (int x = 0; x < 3; ++x) ray.light[x] = float(-w[size_t(x)]);
+  return ray;
+}
+
+std::vector<uint8_t> ColorImage::rgb8(const std::array<float, 3>& background) const {
+  std::vector<uint8_t> out(size_t(width) * size_t(height) * 3);
+  for (size_t i = 0; i < size_t(width) * size_t(height); ++i) {
+    const float* p = &rgba[4 * i];
+    for (int c = 0; c < 3; ++c) {
+      const float v = std::clamp(p[c] + (1.0f - p[3]) * background[size_t(c)], 0.0f, 1.0f);
+      out[3 * i + size_t(c)] = uint8_t(int(v * 255.0f + 0.5f));
+    }
+  }
+  return out;
+}
+
+ColorImage render_vrt_reference(const Volume& vol, const ViewSetup& view, const VrtParams& p) {
+  if (view.dims != vol.dims) throw Error("view", "made for another volume");
+  const VrtTable t = make_vrt_table(p, volume_info(vol));
+  ColorImage img;
+  img.width = view.width;
+  img.height = view.height;
+  img.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
+  auto voxel = [&](int64_t x, int64_t y, int64_t z) { return vol.at(x, y, z); };
+  for (int r = 0; r < view.height; ++r) {
+    for (int c = 0; c < view.width; ++c) {
+      VrtPixel px;
+      if (view.sampling == Sampling::Trilinear) {
+        const TriRay ray = view.tri_ray(c, r);
+        const VrtRay vr = vrt_ray(view, t, c, r, 0);
+        for (int64_t j = 0; j < ray.count && !px.done; ++j) {
+          if (!ray.exists(j)) continue;
+          int64_t i0[3], i1[3];
+          float w[3];
+          for (int a = 0; a < 3; ++a) {
+            const int64_t pos = ray.pos(a, j);
+            i0[a] = pos >> kFracBits;
+            i1[a] = std::min(i0[a] + 1, vol.dims[size_t(a)] - 1);
+            w[a] = weight_of(pos);
+          }
+          uint16_t v[2][2][2];
+          for (int x = 0; x < 2; ++x)
+            for (int y = 0; y < 2; ++y)
+              for (int z = 0; z < 2; ++z) v[x][y][z] = vol.at(x ? i1[0] : i0[0], y ? i1[1] : i0[1], z ? i1[2] : i0[2]);
+          vrt_sample(
+              t, vr, trilinear(v, w[0], w[1], w[2]), [&](float* g) { tri_gradient(voxel, t, i0, i1, w, g); }, px);
+        }
+      } else {
+        const Ray ray = view.ray(c, r);
+        const int m = ray.m, qu = ray.q[0], qv = ray.q[1];
+        const VrtRay vr = vrt_ray(view, t, c, r, m);
+        const bool forward = ray_direction(view, c, r)[size_t(m)] > 0;
+        for (int64_t i = 0; i < vol.dims[size_t(m)] && !px.done; ++i) {
+          const int64_t k = forward ? i : vol.dims[size_t(m)] - 1 - i;
+          if (!ray.exists(k)) continue;
+          const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
+          const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
+          const int64_t iu1 = std::min(iu + 1, vol.dims[size_t(qu)] - 1),
+                        iv1 = std::min(iv + 1, vol.dims[size_t(qv)] - 1);
+          auto at = [&](int64_t a, int64_t b) {
+            int64_t idx[3];
+            idx[m] = k;
+            idx[qu] = a;
+            idx[qv] = b;
+            return vol.at(idx[0], idx[1], idx[2]);
+          };
+          const float wu = weight_of(pu), wv = weight_of(pv);
+          vrt_sample(
+              t, vr, bilinear(at(iu, iv), at(iu1, iv), at(iu, iv1), at(iu1, iv1), wu, wv),
+              [&](float* g) { cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g); }, px);
+        }
+      }
+      float* o = &img.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4];
+      o[0] = px.c[0], o[1] = px.c[1], o[2] = px.c[2], o[3] = px.a;
+    }
+  }
+  return img;
+}
+
+}  // namespace mipcast

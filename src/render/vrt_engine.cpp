@@ -1,0 +1,253 @@
+// Volume rendering on the bricks (docs/geometry.md, "Volume rendering"; docs/architecture.md). Compositing is
+// ordered, so the image is cut into tiles, each tile walks the blocks its rays meet front to back and keeps its rays'
+// colour and opacity between blocks; blocks whose value range has no opacity are never visited, and a ray that has
+// ended costs nothing behind. Each sample is the reference's, composited with the same operations.
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+
+#include "mipcast/error.hpp"
+#include "mipcast/sampling.hpp"
+#include "src/render/engine.hpp"
+#include "src/render/view_queries.hpp"
+#include "src/render/vrt.hpp"
+#include "src/util/parallel.hpp"
+
+namespace mipcast {
+
+namespace {
+
+constexpr int kTile = 32;
+
+// A block a tile meets: its place and its key in front-to-back order (a ray meets blocks in increasing key).
+struct OrderedBlock {
+  size_t b;
+  int64_t key;
+};
+
+}  // namespace
+
+void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_now, ColorImage& out,
+                        RenderCounters* counters, const std::atomic<bool>* cancel) const {
+  check_render(view, threads_now);
+  if (!sched_.bricked) {
+    out = render_vrt_reference(*plain_, view, p);
+    return;
+  }
+  check_file();
+  const VrtTable t = make_vrt_table(p, info_);
+  const BrickedVolume& bv = bricks_;
+  const int B = bv.B;
+  const ViewQueries vq(view, bv);
+  const size_t nb = bv.block_min.size();
+
+  // The blocks that may add colour, their places and keys. Along each axis a ray's blocks run one way: for a
+  // parallel view the direction's sign; for a perspective one away from the eye's block. The key sums each axis'
+  // rank, so it grows strictly from one block of a ray to the next.
+  std::array<int64_t, 3> eye_block{0, 0, 0};
+  for (int a = 0; a < 3; ++a)
+    eye_block[size_t(a)] = int64_t(std::floor((view.eye[size_t(a)] + view.C[size_t(a)]) / view.spacing[size_t(a)] / B));
+  std::vector<BlockPlace> places(nb);
+  std::vector<OrderedBlock> blocks;
+  uint64_t skipped = 0;
+  for (size_t b = 0; b < nb; ++b) {
+    if (!t.any_opaque(bv.block_min[b], bv.block_max[b])) {
+      ++skipped;
+      continue;
+    }
+    places[b] = vq.place(b);
+    if (places[b].empty()) {
+      ++skipped;
+      continue;
+    }
+    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+    int64_t key = 0;
+    for (int a = 0; a < 3; ++a) {
+      if (view.perspective)
+        key += std::abs(bi[a] - eye_block[size_t(a)]);
+      else
+        key += view.cam.f[size_t(a)] >= 0 ? bi[a] : bv.nblocks[size_t(a)] - 1 - bi[a];
+    }
+    blocks.push_back({b, key});
+  }
+  std::stable_sort(blocks.begin(), blocks.end(),
+                   [](const OrderedBlock& x, const OrderedBlock& y) { return x.key < y.key; });
+
+  // A parallel view's rays share one step: their corrected opacities are one table.
+  std::vector<float> corrected;
+  if (!view.perspective || view.sampling == Sampling::Trilinear) {
+    const VrtRay r0 = vrt_ray(view, t, 0, 0, view.m);
+    corrected.resize(t.rgba.size());
+    for (size_t i = 0; i < corrected.size(); ++i) corrected[i] = corrected_opacity(t.rgba[i][3], r0.ratio);
+  }
+
+  out.width = view.width;
+  out.height = view.height;
+  out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
+  const int tiles_x = (view.width + kTile - 1) / kTile, tiles_y = (view.height + kTile - 1) / kTile;
+  const int nthreads = threads_now > 0 ? threads_now : threads();
+  const bool tri = view.sampling == Sampling::Trilinear;
+  const int32_t E = B + 1;
+  const int32_t stride[3] = {E * E, E, 1};
+  auto voxel = [&](int64_t x, int64_t y, int64_t z) {
+    const int64_t i[3] = {x, y, z};
+    int64_t blk[3], off = 0;
+    for (int a = 0; a < 3; ++a) {
+      blk[a] = std::min(i[a] / B, bv.nblocks[size_t(a)] - 1);
+      off += (i[a] - blk[a] * B) * stride[a];
+    }
+    return bv.block(bv.block_index(blk[0], blk[1], blk[2]))[off];
+  };
+  // Whether voxels a..b along axis `a` lie within block `pl`'s stored voxels and the volume (so that no clamping
+  // applies and the block holds them).
+  const auto inside = [&](const BlockPlace& pl, int a, int64_t lo, int64_t hi) {
+    return lo >= pl.o[a] && hi <= std::min<int64_t>(pl.o[a] + B, bv.dims[size_t(a)] - 1);
+  };
+  std::atomic<uint64_t> samples_total{0}, cast_total{0};
+
+  parallel_chunks(0, size_t(tiles_x) * size_t(tiles_y), 1, nthreads, [&](size_t lo, size_t hi) {
+    std::vector<VrtPixel> px(size_t(kTile) * kTile);
+    std::vector<Ray> rays(tri ? 0 : px.size());
+    std::vector<TriRay> tri_rays(tri ? px.size() : 0);
+    std::vector<VrtRay> vr(px.size());
+    std::vector<char> fwd(px.size());
+    std::vector<size_t> mine;
+    uint64_t samples = 0, cast = 0;
+    for (size_t tile = lo; tile < hi; ++tile) {
+      if (cancel && cancel->load(std::memory_order_relaxed)) return;
+      const int c0 = int(tile % size_t(tiles_x)) * kTile, r0 = int(tile / size_t(tiles_x)) * kTile;
+      const int c1 = std::min(c0 + kTile, view.width) - 1, r1 = std::min(r0 + kTile, view.height) - 1;
+      const int tw = c1 - c0 + 1;
+      for (int r = r0; r <= r1; ++r)
+        for (int c = c0; c <= c1; ++c) {
+          const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
+          px[i] = VrtPixel();
+          int m = 0;
+          if (tri) {
+            tri_rays[i] = view.tri_ray(c, r);
+            px[i].done = tri_rays[i].empty;
+          } else {
+            rays[i] = view.ray(c, r);
+            m = rays[i].m;
+            px[i].done = rays[i].empty;
+            fwd[i] = ray_direction(view, c, r)[size_t(m)] > 0;
+          }
+          vr[i] = vrt_ray(view, t, c, r, m);
+          if (!corrected.empty()) vr[i].corrected = corrected.data();
+        }
+      mine.clear();
+      for (const OrderedBlock& ob : blocks) {
+        const BlockPlace& pl = places[ob.b];
+        if (pl.c1 >= c0 && pl.c0 <= c1 && pl.r1 >= r0 && pl.r0 <= r1) mine.push_back(ob.b);
+      }
+      for (size_t b : mine) {
+        const BlockPlace& pl = places[b];
+        const uint16_t* blk = bv.block(b);
+        bool any = false;
+        for (int r = std::max(r0, pl.r0); r <= std::min(r1, pl.r1); ++r) {
+          for (int c = std::max(c0, pl.c0); c <= std::min(c1, pl.c1); ++c) {
+            const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
+            VrtPixel& p = px[i];
+            if (p.done) continue;
+            if (tri) {
+              const TriRay& ray = tri_rays[i];
+              int64_t ja = 0, jb = ray.count - 1;
+              vq.tri_ray_samples(ray, pl.plo, pl.phi, ja, jb);
+              for (int64_t j = ja; j <= jb && !p.done; ++j) {
+                int64_t i0[3], i1[3], l0[3], l1[3];
+                float w[3];
+                for (int a = 0; a < 3; ++a) {
+                  const int64_t pos = ray.pos(a, j);
+                  i0[a] = pos >> kFracBits;
+                  i1[a] = std::min(i0[a] + 1, bv.dims[size_t(a)] - 1);
+                  w[a] = weight_of(pos);
+                  l0[a] = i0[a] - pl.o[a];
+                  l1[a] = std::min<int64_t>(l0[a] + 1, B);  // beyond the block only at weight 0
+                }
+                uint16_t v[2][2][2];
+                for (int x = 0; x < 2; ++x)
+                  for (int y = 0; y < 2; ++y)
+                    for (int z = 0; z < 2; ++z)
+                      v[x][y][z] = blk[(x ? l1[0] : l0[0]) * stride[0] + (y ? l1[1] : l0[1]) * stride[1] +
+                                       (z ? l1[2] : l0[2]) * stride[2]];
+                ++samples;
+                vrt_sample(
+                    t, vr[i], trilinear(v, w[0], w[1], w[2]),
+                    [&](float* g) {
+                      if (inside(pl, 0, i0[0] - 1, i0[0] + 2) && inside(pl, 1, i0[1] - 1, i0[1] + 2) &&
+                          inside(pl, 2, i0[2] - 1, i0[2] + 2)) {
+                        const auto local = [&](int64_t x, int64_t y, int64_t z) {
+                          return blk[(x - pl.o[0]) * stride[0] + (y - pl.o[1]) * stride[1] + (z - pl.o[2]) * stride[2]];
+                        };
+                        tri_gradient(local, t, i0, i1, w, g);
+                      } else {
+                        tri_gradient(voxel, t, i0, i1, w, g);
+                      }
+                    },
+                    p);
+              }
+              any = any || ja <= jb;
+            } else {
+              const Ray& ray = rays[i];
+              const int m = ray.m, qu = ray.q[0], qv = ray.q[1];
+              int64_t ka = pl.pk_lo[m], kb = pl.pk_hi[m];
+              ViewQueries::ray_samples(ray, pl.plo, pl.phi, ka, kb);
+              if (ka > kb) continue;
+              any = true;
+              const int64_t n = kb - ka + 1;
+              for (int64_t s = 0; s < n && !p.done; ++s) {
+                const int64_t k = fwd[i] ? ka + s : kb - s;
+                const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
+                const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
+                const int64_t lu = iu - pl.o[qu], lv = iv - pl.o[qv], lk = k - pl.o[m];
+                const int64_t lu1 = std::min<int64_t>(lu + 1, B), lv1 = std::min<int64_t>(lv + 1, B);
+                const uint16_t* plane = blk + lk * stride[m];
+                const float wu = weight_of(pu), wv = weight_of(pv);
+                const uint16_t value = bilinear(
+                    plane[lu * stride[qu] + lv * stride[qv]], plane[lu1 * stride[qu] + lv * stride[qv]],
+                    plane[lu * stride[qu] + lv1 * stride[qv]], plane[lu1 * stride[qu] + lv1 * stride[qv]], wu, wv);
+                ++samples;
+                vrt_sample(
+                    t, vr[i], value,
+                    [&](float* g) {
+                      const int64_t iu1 = std::min(iu + 1, bv.dims[size_t(qu)] - 1),
+                                    iv1 = std::min(iv + 1, bv.dims[size_t(qv)] - 1);
+                      // The stencil (one voxel around the sample's 4) within this block and the volume: read here.
+                      if (inside(pl, qu, iu - 1, iu + 2) && inside(pl, qv, iv - 1, iv + 2) &&
+                          inside(pl, m, k - 1, k + 1)) {
+                        const auto local = [&](int64_t x, int64_t y, int64_t z) {
+                          return blk[(x - pl.o[0]) * stride[0] + (y - pl.o[1]) * stride[1] + (z - pl.o[2]) * stride[2]];
+                        };
+                        cell_gradient(local, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
+                      } else {
+                        cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
+                      }
+                    },
+                    p);
+              }
+            }
+          }
+        }
+        if (any) ++cast;
+      }
+      for (int r = r0; r <= r1; ++r)
+        for (int c = c0; c <= c1; ++c) {
+          const VrtPixel& p = px[size_t(r - r0) * size_t(tw) + size_t(c - c0)];
+          float* o = &out.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4];
+          o[0] = p.c[0], o[1] = p.c[1], o[2] = p.c[2], o[3] = p.a;
+        }
+    }
+    samples_total += samples;
+    cast_total += cast;
+  });
+  if (cancel && cancel->load()) throw CancelledError("render", "cancelled");
+  check_file();
+  if (counters) {
+    counters->samples += samples_total.load();
+    counters->blocks_cast += cast_total.load();
+    counters->blocks_skipped += skipped;
+  }
+}
+
+}  // namespace mipcast
