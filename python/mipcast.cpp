@@ -21,6 +21,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/load.hpp"
 #include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 
 namespace py = pybind11;
@@ -474,6 +475,34 @@ py::object render_view(const Renderer& r, const View& v, int threads, bool retur
   return out;
 }
 
+/// render(mode="vrt", ...): the float32 (height, width, 4) premultiplied RGBA image, as `mipcast render --values`.
+py::object render_vrt_view(const Renderer& r, const View& v, int threads, bool return_stats, const py::object& tf,
+                           double tf_shift, double tf_scale, bool shading) {
+  VrtParams p;
+  const bool hu = r.info().min_physical() <= -500 && r.info().min_physical() >= -3100;
+  const std::string name = tf.is_none() ? (hu ? "ct-bone" : "mr-default") : py::cast<std::string>(tf);
+  p.tf = moved(load_transfer_function(name), tf_shift, tf_scale);
+  p.shading.on = shading;
+  check_vrt_params(p);
+  if (const std::string w = transfer_function_warning(p.tf, r.info()); !w.empty())
+    PyErr_WarnEx(PyExc_UserWarning, w.c_str(), 1);
+  py::array_t<float> out({py::ssize_t(v.height()), py::ssize_t(v.width()), py::ssize_t(4)});
+  ColorResult res;
+  {
+    py::gil_scoped_release unlocked;
+    RenderControl c;
+    c.threads = threads;
+    res = r.render_vrt(v, p, c);
+  }
+  std::copy(res.image.rgba.begin(), res.image.rgba.end(), out.mutable_data());
+  if (return_stats) {
+    py::dict d = stats_dict(res.stats);
+    d.attr("pop")("path");  // the paths are the projections'
+    return py::make_tuple(out, d);
+  }
+  return out;
+}
+
 /// r.rotate(frames=N, ...): frame i at azimuth 360 i / N, as the CLI's rotate.
 struct Frames {
   py::object owner;  // keeps the renderer alive
@@ -540,7 +569,8 @@ py::array_t<uint8_t> to_array(const std::vector<uint8_t>& gray, const Image& img
 std::string message(const Error& e) {
   static const std::pair<const char*, const char*> keywords[] = {
       {"pixel size", "pixel_size"}, {"slab offset", "slab_offset"}, {"engine level", "level"},
-      {"simd target", "simd"},      {"raw dims", "raw_dims"},       {"raw type", "raw_type"}};
+      {"simd target", "simd"},      {"raw dims", "raw_dims"},       {"raw type", "raw_type"},
+      {"transfer function", "tf"},  {"tf shift", "tf_shift"},       {"tf scale", "tf_scale"}};
   for (const auto& [param, keyword] : keywords)
     if (e.parameter() == param) return std::string(keyword) + ": " + e.detail();
   return e.what();
@@ -629,14 +659,25 @@ PYBIND11_MODULE(mipcast, m) {
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
              double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
-             bool return_stats, const py::object& out) {
-            const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
-                                              perspective, distance, pixel_size, sampling, oversample, true));
+             bool return_stats, const py::object& out, const py::object& tf, double tf_shift, double tf_scale,
+             bool shading) {
+            const bool vrt = mode == "vrt";
+            if (!vrt && (!tf.is_none() || tf_shift != 0 || tf_scale != 1 || !shading))
+              throw Error("tf", "transfer functions and shading are for mode 'vrt'");
+            const View v = r.view(view_params(azimuth, elevation, size, zoom, vrt ? "mip" : mode, slab, slab_offset,
+                                              crop, perspective, distance, pixel_size, sampling, oversample, true));
+            if (vrt) {
+              if (!out.is_none()) throw Error("out", "mode 'vrt' returns a new float32 array");
+              return render_vrt_view(r, v, threads, return_stats, tf, tf_shift, tf_scale, shading);
+            }
             return render_view(r, v, threads, return_stats, out);
           },
-          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(),
+          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(), py::arg("tf") = py::none(),
+          py::arg("tf_shift") = 0.0, py::arg("tf_scale") = 1.0, py::arg("shading") = true,
           "One view as a (height, width) array of the exact values (int16 for signed volumes, else uint16), as "
-          "`mipcast render --values`; with return_stats=True, (image, stats); `out`: an array to render into")
+          "`mipcast render --values`; with return_stats=True, (image, stats); `out`: an array to render into. "
+          "mode='vrt': volume rendering through `tf` (a preset name or a .json file; tf_shift, tf_scale, shading), "
+          "a float32 (height, width, 4) premultiplied RGBA array")
       .def(
           "rotate",
           [](py::object self, int frames, double elevation, const py::object& size, const py::object& zoom,

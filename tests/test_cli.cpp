@@ -9,6 +9,7 @@
 #include "cli_util.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/vrt.hpp"
 #include "sample_files.hpp"
 #include "test_util.hpp"
 
@@ -544,4 +545,43 @@ TEST_F(Cli, MissingModuleIsOneLineError) {
   // With the modules beside the libraries, the same commands work.
   ASSERT_EQ(run("render " + (work / "v.nrrd").string() + " --size 32x32 -o " + (work / "v.png").string(), work).status,
             0);
+}
+
+TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
+  const std::string view = " phantom:40x36x30 --mode vrt --azimuth 20 --elevation 15 --size 32x24";
+  const RunResult a = run(
+      "render" + view + " --tf ct-angio -o " + (dir / "a.png").string() + " --values " + (dir / "a.npy").string(), dir);
+  ASSERT_EQ(a.status, 0) << a.err;
+  std::ifstream png(dir / "a.png", std::ios::binary), npy(dir / "a.npy", std::ios::binary);
+  const std::string p((std::istreambuf_iterator<char>(png)), {}), v((std::istreambuf_iterator<char>(npy)), {});
+  ASSERT_GT(p.size(), 26u);
+  EXPECT_EQ(int(uint8_t(p[25])), 2) << "PNG colour type RGB";
+  EXPECT_NE(v.find("'descr': '<f4'"), std::string::npos);
+  EXPECT_NE(v.find("'shape': (24, 32, 4)"), std::string::npos);
+  // A transfer function file that reads back as the preset renders the same values.
+  const RunResult j =
+      run("render" + view + " --tf ct-angio --values " + (dir / "j0.npy").string() + " -o " + (dir / "j0.png").string(),
+          dir);
+  ASSERT_EQ(j.status, 0) << j.err;
+  write_bytes(dir / "angio.json", mipcast::transfer_function_json(mipcast::transfer_function_preset("ct-angio")));
+  const RunResult f = run("render" + view + " --tf " + (dir / "angio.json").string() + " --values " +
+                              (dir / "j1.npy").string() + " -o " + (dir / "j1.png").string(),
+                          dir);
+  ASSERT_EQ(f.status, 0) << f.err;
+  std::ifstream j0(dir / "j0.npy", std::ios::binary), j1(dir / "j1.npy", std::ios::binary);
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(j0)), {}),
+            std::string((std::istreambuf_iterator<char>(j1)), {}));
+  write_bytes(dir / "bad.json", "{\"opacity\": [[0, 0], [-5, 1]], \"color\": [[0, 1, 1, 1]]}");
+  write_bytes(dir / "cut.json", "{\"opacity\": [[0, 0], [5");
+  write_bytes(dir / "odd.json", "{\"opacity\": [[0, 0]], \"color\": [[0, 1, 1, 1]], \"colour\": 1}");
+  expect_failure("render" + view + " --tf nope", "--tf: 'nope' is neither a preset");
+  expect_failure("render" + view + " --tf " + (dir / "none.json").string(), "none.json: cannot open");
+  expect_failure("render" + view + " --tf " + (dir / "bad.json").string(),
+                 "bad.json: not a transfer function: opacity: values must increase");
+  expect_failure("render" + view + " --tf " + (dir / "cut.json").string(), "cut.json: not a transfer function");
+  expect_failure("render" + view + " --tf " + (dir / "odd.json").string(),
+                 "odd.json: not a transfer function: unknown field 'colour'");
+  expect_failure("render" + view + " --tf-scale 0", "--tf-scale: must be > 0");
+  expect_failure("render" + view + " --shading maybe", "--shading: must be on or off");
+  expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(), "--values: volume rendering writes");
 }

@@ -644,5 +644,36 @@ TEST(Serve, BrickFileTruncatedWhileServedGivesErrorRepliesAndServesOn) {
   EXPECT_EQ(s.stop(), 0);
 }
 
+TEST(Serve, VolumeRenderingAnswersWhatTheRenderCommandWritesAndTakesPresetsOnly) {
+  const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
+  auto c = s.client();
+  const std::string query = "mode=vrt&tf=ct-angio&tf-shift=-50&azimuth=30&elevation=20&size=80x64";
+  const std::string flags = "--mode vrt --tf ct-angio --tf-shift -50 --azimuth 30 --elevation 20 --size 80x64";
+  const auto png = c.Get("/api/render?" + query + "&format=png");
+  const auto npy = c.Get("/api/render?" + query + "&format=npy");
+  const auto jpeg = c.Get("/api/render?" + query + "&format=jpeg");
+  ASSERT_TRUE(png && npy && jpeg);
+  ASSERT_EQ(png->status, 200) << png->body;
+  ASSERT_EQ(npy->status, 200) << npy->body;
+  ASSERT_EQ(jpeg->status, 200) << jpeg->body;
+  const fs::path out = s.dir() / "v.png", values = s.dir() / "v.npy";
+  const test::RunResult r = test::run(
+      "render phantom:64x56x48 --spacing 0.8,0.8,1 " + flags + " -o " + out.string() + " --values " + values.string(),
+      s.dir());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(png->body == slurp_file(out)) << "PNG bytes differ";
+  EXPECT_TRUE(npy->body == slurp_file(values)) << "npy bytes differ";
+  EXPECT_EQ(jpeg->body.substr(0, 3), "\xff\xd8\xff");
+  for (const char* bad : {"tf=/etc/hostname.json", "tf=x.json", "tf-scale=-1", "shading=sometimes"}) {
+    const auto e = c.Get(std::string("/api/render?mode=vrt&size=16&") + bad);
+    ASSERT_TRUE(e);
+    EXPECT_EQ(e->status, 400) << bad;
+    EXPECT_EQ(e->body.find('\n'), e->body.size() - (e->body.ends_with("\n") ? 1 : 0)) << e->body;
+  }
+  const auto e = c.Get("/api/render?mode=vrt&tf=x.json");
+  ASSERT_TRUE(e);
+  EXPECT_NE(e->body.find("tf: unknown preset 'x.json'"), std::string::npos) << e->body;
+}
+
 }  // namespace
 }  // namespace mipcast

@@ -20,12 +20,6 @@ namespace mipcast::cli {
 
 namespace {
 
-std::string transfer_function_list() {
-  std::string s;
-  for (const std::string& n : transfer_function_presets()) s += (s.empty() ? "" : ", ") + n;
-  return s;
-}
-
 void add_quiet(CLI::App* app, bool& quiet) {
   app->add_flag("-q,--quiet", quiet,
                 "No progress and no messages on stderr but errors and data warnings (results on stdout stay)");

@@ -56,10 +56,13 @@ std::vector<int> parse_block_sizes(const std::string& list) {
   return sizes;
 }
 
-/// One projection variant of bench --modes: MODE[+slab=MM][+noskip].
+/// One projection variant of bench --modes: MODE[+slab=MM][+noskip], or vrt[=PRESET][+noshade][+slab=MM].
 struct Variant {
   std::string name;
   Mode mode = Mode::Mip;
+  bool vrt = false;
+  std::string tf;  // vrt: a preset (empty: the volume's default)
+  bool shading = true;
   double slab = 0;
   bool noskip = false;
   std::optional<double> elevation;  // bench --elevations: this elevation instead of the view's
@@ -87,19 +90,26 @@ std::vector<Variant> parse_variants(const std::string& list) {
     Variant v;
     v.name = item;
     const auto parts = split(item, '+');
-    try {
-      v.mode = parse_mode(parts[0]);
-    } catch (const Error&) {
-      throw Error("--modes: unknown mode '" + parts[0] + "' in '" + item + "' (mip, minip, aip)");
+    if (parts[0] == "vrt" || parts[0].rfind("vrt=", 0) == 0) {
+      v.vrt = true;
+      if (parts[0].size() > 4) v.tf = transfer_function_preset(parts[0].substr(4)).name;
+    } else {
+      try {
+        v.mode = parse_mode(parts[0]);
+      } catch (const Error&) {
+        throw Error("--modes: unknown mode '" + parts[0] + "' in '" + item + "' (mip, minip, aip, vrt[=PRESET])");
+      }
     }
     for (size_t i = 1; i < parts.size(); ++i) {
-      if (parts[i] == "noskip") {
+      if (v.vrt && parts[i] == "noshade") {
+        v.shading = false;
+      } else if (parts[i] == "noskip" && !v.vrt) {
         v.noskip = true;
       } else if (parts[i].rfind("slab=", 0) == 0) {
         v.slab = parse_number("--modes", parts[i].substr(5));
         if (!(v.slab > 0) || v.slab > 1e7) throw Error("--modes: slab thickness must be in (0, 1e7] mm");
       } else {
-        throw Error("--modes: unknown option '" + parts[i] + "' in '" + item + "' (slab=MM, noskip)");
+        throw Error("--modes: unknown option '" + parts[i] + "' in '" + item + "' (slab=MM, noskip; vrt: noshade)");
       }
     }
     out.push_back(v);
@@ -483,6 +493,14 @@ int cmd_info(const InputOptions& in) {
   std::cout << "SIMD:        " << simd_targets().front() << " (supported:";
   for (const auto& t : simd_targets()) std::cout << " " << t;
   std::cout << ")\n";
+  std::cout << "vrt presets: ";  // --mode vrt --tf NAME (docs/vrt.md); those that do not suit this volume marked
+  const VolumeInfo vi = volume_info(v);
+  for (const std::string& n : transfer_function_presets()) {
+    const TransferFunction tf = transfer_function_preset(n);
+    std::cout << (n == transfer_function_presets().front() ? "" : ", ") << n
+              << (transfer_function_warning(tf, vi).empty() ? "" : " (for HU: not this volume)");
+  }
+  std::cout << "\n";
   if (!i.description.empty()) {
     std::cout << "saved with:\n";
     std::istringstream lines(i.description);
@@ -688,8 +706,7 @@ std::string timing_json(const Timing& t) {
   o << std::fixed << std::setprecision(3) << "\"min_ms\": " << t.min() * 1e3 << ", \"median_ms\": " << t.median() * 1e3
     << ", \"avg_ms\": " << t.avg() * 1e3 << ", \"max_ms\": " << t.max() * 1e3 << ", \"paths\": {";
   for (size_t i = 0; i < t.paths.size(); ++i)
-    o << (i ? ", " : "") << "\"" << (t.paths[i].first == Path::Auto ? "reference" : path_name(t.paths[i].first))
-      << "\": " << t.paths[i].second;
+    o << (i ? ", " : "") << "\"" << t.path_label(t.paths[i].first) << "\": " << t.paths[i].second;
   o << "}";
   return o.str();
 }
@@ -709,6 +726,15 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
     plain = std::make_unique<Renderer>(vol, with_bricking_progress(o, "bricking (no skipping)"));
   }
   std::vector<Timing> t(vs.size());
+  std::vector<VrtParams> vrt(vs.size());
+  for (size_t j = 0; j < vs.size(); ++j)
+    if (vs[j].vrt) {
+      RenderOptions r;
+      r.tf = vs[j].tf;
+      r.shading = vs[j].shading ? "on" : "off";
+      std::string warning;
+      vrt[j] = vrt_params(r, skipping.info(), warning);
+    }
   ProgressBar bar("rendering");
   for (int pass = 0; pass < 2; ++pass)  // a warm-up pass, then the timed one
     for (int i = 0; i < frames; ++i) {
@@ -720,9 +746,17 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
         if (v.slab > 0) q.slab = v.slab, q.slab_offset = 0;
         const Renderer& e = v.noskip ? *plain : skipping;
         const View view = rotation_view(e, q, i, frames);
+        Timing& tv = t[(j + size_t(i)) % vs.size()];
+        if (v.vrt) {
+          tv.vrt = true;
+          const auto t0 = std::chrono::steady_clock::now();
+          e.render_vrt(view, vrt[(j + size_t(i)) % vs.size()]);
+          if (pass == 1) tv.add(seconds_since(t0), Path::Auto);
+          continue;
+        }
         const auto t0 = std::chrono::steady_clock::now();
         const RenderResult img = e.render(view);
-        if (pass == 1) t[(j + size_t(i)) % vs.size()].add(seconds_since(t0), img.stats.path);
+        if (pass == 1) tv.add(seconds_since(t0), img.stats.path);
       }
       bar.update((pass * frames + i + 1) / (2.0 * frames));
     }

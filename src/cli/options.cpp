@@ -192,6 +192,12 @@ std::string error_message(const std::exception& ex) {
   return m;
 }
 
+std::string transfer_function_list() {
+  std::string s;
+  for (const std::string& n : transfer_function_presets()) s += (s.empty() ? "" : ", ") + n;
+  return s;
+}
+
 VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string& warning) {
   VrtParams p;
   const bool hu = info.min_physical() <= -500 && info.min_physical() >= -3100;

@@ -58,12 +58,15 @@ struct Timing {
       if (q == p) return void(++n);
     paths.emplace_back(p, 1);
   }
-  /// "tilted 24, planar 12" ("reference" for the reference level, which has no paths).
+  bool vrt = false;  // volume rendering frames: the engine's tiles, not a path
+  /// A frame's path as reported ("reference" for the reference level, which has no paths).
+  std::string path_label(Path p) const {
+    return vrt ? (p == Path::Auto ? "vrt tiles" : "reference") : p == Path::Auto ? "reference" : path_name(p);
+  }
+  /// "tilted 24, planar 12".
   std::string paths_text() const {
     std::string s;
-    for (const auto& [p, n] : paths)
-      s +=
-          (s.empty() ? "" : ", ") + std::string(p == Path::Auto ? "reference" : path_name(p)) + " " + std::to_string(n);
+    for (const auto& [p, n] : paths) s += (s.empty() ? "" : ", ") + path_label(p) + " " + std::to_string(n);
     return s;
   }
   double min() const { return *std::min_element(t.begin(), t.end()); }
@@ -106,6 +109,8 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default = false);
 /// The one-line message of what a command threw: an Error's, with a library parameter named by its flag
 /// ("zoom" -> "--zoom: ..."), "out of memory" for std::bad_alloc, else what().
 std::string error_message(const std::exception& e);
+/// The transfer function presets, comma-separated.
+std::string transfer_function_list();
 /// The volume rendering parameters of --tf, --tf-shift, --tf-scale and --shading for a volume; `warning` gets the
 /// transfer function's warning for it (empty when it suits).
 VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string& warning);

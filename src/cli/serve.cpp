@@ -29,6 +29,7 @@
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/movie.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 #include "open.hpp"
 #include "progress.hpp"
@@ -57,7 +58,8 @@ std::string client_name(const std::string& input) {
 /// that a request spells otherwise; the others it spells as the library does.
 std::string client_message(const Error& e) {
   static const std::pair<const char*, const char*> names[] = {
-      {"pixel size", "pixel-size"}, {"slab offset", "slab-offset"}, {"window preset", "preset"}};
+      {"pixel size", "pixel-size"}, {"slab offset", "slab-offset"}, {"window preset", "preset"},
+      {"transfer function", "tf"},  {"tf shift", "tf-shift"},       {"tf scale", "tf-scale"}};
   std::string m = e.what();
   for (const auto& [param, name] : names)
     if (e.parameter() == param) m = std::string(name) + ": " + e.detail();
@@ -69,7 +71,8 @@ std::string client_message(const Error& e) {
 /// The view parameters of a request, as the render command's options (the same defaults and checks).
 const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",     "pixel-size",
                                            "mode",     "slab",      "slab-offset", "crop",     "perspective",
-                                           "distance", "window",    "preset",      "sampling", "oversample"};
+                                           "distance", "window",    "preset",      "sampling", "oversample",
+                                           "tf",       "tf-shift",  "tf-scale",    "shading"};
 
 double number(const httplib::Request& q, const std::string& name) {
   return parse_number(name, q.get_param_value(name.c_str()));
@@ -100,6 +103,15 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   text("window", r.window);
   text("preset", r.preset);
   text("sampling", r.sampling);
+  text("tf", r.tf);
+  num("tf-shift", r.tf_shift);
+  num("tf-scale", r.tf_scale);
+  text("shading", r.shading);
+  if (q.has_param("tf")) {  // the server reads no file of a request's naming: presets only
+    const auto names = transfer_function_presets();
+    if (std::find(names.begin(), names.end(), r.tf) == names.end())
+      throw Error("tf: unknown preset '" + r.tf + "' (" + transfer_function_list() + ")");
+  }
   if (q.has_param("oversample")) {
     const double n = number(q, "oversample");
     if (n != std::floor(n)) throw Error("oversample", "must be an integer");
@@ -117,19 +129,32 @@ std::string view_key(const httplib::Request& q) {
   return key;
 }
 
-std::string encode_jpeg(int width, int height, const std::vector<uint8_t>& gray, int quality) {
+std::string encode_jpeg(int width, int height, const std::vector<uint8_t>& pixels, int quality, bool rgb = false) {
   tjhandle h = tjInitCompress();
   if (!h) throw Error("jpeg: cannot initialise the encoder");
   unsigned char* buf = nullptr;
   unsigned long size = 0;
-  const int rc =
-      tjCompress2(h, gray.data(), width, 0, height, TJPF_GRAY, &buf, &size, TJSAMP_GRAY, quality, TJFLAG_FASTDCT);
+  const int rc = tjCompress2(h, pixels.data(), width, 0, height, rgb ? TJPF_RGB : TJPF_GRAY, &buf, &size,
+                             rgb ? TJSAMP_420 : TJSAMP_GRAY, quality, TJFLAG_FASTDCT);
   std::string out;
   if (rc == 0) out.assign(reinterpret_cast<const char*>(buf), size);
   tjFree(buf);
   tjDestroy(h);
   if (rc != 0) throw Error("jpeg: encoding failed");
   return out;
+}
+
+/// A render request's format (png, npy, jpeg) and JPEG quality.
+void image_format(const httplib::Request& q, std::string& format, int& quality) {
+  format = q.has_param("format") ? q.get_param_value("format") : "png";
+  if (format != "png" && format != "npy" && format != "jpeg")
+    throw Error("format: unknown '" + format + "' (png, npy, jpeg)");
+  quality = 80;
+  if (q.has_param("quality")) {
+    const double qv = number(q, "quality");
+    if (qv < 1 || qv > 100 || qv != std::floor(qv)) throw Error("quality: must be an integer in 1..100");
+    quality = int(qv);
+  }
 }
 
 /// At most kWorkers connections are served at once and kPending more wait for a worker; when that many are
@@ -352,6 +377,11 @@ class Server : public WsHandler {
     return img;
   }
 
+  /// A volume rendering request: an RGB PNG or JPEG, or the float32 RGBA values as .npy (not cached: each is
+  /// rendered).
+  struct Frame;
+  Frame vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel);
+
   /// A rendered, encoded image and its headers (the same for an HTTP reply and a WebSocket message).
   struct Frame {
     std::string body, type;
@@ -362,15 +392,10 @@ class Server : public WsHandler {
   /// `id`; an HTTP request may carry a `client`, whose newer request stops it.
   Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel) {
     const RenderOptions r = request_options(q, base_, {"format", "quality", cancel ? "id" : "client"});
-    const std::string format = q.has_param("format") ? q.get_param_value("format") : "png";
-    if (format != "png" && format != "npy" && format != "jpeg")
-      throw Error("format: unknown '" + format + "' (png, npy, jpeg)");
-    int quality = 80;
-    if (q.has_param("quality")) {
-      const double qv = number(q, "quality");
-      if (qv < 1 || qv > 100 || qv != std::floor(qv)) throw Error("quality: must be an integer in 1..100");
-      quality = int(qv);
-    }
+    if (r.vrt()) return vrt_frame(q, r, cancel);
+    std::string format;
+    int quality = 0;
+    image_format(q, format, quality);
     const View view = view_of(r);
     double render_ms = 0;
     const auto img = render_image(view, view_key(q), client, render_ms, cancel);
@@ -488,6 +513,37 @@ class Server : public WsHandler {
   std::atomic<int> counter_{0};
   int ws_port_ = 0;
 };
+
+Server::Frame Server::vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel) {
+  std::string format;
+  int quality = 0;
+  image_format(q, format, quality);
+  const View view = view_of(r);
+  std::string warning;
+  const VrtParams p = vrt_params(r, renderer_->info(), warning);
+  RenderControl c;
+  c.cancel = cancel;
+  const ColorResult res = renderer_->render_vrt(view, p, c);
+  const ColorImage& img = res.image;
+  const auto t0 = std::chrono::steady_clock::now();
+  Frame f;
+  if (format == "npy") {
+    f.body = encode_npy_f32(img.height, img.width, 4, img.rgba);
+  } else {
+    const std::vector<uint8_t> rgb = img.rgb8(p.background);
+    f.body = format == "png" ? encode_png_rgb(img.width, img.height, rgb)
+                             : encode_jpeg(img.width, img.height, rgb, quality, true);
+  }
+  f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
+  std::ostringstream ms1, ms2;
+  ms1 << std::fixed << std::setprecision(3) << res.stats.seconds * 1e3;
+  ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
+  f.headers = {{"X-Render-Ms", ms1.str()},
+               {"X-Encode-Ms", ms2.str()},
+               {"X-Image-Size", std::to_string(img.width) + "x" + std::to_string(img.height)}};
+  if (!warning.empty()) f.headers.emplace_back("X-Warning", warning);
+  return f;
+}
 
 }  // namespace
 

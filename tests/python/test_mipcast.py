@@ -635,3 +635,26 @@ def test_open_takes_an_input_as_the_cli_does(tmp_path):
         mipcast.open(str(tmp_path / "nope.nii"))
     with pytest.raises(MemoryError):
         mipcast.open("phantom:256", memory_limit=4 << 20)
+
+
+@needs_cli
+def test_vrt_render_equals_cli_values(tmp_path):
+    """mode='vrt' gives the float32 RGBA values of `mipcast render --mode vrt --values`, bit for bit."""
+    vol = mipcast.phantom((48, 40, 36), (0.9, 0.8, 1.1))
+    r = mipcast.Renderer(vol)
+    for tf, shading, shift in [("ct-angio", True, 0.0), ("ct-bone", False, -150.0)]:
+        img = r.render(30, 20, size=(40, 30), mode="vrt", tf=tf, tf_shift=shift, shading=shading)
+        assert img.shape == (30, 40, 4) and img.dtype == np.float32
+        assert img[..., 3].max() > 0.5  # something opaque is there
+        out = tmp_path / "v.npy"
+        subprocess.run([EXE, "render", "phantom:48x40x36", "--spacing", "0.9,0.8,1.1", "--azimuth", "30",
+                        "--elevation", "20", "--size", "40x30", "--mode", "vrt", "--tf", tf, "--tf-shift", str(shift),
+                        "--shading", "on" if shading else "off", "-o", str(tmp_path / "v.png"), "--values", str(out)],
+                       check=True, capture_output=True, text=True)
+        assert np.array_equal(np.load(out), img)
+    with pytest.raises(ValueError, match="^tf: 'nope' is neither a preset"):
+        r.render(mode="vrt", tf="nope")
+    with pytest.raises(ValueError, match="^tf_scale: must be > 0"):
+        r.render(mode="vrt", tf_scale=0)
+    with pytest.raises(ValueError, match="are for mode 'vrt'"):
+        r.render(mode="mip", tf="ct-bone")
