@@ -74,7 +74,10 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   std::stable_sort(blocks.begin(), blocks.end(),
                    [](const OrderedBlock& x, const OrderedBlock& y) { return x.key < y.key; });
 
-  // A parallel view's rays share one step: their corrected opacities are one table.
+  // Which samples have opacity (a sample of none is passed over); a parallel view's rays share one step, so their
+  // corrected opacities are one table.
+  std::vector<float> opacity(t.rgba.size());
+  for (size_t i = 0; i < opacity.size(); ++i) opacity[i] = t.rgba[i][3];
   std::vector<float> corrected;
   if (!view.perspective || view.sampling == Sampling::Trilinear) {
     const VrtRay r0 = vrt_ray(view, t, 0, 0, view.m);
@@ -195,19 +198,23 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
               ViewQueries::ray_samples(ray, pl.plo, pl.phi, ka, kb);
               if (ka > kb) continue;
               any = true;
-              const int64_t n = kb - ka + 1;
-              for (int64_t s = 0; s < n && !p.done; ++s) {
-                const int64_t k = fwd[i] ? ka + s : kb - s;
-                const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
-                const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
-                const int64_t lu = iu - pl.o[qu], lv = iv - pl.o[qv], lk = k - pl.o[m];
-                const int64_t lu1 = std::min<int64_t>(lu + 1, B), lv1 = std::min<int64_t>(lv + 1, B);
-                const uint16_t* plane = blk + lk * stride[m];
+              // The samples front to back, stepping the fixed-point positions and the plane; a sample without
+              // opacity is passed over after one table lookup.
+              const int64_t n = kb - ka + 1, dk = fwd[i] ? 1 : -1;
+              int64_t k = fwd[i] ? ka : kb, pu = ray.pos(0, k), pv = ray.pos(1, k);
+              const int64_t du = dk * ray.D[0], dv = dk * ray.D[1];
+              const int64_t su = stride[qu], sv = stride[qv], ou = pl.o[qu], ov = pl.o[qv];
+              const uint16_t* plane = blk + (k - pl.o[m]) * stride[m];
+              const int64_t dplane = dk * stride[m];
+              int64_t taken = n;
+              for (int64_t j = 0; j < n; ++j, k += dk, pu += du, pv += dv, plane += dplane) {
+                const int64_t lu = (pu >> kFracBits) - ou, lv = (pv >> kFracBits) - ov;
+                const uint16_t* q = plane + lu * su + lv * sv;
+                const int64_t eu = lu < B ? su : 0, ev = lv < B ? sv : 0;  // beyond the block only at weight 0
                 const float wu = weight_of(pu), wv = weight_of(pv);
-                const uint16_t value = bilinear(
-                    plane[lu * stride[qu] + lv * stride[qv]], plane[lu1 * stride[qu] + lv * stride[qv]],
-                    plane[lu * stride[qu] + lv1 * stride[qv]], plane[lu1 * stride[qu] + lv1 * stride[qv]], wu, wv);
-                ++samples;
+                const uint16_t value = bilinear(q[0], q[eu], q[ev], q[eu + ev], wu, wv);
+                if (!(opacity[value - t.lo] > 0.0f)) continue;
+                const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
                 vrt_sample(
                     t, vr[i], value,
                     [&](float* g) {
@@ -225,7 +232,12 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                       }
                     },
                     p);
+                if (p.done) {
+                  taken = j + 1;
+                  break;
+                }
               }
+              samples += uint64_t(taken);
             }
           }
         }
