@@ -7,9 +7,14 @@ smallest voxel spacing, automatic sample-distance adjustment off, one ray per pi
 (default 0), orthographic, the volume's diagonal filling the image. Prints per thread count the mean ms per frame
 of each and the ratio.
 
+With --blend composite --tf PRESET|FILE.json: VTK's composite blend with shading on (ambient, diffuse, specular and
+power as mipcast's defaults, 0.1 / 0.9 / 0.2 / 10), its scalar opacity, colour and gradient opacity built from the
+same transfer function, opacity unit distance = the smallest spacing (mipcast's reference step); mipcast:
+`mipcast bench --modes vrt --tf ...` (docs/vrt.md).
+
 Needs Debian's python3-vtk9 and xvfb (scripts/install-deps.sh --extras); outside CI. Run:
   xvfb-run -a /usr/bin/python3 bench/compare_vtk.py [--input phantom:512x512x376] [--size 512] [--frames 36]
-                                                    [--elevation E]
+                                                    [--elevation E] [--blend composite --tf ct-bone]
 """
 import argparse
 import math
@@ -22,7 +27,7 @@ import tempfile
 import time
 
 
-def vtk_rotation(path, size, frames, threads, elevation):
+def vtk_rotation(path, size, frames, threads, elevation, tf=None):
     import vtk
 
     vtk.vtkObject.GlobalWarningDisplayOff()
@@ -61,11 +66,29 @@ def vtk_rotation(path, size, frames, threads, elevation):
     prop = vtk.vtkVolumeProperty()
     prop.SetInterpolationTypeToLinear()
     opacity = vtk.vtkPiecewiseFunction()
-    opacity.AddPoint(lo, 1.0)
-    opacity.AddPoint(hi, 1.0)
     gray = vtk.vtkColorTransferFunction()
-    gray.AddRGBPoint(lo, 0, 0, 0)
-    gray.AddRGBPoint(hi, 1, 1, 1)
+    if tf is None:
+        opacity.AddPoint(lo, 1.0)
+        opacity.AddPoint(hi, 1.0)
+        gray.AddRGBPoint(lo, 0, 0, 0)
+        gray.AddRGBPoint(hi, 1, 1, 1)
+    else:
+        mapper.SetBlendModeToComposite()
+        for v, a in tf["opacity"]:
+            opacity.AddPoint(v, a)
+        for v, r, g, b in tf["color"]:
+            gray.AddRGBPoint(v, r, g, b)
+        if tf.get("gradient_opacity"):
+            grad = vtk.vtkPiecewiseFunction()
+            for v, a in tf["gradient_opacity"]:
+                grad.AddPoint(v, a)
+            prop.SetGradientOpacity(grad)
+        prop.ShadeOn()
+        prop.SetAmbient(0.1)
+        prop.SetDiffuse(0.9)
+        prop.SetSpecular(0.2)
+        prop.SetSpecularPower(10)
+        prop.SetScalarOpacityUnitDistance(min(spacing))
     prop.SetScalarOpacity(opacity)
     prop.SetColor(gray)
     volume = vtk.vtkVolume()
@@ -102,13 +125,14 @@ def vtk_rotation(path, size, frames, threads, elevation):
     return times
 
 
-def mipcast_rotation(exe, inp, size, frames, threads, elevation, sampling):
+def mipcast_rotation(exe, inp, size, frames, threads, elevation, sampling, tf_file=None):
     extra = [] if sampling == "cell" else ["--sampling", "trilinear", "--oversample", sampling.split(":")[1]]
+    variant = ["--elevations", f"{elevation:g}"] if tf_file is None else [
+        "--elevation", f"{elevation:g}", "--modes", "vrt", "--tf", tf_file]
     r = subprocess.run([exe, "bench", inp, "--frames", str(frames), "--size", f"{size}x{size}", "--threads",
-                        str(threads), "--elevations", f"{elevation:g}", "-q"] + extra, capture_output=True, text=True,
-                       check=True)
-    # The row "elevation E  min median avg max ratio": the average.
-    m = re.search(r"^elevation \S+\s+[0-9.]+\s+[0-9.]+\s+([0-9.]+)", r.stdout, re.M)
+                        str(threads), "-q"] + variant + extra, capture_output=True, text=True, check=True)
+    # The row "elevation E (or vrt)  min median avg max ratio": the average.
+    m = re.search(r"^(?:elevation \S+|vrt)\s+[0-9.]+\s+[0-9.]+\s+([0-9.]+)", r.stdout, re.M)
     return float(m.group(1))
 
 
@@ -122,18 +146,29 @@ def main():
     ap.add_argument("--elevation", type=float, default=0.0)
     ap.add_argument("--sampling", default="cell",
                     help="mipcast's sampling: cell (default) or trilinear:N (equidistant, N samples per smallest spacing)")
+    ap.add_argument("--blend", default="max", choices=["max", "composite"])
+    ap.add_argument("--tf", default="ct-bone", help="composite: a preset or a transfer function .json (docs/vrt.md)")
     a = ap.parse_args()
     if a.sampling != "cell" and not re.fullmatch(r"trilinear:[1-9][0-9]?", a.sampling):
         ap.error(f"--sampling: expected cell or trilinear:N, got '{a.sampling}'")
     with tempfile.TemporaryDirectory() as tmp:
         nrrd = os.path.join(tmp, "volume.nrrd")
         subprocess.run([a.mipcast, "export", a.input, "-o", nrrd], check=True, capture_output=True)
+        tf, tf_file = None, None
+        if a.blend == "composite":
+            tf_file = a.tf
+            if not a.tf.endswith(".json"):
+                tf_file = os.path.join(tmp, a.tf + ".json")
+                subprocess.run([a.mipcast, "tf", a.tf, "-o", tf_file], check=True, capture_output=True)
+            with open(tf_file) as f:
+                tf = __import__("json").load(f)
         print(f"VTK {__import__('vtk').vtkVersion.GetVTKVersion()} vs mipcast on {a.input} at {a.size}x{a.size}, "
-              f"{a.frames} frames of a rotation about z at elevation {a.elevation:g}, mipcast sampling {a.sampling}")
+              f"{a.frames} frames of a rotation about z at elevation {a.elevation:g}, mipcast sampling {a.sampling}, "
+              f"blend {a.blend}" + (f" ({a.tf}, shading on)" if tf else ""))
         print("threads   VTK ms/frame (median, min-max)   mipcast ms/frame (avg)   mipcast faster by")
         for n in [int(x) for x in a.threads.split(",")]:
-            v = vtk_rotation(nrrd, a.size, a.frames, n, a.elevation)
-            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, a.elevation, a.sampling)
+            v = vtk_rotation(nrrd, a.size, a.frames, n, a.elevation, tf)
+            m = mipcast_rotation(a.mipcast, a.input, a.size, a.frames, n, a.elevation, a.sampling, tf_file)
             vmean = statistics.mean(v) * 1e3
             print(f"{n:7d}   {vmean:9.1f} ({statistics.median(v) * 1e3:.1f}, {min(v) * 1e3:.1f}-{max(v) * 1e3:.1f})"
                   f"   {m:22.2f}   {vmean / m:14.1f}x")

@@ -167,12 +167,16 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   serve->add_option("--bind", inv.bind,
                     "Address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes the volume)");
 
+  auto* tf = app.add_subcommand("tf", "List the volume rendering presets, or write one as the JSON file --tf reads");
+  tf->add_option("name", inv.r.tf, "A preset (docs/vrt.md)");
+  tf->add_option("-o,--output", inv.r.output, "Output .json (default: standard output)");
+
   auto* demo = app.add_subcommand("demo", "Rotate the built-in phantom into ./out and print the timing");
   demo->add_option("-o,--output", inv.dir, "Output directory (default ./out)");
   demo->add_option("--frames", inv.frames, "Number of frames (default 36)");
   add_engine(demo, inv.r);
 
-  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, demo}) add_quiet(sub, inv.quiet);
+  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, tf, demo}) add_quiet(sub, inv.quiet);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -185,7 +189,7 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
     std::cerr << "mipcast: error: " << e.what() << " (see --help)\n";
     return 2;
   }
-  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, demo})
+  for (auto* sub : {info, render, rotate, bench, compare, exp, brick, serve, tf, demo})
     if (*sub) inv.command = sub->get_name();
   if (inv.command == "demo" && inv.dir.empty()) inv.dir = "out";
   return -1;

@@ -350,6 +350,12 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
 
 void check_options(const Invocation& inv) {
   const RenderOptions& r = inv.r;
+  if (inv.command == "tf") {
+    if (!inv.r.tf.empty()) transfer_function_preset(inv.r.tf);
+    if (!inv.r.output.empty() && fs::path(inv.r.output).extension() != ".json")
+      throw Error("-o: " + inv.r.output + ": transfer functions are written as .json");
+    return;
+  }
   if (inv.command != "demo") inv.in.to_load_options();
   if (inv.in.inputs.size() == 1 && fs::path(inv.in.inputs.front()).extension() == ".mipc") {
     const std::pair<const std::string*, const char*> given[] = {{&inv.in.raw_dims, "--raw-dims"},
@@ -434,6 +440,7 @@ int cmd_brick(const InputOptions& in, const RenderOptions& r) {
 int run_command(Invocation& inv) {
   check_options(inv);
   if (inv.command == "info") return cmd_info(inv.in);
+  if (inv.command == "tf") return cmd_tf(inv.r.tf, inv.r.output);
   if (inv.command == "render") return cmd_render(inv.in, inv.r, inv.mpi);
   if (inv.command == "rotate") return cmd_rotate(inv.in, inv.r, inv.frames, inv.dir, inv.fps, inv.mpi);
   if (inv.command == "bench" && inv.mpi) return cmd_bench_mpi(inv.in, inv.r, inv.frames, inv.json);
@@ -531,6 +538,25 @@ std::unique_ptr<Scene> open_scene(const InputOptions& in, const RendererOptions&
   if (mpi) return open_distributed_scene(in, o, check, load_s);
   auto r = open_renderer(in, o, check, load_s);
   return std::make_unique<LocalScene>(std::move(r));
+}
+
+int cmd_tf(const std::string& name, const std::string& output) {
+  if (name.empty()) {
+    for (const std::string& n : transfer_function_presets()) {
+      const TransferFunction tf = transfer_function_preset(n);
+      size_t i = 0;
+      while (i + 1 < tf.opacity.size() && tf.opacity[i + 1].y == 0) ++i;
+      std::cout << std::left << std::setw(12) << n << std::right << (tf.units.empty() ? "any units" : tf.units)
+                << ", opaque above " << tf.opacity[i].value << "\n";
+    }
+    return 0;
+  }
+  const std::string json = transfer_function_json(transfer_function_preset(name));
+  if (output.empty())
+    std::cout << json;
+  else
+    write_file_atomic(output, json);
+  return 0;
 }
 
 int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
@@ -713,8 +739,8 @@ std::string timing_json(const Timing& t) {
 
 /// bench --modes: each variant renders every frame of the rotation on the same engine (one without skipping for
 /// the noskip variants), in an order that rotates from frame to frame, so all see the same phases of the machine.
-void compare_variants(const Volume& vol, const RendererOptions& base, const ViewParams& p, int frames,
-                      const std::vector<Variant>& vs, std::ostringstream& js) {
+void compare_variants(const Volume& vol, const RendererOptions& base, const ViewParams& p, const RenderOptions& r0,
+                      int frames, const std::vector<Variant>& vs, std::ostringstream& js) {
   RendererOptions o = base;
   o.level = EngineLevel::Parallel;
   const Renderer skipping(vol, with_bricking_progress(o, "bricking"));
@@ -729,9 +755,9 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
   std::vector<VrtParams> vrt(vs.size());
   for (size_t j = 0; j < vs.size(); ++j)
     if (vs[j].vrt) {
-      RenderOptions r;
-      r.tf = vs[j].tf;
-      r.shading = vs[j].shading ? "on" : "off";
+      RenderOptions r = r0;  // the command's --tf, --tf-shift, --tf-scale, unless the variant names a preset
+      if (!vs[j].tf.empty()) r.tf = vs[j].tf;
+      if (!vs[j].shading) r.shading = "off";
       std::string warning;
       vrt[j] = vrt_params(r, skipping.info(), warning);
     }
@@ -802,8 +828,8 @@ int cmd_bench(const InputOptions& in, const RenderOptions& r, int frames, int re
      << ", \"mode\": \"" << mode_name(p.mode) << "\", \"slab_mm\": " << p.slab << ", \"simd\": \"" << simd
      << "\", \"threads\": " << threads << ", \"load_ms\": " << load_s * 1e3;
   if (!modes.empty() || !elevations.empty()) {
-    compare_variants(vol, base, p, frames, modes.empty() ? parse_elevations(elevations, p.mode) : parse_variants(modes),
-                     js);
+    compare_variants(vol, base, p, r, frames,
+                     modes.empty() ? parse_elevations(elevations, p.mode) : parse_variants(modes), js);
     js << "}\n";
   } else if (sizes.empty()) {
     std::vector<LevelResult> res;

@@ -40,6 +40,8 @@ void check_options(const Invocation& inv);
 int run_command(Invocation& inv);
 
 int cmd_info(const InputOptions& in);
+/// mipcast tf [NAME] [-o FILE]: the presets, or one as JSON.
+int cmd_tf(const std::string& name, const std::string& output);
 int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi = false);
 int cmd_rotate(const InputOptions& in, const RenderOptions& r, int frames, const std::string& out, int fps,
                bool mpi = false);

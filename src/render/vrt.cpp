@@ -222,18 +222,22 @@ TransferFunction load_transfer_function(const std::string& preset_or_path) {
 }
 
 std::string transfer_function_json(const TransferFunction& tf) {
-  nlohmann::ordered_json j;
-  j["name"] = tf.name;
-  j["units"] = tf.units;
-  j["opacity"] = nlohmann::ordered_json::array();
-  for (const CurvePoint& p : tf.opacity) j["opacity"].push_back({p.value, p.y});
-  j["color"] = nlohmann::ordered_json::array();
-  for (const ColorPoint& p : tf.color) j["color"].push_back({p.value, p.rgb[0], p.rgb[1], p.rgb[2]});
-  if (!tf.gradient_opacity.empty()) {
-    j["gradient_opacity"] = nlohmann::ordered_json::array();
-    for (const CurvePoint& p : tf.gradient_opacity) j["gradient_opacity"].push_back({p.value, p.y});
-  }
-  return j.dump(1) + "\n";
+  // One point per line.
+  using nlohmann::json;
+  std::string out = "{\n  \"name\": " + json(tf.name).dump() + ",\n  \"units\": " + json(tf.units).dump();
+  auto rows = [&](const char* key, const std::vector<json>& points) {
+    out += std::string(",\n  \"") + key + "\": [";
+    for (size_t i = 0; i < points.size(); ++i) out += (i ? ",\n    " : "\n    ") + points[i].dump();
+    out += "\n  ]";
+  };
+  std::vector<json> o, c, g;
+  for (const CurvePoint& p : tf.opacity) o.push_back({p.value, p.y});
+  for (const ColorPoint& p : tf.color) c.push_back({p.value, p.rgb[0], p.rgb[1], p.rgb[2]});
+  for (const CurvePoint& p : tf.gradient_opacity) g.push_back({p.value, p.y});
+  rows("opacity", o);
+  rows("color", c);
+  if (!g.empty()) rows("gradient_opacity", g);
+  return out + "\n}\n";
 }
 
 TransferFunction moved(const TransferFunction& tf, double shift, double scale) {

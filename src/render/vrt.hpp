@@ -93,6 +93,18 @@ inline void voxel_gradient(const V& voxel, const VrtTable& t, int64_t x, int64_t
 
 inline float lerp(float a, float b, float w) { return a + (b - a) * w; }
 
+/// x^p for the specular term: by repeated squaring (from the lowest bit of p up) when p is an integer in 0..1024,
+/// else std::pow.
+inline float specular_power(float x, float p) {
+  if (!(p >= 0.0f && p <= 1024.0f && p == float(int(p)))) return std::pow(x, p);
+  float r = 1.0f, b = x;
+  for (int e = int(p); e > 0; e >>= 1) {
+    if (e & 1) r = r * b;
+    b = b * b;
+  }
+  return r;
+}
+
 /// A cell sample's gradient: the voxel gradients of its 4 voxels (on plane k of axis m, in-plane indices u, u1 along
 /// q0 and v, v1 along q1) interpolated with the sample's weights, as bilinear() does.
 template <class V>
@@ -144,7 +156,7 @@ inline void vrt_sample(const VrtTable& t, const VrtRay& ray, uint16_t v, const G
       if (len > 0.0f) {
         d = std::fabs(g[0] * ray.light[0] + g[1] * ray.light[1] + g[2] * ray.light[2]) / len;
         d = std::min(d, 1.0f);
-        spec = t.shading.specular * std::pow(d, t.shading.power);
+        spec = t.shading.specular * specular_power(d, t.shading.power);
       }
       const float f = t.shading.ambient + t.shading.diffuse * d;
       for (float& x : rgb) x = x * f + spec;

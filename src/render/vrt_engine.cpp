@@ -19,6 +19,21 @@ namespace {
 
 constexpr int kTile = 32;
 
+// cell_gradient for a sample whose stencil lies inside its block and the volume: `q` points at its first voxel,
+// su, sv, sm are the strides along its in-plane axes and its plane axis. The same operations as voxel_gradient and
+// cell_gradient (no clamp applies inside).
+inline void interior_cell_gradient(const uint16_t* q, int64_t su, int64_t sv, int64_t sm, const VrtTable& t, int m,
+                                   int qu, int qv, float wu, float wv, float* g) {
+  const uint16_t* c[4] = {q, q + su, q + sv, q + su + sv};
+  float d[3][4];  // [axis][corner]
+  for (int j = 0; j < 4; ++j) {
+    d[qu][j] = float(int32_t(c[j][su]) - int32_t(c[j][-su])) * t.inv2s[qu];
+    d[qv][j] = float(int32_t(c[j][sv]) - int32_t(c[j][-sv])) * t.inv2s[qv];
+    d[m][j] = float(int32_t(c[j][sm]) - int32_t(c[j][-sm])) * t.inv2s[m];
+  }
+  for (int a = 0; a < 3; ++a) g[a] = lerp(lerp(d[a][0], d[a][1], wu), lerp(d[a][2], d[a][3], wu), wv);
+}
+
 // A block a tile meets: its place and its key in front-to-back order (a ray meets blocks in increasing key).
 struct OrderedBlock {
   size_t b;
@@ -223,10 +238,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                       // The stencil (one voxel around the sample's 4) within this block and the volume: read here.
                       if (inside(pl, qu, iu - 1, iu + 2) && inside(pl, qv, iv - 1, iv + 2) &&
                           inside(pl, m, k - 1, k + 1)) {
-                        const auto local = [&](int64_t x, int64_t y, int64_t z) {
-                          return blk[(x - pl.o[0]) * stride[0] + (y - pl.o[1]) * stride[1] + (z - pl.o[2]) * stride[2]];
-                        };
-                        cell_gradient(local, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
+                        interior_cell_gradient(q, su, sv, stride[m], t, m, qu, qv, wu, wv, g);
                       } else {
                         cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
                       }
