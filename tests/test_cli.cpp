@@ -584,4 +584,24 @@ TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
   expect_failure("render" + view + " --tf-scale 0", "--tf-scale: must be > 0");
   expect_failure("render" + view + " --shading maybe", "--shading: must be on or off");
   expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(), "--values: volume rendering writes");
+  // Colour rotations: RGB PNG frames, and movies whose frames hold colour (the GIF's frames a palette each).
+  const std::string turn = " phantom:40x36x30 --mode vrt --tf ct-angio --elevation 15 --size 32x24 --frames 3 -o ";
+  ASSERT_EQ(run("rotate" + turn + (dir / "frames").string(), dir).status, 0);
+  std::ifstream f0(dir / "frames" / "frame_0002.png", std::ios::binary);
+  const std::string fp((std::istreambuf_iterator<char>(f0)), {});
+  ASSERT_GT(fp.size(), 26u);
+  EXPECT_EQ(int(uint8_t(fp[25])), 2) << "PNG colour type RGB";
+  for (const char* ext : {"gif", "webp", "mp4"}) {
+    const fs::path m = dir / (std::string("turn.") + ext);
+    const RunResult rr = run("rotate" + turn + m.string(), dir);
+    ASSERT_EQ(rr.status, 0) << rr.err;
+    EXPECT_GT(fs::file_size(m), 100u) << ext;
+  }
+  std::ifstream gif(dir / "turn.gif", std::ios::binary);
+  const std::string g((std::istreambuf_iterator<char>(gif)), {});
+  // Each frame's image descriptor (0x2c) carries a local colour table of 256 entries (packed field 0x87).
+  size_t local = 0;
+  for (size_t at = g.find('\x2c'); at != std::string::npos && at + 9 < g.size(); at = g.find('\x2c', at + 1))
+    if (uint8_t(g[at + 9]) == 0x87) ++local;
+  EXPECT_GE(local, 3u);
 }

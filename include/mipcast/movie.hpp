@@ -1,5 +1,5 @@
 #pragma once
-// Movies of 8-bit gray frames: MP4 (H.264), WebM (VP9), looping GIF and looping animated WebP, written
+// Movies of 8-bit gray or RGB frames: MP4 (H.264), WebM (VP9), looping GIF and looping animated WebP, written
 // atomically like the other outputs (a temporary file in the target directory, renamed by finish()).
 #include <cstdint>
 #include <memory>
@@ -33,6 +33,9 @@ class MovieWriter {
   void open(const std::string& path, int width, int height, int fps);
   /// One frame: width * height gray values, row 0 at the top.
   void add_frame(const std::vector<uint8_t>& gray);
+  /// One colour frame: width * height red, green, blue triples, row 0 at the top (GIF: a palette of 256 colours
+  /// per frame, quantised by giflib).
+  void add_frame_rgb(const std::vector<uint8_t>& rgb);
   /// Flushes the encoder, writes the trailer and renames the file into place.
   void finish();
   /// The encoder in use, e.g. "libx264 (H.264)", once open.

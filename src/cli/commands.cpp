@@ -180,9 +180,15 @@ bool rotate_output_is_movie(const std::string& out) {
 /// Encodes frames on a worker thread while the next ones render. At most `capacity` rendered frames wait
 /// in the queue (push blocks while it is full), so memory stays bounded. The worker's first error stops it;
 /// push and finish rethrow it on the rendering thread.
+/// A frame of a rotation: the projection's image, or (volume rendering) its RGB pixels with the image's size.
+struct RotationFrame {
+  Image image;
+  std::vector<uint8_t> rgb;
+};
+
 class EncodeQueue {
  public:
-  using Encode = std::function<void(const Image&, int index)>;
+  using Encode = std::function<void(const RotationFrame&, int index)>;
   EncodeQueue(Encode encode, size_t capacity) : encode_(std::move(encode)), capacity_(capacity) {
     worker_ = std::thread([this] { work(); });
   }
@@ -198,7 +204,7 @@ class EncodeQueue {
   EncodeQueue(const EncodeQueue&) = delete;
   EncodeQueue& operator=(const EncodeQueue&) = delete;
 
-  void push(Image img, int index) {
+  void push(RotationFrame img, int index) {
     std::unique_lock lock(mu_);
     room_.wait(lock, [&] { return queue_.size() < capacity_ || error_; });
     if (error_) std::rethrow_exception(error_);
@@ -225,7 +231,7 @@ class EncodeQueue {
       std::unique_lock lock(mu_);
       ready_.wait(lock, [&] { return !queue_.empty() || closed_; });
       if (abandon_ || queue_.empty()) return;
-      std::pair<Image, int> item = std::move(queue_.front());
+      std::pair<RotationFrame, int> item = std::move(queue_.front());
       queue_.pop_front();
       lock.unlock();
       room_.notify_one();
@@ -247,7 +253,7 @@ class EncodeQueue {
   size_t capacity_;
   std::mutex mu_;
   std::condition_variable ready_, room_;
-  std::deque<std::pair<Image, int>> queue_;
+  std::deque<std::pair<RotationFrame, int>> queue_;
   bool closed_ = false, abandon_ = false;
   std::exception_ptr error_;
   double busy_ = 0;  // written by the worker, read after join
@@ -300,31 +306,59 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
   std::optional<Window> window;
   MovieWriter writer;  // used by the worker only, until finish()
   // On the worker thread, in frame order.
-  auto encode = [&](const Image& img, int i) {
-    // One window for the whole movie, from the first frame unless given.
-    if (!window) window = display_window(r, img, engine->info());
-    const std::vector<uint8_t> gray = window_image(img, *window);
+  auto encode = [&](const RotationFrame& f, int i) {
+    const Image& img = f.image;
+    const bool colour = !f.rgb.empty();
+    std::vector<uint8_t> gray;
+    if (!colour) {
+      // One window for the whole movie, from the first frame unless given.
+      if (!window) window = display_window(r, img, engine->info());
+      gray = window_image(img, *window);
+    }
     if (movie) {
       if (i == 0) writer.open(out, img.width, img.height, fps);
-      writer.add_frame(gray);
+      if (colour)
+        writer.add_frame_rgb(f.rgb);
+      else
+        writer.add_frame(gray);
     } else {
       std::ostringstream name;
       name << "frame_" << std::setw(4) << std::setfill('0') << i << ".png";
       const std::string path = (fs::path(out) / name.str()).string();
-      write_png(path, img.width, img.height, gray, kFramePngLevel);
+      if (colour)
+        write_png_rgb(path, img.width, img.height, f.rgb, kFramePngLevel);
+      else
+        write_png(path, img.width, img.height, gray, kFramePngLevel);
       frames_written.written.push_back(path);
     }
   };
+  std::optional<VrtParams> vrt;
+  if (r.vrt()) {
+    if (mpi) throw Error("--mode vrt: --mpi renders projections only");
+    std::string warning;
+    vrt = vrt_params(r, engine->info(), warning);
+    if (!warning.empty()) std::cerr << "mipcast: warning: " << warning << "\n";
+  }
   Timing t;
   ProgressBar bar("rotate");
   EncodeQueue queue(encode, kEncodeQueue);
   for (int i = 0; i < frames; ++i) {
     const View view = rotation_view(*engine, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
-    RenderResult res = scene->render(view);
-    t.add(seconds_since(t0), res.stats.path);
-    Image img = std::move(res.image);
-    if (root) queue.push(std::move(img), i);
+    RotationFrame f;
+    if (vrt) {
+      const ColorResult res = engine->render_vrt(view, *vrt);
+      t.vrt = true;
+      t.add(seconds_since(t0), Path::Auto);
+      f.image.width = res.image.width;
+      f.image.height = res.image.height;
+      f.rgb = res.image.rgb8(vrt->background);
+    } else {
+      RenderResult res = scene->render(view);
+      t.add(seconds_since(t0), res.stats.path);
+      f.image = std::move(res.image);
+    }
+    if (root) queue.push(std::move(f), i);
     bar.update(double(i + 1) / frames, std::to_string(i + 1) + "/" + std::to_string(frames));
   }
   queue.finish();

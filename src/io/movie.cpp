@@ -67,6 +67,15 @@ void MovieWriter::add_frame(const std::vector<uint8_t>& gray) {
   ++impl_->frames;
 }
 
+void MovieWriter::add_frame_rgb(const std::vector<uint8_t>& rgb) {
+  if (!impl_ || impl_->finished) throw Error("movie: add_frame_rgb without open");
+  if (rgb.size() != size_t(impl_->width) * size_t(impl_->height) * 3)
+    throw Error(impl_->path + ": colour frame of " + std::to_string(rgb.size() / 3) + " pixels, expected " +
+                std::to_string(impl_->width) + "x" + std::to_string(impl_->height));
+  impl_->add_rgb(rgb);
+  ++impl_->frames;
+}
+
 void MovieWriter::finish() {
   if (!impl_ || impl_->finished) throw Error("movie: finish without open");
   if (impl_->frames == 0) throw Error(impl_->path + ": a movie needs at least one frame");

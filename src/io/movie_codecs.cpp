@@ -140,6 +140,38 @@ class FfmpegMovie : public MovieWriter::Impl {
     drain();
   }
 
+  void add_rgb(const std::vector<uint8_t>& rgb) override {
+    int err = av_frame_make_writable(frame_);
+    if (err < 0) throw Error(path + ": " + av_error(err));
+    // BT.601, limited range, in integers; chroma the mean of each 2x2 (padding repeats the last row and column).
+    auto px = [&](int c, int r) {
+      return rgb.data() + (size_t(std::min(r, height - 1)) * size_t(width) + size_t(std::min(c, width - 1))) * 3;
+    };
+    for (int r = 0; r < coded_height; ++r) {
+      uint8_t* y = frame_->data[0] + size_t(r) * size_t(frame_->linesize[0]);
+      for (int c = 0; c < coded_width; ++c) {
+        const uint8_t* p = px(c, r);
+        y[c] = uint8_t(16 + ((66 * p[0] + 129 * p[1] + 25 * p[2] + 128) >> 8));
+      }
+    }
+    for (int r = 0; r < (coded_height + 1) / 2; ++r) {
+      uint8_t* u = frame_->data[1] + size_t(r) * size_t(frame_->linesize[1]);
+      uint8_t* v = frame_->data[2] + size_t(r) * size_t(frame_->linesize[2]);
+      for (int c = 0; c < (coded_width + 1) / 2; ++c) {
+        int s[3] = {0, 0, 0};
+        for (int j = 0; j < 4; ++j) {
+          const uint8_t* p = px(2 * c + (j & 1), 2 * r + (j >> 1));
+          for (int k = 0; k < 3; ++k) s[k] += p[k];
+        }
+        u[c] = uint8_t(128 + ((-38 * s[0] - 74 * s[1] + 112 * s[2] + 512) >> 10));
+        v[c] = uint8_t(128 + ((112 * s[0] - 94 * s[1] - 18 * s[2] + 512) >> 10));
+      }
+    }
+    frame_->pts = frames;
+    if ((err = avcodec_send_frame(ctx_, frame_)) < 0) fail("encoding failed: " + av_error(err));
+    drain();
+  }
+
   void finish() override {
     int err = avcodec_send_frame(ctx_, nullptr);
     if (err < 0) fail("encoding failed: " + av_error(err));
@@ -185,11 +217,12 @@ class FfmpegMovie : public MovieWriter::Impl {
   std::array<uint8_t, 256> luma_{};
 };
 
-/// GIF89a with a global palette of 256 grays and the NETSCAPE2.0 extension: loops forever.
+/// GIF89a with a global palette of 256 grays (colour frames: a palette of their own) and the NETSCAPE2.0 extension:
+/// loops forever.
 class GifMovie : public MovieWriter::Impl {
  public:
   GifMovie(const std::string& path, int w, int h, int fps) : Impl(path, w, h, fps) {
-    encoder = "giflib (LZW, 256 grays)";
+    encoder = "giflib (LZW, 256 grays or 256 colours a frame)";
     coded_width = w;
     coded_height = h;
     if (w > 65535 || h > 65535) throw Error(path + ": GIF frames are at most 65535 pixels wide and high");
@@ -216,7 +249,34 @@ class GifMovie : public MovieWriter::Impl {
   }
 
   void add(const std::vector<uint8_t>& gray) override {
-    // Delays are in 1/100 s: frame i ends at round((i + 1) * 100 / fps), so the average rate is exact.
+    control();
+    check(EGifPutImageDesc(gif_, 0, 0, width, height, false, nullptr));
+    for (int r = 0; r < height; ++r)
+      check(EGifPutLine(gif_, const_cast<GifPixelType*>(gray.data() + size_t(r) * size_t(width)), width));
+  }
+
+  void add_rgb(const std::vector<uint8_t>& rgb) override {
+    // The frame's own palette of 256 colours (giflib's median cut), as a local colour map.
+    const size_t n = size_t(width) * size_t(height);
+    std::vector<GifByteType> red(n), green(n), blue(n), index(n);
+    for (size_t i = 0; i < n; ++i) red[i] = rgb[3 * i], green[i] = rgb[3 * i + 1], blue[i] = rgb[3 * i + 2];
+    std::array<GifColorType, 256> colours{};
+    int count = 256;
+    if (GifQuantizeBuffer(unsigned(width), unsigned(height), &count, red.data(), green.data(), blue.data(),
+                          index.data(), colours.data()) != GIF_OK)
+      fail("GIF colour quantisation failed");
+    ColorMapObject* map = GifMakeMapObject(256, colours.data());
+    if (!map) throw Error(path + ": out of memory");
+    control();
+    const int ok = EGifPutImageDesc(gif_, 0, 0, width, height, false, map);
+    GifFreeMapObject(map);
+    check(ok);
+    for (int r = 0; r < height; ++r) check(EGifPutLine(gif_, index.data() + size_t(r) * size_t(width), width));
+  }
+
+  /// The frame's graphics control extension. Delays are in 1/100 s: frame i ends at round((i + 1) * 100 / fps), so
+  /// the average rate is exact.
+  void control() {
     GraphicsControlBlock gcb{};
     gcb.DisposalMode = DISPOSE_DO_NOT;
     gcb.UserInputFlag = false;
@@ -225,9 +285,6 @@ class GifMovie : public MovieWriter::Impl {
     GifByteType ext[4];
     EGifGCBToExtension(&gcb, ext);
     check(EGifPutExtension(gif_, GRAPHICS_EXT_FUNC_CODE, 4, ext));
-    check(EGifPutImageDesc(gif_, 0, 0, width, height, false, nullptr));
-    for (int r = 0; r < height; ++r)
-      check(EGifPutLine(gif_, const_cast<GifPixelType*>(gray.data() + size_t(r) * size_t(width)), width));
   }
 
   void finish() override {
@@ -283,6 +340,17 @@ class WebpMovie : public MovieWriter::Impl {
       uint32_t* dst = pic_.argb + size_t(r) * size_t(pic_.argb_stride);
       const uint8_t* src = gray.data() + size_t(r) * size_t(width);
       for (int c = 0; c < width; ++c) dst[c] = 0xff000000u | uint32_t(src[c]) * 0x010101u;
+    }
+    if (!WebPAnimEncoderAdd(enc_, &pic_, timestamp(frames), &config_))
+      fail(std::string("WebP encoding failed: ") + WebPAnimEncoderGetError(enc_));
+  }
+
+  void add_rgb(const std::vector<uint8_t>& rgb) override {
+    for (int r = 0; r < height; ++r) {
+      uint32_t* dst = pic_.argb + size_t(r) * size_t(pic_.argb_stride);
+      const uint8_t* src = rgb.data() + size_t(r) * size_t(width) * 3;
+      for (int c = 0; c < width; ++c)
+        dst[c] = 0xff000000u | uint32_t(src[3 * c]) << 16 | uint32_t(src[3 * c + 1]) << 8 | src[3 * c + 2];
     }
     if (!WebPAnimEncoderAdd(enc_, &pic_, timestamp(frames), &config_))
       fail(std::string("WebP encoding failed: ") + WebPAnimEncoderGetError(enc_));

@@ -18,6 +18,8 @@ struct MovieWriter::Impl {
       : path(path), width(width), height(height), fps(fps), file(path) {}
   virtual ~Impl() = default;
   virtual void add(const std::vector<uint8_t>& gray) = 0;
+  /// A colour frame: width * height red, green, blue triples.
+  virtual void add_rgb(const std::vector<uint8_t>& rgb) = 0;
   virtual void finish() = 0;
   std::string encoder;
   std::string path;
