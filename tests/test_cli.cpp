@@ -4,6 +4,7 @@
 
 #include <cstring>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "cli_util.hpp"
@@ -604,4 +605,24 @@ TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
   for (size_t at = g.find('\x2c'); at != std::string::npos && at + 9 < g.size(); at = g.find('\x2c', at + 1))
     if (uint8_t(g[at + 9]) == 0x87) ++local;
   EXPECT_GE(local, 3u);
+}
+
+// The volume rendering truth (double precision, continuous transfer function) and the engine's trilinear sampling at
+// the same oversampling are two implementations of one definition: they agree far beyond what the samplings differ.
+TEST_F(Cli, CompareVrtAgreesWithTheTruthAtTheSameSampling) {
+  const fs::path js = dir / "c.json";
+  const RunResult c =
+      run("compare phantom:48x40x36 --mode vrt --tf ct-angio --azimuth 30 --elevation 20 --size 48x40 "
+          "--against trilinear:2 --truth-oversample 2 -o " +
+              (dir / "c.png").string() + " --json " + js.string(),
+          dir);
+  ASSERT_EQ(c.status, 0) << c.err;
+  std::ifstream in(js);
+  const nlohmann::json j = nlohmann::json::parse(in);
+  ASSERT_EQ(j["methods"].size(), 2u);
+  EXPECT_EQ(j["methods"][0]["name"], "cell");
+  const double cell = j["methods"][0]["vs_truth"]["psnr_db"], tri = j["methods"][1]["vs_truth"]["psnr_db"];
+  EXPECT_GT(tri, 50.0) << c.out;
+  EXPECT_GT(tri, cell + 10) << c.out;
+  EXPECT_GT(fs::file_size(dir / "c.png"), 1000u);
 }

@@ -8,6 +8,7 @@
 
 #include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
+#include "mipcast/reference.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
 
@@ -89,6 +90,12 @@ void check_vrt_params(const VrtParams& p);
 /// The definition transcribed, sample after sample (docs/geometry.md); the fast engine (Renderer::render_vrt) gives
 /// the same bits.
 ColorImage render_vrt_reference(const Volume& vol, const ViewSetup& view, const VrtParams& p);
+
+/// The volume rendering truth for judging the samplings (mipcast compare --mode vrt): `view` samples trilinearly
+/// (its oversampling the truth's); the values, the transfer function, the opacity correction, the gradients and the
+/// shading in double precision, nothing rounded or tabulated. Premultiplied RGBA per pixel (4 values each).
+std::vector<double> render_vrt_accurate(const Volume& vol, const ViewSetup& view, const VrtParams& p,
+                                        const AccurateOptions& opt = {});
 
 MIPCAST_API_END
 }  // namespace mipcast

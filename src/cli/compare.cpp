@@ -18,6 +18,7 @@
 #include "mipcast/atomic_file.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 #include "open.hpp"
 #include "progress.hpp"
@@ -156,6 +157,21 @@ using Context = std::unique_ptr<cairo_t, decltype(&cairo_destroy)>;
 
 void check_cairo(cairo_status_t s, const std::string& path) {
   if (s != CAIRO_STATUS_SUCCESS) throw Error(path + ": cannot draw the report: " + cairo_status_to_string(s));
+}
+
+/// The surface as PNG bytes.
+std::string png_of(cairo_surface_t* surface, const std::string& path) {
+  cairo_surface_flush(surface);
+  std::string png;
+  check_cairo(cairo_surface_write_to_png_stream(
+                  surface,
+                  [](void* closure, const unsigned char* data, unsigned int n) {
+                    static_cast<std::string*>(closure)->append(reinterpret_cast<const char*>(data), n);
+                    return CAIRO_STATUS_SUCCESS;
+                  },
+                  &png),
+              path);
+  return png;
 }
 
 /// 8-bit gray values as a cairo image.
@@ -340,18 +356,8 @@ std::string render_picture(const Report& rep, const Layout& L, const std::string
   cairo_set_source_rgb(cr, 0.92, 0.92, 0.92);
   for (size_t i = 0; i < lines.size(); ++i)
     text(cr, L.left(2) + 6, L.top(1) + 4 + (double(i) + 1) * size * 1.45, lines[i], size);
-  cairo_surface_flush(surface.get());
   check_cairo(cairo_status(cr), path);
-  std::string png;
-  check_cairo(cairo_surface_write_to_png_stream(
-                  surface.get(),
-                  [](void* closure, const unsigned char* data, unsigned int n) {
-                    static_cast<std::string*>(closure)->append(reinterpret_cast<const char*>(data), n);
-                    return CAIRO_STATUS_SUCCESS;
-                  },
-                  &png),
-              path);
-  return png;
+  return png_of(surface.get(), path);
 }
 
 using Json = nlohmann::ordered_json;
@@ -454,10 +460,201 @@ void print_report(const Report& rep) {
               << fixed(std::abs(gain), 2) << " dB higher)\n";
 }
 
+/// 8-bit RGB pixels as a cairo image.
+Surface rgb_surface(const std::vector<uint8_t>& rgb, int w, int h, const std::string& path) {
+  Surface s(cairo_image_surface_create(CAIRO_FORMAT_RGB24, w, h), cairo_surface_destroy);
+  check_cairo(cairo_surface_status(s.get()), path);
+  cairo_surface_flush(s.get());
+  unsigned char* data = cairo_image_surface_get_data(s.get());
+  const int stride = cairo_image_surface_get_stride(s.get());
+  for (int y = 0; y < h; ++y) {
+    auto* row = reinterpret_cast<uint32_t*>(data + size_t(y) * size_t(stride));
+    for (int x = 0; x < w; ++x) {
+      const uint8_t* p = &rgb[(size_t(y) * size_t(w) + size_t(x)) * 3];
+      row[x] = 0xff000000u | uint32_t(p[0]) << 16 | uint32_t(p[1]) << 8 | p[2];
+    }
+  }
+  cairo_surface_mark_dirty(s.get());
+  return s;
+}
+
+/// compare --mode vrt: the displayed colours (over the background, in [0, 1]) of each sampling against the truth.
+struct ColorMethod {
+  std::string name;
+  ViewParams params;
+  std::vector<double> shown;  // 3 per pixel
+  Timing time;
+  double psnr_db = INFINITY, max_abs = 0, mean_abs = 0;  // in 8-bit levels for max and mean
+};
+
+std::vector<double> shown_colours(const float* rgba, size_t n, const std::array<float, 3>& bg) {
+  std::vector<double> out(n * 3);
+  for (size_t i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c)
+      out[3 * i + size_t(c)] =
+          std::clamp(double(rgba[4 * i + size_t(c)]) + (1 - double(rgba[4 * i + 3])) * bg[size_t(c)], 0.0, 1.0);
+  return out;
+}
+
+int compare_vrt(const InputOptions& in, const RenderOptions& r, const std::string& against, int truth_oversample,
+                const std::string& json) {
+  check_output_dir(r.output);
+  if (!json.empty()) check_output_dir(json);
+  const int oversample = parse_against(against);
+  const ViewParams p = view_params(r, true);
+  std::vector<ColorMethod> methods(2);
+  methods[0].name = p.sampling == Sampling::Trilinear ? "trilinear x" + std::to_string(p.oversample) : "cell";
+  methods[0].params = p;
+  methods[1].name = "trilinear x" + std::to_string(oversample);
+  methods[1].params = p;
+  methods[1].params.sampling = Sampling::Trilinear;
+  methods[1].params.oversample = oversample;
+  ViewParams truth_params = p;
+  truth_params.sampling = Sampling::Trilinear;
+  truth_params.oversample = truth_oversample;
+  const RendererOptions eo = engine_options(r, in);
+  Loaded l = load(in);
+  const VolumeInfo vol = volume_info(l.volume);
+  std::string warning;
+  const VrtParams vp = vrt_params(r, vol, warning);
+  if (!warning.empty()) std::cerr << "mipcast: warning: " << warning << "\n";
+  for (const ColorMethod& m : methods) make_view(vol.dims, vol.spacing, m.params);
+  const ViewSetup truth_view = make_view(vol.dims, vol.spacing, truth_params);
+  std::vector<double> truth_rgba;
+  const auto t_truth = std::chrono::steady_clock::now();
+  {
+    ProgressBar bar("truth (trilinear x" + std::to_string(truth_oversample) + ", double precision)");
+    AccurateOptions ao;
+    ao.threads = eo.threads;
+    ao.progress = [&](double f) {
+      if (seconds_since(t_truth) > 1) bar.update(f);
+    };
+    truth_rgba = render_vrt_accurate(l.volume, truth_view, vp, ao);
+  }
+  const double truth_s = seconds_since(t_truth);
+  const size_t n = size_t(truth_view.width) * size_t(truth_view.height);
+  const std::vector<float> tf32(truth_rgba.begin(), truth_rgba.end());
+  const std::vector<double> truth = shown_colours(tf32.data(), n, vp.background);
+  const std::unique_ptr<Renderer> engine = make_renderer(std::move(l.volume), eo);
+  std::vector<View> views;
+  for (ColorMethod& m : methods) {
+    views.push_back(engine->view(m.params));
+    const ColorResult res = engine->render_vrt(views.back(), vp);
+    m.shown = shown_colours(res.image.rgba.data(), n, vp.background);
+  }
+  for (int i = 0; i < kTimedRenders; ++i)
+    for (size_t j = 0; j < methods.size(); ++j) {
+      const size_t k = (j + size_t(i)) % methods.size();
+      const auto t0 = std::chrono::steady_clock::now();
+      engine->render_vrt(views[k], vp);
+      methods[k].time.vrt = true;
+      methods[k].time.add(seconds_since(t0), Path::Auto);
+    }
+  std::vector<std::vector<double>> errors;
+  for (ColorMethod& m : methods) {
+    double squares = 0, sum = 0;
+    std::vector<double> e(n);
+    for (size_t i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c) {
+        const double d = std::abs(m.shown[3 * i + size_t(c)] - truth[3 * i + size_t(c)]);
+        squares += d * d;
+        sum += d;
+        m.max_abs = std::max(m.max_abs, d * 255);
+        e[i] = std::max(e[i], d);
+      }
+    m.mean_abs = sum / double(3 * n) * 255;
+    if (squares > 0) m.psnr_db = 10 * std::log10(1 / (squares / double(3 * n)));
+    errors.push_back(std::move(e));
+  }
+  // The picture: truth and the two samplings above, their differences from the truth (amplified) below.
+  const int w = truth_view.width, h = truth_view.height;
+  const Layout L(w, h);
+  Surface surface(cairo_image_surface_create(CAIRO_FORMAT_RGB24, L.width, L.height), cairo_surface_destroy);
+  check_cairo(cairo_surface_status(surface.get()), r.output);
+  Context ctx(cairo_create(surface.get()), cairo_destroy);
+  cairo_t* cr = ctx.get();
+  cairo_set_source_rgb(cr, 0.12, 0.12, 0.12);
+  cairo_paint(cr);
+  cairo_select_font_face(cr, "DejaVu Sans", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
+  auto label = [&](int col, int row, const std::string& t) {
+    cairo_set_source_rgb(cr, 0.92, 0.92, 0.92);
+    double size = kFont;
+    while (size > 8 && text_width(cr, t, size) > L.pw) size -= 0.5;
+    text(cr, L.left(col), L.top(row) - 8, t, size);
+  };
+  auto to8 = [](const std::vector<double>& v) {
+    std::vector<uint8_t> o(v.size());
+    for (size_t i = 0; i < v.size(); ++i) o[i] = uint8_t(std::lround(v[i] * 255));
+    return o;
+  };
+  std::ostringstream view_text;
+  view_text << w << "x" << h << ", azimuth " << p.azimuth << ", elevation " << p.elevation << ", vrt " << vp.tf.name
+            << (vp.shading.on ? ", shaded" : ", unshaded");
+  if (p.perspective > 0) view_text << ", perspective " << p.perspective << " deg";
+  cairo_set_source_rgb(cr, 0.92, 0.92, 0.92);
+  text(cr, kMargin, kTitle - 6, in.inputs.front() + "   " + view_text.str(), kFont + 1);
+  const Surface st = rgb_surface(to8(truth), w, h, r.output);
+  paint(cr, st.get(), 0, 0, w, h, L.left(0), L.top(0), L.scale);
+  label(0, 0, "truth: trilinear x" + std::to_string(truth_oversample) + ", double precision");
+  std::vector<double> all;
+  for (const auto& e : errors) all.insert(all.end(), e.begin(), e.end());
+  const double amplify = amplification(all, 1.0);
+  for (size_t j = 0; j < methods.size(); ++j) {
+    const ColorMethod& m = methods[j];
+    const Surface sm = rgb_surface(to8(m.shown), w, h, r.output);
+    paint(cr, sm.get(), 0, 0, w, h, L.left(int(j) + 1), L.top(0), L.scale);
+    label(int(j) + 1, 0, m.name + ": " + fixed(m.time.median() * 1e3, 2) + " ms, PSNR " + psnr_text(m.psnr_db));
+    std::vector<uint8_t> d(n);
+    for (size_t i = 0; i < n; ++i) d[i] = uint8_t(std::lround(std::clamp(errors[j][i] * amplify, 0.0, 1.0) * 255));
+    const Surface sd = gray_surface(d, w, h, r.output);
+    paint(cr, sd.get(), 0, 0, w, h, L.left(int(j) + 1), L.top(1), L.scale);
+    label(int(j) + 1, 1, "|" + m.name + " - truth| x " + fixed(amplify, 0) + " (largest channel)");
+  }
+  check_cairo(cairo_status(cr), r.output);
+  const std::string png = png_of(surface.get(), r.output);
+  Json js = {{"input", in.inputs.front()},
+             {"dims", vol.dims},
+             {"image", {w, h}},
+             {"view", {{"azimuth", p.azimuth}, {"elevation", p.elevation}, {"perspective_deg", p.perspective}}},
+             {"vrt", {{"tf", vp.tf.name}, {"shading", vp.shading.on}}},
+             {"units", "displayed colour over the background, channels in 0..1; max and mean in 8-bit levels"},
+             {"truth", {{"sampling", "trilinear"}, {"oversample", truth_oversample}, {"seconds", truth_s}}},
+             {"methods", Json::array()}};
+  for (const ColorMethod& m : methods)
+    js["methods"].push_back({{"name", m.name},
+                             {"sampling", sampling_name(m.params.sampling)},
+                             {"oversample", m.params.oversample},
+                             {"render", timing_json(m.time)},
+                             {"vs_truth",
+                              {{"psnr_db", std::isfinite(m.psnr_db) ? Json(m.psnr_db) : Json(nullptr)},
+                               {"max_abs", m.max_abs},
+                               {"mean_abs", m.mean_abs}}}});
+  AtomicFile picture(r.output);
+  picture.write(png.data(), png.size());
+  std::unique_ptr<AtomicFile> js_file;
+  if (!json.empty()) {
+    js_file = std::make_unique<AtomicFile>(json);
+    const std::string t = js.dump(2) + "\n";
+    js_file->write(t.data(), t.size());
+  }
+  std::cout << "mipcast compare: " << in.inputs.front() << " at " << view_text.str() << "\n";
+  std::cout << "truth: trilinear x" << truth_oversample << " in double precision, " << fixed(truth_s, 2) << " s\n";
+  for (const ColorMethod& m : methods)
+    std::cout << std::left << std::setw(16) << m.name << std::right << " PSNR " << psnr_text(m.psnr_db)
+              << ", max |difference| " << fixed(m.max_abs, 1) << " and mean " << fixed(m.mean_abs, 2)
+              << " of 255 levels; render " << fixed(m.time.median() * 1e3, 2) << " ms (median of " << kTimedRenders
+              << ")\n";
+  picture.commit();
+  if (js_file) js_file->commit();
+  std::cout << "wrote " << r.output << (json.empty() ? "" : " and " + json) << "\n";
+  return 0;
+}
+
 }  // namespace
 
 int cmd_compare(const InputOptions& in, const RenderOptions& r, const std::string& against, int truth_oversample,
                 const std::string& json) {
+  if (r.vrt()) return compare_vrt(in, r, against, truth_oversample, json);
   check_output_dir(r.output);
   if (!json.empty()) check_output_dir(json);
   const int oversample = parse_against(against);

@@ -10,6 +10,8 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
+#include "mipcast/schedule.hpp"
+#include "src/render/accurate.hpp"
 
 namespace mipcast {
 
@@ -394,6 +396,81 @@ ColorImage render_vrt_reference(const Volume& vol, const ViewSetup& view, const 
     }
   }
   return img;
+}
+
+std::vector<double> render_vrt_accurate(const Volume& vol, const ViewSetup& view, const VrtParams& p,
+                                        const AccurateOptions& opt) {
+  if (view.sampling != Sampling::Trilinear) throw Error("sampling", "the accurate renderer samples trilinearly");
+  if (view.dims != vol.dims) throw Error("view", "made for another volume");
+  check_vrt_params(p);
+  const TransferFunction& tf = p.tf;
+  const double ref = std::min({vol.spacing[0], vol.spacing[1], vol.spacing[2]});
+  const double ratio = view.step / ref, slope = vol.map.slope;
+  const int32_t bias = vol.bias();
+  const Shading& sh = p.shading;
+  std::vector<double> out(size_t(view.width) * size_t(view.height) * 4, 0.0);
+  // Central differences at a voxel (neighbours clamped), then trilinear in double at the continuous index.
+  auto gradient = [&](const double* idx, double* g) {
+    int64_t i0[3];
+    double w[3];
+    for (int a = 0; a < 3; ++a) {
+      i0[a] = std::min(int64_t(std::floor(idx[a])), vol.dims[a] - 1);
+      w[a] = idx[a] - double(i0[a]);
+    }
+    g[0] = g[1] = g[2] = 0;
+    for (int corner = 0; corner < 8; ++corner) {
+      double weight = 1;
+      int64_t i[3];
+      for (int a = 0; a < 3; ++a) {
+        const bool up = (corner >> a) & 1;
+        i[a] = std::min(i0[a] + (up ? 1 : 0), vol.dims[a] - 1);
+        weight *= up ? w[a] : 1 - w[a];
+      }
+      if (weight == 0) continue;
+      for (int a = 0; a < 3; ++a) {
+        int64_t lo[3] = {i[0], i[1], i[2]}, hi[3] = {i[0], i[1], i[2]};
+        lo[a] = std::max<int64_t>(i[a] - 1, 0);
+        hi[a] = std::min<int64_t>(i[a] + 1, vol.dims[a] - 1);
+        const double d = double(vol.at(hi[0], hi[1], hi[2])) - double(vol.at(lo[0], lo[1], lo[2]));
+        g[a] += weight * d * slope / (2 * vol.spacing[a]);
+      }
+    }
+  };
+  accurate_rows(view, opt, [&](int c, int r) {
+    const AccurateRay ray = accurate_ray(view, c, r);
+    double C[3] = {0, 0, 0}, A = 0;
+    for (int64_t j = 0; j < ray.count && A < kTerminationOpacity; ++j) {
+      double idx[3];
+      if (!accurate_sample(view, ray, j, idx)) continue;
+      const double x = slope * (accurate_value(vol, idx) - bias) + vol.map.intercept;
+      double alpha = curve_at(tf.opacity, x, [](const CurvePoint& q) { return q.y; });
+      if (!(alpha > 0)) continue;
+      alpha = 1 - std::pow(1 - alpha, ratio);
+      double rgb[3];
+      for (int k = 0; k < 3; ++k) rgb[k] = curve_at(tf.color, x, [k](const ColorPoint& q) { return q.rgb[size_t(k)]; });
+      if (sh.on || !tf.gradient_opacity.empty()) {
+        double g[3];
+        gradient(idx, g);
+        const double len = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+        if (!tf.gradient_opacity.empty())
+          alpha *= curve_at(tf.gradient_opacity, len, [](const CurvePoint& q) { return q.y; });
+        if (sh.on) {
+          double d = 1, spec = 0;
+          if (len > 0) {
+            d = std::min(std::abs(g[0] * ray.w[0] + g[1] * ray.w[1] + g[2] * ray.w[2]) / len, 1.0);
+            spec = sh.specular * std::pow(d, double(sh.power));
+          }
+          for (double& v : rgb) v = v * (sh.ambient + sh.diffuse * d) + spec;
+        }
+      }
+      const double t = (1 - A) * alpha;
+      for (int k = 0; k < 3; ++k) C[k] += t * rgb[k];
+      A += t;
+    }
+    double* o = &out[(size_t(r) * size_t(view.width) + size_t(c)) * 4];
+    o[0] = C[0], o[1] = C[1], o[2] = C[2], o[3] = A;
+  });
+  return out;
 }
 
 }  // namespace mipcast
