@@ -53,7 +53,7 @@ TEST(Vrt, EngineMatchesReferenceBitForBit) {
   std::mt19937 rng(2812);
   std::uniform_real_distribution<double> unit(0, 1);
   const std::vector<std::string> presets = {"ct-bone", "ct-angio", "ct-soft", "ct-cardiac"};
-  for (int B : {7, 16}) {
+  for (int B : {7, 16, 24}) {  // one sub-block of 8 voxels per block edge, two, three
     const Renderer fast(v, {EngineLevel::Parallel, B, 2});
     auto views = test::random_views(v.dims, v.spacing, Mode::Mip, 24, uint32_t(100 + B));
     for (size_t i = 0; i < views.size(); ++i) {
@@ -76,6 +76,47 @@ TEST(Vrt, EngineMatchesReferenceBitForBit) {
                                          << vp.tf.name << " shading " << vp.shading.on << ": first difference at float "
                                          << first_difference(got, ref);
       }
+    }
+  }
+}
+
+// Small opaque objects in large blocks: each block is narrowed to its sub-blocks with opacity, and the samples it
+// leaves out must hold none.
+TEST(Vrt, NarrowedBlocksLeaveOutOnlySamplesWithoutOpacity) {
+  Volume v;
+  v.dims = {70, 61, 52};
+  v.spacing = {0.9, 0.8, 1.1};
+  v.type = ValueType::I16;
+  v.allocate("test");
+  std::mt19937 rng(77);
+  std::fill(v.raw.begin(), v.raw.end(), v.to_raw(-1000));
+  for (int n = 0; n < 40; ++n) {  // bright cubes of 1..5 voxels, a few of them on block and sub-block borders
+    const int64_t s = 1 + int64_t(rng() % 5);
+    int64_t o[3];
+    for (int a = 0; a < 3; ++a) o[a] = n % 4 == 0 ? 31 + int64_t(rng() % 3) : int64_t(rng() % uint32_t(v.dims[a] - s));
+    const int32_t value = 300 + int32_t(rng() % 1500);
+    for (int64_t z = o[2]; z < std::min(o[2] + s, v.dims[2]); ++z)
+      for (int64_t y = o[1]; y < std::min(o[1] + s, v.dims[1]); ++y)
+        for (int64_t x = o[0]; x < std::min(o[0] + s, v.dims[0]); ++x) v.raw[v.index(x, y, z)] = v.to_raw(value);
+  }
+  v.update_range();
+  for (int B : {24, 32, 40}) {
+    const Renderer fast(v, {EngineLevel::Parallel, B, 2});
+    auto views = test::random_views(v.dims, v.spacing, Mode::Mip, 16, uint32_t(B));
+    for (size_t i = 0; i < views.size(); ++i) {
+      ViewParams p = views[i];
+      p.crop = false;
+      p.slab = p.slab_offset = 0;
+      p.width = p.height = 64;
+      if (i % 4 == 3) p.sampling = Sampling::Trilinear;
+      VrtParams vp;
+      vp.tf = transfer_function_preset(i % 2 ? "ct-bone" : "ct-angio");
+      vp.shading.on = i % 3 != 0;
+      const View view = fast.view(p);
+      const ColorImage ref = render_vrt_reference(v, view.setup(), vp);
+      const ColorImage got = fast.render_vrt(view, vp).image;
+      EXPECT_TRUE(same_bits(got, ref)) << "block " << B << " " << describe(p) << ": first difference at float "
+                                       << first_difference(got, ref);
     }
   }
 }

@@ -93,6 +93,12 @@ class Engine {
   std::vector<size_t> order_plain_;            // storage order
   double brick_seconds_ = 0;
   std::unique_ptr<Scratch> scratch_;
+  /// What volume rendering derives from the bricks once (its value ranges of sub-blocks), made on first use.
+  struct Derived {
+    std::once_flag once;
+    std::shared_ptr<const void> data;
+  };
+  std::unique_ptr<Derived> vrt_derived_ = std::make_unique<Derived>();
   std::unique_ptr<Residency> residency_;
   Engine(Volume& vol, const EngineOptions& opt, bool consume,
          const PartOf* part = nullptr);  // consume: give vol's memory back

@@ -22,7 +22,7 @@ ViewQueries::ViewQueries(const ViewSetup& v, const BrickedVolume& bv)
   }
 }
 
-BlockPlace ViewQueries::place(size_t b) const {
+BlockPlace ViewQueries::place(size_t b, const IndexBox* floors) const {
   const ViewSetup& view = v_;
   BlockPlace p;
   p.c0 = 0, p.c1 = -1, p.r0 = 0, p.r1 = -1;
@@ -42,6 +42,15 @@ BlockPlace ViewQueries::place(size_t b) const {
     p.plo[a] = box_lo[a] << kFracBits;
     p.phi[a] =
         std::min(last ? (dims_[a] - 1) << kFracBits : ((p.o[a] + B_) << kFracBits) - 1, view.box.hi[a] << kFracBits);
+    if (floors) {  // only samples whose lower voxel index lies in floors->lo .. floors->hi
+      p.pk_lo[a] = std::max(p.pk_lo[a], floors->lo[a]);
+      p.pk_hi[a] = std::min(p.pk_hi[a], floors->hi[a]);
+      p.plo[a] = std::max(p.plo[a], floors->lo[a] << kFracBits);
+      p.phi[a] = std::min(p.phi[a], ((floors->hi[a] + 1) << kFracBits) - 1);
+      box_lo[a] = std::max(box_lo[a], floors->lo[a]);
+      box_hi[a] = std::min(box_hi[a], floors->hi[a] + 1);
+      if (box_lo[a] > box_hi[a] || p.pk_lo[a] > p.pk_hi[a] || p.plo[a] > p.phi[a]) return p;
+    }
   }
   if (!view.perspective) {
     p.k_lo = p.pk_lo[view.m];

@@ -122,8 +122,9 @@ class ViewQueries {
   ViewQueries(const ViewSetup& v, const BrickedVolume& bv);
   const ViewSetup& view() const { return v_; }
 
-  /// Block b's place in the view.
-  BlockPlace place(size_t b) const;
+  /// Block b's place in the view; with `floors`, of only its samples whose lower voxel index along each axis (the
+  /// plane, for the principal axis of cell sampling) lies in floors->lo .. floors->hi.
+  BlockPlace place(size_t b, const IndexBox* floors = nullptr) const;
 
   /// Parallel cell views: narrows [ka, kb] to the planes where pixel (c, r) has samples within the in-plane
   /// bounds lo..hi (and the slab).

@@ -40,6 +40,53 @@ struct OrderedBlock {
   int64_t key;
 };
 
+// Sub-blocks of kSub voxels along each axis (the last to the block's edge), with the value range of their voxels
+// (one voxel of overlap, as blocks have): a view's transfer function then narrows a block to the box of its sub-blocks
+// with opacity, and samples outside it are not taken (they have none).
+constexpr int kSub = 8;
+struct Subcells {
+  int n = 1;                     // sub-blocks per block edge
+  std::vector<uint16_t> lo, hi;  // [b * n^3 + (cx * n + cy) * n + cz]
+};
+
+Subcells make_subcells(const BrickedVolume& bv, int threads) {
+  Subcells s;
+  const int B = bv.B, E = B + 1;
+  s.n = (B + kSub - 1) / kSub;
+  const size_t per = size_t(s.n) * size_t(s.n) * size_t(s.n);
+  const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
+  s.lo.assign(nb * per, 65535);
+  s.hi.assign(nb * per, 0);
+  const std::vector<size_t> stored = bv.stored();
+  parallel_chunks(0, stored.size(), 8, threads, [&](size_t from, size_t to) {
+    for (size_t i = from; i < to; ++i) {
+      const size_t b = stored[i];
+      const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                             int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+      int64_t top[3];  // the block's last voxel within the volume, local
+      for (int a = 0; a < 3; ++a) top[a] = std::min<int64_t>(B, bv.dims[size_t(a)] - 1 - bi[a] * B);
+      const uint16_t* blk = bv.block(b);
+      for (int cx = 0; cx < s.n; ++cx)
+        for (int cy = 0; cy < s.n; ++cy)
+          for (int cz = 0; cz < s.n; ++cz) {
+            uint16_t lo = 65535, hi = 0;
+            for (int64_t x = cx * kSub; x <= std::min<int64_t>(cx * kSub + kSub, top[0]); ++x)
+              for (int64_t y = cy * kSub; y <= std::min<int64_t>(cy * kSub + kSub, top[1]); ++y) {
+                const uint16_t* line = blk + (x * E + y) * E;
+                for (int64_t z = cz * kSub; z <= std::min<int64_t>(cz * kSub + kSub, top[2]); ++z) {
+                  lo = std::min(lo, line[z]);
+                  hi = std::max(hi, line[z]);
+                }
+              }
+            const size_t at = b * per + (size_t(cx) * size_t(s.n) + size_t(cy)) * size_t(s.n) + size_t(cz);
+            s.lo[at] = lo;
+            s.hi[at] = hi;
+          }
+    }
+  });
+  return s;
+}
+
 }  // namespace
 
 void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_now, ColorImage& out,
@@ -62,15 +109,41 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   std::array<int64_t, 3> eye_block{0, 0, 0};
   for (int a = 0; a < 3; ++a)
     eye_block[size_t(a)] = int64_t(std::floor((view.eye[size_t(a)] + view.C[size_t(a)]) / view.spacing[size_t(a)] / B));
+  const int nthreads = threads_now > 0 ? threads_now : threads();
+  std::call_once(vrt_derived_->once,
+                 [&] { vrt_derived_->data = std::make_shared<const Subcells>(make_subcells(bv, nthreads)); });
+  const Subcells& sub = *static_cast<const Subcells*>(vrt_derived_->data.get());
+  const size_t per = size_t(sub.n) * size_t(sub.n) * size_t(sub.n);
   std::vector<BlockPlace> places(nb);
   std::vector<OrderedBlock> blocks;
   uint64_t skipped = 0;
-  for (size_t b = 0; b < nb; ++b) {
+  for (size_t b : bv.stored()) {
     if (!t.any_opaque(bv.block_min[b], bv.block_max[b])) {
       ++skipped;
       continue;
     }
-    places[b] = vq.place(b);
+    // The box of the sub-blocks with opacity, as the lower voxel indices of its samples.
+    int c0[3] = {sub.n, sub.n, sub.n}, c1[3] = {-1, -1, -1};
+    for (int cx = 0; cx < sub.n; ++cx)
+      for (int cy = 0; cy < sub.n; ++cy)
+        for (int cz = 0; cz < sub.n; ++cz) {
+          const size_t at = b * per + (size_t(cx) * size_t(sub.n) + size_t(cy)) * size_t(sub.n) + size_t(cz);
+          if (!t.any_opaque(sub.lo[at], sub.hi[at])) continue;
+          const int c[3] = {cx, cy, cz};
+          for (int a = 0; a < 3; ++a) c0[a] = std::min(c0[a], c[a]), c1[a] = std::max(c1[a], c[a]);
+        }
+    if (c1[0] < 0) {
+      ++skipped;
+      continue;
+    }
+    const int64_t bo[3] = {int64_t(b) % bv.nblocks[0] * B, (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1] * B,
+                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]) * B};
+    IndexBox floors;
+    for (int a = 0; a < 3; ++a) {
+      floors.lo[size_t(a)] = bo[a] + c0[a] * kSub;
+      floors.hi[size_t(a)] = c1[a] == sub.n - 1 ? bo[a] + B : bo[a] + c1[a] * kSub + kSub - 1;
+    }
+    places[b] = vq.place(b, &floors);
     if (places[b].empty()) {
       ++skipped;
       continue;
@@ -104,7 +177,6 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   out.height = view.height;
   out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
   const int tiles_x = (view.width + kTile - 1) / kTile, tiles_y = (view.height + kTile - 1) / kTile;
-  const int nthreads = threads_now > 0 ? threads_now : threads();
   const bool tri = view.sampling == Sampling::Trilinear;
   const int32_t E = B + 1;
   const int32_t stride[3] = {E * E, E, 1};
