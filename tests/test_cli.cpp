@@ -585,6 +585,8 @@ TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
   expect_failure("render" + view + " --tf-scale 0", "--tf-scale: must be > 0");
   expect_failure("render" + view + " --shading maybe", "--shading: must be on or off");
   expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(), "--values: volume rendering writes");
+  expect_failure("render" + view + " --window 0,100", "--window: not with --mode vrt");
+  expect_failure("render phantom:24 --tf ct-bone", "--tf, --tf-shift, --tf-scale and --shading are for --mode vrt");
   // Colour rotations: RGB PNG frames, and movies whose frames hold colour (the GIF's frames a palette each).
   const std::string turn = " phantom:40x36x30 --mode vrt --tf ct-angio --elevation 15 --size 32x24 --frames 3 -o ";
   ASSERT_EQ(run("rotate" + turn + (dir / "frames").string(), dir).status, 0);

@@ -400,6 +400,12 @@ void check_options(const Invocation& inv) {
       if (!value->empty()) throw Error(std::string(flag) + ": not with a brick file (it keeps what it was made with)");
   }
   if (inv.command == "info") return;
+  if (r.vrt() && (!r.window.empty() || !r.preset.empty()))
+    throw Error(std::string(r.window.empty() ? "--preset" : "--window") +
+                ": not with --mode vrt (the transfer function gives its colours)");
+  if (!r.vrt() && inv.command != "bench" &&
+      (!r.tf.empty() || r.tf_shift != 0 || r.tf_scale != 1 || r.shading != "on"))
+    throw Error("--tf, --tf-shift, --tf-scale and --shading are for --mode vrt");
   if (inv.command == "export") {
     if (fs::path(r.output).extension() != ".nrrd") throw Error(r.output + ": export writes .nrrd files");
     return;
