@@ -107,9 +107,11 @@ template <class P>
 void check_sorted(const std::vector<P>& pts, const std::string& what) {
   for (size_t i = 0; i < pts.size(); ++i) {
     if (!finite(pts[i].value)) throw Error("transfer function", what + ": a value that is not a number");
-    if (i > 0 && !(pts[i].value > pts[i - 1].value))
-      throw Error("transfer function", what + ": values must increase (" + std::to_string(pts[i - 1].value) + " then " +
-                                           std::to_string(pts[i].value) + ")");
+    if (i > 0 && !(pts[i].value > pts[i - 1].value)) {
+      std::ostringstream m;
+      m << what << ": values must increase (" << pts[i - 1].value << " then " << pts[i].value << ")";
+      throw Error("transfer function", m.str());
+    }
   }
 }
 
@@ -251,6 +253,11 @@ TransferFunction moved(const TransferFunction& tf, double shift, double scale) {
   auto move = [&](double v) { return c + (v - c) * scale + shift; };
   for (CurvePoint& p : out.opacity) p.value = move(p.value);
   for (ColorPoint& p : out.color) p.value = move(p.value);
+  try {
+    check_transfer_function(out);
+  } catch (const Error&) {
+    throw Error(scale != 1 ? "tf scale" : "tf shift", "moves the transfer function's points together or beyond range");
+  }
   return out;
 }
 
