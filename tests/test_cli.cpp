@@ -586,7 +586,18 @@ TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
   expect_failure("render" + view + " --shading maybe", "--shading: must be on or off");
   expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(), "--values: volume rendering writes");
   expect_failure("render" + view + " --window 0,100", "--window: not with --mode vrt");
-  expect_failure("render phantom:24 --tf ct-bone", "--tf, --tf-shift, --tf-scale and --shading are for --mode vrt");
+  expect_failure("render" + view + " --background 1,2,0", "--background: each channel must be in [0, 1]");
+  // A background shows where the rays are not opaque: the PNG over white differs, the values do not.
+  ASSERT_EQ(run("render" + view + " --tf ct-angio --background 1,1,1 -o " + (dir / "w.png").string() + " --values " +
+                    (dir / "w.npy").string(),
+                dir)
+                .status,
+            0);
+  std::ifstream wpng(dir / "w.png", std::ios::binary), wnpy(dir / "w.npy", std::ios::binary);
+  EXPECT_NE(std::string((std::istreambuf_iterator<char>(wpng)), {}), p);
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(wnpy)), {}), v);
+  expect_failure("render phantom:24 --tf ct-bone",
+                 "--tf, --tf-shift, --tf-scale, --shading and --background are for --mode vrt");
   // Colour rotations: RGB PNG frames, and movies whose frames hold colour (the GIF's frames a palette each).
   const std::string turn = " phantom:40x36x30 --mode vrt --tf ct-angio --elevation 15 --size 32x24 --frames 3 -o ";
   ASSERT_EQ(run("rotate" + turn + (dir / "frames").string(), dir).status, 0);

@@ -76,6 +76,7 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth, bool with_samp
   app->add_option("--tf-shift", r.tf_shift, "vrt: move the transfer function along the value axis (HU for CT)");
   app->add_option("--tf-scale", r.tf_scale, "vrt: stretch the transfer function about its centre (default 1)");
   app->add_option("--shading", r.shading, "vrt: on (default) or off");
+  app->add_option("--background", r.background, "vrt: the colour behind the rays, R,G,B in 0..1 (default 0,0,0)");
   app->add_option("--slab", r.slab, "Thick slab: only samples within THICKNESS/2 mm of the centre plane count");
   app->add_option("--slab-offset", r.slab_offset, "Slab centre plane: mm from the volume centre along the view");
   app->add_option("--crop", r.crop, "Crop box X0,X1,Y0,Y1,Z0,Z1 in voxel indices (inclusive): only samples inside");

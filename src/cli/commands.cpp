@@ -404,8 +404,8 @@ void check_options(const Invocation& inv) {
     throw Error(std::string(r.window.empty() ? "--preset" : "--window") +
                 ": not with --mode vrt (the transfer function gives its colours)");
   if (!r.vrt() && inv.command != "bench" &&
-      (!r.tf.empty() || r.tf_shift != 0 || r.tf_scale != 1 || r.shading != "on"))
-    throw Error("--tf, --tf-shift, --tf-scale and --shading are for --mode vrt");
+      (!r.tf.empty() || r.tf_shift != 0 || r.tf_scale != 1 || r.shading != "on" || !r.background.empty()))
+    throw Error("--tf, --tf-shift, --tf-scale, --shading and --background are for --mode vrt");
   if (inv.command == "export") {
     if (fs::path(r.output).extension() != ".nrrd") throw Error(r.output + ": export writes .nrrd files");
     return;

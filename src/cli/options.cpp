@@ -183,7 +183,8 @@ std::string error_message(const std::exception& ex) {
                                                               {"transfer function", "--tf"},
                                                               {"tf shift", "--tf-shift"},
                                                               {"tf scale", "--tf-scale"},
-                                                              {"shading", "--shading"}};
+                                                              {"shading", "--shading"},
+                                                              {"background", "--background"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
   std::string m = e.what();
@@ -204,6 +205,11 @@ VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string
   p.tf = moved(load_transfer_function(r.tf.empty() ? (hu ? "ct-bone" : "mr-default") : r.tf), r.tf_shift, r.tf_scale);
   if (r.shading != "on" && r.shading != "off") throw Error("shading", "must be on or off, not '" + r.shading + "'");
   p.shading.on = r.shading == "on";
+  if (!r.background.empty()) {
+    const auto b = split(r.background, ',');
+    if (b.size() != 3) throw Error("--background: expected R,G,B, got '" + r.background + "'");
+    for (size_t c = 0; c < 3; ++c) p.background[c] = float(parse_number("--background", b[c]));
+  }
   check_vrt_params(p);
   warning = transfer_function_warning(p.tf, info);
   return p;

@@ -45,6 +45,7 @@ struct RenderOptions {
   std::string tf;  // a preset or a .json file (default: ct-bone for CT in HU, else mr-default)
   double tf_shift = 0, tf_scale = 1;
   std::string shading = "on";
+  std::string background;  // R,G,B in 0..1 (default black)
   bool vrt() const { return mode == "vrt"; }
 };
 

@@ -59,7 +59,8 @@ std::string client_name(const std::string& input) {
 std::string client_message(const Error& e) {
   static const std::pair<const char*, const char*> names[] = {
       {"pixel size", "pixel-size"}, {"slab offset", "slab-offset"}, {"window preset", "preset"},
-      {"transfer function", "tf"},  {"tf shift", "tf-shift"},       {"tf scale", "tf-scale"}};
+      {"transfer function", "tf"},  {"tf shift", "tf-shift"},       {"tf scale", "tf-scale"},
+      {"background", "background"}};
   std::string m = e.what();
   for (const auto& [param, name] : names)
     if (e.parameter() == param) m = std::string(name) + ": " + e.detail();
@@ -72,7 +73,7 @@ std::string client_message(const Error& e) {
 const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",     "pixel-size",
                                            "mode",     "slab",      "slab-offset", "crop",     "perspective",
                                            "distance", "window",    "preset",      "sampling", "oversample",
-                                           "tf",       "tf-shift",  "tf-scale",    "shading"};
+                                           "tf",       "tf-shift",  "tf-scale",    "shading",  "background"};
 
 double number(const httplib::Request& q, const std::string& name) {
   return parse_number(name, q.get_param_value(name.c_str()));
@@ -107,6 +108,7 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   num("tf-shift", r.tf_shift);
   num("tf-scale", r.tf_scale);
   text("shading", r.shading);
+  text("background", r.background);
   if (q.has_param("tf")) {  // the server reads no file of a request's naming: presets only
     const auto names = transfer_function_presets();
     if (std::find(names.begin(), names.end(), r.tf) == names.end())
