@@ -166,4 +166,12 @@ row "--values with another extension" render ok.nrrd -o out/o.png --values out/v
 row "compare: bad --against" compare ok.nrrd --against cubic:4 -o out/o.png
 row "compare: bad --truth-oversample" compare ok.nrrd --truth-oversample 100 -o out/o.png
 row "compare: -o not a .png" compare ok.nrrd -o out/o.jpg
+printf '{"opacity": [[0, 0], [-5, 1]], "color": [[0, 1, 1, 1]]}' > unsorted.json
+printf '{"opacity": [[0, 0], [5' > cut.json
+row "vrt: unknown transfer function" render ok.nrrd --mode vrt --tf bone -o out/o.png
+row "vrt: transfer function file missing" render ok.nrrd --mode vrt --tf none.json -o out/o.png
+row "vrt: transfer function cut short" render ok.nrrd --mode vrt --tf cut.json -o out/o.png
+row "vrt: transfer function points not increasing" render ok.nrrd --mode vrt --tf unsorted.json -o out/o.png
+row "vrt: --tf-scale that collapses the points" render ok.nrrd --mode vrt --tf-scale 1e-300 -o out/o.png
+row "vrt: --window with --mode vrt" render ok.nrrd --mode vrt --window 0,100 -o out/o.png
 row "unknown option" render ok.nrrd --colour red -o out/o.png

@@ -3,7 +3,9 @@
 #include "src/render/vrt.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -218,7 +220,7 @@ TransferFunction load_transfer_function(const std::string& preset_or_path) {
   const bool file = s.size() >= 5 && s.compare(s.size() - 5, 5, ".json") == 0;
   if (!file) return transfer_function_preset(s);
   std::ifstream in(s, std::ios::binary);
-  if (!in) throw Error(s + ": cannot open");
+  if (!in) throw Error(s + ": cannot open: " + std::strerror(errno));
   std::ostringstream text;
   text << in.rdbuf();
   if (in.bad()) throw Error(s + ": cannot read");
