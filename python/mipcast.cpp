@@ -639,6 +639,10 @@ PYBIND11_MODULE(mipcast, m) {
   m.def("phantom", &phantom, py::arg("dims") = py::make_tuple(256, 256, 256),
         py::arg("spacing") = py::make_tuple(1.0, 1.0, 1.0), "The built-in CT angiography phantom (int16, HU)");
   m.def("simd_targets", &simd_targets, "The SIMD targets this machine supports, best first");
+  m.def("tf_presets", &transfer_function_presets, "The volume rendering presets (docs/vrt.md)");
+  m.def(
+      "tf_json", [](const std::string& name) { return transfer_function_json(load_transfer_function(name)); },
+      py::arg("name"), "A preset (or a .json file, checked) as the JSON text that render(mode='vrt', tf=...) reads");
 
   py::class_<Frames>(m, "Frames", "The frames of Renderer.rotate()")
       .def("__iter__", [](py::object self) { return self; })

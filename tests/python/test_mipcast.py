@@ -658,3 +658,9 @@ def test_vrt_render_equals_cli_values(tmp_path):
         r.render(mode="vrt", tf_scale=0)
     with pytest.raises(ValueError, match="are for mode 'vrt'"):
         r.render(mode="mip", tf="ct-bone")
+    assert "ct-angio" in mipcast.tf_presets()
+    f = tmp_path / "angio.json"
+    f.write_text(mipcast.tf_json("ct-angio"))
+    assert json.loads(f.read_text())["units"] == "HU"
+    assert np.array_equal(r.render(30, 20, size=(40, 30), mode="vrt", tf=str(f)),
+                          r.render(30, 20, size=(40, 30), mode="vrt", tf="ct-angio"))
