@@ -14,6 +14,7 @@
 #include "mipcast/volume.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/segment.hpp"
+#include "src/render/vrt.hpp"
 
 using namespace mipcast;
 
@@ -302,6 +303,54 @@ void brick(benchmark::State& state, int threads, bool consume, bool warm) {
   state.SetBytesProcessed(int64_t(state.iterations()) * int64_t(v.raw.size() * 2));
 }
 
+// Volume rendering's two ways to a cell sample's gradient (docs/vrt.md), for samples scattered over a block in cache:
+// central differences of its 4 voxels' neighbours read from the block (what the engine does), or the voxels'
+// gradients stored beside them (3 floats per voxel, 6 times the 16-bit volume) and interpolated. Samples per second.
+void vrt_gradient(benchmark::State& state, bool stored) {
+  const BrickedVolume& bv = bricks();
+  const uint16_t* blk = bv.data.data();
+  VrtTable t;
+  t.dims = {kE, kE, kE};
+  const int64_t s[3] = {kE * kE, kE, 1};
+  std::vector<float> field;  // [voxel][axis], the central differences of the block's interior
+  if (stored) {
+    field.assign(size_t(kE) * kE * kE * 3, 0.0f);
+    for (int64_t x = 1; x < kB; ++x)
+      for (int64_t y = 1; y < kB; ++y)
+        for (int64_t z = 1; z < kB; ++z) {
+          const int64_t at = x * s[0] + y * s[1] + z * s[2];
+          for (int a = 0; a < 3; ++a)
+            field[size_t(at) * 3 + size_t(a)] = float(int32_t(blk[at + s[a]]) - int32_t(blk[at - s[a]])) * t.inv2s[a];
+        }
+  }
+  std::vector<int64_t> at(4096);
+  std::vector<float> wu(at.size()), wv(at.size());
+  uint32_t r = 12345;
+  auto next = [&r] { return r = r * 1664525u + 1013904223u; };
+  for (size_t i = 0; i < at.size(); ++i) {
+    at[i] =
+        int64_t(1 + next() % (kB - 3)) * s[0] + int64_t(1 + next() % (kB - 3)) * s[1] + int64_t(1 + next() % (kB - 3));
+    wu[i] = float(next() % 1000) / 1000.0f;
+    wv[i] = float(next() % 1000) / 1000.0f;
+  }
+  float sum = 0;
+  for (auto _ : state) {
+    for (size_t i = 0; i < at.size(); ++i) {
+      float g[3];
+      if (stored) {
+        const float* c[4] = {&field[size_t(at[i]) * 3], &field[size_t(at[i] + s[1]) * 3],
+                             &field[size_t(at[i] + s[2]) * 3], &field[size_t(at[i] + s[1] + s[2]) * 3]};
+        for (int a = 0; a < 3; ++a) g[a] = lerp(lerp(c[0][a], c[1][a], wu[i]), lerp(c[2][a], c[3][a], wu[i]), wv[i]);
+      } else {
+        interior_cell_gradient(blk + at[i], s[1], s[2], s[0], t, 0, 1, 2, wu[i], wv[i], g);
+      }
+      sum += g[0] + g[1] + g[2];
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(int64_t(state.iterations()) * int64_t(at.size()));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -317,6 +366,8 @@ int main(int argc, char** argv) {
         ->UseRealTime()
         ->Unit(benchmark::kMillisecond);
   }
+  benchmark::RegisterBenchmark("vrt-gradient/from-bricks", vrt_gradient, false);
+  benchmark::RegisterBenchmark("vrt-gradient/stored", vrt_gradient, true);
   std::vector<std::string> targets = simd_targets();
   targets.push_back("scalar");
   for (const auto& t : targets) {

@@ -19,21 +19,6 @@ namespace {
 
 constexpr int kTile = 32;
 
-// cell_gradient for a sample whose stencil lies inside its block and the volume: `q` points at its first voxel,
-// su, sv, sm are the strides along its in-plane axes and its plane axis. The same operations as voxel_gradient and
-// cell_gradient (no clamp applies inside).
-inline void interior_cell_gradient(const uint16_t* q, int64_t su, int64_t sv, int64_t sm, const VrtTable& t, int m,
-                                   int qu, int qv, float wu, float wv, float* g) {
-  const uint16_t* c[4] = {q, q + su, q + sv, q + su + sv};
-  float d[3][4];  // [axis][corner]
-  for (int j = 0; j < 4; ++j) {
-    d[qu][j] = float(int32_t(c[j][su]) - int32_t(c[j][-su])) * t.inv2s[qu];
-    d[qv][j] = float(int32_t(c[j][sv]) - int32_t(c[j][-sv])) * t.inv2s[qv];
-    d[m][j] = float(int32_t(c[j][sm]) - int32_t(c[j][-sm])) * t.inv2s[m];
-  }
-  for (int a = 0; a < 3; ++a) g[a] = lerp(lerp(d[a][0], d[a][1], wu), lerp(d[a][2], d[a][3], wu), wv);
-}
-
 // A block a tile meets: its place and its key in front-to-back order (a ray meets blocks in increasing key).
 struct OrderedBlock {
   size_t b;
