@@ -120,3 +120,21 @@ TEST(Vrt, NarrowedBlocksLeaveOutOnlySamplesWithoutOpacity) {
     }
   }
 }
+
+TEST(Vrt, APartsRendererRefusesVolumeRendering) {
+  const std::array<int64_t, 3> dims{40, 20, 20};
+  const Volume whole_volume = make_phantom(dims);
+  PartOf whole;
+  whole.place.whole_dims = dims;
+  whole.min_raw = whole_volume.min_raw;
+  whole.max_raw = whole_volume.max_raw;
+  const Renderer part(make_phantom(dims, {1, 1, 1}, {0, 16}), whole, RendererOptions{EngineLevel::Parallel, 8, 1});
+  VrtParams vp;
+  vp.tf = transfer_function_preset("ct-bone");
+  try {
+    part.render_vrt(part.view(ViewParams{}), vp);
+    ADD_FAILURE() << "rendered a part";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.parameter(), "volume") << e.what();
+  }
+}

@@ -81,9 +81,12 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
     out = render_vrt_reference(*plain_, view, p);
     return;
   }
+  const BrickedVolume& bv = bricks_;
+  // A part's gradients at its boundary would need the neighbouring part's voxels.
+  if (bv.first != std::array<int64_t, 3>{0, 0, 0} || bv.count != bv.nblocks)
+    throw Error("volume", "volume rendering needs the whole volume; a part's renderer renders projections only");
   check_file();
   const VrtTable t = make_vrt_table(p, info_);
-  const BrickedVolume& bv = bricks_;
   const int B = bv.B;
   const ViewQueries vq(view, bv);
   const size_t nb = bv.block_min.size();
