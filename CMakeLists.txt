@@ -62,7 +62,6 @@ add_library(mipcast_core SHARED
   src/render/kernel.cpp
   src/render/vrt.cpp
   src/render/vrt_engine.cpp
-  src/render/vrt_kernel.cpp
   src/render/simd.cpp
   src/image/window.cpp
   src/image/writers.cpp

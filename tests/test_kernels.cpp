@@ -20,7 +20,6 @@
 #include "mipcast/schedule.hpp"
 #include "src/render/reducer.hpp"
 #include "src/render/segment.hpp"
-#include "src/render/vrt.hpp"
 
 using namespace mipcast;
 
@@ -513,87 +512,6 @@ TEST(Kernels, MaxIntoAndMinIntoMatchTheirLoopOnEveryTarget) {
         ASSERT_EQ(got, want) << where(t, max ? "compose (MaxInto)" : "compose (MinInto)",
                                       max ? "MaxReducer" : "MinReducer", n)
                              << " length " << len;
-      }
-    }
-  }
-}
-
-// The volume rendering's scan across rays (VrtRays) against vrt_rays_scalar, driven as the engine drives it: after
-// each scan the lanes parked are composited (here: randomly ended or stepped on) and the scan goes on; scans end at 1
-// to all lanes parked, or never. Random blocks,
-// principal axes, directions and steps (shared or per lane), lanes with no samples, rays starting on and near cell
-// borders, opacity tables from empty to full.
-TEST(Kernels, VrtRaysScanMatchesItsOracleOnEveryTarget) {
-  Rng rng(2812);
-  const std::vector<Block> blocks = make_blocks(rng, 4);
-  const std::vector<Target> ts = targets();
-  for (int n = 0; n < 1500; ++n) {
-    const Block& blk = blocks[rng() % blocks.size()];
-    const int B = blk.B;
-    const int32_t E = B + 1, stride[3] = {E * E, E, 1};
-    const int m = int(rng() % 3), qu = (m + 1) % 3, qv = (m + 2) % 3;
-    const uint16_t lo = uint16_t(rng() % 2 ? blk.min : blk.min - std::min<int>(blk.min, int(rng() % 5)));
-    std::vector<float> opacity(size_t(blk.max - lo) + 1, 0.0f);
-    const int density = int(rng() % 5);  // none, few, some, half, all
-    const uint16_t cut = uint16_t(lo + rng() % opacity.size());
-    for (size_t i = 0; i < opacity.size(); ++i) {
-      const bool on = density == 0   ? false
-                      : density == 1 ? rng() % 1000 == 0
-                      : density == 2 ? lo + i >= cut
-                      : density == 3 ? rng() % 2 == 0
-                                     : true;
-      if (on) opacity[i] = float(1 + rng() % 100) / 100.0f;
-    }
-    VrtRaysJob base;
-    base.block = blk.voxels;
-    base.su = stride[qu], base.sv = stride[qv], base.B = B;
-    base.opacity = opacity.data(), base.lo = lo;
-    const int64_t top_u = top_of(rng, B), top_v = top_of(rng, B);
-    const bool parallel = rng() % 2 == 0;  // one step for all lanes, or each its own (perspective rays)
-    const int64_t du0 = step(rng), dv0 = step(rng), dk0 = rng() % 2 ? 1 : -1;
-    for (const Target& t : ts) {
-      const int lanes = vrt_rays_lanes(t.t.index);
-      ASSERT_GE(lanes, 1);
-      ASSERT_LE(lanes, kVrtMaxLanes);
-      VrtRaysJob job = base;
-      Rng lane_rng(rng());
-      job.enough = int32_t(between(lane_rng, 1, lanes + 1));
-      for (int l = 0; l < lanes; ++l) {
-        const int64_t du = parallel ? du0 : step(lane_rng), dv = parallel ? dv0 : step(lane_rng);
-        const int64_t dk = parallel ? dk0 : lane_rng() % 2 ? 1 : -1;
-        const int64_t k0 = between(lane_rng, 0, B);
-        int32_t count = lane_rng() % 6 == 0 ? 0 : count_of(lane_rng, int32_t(dk > 0 ? B - k0 + 1 : k0 + 1));
-        count = std::min(fit(count, du, top_u), fit(count, dv, top_v));
-        vrt_rays_place(job, l, int32_t(dk * stride[m]), du, dv, int32_t(k0 * stride[m]), count,
-                       count > 0 ? start(lane_rng, du, count, top_u) : 0,
-                       count > 0 ? start(lane_rng, dv, count, top_v) : 0);
-      }
-      VrtRaysJob want = job;
-      const VrtRaysFn fn = vrt_rays_kernel(t.t.index);
-      for (int round = 0;; ++round) {
-        ASSERT_LT(round, 100000) << where(t, "VrtRays", "", n);
-        const uint32_t hw = vrt_rays_scalar(want, lanes), hg = fn(job);
-        ASSERT_EQ(hg, hw) << where(t, "VrtRays", "", n) << " round " << round;
-        for (int l = 0; l < lanes; ++l) {
-          ASSERT_EQ(job.left[l] > 0, want.left[l] > 0) << where(t, "VrtRays", "", n) << " lane " << l;
-          if (want.left[l] <= 0) continue;
-          ASSERT_EQ(std::make_tuple(job.at[l], job.left[l], job.qu[l], job.qv[l], job.ru[l], job.rv[l]),
-                    std::make_tuple(want.at[l], want.left[l], want.qu[l], want.qv[l], want.ru[l], want.rv[l]))
-              << where(t, "VrtRays", "", n) << " lane " << l << " round " << round;
-          if (hw >> l & 1u) {
-            ASSERT_EQ(job.value[l], want.value[l]) << where(t, "VrtRays", "", n) << " lane " << l;
-          }
-        }
-        if (hw == 0) break;
-        for (int l = 0; l < lanes; ++l) {
-          if (!(hw >> l & 1u)) continue;
-          if (lane_rng() % 4 == 0) {
-            job.left[l] = want.left[l] = 0;  // the ray ended
-          } else {
-            vrt_rays_step(job, l), vrt_rays_step(want, l);
-            --job.left[l], --want.left[l];
-          }
-        }
       }
     }
   }

@@ -5,12 +5,10 @@
 
 #include <cstring>
 #include <fstream>
-#include <memory>
 #include <random>
 
 #include "mipcast/error.hpp"
 #include "mipcast/renderer.hpp"
-#include "mipcast/schedule.hpp"
 #include "mipcast/vrt.hpp"
 #include "test_util.hpp"
 
@@ -56,17 +54,7 @@ TEST(Vrt, EngineMatchesReferenceBitForBit) {
   std::uniform_real_distribution<double> unit(0, 1);
   const std::vector<std::string> presets = {"ct-bone", "ct-angio", "ct-soft", "ct-cardiac"};
   for (int B : {7, 16, 24}) {  // one sub-block of 8 voxels per block edge, two, three
-    // Each SIMD target's scan across rays, and the scalar loops.
-    std::vector<std::pair<std::string, std::unique_ptr<Renderer>>> fast;
-    for (const std::string& target : simd_targets()) {
-      RendererOptions o(EngineLevel::Parallel, B, 2);
-      o.simd_target = target;
-      fast.emplace_back(target, std::make_unique<Renderer>(v, o));
-    }
-    RendererOptions scalar(EngineLevel::Parallel, B, 2);
-    scalar.schedule = schedule_of(EngineLevel::Parallel, B, 2);
-    scalar.schedule->simd = false;
-    fast.emplace_back("scalar", std::make_unique<Renderer>(v, scalar));
+    const Renderer fast(v, {EngineLevel::Parallel, B, 2});
     auto views = test::random_views(v.dims, v.spacing, Mode::Mip, 24, uint32_t(100 + B));
     for (size_t i = 0; i < views.size(); ++i) {
       ViewParams p = views[i];
@@ -78,17 +66,16 @@ TEST(Vrt, EngineMatchesReferenceBitForBit) {
       vp.tf = i % 2 ? transfer_function_preset(presets[i % presets.size()]) : random_tf(rng, -1000, 1500);
       if (unit(rng) < 0.5) vp.tf = moved(vp.tf, 400 * (unit(rng) - 0.5), 0.5 + unit(rng));
       vp.shading.on = unit(rng) < 0.7;
-      const View view = fast[0].second->view(p);
+      const View view = fast.view(p);
       const ColorImage ref = render_vrt_reference(v, view.setup(), vp);
-      for (const auto& [target, renderer] : fast)
-        for (int threads : {1, 2}) {
-          RenderControl c;
-          c.threads = threads;
-          const ColorImage got = renderer->render_vrt(renderer->view(p), vp, c).image;
-          EXPECT_TRUE(same_bits(got, ref))
-              << target << " block " << B << " threads " << threads << " " << describe(p) << " tf " << vp.tf.name
-              << " shading " << vp.shading.on << ": first difference at float " << first_difference(got, ref);
-        }
+      for (int threads : {1, 2}) {
+        RenderControl c;
+        c.threads = threads;
+        const ColorImage got = fast.render_vrt(view, vp, c).image;
+        EXPECT_TRUE(same_bits(got, ref)) << "block " << B << " threads " << threads << " " << describe(p) << " tf "
+                                         << vp.tf.name << " shading " << vp.shading.on << ": first difference at float "
+                                         << first_difference(got, ref);
+      }
     }
   }
 }

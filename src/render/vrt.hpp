@@ -2,14 +2,12 @@
 // Internal: the volume rendering definition's arithmetic (docs/geometry.md, "Volume rendering"), shared by the
 // reference and the fast engine so that both do the same float operations in the same order.
 #include <array>
-#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <vector>
 
 #include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
-#include "mipcast/sampling.hpp"
 #include "mipcast/vrt.hpp"
 
 namespace mipcast {
@@ -185,90 +183,6 @@ inline void vrt_sample(const VrtTable& t, const VrtRay& ray, uint16_t v, const G
   px.a = px.a + w;
   if (px.a >= kTerminationOpacity) px.done = true;
 }
-
-/// Up to kVrtMaxLanes rays of one principal axis through one block, scanned front to back together (SIMD across
-/// rays): lane l steps dplane[l] elements from plane to plane and du[l], dv[l] (fixed point, kFracBits) along the
-/// in-plane axes of strides su and sv. Each lane's state, advanced by the scan: `at`, the element offset in the block
-/// of its current plane; qu and qv, its block-local fixed-point positions shifted right by kFracBits - kWeightBits,
-/// and ru, rv the bits shifted out; `left`, the samples it still has (0: none, a lane not scanned). Neighbours beyond
-/// local index B are read only at weight 0 (as the block's own neighbour).
-inline constexpr int kVrtMaxLanes = 16;
-inline constexpr int kVrtShift = kFracBits - kWeightBits;
-struct VrtRaysJob {
-  const uint16_t* block = nullptr;
-  int32_t su = 0, sv = 0, B = 0;
-  int32_t enough = 1;              // parked lanes that end a scan
-  const float* opacity = nullptr;  // per raw value - lo
-  uint16_t lo = 0;
-  int32_t dplane[kVrtMaxLanes] = {};
-  uint32_t du_hi[kVrtMaxLanes] = {}, du_lo[kVrtMaxLanes] = {}, dv_hi[kVrtMaxLanes] = {}, dv_lo[kVrtMaxLanes] = {};
-  int32_t at[kVrtMaxLanes] = {}, left[kVrtMaxLanes] = {};
-  uint32_t qu[kVrtMaxLanes] = {}, qv[kVrtMaxLanes] = {}, ru[kVrtMaxLanes] = {}, rv[kVrtMaxLanes] = {};
-  uint16_t value[kVrtMaxLanes] = {};  // out: the raw value of each lane that found a sample with opacity
-};
-
-/// Lane l's steps (dplane elements, fixed-point du and dv) and its state at block-local fixed-point positions
-/// (pu, pv), plane offset `at` and `left` samples.
-inline void vrt_rays_place(VrtRaysJob& job, int l, int32_t dplane, int64_t du, int64_t dv, int32_t at, int32_t left,
-                           int64_t pu, int64_t pv) {
-  constexpr int64_t kLow = (int64_t(1) << kVrtShift) - 1;
-  job.dplane[l] = dplane, job.at[l] = at, job.left[l] = left;
-  job.du_hi[l] = uint32_t(du >> kVrtShift), job.du_lo[l] = uint32_t(du & kLow);
-  job.dv_hi[l] = uint32_t(dv >> kVrtShift), job.dv_lo[l] = uint32_t(dv & kLow);
-  job.qu[l] = uint32_t(pu >> kVrtShift), job.ru[l] = uint32_t(pu & kLow);
-  job.qv[l] = uint32_t(pv >> kVrtShift), job.rv[l] = uint32_t(pv & kLow);
-}
-/// Lane l's block-local fixed-point positions (kFracBits).
-inline int64_t vrt_rays_pu(const VrtRaysJob& job, int l) { return (int64_t(job.qu[l]) << kVrtShift) | job.ru[l]; }
-inline int64_t vrt_rays_pv(const VrtRaysJob& job, int l) { return (int64_t(job.qv[l]) << kVrtShift) | job.rv[l]; }
-
-/// Lane l one step on (its left not changed), with the kernels' operations.
-inline void vrt_rays_step(VrtRaysJob& job, int l) {
-  constexpr uint32_t kLow = (1u << kVrtShift) - 1u;
-  job.at[l] += job.dplane[l];
-  const uint32_t su = job.ru[l] + job.du_lo[l], sv = job.rv[l] + job.dv_lo[l];
-  job.qu[l] += job.du_hi[l] + (su >> kVrtShift), job.ru[l] = su & kLow;
-  job.qv[l] += job.dv_hi[l] + (sv >> kVrtShift), job.rv[l] = sv & kLow;
-}
-
-/// The scan's rule, the scalar oracle of the SIMD kernels. Every lane with samples left scans: it takes its current
-/// sample (bilinear()'s operations) and, when that has opacity > 0, parks on it (its value in `value`, its `left`
-/// counting it); else it steps on. The steps are taken together, and the scan ends when at least `enough` lanes are
-/// parked or none scans any more; it returns the parked lanes (bit l for lane l; 0: every lane ran out). `lanes`
-/// lanes (at most kVrtMaxLanes).
-inline uint32_t vrt_rays_scalar(VrtRaysJob& job, int lanes) {
-  uint32_t parked = 0;
-  for (;;) {
-    uint32_t scanning = 0;
-    for (int l = 0; l < lanes; ++l) {
-      if (job.left[l] <= 0 || (parked >> l & 1u)) continue;
-      const uint32_t lu = job.qu[l] >> kWeightBits, lv = job.qv[l] >> kWeightBits;
-      const uint16_t* q = job.block + job.at[l] + int64_t(lu) * job.su + int64_t(lv) * job.sv;
-      const int64_t eu = int64_t(lu) < job.B ? job.su : 0, ev = int64_t(lv) < job.B ? job.sv : 0;
-      const float wu = float(int32_t(job.qu[l] & ((1u << kWeightBits) - 1u))) * (1.0f / float(1u << kWeightBits));
-      const float wv = float(int32_t(job.qv[l] & ((1u << kWeightBits) - 1u))) * (1.0f / float(1u << kWeightBits));
-      const uint16_t v = bilinear(q[0], q[eu], q[ev], q[eu + ev], wu, wv);
-      if (job.opacity[v - job.lo] > 0.0f) {
-        parked |= 1u << l;
-        job.value[l] = v;
-      } else {
-        scanning |= 1u << l;
-      }
-    }
-    if (std::popcount(parked) >= job.enough || !scanning) return parked;
-    for (int l = 0; l < lanes; ++l)
-      if (scanning >> l & 1u) {
-        vrt_rays_step(job, l);
-        --job.left[l];
-      }
-  }
-}
-
-/// The scan on the SIMD target `target` (an index as SimdTarget holds), the same as vrt_rays_scalar for its
-/// vrt_rays_lanes(target) lanes.
-using VrtRaysFn = uint32_t (*)(VrtRaysJob& job);
-VrtRaysFn vrt_rays_kernel(size_t target);
-int vrt_rays_lanes(size_t target);
 
 MIPCAST_INTERNAL_END
 }  // namespace mipcast

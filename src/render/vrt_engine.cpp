@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
-#include <memory>
 
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
@@ -183,30 +182,6 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   const auto inside = [&](const BlockPlace& pl, int a, int64_t lo, int64_t hi) {
     return lo >= pl.o[a] && hi <= std::min<int64_t>(pl.o[a] + B, bv.dims[size_t(a)] - 1);
   };
-  // Composites the cell sample of raw value `value` at plane k, global fixed-point positions (pu, pv), its lower voxel
-  // at q in block `pl`.
-  const auto take_cell = [&](VrtPixel& p, const VrtRay& ray, const BlockPlace& pl, int m, int qu, int qv, int64_t k,
-                             int64_t pu, int64_t pv, const uint16_t* q, uint16_t value) {
-    const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
-    const float wu = weight_of(pu), wv = weight_of(pv);
-    vrt_sample(
-        t, ray, value,
-        [&](float* g) {
-          const int64_t iu1 = std::min(iu + 1, bv.dims[size_t(qu)] - 1),
-                        iv1 = std::min(iv + 1, bv.dims[size_t(qv)] - 1);
-          // The stencil (one voxel around the sample's 4) within this block and the volume: read here.
-          if (inside(pl, qu, iu - 1, iu + 2) && inside(pl, qv, iv - 1, iv + 2) && inside(pl, m, k - 1, k + 1)) {
-            interior_cell_gradient(q, stride[qu], stride[qv], stride[m], t, m, qu, qv, wu, wv, g);
-          } else {
-            cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
-          }
-        },
-        p);
-  };
-  // SIMD across rays for the cell samples.
-  const bool across = sched_.simd && !tri;
-  const VrtRaysFn rays_fn = across ? vrt_rays_kernel(target_.index) : nullptr;
-  const int lanes = across ? std::min(vrt_rays_lanes(target_.index), kVrtMaxLanes) : 0;
   std::atomic<uint64_t> samples_total{0}, cast_total{0};
 
   parallel_chunks(0, size_t(tiles_x) * size_t(tiles_y), 1, nthreads, [&](size_t lo, size_t hi) {
@@ -216,9 +191,6 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
     std::vector<VrtRay> vr(px.size());
     std::vector<char> fwd(px.size());
     std::vector<size_t> mine;
-    const auto rays_job = std::make_unique<VrtRaysJob>();
-    rays_job->opacity = opacity.data();
-    rays_job->lo = t.lo;
     uint64_t samples = 0, cast = 0;
     for (size_t tile = lo; tile < hi; ++tile) {
       if (cancel && cancel->load(std::memory_order_relaxed)) return;
@@ -251,14 +223,12 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
         const BlockPlace& pl = places[b];
         const uint16_t* blk = bv.block(b);
         bool any = false;
-        const int rlo = std::max(r0, pl.r0), rhi = std::min(r1, pl.r1), clo = std::max(c0, pl.c0),
-                  chi = std::min(c1, pl.c1);
-        if (tri) {
-          for (int r = rlo; r <= rhi; ++r)
-            for (int c = clo; c <= chi; ++c) {
-              const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
-              VrtPixel& p = px[i];
-              if (p.done) continue;
+        for (int r = std::max(r0, pl.r0); r <= std::min(r1, pl.r1); ++r) {
+          for (int c = std::max(c0, pl.c0); c <= std::min(c1, pl.c1); ++c) {
+            const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
+            VrtPixel& p = px[i];
+            if (p.done) continue;
+            if (tri) {
               const TriRay& ray = tri_rays[i];
               int64_t ja = 0, jb = ray.count - 1;
               vq.tri_ray_samples(ray, pl.plo, pl.phi, ja, jb);
@@ -296,71 +266,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                     p);
               }
               any = any || ja <= jb;
-            }
-        } else if (lanes > 0) {
-          // SIMD across rays: up to `lanes` rays of the block at once, scanned together to their next samples with
-          // opacity, which are composited one by one (each ray's samples stay in order).
-          VrtRaysJob& job = *rays_job;
-          int n = 0, m = 0, qu = 1, qv = 2;  // lanes, and their principal and in-plane axes
-          size_t lane_px[kVrtMaxLanes];
-          int64_t lane_n[kVrtMaxLanes];
-          const auto flush = [&] {
-            if (n == 0) return;
-            job.block = blk;
-            job.su = stride[qu], job.sv = stride[qv], job.B = B;
-            for (int l = n; l < lanes; ++l) job.left[l] = 0;
-            job.enough = 1;
-            for (;;) {
-              const uint32_t hits = rays_fn(job);
-              if (hits == 0) break;
-              for (int l = 0; l < n; ++l) {
-                if (!(hits >> l & 1u)) continue;
-                VrtPixel& p = px[lane_px[l]];
-                const int64_t pu = vrt_rays_pu(job, l) + (pl.o[qu] << kFracBits),
-                              pv = vrt_rays_pv(job, l) + (pl.o[qv] << kFracBits);
-                const int64_t k = pl.o[m] + job.at[l] / stride[m];
-                const uint16_t* q = blk + job.at[l] + ((pu >> kFracBits) - pl.o[qu]) * stride[qu] +
-                                    ((pv >> kFracBits) - pl.o[qv]) * stride[qv];
-                take_cell(p, vr[lane_px[l]], pl, m, qu, qv, k, pu, pv, q, job.value[l]);
-                if (p.done) {
-                  samples += uint64_t(lane_n[l] - job.left[l] + 1);
-                  lane_n[l] = 0;
-                  job.left[l] = 0;
-                } else {
-                  vrt_rays_step(job, l);
-                  --job.left[l];
-                }
-              }
-            }
-            for (int l = 0; l < n; ++l) samples += uint64_t(lane_n[l]);
-            n = 0;
-          };
-          for (int r = rlo; r <= rhi; ++r)
-            for (int c = clo; c <= chi; ++c) {
-              const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
-              if (px[i].done) continue;
-              const Ray& ray = rays[i];
-              int64_t ka = pl.pk_lo[ray.m], kb = pl.pk_hi[ray.m];
-              ViewQueries::ray_samples(ray, pl.plo, pl.phi, ka, kb);
-              if (ka > kb) continue;
-              any = true;
-              if (ray.m != m) flush();  // a perspective view's rays may have other principal axes
-              m = ray.m, qu = ray.q[0], qv = ray.q[1];
-              const int64_t dk = fwd[i] ? 1 : -1, k = fwd[i] ? ka : kb;
-              lane_px[n] = i;
-              lane_n[n] = kb - ka + 1;
-              vrt_rays_place(job, n, int32_t(dk * stride[m]), dk * ray.D[0], dk * ray.D[1],
-                             int32_t((k - pl.o[m]) * stride[m]), int32_t(kb - ka + 1),
-                             ray.pos(0, k) - (pl.o[qu] << kFracBits), ray.pos(1, k) - (pl.o[qv] << kFracBits));
-              if (++n == lanes) flush();
-            }
-          flush();
-        } else {
-          for (int r = rlo; r <= rhi; ++r)
-            for (int c = clo; c <= chi; ++c) {
-              const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
-              VrtPixel& p = px[i];
-              if (p.done) continue;
+            } else {
               const Ray& ray = rays[i];
               const int m = ray.m, qu = ray.q[0], qv = ray.q[1];
               int64_t ka = pl.pk_lo[m], kb = pl.pk_hi[m];
@@ -380,9 +286,24 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                 const int64_t lu = (pu >> kFracBits) - ou, lv = (pv >> kFracBits) - ov;
                 const uint16_t* q = plane + lu * su + lv * sv;
                 const int64_t eu = lu < B ? su : 0, ev = lv < B ? sv : 0;  // beyond the block only at weight 0
-                const uint16_t value = bilinear(q[0], q[eu], q[ev], q[eu + ev], weight_of(pu), weight_of(pv));
+                const float wu = weight_of(pu), wv = weight_of(pv);
+                const uint16_t value = bilinear(q[0], q[eu], q[ev], q[eu + ev], wu, wv);
                 if (!(opacity[value - t.lo] > 0.0f)) continue;
-                take_cell(p, vr[i], pl, m, qu, qv, k, pu, pv, q, value);
+                const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
+                vrt_sample(
+                    t, vr[i], value,
+                    [&](float* g) {
+                      const int64_t iu1 = std::min(iu + 1, bv.dims[size_t(qu)] - 1),
+                                    iv1 = std::min(iv + 1, bv.dims[size_t(qv)] - 1);
+                      // The stencil (one voxel around the sample's 4) within this block and the volume: read here.
+                      if (inside(pl, qu, iu - 1, iu + 2) && inside(pl, qv, iv - 1, iv + 2) &&
+                          inside(pl, m, k - 1, k + 1)) {
+                        interior_cell_gradient(q, su, sv, stride[m], t, m, qu, qv, wu, wv, g);
+                      } else {
+                        cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g);
+                      }
+                    },
+                    p);
                 if (p.done) {
                   taken = j + 1;
                   break;
@@ -390,7 +311,9 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
               }
               samples += uint64_t(taken);
             }
+          }
         }
+        if (any) ++cast;
       }
       for (int r = r0; r <= r1; ++r)
         for (int c = c0; c <= c1; ++c) {
