@@ -53,7 +53,7 @@ TEST(Vrt, EngineMatchesReferenceBitForBit) {
   std::mt19937 rng(2812);
   std::uniform_real_distribution<double> unit(0, 1);
   const std::vector<std::string> presets = {"ct-bone", "ct-angio", "ct-soft", "ct-cardiac"};
-  for (int B : {7, 16, 24}) {  // one sub-block of 8 voxels per block edge, two, three
+  for (int B : {4, 7, 16, 24}) {  // one sub-block of 4 voxels per block edge, two, four, six
     const Renderer fast(v, {EngineLevel::Parallel, B, 2});
     auto views = test::random_views(v.dims, v.spacing, Mode::Mip, 24, uint32_t(100 + B));
     for (size_t i = 0; i < views.size(); ++i) {

@@ -27,8 +27,9 @@ struct OrderedBlock {
 
 // Sub-blocks of kSub voxels along each axis (the last to the block's edge), with the value range of their voxels
 // (one voxel of overlap, as blocks have): a view's transfer function then narrows a block to the box of its sub-blocks
-// with opacity, and samples outside it are not taken (they have none).
-constexpr int kSub = 8;
+// with opacity, samples outside it are not taken, and samples inside it whose lower voxel lies in a sub-block without
+// opacity are passed over before they are interpolated (they have none).
+constexpr int kSub = 4;
 struct Subcells {
   int n = 1;                     // sub-blocks per block edge
   std::vector<uint16_t> lo, hi;  // [b * n^3 + (cx * n + cy) * n + cz]
@@ -104,6 +105,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   const size_t per = size_t(sub.n) * size_t(sub.n) * size_t(sub.n);
   std::vector<BlockPlace> places(nb);
   std::vector<OrderedBlock> blocks;
+  std::vector<uint8_t> opaque_sub(nb * per, 0);  // whether a sub-block has opacity, for the blocks visited
   uint64_t skipped = 0;
   for (size_t b : bv.stored()) {
     if (!t.any_opaque(bv.block_min[b], bv.block_max[b])) {
@@ -117,6 +119,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
         for (int cz = 0; cz < sub.n; ++cz) {
           const size_t at = b * per + (size_t(cx) * size_t(sub.n) + size_t(cy)) * size_t(sub.n) + size_t(cz);
           if (!t.any_opaque(sub.lo[at], sub.hi[at])) continue;
+          opaque_sub[at] = 1;
           const int c[3] = {cx, cy, cz};
           for (int a = 0; a < 3; ++a) c0[a] = std::min(c0[a], c[a]), c1[a] = std::max(c1[a], c[a]);
         }
@@ -167,6 +170,10 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   const int tiles_x = (view.width + kTile - 1) / kTile, tiles_y = (view.height + kTile - 1) / kTile;
   const bool tri = view.sampling == Sampling::Trilinear;
   const int32_t E = B + 1;
+  // A cell sample's sub-block along each axis from its lower voxel's local index, the sub-blocks' strides per axis.
+  std::vector<int32_t> sub_of(static_cast<size_t>(E));
+  for (int32_t l = 0; l < E; ++l) sub_of[size_t(l)] = std::min(l / kSub, sub.n - 1);
+  const int64_t sub_stride[3] = {int64_t(sub.n) * sub.n, sub.n, 1};
   const int32_t stride[3] = {E * E, E, 1};
   auto voxel = [&](int64_t x, int64_t y, int64_t z) {
     const int64_t i[3] = {x, y, z};
@@ -222,6 +229,8 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
       for (size_t b : mine) {
         const BlockPlace& pl = places[b];
         const uint16_t* blk = bv.block(b);
+        // A sample in a sub-block without opacity has none (its value lies within the sub-block's range).
+        const uint8_t* opaque = opaque_sub.data() + b * per;
         bool any = false;
         for (int r = std::max(r0, pl.r0); r <= std::min(r1, pl.r1); ++r) {
           for (int c = std::max(c0, pl.c0); c <= std::min(c1, pl.c1); ++c) {
@@ -243,13 +252,16 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                   l0[a] = i0[a] - pl.o[a];
                   l1[a] = std::min<int64_t>(l0[a] + 1, B);  // beyond the block only at weight 0
                 }
+                ++samples;
+                if (!opaque[sub_of[size_t(l0[0])] * sub_stride[0] + sub_of[size_t(l0[1])] * sub_stride[1] +
+                            sub_of[size_t(l0[2])] * sub_stride[2]])
+                  continue;  // a sub-block without opacity
                 uint16_t v[2][2][2];
                 for (int x = 0; x < 2; ++x)
                   for (int y = 0; y < 2; ++y)
                     for (int z = 0; z < 2; ++z)
                       v[x][y][z] = blk[(x ? l1[0] : l0[0]) * stride[0] + (y ? l1[1] : l0[1]) * stride[1] +
                                        (z ? l1[2] : l0[2]) * stride[2]];
-                ++samples;
                 vrt_sample(
                     t, vr[i], trilinear(v, w[0], w[1], w[2]),
                     [&](float* g) {
@@ -281,9 +293,12 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
               const int64_t su = stride[qu], sv = stride[qv], ou = pl.o[qu], ov = pl.o[qv];
               const uint16_t* plane = blk + (k - pl.o[m]) * stride[m];
               const int64_t dplane = dk * stride[m];
+              const int64_t smu = sub_stride[qu], smv = sub_stride[qv], smm = sub_stride[m];
               int64_t taken = n;
               for (int64_t j = 0; j < n; ++j, k += dk, pu += du, pv += dv, plane += dplane) {
                 const int64_t lu = (pu >> kFracBits) - ou, lv = (pv >> kFracBits) - ov;
+                if (!opaque[sub_of[size_t(lu)] * smu + sub_of[size_t(lv)] * smv + sub_of[size_t(k - pl.o[m])] * smm])
+                  continue;
                 const uint16_t* q = plane + lu * su + lv * sv;
                 const int64_t eu = lu < B ? su : 0, ev = lv < B ? sv : 0;  // beyond the block only at weight 0
                 const float wu = weight_of(pu), wv = weight_of(pv);
