@@ -271,30 +271,6 @@ TEST(Modes, RealDatasetMatchesReference) {
   }
 }
 
-namespace {
-
-// Planes first..last along `axis` of v, as a volume of their own.
-Volume crop_planes(const Volume& v, int axis, int64_t first, int64_t last) {
-  Volume out;
-  out.dims = v.dims;
-  out.dims[axis] = last - first + 1;
-  out.spacing = v.spacing;
-  out.type = v.type;
-  out.map = v.map;
-  out.allocate("part");
-  for (int64_t k = 0; k < out.dims[2]; ++k)
-    for (int64_t j = 0; j < out.dims[1]; ++j)
-      for (int64_t i = 0; i < out.dims[0]; ++i) {
-        int64_t x[3] = {i, j, k};
-        x[axis] += first;
-        out.raw[out.index(i, j, k)] = v.at(x[0], x[1], x[2]);
-      }
-  out.update_range();
-  return out;
-}
-
-}  // namespace
-
 TEST(Parts, SplitPlanesCoversTheVolumeOnTheBlockGrid) {
   const RendererOptions o{EngineLevel::Parallel, 16};
   for (int64_t n : {2, 17, 18, 33, 100, 376})
@@ -351,7 +327,7 @@ TEST(Parts, ComposedPartsMatchTheReferenceOnRandomViews) {
             whole.place.origin[axis] = r[0];
             whole.min_raw = v.min_raw;
             whole.max_raw = v.max_raw;
-            renderers.push_back(std::make_unique<Renderer>(crop_planes(v, axis, r[0], r[1]), whole, o));
+            renderers.push_back(std::make_unique<Renderer>(test::crop_planes(v, axis, r[0], r[1]), whole, o));
           }
           for (Mode mode : kModes)
             for (const ViewParams& p :
@@ -397,7 +373,7 @@ TEST(Parts, BadPartsAreRefused) {
     whole.min_raw = lo;
     whole.max_raw = hi;
     try {
-      Renderer r(crop_planes(v, 0, first, last), whole, RendererOptions{l, 8, 1});
+      Renderer r(test::crop_planes(v, 0, first, last), whole, RendererOptions{l, 8, 1});
     } catch (const Error& e) {
       return e.parameter();
     }

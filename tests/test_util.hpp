@@ -117,6 +117,26 @@ inline std::vector<ViewParams> random_views(const std::array<int64_t, 3>& dims, 
   return views;
 }
 
+// Planes first..last along `axis` of v, as a volume of their own.
+inline Volume crop_planes(const Volume& v, int axis, int64_t first, int64_t last) {
+  Volume out;
+  out.dims = v.dims;
+  out.dims[axis] = last - first + 1;
+  out.spacing = v.spacing;
+  out.type = v.type;
+  out.map = v.map;
+  out.allocate("part");
+  for (int64_t k = 0; k < out.dims[2]; ++k)
+    for (int64_t j = 0; j < out.dims[1]; ++j)
+      for (int64_t i = 0; i < out.dims[0]; ++i) {
+        int64_t x[3] = {i, j, k};
+        x[axis] += first;
+        out.raw[out.index(i, j, k)] = v.at(x[0], x[1], x[2]);
+      }
+  out.update_range();
+  return out;
+}
+
 inline std::string describe(const ViewParams& p) {
   std::ostringstream o;
   o << mode_name(p.mode) << " az " << p.azimuth << " el " << p.elevation << " zoom " << p.zoom << " size " << p.width

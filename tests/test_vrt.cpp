@@ -3,8 +3,10 @@
 // skips only what adds nothing; transfer functions parse, move and refuse bad files by name.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstring>
 #include <fstream>
+#include <iostream>
 #include <random>
 
 #include "mipcast/error.hpp"
@@ -121,6 +123,60 @@ TEST(Vrt, NarrowedBlocksLeaveOutOnlySamplesWithoutOpacity) {
   }
 }
 
+// Volume rendering in parts (as --mpi renders): each part with a block layer of its neighbours for the gradients,
+// its own planes rendered, the images composited in depth order; against the whole's image, over random views and
+// transfer functions, parts along each axis. Not bit-exact (the order of the additions and where rays end within a
+// part differ); the largest difference is printed and must stay within 1/255.
+TEST(Vrt, PartsCompositedInDepthOrderMatchTheWhole) {
+  const Volume v = make_phantom({37, 33, 41}, {0.9, 0.8, 1.1});
+  std::mt19937 rng(515);
+  std::uniform_real_distribution<double> unit(0, 1);
+  const std::vector<std::string> presets = {"ct-bone", "ct-angio", "ct-soft"};
+  float worst = 0;
+  for (int axis = 0; axis < 3; ++axis)
+    for (int parts : {2, 3}) {
+      const int B = 8;
+      const RendererOptions o{EngineLevel::Parallel, B, 2};
+      const Renderer whole(v, o);
+      std::vector<std::unique_ptr<Renderer>> rs;
+      for (const auto& pl : split_planes(v.dims, axis, parts, o)) {
+        const int64_t lo = std::max<int64_t>(0, pl[0] - B), hi = std::min<int64_t>(v.dims[axis] - 1, pl[1] + B);
+        PartOf of;
+        of.place.whole_dims = v.dims;
+        of.place.origin[axis] = lo;
+        of.min_raw = v.min_raw;
+        of.max_raw = v.max_raw;
+        of.own_axis = axis;
+        of.own = {pl[0], pl[1]};
+        rs.push_back(std::make_unique<Renderer>(test::crop_planes(v, axis, lo, hi), of, o));
+      }
+      for (ViewParams p : test::random_views(v.dims, v.spacing, Mode::Mip, 10, uint32_t(axis * 10 + parts))) {
+        if (unit(rng) < 0.3) p.sampling = Sampling::Trilinear;
+        VrtParams vp;
+        vp.tf =
+            unit(rng) < 0.5 ? transfer_function_preset(presets[rng() % presets.size()]) : random_tf(rng, -1000, 1500);
+        vp.shading.on = unit(rng) < 0.7;
+        const View view = whole.view(p);
+        const ColorImage want = whole.render_vrt(view, vp).image;
+        std::vector<ColorImage> images;
+        for (const auto& r : rs) images.push_back(r->render_vrt(r->view(p), vp).image);
+        std::vector<const ColorImage*> ptrs;
+        for (const ColorImage& im : images) ptrs.push_back(&im);
+        const ColorImage got = compose_vrt_parts(view.setup(), axis, ptrs);
+        ASSERT_EQ(got.rgba.size(), want.rgba.size());
+        float most = 0;
+        for (size_t i = 0; i < got.rgba.size(); ++i) most = std::max(most, std::fabs(got.rgba[i] - want.rgba[i]));
+        worst = std::max(worst, most);
+        EXPECT_LE(most, 1.0f / 255) << "axis " << axis << " parts " << parts << " " << describe(p) << " tf "
+                                    << vp.tf.name;
+      }
+    }
+  std::cout << "largest difference from the whole: " << worst << " (" << worst * 255 << " / 255)\n";
+  EXPECT_GT(worst, 0.0f);  // the composition is not the whole's arithmetic; a zero would mean no parts took part
+}
+
+// A part renderer without its neighbours' layers cannot shade its boundaries, and one with them renders volume
+// rendering only (its projections would count the neighbours' samples).
 TEST(Vrt, APartsRendererRefusesVolumeRendering) {
   const std::array<int64_t, 3> dims{40, 20, 20};
   const Volume whole_volume = make_phantom(dims);
@@ -136,5 +192,32 @@ TEST(Vrt, APartsRendererRefusesVolumeRendering) {
     ADD_FAILURE() << "rendered a part";
   } catch (const Error& e) {
     EXPECT_EQ(e.parameter(), "volume") << e.what();
+  }
+  // Planes 0..24 of 40 along z stored, 0..16 its own: volume rendering only.
+  const std::array<int64_t, 3> tall{20, 20, 40};
+  PartOf with_layer;
+  with_layer.place.whole_dims = tall;
+  with_layer.min_raw = whole.min_raw;
+  with_layer.max_raw = whole.max_raw;
+  with_layer.own_axis = 2;
+  with_layer.own = {0, 16};
+  const Renderer layered(make_phantom(tall, {1, 1, 1}, {0, 24}), with_layer,
+                         RendererOptions{EngineLevel::Parallel, 8, 1});
+  EXPECT_NO_THROW(layered.render_vrt(layered.view(ViewParams{}), vp));
+  try {
+    layered.render(layered.view(ViewParams{}));
+    ADD_FAILURE() << "a part with planes beyond its own rendered a projection";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.parameter(), "part") << e.what();
+  }
+  for (const std::array<int64_t, 2> own : {std::array<int64_t, 2>{0, 12}, {0, 32}, {4, 16}}) {
+    PartOf bad = with_layer;
+    bad.own = own;
+    try {
+      const Renderer r(make_phantom(tall, {1, 1, 1}, {0, 24}), bad, RendererOptions{EngineLevel::Parallel, 8, 1});
+      ADD_FAILURE() << "accepted own planes " << own[0] << ".." << own[1];
+    } catch (const Error& e) {
+      EXPECT_EQ(e.parameter(), "part") << e.what();
+    }
   }
 }

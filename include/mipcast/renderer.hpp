@@ -113,6 +113,12 @@ void merge_accumulators(Mode m, const void* from, void* into, size_t n);
 struct PartOf {
   PartPlace place;
   uint16_t min_raw = 0, max_raw = 0;
+  /// For volume rendering in parts: the whole's planes own[0]..own[1] (inclusive, on the block grid or the whole's
+  /// last plane) along `own_axis` are the ones this renderer renders; the part's planes beyond them, a block layer
+  /// on each side where the whole has one, only give the gradients at its boundaries. -1: it renders the whole part
+  /// (projections need that).
+  int own_axis = -1;
+  std::array<int64_t, 2> own{0, 0};
 };
 /// The blocks of edge `block` along an axis of `planes` voxel planes (one voxel of overlap: ceil((planes - 1) /
 /// block), at least 1).

@@ -60,7 +60,7 @@ struct Shading {
 };
 
 /// Accumulated opacity at which a ray ends (part of the definition: the reference ends there too).
-inline constexpr float kTerminationOpacity = 0.99f;
+inline constexpr float kTerminationOpacity = 255.0f / 256.0f;
 
 struct VrtParams {
   TransferFunction tf;
@@ -90,6 +90,13 @@ void check_vrt_params(const VrtParams& p);
 /// The definition transcribed, sample after sample (docs/geometry.md); the fast engine (Renderer::render_vrt) gives
 /// the same bits.
 ColorImage render_vrt_reference(const Volume& vol, const ViewSetup& view, const VrtParams& p);
+
+/// The volume renderings of the parts of one volume split along `axis` (each a part's renderer's for `view`, given
+/// in increasing order of their planes), composited front to back along each pixel's ray ("over", premultiplied);
+/// the parts behind a ray once its opacity reaches kTerminationOpacity add nothing. The whole's image up to rounding
+/// and where each part's rays end (docs/distributed.md). Throws Error naming "parts" when the images differ in size
+/// from the view or there are none.
+ColorImage compose_vrt_parts(const ViewSetup& view, int axis, const std::vector<const ColorImage*>& parts);
 
 /// The volume rendering truth for judging the samplings (mipcast compare --mode vrt): `view` samples trilinearly
 /// (its oversampling the truth's); the values, the transfer function, the opacity correction, the gradients and the

@@ -10,9 +10,9 @@
 #include <vector>
 
 #include "mipcast/export.hpp"
+#include "mipcast/mapping_watch.hpp"
 #include "mipcast/renderer.hpp"
 #include "mipcast/volume.hpp"
-#include "mipcast/mapping_watch.hpp"
 
 struct stat;
 

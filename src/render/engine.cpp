@@ -168,7 +168,25 @@ Engine::Engine(Volume& vol, const EngineOptions& opt, bool consume, const PartOf
     info_.dims = part->place.whole_dims;
     info_.min_raw = bricks_.min_raw = part->min_raw;
     info_.max_raw = bricks_.max_raw = part->max_raw;
+    if (part->own_axis >= 0) {
+      const int a = part->own_axis;
+      if (a > 2) throw Error("part", "own_axis must be -1, 0, 1 or 2");
+      const int64_t B = bricks_.B, lo = part->own[0], hi = part->own[1], last = info_.dims[size_t(a)] - 1;
+      const int64_t first = part->place.origin[size_t(a)], end = first + vol.dims[size_t(a)] - 1;
+      if (lo < first || hi > end || lo >= hi || lo % B != 0 || (hi % B != 0 && hi != last))
+        throw Error("part", "its own planes " + std::to_string(lo) + ".." + std::to_string(hi) +
+                                " must lie within its planes " + std::to_string(first) + ".." + std::to_string(end) +
+                                " and start and end on the block grid (or at the last plane)");
+      own_axis_ = a;
+      own_layers_ = {lo / B, (hi - 1) / B};
+    }
   }
+}
+
+void Engine::check_projection_part() const {
+  if (own_axis_ >= 0 && (bricks_.first[size_t(own_axis_)] != own_layers_[0] ||
+                         bricks_.first[size_t(own_axis_)] + bricks_.count[size_t(own_axis_)] - 1 != own_layers_[1]))
+    throw Error("part", "a part with planes beyond its own renders volume rendering only");
 }
 
 Engine::Engine(const VolumeBuffer& buf, const EngineOptions& opt)
@@ -495,6 +513,7 @@ void Engine::check_file() const {
 void Engine::render_into(const ViewSetup& view, int threads_now, uint16_t* out, RenderCounters* counters,
                          const std::atomic<bool>* cancel) const {
   check_render(view, threads_now);
+  check_projection_part();
   if (!sched_.bricked) {
     const Image img = render_reference(*plain_, view);
     std::copy(img.raw.begin(), img.raw.end(), out);
@@ -517,6 +536,7 @@ void Engine::render_partial(const ViewSetup& view, int threads_now, PartialImage
   out.extreme.clear();
   out.sums.clear();
   check_render(view, threads_now);
+  check_projection_part();
   if (!sched_.bricked) {
     // The reference level's pixels are its accumulators for MIP and MinIP: a finished pixel composes as well.
     if (view.mode == Mode::Aip) throw Error("engine level", "partial AIP images need a bricked level");

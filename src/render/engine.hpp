@@ -99,6 +99,10 @@ class Engine {
     std::shared_ptr<const void> data;
   };
   std::unique_ptr<Derived> vrt_derived_ = std::make_unique<Derived>();
+  /// A part's block layers along own_axis_ that volume rendering renders (PartOf::own); -1: all it stores.
+  int own_axis_ = -1;
+  std::array<int64_t, 2> own_layers_{0, 0};
+  void check_projection_part() const;  // throws Error naming "part" when the part stores planes it does not own
   std::unique_ptr<Residency> residency_;
   Engine(Volume& vol, const EngineOptions& opt, bool consume,
          const PartOf* part = nullptr);  // consume: give vol's memory back

@@ -322,6 +322,32 @@ Vec3 ray_direction(const ViewSetup& view, int c, int r) {
   return w;
 }
 
+ColorImage compose_vrt_parts(const ViewSetup& view, int axis, const std::vector<const ColorImage*>& parts) {
+  if (parts.empty()) throw Error("parts", "no part image to composite");
+  if (axis < 0 || axis > 2) throw Error("parts", "the split axis must be 0, 1 or 2");
+  for (const ColorImage* im : parts)
+    if (!im || im->width != view.width || im->height != view.height ||
+        im->rgba.size() != size_t(view.width) * size_t(view.height) * 4)
+      throw Error("parts", "a part's image is not of the view's size");
+  ColorImage out;
+  out.width = view.width;
+  out.height = view.height;
+  out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
+  const size_t n = parts.size();
+  for (int r = 0; r < view.height; ++r)
+    for (int c = 0; c < view.width; ++c) {
+      const bool forward = ray_direction(view, c, r)[size_t(axis)] >= 0;
+      const size_t at = (size_t(r) * size_t(view.width) + size_t(c)) * 4;
+      float* o = &out.rgba[at];
+      for (size_t j = 0; j < n && o[3] < kTerminationOpacity; ++j) {
+        const float* x = &parts[forward ? j : n - 1 - j]->rgba[at];
+        const float w = 1.0f - o[3];
+        for (int i = 0; i < 4; ++i) o[i] = o[i] + w * x[i];
+      }
+    }
+  return out;
+}
+
 VrtRay vrt_ray(const ViewSetup& view, const VrtTable& t, int c, int r, int m) {
   VrtRay ray;
   const Vec3 w = ray_direction(view, c, r);

@@ -83,9 +83,18 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
     return;
   }
   const BrickedVolume& bv = bricks_;
-  // A part's gradients at its boundary would need the neighbouring part's voxels.
-  if (bv.first != std::array<int64_t, 3>{0, 0, 0} || bv.count != bv.nblocks)
-    throw Error("volume", "volume rendering needs the whole volume; a part's renderer renders projections only");
+  // A part renders its own block layers; its gradients at their boundaries need a layer of the neighbours.
+  std::array<int64_t, 3> own_lo{0, 0, 0}, own_hi{};
+  for (int a = 0; a < 3; ++a) {
+    const size_t x = size_t(a);
+    own_lo[x] = a == own_axis_ ? own_layers_[0] : bv.first[x];
+    own_hi[x] = a == own_axis_ ? own_layers_[1] : bv.first[x] + bv.count[x] - 1;
+    if ((own_lo[x] > 0 && bv.first[x] > own_lo[x] - 1) ||
+        (own_hi[x] < bv.nblocks[x] - 1 && bv.first[x] + bv.count[x] - 1 < own_hi[x] + 1))
+      throw Error("volume",
+                  "volume rendering of a part needs a block layer of its neighbours on each side, for the gradients "
+                  "at its boundaries (PartOf::own)");
+  }
   check_file();
   const VrtTable t = make_vrt_table(p, info_);
   const int B = bv.B;
@@ -108,6 +117,11 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   std::vector<uint8_t> opaque_sub(nb * per, 0);  // whether a sub-block has opacity, for the blocks visited
   uint64_t skipped = 0;
   for (size_t b : bv.stored()) {
+    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
+                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+    if (bi[0] < own_lo[0] || bi[0] > own_hi[0] || bi[1] < own_lo[1] || bi[1] > own_hi[1] || bi[2] < own_lo[2] ||
+        bi[2] > own_hi[2])
+      continue;  // a neighbour's (for gradients only)
     if (!t.any_opaque(bv.block_min[b], bv.block_max[b])) {
       ++skipped;
       continue;
@@ -139,8 +153,6 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
       ++skipped;
       continue;
     }
-    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
     int64_t key = 0;
     for (int a = 0; a < 3; ++a) {
       if (view.perspective)
