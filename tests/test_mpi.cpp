@@ -4,6 +4,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
+#include <cstring>
 #include <random>
 #include <sstream>
 
@@ -76,6 +78,53 @@ TEST(Mpi, RenderMatchesOneProcessOnRandomViews) {
   std::mt19937 rng(2026);
   for (int np : {2, 3})
     for (int i = 0; i < 8; ++i) expect_same_render(input, random_view(rng, {70, 64, 58}), np, dir);
+  fs::remove_all(dir);
+}
+
+namespace {
+// The float32 values of a .npy file written by --values (version 1 header).
+std::vector<float> npy_floats(const fs::path& f) {
+  const std::string b = slurp(f);
+  if (b.size() < 10) return {};
+  const size_t header = 10 + size_t(uint8_t(b[8])) + 256 * size_t(uint8_t(b[9]));
+  std::vector<float> out((b.size() - header) / sizeof(float));
+  std::memcpy(out.data(), b.data() + header, out.size() * sizeof(float));
+  return out;
+}
+}  // namespace
+
+// Volume rendering on 2 and 3 ranks: each rank's part with a block layer of its neighbours, the images composited in
+// depth order on rank 0, within 1/255 of one process in every channel (rays end at opacity 255/256).
+TEST(Mpi, VolumeRenderingWithinOneStepOfOneProcess) {
+  const fs::path dir = test::temp_dir("mpi_vrt");
+  const std::string input = "phantom:70x64x58 --spacing 0.9,1.1,1.3 --block 8";
+  std::mt19937 rng(2812);
+  std::uniform_real_distribution<double> u(0, 1);
+  static const char* tfs[] = {"ct-bone", "ct-angio", "ct-soft"};
+  float worst = 0;
+  for (int np : {2, 3})
+    for (int i = 0; i < 4; ++i) {
+      std::ostringstream view;
+      view << " --mode vrt --tf " << tfs[rng() % 3] << " --azimuth " << 360 * u(rng) << " --elevation "
+           << -80 + 160 * u(rng) << " --size 64x56";
+      if (u(rng) < 0.3) view << " --shading off";
+      if (u(rng) < 0.3) view << " --perspective " << 20 + 40 * u(rng);
+      if (u(rng) < 0.3) view << " --sampling trilinear";
+      const fs::path a = dir / "mpi.npy", b = dir / "one.npy";
+      fs::remove(a);
+      const std::string args = "render " + input + view.str() + " -q -o " + (dir / "x.png").string() + " --values ";
+      ASSERT_EQ(run(args + b.string(), dir).status, 0) << view.str();
+      const RunResult r = mpirun(np, args + a.string(), dir);
+      ASSERT_EQ(r.status, 0) << np << " ranks:" << view.str() << "\n" << r.err;
+      const std::vector<float> x = npy_floats(a), y = npy_floats(b);
+      ASSERT_EQ(x.size(), size_t(64 * 56 * 4)) << view.str();
+      ASSERT_EQ(x.size(), y.size());
+      float most = 0;
+      for (size_t j = 0; j < x.size(); ++j) most = std::max(most, std::fabs(x[j] - y[j]));
+      EXPECT_LE(most, 1.0f / 255) << np << " ranks:" << view.str();
+      worst = std::max(worst, most);
+    }
+  std::cout << "largest difference from one process: " << worst * 255 << " / 255\n";
   fs::remove_all(dir);
 }
 
@@ -167,6 +216,7 @@ TEST(Mpi, BadRequestsGiveOneErrorOnEveryRank) {
       {2, "render phantom:40 --block 8 --engine simple" + out, "--engine: --mpi needs a bricked level"},
       {2, "render " + (dir / "missing.nii").string() + out, "missing.nii: no such file"},
       {2, "bench phantom:40 --modes mip,aip", "--modes"},
+      {2, "bench phantom:40 --block 8 --mode vrt", "--mode vrt"},
   };
   for (const Case& c : cases) {
     const RunResult r = mpirun(c.np, c.args, dir);

@@ -281,7 +281,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
         make_view(v.dims, v.spacing, p);  // the view's errors before anything is written
         volume_mb = double(v.dims[0]) * double(v.dims[1]) * double(v.dims[2]) * 2 / 1e6;
       },
-      load_s);
+      load_s, r.vrt());
   const Renderer* engine = &scene->renderer();
   const bool root = scene->root();
   // A run that fails after frames were written (e.g. its input changed while mapped) removes them again, and the
@@ -334,10 +334,9 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
   };
   std::optional<VrtParams> vrt;
   if (r.vrt()) {
-    if (mpi) throw Error("--mode vrt: --mpi renders projections only");
     std::string warning;
     vrt = vrt_params(r, engine->info(), warning);
-    if (!warning.empty()) std::cerr << "mipcast: warning: " << warning << "\n";
+    if (!warning.empty() && root) std::cerr << "mipcast: warning: " << warning << "\n";
   }
   Timing t;
   ProgressBar bar("rotate");
@@ -347,7 +346,7 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
     const auto t0 = std::chrono::steady_clock::now();
     RotationFrame f;
     if (vrt) {
-      const ColorResult res = engine->render_vrt(view, *vrt);
+      const ColorResult res = scene->render_vrt(view, *vrt);
       t.vrt = true;
       t.add(seconds_since(t0), Path::Auto);
       f.image.width = res.image.width;
@@ -454,6 +453,7 @@ void check_options(const Invocation& inv) {
     parse_elevations(inv.elevations, Mode::Mip);
     if (!inv.modes.empty() + !inv.elevations.empty() + !inv.block_sizes.empty() > 1)
       throw Error("bench: --modes, --elevations and --block-sizes exclude each other");
+    if (inv.mpi && inv.r.vrt()) throw Error("bench --mpi: times projections; --mode vrt is not offered with it");
     if (inv.mpi && !(inv.modes.empty() && inv.elevations.empty() && inv.block_sizes.empty()))
       throw Error("bench --mpi: times one rotation; --modes, --elevations and --block-sizes are not offered with it");
   }
@@ -566,6 +566,7 @@ class LocalScene : public Scene {
   explicit LocalScene(std::unique_ptr<Renderer> r) : r_(std::move(r)) {}
   const Renderer& renderer() const override { return *r_; }
   RenderResult render(const View& v) override { return r_->render(v); }
+  ColorResult render_vrt(const View& v, const VrtParams& p) override { return r_->render_vrt(v, p); }
 
  private:
   std::unique_ptr<Renderer> r_;
@@ -574,8 +575,8 @@ class LocalScene : public Scene {
 }  // namespace
 
 std::unique_ptr<Scene> open_scene(const InputOptions& in, const RendererOptions& o, bool mpi,
-                                  const std::function<void(const VolumeInfo&)>& check, double& load_s) {
-  if (mpi) return open_distributed_scene(in, o, check, load_s);
+                                  const std::function<void(const VolumeInfo&)>& check, double& load_s, bool vrt) {
+  if (mpi) return open_distributed_scene(in, o, check, load_s, vrt);
   auto r = open_renderer(in, o, check, load_s);
   return std::make_unique<LocalScene>(std::move(r));
 }
@@ -608,16 +609,16 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
   const auto scene = open_scene(
-      in, eo, mpi, [&](const VolumeInfo& v) { make_view(v.dims, v.spacing, p); },
-      load_s);  // view errors before bricking
+      in, eo, mpi, [&](const VolumeInfo& v) { make_view(v.dims, v.spacing, p); }, load_s,
+      r.vrt());  // view errors before bricking
   const Renderer* engine = &scene->renderer();
   const View view = engine->view(p);
   if (r.vrt()) {
-    if (mpi) throw Error("--mode vrt: --mpi renders projections only");
     std::string warning;
     const VrtParams vp = vrt_params(r, engine->info(), warning);
-    if (!warning.empty()) std::cerr << "mipcast: warning: " << warning << "\n";
-    const ColorResult res = engine->render_vrt(view, vp);
+    if (!warning.empty() && scene->root()) std::cerr << "mipcast: warning: " << warning << "\n";
+    const ColorResult res = scene->render_vrt(view, vp);
+    if (!scene->root()) return 0;
     const ColorImage& img = res.image;
     chatter() << "rendered " << img.width << "x" << img.height << " (vrt, " << vp.tf.name << ") in " << std::fixed
               << std::setprecision(2) << res.stats.seconds * 1e3 << " ms (" << res.stats.samples << " samples, "

@@ -30,9 +30,11 @@ struct Invocation {
 };
 
 /// Loads `in` (with `mpi`, this rank's part only) and bricks it; `check` is called with the whole volume's
-/// description before bricking, to refuse a view before the work. Sets `load_s` to the loading time.
+/// description before bricking, to refuse a view before the work. Sets `load_s` to the loading time. `vrt`: the
+/// scene renders volume rendering (with `mpi`, each rank's part then holds a block layer of its neighbours).
 std::unique_ptr<Scene> open_scene(const InputOptions& in, const RendererOptions& o, bool mpi,
-                                  const std::function<void(const VolumeInfo&)>& check, double& load_s);
+                                  const std::function<void(const VolumeInfo&)>& check, double& load_s,
+                                  bool vrt = false);
 
 /// Checks every option value of `inv` without touching any file; throws Error naming the option.
 void check_options(const Invocation& inv);

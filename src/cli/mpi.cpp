@@ -19,6 +19,7 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/io.hpp"
+#include "mipcast/vrt.hpp"
 #include "open.hpp"
 #include "progress.hpp"
 
@@ -124,7 +125,7 @@ struct FrameTimes {
 
 class DistributedScene : public Scene {
  public:
-  DistributedScene(std::unique_ptr<Renderer> r) : r_(std::move(r)) {}
+  DistributedScene(std::unique_ptr<Renderer> r, int axis) : r_(std::move(r)), axis_(axis) {}
   ~DistributedScene() override {
     if (stopped_) return;
     FrameMsg m;
@@ -137,6 +138,58 @@ class DistributedScene : public Scene {
 
   RenderResult render(const View& v) override {
     const double t0 = now_s();
+    PartialImage& part = part_;  // kept between frames: fresh buffers made each reduction several times slower
+    const double render_s = render_part(v, [&](const View& view) { r_->render_partial(view, part); });
+    const RenderStats sums = gather_stats(part.stats, render_s);
+    const double t2 = now_s();
+    reduction_.reduce(part);
+    last_.bytes = accumulator_bytes(part).size();
+    last_.bytes *= size_t(g_size - 1);
+    last_.reduce_s = now_s() - t2;
+    RenderResult res;
+    if (g_rank == 0) {
+      res.image = r_->finish(part);
+      res.stats = sums;
+    }
+    last_.frame_s = res.stats.seconds = now_s() - t0;
+    return res;
+  }
+
+  // Each rank renders its part; rank 0 gathers the images (the ranks' parts lie in increasing order of their planes)
+  // and composites them in depth order.
+  ColorResult render_vrt(const View& v, const VrtParams& p) override {
+    const double t0 = now_s();
+    ColorResult mine;
+    const double render_s = render_part(v, [&](const View& view) { mine = r_->render_vrt(view, p); });
+    const RenderStats sums = gather_stats(mine.stats, render_s);
+    const double t2 = now_s();
+    const size_t n = mine.image.rgba.size();
+    std::vector<float> all(g_rank == 0 ? n * size_t(g_size) : 0);
+    MPI_Gather(mine.image.rgba.data(), int(n), MPI_FLOAT, all.data(), int(n), MPI_FLOAT, 0, MPI_COMM_WORLD);
+    ColorResult res;
+    if (g_rank == 0) {
+      std::vector<ColorImage> parts(static_cast<size_t>(g_size));
+      std::vector<const ColorImage*> ptrs;
+      for (int i = 0; i < g_size; ++i) {
+        parts[size_t(i)].width = mine.image.width;
+        parts[size_t(i)].height = mine.image.height;
+        parts[size_t(i)].rgba.assign(all.begin() + ptrdiff_t(n) * i, all.begin() + ptrdiff_t(n) * (i + 1));
+        ptrs.push_back(&parts[size_t(i)]);
+      }
+      res.image = compose_vrt_parts(v.setup(), axis_, ptrs);
+      res.stats = sums;
+    }
+    last_.bytes = n * sizeof(float) * size_t(g_size - 1);
+    last_.reduce_s = now_s() - t2;
+    last_.frame_s = res.stats.seconds = now_s() - t0;
+    return res;
+  }
+
+ private:
+  // Broadcasts the view from rank 0, draws this rank's part with `draw(view)` on every rank (an error on one stops
+  // them all) and returns the time it took.
+  template <class F>
+  double render_part(const View& v, const F& draw) {
     FrameMsg m;
     m.p = v.params();
     MPI_Bcast(&m, sizeof m, MPI_BYTE, 0, MPI_COMM_WORLD);
@@ -144,43 +197,37 @@ class DistributedScene : public Scene {
       stopped_ = true;
       throw RankStopped{};
     }
-    PartialImage& part = part_;  // kept between frames: fresh buffers made each reduction several times slower
     double render_s = 0;
     try {
       together([&] {
         const View view = g_rank == 0 ? v : r_->view(m.p);
         const double t1 = now_s();
-        r_->render_partial(view, part);
+        draw(view);
         render_s = now_s() - t1;
       });
     } catch (...) {
       stopped_ = true;  // every rank leaves the frames here
       throw;
     }
+    return render_s;
+  }
+  // The ranks' counts summed on rank 0; the slowest rank's render time and this rank's in last_.
+  RenderStats gather_stats(const RenderStats& mine, double render_s) {
     double slowest = 0;
     MPI_Reduce(&render_s, &slowest, 1, MPI_DOUBLE, MPI_MAX, 0, MPI_COMM_WORLD);
-    uint64_t counts[3] = {part.stats.samples, part.stats.blocks_cast, part.stats.blocks_skipped}, sums[3] = {};
+    uint64_t counts[3] = {mine.samples, mine.blocks_cast, mine.blocks_skipped}, sums[3] = {};
     MPI_Reduce(counts, sums, 3, MPI_UINT64_T, MPI_SUM, 0, MPI_COMM_WORLD);
-    const double t2 = now_s();
-    reduction_.reduce(part);
-    last_.bytes = accumulator_bytes(part).size();
-    last_.bytes *= size_t(g_size - 1);
-    last_.reduce_s = now_s() - t2;
     last_.render_s = slowest;
     last_.mine_s = render_s;
-    RenderResult res;
-    if (g_rank == 0) {
-      res.image = r_->finish(part);
-      res.stats.samples = sums[0];
-      res.stats.blocks_cast = sums[1];
-      res.stats.blocks_skipped = sums[2];
-    }
-    last_.frame_s = res.stats.seconds = now_s() - t0;
-    return res;
+    RenderStats s;
+    s.samples = sums[0];
+    s.blocks_cast = sums[1];
+    s.blocks_skipped = sums[2];
+    return s;
   }
 
- private:
   std::unique_ptr<Renderer> r_;
+  int axis_ = 2;  // the parts' split axis (canonical)
   PartialImage part_;
   Reduction reduction_;
   FrameTimes last_;
@@ -188,8 +235,8 @@ class DistributedScene : public Scene {
 };
 
 std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, RendererOptions o,
-                                                   const std::function<void(const VolumeInfo&)>& check,
-                                                   double& load_s) {
+                                                   const std::function<void(const VolumeInfo&)>& check, double& load_s,
+                                                   bool vrt = false) {
   if (!resolve_schedule(o).bricked) throw Error("--engine: --mpi needs a bricked level (not simple)");
   Loaded l;
   int axis = 2;
@@ -201,7 +248,12 @@ std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, Rende
       if (g_size > layers)
         throw Error("--mpi: " + std::to_string(g_size) + " ranks, but the volume has only " + std::to_string(layers) +
                     " block layers of " + std::to_string(o.block) + " planes along its slice axis");
-      return split_planes(dims, a, g_size, o)[size_t(g_rank)];
+      std::array<int64_t, 2> planes = split_planes(dims, a, g_size, o)[size_t(g_rank)];
+      if (vrt) {  // a block layer of each neighbour, for the gradients at the part's boundaries
+        planes[0] = std::max<int64_t>(0, planes[0] - o.block);
+        planes[1] = std::min<int64_t>(dims[a] - 1, planes[1] + o.block);
+      }
+      return planes;
     };
     l = load(in, lo);
     axis = l.info.axis_to_canonical[2];
@@ -238,6 +290,10 @@ std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, Rende
     part.place = l.place;
     part.min_raw = whole.min_raw;
     part.max_raw = whole.max_raw;
+    if (vrt) {
+      part.own_axis = axis;
+      part.own = split_planes(whole.dims, axis, g_size, o)[size_t(g_rank)];
+    }
     r = std::make_unique<Renderer>(std::move(l.volume), part, with_bricking_progress(o, "bricking (rank 0)"));
   });
   // Where the parts are, for the chatter of rank 0.
@@ -250,7 +306,7 @@ std::unique_ptr<DistributedScene> open_distributed(const InputOptions& in, Rende
     for (int i = 0; i < g_size; ++i) chatter() << " " << all[2 * size_t(i)] << ".." << all[2 * size_t(i) + 1] - 1;
     chatter() << "\n";
   }
-  return std::make_unique<DistributedScene>(std::move(r));
+  return std::make_unique<DistributedScene>(std::move(r), axis);
 }
 
 }  // namespace
@@ -276,8 +332,9 @@ void MpiSession::fail(const std::string& message) {
 }
 
 std::unique_ptr<Scene> open_distributed_scene(const InputOptions& in, const RendererOptions& o,
-                                              const std::function<void(const VolumeInfo&)>& check, double& load_s) {
-  return open_distributed(in, o, check, load_s);
+                                              const std::function<void(const VolumeInfo&)>& check, double& load_s,
+                                              bool vrt) {
+  return open_distributed(in, o, check, load_s, vrt);
 }
 
 int cmd_bench_mpi(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json) {

@@ -25,9 +25,11 @@ class MpiSession {
   void fail(const std::string& message);
 };
 
-/// The scene of this rank's part (open_scene with --mpi); every rank must call it.
+/// The scene of this rank's part (open_scene with --mpi); every rank must call it. `vrt`: a volume rendering scene,
+/// whose parts hold a block layer of their neighbours for the gradients and are composited in depth order.
 std::unique_ptr<Scene> open_distributed_scene(const InputOptions& in, const RendererOptions& o,
-                                              const std::function<void(const VolumeInfo&)>& check, double& load_s);
+                                              const std::function<void(const VolumeInfo&)>& check, double& load_s,
+                                              bool vrt);
 /// bench --mpi: a rotation about z, per frame the slowest rank's render, the reduction and the composed frame.
 int cmd_bench_mpi(const InputOptions& in, const RenderOptions& r, int frames, const std::string& json);
 

@@ -14,7 +14,7 @@ MpiSession::~MpiSession() = default;
 bool MpiSession::root() const { return true; }
 void MpiSession::fail(const std::string&) {}
 std::unique_ptr<Scene> open_distributed_scene(const InputOptions&, const RendererOptions&,
-                                              const std::function<void(const VolumeInfo&)>&, double&) {
+                                              const std::function<void(const VolumeInfo&)>&, double&, bool) {
   no_mpi();
 }
 int cmd_bench_mpi(const InputOptions&, const RenderOptions&, int, const std::string&) { no_mpi(); }

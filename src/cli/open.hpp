@@ -7,6 +7,7 @@
 
 #include "mipcast/io.hpp"
 #include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
 #include "options.hpp"
 
@@ -21,6 +22,8 @@ class Scene {
   virtual const Renderer& renderer() const = 0;
   /// Every rank calls it for the same frames; the image is the whole's on rank 0 and empty elsewhere.
   virtual RenderResult render(const View& v) = 0;
+  /// The same for volume rendering.
+  virtual ColorResult render_vrt(const View& v, const VrtParams& p) = 0;
   /// Whether this process writes the outputs and prints the results (rank 0).
   virtual bool root() const { return true; }
 };
