@@ -1,6 +1,9 @@
 // Brick files (.mipc): save and open give the same renders, the reassembled volume is the original, and every
 // damaged, cut or foreign file is refused with one error naming it.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <xxhash.h>
 
 #include <cstring>
@@ -300,6 +303,47 @@ TEST(BrickFile, LayerByLayerBrickingEqualsBrickingTheLoadedVolume) {
   EXPECT_THROW(brick_input_to_file({(dir / "missing.nii").string()}, {}, 8, (dir / "x.mipc").string(), ""), Error);
   EXPECT_THROW(brick_input_to_file({"phantom:20"}, {}, 3, (dir / "x.mipc").string(), ""), Error);
   EXPECT_FALSE(fs::exists(dir / "x.mipc"));
+}
+
+namespace {
+// The peak resident set (bytes) of the command `args`: run from a child process of its own, whose waited children
+// are only that command.
+long peak_rss_of(const std::string& args, const fs::path& dir, const std::string& prefix) {
+  int fd[2];
+  if (pipe(fd) != 0) return -1;
+  const pid_t pid = fork();
+  if (pid == 0) {
+    close(fd[0]);
+    const test::RunResult r = test::run(args, dir, prefix);
+    rusage u{};
+    getrusage(RUSAGE_CHILDREN, &u);
+    const long peak = r.status == 0 ? u.ru_maxrss * 1024 : -1;
+    (void)!write(fd[1], &peak, sizeof peak);
+    _exit(0);
+  }
+  close(fd[1]);
+  long peak = -1;
+  if (read(fd[0], &peak, sizeof peak) != sizeof peak) peak = -1;
+  close(fd[0]);
+  waitpid(pid, nullptr, 0);
+  return peak;
+}
+}  // namespace
+
+// Out of core, volume rendering gives the blocks it read back past the budget as the projections do: its peak stays
+// near theirs (it was 3 times theirs, the whole brick file resident, when it did not).
+TEST(BrickFile, VolumeRenderingOutOfCoreKeepsToTheBudget) {
+  const fs::path dir = test::temp_dir("brickfile_ooc_vrt");
+  fs::create_directories(dir / "tmp");
+  const std::string prefix = "TMPDIR=" + (dir / "tmp").string() + " ";
+  const std::string args = "render phantom:512x512x376 --memory-limit 100 --size 256x256 --elevation 30 -q -o " +
+                           (dir / "x.png").string() + " --mode ";
+  const long mip = peak_rss_of(args + "mip", dir, prefix), vrt = peak_rss_of(args + "vrt", dir, prefix);
+  ASSERT_GT(mip, 0);
+  ASSERT_GT(vrt, 0);
+  EXPECT_LT(double(vrt), 1.25 * double(mip) + 10e6) << "peak of vrt " << vrt << " bytes, of mip " << mip;
+  EXPECT_TRUE(fs::is_empty(dir / "tmp"));
+  fs::remove_all(dir);
 }
 
 TEST(BrickFile, VolumesOverTheMemoryLimitRenderOutOfCore) {

@@ -248,6 +248,10 @@ Engine::Engine(BrickedVolume&& bricks, const VolumeInfo& info, const EngineOptio
   }
 }
 
+void Engine::note_read(size_t b) const {
+  if (residency_) residency_->note(bricks_, b);
+}
+
 void Engine::order_blocks() {
   // Block orders do not depend on the view: decreasing max (MIP) and increasing min (MinIP) where skipping,
   // storage order otherwise.

@@ -104,6 +104,8 @@ class Engine {
   std::array<int64_t, 2> own_layers_{0, 0};
   void check_projection_part() const;  // throws Error naming "part" when the part stores planes it does not own
   std::unique_ptr<Residency> residency_;
+  /// Out of core: block b has been read (its pages are given back with the others past the budget); else nothing.
+  void note_read(size_t b) const;
   Engine(Volume& vol, const EngineOptions& opt, bool consume,
          const PartOf* part = nullptr);  // consume: give vol's memory back
   void check_options();

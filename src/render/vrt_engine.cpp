@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <functional>
 
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
@@ -35,7 +36,7 @@ struct Subcells {
   std::vector<uint16_t> lo, hi;  // [b * n^3 + (cx * n + cy) * n + cz]
 };
 
-Subcells make_subcells(const BrickedVolume& bv, int threads) {
+Subcells make_subcells(const BrickedVolume& bv, int threads, const std::function<void(size_t)>& done) {
   Subcells s;
   const int B = bv.B, E = B + 1;
   s.n = (B + kSub - 1) / kSub;
@@ -68,6 +69,7 @@ Subcells make_subcells(const BrickedVolume& bv, int threads) {
             s.lo[at] = lo;
             s.hi[at] = hi;
           }
+      if (done) done(b);
     }
   });
   return s;
@@ -108,8 +110,13 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   for (int a = 0; a < 3; ++a)
     eye_block[size_t(a)] = int64_t(std::floor((view.eye[size_t(a)] + view.C[size_t(a)]) / view.spacing[size_t(a)] / B));
   const int nthreads = threads_now > 0 ? threads_now : threads();
+  // Out of core, the blocks read are given back past the budget, as the projections' are (each once a frame).
+  std::function<void(size_t)> read;
+  if (residency_) read = [this](size_t b) { note_read(b); };
   std::call_once(vrt_derived_->once,
-                 [&] { vrt_derived_->data = std::make_shared<const Subcells>(make_subcells(bv, nthreads)); });
+                 [&] { vrt_derived_->data = std::make_shared<const Subcells>(make_subcells(bv, nthreads, read)); });
+  std::unique_ptr<std::atomic<bool>[]> noted;
+  if (residency_) noted = std::make_unique<std::atomic<bool>[]>(nb);
   const Subcells& sub = *static_cast<const Subcells*>(vrt_derived_->data.get());
   const size_t per = size_t(sub.n) * size_t(sub.n) * size_t(sub.n);
   std::vector<BlockPlace> places(nb);
@@ -341,6 +348,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
           }
         }
         if (any) ++cast;
+        if (noted && !noted[b].exchange(true)) read(b);
       }
       for (int r = r0; r <= r1; ++r)
         for (int c = c0; c <= c1; ++c) {
