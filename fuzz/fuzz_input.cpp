@@ -7,6 +7,8 @@
 
 #include "mipcast/error.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 #include "src/cli/cli.hpp"
 #include "src/cli/commands.hpp"
 #include "src/cli/serve.hpp"
@@ -67,13 +69,15 @@ const char* kind_name(Kind k) {
       return "cli";
     case Kind::Request:
       return "request";
+    case Kind::Tf:
+      return "tf";
   }
   return "?";
 }
 
 std::vector<Kind> all_kinds() {
-  return {Kind::Dicom,     Kind::DicomSeries, Kind::DicomNative, Kind::Nifti, Kind::Nrrd,
-          Kind::MetaImage, Kind::Raw,         Kind::Brick,       Kind::Cli,   Kind::Request};
+  return {Kind::Dicom, Kind::DicomSeries, Kind::DicomNative, Kind::Nifti,   Kind::Nrrd, Kind::MetaImage,
+          Kind::Raw,   Kind::Brick,       Kind::Cli,         Kind::Request, Kind::Tf};
 }
 
 Kind parse_kind(const std::string& name) {
@@ -178,7 +182,8 @@ Case unpack(Kind k, const uint8_t* data, size_t size, const fs::path& dir) {
       break;
     case Kind::Cli:
     case Kind::Request:
-      throw Error("fuzz: the cli and request targets have no files");
+    case Kind::Tf:
+      throw Error("fuzz: the cli, request and tf targets have no files");
   }
   return c;
 }
@@ -273,6 +278,27 @@ void run_request(const uint8_t* data, size_t size) {
   if (status == 0 || status == 200 || status == 404) return;
   if (status != 400 && status != 409 && status != 503) __builtin_trap();
   if (body.empty() || body.back() != '\n' || std::count(body.begin(), body.end(), '\n') != 1) __builtin_trap();
+}
+
+void run_tf(const uint8_t* data, size_t size) {
+  if (size > 65536) return;
+  VrtParams p;
+  try {
+    p.tf = parse_transfer_function(std::string(reinterpret_cast<const char*>(data), size), "fuzz.json");
+  } catch (const Error&) {
+    return;
+  }
+  static const Volume v = make_phantom({12, 10, 9});
+  static const Renderer fast(v, RendererOptions{EngineLevel::Parallel, 4, 1});
+  ViewParams q;
+  q.azimuth = 30;
+  q.elevation = 20;
+  q.width = 16;
+  q.height = 12;
+  const View view = fast.view(q);
+  const ColorImage a = fast.render_vrt(view, p).image, b = render_vrt_reference(v, view.setup(), p);
+  if (a.rgba.size() != b.rgba.size() || std::memcmp(a.rgba.data(), b.rgba.data(), a.rgba.size() * sizeof(float)) != 0)
+    __builtin_trap();
 }
 
 }  // namespace mipcast::fuzz

@@ -10,7 +10,7 @@
 
 namespace mipcast::fuzz {
 
-enum class Kind { Dicom, DicomSeries, DicomNative, Nifti, Nrrd, MetaImage, Raw, Brick, Cli, Request };
+enum class Kind { Dicom, DicomSeries, DicomNative, Nifti, Nrrd, MetaImage, Raw, Brick, Cli, Request, Tf };
 
 const char* kind_name(Kind k);
 std::vector<Kind> all_kinds();
@@ -62,5 +62,9 @@ void run_cli(const uint8_t* data, size_t size);
 /// Answers the bytes as the target of a GET to mipcast serve (e.g. "/api/render?size=8x8&mode=aip"); traps on a
 /// status other than 200, 400, 404, 409 and 503, or an error reply that is not one line.
 void run_request(const uint8_t* data, size_t size);
+/// Parses the bytes as a transfer function file (JSON, --tf); one that parses volume renders a small phantom with the
+/// engine and the reference and traps unless they agree bit for bit. mipcast::Error is the expected outcome for a bad
+/// file.
+void run_tf(const uint8_t* data, size_t size);
 
 }  // namespace mipcast::fuzz

@@ -31,6 +31,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     mipcast::fuzz::run_cli(data, size);
   else if (MIPCAST_FUZZ_KIND == Kind::Request)
     mipcast::fuzz::run_request(data, size);
+  else if (MIPCAST_FUZZ_KIND == Kind::Tf)
+    mipcast::fuzz::run_tf(data, size);
   else
     mipcast::fuzz::run_load(MIPCAST_FUZZ_KIND, data, size, work_dir);
   return 0;

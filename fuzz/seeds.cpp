@@ -7,6 +7,7 @@
 
 #include "fuzz/fuzz_input.hpp"
 #include "mipcast/renderer.hpp"
+#include "mipcast/vrt.hpp"
 #include "tests/sample_files.hpp"
 
 namespace fs = std::filesystem;
@@ -181,6 +182,8 @@ int write_seeds(const fs::path& out) {
   for (const char* message : {"azimuth=30&elevation=20&size=16x12&format=jpeg&quality=70&id=1",
                               "mode=minip&slab=3&slab-offset=1&format=npy&id=x", "zoom=2&window=0,100&id=2"})
     seeds[Kind::Request].emplace_back(message);  // WebSocket messages (one starting with 'B' is sent as binary)
+  for (const std::string& name : transfer_function_presets())
+    seeds[Kind::Tf].push_back(transfer_function_json(transfer_function_preset(name)));
 
   int n = 0;
   for (const auto& [kind, list] : seeds) {

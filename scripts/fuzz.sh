@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs mipcast's libFuzzer targets (ASan + UBSan, clang) for a given time each.
 #   scripts/fuzz.sh [-t SECONDS_PER_TARGET] [-j PARALLEL_TARGETS] [TARGET...]
-# Targets: dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request (default: all). Each target
+# Targets: dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request tf (default: all). Each target
 # starts from the seeds (written by mipcast_fuzz_seeds), its committed regressions (fuzz/regressions/TARGET) and its
 # working corpus (build/fuzz/corpus/TARGET, kept between runs). Crashing inputs land in build/fuzz/findings/TARGET/.
 # Prints one line per target (seconds, executions, corpus size, findings) and writes build/fuzz/report.tsv.
@@ -21,7 +21,7 @@ while getopts "t:j:" o; do
 done
 shift $((OPTIND - 1))
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request)
+[ ${#targets[@]} -gt 0 ] || targets=(dicom dicom_series dicom_native nifti nrrd metaimage raw brick cli request tf)
 
 [ -f build/fuzz/CMakeCache.txt ] || cmake --preset fuzz >/dev/null
 cmake --build --preset fuzz >/dev/null

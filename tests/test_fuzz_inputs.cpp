@@ -7,6 +7,7 @@
 #include "fuzz/fuzz_input.hpp"
 #include "fuzz/seeds.hpp"
 #include "mipcast/error.hpp"
+#include "mipcast/vrt.hpp"
 #include "sample_files.hpp"
 #include "src/cli/cli.hpp"
 #include "src/cli/serve.hpp"
@@ -50,6 +51,11 @@ TEST(FuzzInputs, EverySeedIsValid) {
       if (k == fuzz::Kind::Request) {
         std::string body;
         EXPECT_EQ(cli::answer_request(bytes, body), 200) << body;
+        continue;
+      }
+      if (k == fuzz::Kind::Tf) {
+        EXPECT_NO_THROW(parse_transfer_function(bytes, s.string()));
+        fuzz::run_tf(data, bytes.size());
         continue;
       }
       if (k == fuzz::Kind::Cli) {
@@ -97,6 +103,8 @@ TEST(FuzzInputs, CrashRegressionsStayFixed) {
         fuzz::run_cli(data, bytes.size());
       else if (k == fuzz::Kind::Request)
         fuzz::run_request(data, bytes.size());
+      else if (k == fuzz::Kind::Tf)
+        fuzz::run_tf(data, bytes.size());
       else
         fuzz::run_load(k, data, bytes.size(), dir / "case");
       ++n;
