@@ -62,6 +62,8 @@ add_library(mipcast_core SHARED
   src/render/kernel.cpp
   src/render/vrt.cpp
   src/render/vrt_engine.cpp
+  src/render/depth.cpp
+  src/render/depth_engine.cpp
   src/render/simd.cpp
   src/image/window.cpp
   src/image/writers.cpp

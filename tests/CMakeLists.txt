@@ -25,6 +25,7 @@ add_executable(mipcast_tests
   test_file_changes.cpp
   test_mpi.cpp
   test_vrt.cpp
+  test_depth.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)

@@ -8,8 +8,10 @@
 #include <sstream>
 
 #include "cli_util.hpp"
+#include "mipcast/depth.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/reference.hpp"
+#include "mipcast/renderer.hpp"
 #include "mipcast/vrt.hpp"
 #include "sample_files.hpp"
 #include "test_util.hpp"
@@ -546,6 +548,38 @@ TEST_F(Cli, MissingModuleIsOneLineError) {
   // With the modules beside the libraries, the same commands work.
   ASSERT_EQ(run("render " + (work / "v.nrrd").string() + " --size 32x32 -o " + (work / "v.png").string(), work).status,
             0);
+}
+
+// --depth writes the library's depth of the projection as float32 (H, W), and is refused where no sample gives the
+// pixel, or with another file type.
+TEST_F(Cli, DepthWritesTheLibrarysDepthAndIsRefusedWhereItHasNone) {
+  const std::string view = " phantom:40x36x30 --azimuth 20 --elevation 15 --size 32x24";
+  for (const std::string mode : {"mip", "minip"}) {
+    const RunResult a = run("render" + view + " --mode " + mode + " -o " + (dir / "a.png").string() + " --depth " +
+                                (dir / "d.npy").string(),
+                            dir);
+    ASSERT_EQ(a.status, 0) << a.err;
+    const mipcast::Volume v = mipcast::make_phantom({40, 36, 30});
+    const mipcast::Renderer r(v);
+    mipcast::ViewParams p;
+    p.azimuth = 20;
+    p.elevation = 15;
+    p.width = 32;
+    p.height = 24;
+    p.zoom_fit = true;
+    p.mode = mipcast::parse_mode(mode);
+    const mipcast::View w = r.view(p);
+    const mipcast::DepthImage d = r.depth(w, r.render(w).image);
+    std::ifstream npy(dir / "d.npy", std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(npy)), {});
+    EXPECT_NE(bytes.find("'shape': (24, 32)"), std::string::npos);
+    ASSERT_GE(bytes.size(), d.mm.size() * 4);
+    EXPECT_EQ(std::memcmp(bytes.data() + bytes.size() - d.mm.size() * 4, d.mm.data(), d.mm.size() * 4), 0) << mode;
+  }
+  expect_failure("render" + view + " --mode aip --depth " + (dir / "x.npy").string(), "--depth: for mip and minip");
+  expect_failure("render" + view + " --mode vrt --depth " + (dir / "x.npy").string(), "--depth: for mip and minip");
+  expect_failure("render" + view + " --depth " + (dir / "x.png").string(), "--depth: writes a .npy file");
+  EXPECT_FALSE(fs::exists(dir / "x.npy"));
 }
 
 TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {

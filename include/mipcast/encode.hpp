@@ -18,7 +18,7 @@ MIPCAST_API_BEGIN
 std::string encode_png(int width, int height, std::span<const uint8_t> gray, int level = 6);
 /// 8-bit RGB PNG of width * height pixels (3 values each), row 0 at the top.
 std::string encode_png_rgb(int width, int height, std::span<const uint8_t> rgb, int level = 6);
-/// float32 values as a NumPy .npy file of shape (height, width, channels).
+/// float32 values as a NumPy .npy file of shape (height, width, channels), or (height, width) for 1 channel.
 std::string encode_npy_f32(int height, int width, int channels, std::span<const float> values);
 /// The image's values (int16 for signed volumes, else uint16) as a NumPy .npy file, shape (height, width).
 std::string encode_npy(const Image& img);

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "mipcast/depth.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
@@ -168,6 +169,10 @@ class Renderer {
 
   /// A volume rendering of `v` (vrt.hpp; docs/geometry.md, "Volume rendering"): the same bits as
   /// render_vrt_reference. Throws Error naming the parameter when `p` is not valid.
+  /// The depth of `projection`, this view's MIP or MinIP image (render(v)): per pixel the distance from the viewer
+  /// of the sample that gave it (depth.hpp), the same as render_depth_reference. Throws Error naming "mode" for
+  /// another mode and "image" when `projection` is not of the view's size.
+  DepthImage depth(const View& v, const Image& projection, const RenderControl& c = {}) const;
   ColorResult render_vrt(const View& v, const VrtParams& p, const RenderControl& c = {}) const;
   /// The accumulators of a render (for compose and finish); throws Error for AIP at the reference level.
   PartialImage render_partial(const View& v, const RenderControl& c = {}) const;

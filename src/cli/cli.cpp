@@ -107,6 +107,9 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   add_view(render, inv.r, true);
   render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
   render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
+  render->add_option("--depth", inv.r.depth,
+                     "mip, minip: also write the distance in mm from the viewer of each pixel's sample, float32 "
+                     "OUT.npy (NaN: no sample; docs/geometry.md)");
   add_mpi(render, inv.mpi);
 
   auto* rotate =

@@ -441,6 +441,12 @@ void check_options(const Invocation& inv) {
   } else if (inv.command == "render") {
     if (r.output.empty()) throw Error("render: -o OUT.png is required");
     if (!r.values.empty()) check_values_name(r.values);
+    if (!r.depth.empty()) {
+      if (!(r.depth.size() > 4 && r.depth.ends_with(".npy"))) throw Error("--depth: writes a .npy file");
+      if (r.vrt() || r.mode == "aip")
+        throw Error("--depth: for mip and minip (the sample that gave a pixel; " + r.mode + " has none of its own)");
+      if (inv.mpi) throw Error("--depth: not with --mpi");
+    }
   } else if (inv.command == "rotate") {
     check_frames(inv.frames, 100000);
     check_fps(inv.fps);
@@ -605,6 +611,7 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   if (r.vrt() && !r.values.empty() && !(r.values.size() > 4 && r.values.ends_with(".npy")))
     throw Error("--values: volume rendering writes its RGBA values as .npy");
   if (!r.values.empty()) check_output_dir(r.values);
+  if (!r.depth.empty()) check_output_dir(r.depth);
   ViewParams p = view_params(r, true);
   const RendererOptions eo = engine_options(r, in);
   double load_s = 0;
@@ -636,6 +643,10 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   warn_preset(r, in.inputs.front(), engine->info());
   write_display(r.output, img, r, engine->info());
   if (!r.values.empty()) write_values(r.values, img);
+  if (!r.depth.empty()) {
+    const DepthImage d = engine->depth(view, img);
+    write_file_atomic(r.depth, encode_npy_f32(d.height, d.width, 1, d.mm));
+  }
   return 0;
 }
 

@@ -36,6 +36,7 @@ struct RenderOptions {
   std::string sampling = "cell";         // cell or trilinear (docs/geometry.md)
   int oversample = 1;                    // trilinear: samples per smallest voxel spacing
   std::string size, window, output, values;
+  std::string depth;   // render: the depth of each pixel's sample, OUT.npy
   std::string preset;  // --preset: a named CT window (excludes --window)
   std::string engine = "parallel";
   int block = 0, threads = 0;

@@ -243,8 +243,8 @@ std::string encode_npy_f32(int height, int width, int channels, std::span<const 
   const size_t n = size_t(height) * size_t(width) * size_t(channels);
   if (values.size() != n)
     throw Error("npy", "holds " + std::to_string(values.size()) + " values, needs " + std::to_string(n));
-  std::string out =
-      npy_header("<f4", std::to_string(height) + ", " + std::to_string(width) + ", " + std::to_string(channels));
+  std::string out = npy_header("<f4", std::to_string(height) + ", " + std::to_string(width) +
+                                          (channels == 1 ? "" : ", " + std::to_string(channels)));
   const size_t at = out.size();
   out.resize(at + n * 4);
   std::memcpy(out.data() + at, values.data(), n * 4);  // x86-64: little-endian

@@ -59,6 +59,10 @@ class Engine {
   void render_partial(const ViewSetup& view, int threads, PartialImage& out, RenderCounters* counters,
                       const std::atomic<bool>* cancel) const;
   Image finish(const PartialImage& p) const;
+  /// The depth of `image` (this view's MIP or MinIP; docs/geometry.md, "Depth") into `out` (width * height): the
+  /// same bits as render_depth_reference.
+  void render_depth(const ViewSetup& view, const uint16_t* image, int threads, float* out,
+                    const std::atomic<bool>* cancel = nullptr) const;
   /// Volume rendering (docs/geometry.md): the same bits as render_vrt_reference, in tiles front to back.
   void render_vrt(const ViewSetup& view, const VrtParams& p, int threads, ColorImage& out, RenderCounters* counters,
                   const std::atomic<bool>* cancel) const;

@@ -215,6 +215,19 @@ RenderResult Renderer::render(const View& v, const RenderControl& c) const {
   return r;
 }
 
+DepthImage Renderer::depth(const View& v, const Image& projection, const RenderControl& c) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  if (projection.width != v.width() || projection.height != v.height() ||
+      projection.raw.size() != size_t(v.width()) * size_t(v.height()))
+    throw Error("image", "not of the view's size");
+  DepthImage d;
+  d.width = v.width();
+  d.height = v.height();
+  d.mm.resize(projection.raw.size());
+  impl_->engine.render_depth(v.setup(), projection.raw.data(), c.threads, d.mm.data(), c.cancel);
+  return d;
+}
+
 ColorResult Renderer::render_vrt(const View& v, const VrtParams& p, const RenderControl& c) const {
   if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
   const auto t0 = std::chrono::steady_clock::now();

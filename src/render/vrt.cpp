@@ -14,6 +14,7 @@
 #include "mipcast/sampling.hpp"
 #include "mipcast/schedule.hpp"
 #include "src/render/accurate.hpp"
+#include "src/render/ordered_samples.hpp"
 
 namespace mipcast {
 
@@ -382,49 +383,22 @@ ColorImage render_vrt_reference(const Volume& vol, const ViewSetup& view, const 
     for (int c = 0; c < view.width; ++c) {
       VrtPixel px;
       if (view.sampling == Sampling::Trilinear) {
-        const TriRay ray = view.tri_ray(c, r);
         const VrtRay vr = vrt_ray(view, t, c, r, 0);
-        for (int64_t j = 0; j < ray.count && !px.done; ++j) {
-          if (!ray.exists(j)) continue;
-          int64_t i0[3], i1[3];
-          float w[3];
-          for (int a = 0; a < 3; ++a) {
-            const int64_t pos = ray.pos(a, j);
-            i0[a] = pos >> kFracBits;
-            i1[a] = std::min(i0[a] + 1, vol.dims[size_t(a)] - 1);
-            w[a] = weight_of(pos);
-          }
-          uint16_t v[2][2][2];
-          for (int x = 0; x < 2; ++x)
-            for (int y = 0; y < 2; ++y)
-              for (int z = 0; z < 2; ++z) v[x][y][z] = vol.at(x ? i1[0] : i0[0], y ? i1[1] : i0[1], z ? i1[2] : i0[2]);
+        for_each_tri_sample(vol, view.tri_ray(c, r), [&](const TriSample& s) {
           vrt_sample(
-              t, vr, trilinear(v, w[0], w[1], w[2]), [&](float* g) { tri_gradient(voxel, t, i0, i1, w, g); }, px);
-        }
+              t, vr, s.value, [&](float* g) { tri_gradient(voxel, t, s.i0, s.i1, s.w, g); }, px);
+          return !px.done;
+        });
       } else {
         const Ray ray = view.ray(c, r);
-        const int m = ray.m, qu = ray.q[0], qv = ray.q[1];
-        const VrtRay vr = vrt_ray(view, t, c, r, m);
-        const bool forward = ray_direction(view, c, r)[size_t(m)] > 0;
-        for (int64_t i = 0; i < vol.dims[size_t(m)] && !px.done; ++i) {
-          const int64_t k = forward ? i : vol.dims[size_t(m)] - 1 - i;
-          if (!ray.exists(k)) continue;
-          const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
-          const int64_t iu = pu >> kFracBits, iv = pv >> kFracBits;
-          const int64_t iu1 = std::min(iu + 1, vol.dims[size_t(qu)] - 1),
-                        iv1 = std::min(iv + 1, vol.dims[size_t(qv)] - 1);
-          auto at = [&](int64_t a, int64_t b) {
-            int64_t idx[3];
-            idx[m] = k;
-            idx[qu] = a;
-            idx[qv] = b;
-            return vol.at(idx[0], idx[1], idx[2]);
-          };
-          const float wu = weight_of(pu), wv = weight_of(pv);
+        const VrtRay vr = vrt_ray(view, t, c, r, ray.m);
+        for_each_cell_sample(vol, view, ray, c, r, [&](const CellSample& s) {
           vrt_sample(
-              t, vr, bilinear(at(iu, iv), at(iu1, iv), at(iu, iv1), at(iu1, iv1), wu, wv),
-              [&](float* g) { cell_gradient(voxel, t, m, qu, qv, k, iu, iu1, iv, iv1, wu, wv, g); }, px);
-        }
+              t, vr, s.value,
+              [&](float* g) { cell_gradient(voxel, t, s.m, s.qu, s.qv, s.k, s.iu, s.iu1, s.iv, s.iv1, s.wu, s.wv, g); },
+              px);
+          return !px.done;
+        });
       }
       float* o = &img.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4];
       o[0] = px.c[0], o[1] = px.c[1], o[2] = px.c[2], o[3] = px.a;

@@ -10,6 +10,7 @@
 #include "mipcast/error.hpp"
 #include "mipcast/sampling.hpp"
 #include "src/render/engine.hpp"
+#include "src/render/front_to_back.hpp"
 #include "src/render/view_queries.hpp"
 #include "src/render/vrt.hpp"
 #include "src/util/parallel.hpp"
@@ -19,12 +20,6 @@ namespace mipcast {
 namespace {
 
 constexpr int kTile = 32;
-
-// A block a tile meets: its place and its key in front-to-back order (a ray meets blocks in increasing key).
-struct OrderedBlock {
-  size_t b;
-  int64_t key;
-};
 
 // Sub-blocks of kSub voxels along each axis (the last to the block's edge), with the value range of their voxels
 // (one voxel of overlap, as blocks have): a view's transfer function then narrows a block to the box of its sub-blocks
@@ -103,12 +98,8 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   const ViewQueries vq(view, bv);
   const size_t nb = bv.block_min.size();
 
-  // The blocks that may add colour, their places and keys. Along each axis a ray's blocks run one way: for a
-  // parallel view the direction's sign; for a perspective one away from the eye's block. The key sums each axis'
-  // rank, so it grows strictly from one block of a ray to the next.
-  std::array<int64_t, 3> eye_block{0, 0, 0};
-  for (int a = 0; a < 3; ++a)
-    eye_block[size_t(a)] = int64_t(std::floor((view.eye[size_t(a)] + view.C[size_t(a)]) / view.spacing[size_t(a)] / B));
+  // The blocks that may add colour, their places and keys front to back.
+  const BlockOrder order(view, bv);
   const int nthreads = threads_now > 0 ? threads_now : threads();
   // Out of core, the blocks read are given back past the budget, as the projections' are (each once a frame).
   std::function<void(size_t)> read;
@@ -160,14 +151,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
       ++skipped;
       continue;
     }
-    int64_t key = 0;
-    for (int a = 0; a < 3; ++a) {
-      if (view.perspective)
-        key += std::abs(bi[a] - eye_block[size_t(a)]);
-      else
-        key += view.cam.f[size_t(a)] >= 0 ? bi[a] : bv.nblocks[size_t(a)] - 1 - bi[a];
-    }
-    blocks.push_back({b, key});
+    blocks.push_back({b, order.key(bi)});
   }
   std::stable_sort(blocks.begin(), blocks.end(),
                    [](const OrderedBlock& x, const OrderedBlock& y) { return x.key < y.key; });
@@ -275,14 +259,8 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
                 if (!opaque[sub_of[size_t(l0[0])] * sub_stride[0] + sub_of[size_t(l0[1])] * sub_stride[1] +
                             sub_of[size_t(l0[2])] * sub_stride[2]])
                   continue;  // a sub-block without opacity
-                uint16_t v[2][2][2];
-                for (int x = 0; x < 2; ++x)
-                  for (int y = 0; y < 2; ++y)
-                    for (int z = 0; z < 2; ++z)
-                      v[x][y][z] = blk[(x ? l1[0] : l0[0]) * stride[0] + (y ? l1[1] : l0[1]) * stride[1] +
-                                       (z ? l1[2] : l0[2]) * stride[2]];
                 vrt_sample(
-                    t, vr[i], trilinear(v, w[0], w[1], w[2]),
+                    t, vr[i], block_trilinear(blk, l0, l1, stride, w),
                     [&](float* g) {
                       if (inside(pl, 0, i0[0] - 1, i0[0] + 2) && inside(pl, 1, i0[1] - 1, i0[1] + 2) &&
                           inside(pl, 2, i0[2] - 1, i0[2] + 2)) {
