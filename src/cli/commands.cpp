@@ -644,7 +644,9 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   write_display(r.output, img, r, engine->info());
   if (!r.values.empty()) write_values(r.values, img);
   if (!r.depth.empty()) {
+    const auto t0 = std::chrono::steady_clock::now();
     const DepthImage d = engine->depth(view, img);
+    chatter() << "depth in " << std::fixed << std::setprecision(2) << seconds_since(t0) * 1e3 << " ms\n";
     write_file_atomic(r.depth, encode_npy_f32(d.height, d.width, 1, d.mm));
   }
   return 0;
