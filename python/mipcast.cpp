@@ -683,6 +683,32 @@ PYBIND11_MODULE(mipcast, m) {
           "mode='vrt': volume rendering through `tf` (a preset name or a .json file; tf_shift, tf_scale, shading), "
           "a float32 (height, width, 4) premultiplied RGBA array")
       .def(
+          "depth",
+          [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
+             const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
+             double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
+             bool return_stats) {
+            const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
+                                              perspective, distance, pixel_size, sampling, oversample, true));
+            py::array_t<float> out({py::ssize_t(v.height()), py::ssize_t(v.width())});
+            RenderResult res;
+            DepthImage d;
+            {
+              py::gil_scoped_release unlocked;
+              RenderControl c;
+              c.threads = threads;
+              res = r.render(v, c);
+              d = r.depth(v, res.image, c);
+            }
+            std::copy(d.mm.begin(), d.mm.end(), out.mutable_data());
+            if (return_stats) return py::object(py::make_tuple(out, stats_dict(res.stats)));
+            return py::object(out);
+          },
+          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS,
+          "The depth of one MIP or MinIP view (docs/geometry.md, \"Depth\"): a float32 (height, width) array of the "
+          "distance in mm from the viewer of each pixel's sample (NaN: none), as `mipcast render --depth`; "
+          "return_stats=True also gives the projection's stats")
+      .def(
           "rotate",
           [](py::object self, int frames, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,

@@ -638,6 +638,23 @@ def test_open_takes_an_input_as_the_cli_does(tmp_path):
 
 
 @needs_cli
+def test_depth_equals_cli_depth(tmp_path):
+    """depth() gives the float32 (height, width) depth of `mipcast render --depth`, bit for bit; AIP has none."""
+    vol = mipcast.phantom((48, 40, 36), (0.9, 0.8, 1.1))
+    r = mipcast.Renderer(vol)
+    for mode in ["mip", "minip"]:
+        d = r.depth(30, 20, size=(40, 30), mode=mode)
+        assert d.shape == (30, 40) and d.dtype == np.float32
+        assert np.isfinite(d).any()
+        out = tmp_path / "d.npy"
+        subprocess.run([EXE, "render", "phantom:48x40x36", "--spacing", "0.9,0.8,1.1", "--azimuth", "30",
+                        "--elevation", "20", "--size", "40x30", "--mode", mode, "-o", str(tmp_path / "d.png"),
+                        "--depth", str(out)], check=True, capture_output=True, text=True)
+        assert np.array_equal(np.load(out), d, equal_nan=True)
+    with pytest.raises(ValueError, match="^mode: depth: aip has no sample of its own"):
+        r.depth(mode="aip")
+
+
 def test_vrt_render_equals_cli_values(tmp_path):
     """mode='vrt' gives the float32 RGBA values of `mipcast render --mode vrt --values`, bit for bit."""
     vol = mipcast.phantom((48, 40, 36), (0.9, 0.8, 1.1))
