@@ -10,6 +10,9 @@ const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
 const JPEG_QUALITY = 80;
 const ROTATE_DEG_PER_PX = 0.4;
 const PROBE_MS = 80;
+const pageParams = new URLSearchParams(location.search);
+// ?debug=1: the readout adds the median and p90 of each stage of the last 60 frames painted (stages()).
+const debug = pageParams.get('debug') === '1';
 
 const $ = (id) => document.getElementById(id);
 // DOM writes only when something changed (the controls are refreshed at every pointer move).
@@ -106,6 +109,7 @@ let homeZoom = 1;    // the first zoom: the volume's diagonal fits the view's sh
 let moving = false;  // a movement is going on (see rest())
 let restTimer = 0;
 let changedAt = 0;      // time of the last view change (for latency)
+let firstChange = 0;    // time of the first view change not yet in a request (0: none)
 let inFlight = null;    // the render request out, if any
 let decoding = null;    // the newest image received and not yet shown: {query, format, key, seq}
 let sentSeq = 0;        // render requests sent, in order (seq)
@@ -154,6 +158,7 @@ function change(patch, continuous = true) {
   view.elevation = round(Math.max(-90, Math.min(90, view.elevation)));
   view.zoom = Math.max(0.01, Math.min(100, view.zoom));
   changedAt = performance.now();
+  if (!firstChange) firstChange = changedAt;
   if (failedKey) {  // the error was about the previous view
     failedKey = null;
     setStatus('');
@@ -227,8 +232,10 @@ function pump() {
 function record(query, format, via) {
   stats.requests++;
   stats.transport = via;
-  // t: sent, since: the view's last change; later net: ms until the reply arrived, ms: until shown.
-  const entry = {query, format, via, t: performance.now(), since: changedAt};
+  // t: sent, since: the view's last change, first: its first change since the last request; later, in ms after t:
+  // net (the reply arrived), decoded, and ms (painted: the animation frame after the image was put in).
+  const entry = {query, format, via, t: performance.now(), since: changedAt, first: firstChange || changedAt};
+  firstChange = 0;
   stats.sent.push(entry);
   if (stats.sent.length > 2000) stats.sent.shift();
   return entry;
@@ -257,6 +264,7 @@ function received_(bytes) {
   }
   req.entry.net = performance.now() - req.entry.t;
   if (head.headers) req.entry.renderMs = Number(head.headers['X-Render-Ms']) || 0;
+  if (head.timing) req.entry.server = head.timing;
   if (head.status !== 200) {
     if (req === lastSent) {
       failedKey = req.key;
@@ -350,6 +358,7 @@ async function send(query, format, key) {
 async function display(f) {
   // Decoded off the main thread, then handed to the canvas without a copy.
   const bitmap = await createImageBitmap(f.blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
+  f.entry.decoded = performance.now() - f.entry.t;
   if (f.seq < shownSeq) {
     bitmap.close();
     return;
@@ -359,7 +368,7 @@ async function display(f) {
   el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
   el.image.classList.add('ready');
   const now = performance.now();
-  f.entry.ms = now - f.entry.t;
+  painted(f.entry);
   const win = (f.header('X-Window') || '').split(',').map(Number);
   if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
   shown = {query: f.query, format: f.format, key: f.key, window: lastWindow, size: parseSize(f.header('X-Image-Size')),
@@ -371,6 +380,7 @@ async function display(f) {
   if (failedKey === f.key) failedKey = null;
   f.entry.renderMs = stats.renderMs = Number(f.header('X-Render-Ms')) || 0;
   f.entry.encodeMs = stats.encodeMs = Number(f.header('X-Encode-Ms')) || 0;
+  f.entry.size = shown.size.join('x');
   if (f.format === 'jpeg') {  // frames per second while moving, over the last second
     stats.frames.push(now);
     while (stats.frames[0] < now - 1000) stats.frames.shift();
@@ -381,6 +391,54 @@ async function display(f) {
   if (!failedKey) setStatus('');
   updateReadouts();
   if (f.format === 'png' && probeAt && shown.query === viewQuery(view)) probe();  // the value under a resting cursor
+}
+
+// The time an image put in the canvas is painted: the next animation frame (or 100 ms, if the page is hidden).
+function painted(entry) {
+  let done = false;
+  const mark = () => {
+    if (done) return;
+    done = true;
+    entry.ms = performance.now() - entry.t;
+    if (debug) updateReadouts();
+  };
+  requestAnimationFrame(mark);
+  setTimeout(mark, 100);
+}
+
+// The stages of the frames of requests `entries` (those painted), in ms: input (the oldest view change in the
+// request until it was sent), network (the request's and the reply's travel: the reply's arrival less the server's
+// time), wait (on the server, until its render started), render, encode (the rest of the answer), hold (the reply
+// ready until its write started: the previous reply was being written), decode, paint (until the animation
+// frame), and total (the oldest change until painted). The server's stages are known over the WebSocket only.
+export function stages(entries) {
+  return entries.filter((e) => e.ms !== undefined && e.decoded !== undefined).map((e) => {
+    const s = e.server;
+    const st = {input: e.t - e.first};
+    if (s) {
+      Object.assign(st, {
+        network: e.net - s.wait - s.answer - s.hold,
+        wait: s.wait,
+        render: e.renderMs,
+        encode: s.answer - e.renderMs,
+        hold: s.hold,
+      });
+    } else {
+      Object.assign(st, {network: e.net - e.renderMs - e.encodeMs, render: e.renderMs, encode: e.encodeMs});
+    }
+    return Object.assign(st, {decode: e.decoded - e.net, paint: e.ms - e.decoded, total: e.ms + e.t - e.first});
+  });
+}
+
+// The median and 90th percentile of each stage of `list` (from stages()).
+export function stageSummary(list) {
+  const out = {};
+  for (const k of list.length ? Object.keys(list[0]) : []) {
+    const v = list.map((x) => x[k]).filter((x) => x !== undefined).sort((a, b) => a - b);
+    const q = (p) => v[Math.min(v.length - 1, Math.floor(p * v.length))];
+    out[k] = {median: q(0.5), p90: q(0.9)};
+  }
+  return out;
 }
 
 function parseSize(s) {
@@ -412,7 +470,14 @@ function updateReadouts() {
       `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
           `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
               stats.fps ? stats.fps.toFixed(1) : '–'} fps\n` +
-          `${shown.format} ${shown.size.join('×')} · ${shown.via === 'websocket' ? 'WebSocket' : 'HTTP'}`);
+          `${shown.format} ${shown.size.join('×')} · ${shown.via === 'websocket' ? 'WebSocket' : 'HTTP'}` +
+          (debug ? debugText() : ''));
+}
+
+function debugText() {
+  const sum = stageSummary(stages(stats.sent.slice(-60)));
+  return Object.entries(sum).map(([k, v]) => `\n${k.padEnd(8)} ${v.median.toFixed(1).padStart(6)} · p90 ${
+                                    v.p90.toFixed(1).padStart(6)} ms`).join('');
 }
 
 function updateControls() {
@@ -751,6 +816,8 @@ window.mipcastViewer = {
     return btoa(s);
   },
   setView: (patch, continuous = false) => change(patch, continuous),
+  stages,
+  stageSummary,
   closeSocket: () => socket && socket.close(),  // as if the connection broke: the page goes on over HTTP
   viewQuery,
   orientationLabels,

@@ -211,16 +211,16 @@ class Server : public WsHandler {
 
   /// A WebSocket request: its reply is one line of JSON (the request's id, the status and either the error or
   /// the image's type and headers), a newline, and the image.
-  std::string answer(const std::string& message, bool text, const std::atomic<bool>& cancel) override {
+  WsReply answer(const std::string& message, bool text, const std::atomic<bool>& cancel, FramePace& pace) override {
     httplib::Request q;
     if (text) httplib::detail::parse_query_text(message, q.params);
     Frame f;
     std::string error;
     const int status = guarded(error, [&] {
       if (!text) throw Error("a request is a text message: the query of /api/render");
-      f = frame(q, "", &cancel);
+      f = frame(q, "", &cancel, pace);
     });
-    if (status == 409) return "";
+    if (status == 409) return {};
     std::string head = "{\"id\": " + json_string(q.get_param_value("id")) + ", \"status\": " + std::to_string(status);
     if (status != 200) {
       head += ", \"error\": " + json_string(error);
@@ -230,7 +230,7 @@ class Server : public WsHandler {
         head += (i ? ", " : "") + json_string(f.headers[i].first) + ": " + json_string(f.headers[i].second);
       head += "}";
     }
-    return head + "}\n" + f.body;
+    return {head + "}", std::move(f.body)};
   }
 
   bool moving(const std::string& message) const override {  // parsed as answer() parses it
@@ -336,9 +336,20 @@ class Server : public WsHandler {
     return o.str();
   }
 
-  /// The view of a request, checked as the render command checks it, and at most kMaxSide pixels a side.
-  View view_of(const RenderOptions& r) const {
-    const View v = renderer_->view(view_params(r, true));
+  /// The view of a request, checked as the render command checks it, and at most kMaxSide pixels a side; with
+  /// 1/`scale` of its pixels per axis (the same field of view, pixels `scale` times larger).
+  View view_of(const RenderOptions& r, int scale = 1) const {
+    ViewParams p = view_params(r, true);
+    if (scale > 1) {
+      if (p.width == 0 || p.height == 0) {  // the default size
+        const auto& d = renderer_->info().dims;
+        p.width = p.height = int(std::max({d[0], d[1], d[2]}));
+      }
+      p.width = std::max(1, (p.width + scale / 2) / scale);
+      p.height = std::max(1, (p.height + scale / 2) / scale);
+      p.pixel_size *= scale;
+    }
+    const View v = renderer_->view(p);
     if (v.width() > kMaxSide || v.height() > kMaxSide)
       throw Error("size: at most " + std::to_string(kMaxSide) + "x" + std::to_string(kMaxSide) + " in the viewer");
     return v;
@@ -390,17 +401,38 @@ class Server : public WsHandler {
     std::vector<std::pair<std::string, std::string>> headers;
   };
 
+  /// The resolution (1/scale per axis) and JPEG quality of a moving frame with a `budget` of render and encode time
+  /// (ms), from what a full-resolution frame of its client costs lately: the most pixels whose estimated time fits,
+  /// and the quality asked for, 10 more when the estimate is at most half the budget, 30 less (at least 30) when
+  /// even 1/4 does not fit.
+  static void adapt(const FramePace& pace, double budget, int& scale, int& quality) {
+    scale = 1;
+    while (scale < 4 && pace.full_ms / (scale * scale) > budget) scale *= 2;
+    const double estimate = pace.full_ms / (scale * scale);
+    if (estimate <= budget / 2)
+      quality = std::min(100, quality + 10);
+    else if (estimate > budget)
+      quality = std::max(30, quality - 30);
+  }
+
   /// The image of a render request. A WebSocket request gives `cancel`, which stops the render, and may carry an
-  /// `id`; an HTTP request may carry a `client`, whose newer request stops it.
-  Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel) {
-    const RenderOptions r = request_options(q, base_, {"format", "quality", cancel ? "id" : "client"});
+  /// `id`; an HTTP request may carry a `client`, whose newer request stops it. A moving frame (jpeg) with a
+  /// `budget` adapts its resolution and quality to the client's `pace`, which every frame updates.
+  Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel, FramePace& pace) {
+    const RenderOptions r = request_options(q, base_, {"format", "quality", "budget", cancel ? "id" : "client"});
     if (r.vrt()) return vrt_frame(q, r, cancel);
     std::string format;
     int quality = 0;
     image_format(q, format, quality);
-    const View view = view_of(r);
+    int scale = 1;
+    if (q.has_param("budget")) {
+      const double budget = number(q, "budget");
+      if (!(budget > 0 && budget <= 10000)) throw Error("budget: must be in (0, 10000] ms");
+      if (format == "jpeg") adapt(pace, budget, scale, quality);
+    }
+    const View view = view_of(r, scale);
     double render_ms = 0;
-    const auto img = render_image(view, view_key(q), client, render_ms, cancel);
+    const auto img = render_image(view, view_key(q) + "scale=" + std::to_string(scale), client, render_ms, cancel);
     const auto t0 = std::chrono::steady_clock::now();
     Frame f;
     Window w;
@@ -416,17 +448,33 @@ class Server : public WsHandler {
     std::ostringstream win, ms1, ms2;
     win << std::setprecision(10) << w.center << "," << w.width;
     ms1 << std::fixed << std::setprecision(3) << render_ms;
-    ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
-    f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}};
+    const double encode_ms = ms_since(t0);
+    ms2 << std::fixed << std::setprecision(3) << encode_ms;
+    const double full_ms = (render_ms + encode_ms) * scale * scale;  // an estimate: the cost of each pixel
+    pace.full_ms = pace.full_ms > 0 ? (pace.full_ms + full_ms) / 2 : full_ms;
+    f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}, {"X-Scale", std::to_string(scale)}};
+    if (format == "jpeg") f.headers.emplace_back("X-Quality", std::to_string(quality));
     if (format != "npy") f.headers.emplace_back("X-Window", win.str());
     f.headers.emplace_back("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
     return f;
   }
 
   void render(const httplib::Request& q, httplib::Response& res) {
-    Frame f = frame(q, q.get_param_value("client"), nullptr);
+    const std::string client = q.get_param_value("client");
+    FramePace pace;
+    if (!client.empty()) {
+      const std::lock_guard lock(mu_);
+      if (auto it = paces_.find(client); it != paces_.end()) pace = it->second;
+    }
+    Frame f = frame(q, client, nullptr, pace);
+    if (!client.empty()) {
+      const std::lock_guard lock(mu_);
+      if (paces_.size() >= 256 && !paces_.count(client)) paces_.clear();  // bounded: clients come and go
+      paces_[client] = pace;
+    }
     for (const auto& [name, value] : f.headers) res.set_header(name, value);
-    res.set_header("Access-Control-Expose-Headers", "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size");
+    res.set_header("Access-Control-Expose-Headers",
+                   "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size, X-Scale, X-Quality");
     res.set_header("Cache-Control", "no-store");
     if (f.type == "application/octet-stream")
       res.set_header("Content-Disposition", "attachment; filename=\"mipcast-view.npy\"");
@@ -511,6 +559,7 @@ class Server : public WsHandler {
   RenderOptions base_;
   std::mutex mu_;
   std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;      // each client's render in flight
+  std::map<std::string, FramePace> paces_;                                 // each HTTP client's frame costs
   std::list<std::pair<std::string, std::shared_ptr<const Image>>> cache_;  // recent images, newest first
   std::atomic<int> counter_{0};
   int ws_port_ = 0;
@@ -562,7 +611,9 @@ Server& small_server() {
 
 std::string answer_message(const std::string& message, bool text) {
   const std::atomic<bool> never{false};
-  return small_server().answer(message, text, never);
+  FramePace pace;
+  WsReply r = small_server().answer(message, text, never, pace);
+  return r.head.empty() ? "" : r.head + "\n" + r.body;
 }
 
 int answer_request(const std::string& target, std::string& body) {

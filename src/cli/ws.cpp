@@ -2,11 +2,14 @@
 // connection that renders its requests, the newest first.
 #include "ws.hpp"
 
+#include <array>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <condition_variable>
+#include <cstdio>
+#include <functional>
 #include <future>
 #include <list>
 #include <mutex>
@@ -118,6 +121,18 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     ws_.next_layer().socket().close(ec);
   }
 
+  /// The server stops (on the I/O thread): an upgraded connection is sent a close message ("going away"; after the
+  /// reply being written, if any), and `done` is called once the closing handshake has ended or failed. False (and
+  /// no call) when the connection was not upgraded.
+  bool go_away(std::function<void()> done) {
+    if (!upgraded_) return false;
+    ws_.async_close(websocket::close_code::going_away, [self = shared_from_this(), done](beast::error_code) {
+      self->close_socket();
+      done();
+    });
+    return true;
+  }
+
  private:
   void on_request(beast::error_code ec) {
     if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == net::error::operation_aborted) return;
@@ -164,6 +179,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
 
   void on_accept(beast::error_code ec) {
     if (ec) return;
+    upgraded_ = true;
     if (!server_.spawn([self = shared_from_this()] { self->work(); })) return;
     read();
   }
@@ -176,7 +192,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (ec) return end();  // closed by the client, a protocol error, a timeout or the server's stop
     {
       const std::lock_guard lock(mu_);
-      pending_ = Request{beast::buffers_to_string(rbuf_.data()), ws_.got_text()};
+      pending_ = Request{beast::buffers_to_string(rbuf_.data()), ws_.got_text(), false, Clock::now()};
       pending_->moving = pending_->text && server_.handler.moving(pending_->message);
       if (rendering_ && !(running_moving_ && pending_->moving)) cancel_ = true;  // the newest request wins
     }
@@ -186,10 +202,11 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   }
 
   /// The connection's renders, one at a time, the newest request first; a reply waits for the last one's write
-  /// (the next render overlaps it).
+  /// (the next render overlaps it). So a client that reads slowly gets fewer frames, never a queue of them.
   void work() {
     for (;;) {
       Request r;
+      Clock::time_point started;
       {
         std::unique_lock lock(mu_);
         cv_.wait(lock, [&] { return closed_ || pending_; });
@@ -199,25 +216,46 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
         cancel_ = false;
         rendering_ = true;
         running_moving_ = r.moving;
+        started = Clock::now();
       }
-      std::string reply = server_.handler.answer(r.message, r.text, cancel_);
+      WsReply reply = server_.handler.answer(r.message, r.text, cancel_, pace_);
+      const Clock::time_point ready = Clock::now();
       {
         std::unique_lock lock(mu_);
         rendering_ = false;
-        if (reply.empty()) continue;
+        if (reply.head.empty()) continue;
         cv_.wait(lock, [&] { return closed_ || !writing_; });
         if (closed_) return;
         writing_ = true;
       }
-      net::post(ws_.get_executor(),
-                [self = shared_from_this(), reply = std::move(reply)]() mutable { self->write(std::move(reply)); });
+      const Timing t{ms(started - r.received), ms(ready - started), ready};
+      net::post(ws_.get_executor(), [self = shared_from_this(), reply = std::move(reply), t]() mutable {
+        self->write(std::move(reply), t);
+      });
     }
   }
 
-  void write(std::string reply) {
+  using Clock = std::chrono::steady_clock;
+  static double ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
+  /// A reply's times on the server: from the request's arrival to its render's start, from there to the reply
+  /// being ready, and when it was.
+  struct Timing {
+    double wait, answer;
+    Clock::time_point ready;
+  };
+
+  /// Writes a reply, its head with the server's times (ms): `wait` (the request's arrival to its render's start),
+  /// `answer` (render and encode) and `hold` (the reply ready to its write's start).
+  void write(WsReply reply, const Timing& t) {
+    char timing[160];
+    std::snprintf(timing, sizeof timing, ", \"timing\": {\"wait\": %.3f, \"answer\": %.3f, \"hold\": %.3f}}\n", t.wait,
+                  t.answer, ms(Clock::now() - t.ready));
     out_ = std::move(reply);
+    out_.head.pop_back();  // its closing brace
+    out_.head += timing;
     ws_.next_layer().expires_after(std::chrono::seconds(kWsWriteSeconds));  // a client that does not read is dropped
-    ws_.async_write(net::buffer(out_), [self = shared_from_this()](beast::error_code ec, size_t) {
+    const std::array<net::const_buffer, 2> buffers{net::buffer(out_.head), net::buffer(out_.body)};
+    ws_.async_write(buffers, [self = shared_from_this()](beast::error_code ec, size_t) {
       self->ws_.next_layer().expires_never();
       {
         const std::lock_guard lock(self->mu_);
@@ -231,14 +269,16 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   struct Request {
     std::string message;
     bool text = true, moving = false;
+    Clock::time_point received;
   };
 
   websocket::stream<beast::tcp_stream> ws_;
   WsServer::Impl& server_;
   beast::flat_buffer buf_, rbuf_;
   http::request_parser<http::empty_body> parser_;
-  std::string out_;
-  bool counted_ = false;
+  WsReply out_;
+  FramePace pace_;
+  bool counted_ = false, upgraded_ = false;
   std::mutex mu_;
   std::condition_variable cv_;
   std::optional<Request> pending_;
@@ -311,19 +351,48 @@ void WsServer::stop() {
     workers.swap(s.workers);
   }
   auto close_all = [&s, &open] {
-    beast::error_code ignored;
-    s.acceptor.close(ignored);
-    s.retry.cancel();
     for (const auto& p : open) p->close_socket();
   };
   if (s.io.joinable()) {  // on the I/O thread, which owns the sockets
-    std::promise<void> closed;
-    net::post(s.ioc, [&] {
-      close_all();
-      closed.set_value();
+    // Each upgraded connection is sent a close message, and has a second for the closing handshake.
+    struct Closing {
+      std::mutex mu;
+      std::condition_variable cv;
+      int left = 0;
+    };
+    auto closing = std::make_shared<Closing>();
+    auto on_io = [&s](const std::function<void()>& fn) {
+      std::promise<void> done;
+      net::post(s.ioc, [&] {
+        fn();
+        done.set_value();
+      });
+      done.get_future().wait();
+    };
+    on_io([&] {
+      beast::error_code ignored;
+      s.acceptor.close(ignored);
+      s.retry.cancel();
+      for (const auto& p : open) {
+        const bool sent = p->go_away([closing] {
+          const std::lock_guard lock(closing->mu);
+          --closing->left;
+          closing->cv.notify_all();
+        });
+        if (sent) {
+          const std::lock_guard lock(closing->mu);
+          ++closing->left;
+        }
+      }
     });
-    closed.get_future().wait();
+    {
+      std::unique_lock lock(closing->mu);
+      closing->cv.wait_for(lock, std::chrono::seconds(1), [&] { return closing->left == 0; });
+    }
+    on_io(close_all);
   } else {
+    beast::error_code ignored;
+    s.acceptor.close(ignored);
     close_all();
   }
   for (const auto& p : open) p->end();

@@ -10,13 +10,27 @@ namespace mipcast::cli {
 
 class WsSession;
 
+/// What a connection's recent frames cost, by which the server chooses the resolution and JPEG quality of its
+/// next moving frame (docs/viewer.md, "Moving and at rest"). Each connection has one.
+struct FramePace {
+  /// The render and encode time of a full-resolution frame of the connection, estimated from its last frames
+  /// (0: none yet).
+  double full_ms = 0;
+};
+
+/// A reply: a line of JSON (an object) and the image.
+struct WsReply {
+  std::string head, body;
+};
+
 /// What a WebSocket connection asks of the server.
 class WsHandler {
  public:
   virtual ~WsHandler() = default;
-  /// The reply message to one request message (`text`: a text message; the query of /api/render). Blocks while it
-  /// renders; returns an empty string when `cancel` was set meanwhile (a newer request of the connection wins).
-  virtual std::string answer(const std::string& message, bool text, const std::atomic<bool>& cancel) = 0;
+  /// The reply to one request message (`text`: a text message; the query of /api/render). Blocks while it renders;
+  /// returns an empty head when `cancel` was set meanwhile (a newer request of the connection wins). `pace` is the
+  /// connection's, read and updated by its moving frames.
+  virtual WsReply answer(const std::string& message, bool text, const std::atomic<bool>& cancel, FramePace& pace) = 0;
   /// Whether a text request message asks for a moving frame, whose render the next moving frame's request does
   /// not supersede.
   virtual bool moving(const std::string& message) const = 0;
@@ -52,7 +66,8 @@ class WsServer {
   int port() const;
   /// Starts serving on a thread of its own.
   void start();
-  /// Closes the listener and every connection (renders in progress are cancelled) and waits for their threads.
+  /// Closes the listener and every connection (renders in progress are cancelled; each open connection gets a close
+  /// message, code 1001 "going away", and up to a second for the client's), and waits for their threads.
   void stop();
 
  private:
