@@ -546,6 +546,76 @@ TEST(ServeWs, TheNewestRequestWinsAndAVanishedClientCostsNothing) {
   EXPECT_EQ(s.stop(), 0);
 }
 
+TEST(ServeWs, MovingFramesAdaptTheirResolutionAndQualityToTheBudget) {
+  const Served s("phantom:64");
+  WsClient ws(s.ws_port());
+  auto frame = [&](const std::string& q) {
+    ws.send(q);
+    const auto r = ws.receive();
+    EXPECT_EQ(r.head.value("status", 0), 200) << q << ": " << r.head.dump();
+    const auto& h = r.head["headers"];
+    return h.value("X-Image-Size", "") + " " + h.value("X-Scale", "") + " " + h.value("X-Quality", "-");
+  };
+  const std::string moving = "azimuth=20&size=200x120&format=jpeg&quality=80";
+  EXPECT_EQ(frame(moving + "&budget=10000"), "200x120 1 90");  // nothing measured: full size; well in budget: +10
+  // A budget no frame meets: the cheapest of 1/2 and 1/4 of the pixels per axis by the estimate (1/4), the quality
+  // 30 less.
+  EXPECT_EQ(frame(moving + "&budget=0.0001"), "50x30 4 50");
+  EXPECT_EQ(frame(moving), "200x120 1 80");  // no budget: as asked
+  // Lossless frames are never reduced; a bad budget is a one-line error naming it.
+  EXPECT_EQ(frame("azimuth=20&size=200x120&format=png&budget=0.0001"), "200x120 1 -");
+  for (const std::string bad : {"0", "-3", "abc", "1e9"}) {
+    ws.send(moving + "&budget=" + bad);
+    const auto r = ws.receive();
+    EXPECT_EQ(r.head.value("status", 0), 400) << bad;
+    EXPECT_EQ(r.head.value("error", "").rfind("budget: ", 0), 0u) << r.head.dump();
+  }
+  // The server's own times are in each reply.
+  ws.send("size=8x8");
+  const auto r = ws.receive();
+  for (const char* stage : {"wait", "answer", "hold"}) EXPECT_GE(r.head["timing"].value(stage, -1.0), 0) << stage;
+  // Over HTTP a client's frames adapt the same way.
+  auto c = s.client();
+  const auto a = c.Get("/api/render?" + moving + "&budget=0.0001&client=x");
+  const auto b = c.Get("/api/render?" + moving + "&budget=0.0001&client=x");
+  ASSERT_TRUE(a && b);
+  EXPECT_EQ(a->get_header_value("X-Image-Size"), "200x120");
+  EXPECT_EQ(b->get_header_value("X-Image-Size"), "50x30");
+}
+
+TEST(ServeWs, ASlowClientGetsFewerFramesNotAQueue) {
+  const Served s("phantom:64");
+  WsClient ws(s.ws_port());
+  // 8 MiB replies, asked for faster than a client that does not read can take them.
+  const int n = 40;
+  for (int i = 1; i <= n; ++i) {
+    ws.send("size=2048x2048&format=npy&azimuth=" + std::to_string(i) + "&id=" + std::to_string(i));
+    std::this_thread::sleep_for(std::chrono::milliseconds(25));
+  }
+  std::vector<std::string> ids;
+  while (ids.empty() || ids.back() != std::to_string(n)) ids.push_back(ws.receive().head.value("id", ""));
+  // Those in the socket's buffers, the one being written, the one made meanwhile, and the newest.
+  EXPECT_LE(ids.size(), 6u) << testing::PrintToString(ids);
+}
+
+TEST(ServeWs, AStopSendsCloseFrames) {
+  Served s("phantom:16");
+  WsClient ws(s.ws_port());
+  ws.send("size=8x8");
+  EXPECT_EQ(ws.receive().head.value("status", 0), 200);
+  std::promise<beast::error_code> closed;
+  std::thread reader([&] {
+    beast::flat_buffer b;
+    beast::error_code ec;
+    ws.stream().read(b, ec);
+    closed.set_value(ec);
+  });
+  EXPECT_EQ(s.stop(), 0);
+  EXPECT_EQ(closed.get_future().get(), websocket::error::closed);
+  reader.join();
+  EXPECT_EQ(ws.stream().reason().code, websocket::close_code::going_away);
+}
+
 TEST(ServeWs, OnThePortAskedForOrOneLineWhyNot) {
   int free_port = 0;
   {

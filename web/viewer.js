@@ -8,11 +8,14 @@
 const REST_MS = 150;
 const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
 const JPEG_QUALITY = 80;
+const BUDGET_MS = 20;  // a moving frame's render and encode time, to which the server adapts its resolution
 const ROTATE_DEG_PER_PX = 0.4;
 const PROBE_MS = 80;
 const pageParams = new URLSearchParams(location.search);
 // ?debug=1: the readout adds the median and p90 of each stage of the last 60 frames painted (stages()).
 const debug = pageParams.get('debug') === '1';
+// ?budget=MS: another budget for moving frames (0: none, every frame at full resolution).
+const budget = pageParams.has('budget') ? Number(pageParams.get('budget')) : BUDGET_MS;
 
 const $ = (id) => document.getElementById(id);
 // DOM writes only when something changed (the controls are refreshed at every pointer move).
@@ -112,6 +115,7 @@ let changedAt = 0;      // time of the last view change (for latency)
 let firstChange = 0;    // time of the first view change not yet in a request (0: none)
 let inFlight = null;    // the render request out, if any
 let decoding = null;    // the newest image received and not yet shown: {query, format, key, seq}
+let toPaint = null;     // the newest image decoded, waiting for the next animation frame: {f, bitmap}
 let sentSeq = 0;        // render requests sent, in order (seq)
 let shownSeq = 0;       // seq of the image shown
 let active = 0;         // render fetches not yet finished (the test hook checks it never exceeds 1)
@@ -124,6 +128,8 @@ const stats = {
   replies: 0,  // messages received on the WebSocket
   maxInFlight: 0,
   sent: [],
+  socketOpens: 0,
+  socketClose: null,  // the code of the last close of the WebSocket
   frames: [],
   latencies: [],
   renderMs: 0,
@@ -167,7 +173,33 @@ function change(patch, continuous = true) {
   moving = continuous;
   if (continuous) restTimer = setTimeout(rest, REST_MS);
   updateControls();
+  if (continuous)
+    pumpSoon();
+  else
+    pump();
+}
+
+// The changes of a movement go out as one view per animation frame, the newest: the first change of a frame at
+// once, later ones at the next frame.
+let frameGen = 0, frameBusy = false, frameWants = false;
+function pumpSoon() {
+  if (frameBusy) {
+    frameWants = true;
+    return;
+  }
   pump();
+  frameBusy = true;
+  const gen = ++frameGen;
+  const next = () => {
+    if (gen !== frameGen || !frameBusy) return;
+    frameBusy = false;
+    if (frameWants) {
+      frameWants = false;
+      pumpSoon();
+    }
+  };
+  requestAnimationFrame(next);
+  setTimeout(next, 50);  // a hidden page has no animation frames
 }
 
 // The view comes to rest: REST_MS after its last change, or at once when a drag or a slider is let go. A moving
@@ -193,17 +225,26 @@ let socket = null;        // the open WebSocket
 let lastSent = null;      // WebSocket: the newest request sent: {id (its seq), query, format, key, seq, entry}
 const awaited = new Map();  // WebSocket: id -> request, those sent and not yet answered nor superseded
 let nextFrame = null;     // WebSocket: the newest image received while another was being decoded
+// A closed socket (the server stopped, the connection broke, or it never opened) is opened again after this
+// many ms, doubled at each failure up to SOCKET_RETRY_MAX, and reset once open; HTTP serves meanwhile.
+const SOCKET_RETRY_MS = 250, SOCKET_RETRY_MAX = 4000;
+let socketRetry = SOCKET_RETRY_MS;
 
 function openSocket() {
-  if (!info.websocket || new URLSearchParams(location.search).get('transport') === 'http') return;
+  if (!info.websocket || pageParams.get('transport') === 'http') return;
   const ws = new WebSocket(`ws://${location.hostname}:${info.websocket}/ws`);
   ws.binaryType = 'arraybuffer';
   ws.onopen = () => {
     socket = ws;
+    socketRetry = SOCKET_RETRY_MS;
+    stats.socketOpens++;
     pump();
   };
   ws.onmessage = (e) => received_(new Uint8Array(e.data));
-  ws.onclose = () => {  // the server stopped or the connection broke: on by HTTP
+  ws.onclose = (e) => {  // on by HTTP until it opens again
+    stats.socketClose = e.code;
+    setTimeout(openSocket, socketRetry);
+    socketRetry = Math.min(SOCKET_RETRY_MAX, 2 * socketRetry);
     if (socket !== ws) return;
     socket = null;
     lastSent = null;
@@ -219,7 +260,7 @@ function pump() {
   const query = viewQuery(view);
   const format = moving ? 'jpeg' : 'png';
   const key = `${query}&format=${format}`;
-  const have = decoding || shown;  // the newest image received (being decoded) or shown
+  const have = decoding || (toPaint && toPaint.f) || shown;  // the newest image received, decoded or shown
   if (key === failedKey || (format === 'jpeg' && have && have.query === query)) return;
   if (socket) {
     if (lastSent ? lastSent.key === key : have && have.key === key) return;
@@ -241,7 +282,9 @@ function record(query, format, via) {
   return entry;
 }
 
-const jpegQuality = (format) => (format === 'jpeg' ? `&quality=${JPEG_QUALITY}` : '');
+// A moving frame's quality, and the budget to which the server adapts its resolution and quality.
+const jpegQuality = (format) =>
+    (format === 'jpeg' ? `&quality=${JPEG_QUALITY}${budget > 0 ? `&budget=${budget}` : ''}` : '');
 
 function sendMessage(query, format, key) {
   const seq = ++sentSeq, id = String(seq);
@@ -353,22 +396,32 @@ async function send(query, format, key) {
   }
 }
 
-// Shows a received image, unless the image of a newer request is already shown (seq: the order of the requests,
-// on either transport).
+// Decodes a received image (off the main thread) and has it painted at the next animation frame, unless the image
+// of a newer request is shown or waits there already (seq: the order of the requests, on either transport).
 async function display(f) {
-  // Decoded off the main thread, then handed to the canvas without a copy.
   const bitmap = await createImageBitmap(f.blob, {colorSpaceConversion: 'none', premultiplyAlpha: 'none'});
   f.entry.decoded = performance.now() - f.entry.t;
-  if (f.seq < shownSeq) {
+  if (f.seq < shownSeq || (toPaint && f.seq < toPaint.f.seq)) {
     bitmap.close();
     return;
   }
+  if (toPaint) toPaint.bitmap.close();  // decoded, never painted: a newer one came within the frame
+  toPaint = {f, bitmap};
+  requestAnimationFrame(paint);
+  setTimeout(paint, 100);  // a hidden page has no animation frames
+}
+
+// Puts the newest decoded image in the canvas (without a copy), at an animation frame.
+function paint() {
+  if (!toPaint) return;
+  const {f, bitmap} = toPaint;
+  toPaint = null;
   shownSeq = f.seq;
   [el.image.width, el.image.height] = [bitmap.width, bitmap.height];
   el.image.getContext('bitmaprenderer').transferFromImageBitmap(bitmap);
   el.image.classList.add('ready');
   const now = performance.now();
-  painted(f.entry);
+  f.entry.ms = now - f.entry.t;  // painted
   const win = (f.header('X-Window') || '').split(',').map(Number);
   if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
   shown = {query: f.query, format: f.format, key: f.key, window: lastWindow, size: parseSize(f.header('X-Image-Size')),
@@ -391,19 +444,6 @@ async function display(f) {
   if (!failedKey) setStatus('');
   updateReadouts();
   if (f.format === 'png' && probeAt && shown.query === viewQuery(view)) probe();  // the value under a resting cursor
-}
-
-// The time an image put in the canvas is painted: the next animation frame (or 100 ms, if the page is hidden).
-function painted(entry) {
-  let done = false;
-  const mark = () => {
-    if (done) return;
-    done = true;
-    entry.ms = performance.now() - entry.t;
-    if (debug) updateReadouts();
-  };
-  requestAnimationFrame(mark);
-  setTimeout(mark, 100);
 }
 
 // The stages of the frames of requests `entries` (those painted), in ms: input (the oldest view change in the
@@ -569,6 +609,10 @@ el.view.addEventListener('pointermove', (ev) => {
     scheduleProbe(ev);
     return;
   }
+  // The latest position counts; the first of the moves the browser coalesced into this event is when the input
+  // began to wait (for the latency's measure).
+  const coalesced = ev.getCoalescedEvents ? ev.getCoalescedEvents() : [];
+  if (!firstChange && coalesced.length) firstChange = Math.min(performance.now(), coalesced[0].timeStamp);
   const dx = ev.clientX - drag.x, dy = ev.clientY - drag.y;
   if (drag.kind === 'rotate') {
     // The volume follows the pointer: dragging right turns its front to the right (azimuth decreases),
@@ -772,6 +816,12 @@ window.mipcastViewer = {
   get socketOpen() {
     return !!socket;
   },
+  get socketOpens() {
+    return stats.socketOpens;
+  },
+  get socketClose() {
+    return stats.socketClose;
+  },
   get maxInFlight() {
     return stats.maxInFlight;
   },
@@ -804,7 +854,7 @@ window.mipcastViewer = {
   },
   // At rest: no movement, nothing in flight, and the image shows the wanted view losslessly.
   get settled() {
-    return !!shown && !moving && !inFlight && !socketAwaits() && !decoding && shown.format === 'png' &&
+    return !!shown && !moving && !inFlight && !socketAwaits() && !decoding && !toPaint && shown.format === 'png' &&
         shown.query === viewQuery(view);
   },
   // The bytes of the image shown, base64.
@@ -818,7 +868,7 @@ window.mipcastViewer = {
   setView: (patch, continuous = false) => change(patch, continuous),
   stages,
   stageSummary,
-  closeSocket: () => socket && socket.close(),  // as if the connection broke: the page goes on over HTTP
+  closeSocket: () => socket && socket.close(),  // as if the connection broke: on over HTTP, then it opens again
   viewQuery,
   orientationLabels,
   camera,

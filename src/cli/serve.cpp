@@ -401,18 +401,48 @@ class Server : public WsHandler {
     std::vector<std::pair<std::string, std::string>> headers;
   };
 
-  /// The resolution (1/scale per axis) and JPEG quality of a moving frame with a `budget` of render and encode time
-  /// (ms), from what a full-resolution frame of its client costs lately: the most pixels whose estimated time fits,
-  /// and the quality asked for, 10 more when the estimate is at most half the budget, 30 less (at least 30) when
-  /// even 1/4 does not fit.
+  /// The scales of FramePace: 1/1, 1/2 and 1/4 of the pixels per axis.
+  static constexpr int kScales[3] = {1, 2, 4};
+
+  /// What a frame of `pace`'s client costs at scale index i (ms): as measured in its last 8 frames, else from the
+  /// scale measured last, as if the time went with the pixels (0: nothing measured).
+  static double estimate(const FramePace& pace, int i) {
+    if (pace.ms[size_t(i)] > 0 && pace.frames - pace.at[size_t(i)] < 8) return pace.ms[size_t(i)];
+    int last = -1;
+    for (int k = 0; k < 3; ++k)
+      if (pace.ms[size_t(k)] > 0 && (last < 0 || pace.at[size_t(k)] > pace.at[size_t(last)])) last = k;
+    if (last < 0) return 0;
+    const double ratio = double(kScales[last]) / kScales[i];
+    return pace.ms[size_t(last)] * ratio * ratio;
+  }
+
+  /// The scale and JPEG quality of a moving frame with a `budget` of render and encode time (ms), from what its
+  /// client's frames cost lately: the most pixels whose cost fits, else the cheapest (the most pixels among equals:
+  /// a render may cost about the same at 1/4 as at 1/2, e.g. when it is bound by reading the volume); and the quality
+  /// asked for, 10 more when the cost is at most half the budget, 30 less (at least 30) when it does not fit.
   static void adapt(const FramePace& pace, double budget, int& scale, int& quality) {
-    scale = 1;
-    while (scale < 4 && pace.full_ms / (scale * scale) > budget) scale *= 2;
-    const double estimate = pace.full_ms / (scale * scale);
-    if (estimate <= budget / 2)
+    int pick = -1;
+    for (int i = 0; i < 3 && pick < 0; ++i)
+      if (estimate(pace, i) <= budget) pick = i;
+    if (pick < 0) {
+      pick = 0;
+      for (int i = 1; i < 3; ++i)
+        if (estimate(pace, i) < 0.8 * estimate(pace, pick)) pick = i;
+    }
+    scale = kScales[pick];
+    const double cost = estimate(pace, pick);
+    if (cost <= budget / 2)
       quality = std::min(100, quality + 10);
-    else if (estimate > budget)
+    else if (cost > budget)
       quality = std::max(30, quality - 30);
+  }
+
+  /// Takes a frame's render and encode time at `scale` into `pace`.
+  static void measured(FramePace& pace, int scale, double ms) {
+    const size_t i = scale == 1 ? 0 : scale == 2 ? 1 : 2;
+    const bool fresh = pace.ms[i] > 0 && pace.frames - pace.at[i] < 8;
+    pace.ms[i] = fresh ? (pace.ms[i] + ms) / 2 : ms;
+    pace.at[i] = ++pace.frames;
   }
 
   /// The image of a render request. A WebSocket request gives `cancel`, which stops the render, and may carry an
@@ -450,8 +480,7 @@ class Server : public WsHandler {
     ms1 << std::fixed << std::setprecision(3) << render_ms;
     const double encode_ms = ms_since(t0);
     ms2 << std::fixed << std::setprecision(3) << encode_ms;
-    const double full_ms = (render_ms + encode_ms) * scale * scale;  // an estimate: the cost of each pixel
-    pace.full_ms = pace.full_ms > 0 ? (pace.full_ms + full_ms) / 2 : full_ms;
+    measured(pace, scale, render_ms + encode_ms);
     f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}, {"X-Scale", std::to_string(scale)}};
     if (format == "jpeg") f.headers.emplace_back("X-Quality", std::to_string(quality));
     if (format != "npy") f.headers.emplace_back("X-Window", win.str());

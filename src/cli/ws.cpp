@@ -3,6 +3,7 @@
 #include "ws.hpp"
 
 #include <array>
+#include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
@@ -61,6 +62,8 @@ struct WsServer::Impl {
   };
   std::list<Worker> workers;
   net::io_context ioc{1};
+  // Keeps the I/O thread running until stop() (which posts to it after the last connection may have ended).
+  net::executor_work_guard<net::io_context::executor_type> keep{ioc.get_executor()};
   tcp::acceptor acceptor{ioc};
   net::steady_timer retry{ioc};
   std::thread io;
@@ -321,6 +324,8 @@ WsServer::WsServer(WsHandler& handler, const std::string& bind, int port, int ht
   if (!ec && !found.empty()) {
     const tcp::endpoint at = found.begin()->endpoint();
     impl_->acceptor.open(at.protocol(), ec);
+    // As the HTTP listener: a restart may take the port of connections still in TIME_WAIT (a stop closes them).
+    if (!ec) impl_->acceptor.set_option(tcp::acceptor::reuse_address(true), ec);
     if (!ec) impl_->acceptor.bind(at, ec);
     if (!ec) impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
     if (!ec) impl_->port = impl_->acceptor.local_endpoint(ec).port();
@@ -397,6 +402,7 @@ void WsServer::stop() {
   }
   for (const auto& p : open) p->end();
   for (auto& w : workers) w.thread.join();
+  s.keep.reset();
   if (s.io.joinable()) {
     s.ioc.stop();
     s.io.join();

@@ -2,7 +2,9 @@
 // listener beside the HTTP server's (cpp-httplib has no WebSocket support), over Boost.Beast.
 #pragma once
 
+#include <array>
 #include <atomic>
+#include <cstdint>
 #include <memory>
 #include <string>
 
@@ -13,9 +15,11 @@ class WsSession;
 /// What a connection's recent frames cost, by which the server chooses the resolution and JPEG quality of its
 /// next moving frame (docs/viewer.md, "Moving and at rest"). Each connection has one.
 struct FramePace {
-  /// The render and encode time of a full-resolution frame of the connection, estimated from its last frames
-  /// (0: none yet).
-  double full_ms = 0;
+  /// The render and encode time (ms) of the connection's last frames at 1/1, 1/2 and 1/4 of the pixels per axis
+  /// (an average of the last ones; 0: none), and the frame count when each was last measured.
+  std::array<double, 3> ms{};
+  std::array<int64_t, 3> at{};
+  int64_t frames = 0;
 };
 
 /// A reply: a line of JSON (an object) and the image.

@@ -20,9 +20,9 @@ const sockets = [];        // the URLs of the WebSockets the page opened
 
 // ---- helpers -----------------------------------------------------------------------------------------------
 
-function startServer() {
+function startServer(ports = ['--port', '0']) {
   return new Promise((resolve, reject) => {
-    const p = spawn(exe, ['serve', INPUT, '--port', '0'], {stdio: ['ignore', 'pipe', 'pipe']});
+    const p = spawn(exe, ['serve', INPUT, ...ports], {stdio: ['ignore', 'pipe', 'pipe']});
     let text = '', err = '';
     const timer = setTimeout(() => reject(new Error(`no URL from mipcast serve within 60 s: ${text}${err}`)), 60000);
     p.stdout.on('data', (d) => {
@@ -77,7 +77,7 @@ async function viewBox(p = page) {
 
 // A fast drag of 150 pointer moves on page `p` and its checks common to both transports; the requests sent.
 // `counter.renders`: the render requests the network saw (HTTP requests or WebSocket messages).
-async function drag(p, transport, counter) {
+async function drag(p, transport, counter, countNetwork = true) {
   const call = (expr) => viewer(expr, p);
   const before = await call('view');
   const bytes0 = await shownBytes(p);
@@ -104,7 +104,8 @@ async function drag(p, transport, counter) {
   assert.ok(view.azimuth > before.azimuth + 100, `azimuth turned: ${view.azimuth}`);
   // The page's count is exact; the network's events arrive in no set order, so the network is checked for
   // requests the page did not count.
-  assert.equal(counter.renders - renders0, (await call('requests')) - sent0, 'network: only the page\'s requests');
+  if (countNetwork)
+    assert.equal(counter.renders - renders0, (await call('requests')) - sent0, 'network: only the page\'s requests');
   // JPEG while moving; a PNG only after the pointer paused 150 ms (a loaded machine can stall a move).
   const paused = (t) => !moveTimes.some((m) => m < t && m > t - 150);
   const png = during.filter((s) => s.format !== 'jpeg');
@@ -119,6 +120,15 @@ async function drag(p, transport, counter) {
   assert.equal((await call('shown')).format, 'png');
   assert.ok(!bytes0.equals(await shownBytes(p)), 'the image changed');
   return {sent, during};
+}
+
+// The PNG shown on page `p` is byte for byte what `mipcast render` writes with the same options.
+async function sameAsRenderCommand(p) {
+  const shown = await viewer('shown', p);
+  const file = path.join(out, 'viewer-cli.png');
+  const opts = Object.entries(params(shown.query)).map(([k, v]) => `--${k}=${v}`);
+  execFileSync(exe, ['render', INPUT, ...opts, '-o', file, '-q'], {stdio: 'pipe'});
+  assert.ok(fs.readFileSync(file).equals(await shownBytes(p)), `page PNG = mipcast render ${opts.join(' ')}`);
 }
 
 // ---- setup -------------------------------------------------------------------------------------------------
@@ -243,11 +253,25 @@ describe('viewer', () => {
      });
 
   it('at rest equals `mipcast render` with the same options', async () => {
-    const shown = await viewer('shown');
-    const file = path.join(out, 'viewer-cli.png');
-    const opts = Object.entries(params(shown.query)).map(([k, v]) => `--${k}=${v}`);
-    execFileSync(exe, ['render', INPUT, ...opts, '-o', file, '-q'], {stdio: 'pipe'});
-    assert.ok(fs.readFileSync(file).equals(await shownBytes()), `page PNG = mipcast render ${opts.join(' ')}`);
+    await sameAsRenderCommand(page);
+  });
+
+  it('a fast drag with reduced moving frames ends on the exact full-resolution image', async () => {
+    // A budget no frame meets: the server renders moving frames at 1/2 and 1/4 of the pixels per axis.
+    const other = await browser.newPage();
+    try {
+      await other.setViewport({width: 1200, height: 800, deviceScaleFactor: 1});
+      await other.goto(`${base}?budget=0.0001`, {waitUntil: 'load'});
+      await settle(other);
+      await other.waitForFunction('mipcastViewer.socketOpen', {timeout: 10000});
+      const {during} = await drag(other, 'websocket, reduced', {renders: 0}, false);
+      const full = (await viewer('shown', other)).size.join('x');
+      const sizes = [...new Set(during.filter((s) => s.size).map((s) => s.size))];
+      assert.ok(sizes.length >= 1 && sizes.every((z) => z !== full), `moving frames reduced: ${sizes} (view ${full})`);
+      await sameAsRenderCommand(other);
+    } finally {
+      await other.close();
+    }
   });
 
   it('wheel zooms', async () => {
@@ -457,18 +481,48 @@ describe('viewer', () => {
     assert.ok((await viewer('renderMs')) > 0);
   });
 
-  it('goes on over HTTP when the WebSocket closes', async () => {
+  // After the socket opens again: a view change goes over it and shows the image /api/render answers.
+  async function overTheSocketAgain(azimuth) {
+    await page.waitForFunction('mipcastViewer.socketOpen', {timeout: 20000});
+    const n = await viewer('requests');
+    await page.evaluate((a) => mipcastViewer.setView({azimuth: a, elevation: 10}), azimuth);
+    await settle();
+    const sent = (await viewer('sent')).slice(n);
+    assert.ok(sent.length >= 1 && sent.every((s) => s.via === 'websocket'), `via ${sent.map((s) => s.via)}`);
+    const shown = await viewer('shown');
+    assert.equal(params(shown.query).azimuth, String(azimuth));
+    assert.ok((await shownBytes()).equals((await get(`/api/render?${shown.query}&format=png`)).body));
+  }
+
+  it('goes on over HTTP when the WebSocket closes, and opens it again', async () => {
     assert.equal(await viewer('socketOpen'), true);
+    const opens = await viewer('socketOpens');
     const n = await viewer('requests');
     await page.evaluate('mipcastViewer.closeSocket()');
     await page.waitForFunction('!mipcastViewer.socketOpen', {timeout: 10000});
     await page.evaluate('mipcastViewer.setView({azimuth: 123, elevation: -35})');
+    const first = (await viewer('sent'))[n];
+    assert.equal(first.via, 'http', 'the next request goes by HTTP');
     await settle();
-    const sent = (await viewer('sent')).slice(n);
-    assert.ok(sent.length >= 1 && sent.every((s) => s.via === 'http'), `via ${sent.map((s) => s.via)}`);
     const shown = await viewer('shown');
     assert.equal(params(shown.query).azimuth, '123');
     assert.ok((await shownBytes()).equals((await get(`/api/render?${shown.query}&format=png`)).body));
+    await overTheSocketAgain(124);
+    assert.equal(await viewer('socketOpens'), opens + 1);
+  });
+
+  it('recovers from a server that stops and comes back on the same ports', async () => {
+    const info = await viewer('info');
+    const port = new URL(base).port;
+    const stopped = new Promise((resolve) => server.once('exit', resolve));
+    server.kill('SIGTERM');
+    assert.equal(await stopped, 0, 'a clean stop');
+    // The server said goodbye (close code 1001), rather than the connection just breaking (1006).
+    await page.waitForFunction('!mipcastViewer.socketOpen', {timeout: 10000});
+    assert.equal(await viewer('socketClose'), 1001);
+    await page.evaluate('mipcastViewer.setView({azimuth: 200, elevation: 0})');  // fails: nothing listens
+    ({proc: server} = await startServer(['--port', port, '--ws-port', String(info.websocket)]));
+    await overTheSocketAgain(201);
   });
 
   it('loads nothing from outside the server', async () => {
