@@ -564,7 +564,7 @@ TEST(ServeWs, MovingFramesAdaptTheirResolutionAndQualityToTheBudget) {
   EXPECT_EQ(frame(moving), "200x120 1 80");  // no budget: as asked
   // Lossless frames are never reduced; a bad budget is a one-line error naming it.
   EXPECT_EQ(frame("azimuth=20&size=200x120&format=png&budget=0.0001"), "200x120 1 -");
-  for (const std::string bad : {"0", "-3", "abc", "1e9"}) {
+  for (const std::string bad : {"0", "-3", "abc", "1e9", "-1&mode=vrt&tf=ct-bone"}) {
     ws.send(moving + "&budget=" + bad);
     const auto r = ws.receive();
     EXPECT_EQ(r.head.value("status", 0), 400) << bad;

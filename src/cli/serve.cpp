@@ -450,16 +450,14 @@ class Server : public WsHandler {
   /// `budget` adapts its resolution and quality to the client's `pace`, which every frame updates.
   Frame frame(const httplib::Request& q, const std::string& client, const std::atomic<bool>* cancel, FramePace& pace) {
     const RenderOptions r = request_options(q, base_, {"format", "quality", "budget", cancel ? "id" : "client"});
+    const double budget = q.has_param("budget") ? number(q, "budget") : 0;
+    if (q.has_param("budget") && !(budget > 0 && budget <= 10000)) throw Error("budget: must be in (0, 10000] ms");
     if (r.vrt()) return vrt_frame(q, r, cancel);
     std::string format;
     int quality = 0;
     image_format(q, format, quality);
     int scale = 1;
-    if (q.has_param("budget")) {
-      const double budget = number(q, "budget");
-      if (!(budget > 0 && budget <= 10000)) throw Error("budget: must be in (0, 10000] ms");
-      if (format == "jpeg") adapt(pace, budget, scale, quality);
-    }
+    if (budget > 0 && format == "jpeg") adapt(pace, budget, scale, quality);
     const View view = view_of(r, scale);
     double render_ms = 0;
     const auto img = render_image(view, view_key(q) + "scale=" + std::to_string(scale), client, render_ms, cancel);
