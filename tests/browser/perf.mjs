@@ -1,11 +1,13 @@
 // Interaction figures of the viewer (docs/performance.md), not a pass/fail test: the machine is shared.
 //   MIPCAST_EXE=build/release/mipcast node tests/browser/perf.mjs [INPUT (phantom:512x512x376)] [SIDE (512)]
-//     [TRANSPORT (websocket; http: the page's ?transport=http)] [ROUNDS (1)] [PAGE QUERY (e.g. budget=0)]
+//     [TRANSPORT (websocket; http: the page's ?transport=http)] [ROUNDS (1)] [PAGE QUERIES (e.g. budget=0)]
 // Each round opens the page, drags like a hand for 6 s (a pointer move every 16 ms, sweeping azimuth and elevation
 // over -88..88), then lets go, and prints one line of JSON: frames per second shown while dragging (in all and by
 // elevation), input-to-image latency (for each move, until an image that includes it is painted), each stage of
 // the frames (the page's stages(): median and p90), and the lossless frame's delay after letting go. With several
-// rounds a last line gives each figure's median and min..max over the rounds.
+// rounds a last line gives each figure's median and min..max over the rounds. PAGE QUERIES separated by '|' (e.g.
+// '|pace=0': the page as it is, then with ?pace=0) are an A/B in one run: each round opens the page with each in
+// turn, and a summary line is printed for each.
 import {spawn} from 'node:child_process';
 import puppeteer from 'puppeteer-core';
 
@@ -25,7 +27,7 @@ if (process.getuid() === 0) args.push('--no-sandbox');
 const browser = await puppeteer.launch({executablePath: process.env.CHROMIUM || '/usr/bin/chromium', args});
 const round1 = (k, v) => (typeof v === 'number' ? Math.round(v * 10) / 10 : v);
 
-async function round() {
+async function round(extra) {
   const page = await browser.newPage();
   try {
     await page.setViewport({width: Number(side) + 290, height: Number(side)});  // the panel is 290 px wide
@@ -96,28 +98,36 @@ async function round() {
 }
 
 try {
-  const all = [];
+  const variants = extra.split('|');
+  const results = variants.map(() => []);
   for (let i = 0; i < Number(rounds); i++) {
-    const r = await round();
-    all.push(r);
-    console.log(JSON.stringify({input, transport, extra, round: i + 1, ...r}, round1));
+    for (const [j, x] of variants.entries()) {
+      const r = await round(x);
+      results[j].push(r);
+      console.log(JSON.stringify({input, transport, extra: x, round: i + 1, ...r}, round1));
+    }
   }
-  if (all.length > 1) {
+  for (const [j, all] of results.entries()) {
+    if (all.length < 2) continue;
     // Each figure's median (min..max) over the rounds.
     const pick = {
       fps: (r) => r.fps,
       fps_min_band: (r) => Math.min(...Object.values(r.fps_by_elevation)),
+      ...Object.fromEntries(Object.keys(all[0].fps_by_elevation).map((b) => [`fps_${b}`, (r) => r.fps_by_elevation[b]])),
       latency_median: (r) => r.latency_ms.median,
       latency_p90: (r) => r.latency_ms.p90,
       lossless_after_release_ms: (r) => r.lossless_after_release_ms,
     };
-    for (const k of Object.keys(all[0].stages_ms)) pick[`${k}_median`] = (r) => r.stages_ms[k].median;
+    for (const k of Object.keys(all[0].stages_ms)) {
+      pick[`${k}_median`] = (r) => r.stages_ms[k].median;
+      pick[`${k}_p90`] = (r) => r.stages_ms[k].p90;
+    }
     const summary = {};
     for (const [k, f] of Object.entries(pick)) {
       const v = all.map(f).sort((a, b) => a - b);
       summary[k] = `${round1(0, v[Math.floor(v.length / 2)])} (${round1(0, v[0])}..${round1(0, v[v.length - 1])})`;
     }
-    console.log(JSON.stringify({input, transport, extra, rounds: all.length, summary}));
+    console.log(JSON.stringify({input, transport, extra: variants[j], rounds: all.length, summary}));
   }
 } finally {
   await browser.close();
