@@ -2,6 +2,7 @@
 // statistics, cancellation, errors, and encoding to memory. Only public headers are used here.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cstring>
 #include <filesystem>
@@ -257,6 +258,58 @@ TEST(Api, ViewsBelongToTheirRenderer) {
   EXPECT_THROW(b.render(va), Error);
   std::vector<uint16_t> out(size_t(va.width()) * size_t(va.height()));
   EXPECT_THROW(b.render_into(va, out), Error);
+}
+
+TEST(Api, ReducedRenderersHoldTheLargestSmallestOrMeanOfTheVoxelsTheyCover) {
+  // Signed values, odd sizes (partial cells at the faces) and small blocks (cells across block boundaries).
+  const Volume v = test::hashed_volume({13, 10, 7}, {0.7, 0.9, 1.5}, ValueType::I16);
+  const Renderer full(v, RendererOptions{EngineLevel::Parallel, 4, 2});
+  for (const int f : {2, 4})
+    for (const Mode m : {Mode::Mip, Mode::MinIp, Mode::Aip}) {
+      Volume w;
+      w.type = v.type;
+      w.map = v.map;
+      for (size_t a = 0; a < 3; ++a) {
+        w.dims[a] = (v.dims[a] + f - 1) / f;
+        w.spacing[a] = v.spacing[a] * f;
+      }
+      w.allocate("expected");
+      for (int64_t k = 0; k < w.dims[2]; ++k)
+        for (int64_t j = 0; j < w.dims[1]; ++j)
+          for (int64_t i = 0; i < w.dims[0]; ++i) {
+            // Cells centred on the volume: factor 4 makes 13 voxels 4 cells of 4 starting at voxel -1.
+            const int64_t c[3] = {i, j, k};
+            std::vector<uint16_t> cell;
+            for (int64_t z = 0; z < v.dims[2]; ++z)
+              for (int64_t y = 0; y < v.dims[1]; ++y)
+                for (int64_t x = 0; x < v.dims[0]; ++x) {
+                  const int64_t at[3] = {x, y, z};
+                  bool in = true;
+                  for (size_t a = 0; a < 3; ++a) in = in && (at[a] + ((w.dims[a] * f - v.dims[a]) / 2)) / f == c[a];
+                  if (in) cell.push_back(v.at(x, y, z));
+                }
+            uint64_t sum = 0;
+            for (const uint16_t c : cell) sum += c;
+            w.raw[w.index(i, j, k)] = m == Mode::Mip     ? *std::max_element(cell.begin(), cell.end())
+                                      : m == Mode::MinIp ? *std::min_element(cell.begin(), cell.end())
+                                                         : uint16_t((sum + cell.size() / 2) / cell.size());
+          }
+      w.update_range();
+      const Renderer want(w), got = full.reduced(f, m);
+      EXPECT_EQ(got.info().dims, w.dims);
+      EXPECT_EQ(got.info().spacing, w.spacing);
+      EXPECT_EQ(got.info().type, want.info().type);
+      EXPECT_EQ(got.info().min_raw, want.info().min_raw);
+      EXPECT_EQ(got.info().max_raw, want.info().max_raw);
+      EXPECT_EQ(reduced_pad(13, f), f == 2 ? 0 : 1);
+      for (ViewParams p : api_views(6, 11)) {
+        p.mode = m;
+        expect_same(got.render(got.view(p)).image, want.render(want.view(p)).image,
+                    "factor " + std::to_string(f) + " mode " + std::to_string(int(m)));
+      }
+    }
+  EXPECT_THROW(full.reduced(3, Mode::Mip), Error);
+  EXPECT_THROW(Renderer(make_phantom({12, 12, 4})).reduced(4, Mode::Mip), Error);  // one plane left along z
 }
 
 TEST(Api, RenderIntoACallersBufferAndItsStatistics) {

@@ -570,6 +570,14 @@ TEST(ServeWs, MovingFramesAdaptTheirResolutionAndQualityToTheBudget) {
     EXPECT_EQ(r.head.value("status", 0), 400) << bad;
     EXPECT_EQ(r.head.value("error", "").rfind("budget: ", 0), 0u) << r.head.dump();
   }
+  // Reduced moving frames (from the volume reduced by their scale, once made) of every kind of view.
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  for (const std::string v : {"", "&mode=minip", "&mode=aip", "&crop=3,40,0,63,10,61", "&perspective=40",
+                              "&zoom=fit&elevation=30", "&slab=10&slab-offset=3", "&sampling=trilinear"})
+    for (int i = 0; i < 3; ++i) {
+      const std::string got = frame(moving + v + "&budget=0.0001");
+      EXPECT_TRUE(got == "100x60 2 50" || got == "50x30 4 50") << v << ": " << got;
+    }
   // The server's own times are in each reply.
   ws.send("size=8x8");
   const auto r = ws.receive();

@@ -143,6 +143,10 @@ struct RenderResult {
 struct VrtParams;
 struct ColorResult;
 
+/// The voxels missing from the first cell of an axis of `n` voxels in a volume reduced by `factor`
+/// (Renderer::reduced): half of those that factor * ceil(n / factor) adds, rounded down.
+int64_t reduced_pad(int64_t n, int factor);
+
 class Renderer {
  public:
   /// Bricks `vol`, giving its memory back as it goes (the volume is moved in; the reference level keeps it).
@@ -188,6 +192,13 @@ class Renderer {
   /// atomically; a bricked level of a whole volume. `progress` gets the fraction done.
   void save_bricks(const std::string& path, const std::string& description = "",
                    const std::function<void(double)>& progress = {}) const;
+  /// A renderer of this volume with `factor` (2 or 4) times fewer voxels per axis, for quick previews: each voxel
+  /// holds the largest (Mip), smallest (MinIp) or mean (Aip, rounded) raw value of the voxels of its cell, and its
+  /// spacing is factor times larger. Along an axis of n voxels, cell c holds voxels factor * c - pad ..
+  /// factor * (c + 1) - pad - 1 of those that exist, pad = reduced_pad(n, factor), so that the cells are centred on
+  /// the volume's (within half a voxel when n is odd). A bricked level of a whole volume; throws Error naming
+  /// "factor" when an axis would keep fewer than 2 voxels.
+  Renderer reduced(int factor, Mode mode, const RendererOptions& opt = {}) const;
   /// A renderer of a brick file, mapped instead of loaded and bricked, after checking every checksum (opt.progress
   /// gets the fraction checked). The file's block edge replaces opt's. Throws Error naming the file.
   static Renderer open_bricks(const std::string& path, const RendererOptions& opt = {});

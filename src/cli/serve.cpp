@@ -17,6 +17,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <iomanip>
 #include <iostream>
 #include <list>
@@ -264,6 +265,11 @@ class Server : public WsHandler {
       svr.Get(path, [this, path](const httplib::Request& q, httplib::Response& res) { answer(path, q, res); });
   }
 
+  /// Starts making the reduced volumes of `mode`'s moving frames (else the first moving frame starts it).
+  void prepare_moving_frames(Mode mode) {
+    for (const int factor : {2, 4}) reduced(mode, factor);
+  }
+
  private:
   /// Runs `f`; an exception becomes a status and a one-line message (409: superseded by a newer request).
   /// `m` with the input's path on the server replaced by its name.
@@ -356,9 +362,10 @@ class Server : public WsHandler {
   }
 
   /// Renders for `client` (cancelling that client's previous render still running), or until `outside` is set,
-  /// and keeps the image for probes of the same view.
+  /// and keeps the image for probes of the same view; with `by` (a reduced renderer's view) instead of the volume's.
   std::shared_ptr<const Image> render_image(const View& view, const std::string& key, const std::string& client,
-                                            double& ms, const std::atomic<bool>* outside = nullptr) {
+                                            double& ms, const std::atomic<bool>* outside = nullptr,
+                                            const Renderer* by = nullptr) {
     auto cancel = std::make_shared<std::atomic<bool>>(false);
     if (!client.empty()) {
       const std::lock_guard lock(mu_);
@@ -376,7 +383,7 @@ class Server : public WsHandler {
     };
     RenderResult res;
     try {
-      res = renderer_->render(view, c);
+      res = (by ? *by : *renderer_).render(view, c);
     } catch (...) {
       release();
       throw;
@@ -400,6 +407,48 @@ class Server : public WsHandler {
     std::string body, type;
     std::vector<std::pair<std::string, std::string>> headers;
   };
+
+  /// The renderer of the volume reduced by `factor` (2 or 4) for `mode`'s moving frames, once made: the first call
+  /// starts making it in the background (nullptr until it is ready, or when the volume cannot be reduced).
+  const Renderer* reduced(Mode mode, int factor) {
+    std::shared_future<std::shared_ptr<const Renderer>> made;
+    {
+      const std::lock_guard lock(mu_);
+      auto& slot = reduced_[{int(mode), factor}];
+      if (!slot.valid())
+        slot = std::async(std::launch::async, [this, mode, factor]() -> std::shared_ptr<const Renderer> {
+                 try {
+                   return std::make_shared<const Renderer>(renderer_->reduced(
+                       factor, mode, RendererOptions{EngineLevel::Parallel, kDefaultBlock, renderer_->threads()}));
+                 } catch (const std::exception&) {
+                   return nullptr;  // too small to reduce, a part, or no memory: full-volume frames
+                 }
+               }).share();
+      made = slot;
+    }
+    return made.wait_for(std::chrono::seconds(0)) == std::future_status::ready ? made.get().get() : nullptr;
+  }
+
+  /// The view `v` (with 1/`scale` of the pixels) of the volume reduced by `scale`, whose volume is `low`: the same
+  /// camera, pixel size (or perspective eye) and slab; the crop box in the reduced voxels whose cells hold its voxels.
+  static ViewParams reduced_params(const View& v, int scale, const VolumeInfo& low) {
+    ViewParams p = v.params();
+    p.width = v.width();
+    p.height = v.height();
+    if (p.perspective > 0) {
+      p.distance = v.setup().eye_distance;
+    } else {
+      p.pixel_size = v.setup().pixel;
+      p.zoom = 1;
+      p.zoom_fit = false;
+    }
+    for (size_t a = 0; p.crop && a < 3; ++a) {
+      const int64_t pad = reduced_pad(v.setup().dims[a], scale);
+      p.crop_box.lo[a] = std::min((p.crop_box.lo[a] + pad) / scale, low.dims[a] - 1);
+      p.crop_box.hi[a] = std::min((p.crop_box.hi[a] + pad) / scale, low.dims[a] - 1);
+    }
+    return p;
+  }
 
   /// The scales of FramePace: 1/1, 1/2 and 1/4 of the pixels per axis.
   static constexpr int kScales[3] = {1, 2, 4};
@@ -459,8 +508,13 @@ class Server : public WsHandler {
     int scale = 1;
     if (budget > 0 && format == "jpeg") adapt(pace, budget, scale, quality);
     const View view = view_of(r, scale);
+    if (budget > 0) prepare_moving_frames(view.params().mode);
+    const Renderer* low = scale > 1 ? reduced(view.params().mode, scale) : nullptr;
     double render_ms = 0;
-    const auto img = render_image(view, view_key(q) + "scale=" + std::to_string(scale), client, render_ms, cancel);
+    const std::string key = view_key(q) + "scale=" + std::to_string(scale);
+    const auto img =
+        low ? render_image(low->view(reduced_params(view, scale, low->info())), key, client, render_ms, cancel, low)
+            : render_image(view, key, client, render_ms, cancel);
     const auto t0 = std::chrono::steady_clock::now();
     Frame f;
     Window w;
@@ -585,8 +639,9 @@ class Server : public WsHandler {
   std::set<std::string> server_paths_;  // the input's path as given and resolved
   RenderOptions base_;
   std::mutex mu_;
-  std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;      // each client's render in flight
-  std::map<std::string, FramePace> paces_;                                 // each HTTP client's frame costs
+  std::map<std::string, std::shared_ptr<std::atomic<bool>>> running_;  // each client's render in flight
+  std::map<std::string, FramePace> paces_;                             // each HTTP client's frame costs
+  std::map<std::pair<int, int>, std::shared_future<std::shared_ptr<const Renderer>>> reduced_;  // (mode, factor)
   std::list<std::pair<std::string, std::shared_ptr<const Image>>> cache_;  // recent images, newest first
   std::atomic<int> counter_{0};
   int ws_port_ = 0;
@@ -692,6 +747,7 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   auto renderer = open_renderer(
       in, eo, [](const VolumeInfo&) {}, load_s);
   Server server(std::move(renderer), in.inputs.front(), r);
+  if (!r.vrt()) server.prepare_moving_frames(view_params(r).mode);
   server.routes(svr);
   svr.new_task_queue = [] { return new BoundedQueue; };
   // On loopback, only requests naming this machine: a page of another site that rebinds its name to 127.0.0.1

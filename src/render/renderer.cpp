@@ -172,6 +172,66 @@ Volume read_brick_file(const std::string& path, BrickFileInfo* info, const std::
   if (const MappingWatch* w = f.bricks.data.watch()) w->check();  // the file changed while read
   return v;
 }
+int64_t reduced_pad(int64_t n, int factor) { return ((n + factor - 1) / factor * factor - n) / 2; }
+
+Renderer Renderer::reduced(int factor, Mode mode, const RendererOptions& opt) const {
+  if (factor != 2 && factor != 4) throw Error("factor", "must be 2 or 4");
+  const Engine& e = impl_->engine;
+  if (!e.schedule().bricked) throw Error("engine level", "a reduced volume needs a bricked level");
+  const BrickedVolume& bv = e.bricks();
+  if (bv.count != bv.nblocks) throw Error("part", "a reduced volume needs the whole volume");
+  const VolumeInfo& in = e.info();
+  Volume v;
+  v.type = in.type;
+  v.map = in.map;
+  std::array<int64_t, 3> pad{};
+  for (size_t a = 0; a < 3; ++a) {
+    v.dims[a] = (in.dims[a] + factor - 1) / factor;
+    v.spacing[a] = in.spacing[a] * factor;
+    pad[a] = reduced_pad(in.dims[a], factor);
+    if (v.dims[a] < 2) throw Error("factor", "leaves fewer than 2 voxels along an axis");
+  }
+  v.allocate("reduced volume", opt.memory_limit);
+  const int64_t B = bv.B, E = B + 1;
+  // The block that owns a voxel: the last block of an axis also owns its last plane.
+  auto voxel = [&](int64_t x, int64_t y, int64_t z) {
+    const int64_t b[3] = {std::min(x / B, bv.nblocks[0] - 1), std::min(y / B, bv.nblocks[1] - 1),
+                          std::min(z / B, bv.nblocks[2] - 1)};
+    return bv.block(bv.block_index(b[0], b[1], b[2]))[((x - b[0] * B) * E + (y - b[1] * B)) * E + (z - b[2] * B)];
+  };
+  // The voxels of cell c along axis a: [lo, hi).
+  auto cell = [&](size_t a, int64_t c, int64_t& lo, int64_t& hi) {
+    lo = std::max<int64_t>(0, c * factor - pad[a]);
+    hi = std::min(in.dims[a], (c + 1) * factor - pad[a]);
+  };
+  parallel_for_each(int64_t(0), v.dims[2], [&](int64_t k) {
+    int64_t z0, z1, y0, y1, x0, x1;
+    cell(2, k, z0, z1);
+    for (int64_t j = 0; j < v.dims[1]; ++j) {
+      cell(1, j, y0, y1);
+      for (int64_t i = 0; i < v.dims[0]; ++i) {
+        cell(0, i, x0, x1);
+        uint32_t lo = 65535, hi = 0;
+        uint64_t sum = 0, n = 0;
+        for (int64_t z = z0; z < z1; ++z)
+          for (int64_t y = y0; y < y1; ++y)
+            for (int64_t x = x0; x < x1; ++x) {
+              const uint16_t r = voxel(x, y, z);
+              lo = std::min<uint32_t>(lo, r);
+              hi = std::max<uint32_t>(hi, r);
+              sum += r;
+              ++n;
+            }
+        v.raw[v.index(i, j, k)] = uint16_t(mode == Mode::Mip     ? hi
+                                           : mode == Mode::MinIp ? lo
+                                                                 : uint32_t((sum + n / 2) / n));
+      }
+    }
+  });
+  v.update_range();
+  return Renderer(std::move(v), opt);
+}
+
 Renderer::Renderer(Renderer&&) noexcept = default;
 Renderer& Renderer::operator=(Renderer&&) noexcept = default;
 
