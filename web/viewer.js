@@ -255,26 +255,6 @@ function openSocket() {
 
 const socketAwaits = () => !!lastSent && awaited.has(lastSent.id);
 
-// Frame pacing on the WebSocket: while a moving frame is awaited, the next moving view leaves when that frame is
-// about to arrive (its send time plus the median time of the last frames' replies, less PACE_LEAD_MS), so the server
-// starts it as it finishes the one before rather than rendering views that a newer one replaces meanwhile. True
-// when the request must wait (pump() is called again then, or when the reply arrives).
-const PACE_LEAD_MS = 4;
-let paceTimer = 0;
-function paced() {
-  if (pageParams.get('pace') === '0') return false;  // ?pace=0: none
-  if (!socketAwaits() || lastSent.format !== 'jpeg') return false;
-  const recent = stats.sent.slice(-12).filter((e) => e.via === 'websocket' && e.format === 'jpeg' && e.net);
-  if (recent.length < 3) return false;
-  const nets = recent.map((e) => e.net).sort((a, b) => a - b);
-  const due = lastSent.entry.t + nets[nets.length >> 1] - PACE_LEAD_MS;
-  const wait = due - performance.now();
-  if (wait <= 0) return false;
-  clearTimeout(paceTimer);
-  paceTimer = setTimeout(pump, wait);
-  return true;
-}
-
 function pump() {
   if (!view.size || !info) return;
   const query = viewQuery(view);
@@ -284,7 +264,6 @@ function pump() {
   if (key === failedKey || (format === 'jpeg' && have && have.query === query)) return;
   if (socket) {
     if (lastSent ? lastSent.key === key : have && have.key === key) return;
-    if (format === 'jpeg' && paced()) return;
     sendMessage(query, format, key);
   } else if (!inFlight && !(have && have.key === key)) {
     send(query, format, key);
@@ -327,7 +306,6 @@ function received_(bytes) {
     if (id === head.id) break;
   }
   req.entry.net = performance.now() - req.entry.t;
-  if (moving) setTimeout(pump);  // a paced view may leave now
   if (head.headers) req.entry.renderMs = Number(head.headers['X-Render-Ms']) || 0;
   if (head.timing) req.entry.server = head.timing;
   if (head.status !== 200) {
