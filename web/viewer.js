@@ -8,7 +8,7 @@
 const REST_MS = 150;
 const MAX_SIDE = 1024;  // request size cap (pixels on the longer side)
 const JPEG_QUALITY = 80;
-const BUDGET_MS = 20;  // a moving frame's render and encode time, to which the server adapts its resolution
+const BUDGET_MS = 10;  // a moving frame's render and encode time, to which the server adapts its resolution
 const ROTATE_DEG_PER_PX = 0.4;
 const PROBE_MS = 80;
 const pageParams = new URLSearchParams(location.search);

@@ -454,7 +454,8 @@ class Server : public WsHandler {
   static constexpr int kScales[3] = {1, 2, 4};
 
   /// What a frame of `pace`'s client costs at scale index i (ms): as measured in its last 8 frames, else from the
-  /// scale measured last, as if the time went with the pixels (0: nothing measured).
+  /// scale measured last, as if the time went with the samples (0: nothing measured): the pixels, and the planes of
+  /// the volume reduced by the scale.
   static double estimate(const FramePace& pace, int i) {
     if (pace.ms[size_t(i)] > 0 && pace.frames - pace.at[size_t(i)] < 8) return pace.ms[size_t(i)];
     int last = -1;
@@ -462,7 +463,7 @@ class Server : public WsHandler {
       if (pace.ms[size_t(k)] > 0 && (last < 0 || pace.at[size_t(k)] > pace.at[size_t(last)])) last = k;
     if (last < 0) return 0;
     const double ratio = double(kScales[last]) / kScales[i];
-    return pace.ms[size_t(last)] * ratio * ratio;
+    return pace.ms[size_t(last)] * ratio * ratio * ratio;
   }
 
   /// The scale and JPEG quality of a moving frame with a `budget` of render and encode time (ms), from what its
