@@ -204,18 +204,19 @@ Renderer Renderer::reduced(int factor, Mode mode, const RendererOptions& opt) co
     lo = std::max<int64_t>(0, c * factor - pad[a]);
     hi = std::min(in.dims[a], (c + 1) * factor - pad[a]);
   };
-  parallel_for_each(int64_t(0), v.dims[2], [&](int64_t k) {
+  // Cell columns along z, so that each block's z lines are read in order.
+  parallel_for_each(int64_t(0), v.dims[1], [&](int64_t j) {
     int64_t z0, z1, y0, y1, x0, x1;
-    cell(2, k, z0, z1);
-    for (int64_t j = 0; j < v.dims[1]; ++j) {
-      cell(1, j, y0, y1);
-      for (int64_t i = 0; i < v.dims[0]; ++i) {
-        cell(0, i, x0, x1);
+    cell(1, j, y0, y1);
+    for (int64_t i = 0; i < v.dims[0]; ++i) {
+      cell(0, i, x0, x1);
+      for (int64_t k = 0; k < v.dims[2]; ++k) {
+        cell(2, k, z0, z1);
         uint32_t lo = 65535, hi = 0;
         uint64_t sum = 0, n = 0;
-        for (int64_t z = z0; z < z1; ++z)
+        for (int64_t x = x0; x < x1; ++x)
           for (int64_t y = y0; y < y1; ++y)
-            for (int64_t x = x0; x < x1; ++x) {
+            for (int64_t z = z0; z < z1; ++z) {
               const uint16_t r = voxel(x, y, z);
               lo = std::min<uint32_t>(lo, r);
               hi = std::max<uint32_t>(hi, r);
