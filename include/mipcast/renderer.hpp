@@ -197,7 +197,7 @@ class Renderer {
   /// spacing is factor times larger. Along an axis of n voxels, cell c holds voxels factor * c - pad ..
   /// factor * (c + 1) - pad - 1 of those that exist, pad = reduced_pad(n, factor), so that the cells are centred on
   /// the volume's (within half a voxel when n is odd). A bricked level of a whole volume; throws Error naming
-  /// "factor" when an axis would keep fewer than 2 voxels.
+  /// "factor" when an axis would keep fewer than 2 voxels, or the mapped file's error when it changed while read.
   Renderer reduced(int factor, Mode mode, const RendererOptions& opt = {}) const;
   /// A renderer of a brick file, mapped instead of loaded and bricked, after checking every checksum (opt.progress
   /// gets the fraction checked). The file's block edge replaces opt's. Throws Error naming the file.

@@ -229,6 +229,7 @@ Renderer Renderer::reduced(int factor, Mode mode, const RendererOptions& opt) co
       }
     }
   });
+  if (const MappingWatch* w = bv.data.watch()) w->check();  // the file changed while read
   v.update_range();
   return Renderer(std::move(v), opt);
 }
