@@ -232,7 +232,8 @@ describe('viewer', () => {
        try {
          other.on('request', (req) => new URL(req.url()).pathname === '/api/render' && counted.renders++);
          await other.setViewport({width: 1200, height: 800, deviceScaleFactor: 1});
-         await other.goto(`${base}?transport=http`, {waitUntil: 'load'});
+         // Full-resolution moving frames (budget=0), which take longer than the moves come: reduced ones may not.
+         await other.goto(`${base}?transport=http&budget=0`, {waitUntil: 'load'});
          await settle(other);
          assert.equal(await viewer('socketOpen', other), false);
          const {sent} = await drag(other, 'http', counted);
@@ -261,13 +262,25 @@ describe('viewer', () => {
     const other = await browser.newPage();
     try {
       await other.setViewport({width: 1200, height: 800, deviceScaleFactor: 1});
-      await other.goto(`${base}?budget=0.0001`, {waitUntil: 'load'});
+      await other.goto(`${base}?budget=0.0001&debug=1`, {waitUntil: 'load'});
       await settle(other);
       await other.waitForFunction('mipcastViewer.socketOpen', {timeout: 10000});
       const {during} = await drag(other, 'websocket, reduced', {renders: 0}, false);
       const full = (await viewer('shown', other)).size.join('x');
       const sizes = [...new Set(during.filter((s) => s.size).map((s) => s.size))];
       assert.ok(sizes.length >= 1 && sizes.every((z) => z !== full), `moving frames reduced: ${sizes} (view ${full})`);
+      // Each painted frame's stages, from the server's times and the page's; the readout shows them with ?debug=1.
+      const names = ['input', 'network', 'wait', 'render', 'encode', 'hold', 'decode', 'paint', 'total'];
+      const stages = await other.evaluate((d) => window.mipcastViewer.stages(d), during);
+      assert.ok(stages.length >= 1, 'stages of the painted frames');
+      for (const st of stages) {
+        assert.deepEqual(Object.keys(st).sort(), [...names].sort(), JSON.stringify(st));
+        for (const k of names) assert.ok(Number.isFinite(st[k]) && st[k] >= -1, `${k}: ${JSON.stringify(st)}`);
+        const parts = names.slice(0, -1).reduce((a, k) => a + st[k], 0);
+        assert.ok(Math.abs(parts - st.total) < 1, `the stages add up to the total: ${JSON.stringify(st)}`);
+      }
+      const readout = await other.$eval('#overlay-tl', (e) => e.textContent);
+      for (const k of names) assert.match(readout, new RegExp(`\\n${k} +-?[0-9.]+ · p90 +-?[0-9.]+ ms`), readout);
       await sameAsRenderCommand(other);
     } finally {
       await other.close();
