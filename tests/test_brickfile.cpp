@@ -333,6 +333,9 @@ long peak_rss_of(const std::string& args, const fs::path& dir, const std::string
 // Out of core, volume rendering gives the blocks it read back past the budget as the projections do: its peak stays
 // near theirs (it was 3 times theirs, the whole brick file resident, when it did not).
 TEST(BrickFile, VolumeRenderingOutOfCoreKeepsToTheBudget) {
+#if defined(__SANITIZE_THREAD__)
+  GTEST_SKIP() << "ThreadSanitizer's shadow of the pages read stays resident when the pages are given back";
+#endif
   const fs::path dir = test::temp_dir("brickfile_ooc_vrt");
   fs::create_directories(dir / "tmp");
   const std::string prefix = "TMPDIR=" + (dir / "tmp").string() + " ";
