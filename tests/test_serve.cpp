@@ -570,13 +570,19 @@ TEST(ServeWs, MovingFramesAdaptTheirResolutionAndQualityToTheBudget) {
     EXPECT_EQ(r.head.value("status", 0), 400) << bad;
     EXPECT_EQ(r.head.value("error", "").rfind("budget: ", 0), 0u) << r.head.dump();
   }
-  // Reduced moving frames (from the volume reduced by their scale, once made) of every kind of view.
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  // Reduced moving frames (from the volume reduced by their scale, once made in the background: each mode's copy is
+  // waited for, up to 30 s, as a slow build such as a sanitizer's makes them late) of every kind of view.
+  const auto reduced = [](const std::string& got) { return got == "100x60 2 50" || got == "50x30 4 50"; };
+  for (const std::string mode : {"", "&mode=minip", "&mode=aip"}) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (!reduced(frame(moving + mode + "&budget=0.0001")) && std::chrono::steady_clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
   for (const std::string v : {"", "&mode=minip", "&mode=aip", "&crop=3,40,0,63,10,61", "&perspective=40",
                               "&zoom=fit&elevation=30", "&slab=10&slab-offset=3", "&sampling=trilinear"})
     for (int i = 0; i < 3; ++i) {
       const std::string got = frame(moving + v + "&budget=0.0001");
-      EXPECT_TRUE(got == "100x60 2 50" || got == "50x30 4 50") << v << ": " << got;
+      EXPECT_TRUE(reduced(got)) << v << ": " << got;
     }
   // The server's own times are in each reply.
   ws.send("size=8x8");
