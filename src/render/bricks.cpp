@@ -366,8 +366,7 @@ void BrickedVolume::make_unsigned() {
   if (min_raw < 32768) throw Error("bricked volume", "holds negative values");
   const int64_t E = B + 1;
   for (size_t b : stored()) {
-    const int64_t bx = int64_t(b) % nblocks[0], by = (int64_t(b) / nblocks[0]) % nblocks[1],
-                  bz = int64_t(b) / (nblocks[0] * nblocks[1]);
+    const auto [bx, by, bz] = grid(b);
     const int64_t e[3] = {std::min(E, dims[0] - bx * B), std::min(E, dims[1] - by * B), std::min(E, dims[2] - bz * B)};
     uint16_t* d = block(b);
     for (int64_t x = 0; x < e[0]; ++x)

@@ -105,6 +105,10 @@ struct BrickedVolume {
   }
   /// The stored blocks' indices, in storage order.
   std::vector<size_t> stored() const;
+  /// Block b's index along each axis of the block grid.
+  std::array<int64_t, 3> grid(size_t b) const {
+    return {int64_t(b) % nblocks[0], (int64_t(b) / nblocks[0]) % nblocks[1], int64_t(b) / (nblocks[0] * nblocks[1])};
+  }
   const uint16_t* block(size_t b) const { return data.data() + slot(b) * block_elems; }
   uint16_t* block(size_t b) { return data.data() + slot(b) * block_elems; }
 
@@ -113,8 +117,7 @@ struct BrickedVolume {
                                 ScalarType type, int B, const std::array<int64_t, 3>& first,
                                 const std::array<int64_t, 3>& count, size_t limit);
   size_t slot(size_t b) const {  // storage position of stored block b
-    const int64_t bx = int64_t(b) % nblocks[0], by = (int64_t(b) / nblocks[0]) % nblocks[1],
-                  bz = int64_t(b) / (nblocks[0] * nblocks[1]);
+    const auto [bx, by, bz] = grid(b);
     return size_t(((bz - first[2]) * count[1] + by - first[1]) * count[0] + bx - first[0]);
   }
 };

@@ -41,9 +41,7 @@ void Engine::render_depth(const ViewSetup& view, const uint16_t* image, int thre
   for (size_t b : bv.stored()) {
     places[b] = vq.place(b);
     if (places[b].empty()) continue;
-    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
-    blocks.push_back({b, order.key(bi)});
+    blocks.push_back({b, order.key(bv.grid(b).data())});
   }
   std::stable_sort(blocks.begin(), blocks.end(),
                    [](const OrderedBlock& x, const OrderedBlock& y) { return x.key < y.key; });

@@ -43,8 +43,7 @@ Subcells make_subcells(const BrickedVolume& bv, int threads, const std::function
   parallel_chunks(0, stored.size(), 8, threads, [&](size_t from, size_t to) {
     for (size_t i = from; i < to; ++i) {
       const size_t b = stored[i];
-      const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                             int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+      const std::array<int64_t, 3> bi = bv.grid(b);
       int64_t top[3];  // the block's last voxel within the volume, local
       for (int a = 0; a < 3; ++a) top[a] = std::min<int64_t>(B, bv.dims[size_t(a)] - 1 - bi[a] * B);
       const uint16_t* blk = bv.block(b);
@@ -115,8 +114,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   std::vector<uint8_t> opaque_sub(nb * per, 0);  // whether a sub-block has opacity, for the blocks visited
   uint64_t skipped = 0;
   for (size_t b : bv.stored()) {
-    const int64_t bi[3] = {int64_t(b) % bv.nblocks[0], (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1],
-                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1])};
+    const std::array<int64_t, 3> bi = bv.grid(b);
     if (bi[0] < own_lo[0] || bi[0] > own_hi[0] || bi[1] < own_lo[1] || bi[1] > own_hi[1] || bi[2] < own_lo[2] ||
         bi[2] > own_hi[2])
       continue;  // a neighbour's (for gradients only)
@@ -139,8 +137,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
       ++skipped;
       continue;
     }
-    const int64_t bo[3] = {int64_t(b) % bv.nblocks[0] * B, (int64_t(b) / bv.nblocks[0]) % bv.nblocks[1] * B,
-                           int64_t(b) / (bv.nblocks[0] * bv.nblocks[1]) * B};
+    const int64_t bo[3] = {bi[0] * B, bi[1] * B, bi[2] * B};
     IndexBox floors;
     for (int a = 0; a < 3; ++a) {
       floors.lo[size_t(a)] = bo[a] + c0[a] * kSub;
@@ -151,7 +148,7 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
       ++skipped;
       continue;
     }
-    blocks.push_back({b, order.key(bi)});
+    blocks.push_back({b, order.key(bi.data())});
   }
   std::stable_sort(blocks.begin(), blocks.end(),
                    [](const OrderedBlock& x, const OrderedBlock& y) { return x.key < y.key; });
