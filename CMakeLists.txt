@@ -64,6 +64,8 @@ add_library(mipcast_core SHARED
   src/render/vrt_engine.cpp
   src/render/depth.cpp
   src/render/depth_engine.cpp
+  src/render/enhanced.cpp
+  src/render/enhanced_engine.cpp
   src/render/simd.cpp
   src/image/window.cpp
   src/image/writers.cpp

@@ -26,6 +26,7 @@ add_executable(mipcast_tests
   test_mpi.cpp
   test_vrt.cpp
   test_depth.cpp
+  test_enhanced.cpp
 )
 target_include_directories(mipcast_tests PRIVATE ${CMAKE_SOURCE_DIR}/src)
 mipcast_use_itk(mipcast_tests PRIVATE)

@@ -142,6 +142,9 @@ struct RenderResult {
 
 struct VrtParams;
 struct ColorResult;
+struct DmipParams;
+struct LmipParams;
+struct MidaParams;
 
 /// The voxels missing from the first cell of an axis of `n` voxels in a volume reduced by `factor`
 /// (Renderer::reduced): half of those that factor * ceil(n / factor) adds, rounded down.
@@ -178,6 +181,14 @@ class Renderer {
   /// another mode and "image" when `projection` is not of the view's size.
   DepthImage depth(const View& v, const Image& projection, const RenderControl& c = {}) const;
   ColorResult render_vrt(const View& v, const VrtParams& p, const RenderControl& c = {}) const;
+  /// The depth-enhanced projections of a MIP view `v` (enhanced.hpp; docs/geometry.md): the same bits as their
+  /// references. `depth`, when given, gets each pixel's depth as the references define it. Throws Error naming the
+  /// parameter, "mode" when the view's mode is not MIP, "part" for a renderer of a part of a volume.
+  RenderResult render_dmip(const View& v, const DmipParams& p, const RenderControl& c = {},
+                           DepthImage* depth = nullptr) const;
+  RenderResult render_lmip(const View& v, const LmipParams& p, const RenderControl& c = {},
+                           DepthImage* depth = nullptr) const;
+  ColorResult render_mida(const View& v, const MidaParams& p, const RenderControl& c = {}) const;
   /// The accumulators of a render (for compose and finish); throws Error for AIP at the reference level.
   PartialImage render_partial(const View& v, const RenderControl& c = {}) const;
   /// The same into `out`, reusing its storage (a frame loop then allocates nothing).

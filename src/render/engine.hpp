@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "mipcast/enhanced.hpp"
 #include "mipcast/export.hpp"
 #include "mipcast/geometry.hpp"
 #include "mipcast/image.hpp"
@@ -66,6 +67,13 @@ class Engine {
   /// Volume rendering (docs/geometry.md): the same bits as render_vrt_reference, in tiles front to back.
   void render_vrt(const ViewSetup& view, const VrtParams& p, int threads, ColorImage& out, RenderCounters* counters,
                   const std::atomic<bool>* cancel) const;
+  /// The depth-enhanced projections (enhanced.hpp): the same bits as their references. `depth` optional.
+  void render_dmip(const ViewSetup& view, const DmipParams& p, int threads, Image& out, DepthImage* depth,
+                   RenderCounters* counters, const std::atomic<bool>* cancel) const;
+  void render_lmip(const ViewSetup& view, const LmipParams& p, int threads, Image& out, DepthImage* depth,
+                   RenderCounters* counters, const std::atomic<bool>* cancel) const;
+  void render_mida(const ViewSetup& view, const MidaParams& p, int threads, ColorImage& out, RenderCounters* counters,
+                   const std::atomic<bool>* cancel) const;
   const EngineOptions& options() const { return opt_; }
   const Schedule& schedule() const { return sched_; }
   const VolumeInfo& info() const { return info_; }
@@ -106,7 +114,10 @@ class Engine {
   /// A part's block layers along own_axis_ that volume rendering renders (PartOf::own); -1: all it stores.
   int own_axis_ = -1;
   std::array<int64_t, 2> own_layers_{0, 0};
-  void check_projection_part() const;  // throws Error naming "part" when the part stores planes it does not own
+  void check_projection_part() const;
+  void check_whole(const char* what) const;         // throws Error naming "part" for a part of a volume
+  std::function<void(size_t)> block_reads() const;  // note_read out of core, else empty  // throws Error naming "part"
+                                                    // when the part stores planes it does not own
   std::unique_ptr<Residency> residency_;
   /// Out of core: block b has been read (its pages are given back with the others past the budget); else nothing.
   void note_read(size_t b) const;

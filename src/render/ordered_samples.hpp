@@ -47,6 +47,7 @@ void for_each_cell_sample(const Volume& vol, const ViewSetup& view, const Ray& r
 
 /// A trilinear sample: fixed-point positions, the lower and upper (clamped) voxel indices, weights and value.
 struct TriSample {
+  int64_t j;  // the sample's index along the ray
   int64_t pos[3], i0[3], i1[3];
   float w[3];
   uint16_t value;
@@ -58,6 +59,7 @@ void for_each_tri_sample(const Volume& vol, const TriRay& ray, const F& f) {
   for (int64_t j = 0; j < ray.count; ++j) {
     if (!ray.exists(j)) continue;
     TriSample s{};
+    s.j = j;
     for (int a = 0; a < 3; ++a) {
       s.pos[a] = ray.pos(a, j);
       s.i0[a] = s.pos[a] >> kFracBits;

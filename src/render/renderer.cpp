@@ -303,6 +303,48 @@ ColorResult Renderer::render_vrt(const View& v, const VrtParams& p, const Render
   return r;
 }
 
+namespace {
+
+template <class F>
+RenderStats timed(const F& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  RenderCounters counters;
+  f(&counters);
+  RenderStats s;
+  s.samples = counters.samples;
+  s.blocks_cast = counters.blocks_cast;
+  s.blocks_skipped = counters.blocks_skipped;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return s;
+}
+
+}  // namespace
+
+RenderResult Renderer::render_dmip(const View& v, const DmipParams& p, const RenderControl& c,
+                                   DepthImage* depth) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  RenderResult r;
+  r.stats = timed(
+      [&](RenderCounters* n) { impl_->engine.render_dmip(v.setup(), p, c.threads, r.image, depth, n, c.cancel); });
+  return r;
+}
+
+RenderResult Renderer::render_lmip(const View& v, const LmipParams& p, const RenderControl& c,
+                                   DepthImage* depth) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  RenderResult r;
+  r.stats = timed(
+      [&](RenderCounters* n) { impl_->engine.render_lmip(v.setup(), p, c.threads, r.image, depth, n, c.cancel); });
+  return r;
+}
+
+ColorResult Renderer::render_mida(const View& v, const MidaParams& p, const RenderControl& c) const {
+  if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
+  ColorResult r;
+  r.stats = timed([&](RenderCounters* n) { impl_->engine.render_mida(v.setup(), p, c.threads, r.image, n, c.cancel); });
+  return r;
+}
+
 PartialImage Renderer::render_partial(const View& v, const RenderControl& c) const {
   PartialImage p;
   render_partial(v, p, c);

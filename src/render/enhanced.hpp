@@ -1,0 +1,160 @@
+#pragma once
+// The depth-enhanced projections' ray operators (docs/geometry.md, "Depth-enhanced projections"; ordered_walk.hpp):
+// the definitions, taken by the reference and the engine alike.
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "mipcast/enhanced.hpp"
+#include "mipcast/export.hpp"
+#include "src/render/ordered_walk.hpp"
+#include "src/render/vrt.hpp"
+
+namespace mipcast {
+MIPCAST_INTERNAL_BEGIN
+
+/// Throws Error naming "mode" unless the view is a MIP's (what the depth-enhanced projections sample).
+void check_mip_view(const ViewSetup& view, const char* what);
+
+/// What the rays of one depth-shaded MIP share.
+struct DmipContext {
+  const ViewSetup* view = nullptr;
+  double strength = 0;
+  uint16_t base = 0;  // the volume's smallest raw value
+  bool want_depth = false;
+  uint16_t weighted(uint16_t v, double w) const {
+    return uint16_t(base + uint16_t(std::floor(double(v - base) * w + 0.5)));
+  }
+};
+
+struct DmipRay {
+  const DmipContext* ctx = nullptr;
+  bool any = false;
+  uint16_t best = 0;
+  double depth = 0;
+  bool take(const OrderedSample& s) {
+    if (s.value <= ctx->base && any) return true;  // weighs nothing more than the base, which `best` is at least
+    const double d = s.distance(*ctx->view);
+    const uint16_t w = ctx->weighted(s.value, depth_cue_weight(*ctx->view, d, ctx->strength));
+    if (!any || w > best) {
+      any = true;
+      best = w;
+      depth = d;
+    }
+    return true;
+  }
+  bool passes(const WalkBlock& b) const {
+    return any && ctx->weighted(b.max, depth_cue_weight(*ctx->view, b.near, ctx->strength)) <= best;
+  }
+};
+
+/// The smallest raw value whose physical value is at least p.threshold (65536: none); throws Error naming
+/// "threshold".
+int32_t lmip_raw_threshold(const LmipParams& p, const VolumeInfo& info);
+
+/// What the rays of one local MIP share.
+struct LmipContext {
+  int32_t threshold = 0;  // raw: the smallest raw value at or above the threshold (65536: none)
+};
+
+struct LmipRay {
+  const LmipContext* ctx = nullptr;
+  bool climbing = false, any = false;
+  uint16_t best = 0;  // the ray's maximum while it does not climb, then the climb's value
+  int64_t last = 0;   // the climb's last sample
+  OrderedSample at;   // the sample that gave `best`
+  bool take(const OrderedSample& s) {
+    if (climbing) {
+      if (s.seq != last + 1 || s.value < best) return false;  // samples passed over lie below the threshold
+      last = s.seq;
+      if (s.value > best) best = s.value, at = s;
+      return true;
+    }
+    if (!any || s.value > best) best = s.value, at = s;
+    any = true;
+    if (int32_t(s.value) >= ctx->threshold) {
+      climbing = true;
+      best = s.value, at = s, last = s.seq;
+    }
+    return true;
+  }
+  bool passes(const WalkBlock& b) const { return int32_t(b.max) < ctx->threshold; }
+};
+
+/// The first sample of a ray equal to `want` (the depth of a MIP pixel).
+struct FirstEqualRay {
+  uint16_t want = 0;
+  bool found = false;
+  OrderedSample at;
+  bool take(const OrderedSample& s) {
+    if (s.value != want) return true;
+    found = true;
+    at = s;
+    return false;
+  }
+  bool passes(const WalkBlock& b) const { return want < b.min || want > b.max; }
+};
+
+/// What the rays of one MIDA share: the transfer function's table (volume_rendering's, without shading), the
+/// normalised value of each raw value, and gamma.
+struct MidaContext {
+  VrtTable t;
+  std::vector<float> norm;  // [raw - t.lo]
+  float gamma = 0, k = 1;   // delta scales by k = 1 + min(gamma, 0)
+  const ViewSetup* view = nullptr;
+  float normalised(uint16_t v) const { return norm[size_t(std::clamp(v, t.lo, t.hi) - t.lo)]; }
+};
+MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info, const ViewSetup& view);
+
+struct MidaRay {
+  const MidaContext* ctx = nullptr;
+  VrtRay vr;
+  float c[3] = {0, 0, 0};
+  float a = 0;
+  float smax = 0;  // the running maximum of normalised values
+  bool any = false;
+  uint16_t vmax = 0;
+  bool take(const OrderedSample& s) {
+    const MidaContext& x = *ctx;
+    const uint16_t v = std::clamp(s.value, x.t.lo, x.t.hi);
+    if (!any || v > vmax) vmax = v;
+    any = true;
+    const float n = x.normalised(v);
+    float delta = 0.0f;
+    if (n > smax) {
+      delta = n - smax;
+      smax = n;
+    }
+    const float beta = 1.0f - delta * x.k;
+    const float* e = x.t.entry(v);
+    const float alpha = e[3] > 0.0f ? corrected_opacity(e[3], vr.ratio) : 0.0f;
+    const float keep = beta * a;
+    const float w = (1.0f - keep) * alpha;
+    for (int i = 0; i < 3; ++i) c[i] = beta * c[i] + w * e[i];
+    a = keep + w;
+    // Nothing behind changes the ray once it is opaque enough and its maximum cannot rise (or delta counts for
+    // nothing); a blend towards the MIP needs the ray's maximum.
+    return !(a >= kTerminationOpacity && x.gamma <= 0.0f && (x.k == 0.0f || smax >= 1.0f));
+  }
+  bool passes(const WalkBlock& b) const {
+    const MidaContext& x = *ctx;
+    const uint16_t hi = std::clamp(b.max, x.t.lo, x.t.hi), lo = std::clamp(b.min, x.t.lo, x.t.hi);
+    return !x.t.any_opaque(b.min, b.max) && std::max(x.normalised(lo), x.normalised(hi)) <= smax &&
+           (x.gamma <= 0.0f || (any && hi <= vmax));
+  }
+  /// The pixel: premultiplied red, green, blue and opacity.
+  void result(float* o) const {
+    const MidaContext& x = *ctx;
+    float r[4] = {c[0], c[1], c[2], a};
+    if (x.gamma > 0.0f && any) {
+      const float* e = x.t.entry(vmax);
+      const float m[4] = {e[0] * e[3], e[1] * e[3], e[2] * e[3], e[3]};
+      for (int i = 0; i < 4; ++i) r[i] = (1.0f - x.gamma) * r[i] + x.gamma * m[i];
+    }
+    for (int i = 0; i < 4; ++i) o[i] = r[i];
+  }
+};
+
+MIPCAST_INTERNAL_END
+}  // namespace mipcast
