@@ -139,7 +139,7 @@ else()
 endif()
 # mipcast compare draws its report with cairo and writes its JSON with nlohmann/json.
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/open.cpp
+add_library(mipcast_cli STATIC src/cli/cli.cpp src/cli/commands.cpp src/cli/compare.cpp src/cli/modes.cpp src/cli/open.cpp
                                src/cli/options.cpp src/cli/progress.cpp src/cli/serve.cpp src/cli/ws.cpp
                                ${MIPCAST_MPI_SOURCE} ${CMAKE_BINARY_DIR}/web_assets.cpp)
 # The front ends and mipcast_io see mipcast_core through its public headers only: no include path reaches src/.

@@ -18,6 +18,7 @@
 
 #include "mipcast/convert.hpp"
 #include "mipcast/encode.hpp"
+#include "mipcast/enhanced.hpp"
 #include "mipcast/error.hpp"
 #include "mipcast/load.hpp"
 #include "mipcast/renderer.hpp"
@@ -503,6 +504,85 @@ py::object render_vrt_view(const Renderer& r, const View& v, int threads, bool r
   return out;
 }
 
+/// An image's exact values as a new (height, width) array: int16 for signed volumes, else uint16.
+py::array image_array(const Image& img) {
+  const bool is_signed = img.type == ValueType::I16;
+  py::array out(is_signed ? py::dtype::of<int16_t>() : py::dtype::of<uint16_t>(),
+                std::vector<py::ssize_t>{img.height, img.width});
+  auto* px = static_cast<uint16_t*>(out.mutable_data());
+  for (size_t i = 0; i < img.raw.size(); ++i) px[i] = is_signed ? uint16_t(img.raw[i] ^ 0x8000) : img.raw[i];
+  return out;
+}
+
+/// The depth-enhanced modes' parameters from render()'s keywords (docs/python.md).
+struct EnhancedArgs {
+  double depth_cue = 0.5;
+  py::object threshold = py::none(), tf = py::none(), window = py::none();
+  double tf_shift = 0, tf_scale = 1, mida_gamma = 0;
+};
+
+/// render(mode="dmip"|"lmip"|"mida") and depth(mode="dmip"|"lmip"): the image (and with `depth`, the depth too).
+py::object render_enhanced_view(const Renderer& r, const View& v, const std::string& mode, int threads,
+                                bool return_stats, const EnhancedArgs& a, bool want_depth = false) {
+  RenderControl c;
+  c.threads = threads;
+  DepthImage d;
+  RenderStats stats;
+  py::object out;
+  if (mode == "mida") {
+    MidaParams p;
+    if (!a.tf.is_none() && !a.window.is_none()) throw Error("window", "mida takes tf or window, not both");
+    if (!a.tf.is_none()) {
+      p.tf = moved(load_transfer_function(py::cast<std::string>(a.tf)), a.tf_shift, a.tf_scale);
+    } else if (!a.window.is_none()) {
+      const auto w = py::cast<std::pair<double, double>>(a.window);  // centre, width
+      p.tf = grey_transfer_function(w.first - w.second / 2, w.first + w.second / 2);
+    } else {
+      throw Error("tf", "mode 'mida' needs a transfer function (tf=) or a grey window (window=(centre, width))");
+    }
+    p.gamma = a.mida_gamma;
+    ColorResult res;
+    {
+      py::gil_scoped_release unlocked;
+      res = r.render_mida(v, p, c);
+    }
+    py::array_t<float> img({py::ssize_t(v.height()), py::ssize_t(v.width()), py::ssize_t(4)});
+    std::copy(res.image.rgba.begin(), res.image.rgba.end(), img.mutable_data());
+    out = img;
+    stats = res.stats;
+  } else {
+    RenderResult res;
+    if (mode == "dmip") {
+      DmipParams p;
+      p.strength = a.depth_cue;
+      py::gil_scoped_release unlocked;
+      res = r.render_dmip(v, p, c, want_depth ? &d : nullptr);
+    } else {
+      LmipParams p;
+      const VolumeInfo& i = r.info();
+      const bool hu = i.min_physical() <= -500 && i.min_physical() >= -3100;
+      p.threshold = a.threshold.is_none() ? (hu ? 150.0 : (i.min_physical() + i.max_physical()) / 2)
+                                          : py::cast<double>(a.threshold);
+      py::gil_scoped_release unlocked;
+      res = r.render_lmip(v, p, c, want_depth ? &d : nullptr);
+    }
+    stats = res.stats;
+    if (want_depth) {
+      py::array_t<float> dm({py::ssize_t(v.height()), py::ssize_t(v.width())});
+      std::copy(d.mm.begin(), d.mm.end(), dm.mutable_data());
+      out = dm;
+    } else {
+      out = image_array(res.image);
+    }
+  }
+  if (return_stats) {
+    py::dict s = stats_dict(stats);
+    s.attr("pop")("path");  // the paths are the projections'
+    return py::make_tuple(out, s);
+  }
+  return out;
+}
+
 /// r.rotate(frames=N, ...): frame i at azimuth 360 i / N, as the CLI's rotate.
 struct Frames {
   py::object owner;  // keeps the renderer alive
@@ -664,12 +744,26 @@ PYBIND11_MODULE(mipcast, m) {
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
              double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
              bool return_stats, const py::object& out, const py::object& tf, double tf_shift, double tf_scale,
-             bool shading) {
-            const bool vrt = mode == "vrt";
-            if (!vrt && (!tf.is_none() || tf_shift != 0 || tf_scale != 1 || !shading))
-              throw Error("tf", "transfer functions and shading are for mode 'vrt'");
-            const View v = r.view(view_params(azimuth, elevation, size, zoom, vrt ? "mip" : mode, slab, slab_offset,
-                                              crop, perspective, distance, pixel_size, sampling, oversample, true));
+             bool shading, double depth_cue, const py::object& threshold, double mida_gamma, const py::object& window) {
+            const bool vrt = mode == "vrt", mida = mode == "mida";
+            const bool enhanced = mida || mode == "dmip" || mode == "lmip";
+            if (!vrt && !mida && (!tf.is_none() || tf_shift != 0 || tf_scale != 1))
+              throw Error("tf", "transfer functions are for modes 'vrt' and 'mida'");
+            if (!vrt && !shading) throw Error("shading", "is for mode 'vrt'");
+            if (mode != "dmip" && depth_cue != 0.5) throw Error("depth cue", "is for mode 'dmip'");
+            if (mode != "lmip" && !threshold.is_none()) throw Error("threshold", "is for mode 'lmip'");
+            if (!mida && (mida_gamma != 0 || !window.is_none()))
+              throw Error(mida_gamma != 0 ? "mida gamma" : "window", "is for mode 'mida'");
+            const View v =
+                r.view(view_params(azimuth, elevation, size, zoom, vrt || enhanced ? "mip" : mode, slab, slab_offset,
+                                   crop, perspective, distance, pixel_size, sampling, oversample, true));
+            if (enhanced) {
+              if (!out.is_none()) throw Error("out", "mode '" + mode + "' returns a new array");
+              EnhancedArgs a;
+              a.depth_cue = depth_cue, a.threshold = threshold, a.tf = tf, a.window = window;
+              a.tf_shift = tf_shift, a.tf_scale = tf_scale, a.mida_gamma = mida_gamma;
+              return render_enhanced_view(r, v, mode, threads, return_stats, a);
+            }
             if (vrt) {
               if (!out.is_none()) throw Error("out", "mode 'vrt' returns a new float32 array");
               return render_vrt_view(r, v, threads, return_stats, tf, tf_shift, tf_scale, shading);
@@ -677,19 +771,29 @@ PYBIND11_MODULE(mipcast, m) {
             return render_view(r, v, threads, return_stats, out);
           },
           py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("out") = py::none(), py::arg("tf") = py::none(),
-          py::arg("tf_shift") = 0.0, py::arg("tf_scale") = 1.0, py::arg("shading") = true,
+          py::arg("tf_shift") = 0.0, py::arg("tf_scale") = 1.0, py::arg("shading") = true, py::arg("depth_cue") = 0.5,
+          py::arg("threshold") = py::none(), py::arg("mida_gamma") = 0.0, py::arg("window") = py::none(),
           "One view as a (height, width) array of the exact values (int16 for signed volumes, else uint16), as "
           "`mipcast render --values`; with return_stats=True, (image, stats); `out`: an array to render into. "
           "mode='vrt': volume rendering through `tf` (a preset name or a .json file; tf_shift, tf_scale, shading), "
-          "a float32 (height, width, 4) premultiplied RGBA array")
+          "a float32 (height, width, 4) premultiplied RGBA array. mode='dmip' (depth_cue), 'lmip' (threshold): "
+          "the weighted or local maxima as for 'mip'; mode='mida' (tf or window=(centre, width), mida_gamma): "
+          "RGBA as for 'vrt' (docs/geometry.md)")
       .def(
           "depth",
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
              double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
-             bool return_stats) {
-            const View v = r.view(view_params(azimuth, elevation, size, zoom, mode, slab, slab_offset, crop,
-                                              perspective, distance, pixel_size, sampling, oversample, true));
+             bool return_stats, double depth_cue, const py::object& threshold) {
+            const bool enhanced = mode == "dmip" || mode == "lmip";
+            const View v =
+                r.view(view_params(azimuth, elevation, size, zoom, enhanced ? "mip" : mode, slab, slab_offset, crop,
+                                   perspective, distance, pixel_size, sampling, oversample, true));
+            if (enhanced) {
+              EnhancedArgs a;
+              a.depth_cue = depth_cue, a.threshold = threshold;
+              return render_enhanced_view(r, v, mode, threads, return_stats, a, true);
+            }
             py::array_t<float> out({py::ssize_t(v.height()), py::ssize_t(v.width())});
             RenderResult res;
             DepthImage d;
@@ -704,8 +808,9 @@ PYBIND11_MODULE(mipcast, m) {
             if (return_stats) return py::object(py::make_tuple(out, stats_dict(res.stats)));
             return py::object(out);
           },
-          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS,
-          "The depth of one MIP or MinIP view (docs/geometry.md, \"Depth\"): a float32 (height, width) array of the "
+          py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("depth_cue") = 0.5, py::arg("threshold") = py::none(),
+          "The depth of one MIP, MinIP, DMIP or LMIP view (docs/geometry.md, \"Depth\"): a float32 (height, width) "
+          "array of the "
           "distance in mm from the viewer of each pixel's sample (NaN: none), as `mipcast render --depth`; "
           "return_stats=True also gives the projection's stats")
       .def(

@@ -576,10 +576,28 @@ TEST_F(Cli, DepthWritesTheLibrarysDepthAndIsRefusedWhereItHasNone) {
     ASSERT_GE(bytes.size(), d.mm.size() * 4);
     EXPECT_EQ(std::memcmp(bytes.data() + bytes.size() - d.mm.size() * 4, d.mm.data(), d.mm.size() * 4), 0) << mode;
   }
-  expect_failure("render" + view + " --mode aip --depth " + (dir / "x.npy").string(), "--depth: for mip and minip");
-  expect_failure("render" + view + " --mode vrt --depth " + (dir / "x.npy").string(), "--depth: for mip and minip");
+  for (const char* mode : {"aip", "vrt", "mida"})
+    expect_failure("render" + view + " --mode " + mode + " --depth " + (dir / "x.npy").string(),
+                   "--depth: for mip, minip, dmip and lmip");
   expect_failure("render" + view + " --depth " + (dir / "x.png").string(), "--depth: writes a .npy file");
   EXPECT_FALSE(fs::exists(dir / "x.npy"));
+}
+
+// The depth-enhanced modes' options are refused outside their modes and out of range, before the volume is read.
+TEST_F(Cli, EnhancedModeOptionsAreRefusedByNameBeforeLoading) {
+  const std::string view = " phantom:40x36x30 --size 32x24";
+  expect_failure("render" + view + " --mode dmip --depth-cue 1.5", "--depth-cue: must be in 0..1");
+  expect_failure("render" + view + " --mode mip --depth-cue 0.2", "--depth-cue: for --mode dmip");
+  expect_failure("render" + view + " --mode dmip --threshold 100", "--threshold: for --mode lmip");
+  expect_failure("render" + view + " --mode lmip --threshold abc", "--threshold:");
+  expect_failure("render" + view + " --mode mida --mida-gamma 2", "--mida-gamma: must be in -1..1");
+  expect_failure("render" + view + " --mode mip --mida-gamma 0.5", "--mida-gamma: for --mode mida");
+  expect_failure("render" + view + " --mode mida --shading off", "--shading: mida shades nothing");
+  expect_failure("render" + view + " --mode mida --tf ct-bone --window 100,200", "--window: not with --mode mida");
+  expect_failure("render" + view + " --mode lmip --mpi", "--mpi: --mode lmip needs each ray's samples in order");
+  expect_failure("render" + view + " --mode mipp", "--mode: unknown mode 'mipp' (mip, minip, aip, vrt, dmip");
+  const RunResult r = run("render" + view + " --mode dmip --depth-cue 1.5 -o " + (dir / "x.png").string(), dir);
+  EXPECT_EQ((r.out + r.err).find("loaded"), std::string::npos) << r.out << r.err;
 }
 
 TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
@@ -618,7 +636,8 @@ TEST_F(Cli, VrtWritesColourAndValuesAndRefusesBadTransferFunctions) {
                  "odd.json: not a transfer function: unknown field 'colour'");
   expect_failure("render" + view + " --tf-scale 0", "--tf-scale: must be > 0");
   expect_failure("render" + view + " --shading maybe", "--shading: must be on or off");
-  expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(), "--values: volume rendering writes");
+  expect_failure("render" + view + " --values " + (dir / "x.nrrd").string(),
+                 "--values: vrt writes its RGBA values as .npy");
   expect_failure("render" + view + " --window 0,100", "--window: not with --mode vrt");
   expect_failure("render" + view + " --background 1,2,0", "--background: each channel must be in [0, 1]");
   // A background shows where the rays are not opaque: the PNG over white differs, the values do not.

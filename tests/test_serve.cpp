@@ -728,6 +728,37 @@ TEST(Serve, BrickFileTruncatedWhileServedGivesErrorRepliesAndServesOn) {
   EXPECT_EQ(s.stop(), 0);
 }
 
+TEST(Serve, DepthEnhancedModesAnswerWhatTheRenderCommandWrites) {
+  const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
+  auto c = s.client();
+  const std::pair<std::string, std::string> cases[] = {{"mode=dmip&depth-cue=0.6", "--mode dmip --depth-cue 0.6"},
+                                                       {"mode=lmip&threshold=140", "--mode lmip --threshold 140"},
+                                                       {"mode=mida&mida-gamma=0.3", "--mode mida --mida-gamma 0.3"},
+                                                       {"mode=mida&tf=ct-angio", "--mode mida --tf ct-angio"}};
+  for (const auto& [query, flags] : cases) {
+    const std::string view = "&azimuth=30&elevation=20&size=80x64";
+    const auto png = c.Get("/api/render?" + query + view + "&format=png");
+    const auto npy = c.Get("/api/render?" + query + view + "&format=npy");
+    ASSERT_TRUE(png && npy);
+    ASSERT_EQ(png->status, 200) << png->body;
+    ASSERT_EQ(npy->status, 200) << npy->body;
+    const fs::path out = s.dir() / "m.png", values = s.dir() / "m.npy";
+    const test::RunResult r =
+        test::run("render phantom:64x56x48 --spacing 0.8,0.8,1 " + flags +
+                      " --azimuth 30 --elevation 20 --size 80x64 -o " + out.string() + " --values " + values.string(),
+                  s.dir());
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_TRUE(png->body == slurp_file(out)) << query << ": PNG bytes differ";
+    EXPECT_TRUE(npy->body == slurp_file(values)) << query << ": npy bytes differ";
+  }
+  for (const char* bad : {"mode=dmip&depth-cue=7", "mode=lmip&threshold=x", "mode=mida&mida-gamma=-3"}) {
+    const auto e = c.Get(std::string("/api/render?size=16&") + bad);
+    ASSERT_TRUE(e);
+    EXPECT_EQ(e->status, 400) << bad;
+    EXPECT_EQ(e->body.find('\n'), e->body.size() - (e->body.ends_with("\n") ? 1 : 0)) << e->body;
+  }
+}
+
 TEST(Serve, VolumeRenderingAnswersWhatTheRenderCommandWritesAndTakesPresetsOnly) {
   const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
   auto c = s.client();

@@ -69,14 +69,23 @@ void add_view(CLI::App* app, RenderOptions& r, bool with_azimuth, bool with_samp
                                  "no-sample and padding pixels left out)");
   app->add_option("--preset", r.preset, "Display window preset in HU: " + window_preset_names())->excludes(window);
   app->add_option("--mode", r.mode,
-                  "Projection: mip (default), minip (minimum), aip (average), or vrt (volume rendering, docs/vrt.md)");
+                  "mip (default), minip (minimum), aip (average), vrt (volume rendering, docs/vrt.md), dmip "
+                  "(depth-shaded MIP), lmip (local MIP: the first local maximum above --threshold), mida (maximum "
+                  "intensity difference accumulation); docs/geometry.md");
   app->add_option("--tf", r.tf,
-                  "vrt: transfer function, a preset (" + transfer_function_list() +
-                      ") or a .json file (default: ct-bone for CT, else mr-default)");
+                  "vrt, mida: transfer function, a preset (" + transfer_function_list() +
+                      ") or a .json file (default for vrt: ct-bone for CT, else mr-default; for mida: grey from the "
+                      "window)");
+  app->add_option("--depth-cue", r.depth_cue,
+                  "dmip: how much the farthest samples are dimmed, 0..1 (default 0.5: to half their value)");
+  app->add_option("--threshold", r.threshold,
+                  "lmip: the value (HU for CT) a local maximum must reach (default 150 for CT, else the middle of "
+                  "the volume's values)");
+  app->add_option("--mida-gamma", r.mida_gamma, "mida: -1 (volume rendering) .. 0 (MIDA, the default) .. 1 (MIP)");
   app->add_option("--tf-shift", r.tf_shift, "vrt: move the transfer function along the value axis (HU for CT)");
   app->add_option("--tf-scale", r.tf_scale, "vrt: stretch the transfer function about its centre (default 1)");
   app->add_option("--shading", r.shading, "vrt: on (default) or off");
-  app->add_option("--background", r.background, "vrt: the colour behind the rays, R,G,B in 0..1 (default 0,0,0)");
+  app->add_option("--background", r.background, "vrt, mida: the colour behind the rays, R,G,B in 0..1 (default 0,0,0)");
   app->add_option("--slab", r.slab, "Thick slab: only samples within THICKNESS/2 mm of the centre plane count");
   app->add_option("--slab-offset", r.slab_offset, "Slab centre plane: mm from the volume centre along the view");
   app->add_option("--crop", r.crop, "Crop box X0,X1,Y0,Y1,Z0,Z1 in voxel indices (inclusive): only samples inside");
@@ -108,7 +117,8 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
   render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
   render->add_option("--depth", inv.r.depth,
-                     "mip, minip: also write the distance in mm from the viewer of each pixel's sample, float32 "
+                     "mip, minip, dmip, lmip: also write the distance in mm from the viewer of each pixel's sample, "
+                     "float32 "
                      "OUT.npy (NaN: no sample; docs/geometry.md)");
   add_mpi(render, inv.mpi);
 

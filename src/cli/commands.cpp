@@ -31,6 +31,7 @@
 #include "mipcast/renderer.hpp"
 #include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
+#include "modes.hpp"
 #include "mpi.hpp"
 #include "progress.hpp"
 #include "serve.hpp"
@@ -56,13 +57,15 @@ std::vector<int> parse_block_sizes(const std::string& list) {
   return sizes;
 }
 
-/// One projection variant of bench --modes: MODE[+slab=MM][+noskip], or vrt[=PRESET][+noshade][+slab=MM].
+/// One variant of bench --modes: MODE[+slab=MM][+noskip] for the projections, vrt[=PRESET][+noshade],
+/// dmip[=STRENGTH], lmip[=THRESHOLD] or mida[=PRESET][+gamma=G] (each with +slab=MM).
 struct Variant {
   std::string name;
   Mode mode = Mode::Mip;
-  bool vrt = false;
-  std::string tf;  // vrt: a preset (empty: the volume's default)
+  std::string other;  // vrt, dmip, lmip, mida (empty: a projection)
+  std::string arg;    // what follows '=': vrt, mida: a preset; dmip: the strength; lmip: the threshold
   bool shading = true;
+  std::optional<double> gamma;
   double slab = 0;
   bool noskip = false;
   std::optional<double> elevation;  // bench --elevations: this elevation instead of the view's
@@ -90,26 +93,35 @@ std::vector<Variant> parse_variants(const std::string& list) {
     Variant v;
     v.name = item;
     const auto parts = split(item, '+');
-    if (parts[0] == "vrt" || parts[0].rfind("vrt=", 0) == 0) {
-      v.vrt = true;
-      if (parts[0].size() > 4) v.tf = transfer_function_preset(parts[0].substr(4)).name;
+    const size_t eq = parts[0].find('=');
+    const std::string head = parts[0].substr(0, eq);
+    if (head == "vrt" || head == "dmip" || head == "lmip" || head == "mida") {
+      v.other = head;
+      if (eq != std::string::npos) v.arg = parts[0].substr(eq + 1);
+      if ((head == "vrt" || head == "mida") && eq != std::string::npos) transfer_function_preset(v.arg);
+      if (head == "dmip" && eq != std::string::npos) parse_number("--modes", v.arg);
+      if (head == "lmip" && eq != std::string::npos) parse_number("--modes", v.arg);
     } else {
       try {
         v.mode = parse_mode(parts[0]);
       } catch (const Error&) {
-        throw Error("--modes: unknown mode '" + parts[0] + "' in '" + item + "' (mip, minip, aip, vrt[=PRESET])");
+        throw Error("--modes: unknown mode '" + parts[0] + "' in '" + item +
+                    "' (mip, minip, aip, vrt[=PRESET], dmip[=STRENGTH], lmip[=THRESHOLD], mida[=PRESET])");
       }
     }
     for (size_t i = 1; i < parts.size(); ++i) {
-      if (v.vrt && parts[i] == "noshade") {
+      if (v.other == "vrt" && parts[i] == "noshade") {
         v.shading = false;
-      } else if (parts[i] == "noskip" && !v.vrt) {
+      } else if (parts[i] == "noskip" && v.other.empty()) {
         v.noskip = true;
+      } else if (v.other == "mida" && parts[i].rfind("gamma=", 0) == 0) {
+        v.gamma = parse_number("--modes", parts[i].substr(6));
       } else if (parts[i].rfind("slab=", 0) == 0) {
         v.slab = parse_number("--modes", parts[i].substr(5));
         if (!(v.slab > 0) || v.slab > 1e7) throw Error("--modes: slab thickness must be in (0, 1e7] mm");
       } else {
-        throw Error("--modes: unknown option '" + parts[i] + "' in '" + item + "' (slab=MM, noskip; vrt: noshade)");
+        throw Error("--modes: unknown option '" + parts[i] + "' in '" + item +
+                    "' (slab=MM, noskip; vrt: noshade; mida: gamma=G)");
       }
     }
     out.push_back(v);
@@ -332,11 +344,10 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
       frames_written.written.push_back(path);
     }
   };
-  std::optional<VrtParams> vrt;
-  if (r.vrt()) {
-    std::string warning;
-    vrt = vrt_params(r, engine->info(), warning);
-    if (!warning.empty() && root) std::cerr << "mipcast: warning: " << warning << "\n";
+  std::optional<ModeParams> mode;
+  if (!r.projection()) {
+    mode = mode_params(r, engine->info());
+    if (!mode->warning.empty() && root) std::cerr << "mipcast: warning: " << mode->warning << "\n";
   }
   Timing t;
   ProgressBar bar("rotate");
@@ -345,13 +356,19 @@ int rotate(const InputOptions& in, const RenderOptions& r, int frames, const std
     const View view = rotation_view(*engine, p, i, frames);
     const auto t0 = std::chrono::steady_clock::now();
     RotationFrame f;
-    if (vrt) {
-      const ColorResult res = scene->render_vrt(view, *vrt);
+    if (mode && mode->mode == "vrt") {  // through the scene: --mpi composites the ranks' parts
+      const ColorResult res = scene->render_vrt(view, mode->vrt);
       t.vrt = true;
       t.add(seconds_since(t0), Path::Auto);
       f.image.width = res.image.width;
       f.image.height = res.image.height;
-      f.rgb = res.image.rgb8(vrt->background);
+      f.rgb = res.image.rgb8(mode->vrt.background);
+    } else if (mode) {
+      ModeFrame m = render_mode(*engine, view, *mode, r);
+      t.vrt = true;
+      t.add(seconds_since(t0), Path::Auto);
+      f.image = std::move(m.image);
+      f.rgb = std::move(m.rgb);
     } else {
       RenderResult res = scene->render(view);
       t.add(seconds_since(t0), res.stats.path);
@@ -399,12 +416,27 @@ void check_options(const Invocation& inv) {
       if (!value->empty()) throw Error(std::string(flag) + ": not with a brick file (it keeps what it was made with)");
   }
   if (inv.command == "info") return;
-  if (r.vrt() && (!r.window.empty() || !r.preset.empty()))
-    throw Error(std::string(r.window.empty() ? "--preset" : "--window") +
-                ": not with --mode vrt (the transfer function gives its colours)");
-  if (!r.vrt() && inv.command != "bench" &&
+  view_mode(r);
+  const bool mida = r.mode == "mida";
+  if ((r.vrt() || (mida && !r.tf.empty())) && (!r.window.empty() || !r.preset.empty()))
+    throw Error(std::string(r.window.empty() ? "--preset" : "--window") + ": not with --mode " + r.mode +
+                " and a transfer function (it gives the colours)");
+  if (!r.colour() && inv.command != "bench" &&
       (!r.tf.empty() || r.tf_shift != 0 || r.tf_scale != 1 || r.shading != "on" || !r.background.empty()))
-    throw Error("--tf, --tf-shift, --tf-scale, --shading and --background are for --mode vrt");
+    throw Error("--tf, --tf-shift, --tf-scale, --shading and --background are for --mode vrt (and mida)");
+  if (mida && r.shading != "on") throw Error("--shading: mida shades nothing");
+  if (mida && r.tf.empty() && (r.tf_shift != 0 || r.tf_scale != 1))
+    throw Error("--tf-shift, --tf-scale: mida moves a transfer function given by --tf");
+  if (r.depth_cue != 0.5 && r.mode != "dmip") throw Error("--depth-cue: for --mode dmip");
+  if (!r.threshold.empty() && r.mode != "lmip") throw Error("--threshold: for --mode lmip");
+  if (r.mida_gamma != 0 && !mida) throw Error("--mida-gamma: for --mode mida");
+  if (!r.threshold.empty()) parse_number("threshold", r.threshold);
+  DmipParams dmip;
+  dmip.strength = r.depth_cue;
+  check_dmip_params(dmip);
+  if (!(r.mida_gamma >= -1 && r.mida_gamma <= 1)) throw Error("mida gamma", "must be in -1..1");
+  if (inv.mpi && !r.projection() && !r.vrt())
+    throw Error("--mpi: --mode " + r.mode + " needs each ray's samples in order, in one process");
   if (inv.command == "export") {
     if (fs::path(r.output).extension() != ".nrrd") throw Error(r.output + ": export writes .nrrd files");
     return;
@@ -432,6 +464,8 @@ void check_options(const Invocation& inv) {
     parse_window(r.window, c, w);
   }
   if (inv.command == "compare") {
+    if (!r.projection() && !r.vrt())
+      throw Error("compare: --mode " + r.mode + " is not offered (mip, minip, aip, vrt: docs/quality.md)");
     std::string ext = fs::path(r.output).extension().string();
     std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
     if (ext != ".png") throw Error(r.output + ": compare writes its report as a .png picture");
@@ -443,8 +477,9 @@ void check_options(const Invocation& inv) {
     if (!r.values.empty()) check_values_name(r.values);
     if (!r.depth.empty()) {
       if (!(r.depth.size() > 4 && r.depth.ends_with(".npy"))) throw Error("--depth: writes a .npy file");
-      if (r.vrt() || r.mode == "aip")
-        throw Error("--depth: for mip and minip (the sample that gave a pixel; " + r.mode + " has none of its own)");
+      if (r.colour() || r.mode == "aip")
+        throw Error("--depth: for mip, minip, dmip and lmip (the sample that gave a pixel; " + r.mode +
+                    " has none of its own)");
       if (inv.mpi) throw Error("--depth: not with --mpi");
     }
   } else if (inv.command == "rotate") {
@@ -608,8 +643,8 @@ int cmd_tf(const std::string& name, const std::string& output) {
 
 int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   check_output_dir(r.output);
-  if (r.vrt() && !r.values.empty() && !(r.values.size() > 4 && r.values.ends_with(".npy")))
-    throw Error("--values: volume rendering writes its RGBA values as .npy");
+  if (r.colour() && !r.values.empty() && !(r.values.size() > 4 && r.values.ends_with(".npy")))
+    throw Error("--values: " + r.mode + " writes its RGBA values as .npy");
   if (!r.values.empty()) check_output_dir(r.values);
   if (!r.depth.empty()) check_output_dir(r.depth);
   ViewParams p = view_params(r, true);
@@ -621,17 +656,34 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
   const Renderer* engine = &scene->renderer();
   const View view = engine->view(p);
   if (r.vrt()) {
-    std::string warning;
-    const VrtParams vp = vrt_params(r, engine->info(), warning);
-    if (!warning.empty() && scene->root()) std::cerr << "mipcast: warning: " << warning << "\n";
-    const ColorResult res = scene->render_vrt(view, vp);
+    ModeParams mp = mode_params(r, engine->info());
+    if (!mp.warning.empty() && scene->root()) std::cerr << "mipcast: warning: " << mp.warning << "\n";
+    const ColorResult res = scene->render_vrt(view, mp.vrt);
     if (!scene->root()) return 0;
     const ColorImage& img = res.image;
-    chatter() << "rendered " << img.width << "x" << img.height << " (vrt, " << vp.tf.name << ") in " << std::fixed
+    chatter() << "rendered " << img.width << "x" << img.height << " (" << mp.label() << ") in " << std::fixed
               << std::setprecision(2) << res.stats.seconds * 1e3 << " ms (" << res.stats.samples << " samples, "
               << res.stats.blocks_cast << " blocks cast, " << res.stats.blocks_skipped << " skipped)\n";
-    write_png_rgb(r.output, img.width, img.height, img.rgb8(vp.background));
+    write_png_rgb(r.output, img.width, img.height, img.rgb8(mp.vrt.background));
     if (!r.values.empty()) write_file_atomic(r.values, encode_npy_f32(img.height, img.width, 4, img.rgba));
+    return 0;
+  }
+  if (!r.projection()) {
+    ModeParams mp = mode_params(r, engine->info());
+    if (!mp.warning.empty()) std::cerr << "mipcast: warning: " << mp.warning << "\n";
+    DepthImage depth;
+    const ModeFrame f = render_mode(*engine, view, mp, r, {}, r.depth.empty() ? nullptr : &depth);
+    chatter() << "rendered " << f.image.width << "x" << f.image.height << " (" << mp.label() << ") in " << std::fixed
+              << std::setprecision(2) << f.stats.seconds * 1e3 << " ms (" << f.stats.samples << " samples, "
+              << f.stats.blocks_cast << " blocks cast, " << f.stats.blocks_skipped << " skipped)\n";
+    if (mp.colour()) {
+      write_png_rgb(r.output, f.image.width, f.image.height, f.rgb);
+      if (!r.values.empty()) write_file_atomic(r.values, encode_npy_f32(f.rgba.height, f.rgba.width, 4, f.rgba.rgba));
+      return 0;
+    }
+    write_display(r.output, f.image, r, engine->info());
+    if (!r.values.empty()) write_values(r.values, f.image);
+    if (!r.depth.empty()) write_file_atomic(r.depth, encode_npy_f32(depth.height, depth.width, 1, depth.mm));
     return 0;
   }
   const RenderResult res = scene->render(view);
@@ -806,14 +858,21 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
     plain = std::make_unique<Renderer>(vol, with_bricking_progress(o, "bricking (no skipping)"));
   }
   std::vector<Timing> t(vs.size());
-  std::vector<VrtParams> vrt(vs.size());
+  std::vector<ModeParams> other(vs.size());
+  std::vector<RenderOptions> other_r(vs.size(), r0);
   for (size_t j = 0; j < vs.size(); ++j)
-    if (vs[j].vrt) {
-      RenderOptions r = r0;  // the command's --tf, --tf-shift, --tf-scale, unless the variant names a preset
-      if (!vs[j].tf.empty()) r.tf = vs[j].tf;
-      if (!vs[j].shading) r.shading = "off";
-      std::string warning;
-      vrt[j] = vrt_params(r, skipping.info(), warning);
+    if (!vs[j].other.empty()) {
+      RenderOptions& r = other_r[j];  // the command's options, unless the variant names its own
+      r.mode = vs[j].other;
+      if (r.mode == "vrt" || r.mode == "mida") {
+        if (!vs[j].arg.empty()) r.tf = vs[j].arg;
+        if (!vs[j].shading) r.shading = "off";
+        if (r.mode == "mida") r.shading = "on";
+        if (vs[j].gamma) r.mida_gamma = *vs[j].gamma;
+      }
+      if (r.mode == "dmip" && !vs[j].arg.empty()) r.depth_cue = parse_number("--modes", vs[j].arg);
+      if (r.mode == "lmip") r.threshold = vs[j].arg;
+      other[j] = mode_params(r, skipping.info());
     }
   ProgressBar bar("rendering");
   for (int pass = 0; pass < 2; ++pass)  // a warm-up pass, then the timed one
@@ -827,10 +886,11 @@ void compare_variants(const Volume& vol, const RendererOptions& base, const View
         const Renderer& e = v.noskip ? *plain : skipping;
         const View view = rotation_view(e, q, i, frames);
         Timing& tv = t[(j + size_t(i)) % vs.size()];
-        if (v.vrt) {
+        if (!v.other.empty()) {
           tv.vrt = true;
+          const size_t at = (j + size_t(i)) % vs.size();
           const auto t0 = std::chrono::steady_clock::now();
-          e.render_vrt(view, vrt[(j + size_t(i)) % vs.size()]);
+          render_mode(e, view, other[at], other_r[at]);
           if (pass == 1) tv.add(seconds_since(t0), Path::Auto);
           continue;
         }

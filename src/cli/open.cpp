@@ -148,7 +148,7 @@ Window display_window(const RenderOptions& r, const Image& img, const VolumeInfo
   if (!r.window.empty()) {
     parse_window(r.window, w.center, w.width);
   } else {
-    w = default_window(img, parse_mode(r.mode), RawRange{vol.min_raw, vol.max_raw});
+    w = default_window(img, view_mode(r), RawRange{vol.min_raw, vol.max_raw});
     std::ostringstream o;
     o << "default window " << w.center << "," << w.width << " (center,width for --window)\n";
     if (say) chatter() << o.str();

@@ -121,6 +121,29 @@ void parse_window(const std::string& s, double& center, double& width) {
   if (!(width > 0)) throw Error("window", "width must be > 0");
 }
 
+Mode view_mode(const RenderOptions& r) {
+  if (r.projection()) return parse_mode(r.mode);
+  if (r.mode == "vrt" || r.mode == "dmip" || r.mode == "lmip" || r.mode == "mida") return Mode::Mip;
+  throw Error("mode", "unknown mode '" + r.mode + "' (" + mode_list() + ")");
+}
+
+std::string mode_list() { return "mip, minip, aip, vrt, dmip, lmip, mida"; }
+
+std::array<float, 3> background_of(const RenderOptions& r) {
+  std::array<float, 3> bg{0, 0, 0};
+  if (r.background.empty()) return bg;
+  const auto b = split(r.background, ',');
+  if (b.size() != 3) throw Error("--background: expected R,G,B, got '" + r.background + "'");
+  for (size_t c = 0; c < 3; ++c) bg[c] = float(parse_number("--background", b[c]));
+  return bg;
+}
+
+double lmip_threshold(const RenderOptions& r, const VolumeInfo& info) {
+  if (!r.threshold.empty()) return parse_number("threshold", r.threshold);
+  if (info.min_physical() <= -500 && info.min_physical() >= -3100) return 150;
+  return (info.min_physical() + info.max_physical()) / 2;
+}
+
 ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
   ViewParams p;
   p.azimuth = r.azimuth;
@@ -133,7 +156,7 @@ ViewParams view_params(const RenderOptions& r, bool fit_by_default) {
     p.zoom = parse_number("zoom", r.zoom);
   p.pixel_size = r.pixel_size;
   if (!r.size.empty()) parse_size(r.size, p.width, p.height);
-  p.mode = r.vrt() ? Mode::Mip : parse_mode(r.mode);  // volume rendering takes the view's samples, not a mode
+  p.mode = view_mode(r);
   p.sampling = parse_sampling(r.sampling);
   p.oversample = r.oversample;
   p.slab = r.slab;
@@ -184,7 +207,10 @@ std::string error_message(const std::exception& ex) {
                                                               {"tf shift", "--tf-shift"},
                                                               {"tf scale", "--tf-scale"},
                                                               {"shading", "--shading"},
-                                                              {"background", "--background"}};
+                                                              {"background", "--background"},
+                                                              {"depth cue", "--depth-cue"},
+                                                              {"threshold", "--threshold"},
+                                                              {"mida gamma", "--mida-gamma"}};
   for (const auto& [param, flag] : flags)
     if (e.parameter() == param) return std::string(flag) + ": " + e.detail();
   std::string m = e.what();
@@ -205,11 +231,7 @@ VrtParams vrt_params(const RenderOptions& r, const VolumeInfo& info, std::string
   p.tf = moved(load_transfer_function(r.tf.empty() ? (hu ? "ct-bone" : "mr-default") : r.tf), r.tf_shift, r.tf_scale);
   if (r.shading != "on" && r.shading != "off") throw Error("shading", "must be on or off, not '" + r.shading + "'");
   p.shading.on = r.shading == "on";
-  if (!r.background.empty()) {
-    const auto b = split(r.background, ',');
-    if (b.size() != 3) throw Error("--background: expected R,G,B, got '" + r.background + "'");
-    for (size_t c = 0; c < 3; ++c) p.background[c] = float(parse_number("--background", b[c]));
-  }
+  p.background = background_of(r);
   check_vrt_params(p);
   warning = transfer_function_warning(p.tf, info);
   return p;

@@ -47,8 +47,26 @@ struct RenderOptions {
   double tf_shift = 0, tf_scale = 1;
   std::string shading = "on";
   std::string background;  // R,G,B in 0..1 (default black)
+  // --mode dmip, lmip, mida (docs/geometry.md, "Depth-enhanced projections")
+  double depth_cue = 0.5;  // dmip
+  std::string threshold;   // lmip, physical units (default: lmip_threshold)
+  double mida_gamma = 0;   // mida
   bool vrt() const { return mode == "vrt"; }
+  /// MIP, MinIP or AIP: the modes the projection engine renders (the others: modes.hpp).
+  bool projection() const { return mode == "mip" || mode == "minip" || mode == "aip"; }
+  /// A colour image (vrt, mida).
+  bool colour() const { return mode == "vrt" || mode == "mida"; }
 };
+
+/// The view's mode of r: the projection's, MIP for the others (which take a MIP view's samples). Throws Error naming
+/// "mode" when r.mode is none of them.
+Mode view_mode(const RenderOptions& r);
+/// The mode names, comma-separated.
+std::string mode_list();
+/// --background as R,G,B (default black).
+std::array<float, 3> background_of(const RenderOptions& r);
+/// --threshold, or its default for the volume: 150 for a CT in HU (contrast vessels), else the middle of its values.
+double lmip_threshold(const RenderOptions& r, const VolumeInfo& info);
 
 /// Render times in seconds.
 struct Timing {
@@ -60,10 +78,10 @@ struct Timing {
       if (q == p) return void(++n);
     paths.emplace_back(p, 1);
   }
-  bool vrt = false;  // volume rendering frames: the engine's tiles, not a path
+  bool vrt = false;  // frames of the modes beyond the projections: the engine's ordered tiles, not a path
   /// A frame's path as reported ("reference" for the reference level, which has no paths).
   std::string path_label(Path p) const {
-    return vrt ? (p == Path::Auto ? "vrt tiles" : "reference") : p == Path::Auto ? "reference" : path_name(p);
+    return vrt ? (p == Path::Auto ? "ordered tiles" : "reference") : p == Path::Auto ? "reference" : path_name(p);
   }
   /// "tilted 24, planar 12".
   std::string paths_text() const {

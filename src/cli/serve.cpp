@@ -32,6 +32,7 @@
 #include "mipcast/movie.hpp"
 #include "mipcast/vrt.hpp"
 #include "mipcast/window.hpp"
+#include "modes.hpp"
 #include "open.hpp"
 #include "progress.hpp"
 #include "web_assets.hpp"
@@ -61,7 +62,7 @@ std::string client_message(const Error& e) {
   static const std::pair<const char*, const char*> names[] = {
       {"pixel size", "pixel-size"}, {"slab offset", "slab-offset"}, {"window preset", "preset"},
       {"transfer function", "tf"},  {"tf shift", "tf-shift"},       {"tf scale", "tf-scale"},
-      {"background", "background"}};
+      {"background", "background"}, {"depth cue", "depth-cue"},     {"mida gamma", "mida-gamma"}};
   std::string m = e.what();
   for (const auto& [param, name] : names)
     if (e.parameter() == param) m = std::string(name) + ": " + e.detail();
@@ -71,10 +72,10 @@ std::string client_message(const Error& e) {
 }
 
 /// The view parameters of a request, as the render command's options (the same defaults and checks).
-const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",     "pixel-size",
-                                           "mode",     "slab",      "slab-offset", "crop",     "perspective",
-                                           "distance", "window",    "preset",      "sampling", "oversample",
-                                           "tf",       "tf-shift",  "tf-scale",    "shading",  "background"};
+const std::set<std::string> kViewParams = {
+    "azimuth",  "elevation",   "size",     "zoom",       "pixel-size", "mode",      "slab",       "slab-offset",
+    "crop",     "perspective", "distance", "window",     "preset",     "sampling",  "oversample", "tf",
+    "tf-shift", "tf-scale",    "shading",  "background", "depth-cue",  "threshold", "mida-gamma"};
 
 double number(const httplib::Request& q, const std::string& name) {
   return parse_number(name, q.get_param_value(name.c_str()));
@@ -110,6 +111,9 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   num("tf-scale", r.tf_scale);
   text("shading", r.shading);
   text("background", r.background);
+  num("depth-cue", r.depth_cue);
+  text("threshold", r.threshold);
+  num("mida-gamma", r.mida_gamma);
   if (q.has_param("tf")) {  // the server reads no file of a request's naming: presets only
     const auto names = transfer_function_presets();
     if (std::find(names.begin(), names.end(), r.tf) == names.end())
@@ -400,7 +404,8 @@ class Server : public WsHandler {
   /// A volume rendering request: an RGB PNG or JPEG, or the float32 RGBA values as .npy (not cached: each is
   /// rendered).
   struct Frame;
-  Frame vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel);
+  /// The image of a mode beyond the projections (modes.hpp), at full resolution.
+  Frame mode_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel);
 
   /// A rendered, encoded image and its headers (the same for an HTTP reply and a WebSocket message).
   struct Frame {
@@ -502,7 +507,7 @@ class Server : public WsHandler {
     const RenderOptions r = request_options(q, base_, {"format", "quality", "budget", cancel ? "id" : "client"});
     const double budget = q.has_param("budget") ? number(q, "budget") : 0;
     if (q.has_param("budget") && !(budget > 0 && budget <= 10000)) throw Error("budget: must be in (0, 10000] ms");
-    if (r.vrt()) return vrt_frame(q, r, cancel);
+    if (!r.projection()) return mode_frame(q, r, cancel);
     std::string format;
     int quality = 0;
     image_format(q, format, quality);
@@ -648,25 +653,31 @@ class Server : public WsHandler {
   int ws_port_ = 0;
 };
 
-Server::Frame Server::vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel) {
+Server::Frame Server::mode_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel) {
   std::string format;
   int quality = 0;
   image_format(q, format, quality);
   const View view = view_of(r);
-  std::string warning;
-  const VrtParams p = vrt_params(r, renderer_->info(), warning);
+  ModeParams p = mode_params(r, renderer_->info());
+  const std::string warning = p.warning;
   RenderControl c;
   c.cancel = cancel;
-  const ColorResult res = renderer_->render_vrt(view, p, c);
-  const ColorImage& img = res.image;
+  const ModeFrame res = render_mode(*renderer_, view, p, r, c);
+  const Image& img = res.image;
   const auto t0 = std::chrono::steady_clock::now();
   Frame f;
-  if (format == "npy") {
-    f.body = encode_npy_f32(img.height, img.width, 4, img.rgba);
+  if (p.colour()) {
+    if (format == "npy")
+      f.body = encode_npy_f32(img.height, img.width, 4, res.rgba.rgba);
+    else
+      f.body = format == "png" ? encode_png_rgb(img.width, img.height, res.rgb)
+                               : encode_jpeg(img.width, img.height, res.rgb, quality, true);
+  } else if (format == "npy") {
+    f.body = encode_npy(img);
   } else {
-    const std::vector<uint8_t> rgb = img.rgb8(p.background);
-    f.body = format == "png" ? encode_png_rgb(img.width, img.height, rgb)
-                             : encode_jpeg(img.width, img.height, rgb, quality, true);
+    const std::vector<uint8_t> gray = window_image(img, display_window(r, img, renderer_->info(), false));
+    f.body =
+        format == "png" ? encode_png(img.width, img.height, gray) : encode_jpeg(img.width, img.height, gray, quality);
   }
   f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
   std::ostringstream ms1, ms2;
@@ -748,7 +759,7 @@ int cmd_serve(const InputOptions& in, const RenderOptions& r, const std::string&
   auto renderer = open_renderer(
       in, eo, [](const VolumeInfo&) {}, load_s);
   Server server(std::move(renderer), in.inputs.front(), r);
-  if (!r.vrt()) server.prepare_moving_frames(view_params(r).mode);
+  if (r.projection()) server.prepare_moving_frames(view_params(r).mode);
   server.routes(svr);
   svr.new_task_queue = [] { return new BoundedQueue; };
   // On loopback, only requests naming this machine: a page of another site that rebinds its name to 127.0.0.1

@@ -34,7 +34,7 @@ struct DmipRay {
   uint16_t best = 0;
   double depth = 0;
   bool take(const OrderedSample& s) {
-    if (s.value <= ctx->base && any) return true;  // weighs nothing more than the base, which `best` is at least
+    if (any && s.value <= best) return true;  // its weighted value is at most its value: it cannot raise `best`
     const double d = s.distance(*ctx->view);
     const uint16_t w = ctx->weighted(s.value, depth_cue_weight(*ctx->view, d, ctx->strength));
     if (!any || w > best) {

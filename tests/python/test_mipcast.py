@@ -673,7 +673,7 @@ def test_vrt_render_equals_cli_values(tmp_path):
         r.render(mode="vrt", tf="nope")
     with pytest.raises(ValueError, match="^tf_scale: must be > 0"):
         r.render(mode="vrt", tf_scale=0)
-    with pytest.raises(ValueError, match="are for mode 'vrt'"):
+    with pytest.raises(ValueError, match="are for modes 'vrt' and 'mida'"):
         r.render(mode="mip", tf="ct-bone")
     assert "ct-angio" in mipcast.tf_presets()
     f = tmp_path / "angio.json"
@@ -681,3 +681,37 @@ def test_vrt_render_equals_cli_values(tmp_path):
     assert json.loads(f.read_text())["units"] == "HU"
     assert np.array_equal(r.render(30, 20, size=(40, 30), mode="vrt", tf=str(f)),
                           r.render(30, 20, size=(40, 30), mode="vrt", tf="ct-angio"))
+
+
+def test_enhanced_modes_equal_cli_values_and_depth(tmp_path):
+    """dmip, lmip and mida give the values (and dmip, lmip the depth) of `mipcast render --values/--depth`, bit for
+    bit; their parameters are refused by name outside their modes."""
+    vol = mipcast.phantom((48, 40, 36), (0.9, 0.8, 1.1))
+    r = mipcast.Renderer(vol)
+    mip = r.render(30, 20, size=(40, 30))
+    cases = [("dmip", {"depth_cue": 0.7}, ["--depth-cue", "0.7"]),
+             ("lmip", {"threshold": 120.0}, ["--threshold", "120"]),
+             ("mida", {"tf": "ct-angio", "mida_gamma": -0.3}, ["--tf", "ct-angio", "--mida-gamma", "-0.3"])]
+    for mode, kw, flags in cases:
+        img = r.render(30, 20, size=(40, 30), mode=mode, **kw)
+        values, depth = tmp_path / "v.npy", tmp_path / "d.npy"
+        cmd = [EXE, "render", "phantom:48x40x36", "--spacing", "0.9,0.8,1.1", "--azimuth", "30", "--elevation", "20",
+               "--size", "40x30", "--mode", mode, "-o", str(tmp_path / "v.png"), "--values", str(values)] + flags
+        if mode != "mida":
+            cmd += ["--depth", str(depth)]
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        if mode == "mida":
+            assert img.shape == (30, 40, 4) and img.dtype == np.float32
+            assert np.array_equal(np.load(values), img)
+            continue
+        assert img.dtype == mip.dtype and img.shape == mip.shape
+        assert (img <= mip).all() and (img != mip).any()  # weighted down, or a local maximum below the ray's
+        assert np.array_equal(np.load(values).astype(np.float64), img.astype(np.float64))
+        d = r.depth(30, 20, size=(40, 30), mode=mode, **kw)
+        assert np.array_equal(np.load(depth), d, equal_nan=True)
+    with pytest.raises(ValueError, match="threshold"):
+        r.render(mode="dmip", threshold=3)
+    with pytest.raises(ValueError, match="depth.cue"):
+        r.render(mode="dmip", depth_cue=2)
+    with pytest.raises(ValueError, match="tf"):
+        r.render(mode="mida")
