@@ -417,5 +417,22 @@ TEST(Api, LibrarySourcesNameNoCommandLineFlags) {
   EXPECT_GT(files, 20);
 }
 
+TEST(Api, RawHistogramCountsEachVoxelOnce) {
+  // Odd sizes and blocks that do not divide them (the last block of an axis owns its last plane), signed and unsigned.
+  for (const ValueType t : {ValueType::I16, ValueType::U16}) {
+    const Volume v = test::hashed_volume({13, 10, 7}, {0.7, 0.9, 1.5}, t);
+    const VolumeInfo info = volume_info(v);
+    std::vector<uint64_t> want(size_t(info.max_raw - info.min_raw) + 1, 0);
+    for (const uint16_t r : v.raw) ++want[size_t(r - info.min_raw)];
+    for (const int block : {4, 5, 16}) {
+      const Renderer r(v, RendererOptions{EngineLevel::Parallel, block, 2});
+      ASSERT_EQ(r.info().min_raw, info.min_raw);
+      EXPECT_EQ(r.raw_histogram(), want) << block;
+    }
+  }
+  const Renderer simple(make_phantom({8, 8, 8}), RendererOptions{EngineLevel::Simple});
+  EXPECT_THROW(simple.raw_histogram(), Error);
+}
+
 }  // namespace
 }  // namespace mipcast

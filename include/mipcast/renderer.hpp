@@ -199,6 +199,10 @@ class Renderer {
   /// the volume's (within half a voxel when n is odd). A bricked level of a whole volume; throws Error naming
   /// "factor" when an axis would keep fewer than 2 voxels, or the mapped file's error when it changed while read.
   Renderer reduced(int factor, Mode mode, const RendererOptions& opt = {}) const;
+  /// How many voxels hold each raw value: element v - info().min_raw for v in min_raw .. max_raw, each voxel counted
+  /// once (e.g. the histogram under a transfer function editor). One pass over the bricks; a bricked level of a whole
+  /// volume (Error naming "engine level" or "part" otherwise).
+  std::vector<uint64_t> raw_histogram() const;
   /// A renderer of a brick file, mapped instead of loaded and bricked, after checking every checksum (opt.progress
   /// gets the fraction checked). The file's block edge replaces opt's. Throws Error naming the file.
   static Renderer open_bricks(const std::string& path, const RendererOptions& opt = {});

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <mutex>
 #include <type_traits>
 
 #include "mipcast/brickfile.hpp"
@@ -232,6 +233,45 @@ Renderer Renderer::reduced(int factor, Mode mode, const RendererOptions& opt) co
   if (const MappingWatch* w = bv.data.watch()) w->check();  // the file changed while read
   v.update_range();
   return Renderer(std::move(v), opt);
+}
+
+std::vector<uint64_t> Renderer::raw_histogram() const {
+  const Engine& e = impl_->engine;
+  if (!e.schedule().bricked) throw Error("engine level", "a histogram needs a bricked level");
+  const BrickedVolume& bv = e.bricks();
+  if (bv.count != bv.nblocks) throw Error("part", "a histogram needs the whole volume");
+  const VolumeInfo& in = e.info();
+  const size_t bins = size_t(in.max_raw) - in.min_raw + 1;
+  std::vector<uint64_t> out(bins, 0);
+  std::mutex mu;
+  const int64_t B = bv.B, E = B + 1;
+  // Each voxel from the block that owns it: the last block of an axis also owns its last plane.
+  auto owned = [&](size_t a, int64_t b, int64_t& lo, int64_t& hi) {
+    lo = b * B;
+    hi = b == bv.nblocks[a] - 1 ? in.dims[a] - 1 : lo + B - 1;
+  };
+  parallel_for_each(int64_t(0), bv.nblocks[0], [&](int64_t bx) {
+    std::vector<uint64_t> local(bins, 0);
+    int64_t x0, x1, y0, y1, z0, z1;
+    owned(0, bx, x0, x1);
+    for (int64_t by = 0; by < bv.nblocks[1]; ++by) {
+      owned(1, by, y0, y1);
+      for (int64_t bz = 0; bz < bv.nblocks[2]; ++bz) {
+        owned(2, bz, z0, z1);
+        const uint16_t* blk = bv.block(bv.block_index(bx, by, bz));
+        for (int64_t x = x0; x <= x1; ++x)
+          for (int64_t y = y0; y <= y1; ++y) {
+            const uint16_t* line = blk + ((x - x0) * E + (y - y0)) * E;
+            for (int64_t z = 0; z <= z1 - z0; ++z)
+              if (const size_t i = size_t(line[z]) - in.min_raw; i < bins) ++local[i];  // (always: the range)
+          }
+      }
+    }
+    const std::lock_guard lock(mu);
+    for (size_t i = 0; i < bins; ++i) out[i] += local[i];
+  });
+  if (const MappingWatch* w = bv.data.watch()) w->check();  // the file changed while read
+  return out;
 }
 
 Renderer::Renderer(Renderer&&) noexcept = default;
