@@ -14,11 +14,16 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 #include <chrono>
+#include <cstring>
 #include <future>
+#include <iomanip>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <thread>
 
 #include "cli_util.hpp"
+#include "mipcast/vrt.hpp"
 #include "test_util.hpp"
 
 namespace mipcast {
@@ -546,16 +551,20 @@ TEST(ServeWs, TheNewestRequestWinsAndAVanishedClientCostsNothing) {
   EXPECT_EQ(s.stop(), 0);
 }
 
+/// The reply to `q` on `ws` as "WxH SCALE QUALITY" (its type first with `type`).
+std::string frame_reply(WsClient& ws, const std::string& q, bool type = false) {
+  ws.send(q);
+  const auto r = ws.receive();
+  EXPECT_EQ(r.head.value("status", 0), 200) << q << ": " << r.head.dump();
+  const auto& h = r.head["headers"];
+  return (type ? r.head.value("type", "") + " " : "") + h.value("X-Image-Size", "") + " " + h.value("X-Scale", "") +
+         " " + h.value("X-Quality", "-");
+}
+
 TEST(ServeWs, MovingFramesAdaptTheirResolutionAndQualityToTheBudget) {
   const Served s("phantom:64");
   WsClient ws(s.ws_port());
-  auto frame = [&](const std::string& q) {
-    ws.send(q);
-    const auto r = ws.receive();
-    EXPECT_EQ(r.head.value("status", 0), 200) << q << ": " << r.head.dump();
-    const auto& h = r.head["headers"];
-    return h.value("X-Image-Size", "") + " " + h.value("X-Scale", "") + " " + h.value("X-Quality", "-");
-  };
+  auto frame = [&](const std::string& q) { return frame_reply(ws, q); };
   const std::string moving = "azimuth=20&size=200x120&format=jpeg&quality=80";
   EXPECT_EQ(frame(moving + "&budget=10000"), "200x120 1 90");  // nothing measured: full size; well in budget: +10
   // A budget no frame meets: the cheapest of 1/2 and 1/4 of the pixels per axis by the estimate (1/4), the quality
@@ -759,5 +768,289 @@ TEST(Serve, VolumeRenderingAnswersWhatTheRenderCommandWritesAndTakesPresetsOnly)
   EXPECT_NE(e->body.find("tf: unknown preset 'x.json'"), std::string::npos) << e->body;
 }
 
+/// The parameters of a query ("a=1&b=2").
+std::map<std::string, std::string> query_params(const std::string& query) {
+  std::map<std::string, std::string> m;
+  std::istringstream in(query);
+  for (std::string kv; std::getline(in, kv, '&');) m[kv.substr(0, kv.find('='))] = kv.substr(kv.find('=') + 1);
+  return m;
+}
+
+/// The data of a .npy file (after its version 1 header).
+std::string npy_data(const std::string& npy) {
+  if (npy.size() < 10) return "";
+  const size_t header = size_t(uint8_t(npy[8])) | size_t(uint8_t(npy[9])) << 8;
+  return npy.substr(10 + header);
+}
+
+/// `count` float32 values of a .npy file from element `at`.
+float npy_float(const std::string& npy, size_t at) {
+  float v = 0;
+  const std::string d = npy_data(npy);
+  if (d.size() >= 4 * (at + 1)) std::memcpy(&v, d.data() + 4 * at, 4);
+  return v;
+}
+
+/// Expects a one-line error naming `what`, with a status other than 200.
+void expect_error(const httplib::Result& r, const std::string& what, const std::string& context) {
+  ASSERT_TRUE(r) << context;
+  EXPECT_EQ(r->status, 400) << context << ": " << r->body;
+  EXPECT_EQ(r->body.rfind(what, 0), 0u) << context << ": " << r->body;
+  EXPECT_EQ(std::count(r->body.begin(), r->body.end(), '\n'), 1) << context << ": " << r->body;
+}
+
+TEST(Serve, VolumeRenderingTakesATransferFunctionInTheRequest) {
+  const Served s("phantom:48x40x36 --spacing 0.9,0.9,1.1");
+  // An edited preset, as a file the command reads and as the request's tf-json.
+  ASSERT_EQ(test::run("tf ct-angio -o " + (s.dir() / "a.json").string() + " -q", s.dir()).status, 0);
+  std::string json = slurp_file(s.dir() / "a.json");
+  nlohmann::json edit = nlohmann::json::parse(json);
+  edit["opacity"][2][1] = 0.3;
+  edit["color"][1] = {150, 0.9, 0.2, 0.1};
+  json = edit.dump();
+  std::ofstream(s.dir() / "e.json") << json;
+  const std::string view = "mode=vrt&azimuth=25&elevation=15&size=64x56&tf-shift=-20&tf-scale=1.2&shading=off";
+  const std::string query = view + "&tf-json=" + httplib::detail::encode_query_param(json);
+  auto c = s.client();
+  const auto png = c.Get("/api/render?" + query + "&format=png");
+  ASSERT_TRUE(png);
+  ASSERT_EQ(png->status, 200) << png->body;
+  const fs::path out = s.dir() / "e.png";
+  const test::RunResult r = test::run(
+      "render phantom:48x40x36 --spacing 0.9,0.9,1.1 --mode vrt --azimuth 25 "
+      "--elevation 15 --size 64x56 --tf-shift -20 --tf-scale 1.2 --shading off --tf " +
+          (s.dir() / "e.json").string() + " -o " + out.string() + " -q",
+      s.dir());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(png->body == slurp_file(out)) << "PNG bytes differ from mipcast render --tf FILE";
+  const auto preset = c.Get("/api/render?" + view + "&tf=ct-angio&format=png");
+  ASSERT_TRUE(preset);
+  EXPECT_FALSE(preset->body == png->body) << "the edit changes the image";
+  // The WebSocket takes it too: the same bytes.
+  WsClient ws(s.ws_port());
+  ws.send(query + "&format=png&id=t");
+  const auto m = ws.receive();
+  ASSERT_EQ(m.head.value("status", 0), 200) << m.head.dump();
+  EXPECT_TRUE(m.body == png->body);
+  // Bad functions: one line naming tf-json, over HTTP and the WebSocket.
+  nlohmann::json unsorted = edit;
+  unsorted["opacity"][1][0] = -5000;
+  for (const std::string& bad :
+       {std::string("{"), std::string("[1, 2]"), std::string("{}"), unsorted.dump(), std::string(9000, ' ')}) {
+    const std::string q = "mode=vrt&size=16&tf-json=" + httplib::detail::encode_query_param(bad);
+    if (bad.size() < 8000)
+      expect_error(c.Get("/api/render?" + q), "tf-json: ", bad.substr(0, 40));
+    else  // over HTTP the request line's limit (8 KiB) comes first
+      EXPECT_EQ(c.Get("/api/render?" + q)->status, 414);
+    ws.send(q + "&id=b");
+    const auto e = ws.receive();
+    EXPECT_EQ(e.head.value("status", 0), 400);
+    EXPECT_EQ(e.head.value("error", "").rfind("tf-json: ", 0), 0u) << e.head.dump();
+  }
+  expect_error(c.Get("/api/render?mode=vrt&tf=ct-bone&tf-json=" + httplib::detail::encode_query_param(json)),
+               "tf and tf-json are mutually exclusive", "both");
+  expect_error(c.Get("/api/render?mode=mip&tf-json=%7B"), "tf-json: ", "checked in every mode");
+  // A volume rendering movie is in colour, from the same function.
+  const auto movie = c.Get("/api/movie?" + query + "&frames=3&format=gif");
+  ASSERT_TRUE(movie);
+  ASSERT_EQ(movie->status, 200) << movie->body;
+  EXPECT_EQ(movie->body.substr(0, 6), "GIF89a");
+  const auto grey = c.Get("/api/movie?azimuth=25&elevation=15&size=64x56&frames=3&format=gif");
+  ASSERT_TRUE(grey);
+  EXPECT_FALSE(grey->body == movie->body);
+}
+
+TEST(Serve, TransferFunctionFilesAreWhatTheTfCommandWrites) {
+  const Served s("phantom:16");
+  auto c = s.client();
+  ASSERT_EQ(test::run("tf ct-bone -o " + (s.dir() / "b.json").string() + " -q", s.dir()).status, 0);
+  const auto b = c.Get("/api/tf?tf=ct-bone");
+  ASSERT_TRUE(b);
+  ASSERT_EQ(b->status, 200) << b->body;
+  EXPECT_EQ(b->body, slurp_file(s.dir() / "b.json"));
+  EXPECT_NE(b->get_header_value("Content-Disposition").find("ct-bone.json"), std::string::npos);
+  // Moved: every point by c + (v - c) * scale + shift, c the midpoint of the opacity curve's ends.
+  const auto m = c.Get("/api/tf?tf=ct-bone&tf-shift=100&tf-scale=0.5");
+  ASSERT_TRUE(m);
+  ASSERT_EQ(m->status, 200) << m->body;
+  const auto j0 = nlohmann::json::parse(b->body), j1 = nlohmann::json::parse(m->body);
+  const double c0 = (j0["opacity"].front()[0].get<double>() + j0["opacity"].back()[0].get<double>()) / 2;
+  ASSERT_EQ(j0["opacity"].size(), j1["opacity"].size());
+  for (size_t i = 0; i < j0["opacity"].size(); ++i) {
+    EXPECT_NEAR(j1["opacity"][i][0].get<double>(), c0 + (j0["opacity"][i][0].get<double>() - c0) * 0.5 + 100, 1e-9);
+    EXPECT_EQ(j1["opacity"][i][1], j0["opacity"][i][1]);
+  }
+  // A function of the request's comes back in the command's form.
+  const auto back = c.Get("/api/tf?tf-json=" + httplib::detail::encode_query_param(j0.dump()));
+  ASSERT_TRUE(back);
+  EXPECT_EQ(back->body, b->body);
+  expect_error(c.Get("/api/tf"), "tf: ", "no function");
+  expect_error(c.Get("/api/tf?tf=sepia"), "tf: unknown preset", "unknown preset");
+  expect_error(c.Get("/api/tf?tf=ct-bone&size=8"), "unknown parameter 'size'", "a view parameter");
+  expect_error(c.Get("/api/tf?tf=ct-bone&tf-scale=0"), "tf-scale: ", "scale");
+  expect_error(c.Get("/api/tf?tf-json=%7B%22opacity%22%3A1%7D"), "tf-json: ", "malformed");
+  // /api/info names the presets and the modes.
+  const auto info = nlohmann::json::parse(c.Get("/api/info")->body);
+  EXPECT_EQ(info["modes"], nlohmann::json({"mip", "minip", "aip", "vrt"}));
+  EXPECT_EQ(info["tf_presets"][0]["name"], "ct-bone");
+  EXPECT_EQ(info["tf_presets"].size(), transfer_function_presets().size());
+  EXPECT_EQ(info["tf_default"], "ct-bone");
+}
+
+TEST(Serve, HistogramCountsEachVoxelOnceByPhysicalValue) {
+  const Served s("phantom:40x34x29");
+  auto c = s.client();
+  const Volume vol = make_phantom({40, 34, 29});
+  const VolumeInfo v = volume_info(vol);
+  for (const int bins : {1, 7, 256}) {
+    const auto r = c.Get("/api/histogram?bins=" + std::to_string(bins));
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const auto h = nlohmann::json::parse(r->body);
+    EXPECT_EQ(h["range"][0].get<double>(), v.min_physical());
+    EXPECT_EQ(h["range"][1].get<double>(), v.max_physical());
+    std::vector<uint64_t> want(size_t(bins), 0);
+    const double lo = v.min_physical(), hi = v.max_physical();
+    for (const uint16_t raw : vol.raw) {
+      const double x = v.map.physical(int32_t(raw) - v.bias());
+      ++want[std::min(size_t(bins) - 1, size_t((x - lo) / (hi - lo) * bins))];
+    }
+    EXPECT_EQ(h["counts"].get<std::vector<uint64_t>>(), want) << bins;
+  }
+  for (const std::string bad : {"0", "5000", "2.5", "x"})
+    expect_error(c.Get("/api/histogram?bins=" + bad), "bins: ", bad);
+  expect_error(c.Get("/api/histogram?size=8"), "unknown parameter 'size'", "size");
+}
+
+TEST(Serve, PickGivesTheValueAndPositionOfThePixelsSample) {
+  const std::string input = "phantom:56x48x40 --spacing 0.8,0.9,1.25";
+  const Served s(input);
+  auto c = s.client();
+  for (const std::string view :
+       {"azimuth=30&elevation=20&size=72x64", "azimuth=-60&elevation=-35&size=64x64&mode=minip",
+        "azimuth=10&elevation=5&size=64x64&perspective=40", "azimuth=0&size=64x64&zoom=1.5"}) {
+    SCOPED_TRACE(view);
+    // The image's values and depths, as the render command writes them.
+    const auto params = query_params(view);
+    std::string flags;
+    for (const auto& [k, v] : params) flags += " --" + k + " " + v;
+    const fs::path values = s.dir() / "p.npy", depth = s.dir() / "d.npy";
+    const test::RunResult r = test::run("render " + input + flags + " -o " + (s.dir() / "p.png").string() +
+                                            " --values " + values.string() + " --depth " + depth.string() + " -q",
+                                        s.dir());
+    ASSERT_EQ(r.status, 0) << r.err;
+    const std::string npy = npy_data(slurp_file(values)), depths = slurp_file(depth);
+    const int width = std::stoi(params.at("size"));
+    const Camera cam = make_camera(std::stod(params.at("azimuth")),
+                                   params.count("elevation") ? std::stod(params.at("elevation")) : 0.0);
+    int hits = 0;
+    for (const auto& [x, y] : std::vector<std::pair<int, int>>{{width / 2, 30}, {20, 22}, {40, 41}, {1, 1}}) {
+      const auto p = c.Get("/api/pick?" + view + "&x=" + std::to_string(x) + "&y=" + std::to_string(y));
+      ASSERT_TRUE(p);
+      ASSERT_EQ(p->status, 200) << p->body;
+      const auto j = nlohmann::json::parse(p->body);
+      const size_t at = size_t(y) * size_t(width) + size_t(x);
+      const float d = npy_float(depths, at);
+      ASSERT_EQ(j["hit"].get<bool>(), std::isfinite(d)) << p->body;
+      if (!std::isfinite(d)) continue;
+      ++hits;
+      int16_t raw = 0;
+      std::memcpy(&raw, npy.data() + 2 * at, 2);
+      EXPECT_EQ(j["value"].get<int>(), raw);
+      EXPECT_EQ(float(j["depth"].get<double>()), d);
+      // The position: inside the volume, and where a slab 1 mm thick about it along the view shows the same value
+      // (its sample is in the slab, and no sample of the slab exceeds the ray's extreme).
+      const std::vector<double> pos = j["position"], idx = j["index"];
+      double along = 0;
+      for (int a = 0; a < 3; ++a) {
+        along += pos[size_t(a)] * cam.f[size_t(a)];
+        EXPECT_GT(idx[size_t(a)], -1e-3);
+      }
+      EXPECT_LT(idx[0], 55 + 1e-3);
+      EXPECT_LT(idx[1], 47 + 1e-3);
+      EXPECT_LT(idx[2], 39 + 1e-3);
+      std::ostringstream slab;
+      slab << std::setprecision(10) << "&slab=1&slab-offset=" << along << "&x=" << x << "&y=" << y;
+      const auto q = c.Get("/api/pick?" + view + slab.str());
+      ASSERT_TRUE(q);
+      ASSERT_EQ(q->status, 200) << q->body;
+      EXPECT_EQ(nlohmann::json::parse(q->body).value("value", -99999), raw) << q->body;
+      // A cell sample lies on a voxel plane: one index is whole.
+      double whole = 1;
+      for (const double i : idx) whole = std::min(whole, std::abs(i - std::round(i)));
+      EXPECT_LT(whole, 1e-3) << p->body;
+    }
+    EXPECT_GE(hits, 2);
+  }
+  // Bad picks: one line naming the parameter.
+  expect_error(c.Get("/api/pick?size=32x24&x=32&y=3"), "x: must be an integer in 0..31", "x beyond");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=-1"), "y: must be an integer in 0..23", "y negative");
+  expect_error(c.Get("/api/pick?size=32x24&x=1.5&y=3"), "x: ", "x not whole");
+  expect_error(c.Get("/api/pick?size=32x24&x=abc&y=3"), "x: ", "x not a number");
+  expect_error(c.Get("/api/pick?size=32x24&x=3"), "pick: needs the pixel's x and y", "no y");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=aip"), "mode: pick is for mip and minip", "aip");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=vrt"), "mode: pick is for mip and minip", "vrt");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&c=1"), "unknown parameter 'c'", "probe's parameter");
+  expect_error(c.Get("/api/probe?mode=vrt&c=1&r=1"), "mode: probe is for the projections", "probe vrt");
+}
+
+TEST(Serve, DepthColouredDisplayOfMipAndMinip) {
+  const std::string input = "phantom:48x40x36";
+  const Served s(input);
+  auto c = s.client();
+  WsClient ws(s.ws_port());
+  for (const std::string mode : {"mip", "minip"}) {
+    const std::string view = "azimuth=40&elevation=25&size=60x50&mode=" + mode;
+    const fs::path depth = s.dir() / "d.npy", grey = s.dir() / "g.png";
+    ASSERT_EQ(test::run("render " + input + " --azimuth 40 --elevation 25 --size 60x50 --mode " + mode + " -o " +
+                            grey.string() + " --depth " + depth.string() + " -q",
+                        s.dir())
+                  .status,
+              0);
+    const auto npy = c.Get("/api/render?" + view + "&display=depth&format=npy");
+    ASSERT_TRUE(npy);
+    ASSERT_EQ(npy->status, 200) << npy->body;
+    EXPECT_TRUE(npy->body == slurp_file(depth)) << "the depth .npy of mipcast render --depth";
+    const auto png = c.Get("/api/render?" + view + "&display=depth&format=png");
+    ASSERT_TRUE(png);
+    ASSERT_EQ(png->status, 200) << png->body;
+    EXPECT_EQ(png->body[25], 2) << "an RGB PNG";
+    EXPECT_FALSE(png->body == slurp_file(grey));
+    const std::string header = png->get_header_value("X-Depth-Range");
+    ASSERT_NE(header.find(','), std::string::npos) << header;
+    const std::string range[2] = {header.substr(0, header.find(',')), header.substr(header.find(',') + 1)};
+    // Near and far: within the depths of the image, the first before the second.
+    const std::string d = npy_data(npy->body);
+    float lo = INFINITY, hi = -INFINITY;
+    for (size_t i = 0; i < d.size() / 4; ++i) {
+      const float v = npy_float(npy->body, i);
+      if (std::isfinite(v)) lo = std::min(lo, v), hi = std::max(hi, v);
+    }
+    EXPECT_GE(std::stod(range[0]), lo - 1e-3);
+    EXPECT_LT(std::stod(range[0]), std::stod(range[1]));
+    EXPECT_LE(std::stod(range[1]), hi + 1e-3);
+    ws.send(view + "&display=depth&format=png&id=d");
+    const auto m = ws.receive();
+    ASSERT_EQ(m.head.value("status", 0), 200) << m.head.dump();
+    EXPECT_TRUE(m.body == png->body);
+    EXPECT_EQ(m.head["headers"].value("X-Depth-Range", ""), png->get_header_value("X-Depth-Range"));
+    // A moving frame by depth: colour JPEG.
+    ws.send(view + "&display=depth&format=jpeg&budget=0.0001&id=j");
+    EXPECT_EQ(ws.receive().head.value("type", ""), "image/jpeg");
+  }
+  for (const std::string bad : {"mode=aip&display=depth", "mode=vrt&display=depth", "display=sepia"})
+    expect_error(c.Get("/api/render?size=16&" + bad), "display: ", bad);
+}
+
+TEST(ServeWs, VolumeRenderingMovingFramesAdaptToTheBudget) {
+  const Served s("phantom:64");
+  WsClient ws(s.ws_port());
+  auto frame = [&](const std::string& q) { return frame_reply(ws, q, true); };
+  const std::string moving = "mode=vrt&tf=ct-bone&azimuth=20&size=200x120&format=jpeg&quality=80";
+  EXPECT_EQ(frame(moving + "&budget=10000"), "image/jpeg 200x120 1 90");
+  EXPECT_EQ(frame(moving + "&budget=0.0001"), "image/jpeg 50x30 4 50");  // colour, a quarter of the pixels per axis
+  EXPECT_EQ(frame(moving), "image/jpeg 200x120 1 80");
+  EXPECT_EQ(frame("mode=vrt&tf=ct-bone&azimuth=20&size=200x120&format=png&budget=0.0001"), "image/png 200x120 1 -");
+}
 }  // namespace
 }  // namespace mipcast

@@ -23,9 +23,11 @@
 #include <list>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "mipcast/encode.hpp"
 #include "mipcast/error.hpp"
@@ -71,10 +73,23 @@ std::string client_message(const Error& e) {
 }
 
 /// The view parameters of a request, as the render command's options (the same defaults and checks).
-const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",     "pixel-size",
-                                           "mode",     "slab",      "slab-offset", "crop",     "perspective",
-                                           "distance", "window",    "preset",      "sampling", "oversample",
-                                           "tf",       "tf-shift",  "tf-scale",    "shading",  "background"};
+const std::set<std::string> kViewParams = {
+    "azimuth",  "elevation",   "size",     "zoom",       "pixel-size", "mode",     "slab",       "slab-offset",
+    "crop",     "perspective", "distance", "window",     "preset",     "sampling", "oversample", "tf",
+    "tf-shift", "tf-scale",    "shading",  "background", "tf-json",    "display"};
+
+/// The most bytes of a transfer function a request may carry (tf-json; an HTTP request line has at most 8 KiB).
+constexpr size_t kMaxTfJson = 8192;
+
+/// The transfer function a request carries in `tf-json` (the JSON file form of docs/vrt.md), if any; throws Error
+/// naming tf-json. The server reads no file a request names: a function travels in the request itself.
+std::optional<TransferFunction> request_tf(const httplib::Request& q) {
+  if (!q.has_param("tf-json")) return std::nullopt;
+  if (q.has_param("tf")) throw Error("tf and tf-json are mutually exclusive");
+  const std::string json = q.get_param_value("tf-json");
+  if (json.size() > kMaxTfJson) throw Error("tf-json: at most " + std::to_string(kMaxTfJson) + " bytes");
+  return parse_transfer_function(json, "tf-json");
+}
 
 double number(const httplib::Request& q, const std::string& name) {
   return parse_number(name, q.get_param_value(name.c_str()));
@@ -121,6 +136,11 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
     r.oversample = int(std::clamp(n, 0.0, kMaxOversample + 1.0));  // the library checks the range
   }
   if (!r.window.empty() && !r.preset.empty()) throw Error("window and preset are mutually exclusive");
+  request_tf(q);  // checked whatever the mode
+  const std::string display = q.has_param("display") ? q.get_param_value("display") : "grey";
+  if (display != "grey" && display != "depth") throw Error("display: unknown '" + display + "' (grey, depth)");
+  if (display == "depth" && r.mode != "mip" && r.mode != "minip")
+    throw Error("display: depth is for mip and minip, not " + r.mode);
   return r;
 }
 
@@ -145,6 +165,82 @@ std::string encode_jpeg(int width, int height, const std::vector<uint8_t>& pixel
   tjDestroy(h);
   if (rc != 0) throw Error("jpeg: encoding failed");
   return out;
+}
+
+/// The colours of depth in the depth-coloured display, near to far (as scripts/plot_depth.py): orange, pale green,
+/// blue, linear between them.
+constexpr float kDepthColors[3][3] = {{1.0f, 0.55f, 0.1f}, {0.75f, 1.0f, 0.6f}, {0.25f, 0.5f, 1.0f}};
+
+/// The depth-coloured display of a MIP or MinIP (docs/viewer.md): each pixel's windowed grey value times 1.15 times
+/// the colour of its depth, t = (depth - near) / (far - near) clamped to [0, 1], near and far the 1st and 99th
+/// percentiles (nearest rank) of the image's depths; black where the pixel has no sample. 8-bit RGB.
+std::vector<uint8_t> depth_colored(const std::vector<uint8_t>& gray, const DepthImage& d, double& near, double& far) {
+  std::vector<float> seen;
+  for (const float v : d.mm)
+    if (std::isfinite(v)) seen.push_back(v);
+  near = 0;
+  far = 1;
+  if (!seen.empty()) {
+    auto rank = [&](double p) {
+      const auto at = seen.begin() + std::ptrdiff_t(std::lround(p * double(seen.size() - 1)));
+      std::nth_element(seen.begin(), at, seen.end());
+      return double(*at);
+    };
+    near = rank(0.01);
+    far = rank(0.99);
+  }
+  const double span = std::max(far - near, 1e-6);
+  std::vector<uint8_t> rgb(3 * gray.size(), 0);
+  for (size_t i = 0; i < gray.size(); ++i) {
+    if (!std::isfinite(d.mm[i])) continue;
+    const double x = 2 * std::clamp((d.mm[i] - near) / span, 0.0, 1.0);
+    const int k = std::min(int(x), 1);
+    const double fr = x - k, g = gray[i] / 255.0 * 1.15;
+    for (int ch = 0; ch < 3; ++ch) {
+      const double colour = kDepthColors[k][ch] * (1 - fr) + kDepthColors[k + 1][ch] * fr;
+      rgb[3 * i + size_t(ch)] = uint8_t(std::lround(255 * std::clamp(colour * g, 0.0, 1.0)));
+    }
+  }
+  return rgb;
+}
+
+/// The point at `depth` mm from the viewer on the ray of pixel (c, r) of `s` (docs/viewer.md, "Picking"): in mm, in
+/// the volume frame of docs/geometry.md (LPS axes, origin at the volume's centre).
+Vec3 ray_point(const ViewSetup& s, int c, int r, double depth) {
+  const double R = std::sqrt(s.C[0] * s.C[0] + s.C[1] * s.C[1] + s.C[2] * s.C[2]);
+  const double W = s.width, H = s.height;
+  Vec3 x{};
+  if (!s.perspective) {
+    const double a = (c + 0.5 - W / 2) * s.pixel, b = (H / 2 - r - 0.5) * s.pixel;
+    for (int k = 0; k < 3; ++k) x[k] = a * s.cam.r[k] + b * s.cam.u[k] + (depth - R) * s.cam.f[k];
+    return x;
+  }
+  const double a = (c + 0.5 - W / 2) * s.tan_pixel, b = (H / 2 - r - 0.5) * s.tan_pixel;
+  Vec3 dir{};
+  double len = 0, eye = 0;
+  for (int k = 0; k < 3; ++k) {
+    dir[k] = s.cam.f[k] + a * s.cam.r[k] + b * s.cam.u[k];
+    len += dir[k] * dir[k];
+    eye += s.eye[k] * s.eye[k];
+  }
+  const double t = (depth + std::sqrt(eye) - R) / std::sqrt(len);
+  for (int k = 0; k < 3; ++k) x[k] = s.eye[k] + t * dir[k];
+  return x;
+}
+
+/// The volume rendering parameters of a request: those of the render command, with the transfer function of
+/// `tf-json` when it has one.
+VrtParams request_vrt(const httplib::Request& q, const RenderOptions& r, const VolumeInfo& info, std::string& warning) {
+  const auto tf = request_tf(q);
+  RenderOptions preset = r;  // with tf-json, its function replaces the default one, and the shift and scale move it
+  if (tf) preset.tf_shift = 0, preset.tf_scale = 1;
+  VrtParams p = vrt_params(preset, info, warning);
+  if (tf) {
+    p.tf = moved(*tf, r.tf_shift, r.tf_scale);
+    check_vrt_params(p);
+    warning = transfer_function_warning(p.tf, info);
+  }
+  return p;
 }
 
 /// A render request's format (png, npy, jpeg) and JPEG quality.
@@ -250,6 +346,12 @@ class Server : public WsHandler {
       guarded(res, [&] { probe(q, res); });
     else if (path == "/api/movie")
       guarded(res, [&] { movie(q, res); });
+    else if (path == "/api/pick")
+      guarded(res, [&] { pick(q, res); });
+    else if (path == "/api/histogram")
+      guarded(res, [&] { histogram(q, res); });
+    else if (path == "/api/tf")
+      guarded(res, [&] { tf_file(q, res); });
     else
       return false;
     return true;
@@ -261,7 +363,8 @@ class Server : public WsHandler {
         res.set_content(std::string(a.data, a.size), a.type);
         res.set_header("Cache-Control", "no-cache");
       });
-    for (const char* path : {"/api/info", "/api/render", "/api/probe", "/api/movie"})
+    for (const char* path :
+         {"/api/info", "/api/render", "/api/probe", "/api/movie", "/api/pick", "/api/histogram", "/api/tf"})
       svr.Get(path, [this, path](const httplib::Request& q, httplib::Response& res) { answer(path, q, res); });
   }
 
@@ -331,9 +434,24 @@ class Server : public WsHandler {
       first = false;
     }
     const int64_t largest = std::max({v.dims[0], v.dims[1], v.dims[2]});
-    o << "], \"modes\": [\"mip\", \"minip\", \"aip\"], \"frame\": \"LPS\", \"default_size\": [" << largest << ", "
-      << largest << "], \"simd\": " << json_string(renderer_->simd_target())
-      << ", \"threads\": " << renderer_->threads() << ", \"websocket\": ";
+    o << "], \"modes\": [\"mip\", \"minip\", \"aip\", \"vrt\"], \"depth_modes\": [\"mip\", \"minip\"], \"tf_presets\": "
+         "[";
+    first = true;
+    for (const std::string& name : transfer_function_presets()) {
+      const TransferFunction tf = transfer_function_preset(name);
+      o << (first ? "" : ", ") << "{\"name\": " << json_string(name) << ", \"units\": " << json_string(tf.units)
+        << ", \"suits\": " << (transfer_function_warning(tf, v).empty() ? "true" : "false") << "}";
+      first = false;
+    }
+    std::string warning;
+    o << "], \"tf_default\": " << json_string(vrt_params(RenderOptions{}, v, warning).tf.name)
+      << ", \"depth_colors\": [";
+    for (int k = 0; k < 3; ++k)
+      o << (k ? ", " : "") << "[" << kDepthColors[k][0] << ", " << kDepthColors[k][1] << ", " << kDepthColors[k][2]
+        << "]";
+    o << "], \"frame\": \"LPS\", \"default_size\": [" << largest << ", " << largest
+      << "], \"simd\": " << json_string(renderer_->simd_target()) << ", \"threads\": " << renderer_->threads()
+      << ", \"websocket\": ";
     if (ws_port_)
       o << ws_port_;
     else
@@ -400,7 +518,8 @@ class Server : public WsHandler {
   /// A volume rendering request: an RGB PNG or JPEG, or the float32 RGBA values as .npy (not cached: each is
   /// rendered).
   struct Frame;
-  Frame vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel);
+  Frame vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel, FramePace& pace,
+                  int scale, int quality, const std::string& format);
 
   /// A rendered, encoded image and its headers (the same for an HTTP reply and a WebSocket message).
   struct Frame {
@@ -502,30 +621,46 @@ class Server : public WsHandler {
     const RenderOptions r = request_options(q, base_, {"format", "quality", "budget", cancel ? "id" : "client"});
     const double budget = q.has_param("budget") ? number(q, "budget") : 0;
     if (q.has_param("budget") && !(budget > 0 && budget <= 10000)) throw Error("budget: must be in (0, 10000] ms");
-    if (r.vrt()) return vrt_frame(q, r, cancel);
     std::string format;
     int quality = 0;
     image_format(q, format, quality);
     int scale = 1;
     if (budget > 0 && format == "jpeg") adapt(pace, budget, scale, quality);
+    if (r.vrt()) return vrt_frame(q, r, cancel, pace, scale, quality, format);
     const View view = view_of(r, scale);
     if (budget > 0) prepare_moving_frames(view.params().mode);
     const Renderer* low = scale > 1 ? reduced(view.params().mode, scale) : nullptr;
     double render_ms = 0;
     const std::string key = view_key(q) + "scale=" + std::to_string(scale);
-    const auto img =
-        low ? render_image(low->view(reduced_params(view, scale, low->info())), key, client, render_ms, cancel, low)
-            : render_image(view, key, client, render_ms, cancel);
+    const View used = low ? low->view(reduced_params(view, scale, low->info())) : view;
+    const auto img = render_image(used, key, client, render_ms, cancel, low);
+    std::optional<DepthImage> depth;  // display=depth: the depth of each pixel's sample, in the render's time
+    if (q.get_param_value("display") == "depth") {
+      const auto t = std::chrono::steady_clock::now();
+      RenderControl c;
+      c.cancel = cancel;
+      depth = (low ? *low : *renderer_).depth(used, *img, c);
+      render_ms += ms_since(t);
+    }
     const auto t0 = std::chrono::steady_clock::now();
     Frame f;
     Window w;
+    std::ostringstream range;
     if (format == "npy") {
-      f.body = encode_npy(*img);
+      f.body = depth ? encode_npy_f32(depth->height, depth->width, 1, depth->mm) : encode_npy(*img);
     } else {
       w = display_window(r, *img, renderer_->info(), false);
       const std::vector<uint8_t> gray = window_image(*img, w);
-      f.body = format == "png" ? encode_png(img->width, img->height, gray)
-                               : encode_jpeg(img->width, img->height, gray, quality);
+      if (depth) {
+        double near = 0, far = 0;
+        const std::vector<uint8_t> rgb = depth_colored(gray, *depth, near, far);
+        range << std::setprecision(6) << near << "," << far;
+        f.body = format == "png" ? encode_png_rgb(img->width, img->height, rgb)
+                                 : encode_jpeg(img->width, img->height, rgb, quality, true);
+      } else {
+        f.body = format == "png" ? encode_png(img->width, img->height, gray)
+                                 : encode_jpeg(img->width, img->height, gray, quality);
+      }
     }
     f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
     std::ostringstream win, ms1, ms2;
@@ -537,6 +672,7 @@ class Server : public WsHandler {
     f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}, {"X-Scale", std::to_string(scale)}};
     if (format == "jpeg") f.headers.emplace_back("X-Quality", std::to_string(quality));
     if (format != "npy") f.headers.emplace_back("X-Window", win.str());
+    if (depth && format != "npy") f.headers.emplace_back("X-Depth-Range", range.str());
     f.headers.emplace_back("X-Image-Size", std::to_string(img->width) + "x" + std::to_string(img->height));
     return f;
   }
@@ -556,27 +692,31 @@ class Server : public WsHandler {
     }
     for (const auto& [name, value] : f.headers) res.set_header(name, value);
     res.set_header("Access-Control-Expose-Headers",
-                   "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size, X-Scale, X-Quality");
+                   "X-Render-Ms, X-Encode-Ms, X-Window, X-Image-Size, X-Scale, X-Quality, X-Depth-Range, X-Warning");
     res.set_header("Cache-Control", "no-store");
     if (f.type == "application/octet-stream")
       res.set_header("Content-Disposition", "attachment; filename=\"mipcast-view.npy\"");
     res.set_content(std::move(f.body), f.type);
   }
 
-  void probe(const httplib::Request& q, httplib::Response& res) {
-    const RenderOptions r = request_options(q, base_, {"c", "r", "client"});
-    if (!q.has_param("c") || !q.has_param("r")) throw Error("probe: needs the pixel's c and r");
-    const double c = number(q, "c"), row = number(q, "r");
-    const View view = view_of(r);
-    const std::string key = view_key(q);
-    std::shared_ptr<const Image> img;
+  /// The full-resolution image of request `q`'s view: the one kept by its frame, else rendered.
+  std::shared_ptr<const Image> kept_image(const httplib::Request& q, const View& view) {
+    const std::string key = view_key(q) + "scale=1";  // as frame() keeps it
     {
       const std::lock_guard lock(mu_);
       for (const auto& [k, i] : cache_)
-        if (k == key) img = i;
+        if (k == key) return i;
     }
     double ms = 0;
-    if (!img) img = render_image(view, key, "", ms);
+    return render_image(view, key, "", ms);
+  }
+
+  void probe(const httplib::Request& q, httplib::Response& res) {
+    const RenderOptions r = request_options(q, base_, {"c", "r", "client"});
+    if (!q.has_param("c") || !q.has_param("r")) throw Error("probe: needs the pixel's c and r");
+    if (r.vrt()) throw Error("mode: probe is for the projections (mip, minip, aip), not vrt");
+    const double c = number(q, "c"), row = number(q, "r");
+    const auto img = kept_image(q, view_of(r));
     const bool inside =
         c >= 0 && row >= 0 && c < img->width && row < img->height && c == std::floor(c) && row == std::floor(row);
     std::ostringstream o;
@@ -588,6 +728,92 @@ class Server : public WsHandler {
     }
     o << "}";
     res.set_content(o.str(), "application/json");
+  }
+
+  /// The sample that gave pixel (x, y) of a MIP or MinIP view: its value, its distance from the viewer and its
+  /// position (docs/viewer.md, "Picking").
+  void pick(const httplib::Request& q, httplib::Response& res) {
+    const RenderOptions r = request_options(q, base_, {"x", "y"});
+    if (r.mode != "mip" && r.mode != "minip") throw Error("mode: pick is for mip and minip, not " + r.mode);
+    if (!q.has_param("x") || !q.has_param("y")) throw Error("pick: needs the pixel's x and y");
+    const double x = number(q, "x"), y = number(q, "y");
+    const View view = view_of(r);
+    for (const auto& [name, v, n] : {std::tuple{"x", x, view.width()}, std::tuple{"y", y, view.height()}})
+      if (v < 0 || v >= n || v != std::floor(v))
+        throw Error(std::string(name) + ": must be an integer in 0.." + std::to_string(n - 1) + " (the image's " +
+                    (name[0] == 'x' ? "columns" : "rows") + ")");
+    const auto img = kept_image(q, view);
+    const DepthImage depth = renderer_->depth(view, *img);
+    const int c = int(x), row = int(y);
+    const double d = depth.mm[size_t(row) * size_t(depth.width) + size_t(c)];
+    const VolumeInfo& v = renderer_->info();
+    std::ostringstream o;
+    o << std::setprecision(10) << "{\"x\": " << c << ", \"y\": " << row
+      << ", \"hit\": " << (std::isfinite(d) ? "true" : "false");
+    if (std::isfinite(d)) {
+      const Vec3 p = ray_point(view.setup(), c, row, d);
+      const int32_t value = img->value(c, row);
+      o << ", \"value\": " << value << ", \"physical\": " << img->map.physical(value) << ", \"units\": \""
+        << (looks_like_hu(v.min_physical()) ? "HU" : "") << "\", \"depth\": " << d << ", \"position\": [" << p[0]
+        << ", " << p[1] << ", " << p[2] << "], \"index\": [";
+      for (size_t a = 0; a < 3; ++a) o << (a ? ", " : "") << (p[a] + view.setup().C[a]) / v.spacing[a];
+      o << "]";
+    }
+    o << ", \"frame\": \"LPS, mm from the volume's centre\"}";
+    res.set_content(o.str(), "application/json");
+  }
+
+  /// The volume's histogram of physical values: `bins` equal bins over its range (docs/viewer.md).
+  void histogram(const httplib::Request& q, httplib::Response& res) {
+    for (const auto& [name, value] : q.params)
+      if (name != "bins") throw Error("unknown parameter '" + name + "'");
+    const double bins = q.has_param("bins") ? number(q, "bins") : 256;
+    if (bins < 1 || bins > 4096 || bins != std::floor(bins)) throw Error("bins: must be an integer in 1..4096");
+    std::call_once(histogram_once_, [&] {
+      try {
+        raw_histogram_ = renderer_->raw_histogram();
+      } catch (const Error&) {  // not bricked, or a part: no histogram (an empty one)
+      }
+    });
+    const VolumeInfo& v = renderer_->info();
+    const double lo = v.min_physical(), hi = v.max_physical();
+    const size_t n = size_t(bins);
+    std::vector<uint64_t> counts(raw_histogram_.empty() ? 0 : n, 0);
+    for (size_t i = 0; i < raw_histogram_.size(); ++i) {
+      const double x = v.map.physical(int32_t(v.min_raw + i) - v.bias());
+      const double t = hi > lo ? (x - lo) / (hi - lo) : 0;
+      counts[std::min(n - 1, size_t(std::max(0.0, t * double(n))))] += raw_histogram_[i];
+    }
+    std::ostringstream o;
+    o << std::setprecision(10) << "{\"range\": [" << lo << ", " << hi << "], \"units\": \""
+      << (looks_like_hu(lo) ? "HU" : "") << "\", \"counts\": [";
+    for (size_t i = 0; i < counts.size(); ++i) o << (i ? ", " : "") << counts[i];
+    o << "]}";
+    res.set_content(o.str(), "application/json");
+  }
+
+  /// A transfer function as the JSON file `--tf` reads: a preset (`tf`) or the request's own (`tf-json`), moved by
+  /// `tf-shift` and `tf-scale` (checked, and written back in the command's form).
+  void tf_file(const httplib::Request& q, httplib::Response& res) {
+    for (const auto& [name, value] : q.params)
+      if (name != "tf" && name != "tf-json" && name != "tf-shift" && name != "tf-scale")
+        throw Error("unknown parameter '" + name + "'");
+    const RenderOptions r = request_options(q, base_, {});
+    std::optional<TransferFunction> tf = request_tf(q);
+    if (!tf) {
+      if (!q.has_param("tf")) throw Error("tf: needs a preset (tf) or a function (tf-json)");
+      tf = transfer_function_preset(r.tf);
+    }
+    const TransferFunction out = moved(*tf, r.tf_shift, r.tf_scale);
+    VrtParams p;
+    p.tf = out;
+    check_vrt_params(p);
+    std::string file = out.name.empty() ? "transfer-function" : out.name;
+    for (char& ch : file)
+      if (!std::isalnum(uint8_t(ch)) && ch != '-' && ch != '_' && ch != '.') ch = '_';
+    res.set_header("Content-Disposition", "attachment; filename=\"" + file + ".json\"");
+    res.set_header("Cache-Control", "no-store");
+    res.set_content(transfer_function_json(out), "application/json");
   }
 
   void movie(const httplib::Request& q, httplib::Response& res) {
@@ -603,6 +829,9 @@ class Server : public WsHandler {
     RenderOptions fr = r;
     fr.azimuth = 0;
     view_of(fr);  // the view's errors before any work
+    std::string warning;
+    const std::optional<VrtParams> vrt =
+        r.vrt() ? std::optional(request_vrt(q, r, renderer_->info(), warning)) : std::nullopt;  // colour frames
     // Written (atomically, like every output) into the system's temporary directory and removed once read; a
     // stop by signal removes a movie being written (install_output_cleanup).
     const std::string path =
@@ -618,6 +847,12 @@ class Server : public WsHandler {
       std::optional<Window> w;
       for (int i = 0; i < frames; ++i) {
         fr.azimuth = 360.0 * i / frames;
+        if (vrt) {
+          const ColorImage img = renderer_->render_vrt(view_of(fr), *vrt).image;
+          if (i == 0) writer.open(path, img.width, img.height, fps);
+          writer.add_frame_rgb(img.rgb8(vrt->background));
+          continue;
+        }
         const Image img = renderer_->render(view_of(fr)).image;
         if (!w) w = display_window(r, img, renderer_->info(), false);
         if (i == 0) writer.open(path, img.width, img.height, fps);
@@ -646,15 +881,15 @@ class Server : public WsHandler {
   std::list<std::pair<std::string, std::shared_ptr<const Image>>> cache_;  // recent images, newest first
   std::atomic<int> counter_{0};
   int ws_port_ = 0;
+  std::once_flag histogram_once_;
+  std::vector<uint64_t> raw_histogram_;  // Renderer::raw_histogram, made at the first /api/histogram
 };
 
-Server::Frame Server::vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel) {
-  std::string format;
-  int quality = 0;
-  image_format(q, format, quality);
-  const View view = view_of(r);
+Server::Frame Server::vrt_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel,
+                                FramePace& pace, int scale, int quality, const std::string& format) {
+  const View view = view_of(r, scale);  // a moving frame with fewer pixels: the volume itself, fewer rays
   std::string warning;
-  const VrtParams p = vrt_params(r, renderer_->info(), warning);
+  const VrtParams p = request_vrt(q, r, renderer_->info(), warning);
   RenderControl c;
   c.cancel = cancel;
   const ColorResult res = renderer_->render_vrt(view, p, c);
@@ -671,10 +906,12 @@ Server::Frame Server::vrt_frame(const httplib::Request& q, const RenderOptions& 
   f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
   std::ostringstream ms1, ms2;
   ms1 << std::fixed << std::setprecision(3) << res.stats.seconds * 1e3;
-  ms2 << std::fixed << std::setprecision(3) << ms_since(t0);
-  f.headers = {{"X-Render-Ms", ms1.str()},
-               {"X-Encode-Ms", ms2.str()},
-               {"X-Image-Size", std::to_string(img.width) + "x" + std::to_string(img.height)}};
+  const double encode_ms = ms_since(t0);
+  ms2 << std::fixed << std::setprecision(3) << encode_ms;
+  measured(pace, scale, res.stats.seconds * 1e3 + encode_ms);
+  f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}, {"X-Scale", std::to_string(scale)}};
+  if (format == "jpeg") f.headers.emplace_back("X-Quality", std::to_string(quality));
+  f.headers.emplace_back("X-Image-Size", std::to_string(img.width) + "x" + std::to_string(img.height));
   if (!warning.empty()) f.headers.emplace_back("X-Warning", warning);
   return f;
 }
