@@ -40,7 +40,26 @@ const el = {
   dlMovie: $('dl-movie'),
   movieFormat: $('movie-format'),
   movieFrames: $('movie-frames'),
+  pick: $('pick'),
+  pickMark: $('pick-mark'),
+  depthColour: $('depth-colour'),
+  depthLegend: $('depth-legend'),
+  tfPanel: $('tf-panel'),
+  tfPresets: $('tf-presets'),
+  tfNow: $('tf-now'),
+  tfEditor: $('tf-editor'),
+  tfColors: $('tf-colors'),
+  tfColorInput: $('tf-color-input'),
+  shading: $('shading'),
+  dlTf: $('dl-tf'),
+  tfFile: $('tf-file'),
+  windowPanel: $('window-panel'),
 };
+// Modes drawn through a transfer function (the others through a window), and those whose pixels have a sample of
+// their own (picking, depth colour; /api/info's depth_modes). A new mode's button goes in #modes of index.html.
+const TF_MODES = new Set(['vrt']);
+const usesTf = (mode) => TF_MODES.has(mode);
+const hasDepth = (mode) => !!info && info.depth_modes.includes(mode);
 const orientEls = {
   top: $('orient-top'),
   bottom: $('orient-bottom'),
@@ -107,6 +126,11 @@ const view = {
   perspective: 0,
   window: 'auto',  // 'auto' | {preset: NAME} | {center, width}
   size: null,      // [W, H], from the element's size
+  tf: null,        // {preset: NAME} | {json: TEXT} (an edited or loaded function, sent as tf-json)
+  tfShift: 0,      // the transfer function moved along the value axis (tf-shift) and widened (tf-scale)
+  tfScale: 1,
+  shading: true,
+  depthColour: false,  // MIP and MinIP coloured by the depth of each pixel's sample (display=depth)
 };
 let homeZoom = 1;    // the first zoom: the volume's diagonal fits the view's shorter side
 let moving = false;  // a movement is going on (see rest())
@@ -137,6 +161,7 @@ const stats = {
   fps: 0
 };
 
+const modeOf = (query) => new URLSearchParams(query).get('mode');
 const round = (x, d = 2) => Math.round(x * 10 ** d) / 10 ** d;
 const num = (x) => String(Number(x.toPrecision(6)));
 const wrap360 = (a) => round(((a % 360) + 360) % 360);
@@ -149,10 +174,25 @@ export function viewQuery(v) {
   if (v.slab > 0) q.push(`slab=${num(v.slab)}`, `slab-offset=${num(v.slabOffset)}`);
   if (v.crop) q.push(`crop=${v.crop.join(',')}`);
   if (v.perspective > 0) q.push(`perspective=${num(v.perspective)}`);
-  if (v.window.preset)
-    q.push(`preset=${encodeURIComponent(v.window.preset)}`);
-  else if (v.window !== 'auto')
-    q.push(`window=${num(v.window.center)},${num(v.window.width)}`);
+  if (usesTf(v.mode)) {
+    q.push(tfQuery(v));
+    if (!v.shading) q.push('shading=off');
+  } else {
+    if (v.window.preset)
+      q.push(`preset=${encodeURIComponent(v.window.preset)}`);
+    else if (v.window !== 'auto')
+      q.push(`window=${num(v.window.center)},${num(v.window.width)}`);
+    if (v.depthColour && hasDepth(v.mode)) q.push('display=depth');
+  }
+  return q.join('&');
+}
+
+// The transfer function's parameters: a preset or the function itself, and its shift and scale.
+function tfQuery(v) {
+  const q = [v.tf && v.tf.json ? `tf-json=${encodeURIComponent(v.tf.json)}`
+                               : `tf=${encodeURIComponent(v.tf ? v.tf.preset : info.tf_default)}`];
+  if (v.tfShift) q.push(`tf-shift=${num(v.tfShift)}`);
+  if (v.tfScale !== 1) q.push(`tf-scale=${num(v.tfScale)}`);
   return q.join('&');
 }
 
@@ -424,8 +464,10 @@ function paint() {
   f.entry.ms = now - f.entry.t;  // painted
   const win = (f.header('X-Window') || '').split(',').map(Number);
   if (win.length === 2 && win.every(Number.isFinite)) lastWindow = win;
+  const range = (f.header('X-Depth-Range') || '').split(',').map(Number);
   shown = {query: f.query, format: f.format, key: f.key, window: lastWindow, size: parseSize(f.header('X-Image-Size')),
-           blob: f.blob, via: f.entry.via};
+           blob: f.blob, via: f.entry.via, depthRange: range.length === 2 && range.every(Number.isFinite) ? range : null};
+  if (stats.pick && stats.pick.query !== f.query) clearPick();
   if (stats.probe && stats.probe.query !== f.query) {  // the readout was about another image
     stats.probe = null;
     el.probe.textContent = '';
@@ -502,12 +544,20 @@ function effectiveWindow() {
 }
 
 function updateReadouts() {
-  const w = shown && shown.window;
+  const tf = usesTf(modeOf(shown.query));
+  const w = !tf && shown && shown.window;
   const units = info.units ? ` ${info.units}` : '';
   setText(el.windowNow, w ? `C ${num(w[0])} W ${num(w[1])}${units}` : '');
+  const what = tf ? `  ${tfLabel()}` : w ? `  C ${num(w[0])} W ${num(w[1])}` : '';
+  const range = shown.depthRange;
+  el.depthLegend.hidden = !range;
+  if (range) {
+    setText($('depth-near'), `${num(round(range[0], 1))} mm`);
+    setText($('depth-far'), `${num(round(range[1], 1))} mm`);
+  }
   setText(
       el.overlay,
-      `${view.mode.toUpperCase()}${w ? `  C ${num(w[0])} W ${num(w[1])}` : ''}\n` +
+      `${view.mode.toUpperCase()}${what}\n` +
           `render ${stats.renderMs.toFixed(1)} ms · encode ${stats.encodeMs.toFixed(1)} ms · ${
               stats.fps ? stats.fps.toFixed(1) : '–'} fps\n` +
           `${shown.format} ${shown.size.join('×')} · ${shown.via === 'websocket' ? 'WebSocket' : 'HTTP'}` +
@@ -520,6 +570,13 @@ function debugText() {
                                     v.p90.toFixed(1).padStart(6)} ms`).join('');
 }
 
+// The transfer function shown: its name, shift and scale.
+function tfLabel() {
+  const name = view.tf && view.tf.json ? (tfDoc && tfDoc.name) || 'edited' : view.tf ? view.tf.preset : '';
+  return `${name}${view.tfShift ? ` shift ${num(round(view.tfShift, 1))}` : ''}${
+      view.tfScale !== 1 ? ` scale ${num(round(view.tfScale, 3))}` : ''}${view.shading ? '' : ' unshaded'}`;
+}
+
 function updateControls() {
   const labels = orientationLabels(view.azimuth, view.elevation);
   for (const k in orientEls) setText(orientEls[k], labels[k]);
@@ -528,6 +585,16 @@ function updateControls() {
       `azimuth ${view.azimuth.toFixed(1)}° · elevation ${view.elevation.toFixed(1)}° · ` +
           `zoom ${num(round(view.zoom, 3))}`);
   for (const b of document.querySelectorAll('#modes button')) setPressed(b, b.dataset.mode === view.mode);
+  const tf = usesTf(view.mode);
+  el.tfPanel.hidden = !tf;
+  el.windowPanel.hidden = tf;
+  el.depthColour.checked = view.depthColour;
+  el.depthColour.disabled = !hasDepth(view.mode);
+  el.shading.checked = view.shading;
+  for (const b of el.tfPresets.querySelectorAll('button'))
+    setPressed(b, !!view.tf && !view.tf.json && b.dataset.tf === view.tf.preset);
+  setText(el.tfNow, tf ? tfLabel() : '');
+  if (tf) drawTf();
   const wname = view.window === 'auto' ? 'auto' : view.window.preset || '';
   for (const b of el.presets.querySelectorAll('button')) setPressed(b, b.dataset.window === wname);
   setValue(el.slab, view.slab);
@@ -553,6 +620,8 @@ function updateLinks() {
   const frames = Math.max(2, Math.min(720, Math.round(Number(el.movieFrames.value) || 72)));
   el.dlMovie.href = `/api/movie?${q}&frames=${frames}&format=${fmt}`;
   el.dlMovie.download = `mipcast.${fmt}`;
+  el.dlTf.href = `/api/tf?${tfQuery(view)}`;
+  el.dlTf.download = `${(shownTf() && shownTf().name) || 'transfer-function'}.json`;
 }
 
 // ---- the value under the cursor (at rest, throttled, one probe in flight) --------------------------------
@@ -567,7 +636,7 @@ function scheduleProbe(ev) {
 }
 
 async function probe() {
-  if (probing || !probeAt || !shown || moving || drag) return;
+  if (probing || !probeAt || !shown || moving || drag || usesTf(modeOf(shown.query))) return;
   const [w, h] = shown.size;
   const c = Math.floor(probeAt[0] * w), r = Math.floor(probeAt[1] * h);
   if (c < 0 || r < 0 || c >= w || r >= h) return;
@@ -589,18 +658,355 @@ async function probe() {
   }
 }
 
+
+// ---- the transfer function (VRT) -----------------------------------------------------------------------------
+// view.tf names a preset (its points from /api/tf) or carries a function (tf-json). The editor shows the function
+// as rendered (moved by tf-shift and tf-scale, as the server moves it); an edit bakes the shift and scale into the
+// points, so the request carries the edited function with shift 0 and scale 1.
+
+const tfPresets = new Map();  // name -> the preset's JSON form, from /api/tf
+let tfDoc = null;             // the function of view.tf.json, parsed
+let histogram = null;         // /api/histogram: {range, counts}
+
+async function loadPreset(name) {
+  if (tfPresets.has(name)) return tfPresets.get(name);
+  const res = await fetch(`/api/tf?tf=${encodeURIComponent(name)}`, {cache: 'no-store'});
+  if (!res.ok) throw new Error((await res.text()).trim());
+  tfPresets.set(name, await res.json());
+  return tfPresets.get(name);
+}
+
+// The function before its shift and scale, if known yet.
+function baseTf() {
+  if (view.tf && view.tf.json) return tfDoc;
+  return tfPresets.get(view.tf ? view.tf.preset : info.tf_default) || null;
+}
+
+// Every point value v moved to c + (v - c) * scale + shift, c the midpoint of the opacity curve's ends (vrt.hpp).
+export function movedTf(tf, shift, scale) {
+  const o = tf.opacity, c = (o[0][0] + o[o.length - 1][0]) / 2;
+  const move = (v) => c + (v - c) * scale + shift;
+  return {...tf, opacity: o.map(([v, a]) => [move(v), a]), color: tf.color.map(([v, ...rgb]) => [move(v), ...rgb])};
+}
+
+// The function rendered.
+function shownTf() {
+  const b = baseTf();
+  return b && movedTf(b, view.tfShift, view.tfScale);
+}
+
+function selectPreset(name) {
+  loadPreset(name).then(() => updateControls(), (err) => setStatus(`tf: ${err.message || err}`));
+  change({mode: 'vrt', tf: {preset: name}, tfShift: 0, tfScale: 1}, false);
+}
+
+// Sets the function to `doc` (an edit, or a loaded file), with shift 0 and scale 1.
+function setTf(doc, continuous) {
+  tfDoc = doc;
+  change({tf: {json: JSON.stringify(doc)}, tfShift: 0, tfScale: 1}, continuous);
+}
+
+// A copy of the function rendered, to edit (named as edited once).
+function editableTf() {
+  const t = structuredClone(shownTf());
+  if (!(view.tf && view.tf.json)) t.name = `${t.name || 'function'}-edited`;
+  return t;
+}
+
+// Linear interpolation of rows [[v, ...y]] at x (constant beyond the ends).
+function interpolate(rows, x) {
+  if (x <= rows[0][0]) return rows[0].slice(1);
+  for (let i = 1; i < rows.length; i++) {
+    if (x <= rows[i][0]) {
+      const [a, b] = [rows[i - 1], rows[i]], t = (x - a[0]) / (b[0] - a[0] || 1);
+      return a.slice(1).map((y, k) => y + (b[k + 1] - y) * t);
+    }
+  }
+  return rows[rows.length - 1].slice(1);
+}
+
+const toHex = (rgb) => '#' + rgb.map((c) => Math.round(255 * Math.min(1, Math.max(0, c))).toString(16).padStart(2, '0')).join('');
+const fromHex = (h) => [1, 3, 5].map((i) => round(parseInt(h.slice(i, i + 2), 16) / 255, 4));
+
+// The editor's value axis: the volume's range; x in CSS pixels of the canvas.
+function tfAxis(canvas) {
+  const [lo, hi] = histogram ? histogram.range : info.range;
+  const w = canvas.clientWidth || canvas.width, span = hi > lo ? hi - lo : 1;
+  return {lo, hi, w, h: canvas.clientHeight || canvas.height, x: (v) => ((v - lo) / span) * w,
+          v: (x) => lo + (x / w) * span};
+}
+
+function prepare(canvas) {
+  const dpr = window.devicePixelRatio || 1, w = canvas.clientWidth, h = canvas.clientHeight;
+  if (canvas.width !== Math.round(w * dpr)) canvas.width = Math.round(w * dpr);
+  if (canvas.height !== Math.round(h * dpr)) canvas.height = Math.round(h * dpr);
+  const g = canvas.getContext('2d');
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.clearRect(0, 0, w, h);
+  return g;
+}
+
+const POINT_R = 4;  // px: a point's radius; a pointer within 2 radii grabs it
+
+// Draws the opacity curve over the histogram (log counts), and the colour stops.
+function drawTf() {
+  const tf = shownTf();
+  if (!tf || el.tfPanel.hidden) return;
+  const g = prepare(el.tfEditor), ax = tfAxis(el.tfEditor);
+  if (histogram && histogram.counts.length) {
+    const top = Math.log1p(Math.max(...histogram.counts)), n = histogram.counts.length;
+    g.fillStyle = '#4a4d55';
+    histogram.counts.forEach((c, i) => {
+      const bh = (Math.log1p(c) / top) * (ax.h - 4);
+      g.fillRect((i / n) * ax.w, ax.h - bh, ax.w / n + 0.5, bh);
+    });
+  }
+  const y = (a) => ax.h - 2 - a * (ax.h - 4);
+  const inside = tf.opacity.filter(([v]) => v >= ax.lo && v <= ax.hi);
+  const line = [[ax.lo, interpolate(tf.opacity, ax.lo)[0]], ...inside, [ax.hi, interpolate(tf.opacity, ax.hi)[0]]];
+  g.beginPath();
+  line.forEach(([v, a], i) => (i ? g.lineTo : g.moveTo).call(g, ax.x(v), y(a)));
+  g.strokeStyle = '#e6e6e6';
+  g.lineWidth = 1.5;
+  g.stroke();
+  g.lineTo(ax.w, ax.h);
+  g.lineTo(0, ax.h);
+  g.fillStyle = 'rgb(230 230 230 / 12%)';
+  g.fill();
+  for (const [v, a] of inside) {
+    g.beginPath();
+    g.arc(ax.x(v), y(a), POINT_R, 0, 2 * Math.PI);
+    g.fillStyle = toHex(interpolate(tf.color, v));
+    g.fill();
+    g.strokeStyle = '#fff';
+    g.lineWidth = 1;
+    g.stroke();
+  }
+  const c = prepare(el.tfColors), cx = tfAxis(el.tfColors);
+  for (let x = 0; x < cx.w; x++) {
+    c.fillStyle = toHex(interpolate(tf.color, cx.v(x + 0.5)));
+    c.fillRect(x, 0, 1, cx.h);
+  }
+  for (const [v] of tf.color.filter(([v]) => v >= cx.lo && v <= cx.hi)) {
+    c.strokeStyle = '#000';
+    c.lineWidth = 3;
+    c.strokeRect(cx.x(v) - 3, 1, 6, cx.h - 2);
+    c.strokeStyle = '#fff';
+    c.lineWidth = 1.5;
+    c.strokeRect(cx.x(v) - 3, 1, 6, cx.h - 2);
+  }
+}
+
+// The index of the row of `rows` whose handle is nearest (x, y) within reach, else -1 (y: null for the colour strip).
+function nearest(rows, ax, x, y, yOf) {
+  let best = -1, bestD = 2 * POINT_R;
+  rows.forEach((row, i) => {
+    if (row[0] < ax.lo || row[0] > ax.hi) return;
+    const d = Math.hypot(ax.x(row[0]) - x, y === null ? 0 : yOf(row[1]) - y);
+    if (d <= bestD) [best, bestD] = [i, d];
+  });
+  return best;
+}
+
+// A point's value stays strictly between its neighbours' (the file's rule: values increase).
+function clampBetween(rows, i, v, ax) {
+  const eps = (ax.hi - ax.lo) * 1e-4 || 1e-4;
+  const lo = i > 0 ? rows[i - 1][0] + eps : -Infinity, hi = i < rows.length - 1 ? rows[i + 1][0] - eps : Infinity;
+  return round(Math.min(hi, Math.max(lo, v)), 3);
+}
+
+let tfDrag = null;  // {kind: 'opacity'|'color', i, moved, x}
+
+function pointerAt(canvas, ev) {
+  const r = canvas.getBoundingClientRect();
+  return [ev.clientX - r.left, ev.clientY - r.top];
+}
+
+el.tfEditor.addEventListener('contextmenu', (ev) => ev.preventDefault());
+el.tfEditor.addEventListener('pointerdown', (ev) => {
+  if (!shownTf()) return;
+  const ax = tfAxis(el.tfEditor), [x, y] = pointerAt(el.tfEditor, ev);
+  const yOf = (a) => ax.h - 2 - a * (ax.h - 4), aOf = (py) => Math.min(1, Math.max(0, (ax.h - 2 - py) / (ax.h - 4)));
+  const tf = editableTf();
+  const i = nearest(tf.opacity, ax, x, y, yOf);
+  ev.preventDefault();
+  if (ev.button === 2) {  // right-click removes a point (two stay)
+    if (i >= 0 && tf.opacity.length > 2) {
+      tf.opacity.splice(i, 1);
+      setTf(tf, false);
+    }
+    return;
+  }
+  if (ev.button !== 0) return;
+  let at = i;
+  if (at < 0) {  // a click off the points adds one there
+    const v = ax.v(x);
+    at = tf.opacity.findIndex(([pv]) => pv > v);
+    if (at < 0) at = tf.opacity.length;
+    tf.opacity.splice(at, 0, [0, round(aOf(y), 4)]);
+    tf.opacity[at][0] = clampBetween(tf.opacity, at, v, ax);
+    setTf(tf, true);
+  }
+  tfDrag = {kind: 'opacity', i: at, aOf};
+  el.tfEditor.setPointerCapture(ev.pointerId);
+});
+el.tfEditor.addEventListener('pointermove', (ev) => {
+  if (!tfDrag || tfDrag.kind !== 'opacity') return;
+  const ax = tfAxis(el.tfEditor), [x, y] = pointerAt(el.tfEditor, ev);
+  const tf = editableTf(), i = tfDrag.i;
+  tf.opacity[i] = [clampBetween(tf.opacity, i, ax.v(x), ax), round(tfDrag.aOf(y), 4)];
+  setTf(tf, true);
+});
+el.tfEditor.addEventListener('dblclick', (ev) => {  // removes the point under the pointer (two stay)
+  const ax = tfAxis(el.tfEditor), [x, y] = pointerAt(el.tfEditor, ev);
+  const tf = editableTf(), i = nearest(tf.opacity, ax, x, y, (a) => ax.h - 2 - a * (ax.h - 4));
+  if (i >= 0 && tf.opacity.length > 2) {
+    tf.opacity.splice(i, 1);
+    setTf(tf, false);
+  }
+});
+
+el.tfColors.addEventListener('contextmenu', (ev) => ev.preventDefault());
+el.tfColors.addEventListener('pointerdown', (ev) => {
+  if (!shownTf()) return;
+  const ax = tfAxis(el.tfColors), [x] = pointerAt(el.tfColors, ev);
+  const tf = editableTf(), i = nearest(tf.color, ax, x, null);
+  ev.preventDefault();
+  if (ev.button === 2) {  // right-click removes a stop (one stays)
+    if (i >= 0 && tf.color.length > 1) {
+      tf.color.splice(i, 1);
+      setTf(tf, false);
+    }
+    return;
+  }
+  if (ev.button !== 0) return;
+  if (i < 0) {  // a click between stops adds one of the colour there
+    const v = ax.v(x);
+    let at = tf.color.findIndex(([cv]) => cv > v);
+    if (at < 0) at = tf.color.length;
+    tf.color.splice(at, 0, [0, ...interpolate(tf.color, v).map((c) => round(c, 4))]);
+    tf.color[at][0] = clampBetween(tf.color, at, v, ax);
+    setTf(tf, false);
+    return;
+  }
+  tfDrag = {kind: 'color', i, moved: false, x};
+  el.tfColors.setPointerCapture(ev.pointerId);
+});
+el.tfColors.addEventListener('pointermove', (ev) => {
+  if (!tfDrag || tfDrag.kind !== 'color') return;
+  const ax = tfAxis(el.tfColors), [x] = pointerAt(el.tfColors, ev);
+  if (!tfDrag.moved && Math.abs(x - tfDrag.x) < 3) return;
+  tfDrag.moved = true;
+  const tf = editableTf();
+  tf.color[tfDrag.i][0] = clampBetween(tf.color, tfDrag.i, ax.v(x), ax);
+  setTf(tf, true);
+});
+el.tfColors.addEventListener('dblclick', (ev) => {
+  const ax = tfAxis(el.tfColors), [x] = pointerAt(el.tfColors, ev);
+  const tf = editableTf(), i = nearest(tf.color, ax, x, null);
+  if (i >= 0 && tf.color.length > 1) {
+    tf.color.splice(i, 1);
+    setTf(tf, false);
+  }
+});
+let colorStop = -1;  // the stop whose colour the picker edits
+for (const canvas of [el.tfEditor, el.tfColors]) {
+  const end = () => {
+    if (!tfDrag) return;
+    const d = tfDrag;
+    tfDrag = null;
+    if (d.kind === 'color' && !d.moved) {  // a click on a stop: its colour
+      colorStop = d.i;
+      el.tfColorInput.value = toHex(shownTf().color[d.i].slice(1));
+      openColorPicker();
+      return;
+    }
+    rest();
+  };
+  canvas.addEventListener('pointerup', end);
+  canvas.addEventListener('pointercancel', end);
+}
+// The colour picker of a stop (a test replaces it to choose a colour without the system's dialog).
+let openColorPicker = () => el.tfColorInput.click();
+el.tfColorInput.addEventListener('input', () => {
+  const tf = editableTf();
+  if (colorStop < 0 || colorStop >= tf.color.length) return;
+  tf.color[colorStop] = [tf.color[colorStop][0], ...fromHex(el.tfColorInput.value)];
+  setTf(tf, true);
+});
+el.tfColorInput.addEventListener('change', rest);
+el.shading.addEventListener('change', () => change({shading: el.shading.checked}, false));
+el.depthColour.addEventListener('change', () => change({depthColour: el.depthColour.checked}, false));
+
+// A transfer function file: checked and written back in the command's form by the server (/api/tf), then used.
+el.tfFile.addEventListener('change', async () => {
+  const file = el.tfFile.files[0];
+  el.tfFile.value = '';
+  if (!file) return;
+  try {
+    const text = await file.text();
+    const res = await fetch(`/api/tf?tf-json=${encodeURIComponent(text)}`, {cache: 'no-store'});
+    if (res.status === 414) throw new Error('too large');
+    if (!res.ok) throw new Error((await res.text()).trim());
+    tfDoc = await res.json();
+    change({mode: 'vrt', tf: {json: JSON.stringify(tfDoc)}, tfShift: 0, tfScale: 1}, false);
+  } catch (err) {
+    setStatus(`${file.name}: ${err.message || err}`);
+  }
+});
+
+// ---- picking: the sample that gave a MIP or MinIP pixel ------------------------------------------------------
+
+let pickSeq = 0;
+
+function clearPick() {
+  stats.pick = null;
+  el.pick.textContent = '';
+  el.pickMark.hidden = true;
+}
+
+async function pick(fx, fy) {
+  if (!hasDepth(view.mode) || !view.size) return;
+  const query = viewQuery(view), seq = ++pickSeq;
+  const x = Math.min(view.size[0] - 1, Math.floor(fx * view.size[0]));
+  const y = Math.min(view.size[1] - 1, Math.floor(fy * view.size[1]));
+  try {
+    const res = await fetch(`/api/pick?${query}&x=${x}&y=${y}`, {cache: 'no-store'});
+    if (!res.ok) throw new Error((await res.text()).trim());
+    const p = await res.json();
+    if (seq !== pickSeq || query !== viewQuery(view)) return;  // another pick, or the view changed
+    stats.pick = {...p, query};
+    const units = p.units ? ` ${p.units}` : '';
+    const f = (v) => num(round(v, 1));
+    el.pick.textContent = p.hit
+        ? `pick (${x}, ${y}): ${num(p.physical)}${units} at LPS (${p.position.map(f).join(', ')}) mm · voxel (${
+              p.index.map(f).join(', ')}) · depth ${f(p.depth)} mm`
+        : `pick (${x}, ${y}): no sample`;
+    el.pickMark.style.left = `${fx * 100}%`;
+    el.pickMark.style.top = `${fy * 100}%`;
+    el.pickMark.hidden = false;
+  } catch (err) {
+    el.pick.textContent = `pick: ${err.message || err}`;
+  }
+}
+
 // ---- input -------------------------------------------------------------------------------------------------
 
-let drag = null;  // {kind: 'rotate'|'window', x, y, start}
+let drag = null;  // {kind: 'rotate'|'window'|'tf', x, y, start, moved}
+const CLICK_PX = 3;  // a press that moves less is a click (a pick), not a drag
 
 el.view.addEventListener('contextmenu', (ev) => ev.preventDefault());
 el.view.addEventListener('pointerdown', (ev) => {
   if (ev.button !== 0 && ev.button !== 2) return;
   el.view.focus();
   el.view.setPointerCapture(ev.pointerId);
-  const kind = ev.button === 2 || ev.shiftKey ? 'window' : 'rotate';
+  const kind = ev.button === 2 || ev.shiftKey ? (usesTf(view.mode) ? 'tf' : 'window') : 'rotate';
   const w = effectiveWindow() || [(info.range[0] + info.range[1]) / 2, info.range[1] - info.range[0]];
-  drag = {kind, x: ev.clientX, y: ev.clientY, start: {azimuth: view.azimuth, elevation: view.elevation, w}};
+  // The transfer function moves by its own width (within the volume's range) as the window does.
+  const tf = shownTf(), o = tf && tf.opacity;
+  const span = Math.min(o ? o[o.length - 1][0] - o[0][0] : Infinity, info.range[1] - info.range[0]) || 1;
+  drag = {kind, x: ev.clientX, y: ev.clientY, moved: false,
+          start: {azimuth: view.azimuth, elevation: view.elevation, w, shift: view.tfShift, scale: view.tfScale, span}};
   el.view.classList.add(kind === 'rotate' ? 'dragging' : 'windowing');
   ev.preventDefault();
 });
@@ -614,7 +1020,14 @@ el.view.addEventListener('pointermove', (ev) => {
   const coalesced = ev.getCoalescedEvents ? ev.getCoalescedEvents() : [];
   if (!firstChange && coalesced.length) firstChange = Math.min(performance.now(), coalesced[0].timeStamp);
   const dx = ev.clientX - drag.x, dy = ev.clientY - drag.y;
-  if (drag.kind === 'rotate') {
+  if (!drag.moved && Math.hypot(dx, dy) < CLICK_PX) return;
+  drag.moved = true;
+  if (drag.kind === 'tf') {
+    // As the window: right widens the function (scale by e^(dx/200)), down moves it to higher values (fewer opaque).
+    const {shift, scale, span} = drag.start;
+    change({tfScale: Number((scale * Math.exp(dx / 200)).toPrecision(6)),
+            tfShift: Number((shift + (dy * span * scale) / 400).toPrecision(6))});
+  } else if (drag.kind === 'rotate') {
     // The volume follows the pointer: dragging right turns its front to the right (azimuth decreases),
     // dragging down tilts its top toward the viewer (looking more from above).
     change({
@@ -630,8 +1043,13 @@ el.view.addEventListener('pointermove', (ev) => {
 });
 const endDrag = () => {
   if (!drag) return;
+  const d = drag;
   drag = null;
   el.view.classList.remove('dragging', 'windowing');
+  if (!d.moved && d.kind === 'rotate') {  // a click: the sample under it
+    const r = el.view.getBoundingClientRect();
+    pick((d.x - r.left) / r.width, (d.y - r.top) / r.height);
+  }
   rest();
 };
 el.view.addEventListener('pointerup', endDrag);
@@ -663,8 +1081,12 @@ document.addEventListener('keydown', (ev) => {
   change(keys[ev.key]);
 });
 
-for (const b of document.querySelectorAll('#modes button'))
-  b.addEventListener('click', () => change({mode: b.dataset.mode}, false));
+for (const b of document.querySelectorAll('#modes button')) b.addEventListener('click', () => setMode(b.dataset.mode));
+
+function setMode(mode) {
+  if (usesTf(mode) && !view.tf) return selectPreset(info.tf_default);
+  change({mode}, false);
+}
 for (const b of document.querySelectorAll('[data-view]')) {
   b.addEventListener('click', () => {
     const [azimuth, elevation] = b.dataset.view.split(',').map(Number);
@@ -698,6 +1120,24 @@ function buildControls() {
     el.presets.append(b);
   }
   el.presets.querySelector('[data-window=auto]').addEventListener('click', () => setWindow('auto'));
+  const stops = info.depth_colors.map((c) => `rgb(${c.map((x) => Math.round(255 * x)).join(' ')})`);
+  $('depth-bar').style.background = `linear-gradient(to right, ${stops.join(', ')})`;
+  el.depthLegend.title = 'depth from the viewer: near (orange) to far (blue), the 1st to 99th percentile of the image';
+  for (const p of info.tf_presets) {
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.textContent = p.name;
+    b.dataset.tf = p.name;
+    b.title = p.suits ? `transfer function ${p.name}` : `${p.name}: for CT in HU; this volume's values do not look so`;
+    b.addEventListener('click', () => selectPreset(p.name));
+    el.tfPresets.append(b);
+  }
+  fetch('/api/histogram?bins=256', {cache: 'no-store'})
+      .then((res) => (res.ok ? res.json() : null))
+      .then((h) => {
+        histogram = h;
+        drawTf();
+      }, () => {});
 
   const C = info.dims.map((n, a) => ((n - 1) * info.spacing[a]) / 2);
   const diag = Math.ceil(2 * Math.hypot(...C));
@@ -796,7 +1236,8 @@ window.mipcastViewer = {
     return view.size ? viewQuery(view) : null;
   },
   get shown() {
-    return shown && {query: shown.query, format: shown.format, window: shown.window, size: shown.size};
+    return shown && {query: shown.query, format: shown.format, window: shown.window, size: shown.size,
+                     depthRange: shown.depthRange};
   },
   get moving() {
     return moving;
@@ -846,6 +1287,20 @@ window.mipcastViewer = {
   get latencies() {
     return stats.latencies.slice();
   },
+  get pick() {
+    return stats.pick || null;
+  },
+  // The transfer function rendered (points moved by the shift and scale), and the histogram under it.
+  get tf() {
+    return shownTf();
+  },
+  get histogram() {
+    return histogram;
+  },
+  // Replaces the colour stop's picker (the system's dialog) by `fn(input)`, which sets input.value and fires 'input'.
+  setColorPicker(fn) {
+    openColorPicker = () => fn(el.tfColorInput);
+  },
   get probe() {
     return stats.probe || null;
   },
@@ -870,6 +1325,7 @@ window.mipcastViewer = {
   stageSummary,
   closeSocket: () => socket && socket.close(),  // as if the connection broke: on over HTTP, then it opens again
   viewQuery,
+  movedTf,
   orientationLabels,
   camera,
 };
