@@ -817,9 +817,10 @@ function clampBetween(rows, i, v, ax) {
 
 let tfDrag = null;  // {kind: 'opacity'|'color', i, moved, x}
 
+// The pointer in the canvas's drawing (CSS pixels of its content box).
 function pointerAt(canvas, ev) {
   const r = canvas.getBoundingClientRect();
-  return [ev.clientX - r.left, ev.clientY - r.top];
+  return [ev.clientX - r.left - canvas.clientLeft, ev.clientY - r.top - canvas.clientTop];
 }
 
 el.tfEditor.addEventListener('contextmenu', (ev) => ev.preventDefault());
@@ -965,11 +966,12 @@ function clearPick() {
   el.pickMark.hidden = true;
 }
 
-async function pick(fx, fy) {
+// Picks the pixel at (cx, cy) CSS pixels of the view, whose size is w x h.
+async function pick(cx, cy, w, h) {
   if (!hasDepth(view.mode) || !view.size) return;
   const query = viewQuery(view), seq = ++pickSeq;
-  const x = Math.min(view.size[0] - 1, Math.floor(fx * view.size[0]));
-  const y = Math.min(view.size[1] - 1, Math.floor(fy * view.size[1]));
+  const x = Math.max(0, Math.min(view.size[0] - 1, Math.floor((cx * view.size[0]) / w)));
+  const y = Math.max(0, Math.min(view.size[1] - 1, Math.floor((cy * view.size[1]) / h)));
   try {
     const res = await fetch(`/api/pick?${query}&x=${x}&y=${y}`, {cache: 'no-store'});
     if (!res.ok) throw new Error((await res.text()).trim());
@@ -982,8 +984,8 @@ async function pick(fx, fy) {
         ? `pick (${x}, ${y}): ${num(p.physical)}${units} at LPS (${p.position.map(f).join(', ')}) mm · voxel (${
               p.index.map(f).join(', ')}) · depth ${f(p.depth)} mm`
         : `pick (${x}, ${y}): no sample`;
-    el.pickMark.style.left = `${fx * 100}%`;
-    el.pickMark.style.top = `${fy * 100}%`;
+    el.pickMark.style.left = `${(100 * cx) / w}%`;
+    el.pickMark.style.top = `${(100 * cy) / h}%`;
     el.pickMark.hidden = false;
   } catch (err) {
     el.pick.textContent = `pick: ${err.message || err}`;
@@ -1048,7 +1050,7 @@ const endDrag = () => {
   el.view.classList.remove('dragging', 'windowing');
   if (!d.moved && d.kind === 'rotate') {  // a click: the sample under it
     const r = el.view.getBoundingClientRect();
-    pick((d.x - r.left) / r.width, (d.y - r.top) / r.height);
+    pick(d.x - r.left, d.y - r.top, r.width, r.height);
   }
   rest();
 };

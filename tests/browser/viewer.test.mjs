@@ -555,3 +555,296 @@ describe('viewer', () => {
     assert.ok(fs.statSync(file).size > 10000);
   });
 });
+
+// ---- volume rendering, the transfer function editor, picking and depth colour ------------------------------
+
+// The PNG shown equals `mipcast render` with the query's options, a tf-json given to it as the file `--tf` reads.
+async function sameAsRenderCommandWithTf(label) {
+  const shown = await viewer('shown');
+  const q = params(shown.query);
+  const opts = [];
+  for (const [k, v] of Object.entries(q)) {
+    if (k !== 'tf-json') {
+      opts.push(`--${k}=${v}`);
+      continue;
+    }
+    const tf = path.join(out, `viewer-${label}.json`);
+    fs.writeFileSync(tf, v);
+    opts.push(`--tf=${tf}`);
+  }
+  const file = path.join(out, `viewer-${label}.png`);
+  execFileSync(exe, ['render', INPUT, ...opts, '-o', file, '-q'], {stdio: 'pipe'});
+  assert.ok(fs.readFileSync(file).equals(await shownBytes()), `page PNG = mipcast render ${opts.join(' ')}`);
+}
+
+// The editor's canvas position of value v and opacity a (as the page draws it), in page coordinates.
+async function editorPoint(v, a, id = 'tf-editor') {
+  const b = await (await page.$(`#${id}`)).boundingBox();
+  const [lo, hi] = (await viewer('histogram')).range;
+  const inner = {x: b.x + 1, y: b.y + 1, w: b.width - 2, h: b.height - 2};  // the canvas's 1 px border
+  return [inner.x + ((v - lo) / (hi - lo)) * inner.w, inner.y + inner.h - 2 - a * (inner.h - 4)];
+}
+
+// Points of `rows` inside the editor's value range.
+async function visible(rows) {
+  const [lo, hi] = (await viewer('histogram')).range;
+  return rows.filter(([v]) => v >= lo && v <= hi);
+}
+
+const near = (a, b, tol, what) => assert.ok(Math.abs(a - b) <= tol, `${what}: ${a} vs ${b} (within ${tol})`);
+
+describe('volume rendering and picking', () => {
+  before(async () => {
+    await page.evaluate(() => window.mipcastViewer.setView(
+        {azimuth: 20, elevation: 10, mode: 'mip', window: 'auto', slab: 0, crop: null, perspective: 0}, false));
+    await settle();
+  });
+
+  it('VRT: the mode button and the preset buttons render the preset, as `mipcast render` does', async () => {
+    await click('#modes [data-mode=vrt]');
+    const info = await viewer('info');
+    let q = params((await viewer('shown')).query);
+    assert.equal(q.mode, 'vrt');
+    assert.equal(q.tf, info.tf_default);
+    assert.equal(q.window, undefined, 'no window in VRT');
+    assert.ok(await page.$eval('#window-panel', (e) => e.hidden), 'the window controls are hidden');
+    assert.ok(!(await page.$eval('#tf-panel', (e) => e.hidden)), 'the transfer function controls are shown');
+    const presets = await page.$$eval('#tf-presets button', (bs) => bs.map((b) => b.dataset.tf));
+    assert.deepEqual(presets, info.tf_presets.map((p) => p.name));
+    await sameAsRenderCommand(page);
+    const bone = await shownBytes();
+    await click('#tf-presets [data-tf=ct-angio]');
+    q = params((await viewer('shown')).query);
+    assert.equal(q.tf, 'ct-angio');
+    assert.equal(await page.$eval('#tf-presets [data-tf=ct-angio]', (b) => b.getAttribute('aria-pressed')), 'true');
+    assert.ok(!bone.equals(await shownBytes()), 'another preset, another image');
+    await sameAsRenderCommand(page);
+    // The editor shows the preset's points.
+    await page.waitForFunction(() => window.mipcastViewer.tf && window.mipcastViewer.histogram);
+    const file = JSON.parse((await get('/api/tf?tf=ct-angio')).body.toString());
+    assert.deepEqual((await viewer('tf')).opacity, file.opacity);
+    await click('#tf-presets [data-tf=ct-bone]');
+  });
+
+  it('VRT: right-drag and shift-drag move and widen the transfer function, colour frames while moving', async () => {
+    const box = await viewBox();
+    const sent0 = (await viewer('sent')).length;
+    await page.mouse.move(box.cx, box.cy);
+    await page.mouse.down({button: 'right'});
+    for (let i = 1; i <= 20; i++) await page.mouse.move(box.cx + 4 * i, box.cy + 2 * i);
+    await page.mouse.up({button: 'right'});
+    await settle();
+    const v = await viewer('view');
+    assert.ok(v.tfScale > 1.3, `right widens: scale ${v.tfScale}`);
+    assert.ok(v.tfShift > 0, `down moves to higher values: shift ${v.tfShift}`);
+    assert.equal(v.azimuth, 20, 'no rotation');
+    const sent = (await viewer('sent')).slice(sent0);
+    assert.ok(sent.some((e) => e.format === 'jpeg' && params(e.query).mode === 'vrt'), 'JPEG frames while moving');
+    assert.equal(sent[sent.length - 1].format, 'png', 'lossless at rest');
+    const q = params((await viewer('shown')).query);
+    assert.equal(Number(q['tf-shift']), v.tfShift);
+    assert.equal(Number(q['tf-scale']), v.tfScale);
+    await sameAsRenderCommand(page);
+    // The editor shows the function as rendered: the preset's points moved.
+    const preset = JSON.parse((await get('/api/tf?tf=ct-bone')).body.toString());
+    const moved = JSON.parse((await get(`/api/tf?tf=ct-bone&tf-shift=${v.tfShift}&tf-scale=${v.tfScale}`)).body);
+    (await viewer('tf')).opacity.forEach(([x, a], i) => {
+      near(x, moved.opacity[i][0], 1e-6, `point ${i}`);
+      assert.equal(a, preset.opacity[i][1]);
+    });
+    // Shift-drag to the left narrows it.
+    await page.keyboard.down('Shift');
+    await page.mouse.move(box.cx, box.cy);
+    await page.mouse.down();
+    for (let i = 1; i <= 10; i++) await page.mouse.move(box.cx - 6 * i, box.cy);
+    await page.mouse.up();
+    await page.keyboard.up('Shift');
+    await settle();
+    assert.ok((await viewer('view')).tfScale < v.tfScale, 'shift-drag left narrows');
+    await click('#tf-presets [data-tf=ct-bone]');  // back to the preset as it is
+    assert.equal((await viewer('view')).tfScale, 1);
+  });
+
+  it('VRT: the curve editor adds, drags and removes points and edits colour stops', async () => {
+    const before = (await viewer('tf')).opacity.length;
+    const image0 = await shownBytes();
+    // A click off the curve adds a point there.
+    let [x, y] = await editorPoint(600, 0.8);
+    await page.mouse.click(x, y);
+    await settle();
+    let tf = await viewer('tf');
+    assert.equal(tf.opacity.length, before + 1, 'a point added');
+    const added = tf.opacity.find(([v]) => Math.abs(v - 600) < 15);
+    assert.ok(added, `a point near 600: ${JSON.stringify(tf.opacity)}`);
+    near(added[1], 0.8, 0.02, 'its opacity');
+    let q = params((await viewer('shown')).query);
+    assert.equal(q.tf, undefined);
+    assert.deepEqual(JSON.parse(q['tf-json']).opacity, tf.opacity, 'the request carries the function');
+    assert.ok(!image0.equals(await shownBytes()), 'the image changed');
+    await sameAsRenderCommandWithTf('added');
+    // Dragged down: less opaque.
+    [x, y] = await editorPoint(added[0], added[1]);
+    const [, y2] = await editorPoint(added[0], 0.2);
+    await page.mouse.move(x, y);
+    await page.mouse.down();
+    for (let i = 1; i <= 8; i++) await page.mouse.move(x, y + ((y2 - y) * i) / 8);
+    await page.mouse.up();
+    await settle();
+    tf = await viewer('tf');
+    const dragged = tf.opacity.find(([v]) => Math.abs(v - added[0]) < 1);
+    assert.ok(dragged, `the point stays at its value: ${JSON.stringify(tf.opacity)}`);
+    near(dragged[1], 0.2, 0.02, 'dragged opacity');
+    await sameAsRenderCommandWithTf('dragged');
+    // Double-click removes it; a right-click removes another point.
+    [x, y] = await editorPoint(dragged[0], dragged[1]);
+    await page.mouse.click(x, y, {count: 2});
+    await settle();
+    tf = await viewer('tf');
+    assert.equal(tf.opacity.length, before, `double-click removed it: ${JSON.stringify(tf.opacity)}`);
+    const other = (await visible(tf.opacity))[0];
+    assert.ok(other, 'a point inside the value range');
+    [x, y] = await editorPoint(other[0], other[1]);
+    await page.mouse.click(x, y, {button: 'right'});
+    await settle();
+    assert.equal((await viewer('tf')).opacity.length, before - 1, 'right-click removed one');
+    // A click on a colour stop opens its picker (replaced here by one that chooses green).
+    await page.evaluate(() => window.mipcastViewer.setColorPicker((input) => {
+      input.value = '#00ff00';
+      input.dispatchEvent(new Event('input'));
+      input.dispatchEvent(new Event('change'));
+    }));
+    tf = await viewer('tf');
+    const stop = (await visible(tf.color))[0];
+    assert.ok(stop, 'a colour stop inside the value range');
+    const strip = await (await page.$('#tf-colors')).boundingBox();
+    [x] = await editorPoint(stop[0], 0);
+    await page.mouse.click(x, strip.y + strip.height / 2);
+    await settle();
+    tf = await viewer('tf');
+    const green = tf.color.find(([v]) => v === stop[0]);
+    assert.deepEqual(green.slice(1), [0, 1, 0], `the stop is green: ${JSON.stringify(tf.color)}`);
+    assert.deepEqual(JSON.parse(params((await viewer('shown')).query)['tf-json']).color, tf.color);
+    await sameAsRenderCommandWithTf('green');
+    // A click between stops adds one.
+    [x] = await editorPoint(stop[0] - 300, 0);
+    await page.mouse.click(x, strip.y + strip.height / 2);
+    await settle();
+    assert.equal((await viewer('tf')).color.length, tf.color.length + 1, 'a stop added');
+    // Shading off.
+    const shaded = await shownBytes();
+    await click('#shading');
+    assert.equal(params((await viewer('shown')).query).shading, 'off');
+    assert.ok(!shaded.equals(await shownBytes()));
+    await sameAsRenderCommandWithTf('unshaded');
+    await click('#shading');
+  });
+
+  it('VRT: the transfer function downloads as the file --tf reads, and a file uploads', async () => {
+    const href = await page.$eval('#dl-tf', (a) => a.getAttribute('href'));
+    const file = await get(href);
+    assert.equal(file.status, 200);
+    const doc = JSON.parse(file.body.toString());
+    assert.deepEqual(doc.opacity, (await viewer('tf')).opacity);
+    assert.deepEqual(doc.color, (await viewer('tf')).color);
+    // `mipcast render --tf` reads the download and gives the page's image.
+    const saved = path.join(out, 'viewer-download.json');
+    fs.writeFileSync(saved, file.body);
+    const q = params((await viewer('shown')).query);
+    delete q['tf-json'];
+    const png = path.join(out, 'viewer-download.png');
+    const opts = [...Object.entries(q).map(([k, v]) => `--${k}=${v}`), `--tf=${saved}`];
+    execFileSync(exe, ['render', INPUT, ...opts, '-o', png, '-q'], {stdio: 'pipe'});
+    assert.ok(fs.readFileSync(png).equals(await shownBytes()), 'the download renders the page image');
+    // Upload: a preset, renamed, as a file.
+    const soft = JSON.parse((await get('/api/tf?tf=ct-soft')).body.toString());
+    soft.name = 'uploaded';
+    const up = path.join(out, 'viewer-upload.json');
+    fs.writeFileSync(up, JSON.stringify(soft));
+    await (await page.$('#tf-file')).uploadFile(up);
+    await page.waitForFunction(() => window.mipcastViewer.tf && window.mipcastViewer.tf.name === 'uploaded');
+    await settle();
+    assert.deepEqual((await viewer('tf')).opacity, soft.opacity);
+    await sameAsRenderCommandWithTf('uploaded');
+    // A bad file: its message, and the function stays.
+    const bad = path.join(out, 'viewer-bad.json');
+    fs.writeFileSync(bad, '{"opacity": [[0, 2]], "color": [[0, 1, 1, 1]]}');
+    await (await page.$('#tf-file')).uploadFile(bad);
+    await page.waitForFunction(() => /viewer-bad\.json: tf-json: /.test(document.getElementById('status').textContent));
+    assert.equal((await viewer('tf')).name, 'uploaded');
+  });
+
+  it('clicking a MIP or MinIP pixel reports the value and position of its sample', async () => {
+    const info = await viewer('info');
+    for (const mode of ['mip', 'minip']) {
+      await page.evaluate((mode) => window.mipcastViewer.setView({mode, azimuth: 30, elevation: 15}, false), mode);
+      await settle();
+      const box = await viewBox();
+      const [px, py] = [box.x + Math.round(box.width * 0.52), box.y + Math.round(box.height * 0.45)];
+      await page.mouse.click(px, py);
+      await page.waitForFunction(() => window.mipcastViewer.pick);
+      const p = await viewer('pick');
+      const shown = await viewer('shown');
+      assert.equal(p.query, shown.query);
+      const [x, y] = [px - Math.round(box.x), py - Math.round(box.y)];  // 1 image pixel per CSS pixel
+      assert.deepEqual([p.x, p.y], [x, y]);
+      assert.ok(p.hit, `a sample at (${x}, ${y})`);
+      // The value is the pixel's (.npy), the depth that of the depth image, the position in the volume box.
+      const img = parseNpy((await get(`/api/render?${shown.query}&format=npy`)).body);
+      assert.equal(p.value, img.at(x, y));
+      const depth = (await get(`/api/render?${shown.query}&display=depth&format=npy`)).body;
+      const hlen = depth.readUInt16LE(8);
+      assert.equal(Math.fround(p.depth), depth.readFloatLE(10 + hlen + 4 * (y * img.w + x)));
+      const half = info.dims.map((n, a) => ((n - 1) * info.spacing[a]) / 2);
+      p.position.forEach((c, a) => assert.ok(Math.abs(c) <= half[a] + 1e-6, `inside the box: ${p.position}`));
+      const text = await page.$eval('#pick', (e) => e.textContent);
+      assert.match(text, new RegExp(`^pick \\(${x}, ${y}\\): ${p.physical} HU at LPS \\(`));
+      assert.ok(!(await page.$eval('#pick-mark', (e) => e.hidden)), 'marked');
+      // A change of the view clears it.
+      await page.evaluate(() => window.mipcastViewer.setView({azimuth: 31}, false));
+      await settle();
+      assert.equal(await viewer('pick'), null);
+      assert.equal(await page.$eval('#pick', (e) => e.textContent), '');
+    }
+    // AIP has no sample per pixel: no pick.
+    await page.evaluate(() => window.mipcastViewer.setView({mode: 'aip'}, false));
+    await settle();
+    const box = await viewBox();
+    await page.mouse.click(box.cx, box.cy);
+    await new Promise((r) => setTimeout(r, 300));
+    assert.equal(await viewer('pick'), null);
+  });
+
+  it('depth colour shows the MIP coloured by depth, with its legend', async () => {
+    await page.evaluate(() => window.mipcastViewer.setView({mode: 'mip', azimuth: 30, elevation: 15}, false));
+    await settle();
+    assert.ok(await page.$eval('#depth-legend', (e) => e.hidden), 'no legend for grey');
+    await click('#depth-colour');
+    const shown = await viewer('shown');
+    assert.equal(params(shown.query).display, 'depth');
+    const fresh = await get(`/api/render?${shown.query}&format=png`);
+    assert.ok(fresh.body.equals(await shownBytes()), 'the image /api/render answers');
+    assert.equal(fresh.body[25], 2, 'RGB');
+    const range = fresh.headers.get('X-Depth-Range').split(',').map(Number);
+    assert.deepEqual(shown.depthRange, range);
+    assert.ok(!(await page.$eval('#depth-legend', (e) => e.hidden)), 'the legend is shown');
+    const legend = await page.$eval('#depth-legend', (e) => e.textContent);
+    assert.equal(legend, `${Math.round(range[0] * 10) / 10} mm${Math.round(range[1] * 10) / 10} mm`);
+    // Not for AIP: the box is disabled and the image grey.
+    await click('#modes [data-mode=aip]');
+    assert.ok(await page.$eval('#depth-colour', (e) => e.disabled));
+    assert.equal(params((await viewer('shown')).query).display, undefined);
+    await click('#modes [data-mode=mip]');
+    assert.equal(params((await viewer('shown')).query).display, 'depth');
+    await click('#depth-colour');
+  });
+
+  it('screenshot of volume rendering', async () => {
+    await page.evaluate(() => window.mipcastViewer.setView(
+        {mode: 'vrt', tf: {preset: 'ct-bone'}, tfShift: 0, tfScale: 1, azimuth: 30, elevation: 15}, false));
+    await settle();
+    const file = path.join(out, 'viewer-vrt.png');
+    await page.screenshot({path: file});
+    console.log(`screenshot: ${file}`);
+    assert.ok(fs.statSync(file).size > 10000);
+  });
+});
