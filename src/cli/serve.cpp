@@ -434,8 +434,8 @@ class Server : public WsHandler {
       first = false;
     }
     const int64_t largest = std::max({v.dims[0], v.dims[1], v.dims[2]});
-    o << "], \"modes\": [\"mip\", \"minip\", \"aip\", \"vrt\"], \"depth_modes\": [\"mip\", \"minip\"], \"tf_presets\": "
-         "[";
+    o << "], \"modes\": [\"mip\", \"minip\", \"aip\", \"vrt\"], \"depth_modes\": [\"mip\", \"minip\"]";
+    o << ", \"tf_presets\": [";
     first = true;
     for (const std::string& name : transfer_function_presets()) {
       const TransferFunction tf = transfer_function_preset(name);
