@@ -32,9 +32,11 @@ struct DmipRay {
   const DmipContext* ctx = nullptr;
   bool any = false;
   uint16_t best = 0;
+  uint16_t floor = 0;  // a bound the pixel reaches (the engine's: its MIP sample weighted as the farthest can be)
   double depth = 0;
   bool take(const OrderedSample& s) {
-    if (any && s.value <= best) return true;  // its weighted value is at most its value: it cannot raise `best`
+    // A weighted value is at most the value: a sample at most `best`, or below `floor`, cannot give the pixel.
+    if ((any && s.value <= best) || s.value < floor) return true;
     const double d = s.distance(*ctx->view);
     const uint16_t w = ctx->weighted(s.value, depth_cue_weight(*ctx->view, d, ctx->strength));
     if (!any || w > best) {
@@ -45,7 +47,10 @@ struct DmipRay {
     return true;
   }
   bool passes(const WalkBlock& b) const {
-    return any && ctx->weighted(b.max, depth_cue_weight(*ctx->view, b.near, ctx->strength)) <= best;
+    if (b.max < floor) return true;
+    if (!any && floor == 0) return false;
+    const uint16_t bound = ctx->weighted(b.max, depth_cue_weight(*ctx->view, b.near, ctx->strength));
+    return any ? bound <= best : bound < floor;
   }
 };
 

@@ -40,11 +40,18 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
   out.width = view.width, out.height = view.height, out.type = info_.type, out.map = info_.map;
   out.raw.assign(size_t(view.width) * size_t(view.height), info_.min_raw);
   if (depth) *depth = DepthImage{view.width, view.height, std::vector<float>(out.raw.size(), NAN)};
+  // Each pixel is at least its MIP sample weighted as the farthest sample is (w >= 1 - strength): blocks and samples
+  // below that cannot give it.
+  std::vector<uint16_t> mip(out.raw.size());
+  render_into(view, threads_now, mip.data(), counters, cancel);
+  const double farthest = 1.0 - p.strength * 1.0;
   WalkCounts counts;
   walk_blocks<DmipRay>(
       view, bricks_, threads_now > 0 ? threads_now : threads(), cancel, block_reads(), counts,
-      [&](int, int, DmipRay& ray) {
+      [&](int c, int r, DmipRay& ray) {
         ray.ctx = &x;
+        const uint16_t m = mip[size_t(r) * size_t(view.width) + size_t(c)];
+        ray.floor = m > x.base ? x.weighted(m, farthest) : 0;
         return true;
       },
       [&](int c, int r, const DmipRay& ray) {
