@@ -66,6 +66,7 @@ add_library(mipcast_core SHARED
   src/render/depth_engine.cpp
   src/render/enhanced.cpp
   src/render/enhanced_engine.cpp
+  src/render/subcells.cpp
   src/render/simd.cpp
   src/image/window.cpp
   src/image/writers.cpp

@@ -11,19 +11,7 @@
 
 namespace mipcast {
 
-double viewer_distance(const ViewSetup& view, const double* idx) {
-  double x[3];
-  for (int a = 0; a < 3; ++a) x[a] = idx[a] * view.spacing[size_t(a)] - view.C[size_t(a)];
-  const double R = std::sqrt(view.C[0] * view.C[0] + view.C[1] * view.C[1] + view.C[2] * view.C[2]);
-  if (!view.perspective) return x[0] * view.cam.f[0] + x[1] * view.cam.f[1] + x[2] * view.cam.f[2] + R;
-  double d = 0, e = 0;
-  for (int a = 0; a < 3; ++a) {
-    const double t = x[a] - view.eye[size_t(a)];
-    d += t * t;
-    e += view.eye[size_t(a)] * view.eye[size_t(a)];
-  }
-  return std::sqrt(d) - (std::sqrt(e) - R);
-}
+double viewer_distance(const ViewSetup& view, const double* idx) { return ViewerDistance(view)(idx); }
 
 void check_depth_mode(Mode m) {
   if (m != Mode::Mip && m != Mode::MinIp)

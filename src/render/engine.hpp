@@ -27,6 +27,7 @@ namespace mipcast {
 MIPCAST_INTERNAL_BEGIN
 
 using EngineOptions = RendererOptions;
+struct Subcells;
 
 /// What one render did (summed over its workers).
 struct RenderCounters {
@@ -116,8 +117,10 @@ class Engine {
   std::array<int64_t, 2> own_layers_{0, 0};
   void check_projection_part() const;
   void check_whole(const char* what) const;         // throws Error naming "part" for a part of a volume
-  std::function<void(size_t)> block_reads() const;  // note_read out of core, else empty  // throws Error naming "part"
-                                                    // when the part stores planes it does not own
+  std::function<void(size_t)> block_reads() const;  // note_read out of core, else empty
+  /// The sub-blocks' value ranges (subcells.hpp), made on first use.
+  const Subcells& subcells(int nthreads) const;  // throws Error naming "part"
+                                                 // when the part stores planes it does not own
   std::unique_ptr<Residency> residency_;
   /// Out of core: block b has been read (its pages are given back with the others past the budget); else nothing.
   void note_read(size_t b) const;

@@ -11,8 +11,7 @@
 namespace mipcast {
 
 double depth_cue_weight(const ViewSetup& view, double mm, double strength) {
-  const double D = 2.0 * std::sqrt(view.C[0] * view.C[0] + view.C[1] * view.C[1] + view.C[2] * view.C[2]);
-  return 1.0 - strength * std::clamp(mm / D, 0.0, 1.0);
+  return cue_weight(mm, 2.0 * ViewerDistance(view).radius(), strength);
 }
 
 TransferFunction grey_transfer_function(double lo, double hi) {
@@ -105,8 +104,7 @@ Image render_dmip_reference(const Volume& vol, const ViewSetup& view, const Dmip
   if (view.dims != vol.dims) throw Error("view", "made for another volume");
   check_mip_view(view, "dmip");
   check_dmip_params(p);
-  DmipContext x;
-  x.view = &view;
+  DmipContext x(view);
   x.strength = p.strength;
   x.base = volume_info(vol).min_raw;
   Image img = blank(vol, view);
@@ -139,7 +137,7 @@ Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const Lmip
       if (!ray.any) continue;
       const size_t i = size_t(r) * size_t(view.width) + size_t(c);
       img.raw[i] = ray.best;
-      if (depth) depth->mm[i] = float(ray.at.distance(view));
+      if (depth) depth->mm[i] = float(ray.at.distance(ViewerDistance(view)));
     }
   return img;
 }

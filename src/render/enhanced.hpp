@@ -19,7 +19,9 @@ void check_mip_view(const ViewSetup& view, const char* what);
 
 /// What the rays of one depth-shaded MIP share.
 struct DmipContext {
-  const ViewSetup* view = nullptr;
+  explicit DmipContext(const ViewSetup& v) : distance(v), diameter(2.0 * distance.radius()) {}
+  ViewerDistance distance;
+  double diameter;
   double strength = 0;
   uint16_t base = 0;  // the volume's smallest raw value
   bool want_depth = false;
@@ -37,8 +39,8 @@ struct DmipRay {
   bool take(const OrderedSample& s) {
     // A weighted value is at most the value: a sample at most `best`, or below `floor`, cannot give the pixel.
     if ((any && s.value <= best) || s.value < floor) return true;
-    const double d = s.distance(*ctx->view);
-    const uint16_t w = ctx->weighted(s.value, depth_cue_weight(*ctx->view, d, ctx->strength));
+    const double d = s.distance(ctx->distance);
+    const uint16_t w = ctx->weighted(s.value, cue_weight(d, ctx->diameter, ctx->strength));
     if (!any || w > best) {
       any = true;
       best = w;
@@ -49,7 +51,7 @@ struct DmipRay {
   bool passes(const WalkBlock& b) const {
     if (b.max < floor) return true;
     if (!any && floor == 0) return false;
-    const uint16_t bound = ctx->weighted(b.max, depth_cue_weight(*ctx->view, b.near, ctx->strength));
+    const uint16_t bound = ctx->weighted(b.max, cue_weight(b.near, ctx->diameter, ctx->strength));
     return any ? bound <= best : bound < floor;
   }
 };

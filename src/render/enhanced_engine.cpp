@@ -7,6 +7,7 @@
 #include "mipcast/error.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/enhanced.hpp"
+#include "src/render/subcells.hpp"
 
 namespace mipcast {
 
@@ -32,8 +33,7 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
   }
   check_whole("dmip");
   check_file();
-  DmipContext x;
-  x.view = &view;
+  DmipContext x(view);
   x.strength = p.strength;
   x.base = info_.min_raw;
   out = Image{};
@@ -47,7 +47,8 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
   const double farthest = 1.0 - p.strength * 1.0;
   WalkCounts counts;
   walk_blocks<DmipRay>(
-      view, bricks_, threads_now > 0 ? threads_now : threads(), cancel, block_reads(), counts,
+      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
+      cancel, block_reads(), counts,
       [&](int c, int r, DmipRay& ray) {
         ray.ctx = &x;
         const uint16_t m = mip[size_t(r) * size_t(view.width) + size_t(c)];
@@ -74,6 +75,7 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
   check_mip_view(view, "lmip");
   LmipContext x;
   x.threshold = lmip_raw_threshold(p, info_);
+  const ViewerDistance distance(view);
   if (!sched_.bricked) {
     out = render_lmip_reference(*plain_, view, p, depth);
     return;
@@ -91,7 +93,8 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
   }
   WalkCounts counts;
   walk_blocks<LmipRay>(
-      view, bricks_, threads_now > 0 ? threads_now : threads(), cancel, block_reads(), counts,
+      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
+      cancel, block_reads(), counts,
       [&](int c, int r, LmipRay& ray) {
         ray.ctx = &x;
         return int32_t(out.raw[size_t(r) * size_t(view.width) + size_t(c)]) >= x.threshold;
@@ -100,7 +103,7 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
         if (!ray.climbing) return;
         const size_t i = size_t(r) * size_t(view.width) + size_t(c);
         out.raw[i] = ray.best;
-        if (depth) depth->mm[i] = float(ray.at.distance(view));
+        if (depth) depth->mm[i] = float(ray.at.distance(distance));
       });
   check_file();
   if (counters) {
@@ -127,7 +130,8 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
   const bool tri = view.sampling == Sampling::Trilinear;
   WalkCounts counts;
   walk_blocks<MidaRay>(
-      view, bricks_, threads_now > 0 ? threads_now : threads(), cancel, block_reads(), counts,
+      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
+      cancel, block_reads(), counts,
       [&](int c, int r, MidaRay& ray) {
         ray.ctx = &x;
         ray.vr = vrt_ray(view, x.t, c, r, tri ? 0 : view.ray(c, r).m);

@@ -20,6 +20,7 @@
 #include "src/render/depth.hpp"
 #include "src/render/front_to_back.hpp"
 #include "src/render/ordered_samples.hpp"
+#include "src/render/subcells.hpp"
 #include "src/render/view_queries.hpp"
 #include "src/render/vrt.hpp"
 #include "src/util/parallel.hpp"
@@ -43,10 +44,10 @@ struct OrderedSample {
     else
       cell_index(m, qu, qv, k, pu, pv, at);
   }
-  double distance(const ViewSetup& view) const {
+  double distance(const ViewerDistance& d) const {
     double at[3];
     index(at);
-    return viewer_distance(view, at);
+    return d(at);
   }
 };
 
@@ -110,11 +111,13 @@ struct WalkCounts {
 
 /// The engine's walk: the image in tiles, each tile's rays through the blocks they meet front to back (BlockOrder).
 /// start(c, r, ray) sets up pixel (c, r)'s operator and returns whether it needs samples; finish(c, r, ray) takes
-/// its result once the blocks are walked. `read(b)` is told of each block read (out of core), when set.
+/// its result once the blocks are walked. `read(b)` is told of each block read (out of core), when set. A sample
+/// whose lower voxel lies in a sub-block of `sub` that the ray passes over (its value range as the block's) is not
+/// taken: the ray sees a gap in its samples' order.
 template <class R, class Start, class Finish>
-void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, int nthreads, const std::atomic<bool>* cancel,
-                 const std::function<void(size_t)>& read, WalkCounts& counts, const Start& start,
-                 const Finish& finish) {
+void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, const Subcells& sub, int nthreads,
+                 const std::atomic<bool>* cancel, const std::function<void(size_t)>& read, WalkCounts& counts,
+                 const Start& start, const Finish& finish) {
   constexpr int kTile = 32;
   const int B = bv.B;
   const ViewQueries vq(view, bv);
@@ -140,6 +143,10 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, int nthreads, c
   const int32_t E = B + 1;
   const int64_t stride[3] = {int64_t(E) * E, E, 1};
   const int tiles_x = (view.width + kTile - 1) / kTile, tiles_y = (view.height + kTile - 1) / kTile;
+  std::vector<int32_t> sub_of(static_cast<size_t>(E));  // a local voxel index's sub-block
+  for (int32_t l = 0; l < E; ++l) sub_of[size_t(l)] = std::min(l / kSub, sub.n - 1);
+  const int64_t sub_stride[3] = {int64_t(sub.n) * sub.n, sub.n, 1};
+  const size_t per = size_t(sub.n) * size_t(sub.n) * size_t(sub.n);
   parallel_chunks(0, size_t(tiles_x) * size_t(tiles_y), 1, nthreads, [&](size_t lo, size_t hi) {
     const size_t n = size_t(kTile) * kTile;
     std::vector<R> ops(n);
@@ -175,6 +182,14 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, int nthreads, c
         if (pl.c1 < c0 || pl.c0 > c1 || pl.r1 < r0 || pl.r0 > r1) continue;
         const WalkBlock& wb = info[ob.b];
         const uint16_t* blk = nullptr;
+        const uint16_t* sub_lo = sub.lo.data() + ob.b * per;
+        const uint16_t* sub_hi = sub.hi.data() + ob.b * per;
+        // Whether the ray passes over the sub-block of local lower voxel (l0, l1, l2).
+        auto passed = [&](const R& op, int64_t l0, int64_t l1, int64_t l2) {
+          const int64_t at = sub_of[size_t(l0)] * sub_stride[0] + sub_of[size_t(l1)] * sub_stride[1] +
+                             sub_of[size_t(l2)] * sub_stride[2];
+          return op.passes(WalkBlock{sub_lo[at], sub_hi[at], wb.near});
+        };
         for (int r = std::max(r0, pl.r0); r <= std::min(r1, pl.r1); ++r)
           for (int c = std::max(c0, pl.c0); c <= std::min(c1, pl.c1); ++c) {
             const size_t i = size_t(r - r0) * size_t(tw) + size_t(c - c0);
@@ -197,6 +212,9 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, int nthreads, c
                 for (int a = 0; a < 3; ++a) {
                   s.pos[a] = ray.pos(a, j);
                   l0[a] = (s.pos[a] >> kFracBits) - pl.o[a];
+                }
+                if (passed(op, l0[0], l0[1], l0[2])) continue;
+                for (int a = 0; a < 3; ++a) {
                   l1[a] = std::min<int64_t>(l0[a] + 1, B);  // beyond the block only at weight 0
                   w[a] = weight_of(s.pos[a]);
                 }
@@ -216,6 +234,9 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, int nthreads, c
               for (int64_t left = kb - ka + 1, k = fwd[i] ? ka : kb; left > 0 && more; --left, k += dk) {
                 const int64_t pu = ray.pos(0, k), pv = ray.pos(1, k);
                 const int64_t lu = (pu >> kFracBits) - pl.o[qu], lv = (pv >> kFracBits) - pl.o[qv];
+                int64_t l[3];
+                l[m] = k - pl.o[m], l[qu] = lu, l[qv] = lv;
+                if (passed(op, l[0], l[1], l[2])) continue;
                 const uint16_t* q = blk + (k - pl.o[m]) * stride[m] + lu * stride[qu] + lv * stride[qv];
                 const int64_t eu = lu < B ? stride[qu] : 0, ev = lv < B ? stride[qv] : 0;  // beyond: weight 0
                 s.value = bilinear(q[0], q[eu], q[ev], q[eu + ev], weight_of(pu), weight_of(pv));

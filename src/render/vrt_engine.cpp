@@ -11,6 +11,7 @@
 #include "mipcast/sampling.hpp"
 #include "src/render/engine.hpp"
 #include "src/render/front_to_back.hpp"
+#include "src/render/subcells.hpp"
 #include "src/render/view_queries.hpp"
 #include "src/render/vrt.hpp"
 #include "src/util/parallel.hpp"
@@ -21,55 +22,14 @@ namespace {
 
 constexpr int kTile = 32;
 
-// Sub-blocks of kSub voxels along each axis (the last to the block's edge), with the value range of their voxels
-// (one voxel of overlap, as blocks have): a view's transfer function then narrows a block to the box of its sub-blocks
-// with opacity, samples outside it are not taken, and samples inside it whose lower voxel lies in a sub-block without
-// opacity are passed over before they are interpolated (they have none).
-constexpr int kSub = 4;
-struct Subcells {
-  int n = 1;                     // sub-blocks per block edge
-  std::vector<uint16_t> lo, hi;  // [b * n^3 + (cx * n + cy) * n + cz]
-};
-
-Subcells make_subcells(const BrickedVolume& bv, int threads, const std::function<void(size_t)>& done) {
-  Subcells s;
-  const int B = bv.B, E = B + 1;
-  s.n = (B + kSub - 1) / kSub;
-  const size_t per = size_t(s.n) * size_t(s.n) * size_t(s.n);
-  const size_t nb = size_t(bv.nblocks[0] * bv.nblocks[1] * bv.nblocks[2]);
-  s.lo.assign(nb * per, 65535);
-  s.hi.assign(nb * per, 0);
-  const std::vector<size_t> stored = bv.stored();
-  parallel_chunks(0, stored.size(), 8, threads, [&](size_t from, size_t to) {
-    for (size_t i = from; i < to; ++i) {
-      const size_t b = stored[i];
-      const std::array<int64_t, 3> bi = bv.grid(b);
-      int64_t top[3];  // the block's last voxel within the volume, local
-      for (int a = 0; a < 3; ++a) top[a] = std::min<int64_t>(B, bv.dims[size_t(a)] - 1 - bi[a] * B);
-      const uint16_t* blk = bv.block(b);
-      for (int cx = 0; cx < s.n; ++cx)
-        for (int cy = 0; cy < s.n; ++cy)
-          for (int cz = 0; cz < s.n; ++cz) {
-            uint16_t lo = 65535, hi = 0;
-            for (int64_t x = cx * kSub; x <= std::min<int64_t>(cx * kSub + kSub, top[0]); ++x)
-              for (int64_t y = cy * kSub; y <= std::min<int64_t>(cy * kSub + kSub, top[1]); ++y) {
-                const uint16_t* line = blk + (x * E + y) * E;
-                for (int64_t z = cz * kSub; z <= std::min<int64_t>(cz * kSub + kSub, top[2]); ++z) {
-                  lo = std::min(lo, line[z]);
-                  hi = std::max(hi, line[z]);
-                }
-              }
-            const size_t at = b * per + (size_t(cx) * size_t(s.n) + size_t(cy)) * size_t(s.n) + size_t(cz);
-            s.lo[at] = lo;
-            s.hi[at] = hi;
-          }
-      if (done) done(b);
-    }
-  });
-  return s;
-}
-
 }  // namespace
+
+const Subcells& Engine::subcells(int nthreads) const {
+  std::call_once(vrt_derived_->once, [&] {
+    vrt_derived_->data = std::make_shared<const Subcells>(make_subcells(bricks_, nthreads, block_reads()));
+  });
+  return *static_cast<const Subcells*>(vrt_derived_->data.get());
+}
 
 void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_now, ColorImage& out,
                         RenderCounters* counters, const std::atomic<bool>* cancel) const {
@@ -103,11 +63,9 @@ void Engine::render_vrt(const ViewSetup& view, const VrtParams& p, int threads_n
   // Out of core, the blocks read are given back past the budget, as the projections' are (each once a frame).
   std::function<void(size_t)> read;
   if (residency_) read = [this](size_t b) { note_read(b); };
-  std::call_once(vrt_derived_->once,
-                 [&] { vrt_derived_->data = std::make_shared<const Subcells>(make_subcells(bv, nthreads, read)); });
+  const Subcells& sub = subcells(nthreads);
   std::unique_ptr<std::atomic<bool>[]> noted;
   if (residency_) noted = std::make_unique<std::atomic<bool>[]>(nb);
-  const Subcells& sub = *static_cast<const Subcells*>(vrt_derived_->data.get());
   const size_t per = size_t(sub.n) * size_t(sub.n) * size_t(sub.n);
   std::vector<BlockPlace> places(nb);
   std::vector<OrderedBlock> blocks;
