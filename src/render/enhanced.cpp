@@ -151,10 +151,14 @@ ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const
   img.height = view.height;
   img.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
   const bool tri = view.sampling == Sampling::Trilinear;
+  const uint16_t none = volume_info(vol).min_raw;  // the MIP pixel of a ray without samples
   for (int r = 0; r < view.height; ++r)
     for (int c = 0; c < view.width; ++c) {
+      MaxRay mip;
+      walk_ray(vol, view, c, r, mip);
       MidaRay ray;
       ray.ctx = &x;
+      ray.set_top(mip.any ? mip.top : none);
       ray.vr = vrt_ray(view, x.t, c, r, tri ? 0 : view.ray(c, r).m);
       walk_ray(vol, view, c, r, ray);
       ray.result(&img.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4]);

@@ -34,24 +34,40 @@ struct DmipRay {
   const DmipContext* ctx = nullptr;
   bool any = false;
   uint16_t best = 0;
-  uint16_t floor = 0;  // a bound the pixel reaches (the engine's: its MIP sample weighted as the farthest can be)
+  uint16_t floor = 0;    // a bound the pixel reaches (the engine's: its MIP sample weighted as the farthest can be)
+  uint16_t top = 65535;  // a bound of the ray's values (the engine's: its MIP pixel)
+  uint8_t unmeasured = 0;
   double depth = 0;
+  double behind = -1e300;  // less than the distance of every sample still to come (the last one measured's)
+  /// Whether samples at `top` at least `mm` from the viewer (less 0.001 for rounding) would weigh more than `best`.
+  bool can_rise(double mm) const {
+    return ctx->weighted(top, cue_weight(mm - 1e-3, ctx->diameter, ctx->strength)) > best;
+  }
   bool take(const OrderedSample& s) {
-    // A weighted value is at most the value: a sample at most `best`, or below `floor`, cannot give the pixel.
-    if ((any && s.value <= best) || s.value < floor) return true;
+    // A weighted value is at most the value: a sample at most `best`, or below `floor`, cannot give the pixel. Every
+    // 16th such sample is measured all the same, to end the ray once nothing behind can rise above `best`.
+    if ((any && s.value <= best) || s.value < floor) {
+      if (!any || ++unmeasured < 16) return true;
+      unmeasured = 0;
+      behind = s.distance(ctx->distance);
+      return can_rise(behind);
+    }
     const double d = s.distance(ctx->distance);
+    behind = d;
     const uint16_t w = ctx->weighted(s.value, cue_weight(d, ctx->diameter, ctx->strength));
     if (!any || w > best) {
       any = true;
       best = w;
       depth = d;
     }
-    return true;
+    return can_rise(d);  // the samples behind lie farther, so weigh less
   }
   bool passes(const WalkBlock& b) const {
-    if (b.max < floor) return true;
+    const uint16_t v = std::min(b.max, top);
+    if (v < floor) return true;
     if (!any && floor == 0) return false;
-    const uint16_t bound = ctx->weighted(b.max, cue_weight(b.near, ctx->diameter, ctx->strength));
+    // The ray's samples in a later block lie behind those it has taken.
+    const uint16_t bound = ctx->weighted(v, cue_weight(std::max(b.near, behind - 1e-3), ctx->diameter, ctx->strength));
     return any ? bound <= best : bound < floor;
   }
 };
@@ -119,14 +135,16 @@ struct MidaRay {
   VrtRay vr;
   float c[3] = {0, 0, 0};
   float a = 0;
-  float smax = 0;  // the running maximum of normalised values
-  bool any = false;
-  uint16_t vmax = 0;
+  float smax = 0;    // the running maximum of normalised values
+  uint16_t top = 0;  // the ray's MIP pixel: its largest sample (the volume's smallest value when it has none)
+  float top_n = 1;   // its normalised value: once smax reaches it, delta stays 0
+  void set_top(uint16_t v) {
+    top = std::clamp(v, ctx->t.lo, ctx->t.hi);
+    top_n = ctx->normalised(top);
+  }
   bool take(const OrderedSample& s) {
     const MidaContext& x = *ctx;
     const uint16_t v = std::clamp(s.value, x.t.lo, x.t.hi);
-    if (!any || v > vmax) vmax = v;
-    any = true;
     const float n = x.normalised(v);
     float delta = 0.0f;
     if (n > smax) {
@@ -140,26 +158,36 @@ struct MidaRay {
     const float w = (1.0f - keep) * alpha;
     for (int i = 0; i < 3; ++i) c[i] = beta * c[i] + w * e[i];
     a = keep + w;
-    // Nothing behind changes the ray once it is opaque enough and its maximum cannot rise (or delta counts for
-    // nothing); a blend towards the MIP needs the ray's maximum.
-    return !(a >= kTerminationOpacity && x.gamma <= 0.0f && (x.k == 0.0f || smax >= 1.0f));
+    // Nothing behind changes the ray once it is opaque enough and its running maximum is the ray's (or delta counts
+    // for nothing).
+    return !(a >= kTerminationOpacity && (x.k == 0.0f || smax >= top_n));
   }
   bool passes(const WalkBlock& b) const {
     const MidaContext& x = *ctx;
     const uint16_t hi = std::clamp(b.max, x.t.lo, x.t.hi), lo = std::clamp(b.min, x.t.lo, x.t.hi);
-    return !x.t.any_opaque(b.min, b.max) && std::max(x.normalised(lo), x.normalised(hi)) <= smax &&
-           (x.gamma <= 0.0f || (any && hi <= vmax));
+    return !x.t.any_opaque(b.min, b.max) && std::max(x.normalised(lo), x.normalised(hi)) <= smax;
   }
   /// The pixel: premultiplied red, green, blue and opacity.
   void result(float* o) const {
     const MidaContext& x = *ctx;
     float r[4] = {c[0], c[1], c[2], a};
-    if (x.gamma > 0.0f && any) {
-      const float* e = x.t.entry(vmax);
+    if (x.gamma > 0.0f) {
+      const float* e = x.t.entry(top);
       const float m[4] = {e[0] * e[3], e[1] * e[3], e[2] * e[3], e[3]};
       for (int i = 0; i < 4; ++i) r[i] = (1.0f - x.gamma) * r[i] + x.gamma * m[i];
     }
     for (int i = 0; i < 4; ++i) o[i] = r[i];
+  }
+};
+
+/// The largest sample of a ray (the reference's MIP pixel).
+struct MaxRay {
+  bool any = false;
+  uint16_t top = 0;
+  bool take(const OrderedSample& s) {
+    if (!any || s.value > top) top = s.value;
+    any = true;
+    return true;
   }
 };
 

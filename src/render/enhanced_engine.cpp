@@ -53,6 +53,7 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
         ray.ctx = &x;
         const uint16_t m = mip[size_t(r) * size_t(view.width) + size_t(c)];
         ray.floor = m > x.base ? x.weighted(m, farthest) : 0;
+        ray.top = m;
         return true;
       },
       [&](int c, int r, const DmipRay& ray) {
@@ -128,12 +129,15 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
   out.width = view.width, out.height = view.height;
   out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
   const bool tri = view.sampling == Sampling::Trilinear;
+  std::vector<uint16_t> mip(size_t(view.width) * size_t(view.height));  // each ray's largest sample
+  render_into(view, threads_now, mip.data(), counters, cancel);
   WalkCounts counts;
   walk_blocks<MidaRay>(
       view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
       cancel, block_reads(), counts,
       [&](int c, int r, MidaRay& ray) {
         ray.ctx = &x;
+        ray.set_top(mip[size_t(r) * size_t(view.width) + size_t(c)]);
         ray.vr = vrt_ray(view, x.t, c, r, tri ? 0 : view.ray(c, r).m);
         return true;
       },

@@ -184,11 +184,19 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, const Subcells&
         const uint16_t* blk = nullptr;
         const uint16_t* sub_lo = sub.lo.data() + ob.b * per;
         const uint16_t* sub_hi = sub.hi.data() + ob.b * per;
-        // Whether the ray passes over the sub-block of local lower voxel (l0, l1, l2).
+        // Whether the ray passes over the sub-block of local lower voxel (l0, l1, l2), asked again only when the ray
+        // enters another sub-block (a sub-block it passes over it passes over to its end: nothing it takes there
+        // changes it; one it does not might be passed later, which only costs samples).
+        int64_t last_at = -1;
+        bool last_passed = false;
         auto passed = [&](const R& op, int64_t l0, int64_t l1, int64_t l2) {
           const int64_t at = sub_of[size_t(l0)] * sub_stride[0] + sub_of[size_t(l1)] * sub_stride[1] +
                              sub_of[size_t(l2)] * sub_stride[2];
-          return op.passes(WalkBlock{sub_lo[at], sub_hi[at], wb.near});
+          if (at != last_at) {
+            last_at = at;
+            last_passed = op.passes(WalkBlock{sub_lo[at], sub_hi[at], wb.near});
+          }
+          return last_passed;
         };
         for (int r = std::max(r0, pl.r0); r <= std::min(r1, pl.r1); ++r)
           for (int c = std::max(c0, pl.c0); c <= std::min(c1, pl.c1); ++c) {
@@ -200,6 +208,7 @@ void walk_blocks(const ViewSetup& view, const BrickedVolume& bv, const Subcells&
               if (read) read(ob.b);
             }
             bool more = true;
+            last_at = -1;
             if (tri) {
               const TriRay& ray = tri_rays[i];
               int64_t ja = 0, jb = ray.count - 1;
