@@ -544,12 +544,18 @@ py::object render_enhanced_view(const Renderer& r, const View& v, const std::str
     ColorResult res;
     {
       py::gil_scoped_release unlocked;
-      res = r.render_mida(v, p, c);
+      res = r.render_mida(v, p, c, want_depth ? &d : nullptr);
     }
-    py::array_t<float> img({py::ssize_t(v.height()), py::ssize_t(v.width()), py::ssize_t(4)});
-    std::copy(res.image.rgba.begin(), res.image.rgba.end(), img.mutable_data());
-    out = img;
     stats = res.stats;
+    if (want_depth) {
+      py::array_t<float> dm({py::ssize_t(v.height()), py::ssize_t(v.width())});
+      std::copy(d.mm.begin(), d.mm.end(), dm.mutable_data());
+      out = dm;
+    } else {
+      py::array_t<float> img({py::ssize_t(v.height()), py::ssize_t(v.width()), py::ssize_t(4)});
+      std::copy(res.image.rgba.begin(), res.image.rgba.end(), img.mutable_data());
+      out = img;
+    }
   } else {
     RenderResult res;
     if (mode == "dmip") {
@@ -784,14 +790,16 @@ PYBIND11_MODULE(mipcast, m) {
           [](const Renderer& r, double azimuth, double elevation, const py::object& size, const py::object& zoom,
              const std::string& mode, double slab, double slab_offset, const py::object& crop, double perspective,
              double distance, double pixel_size, const std::string& sampling, int oversample, int threads,
-             bool return_stats, double depth_cue, const py::object& threshold) {
-            const bool enhanced = mode == "dmip" || mode == "lmip";
+             bool return_stats, double depth_cue, const py::object& threshold, const py::object& tf, double tf_shift,
+             double tf_scale, double mida_gamma, const py::object& window) {
+            const bool enhanced = mode == "dmip" || mode == "lmip" || mode == "mida";
             const View v =
                 r.view(view_params(azimuth, elevation, size, zoom, enhanced ? "mip" : mode, slab, slab_offset, crop,
                                    perspective, distance, pixel_size, sampling, oversample, true));
             if (enhanced) {
               EnhancedArgs a;
-              a.depth_cue = depth_cue, a.threshold = threshold;
+              a.depth_cue = depth_cue, a.threshold = threshold, a.tf = tf, a.window = window;
+              a.tf_shift = tf_shift, a.tf_scale = tf_scale, a.mida_gamma = mida_gamma;
               return render_enhanced_view(r, v, mode, threads, return_stats, a, true);
             }
             py::array_t<float> out({py::ssize_t(v.height()), py::ssize_t(v.width())});
@@ -809,7 +817,10 @@ PYBIND11_MODULE(mipcast, m) {
             return py::object(out);
           },
           py::arg("azimuth") = 0.0, MIPCAST_VIEW_ARGS, py::arg("depth_cue") = 0.5, py::arg("threshold") = py::none(),
-          "The depth of one MIP, MinIP, DMIP or LMIP view (docs/geometry.md, \"Depth\"): a float32 (height, width) "
+          py::arg("tf") = py::none(), py::arg("tf_shift") = 0.0, py::arg("tf_scale") = 1.0, py::arg("mida_gamma") = 0.0,
+          py::arg("window") = py::none(),
+          "The depth of one MIP, MinIP, DMIP, LMIP or MIDA (where the opacity reaches 1/2) view (docs/geometry.md, "
+          "\"Depth\"): a float32 (height, width) "
           "array of the "
           "distance in mm from the viewer of each pixel's sample (NaN: none), as `mipcast render --depth`; "
           "return_stats=True also gives the projection's stats")

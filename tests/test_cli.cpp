@@ -576,9 +576,9 @@ TEST_F(Cli, DepthWritesTheLibrarysDepthAndIsRefusedWhereItHasNone) {
     ASSERT_GE(bytes.size(), d.mm.size() * 4);
     EXPECT_EQ(std::memcmp(bytes.data() + bytes.size() - d.mm.size() * 4, d.mm.data(), d.mm.size() * 4), 0) << mode;
   }
-  for (const char* mode : {"aip", "vrt", "mida"})
+  for (const char* mode : {"aip", "vrt"})
     expect_failure("render" + view + " --mode " + mode + " --depth " + (dir / "x.npy").string(),
-                   "--depth: for mip, minip, dmip and lmip");
+                   "--depth: for mip, minip, dmip, lmip and mida");
   expect_failure("render" + view + " --depth " + (dir / "x.png").string(), "--depth: writes a .npy file");
   EXPECT_FALSE(fs::exists(dir / "x.npy"));
 }

@@ -71,7 +71,7 @@ TEST(Enhanced, EngineMatchesReferenceBitForBit) {
   std::mt19937 rng(4411);
   std::uniform_real_distribution<double> unit(0, 1);
   const std::vector<std::string> targets = simd_targets();
-  int climbs = 0, checked = 0;
+  int climbs = 0, checked = 0, surfaces = 0;
   for (int B : {7, 16}) {
     const std::vector<ViewParams> views = sampled_views(v, 15, uint32_t(31 + B));
     for (size_t i = 0; i < views.size(); ++i) {
@@ -88,30 +88,33 @@ TEST(Enhanced, EngineMatchesReferenceBitForBit) {
       mp.tf = i % 2 ? transfer_function_preset("ct-angio") : grey_transfer_function(-200, 600 + 600 * unit(rng));
       const double gammas[] = {-1, -0.5, 0, 0.4, 1};
       mp.gamma = gammas[i % 5];
-      DepthImage dref, lref;
+      DepthImage dref, lref, mref;
       const Image dmip = render_dmip_reference(v, s, dp, &dref);
       const Image lmip = render_lmip_reference(v, s, lp, &lref);
-      const ColorImage mida = render_mida_reference(v, s, mp);
+      const ColorImage mida = render_mida_reference(v, s, mp, &mref);
       const Image mip = fast.render(view).image;
       for (size_t k = 0; k < mip.raw.size(); ++k) climbs += lmip.raw[k] != mip.raw[k];
+      for (float x : mref.mm) surfaces += std::isfinite(x);
       for (int threads : {1, 2}) {
         RenderControl c;
         c.threads = threads;
         const std::string what = "block " + std::to_string(B) + " threads " + std::to_string(threads) + " simd " +
                                  o.simd_target + " " + describe(views[i]);
-        DepthImage d, l;
+        DepthImage d, l, md;
         EXPECT_EQ(fast.render_dmip(view, dp, c, &d).image.raw, dmip.raw) << "dmip " << what;
         EXPECT_TRUE(same_bits(d.mm, dref.mm)) << "dmip depth " << what;
         EXPECT_EQ(fast.render_lmip(view, lp, c, &l).image.raw, lmip.raw) << "lmip " << what;
         EXPECT_TRUE(same_bits(l.mm, lref.mm)) << "lmip depth " << what;
-        EXPECT_TRUE(same_bits(fast.render_mida(view, mp, c).image.rgba, mida.rgba))
+        EXPECT_TRUE(same_bits(fast.render_mida(view, mp, c, &md).image.rgba, mida.rgba))
             << "mida gamma " << mp.gamma << " " << what;
+        EXPECT_TRUE(same_bits(md.mm, mref.mm)) << "mida depth " << what;
         ++checked;
       }
     }
   }
   EXPECT_EQ(checked, 60);
-  EXPECT_GT(climbs, 100);  // local maxima below the rays' maxima were found
+  EXPECT_GT(climbs, 100);     // local maxima below the rays' maxima were found
+  EXPECT_GT(surfaces, 1000);  // and MIDA rays reaching opacity 1/2
 }
 
 TEST(Enhanced, DmipOfStrengthZeroIsTheMipAndWeighsNearerStructuresMore) {

@@ -14,6 +14,7 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <future>
 #include <iomanip>
@@ -768,6 +769,58 @@ TEST(Serve, DepthEnhancedModesAnswerWhatTheRenderCommandWrites) {
   }
 }
 
+// DMIP and LMIP pixels each come from one sample: their depth display answers the bytes of `render --depth`, and a
+// pick reports that sample's value and depth; a MIDA movie is in colour.
+TEST(Serve, DepthEnhancedModesPickShowDepthAndMakeMovies) {
+  const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
+  auto c = s.client();
+  for (const auto& [query, flags] :
+       {std::pair<std::string, std::string>{"mode=dmip", "--mode dmip"},
+        std::pair<std::string, std::string>{"mode=lmip&threshold=140", "--mode lmip --threshold 140"}}) {
+    const std::string view = query + "&azimuth=30&elevation=20&size=80x64";
+    const auto npy = c.Get("/api/render?" + view + "&display=depth&format=npy");
+    const auto png = c.Get("/api/render?" + view + "&display=depth&format=png");
+    ASSERT_TRUE(npy && png);
+    ASSERT_EQ(npy->status, 200) << npy->body;
+    ASSERT_EQ(png->status, 200) << png->body;
+    EXPECT_FALSE(png->get_header_value("X-Depth-Range").empty());
+    const fs::path out = s.dir() / "m.png", values = s.dir() / "m.npy", depths = s.dir() / "d.npy";
+    const test::RunResult r = test::run("render phantom:64x56x48 --spacing 0.8,0.8,1 " + flags +
+                                            " --azimuth 30 --elevation 20 --size 80x64 -o " + out.string() +
+                                            " --values " + values.string() + " --depth " + depths.string(),
+                                        s.dir());
+    ASSERT_EQ(r.status, 0) << r.err;
+    const std::string d = slurp_file(depths), v = slurp_file(values);
+    EXPECT_TRUE(npy->body == d) << query << ": depth bytes differ";
+    int hits = 0;
+    for (const auto& [x, y] : std::vector<std::pair<int, int>>{{40, 32}, {30, 20}, {50, 40}}) {
+      const auto p = c.Get("/api/pick?" + view + "&x=" + std::to_string(x) + "&y=" + std::to_string(y));
+      ASSERT_TRUE(p);
+      ASSERT_EQ(p->status, 200) << p->body;
+      const auto j = nlohmann::json::parse(p->body);
+      const size_t at = size_t(y) * 80 + size_t(x);
+      float depth = 0;
+      std::memcpy(&depth, d.data() + d.size() - 80 * 64 * 4 + 4 * at, 4);
+      if (!std::isfinite(depth)) continue;
+      ++hits;
+      int16_t raw = 0;
+      std::memcpy(&raw, v.data() + v.size() - 80 * 64 * 2 + 2 * at, 2);
+      EXPECT_EQ(j["value"].get<int>(), raw) << query;
+      EXPECT_EQ(float(j["depth"].get<double>()), depth) << query;
+    }
+    EXPECT_GE(hits, 2) << query;
+  }
+  const auto e = c.Get("/api/render?mode=mida&display=depth&size=16");
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->status, 400);
+  const auto grey = c.Get("/api/movie?mode=mip&frames=2&size=32x24&format=gif");
+  const auto mida = c.Get("/api/movie?mode=mida&tf=ct-angio&frames=2&size=32x24&format=gif");
+  ASSERT_TRUE(grey && mida);
+  ASSERT_EQ(mida->status, 200) << mida->body;
+  EXPECT_EQ(mida->body.substr(0, 6), "GIF89a");
+  EXPECT_NE(mida->body, grey->body);
+}
+
 TEST(Serve, VolumeRenderingAnswersWhatTheRenderCommandWritesAndTakesPresetsOnly) {
   const Served s("phantom:64x56x48 --spacing 0.8,0.8,1");
   auto c = s.client();
@@ -1019,8 +1072,8 @@ TEST(Serve, PickGivesTheValueAndPositionOfThePixelsSample) {
   expect_error(c.Get("/api/pick?size=32x24&x=1.5&y=3"), "x: ", "x not whole");
   expect_error(c.Get("/api/pick?size=32x24&x=abc&y=3"), "x: ", "x not a number");
   expect_error(c.Get("/api/pick?size=32x24&x=3"), "pick: needs the pixel's x and y", "no y");
-  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=aip"), "mode: pick is for mip and minip", "aip");
-  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=vrt"), "mode: pick is for mip and minip", "vrt");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=aip"), "mode: pick is for mip, minip, dmip and lmip", "aip");
+  expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&mode=vrt"), "mode: pick is for mip, minip, dmip and lmip", "vrt");
   expect_error(c.Get("/api/pick?size=32x24&x=3&y=3&c=1"), "unknown parameter 'c'", "probe's parameter");
   expect_error(c.Get("/api/probe?mode=vrt&c=1&r=1"), "mode: probe is for the projections", "probe vrt");
 }

@@ -119,7 +119,9 @@ const view = {
   azimuth: 0,
   elevation: 0,
   zoom: 1,
-  mode: 'mip',
+  // ?mode=M opens the page in that mode
+  mode: ['mip', 'minip', 'aip', 'vrt', 'dmip', 'lmip', 'mida'].includes(pageParams.get('mode')) ? pageParams.get('mode')
+                                                                                               : 'mip',
   slab: 0,
   slabOffset: 0,
   crop: null,

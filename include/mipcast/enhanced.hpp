@@ -54,7 +54,10 @@ void check_mida_params(const MidaParams& p);
 /// MIP's when no sample reaches the threshold).
 Image render_dmip_reference(const Volume& vol, const ViewSetup& view, const DmipParams& p, DepthImage* depth = nullptr);
 Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const LmipParams& p, DepthImage* depth = nullptr);
-ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const MidaParams& p);
+/// MIDA's `depth`: the first sample, front to back, at which the accumulated opacity reaches 1/2 (NaN where it
+/// does not), the surface a click on a volume rendering points at.
+ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const MidaParams& p,
+                                 DepthImage* depth = nullptr);
 
 MIPCAST_API_END
 }  // namespace mipcast

@@ -188,7 +188,8 @@ class Renderer {
                            DepthImage* depth = nullptr) const;
   RenderResult render_lmip(const View& v, const LmipParams& p, const RenderControl& c = {},
                            DepthImage* depth = nullptr) const;
-  ColorResult render_mida(const View& v, const MidaParams& p, const RenderControl& c = {}) const;
+  ColorResult render_mida(const View& v, const MidaParams& p, const RenderControl& c = {},
+                          DepthImage* depth = nullptr) const;
   /// The accumulators of a render (for compose and finish); throws Error for AIP at the reference level.
   PartialImage render_partial(const View& v, const RenderControl& c = {}) const;
   /// The same into `out`, reusing its storage (a frame loop then allocates nothing).

@@ -117,9 +117,8 @@ int parse_command_line(int argc, const char* const* argv, Invocation& inv) {
   render->add_option("-o,--output", inv.r.output, "Output PNG (8-bit display image)")->required();
   render->add_option("--values", inv.r.values, "Also write the exact pixel values: OUT.npy or OUT.nrrd");
   render->add_option("--depth", inv.r.depth,
-                     "mip, minip, dmip, lmip: also write the distance in mm from the viewer of each pixel's sample, "
-                     "float32 "
-                     "OUT.npy (NaN: no sample; docs/geometry.md)");
+                     "mip, minip, dmip, lmip, mida: also write the distance in mm from the viewer of each pixel's "
+                     "sample (mida: where its opacity reaches 1/2), float32 OUT.npy (NaN: none; docs/geometry.md)");
   add_mpi(render, inv.mpi);
 
   auto* rotate =

@@ -477,8 +477,8 @@ void check_options(const Invocation& inv) {
     if (!r.values.empty()) check_values_name(r.values);
     if (!r.depth.empty()) {
       if (!(r.depth.size() > 4 && r.depth.ends_with(".npy"))) throw Error("--depth: writes a .npy file");
-      if (r.colour() || r.mode == "aip")
-        throw Error("--depth: for mip, minip, dmip and lmip (the sample that gave a pixel; " + r.mode +
+      if (r.vrt() || r.mode == "aip")
+        throw Error("--depth: for mip, minip, dmip, lmip and mida (the sample that gave a pixel; " + r.mode +
                     " has none of its own)");
       if (inv.mpi) throw Error("--depth: not with --mpi");
     }
@@ -679,10 +679,10 @@ int cmd_render(const InputOptions& in, const RenderOptions& r, bool mpi) {
     if (mp.colour()) {
       write_png_rgb(r.output, f.image.width, f.image.height, f.rgb);
       if (!r.values.empty()) write_file_atomic(r.values, encode_npy_f32(f.rgba.height, f.rgba.width, 4, f.rgba.rgba));
-      return 0;
+    } else {
+      write_display(r.output, f.image, r, engine->info());
+      if (!r.values.empty()) write_values(r.values, f.image);
     }
-    write_display(r.output, f.image, r, engine->info());
-    if (!r.values.empty()) write_values(r.values, f.image);
     if (!r.depth.empty()) write_file_atomic(r.depth, encode_npy_f32(depth.height, depth.width, 1, depth.mm));
     return 0;
   }

@@ -65,7 +65,7 @@ ModeFrame render_mode(const Renderer& e, const View& v, ModeParams& p, const Ren
       p.mida.tf = grey_transfer_function(w.lo(), w.hi());
       p.mida_grey = false;
     }
-    res = e.render_mida(v, p.mida, c);
+    res = e.render_mida(v, p.mida, c, depth);
   }
   f.image.width = res.image.width;
   f.image.height = res.image.height;

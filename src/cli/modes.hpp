@@ -36,7 +36,7 @@ struct ModeFrame {
   RenderStats stats;
 };
 /// Renders `v` in the mode of `p` (a MIDA without a transfer function takes its window from r, or from the view's MIP
-/// the first time, and keeps it in p); `depth` for dmip and lmip.
+/// the first time, and keeps it in p); `depth` for dmip, lmip and mida.
 ModeFrame render_mode(const Renderer& e, const View& v, ModeParams& p, const RenderOptions& r,
                       const RenderControl& c = {}, DepthImage* depth = nullptr);
 

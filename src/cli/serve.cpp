@@ -73,6 +73,9 @@ std::string client_message(const Error& e) {
   return m;
 }
 
+/// Whether the pixels of `mode` each come from one sample, which has a depth (picking, the depth colour).
+bool has_depth(const std::string& mode) { return mode == "mip" || mode == "minip" || mode == "dmip" || mode == "lmip"; }
+
 /// The view parameters of a request, as the render command's options (the same defaults and checks).
 const std::set<std::string> kViewParams = {"azimuth",  "elevation", "size",        "zoom",      "pixel-size",
                                            "mode",     "slab",      "slab-offset", "crop",      "perspective",
@@ -144,8 +147,8 @@ RenderOptions request_options(const httplib::Request& q, const RenderOptions& ba
   request_tf(q);  // checked whatever the mode
   const std::string display = q.has_param("display") ? q.get_param_value("display") : "grey";
   if (display != "grey" && display != "depth") throw Error("display: unknown '" + display + "' (grey, depth)");
-  if (display == "depth" && r.mode != "mip" && r.mode != "minip")
-    throw Error("display: depth is for mip and minip, not " + r.mode);
+  if (display == "depth" && !has_depth(r.mode))
+    throw Error("display: depth is for mip, minip, dmip and lmip, not " + r.mode);
   return r;
 }
 
@@ -524,6 +527,18 @@ class Server : public WsHandler {
   /// A volume rendering request: an RGB PNG or JPEG, or the float32 RGBA values as .npy (not cached: each is
   /// rendered).
   struct Frame;
+  /// The parameters of a request's mode beyond the projections (modes.hpp), with its tf-json (vrt, mida).
+  ModeParams request_mode(const httplib::Request& q, const RenderOptions& r) const {
+    ModeParams p = mode_params(r, renderer_->info());
+    if (r.vrt()) p.vrt = request_vrt(q, r, renderer_->info(), p.warning);
+    if (r.mode == "mida" && q.has_param("tf-json")) {
+      p.mida.tf = moved(*request_tf(q), r.tf_shift, r.tf_scale);
+      p.mida_grey = false;
+      check_mida_params(p.mida);
+    }
+    return p;
+  }
+
   /// The image of a mode beyond the projections (modes.hpp); a moving frame with fewer pixels (the volume itself,
   /// fewer rays).
   Frame mode_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel, FramePace& pace,
@@ -742,7 +757,7 @@ class Server : public WsHandler {
   /// position (docs/viewer.md, "Picking").
   void pick(const httplib::Request& q, httplib::Response& res) {
     const RenderOptions r = request_options(q, base_, {"x", "y"});
-    if (r.mode != "mip" && r.mode != "minip") throw Error("mode: pick is for mip and minip, not " + r.mode);
+    if (!has_depth(r.mode)) throw Error("mode: pick is for mip, minip, dmip and lmip, not " + r.mode);
     if (!q.has_param("x") || !q.has_param("y")) throw Error("pick: needs the pixel's x and y");
     const double x = number(q, "x"), y = number(q, "y");
     const View view = view_of(r);
@@ -750,8 +765,15 @@ class Server : public WsHandler {
       if (v < 0 || v >= n || v != std::floor(v))
         throw Error(std::string(name) + ": must be an integer in 0.." + std::to_string(n - 1) + " (the image's " +
                     (name[0] == 'x' ? "columns" : "rows") + ")");
-    const auto img = kept_image(q, view);
-    const DepthImage depth = renderer_->depth(view, *img);
+    std::shared_ptr<const Image> img;
+    DepthImage depth;
+    if (r.projection()) {
+      img = kept_image(q, view);
+      depth = renderer_->depth(view, *img);
+    } else {
+      ModeParams p = mode_params(r, renderer_->info());
+      img = std::make_shared<const Image>(render_mode(*renderer_, view, p, r, {}, &depth).image);
+    }
     const int c = int(x), row = int(y);
     const double d = depth.mm[size_t(row) * size_t(depth.width) + size_t(c)];
     const VolumeInfo& v = renderer_->info();
@@ -836,10 +858,9 @@ class Server : public WsHandler {
     check_fps(fps);
     RenderOptions fr = r;
     fr.azimuth = 0;
-    view_of(fr);  // the view's errors before any work
-    std::string warning;
-    const std::optional<VrtParams> vrt =
-        r.vrt() ? std::optional(request_vrt(q, r, renderer_->info(), warning)) : std::nullopt;  // colour frames
+    view_of(fr);                     // the view's errors before any work
+    std::optional<ModeParams> mode;  // the modes beyond the projections (colour for vrt and mida)
+    if (!r.projection()) mode = request_mode(q, r);
     // Written (atomically, like every output) into the system's temporary directory and removed once read; a
     // stop by signal removes a movie being written (install_output_cleanup).
     const std::string path =
@@ -855,13 +876,14 @@ class Server : public WsHandler {
       std::optional<Window> w;
       for (int i = 0; i < frames; ++i) {
         fr.azimuth = 360.0 * i / frames;
-        if (vrt) {
-          const ColorImage img = renderer_->render_vrt(view_of(fr), *vrt).image;
-          if (i == 0) writer.open(path, img.width, img.height, fps);
-          writer.add_frame_rgb(img.rgb8(vrt->background));
+        if (mode && mode->colour()) {
+          const ModeFrame f = render_mode(*renderer_, view_of(fr), *mode, r);
+          if (i == 0) writer.open(path, f.image.width, f.image.height, fps);
+          writer.add_frame_rgb(f.rgb);
           continue;
         }
-        const Image img = renderer_->render(view_of(fr)).image;
+        const Image img =
+            mode ? render_mode(*renderer_, view_of(fr), *mode, r).image : renderer_->render(view_of(fr)).image;
         if (!w) w = display_window(r, img, renderer_->info(), false);
         if (i == 0) writer.open(path, img.width, img.height, fps);
         writer.add_frame(window_image(img, *w));
@@ -896,16 +918,17 @@ class Server : public WsHandler {
 Server::Frame Server::mode_frame(const httplib::Request& q, const RenderOptions& r, const std::atomic<bool>* cancel,
                                  FramePace& pace, int scale, int quality, const std::string& format) {
   const View view = view_of(r, scale);
-  ModeParams p = mode_params(r, renderer_->info());
-  if (r.vrt()) p.vrt = request_vrt(q, r, renderer_->info(), p.warning);
-  if (r.mode == "mida" && q.has_param("tf-json")) p.mida.tf = moved(*request_tf(q), r.tf_shift, r.tf_scale);
+  ModeParams p = request_mode(q, r);
   const std::string warning = p.warning;
   RenderControl c;
   c.cancel = cancel;
-  const ModeFrame res = render_mode(*renderer_, view, p, r, c);
+  const bool by_depth = q.get_param_value("display") == "depth";  // dmip, lmip (request_options checks)
+  DepthImage depth;
+  const ModeFrame res = render_mode(*renderer_, view, p, r, c, by_depth ? &depth : nullptr);
   const Image& img = res.image;
   const auto t0 = std::chrono::steady_clock::now();
   Frame f;
+  std::ostringstream win, range;
   if (p.colour()) {
     if (format == "npy")
       f.body = encode_npy_f32(img.height, img.width, 4, res.rgba.rgba);
@@ -913,11 +936,21 @@ Server::Frame Server::mode_frame(const httplib::Request& q, const RenderOptions&
       f.body = format == "png" ? encode_png_rgb(img.width, img.height, res.rgb)
                                : encode_jpeg(img.width, img.height, res.rgb, quality, true);
   } else if (format == "npy") {
-    f.body = encode_npy(img);
+    f.body = by_depth ? encode_npy_f32(depth.height, depth.width, 1, depth.mm) : encode_npy(img);
   } else {
-    const std::vector<uint8_t> gray = window_image(img, display_window(r, img, renderer_->info(), false));
-    f.body =
-        format == "png" ? encode_png(img.width, img.height, gray) : encode_jpeg(img.width, img.height, gray, quality);
+    const Window w = display_window(r, img, renderer_->info(), false);
+    win << std::setprecision(10) << w.center << "," << w.width;
+    const std::vector<uint8_t> gray = window_image(img, w);
+    if (by_depth) {
+      double near = 0, far = 0;
+      const std::vector<uint8_t> rgb = depth_colored(gray, depth, near, far);
+      range << std::setprecision(6) << near << "," << far;
+      f.body = format == "png" ? encode_png_rgb(img.width, img.height, rgb)
+                               : encode_jpeg(img.width, img.height, rgb, quality, true);
+    } else {
+      f.body =
+          format == "png" ? encode_png(img.width, img.height, gray) : encode_jpeg(img.width, img.height, gray, quality);
+    }
   }
   f.type = format == "png" ? "image/png" : format == "jpeg" ? "image/jpeg" : "application/octet-stream";
   std::ostringstream ms1, ms2;
@@ -927,6 +960,8 @@ Server::Frame Server::mode_frame(const httplib::Request& q, const RenderOptions&
   measured(pace, scale, res.stats.seconds * 1e3 + encode_ms);
   f.headers = {{"X-Render-Ms", ms1.str()}, {"X-Encode-Ms", ms2.str()}, {"X-Scale", std::to_string(scale)}};
   if (format == "jpeg") f.headers.emplace_back("X-Quality", std::to_string(quality));
+  if (!win.str().empty()) f.headers.emplace_back("X-Window", win.str());
+  if (!range.str().empty()) f.headers.emplace_back("X-Depth-Range", range.str());
   f.headers.emplace_back("X-Image-Size", std::to_string(img.width) + "x" + std::to_string(img.height));
   if (!warning.empty()) f.headers.emplace_back("X-Warning", warning);
   return f;

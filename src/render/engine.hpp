@@ -73,8 +73,8 @@ class Engine {
                    RenderCounters* counters, const std::atomic<bool>* cancel) const;
   void render_lmip(const ViewSetup& view, const LmipParams& p, int threads, Image& out, DepthImage* depth,
                    RenderCounters* counters, const std::atomic<bool>* cancel) const;
-  void render_mida(const ViewSetup& view, const MidaParams& p, int threads, ColorImage& out, RenderCounters* counters,
-                   const std::atomic<bool>* cancel) const;
+  void render_mida(const ViewSetup& view, const MidaParams& p, int threads, ColorImage& out, DepthImage* depth,
+                   RenderCounters* counters, const std::atomic<bool>* cancel) const;
   const EngineOptions& options() const { return opt_; }
   const Schedule& schedule() const { return sched_; }
   const VolumeInfo& info() const { return info_; }

@@ -142,7 +142,7 @@ Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const Lmip
   return img;
 }
 
-ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const MidaParams& p) {
+ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const MidaParams& p, DepthImage* depth) {
   if (view.dims != vol.dims) throw Error("view", "made for another volume");
   check_mip_view(view, "mida");
   const MidaContext x = make_mida_context(p, volume_info(vol), view);
@@ -152,6 +152,8 @@ ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const
   img.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
   const bool tri = view.sampling == Sampling::Trilinear;
   const uint16_t none = volume_info(vol).min_raw;  // the MIP pixel of a ray without samples
+  start_depth(view, depth);
+  const ViewerDistance distance(view);
   for (int r = 0; r < view.height; ++r)
     for (int c = 0; c < view.width; ++c) {
       MaxRay mip;
@@ -162,6 +164,7 @@ ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const
       ray.vr = vrt_ray(view, x.t, c, r, tri ? 0 : view.ray(c, r).m);
       walk_ray(vol, view, c, r, ray);
       ray.result(&img.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4]);
+      if (depth && ray.half) depth->mm[size_t(r) * size_t(view.width) + size_t(c)] = float(ray.at.distance(distance));
     }
   return img;
 }

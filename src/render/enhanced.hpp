@@ -135,9 +135,11 @@ struct MidaRay {
   VrtRay vr;
   float c[3] = {0, 0, 0};
   float a = 0;
-  float smax = 0;    // the running maximum of normalised values
-  uint16_t top = 0;  // the ray's MIP pixel: its largest sample (the volume's smallest value when it has none)
-  float top_n = 1;   // its normalised value: once smax reaches it, delta stays 0
+  float smax = 0;     // the running maximum of normalised values
+  uint16_t top = 0;   // the ray's MIP pixel: its largest sample (the volume's smallest value when it has none)
+  float top_n = 1;    // its normalised value: once smax reaches it, delta stays 0
+  bool half = false;  // the opacity has reached 1/2, first at sample `at` (the pixel's depth)
+  OrderedSample at;
   void set_top(uint16_t v) {
     top = std::clamp(v, ctx->t.lo, ctx->t.hi);
     top_n = ctx->normalised(top);
@@ -158,6 +160,7 @@ struct MidaRay {
     const float w = (1.0f - keep) * alpha;
     for (int i = 0; i < 3; ++i) c[i] = beta * c[i] + w * e[i];
     a = keep + w;
+    if (!half && a >= 0.5f) half = true, at = s;
     // Nothing behind changes the ray once it is opaque enough and its running maximum is the ray's (or delta counts
     // for nothing).
     return !(a >= kTerminationOpacity && (x.k == 0.0f || smax >= top_n));

@@ -115,11 +115,11 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
 }
 
 void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads_now, ColorImage& out,
-                         RenderCounters* counters, const std::atomic<bool>* cancel) const {
+                         DepthImage* depth, RenderCounters* counters, const std::atomic<bool>* cancel) const {
   check_render(view, threads_now);
   check_mip_view(view, "mida");
   if (!sched_.bricked) {
-    out = render_mida_reference(*plain_, view, p);
+    out = render_mida_reference(*plain_, view, p, depth);
     return;
   }
   check_whole("mida");
@@ -128,6 +128,8 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
   out = ColorImage{};
   out.width = view.width, out.height = view.height;
   out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
+  if (depth) *depth = DepthImage{view.width, view.height, std::vector<float>(out.rgba.size() / 4, NAN)};
+  const ViewerDistance distance(view);
   const bool tri = view.sampling == Sampling::Trilinear;
   std::vector<uint16_t> mip(size_t(view.width) * size_t(view.height));  // each ray's largest sample
   render_into(view, threads_now, mip.data(), counters, cancel);
@@ -142,7 +144,9 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
         return true;
       },
       [&](int c, int r, const MidaRay& ray) {
-        ray.result(&out.rgba[(size_t(r) * size_t(view.width) + size_t(c)) * 4]);
+        const size_t i = size_t(r) * size_t(view.width) + size_t(c);
+        ray.result(&out.rgba[i * 4]);
+        if (depth && ray.half) depth->mm[i] = float(ray.at.distance(distance));
       });
   check_file();
   if (counters) {

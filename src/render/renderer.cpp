@@ -378,10 +378,11 @@ RenderResult Renderer::render_lmip(const View& v, const LmipParams& p, const Ren
   return r;
 }
 
-ColorResult Renderer::render_mida(const View& v, const MidaParams& p, const RenderControl& c) const {
+ColorResult Renderer::render_mida(const View& v, const MidaParams& p, const RenderControl& c, DepthImage* depth) const {
   if (v.owner_ != impl_.get()) throw Error("view", "made by another renderer");
   ColorResult r;
-  r.stats = timed([&](RenderCounters* n) { impl_->engine.render_mida(v.setup(), p, c.threads, r.image, n, c.cancel); });
+  r.stats = timed(
+      [&](RenderCounters* n) { impl_->engine.render_mida(v.setup(), p, c.threads, r.image, depth, n, c.cancel); });
   return r;
 }
 

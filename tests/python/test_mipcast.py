@@ -697,9 +697,11 @@ def test_enhanced_modes_equal_cli_values_and_depth(tmp_path):
         values, depth = tmp_path / "v.npy", tmp_path / "d.npy"
         cmd = [EXE, "render", "phantom:48x40x36", "--spacing", "0.9,0.8,1.1", "--azimuth", "30", "--elevation", "20",
                "--size", "40x30", "--mode", mode, "-o", str(tmp_path / "v.png"), "--values", str(values)] + flags
-        if mode != "mida":
-            cmd += ["--depth", str(depth)]
+        cmd += ["--depth", str(depth)]
         subprocess.run(cmd, check=True, capture_output=True, text=True)
+        d = r.depth(30, 20, size=(40, 30), mode=mode, **kw)
+        assert np.array_equal(np.load(depth), d, equal_nan=True)
+        assert np.isfinite(d).any()
         if mode == "mida":
             assert img.shape == (30, 40, 4) and img.dtype == np.float32
             assert np.array_equal(np.load(values), img)
@@ -707,8 +709,6 @@ def test_enhanced_modes_equal_cli_values_and_depth(tmp_path):
         assert img.dtype == mip.dtype and img.shape == mip.shape
         assert (img <= mip).all() and (img != mip).any()  # weighted down, or a local maximum below the ray's
         assert np.array_equal(np.load(values).astype(np.float64), img.astype(np.float64))
-        d = r.depth(30, 20, size=(40, 30), mode=mode, **kw)
-        assert np.array_equal(np.load(depth), d, equal_nan=True)
     with pytest.raises(ValueError, match="threshold"):
         r.render(mode="dmip", threshold=3)
     with pytest.raises(ValueError, match="depth.cue"):
