@@ -547,11 +547,7 @@ py::object render_enhanced_view(const Renderer& r, const View& v, const std::str
       res = r.render_mida(v, p, c, want_depth ? &d : nullptr);
     }
     stats = res.stats;
-    if (want_depth) {
-      py::array_t<float> dm({py::ssize_t(v.height()), py::ssize_t(v.width())});
-      std::copy(d.mm.begin(), d.mm.end(), dm.mutable_data());
-      out = dm;
-    } else {
+    if (!want_depth) {
       py::array_t<float> img({py::ssize_t(v.height()), py::ssize_t(v.width()), py::ssize_t(4)});
       std::copy(res.image.rgba.begin(), res.image.rgba.end(), img.mutable_data());
       out = img;
@@ -573,13 +569,12 @@ py::object render_enhanced_view(const Renderer& r, const View& v, const std::str
       res = r.render_lmip(v, p, c, want_depth ? &d : nullptr);
     }
     stats = res.stats;
-    if (want_depth) {
-      py::array_t<float> dm({py::ssize_t(v.height()), py::ssize_t(v.width())});
-      std::copy(d.mm.begin(), d.mm.end(), dm.mutable_data());
-      out = dm;
-    } else {
-      out = image_array(res.image);
-    }
+    if (!want_depth) out = image_array(res.image);
+  }
+  if (want_depth) {
+    py::array_t<float> dm({py::ssize_t(v.height()), py::ssize_t(v.width())});
+    std::copy(d.mm.begin(), d.mm.end(), dm.mutable_data());
+    out = dm;
   }
   if (return_stats) {
     py::dict s = stats_dict(stats);

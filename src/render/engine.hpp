@@ -118,6 +118,11 @@ class Engine {
   void check_projection_part() const;
   void check_whole(const char* what) const;         // throws Error naming "part" for a part of a volume
   std::function<void(size_t)> block_reads() const;  // note_read out of core, else empty
+  /// walk_blocks (ordered_walk.hpp) on this engine's bricks and sub-blocks, then the brick file checked; what it did
+  /// added to `counters`.
+  template <class R, class Start, class Finish>
+  void walk(const ViewSetup& view, int threads, RenderCounters* counters, const std::atomic<bool>* cancel,
+            const Start& start, const Finish& finish) const;
   /// The sub-blocks' value ranges (subcells.hpp), made on first use.
   const Subcells& subcells(int nthreads) const;  // throws Error naming "part"
                                                  // when the part stores planes it does not own

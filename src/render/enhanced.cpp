@@ -7,6 +7,7 @@
 #include <string>
 
 #include "mipcast/error.hpp"
+#include "mipcast/image.hpp"
 
 namespace mipcast {
 
@@ -47,7 +48,7 @@ void check_mip_view(const ViewSetup& view, const char* what) {
     throw Error("mode", std::string(what) + " takes the samples of a MIP view, not " + mode_name(view.mode));
 }
 
-MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info, const ViewSetup& view) {
+MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info) {
   check_mida_params(p);
   MidaContext x;
   VrtParams v;
@@ -56,7 +57,6 @@ MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info, const
   x.t = make_vrt_table(v, info);
   x.gamma = float(p.gamma);
   x.k = float(1.0 + std::min(p.gamma, 0.0));
-  x.view = &view;
   const double lo = p.tf.opacity.front().value, hi = p.tf.opacity.back().value;
   x.norm.resize(size_t(x.t.hi - x.t.lo) + 1);
   for (size_t i = 0; i < x.norm.size(); ++i) {
@@ -67,16 +67,6 @@ MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info, const
 }
 
 namespace {
-
-Image blank(const Volume& vol, const ViewSetup& view) {
-  Image img;
-  img.width = view.width;
-  img.height = view.height;
-  img.type = vol.type;
-  img.map = vol.map;
-  img.raw.assign(size_t(view.width) * size_t(view.height), volume_info(vol).min_raw);
-  return img;
-}
 
 void start_depth(const ViewSetup& view, DepthImage* depth) {
   if (!depth) return;
@@ -107,7 +97,7 @@ Image render_dmip_reference(const Volume& vol, const ViewSetup& view, const Dmip
   DmipContext x(view);
   x.strength = p.strength;
   x.base = volume_info(vol).min_raw;
-  Image img = blank(vol, view);
+  Image img = blank_image(vol, view.width, view.height);
   start_depth(view, depth);
   for (int r = 0; r < view.height; ++r)
     for (int c = 0; c < view.width; ++c) {
@@ -127,8 +117,9 @@ Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const Lmip
   check_mip_view(view, "lmip");
   LmipContext x;
   x.threshold = lmip_raw_threshold(p, volume_info(vol));
-  Image img = blank(vol, view);
+  Image img = blank_image(vol, view.width, view.height);
   start_depth(view, depth);
+  const ViewerDistance distance(view);
   for (int r = 0; r < view.height; ++r)
     for (int c = 0; c < view.width; ++c) {
       LmipRay ray;
@@ -137,7 +128,7 @@ Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const Lmip
       if (!ray.any) continue;
       const size_t i = size_t(r) * size_t(view.width) + size_t(c);
       img.raw[i] = ray.best;
-      if (depth) depth->mm[i] = float(ray.at.distance(ViewerDistance(view)));
+      if (depth) depth->mm[i] = float(ray.at.distance(distance));
     }
   return img;
 }
@@ -145,7 +136,7 @@ Image render_lmip_reference(const Volume& vol, const ViewSetup& view, const Lmip
 ColorImage render_mida_reference(const Volume& vol, const ViewSetup& view, const MidaParams& p, DepthImage* depth) {
   if (view.dims != vol.dims) throw Error("view", "made for another volume");
   check_mip_view(view, "mida");
-  const MidaContext x = make_mida_context(p, volume_info(vol), view);
+  const MidaContext x = make_mida_context(p, volume_info(vol));
   ColorImage img;
   img.width = view.width;
   img.height = view.height;

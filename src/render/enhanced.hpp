@@ -24,7 +24,6 @@ struct DmipContext {
   double diameter;
   double strength = 0;
   uint16_t base = 0;  // the volume's smallest raw value
-  bool want_depth = false;
   uint16_t weighted(uint16_t v, double w) const {
     return uint16_t(base + uint16_t(std::floor(double(v - base) * w + 0.5)));
   }
@@ -105,30 +104,15 @@ struct LmipRay {
   bool passes(const WalkBlock& b) const { return int32_t(b.max) < ctx->threshold; }
 };
 
-/// The first sample of a ray equal to `want` (the depth of a MIP pixel).
-struct FirstEqualRay {
-  uint16_t want = 0;
-  bool found = false;
-  OrderedSample at;
-  bool take(const OrderedSample& s) {
-    if (s.value != want) return true;
-    found = true;
-    at = s;
-    return false;
-  }
-  bool passes(const WalkBlock& b) const { return want < b.min || want > b.max; }
-};
-
 /// What the rays of one MIDA share: the transfer function's table (volume_rendering's, without shading), the
 /// normalised value of each raw value, and gamma.
 struct MidaContext {
   VrtTable t;
   std::vector<float> norm;  // [raw - t.lo]
   float gamma = 0, k = 1;   // delta scales by k = 1 + min(gamma, 0)
-  const ViewSetup* view = nullptr;
   float normalised(uint16_t v) const { return norm[size_t(std::clamp(v, t.lo, t.hi) - t.lo)]; }
 };
-MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info, const ViewSetup& view);
+MidaContext make_mida_context(const MidaParams& p, const VolumeInfo& info);
 
 struct MidaRay {
   const MidaContext* ctx = nullptr;

@@ -22,6 +22,20 @@ std::function<void(size_t)> Engine::block_reads() const {
   return [this](size_t b) { note_read(b); };
 }
 
+template <class R, class Start, class Finish>
+void Engine::walk(const ViewSetup& view, int threads_now, RenderCounters* counters, const std::atomic<bool>* cancel,
+                  const Start& start, const Finish& finish) const {
+  const int n = threads_now > 0 ? threads_now : threads();
+  WalkCounts counts;
+  walk_blocks<R>(view, bricks_, subcells(n), n, cancel, block_reads(), counts, start, finish);
+  check_file();
+  if (counters) {
+    counters->samples += counts.samples;
+    counters->blocks_cast += counts.blocks_cast;
+    counters->blocks_skipped += counts.blocks_skipped;
+  }
+}
+
 void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads_now, Image& out, DepthImage* depth,
                          RenderCounters* counters, const std::atomic<bool>* cancel) const {
   check_render(view, threads_now);
@@ -45,10 +59,8 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
   std::vector<uint16_t> mip(out.raw.size());
   render_into(view, threads_now, mip.data(), counters, cancel);
   const double farthest = 1.0 - p.strength * 1.0;
-  WalkCounts counts;
-  walk_blocks<DmipRay>(
-      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
-      cancel, block_reads(), counts,
+  walk<DmipRay>(
+      view, threads_now, counters, cancel,
       [&](int c, int r, DmipRay& ray) {
         ray.ctx = &x;
         const uint16_t m = mip[size_t(r) * size_t(view.width) + size_t(c)];
@@ -62,12 +74,6 @@ void Engine::render_dmip(const ViewSetup& view, const DmipParams& p, int threads
         out.raw[i] = ray.best;
         if (depth) depth->mm[i] = float(ray.depth);
       });
-  check_file();
-  if (counters) {
-    counters->samples += counts.samples;
-    counters->blocks_cast += counts.blocks_cast;
-    counters->blocks_skipped += counts.blocks_skipped;
-  }
 }
 
 void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads_now, Image& out, DepthImage* depth,
@@ -92,10 +98,8 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
     *depth = DepthImage{view.width, view.height, std::vector<float>(out.raw.size())};
     render_depth(view, out.raw.data(), threads_now, depth->mm.data(), cancel);
   }
-  WalkCounts counts;
-  walk_blocks<LmipRay>(
-      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
-      cancel, block_reads(), counts,
+  walk<LmipRay>(
+      view, threads_now, counters, cancel,
       [&](int c, int r, LmipRay& ray) {
         ray.ctx = &x;
         return int32_t(out.raw[size_t(r) * size_t(view.width) + size_t(c)]) >= x.threshold;
@@ -106,12 +110,6 @@ void Engine::render_lmip(const ViewSetup& view, const LmipParams& p, int threads
         out.raw[i] = ray.best;
         if (depth) depth->mm[i] = float(ray.at.distance(distance));
       });
-  check_file();
-  if (counters) {
-    counters->samples += counts.samples;
-    counters->blocks_cast += counts.blocks_cast;
-    counters->blocks_skipped += counts.blocks_skipped;
-  }
 }
 
 void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads_now, ColorImage& out,
@@ -124,7 +122,7 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
   }
   check_whole("mida");
   check_file();
-  const MidaContext x = make_mida_context(p, info_, view);
+  const MidaContext x = make_mida_context(p, info_);
   out = ColorImage{};
   out.width = view.width, out.height = view.height;
   out.rgba.assign(size_t(view.width) * size_t(view.height) * 4, 0.0f);
@@ -133,10 +131,8 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
   const bool tri = view.sampling == Sampling::Trilinear;
   std::vector<uint16_t> mip(size_t(view.width) * size_t(view.height));  // each ray's largest sample
   render_into(view, threads_now, mip.data(), counters, cancel);
-  WalkCounts counts;
-  walk_blocks<MidaRay>(
-      view, bricks_, subcells(threads_now > 0 ? threads_now : threads()), threads_now > 0 ? threads_now : threads(),
-      cancel, block_reads(), counts,
+  walk<MidaRay>(
+      view, threads_now, counters, cancel,
       [&](int c, int r, MidaRay& ray) {
         ray.ctx = &x;
         ray.set_top(mip[size_t(r) * size_t(view.width) + size_t(c)]);
@@ -148,12 +144,6 @@ void Engine::render_mida(const ViewSetup& view, const MidaParams& p, int threads
         ray.result(&out.rgba[i * 4]);
         if (depth && ray.half) depth->mm[i] = float(ray.at.distance(distance));
       });
-  check_file();
-  if (counters) {
-    counters->samples += counts.samples;
-    counters->blocks_cast += counts.blocks_cast;
-    counters->blocks_skipped += counts.blocks_skipped;
-  }
 }
 
 }  // namespace mipcast
